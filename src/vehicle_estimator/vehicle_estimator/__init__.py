@@ -1,0 +1,1 @@
+"""Combined state and parameter estimation of vehicle handling dynamics (ROS-free core)."""

@@ -1,0 +1,19 @@
+<?xml version="1.0"?>
+<?xml-model href="http://download.ros.org/schema/package_format3.xsd" schematypens="http://www.w3.org/2001/XMLSchema"?>
+<package format="3">
+  <name>vehicle_source_sim</name>
+  <version>0.1.0</version>
+  <description>Reference ("source") vehicle simulator: full-body vehicle model with suspension, combined-slip Pacejka tyres and wheel spin, producing ground truth and physical sensor signals.</description>
+  <maintainer email="maintainers@users.noreply.example">vehicle-estimator maintainers</maintainer>
+  <license>Apache-2.0</license>
+
+  <exec_depend>python3-numpy</exec_depend>
+  <exec_depend>python3-scipy</exec_depend>
+  <exec_depend>python3-yaml</exec_depend>
+
+  <test_depend>python3-pytest</test_depend>
+
+  <export>
+    <build_type>ament_python</build_type>
+  </export>
+</package>

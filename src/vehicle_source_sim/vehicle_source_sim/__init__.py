@@ -1,0 +1,1 @@
+"""Reference vehicle simulator (ROS-free library)."""
