@@ -1,0 +1,346 @@
+"""Continuous-discrete extended Kalman filter with correlated model/sensor noise (Sec. 3.2).
+
+One sample k is ``update`` (sensor correction (19) at the prior chi_k(-)) then ``predict``
+(propagation (18) over T to chi_{k+1}(-)). The correlation S between the model error over the
+coming sample and the sensor error at k is handled by decorrelation (Gelb 1974):
+
+    chi_{k+1}(-) = Phi(chi_k(+)) + T S R^-1 [y_k - h(chi_k(+))]         (``correlation='full'``)
+    P_dot        = G P + P G^T + Q-bar,  G = F - S R^-1 H,  Q-bar = T (Q - S R^-1 S^T)   (18)
+
+The printed (18) propagates the state with f alone while using G in the covariance; that form
+is available as ``correlation='paper'`` and ``'none'`` ignores S. The decorrelating state term
+is what makes P the covariance of the filter that is actually run, so it is the default.
+"""
+from __future__ import annotations
+
+from collections.abc import Sequence
+from dataclasses import dataclass, field
+from typing import Literal, Protocol
+
+import numpy as np
+import scipy.linalg
+from scipy.stats import chi2
+
+from .errors import FilterDivergedError, MeasurementError, NoiseMatrixError
+from .jacobian import METHODS
+from .noise import NoiseMatrices
+
+
+class System(Protocol):
+    n: int
+    m: int
+    state_names: tuple[str, ...]
+    lower: np.ndarray
+    upper: np.ndarray
+
+    def evaluate(self, chi: np.ndarray, inputs: np.ndarray) -> tuple[np.ndarray, np.ndarray]: ...
+
+
+@dataclass(frozen=True)
+class EKFOptions:
+    """Filter choices. ``max_step_rho``: Euler sub-steps are added when T times the spectral
+    radius of G exceeds it (low speed makes the tyre lag stiff); at the paper's 18 m/s one step
+    is taken, as in (21)."""
+
+    T: float = 0.02
+    discretisation: Literal['euler', 'rk4'] = 'euler'
+    correlation: Literal['full', 'paper', 'none'] = 'full'
+    jacobian: Literal['complex_step', 'central_difference'] = 'complex_step'
+    gate_probability: float | None = None      # per-sensor NIS gate (1 dof); None: no gating
+    max_step_rho: float = 0.5
+    max_substeps: int = 64
+    reset_on_divergence: bool = True
+    good_state_interval: int = 10
+    state_lower: tuple[float, ...] = (-100.0, -50.0, -20.0, -20.0, -1.5)
+    state_upper: tuple[float, ...] = (100.0, 50.0, 20.0, 20.0, 1.5)
+    p_max: float = 1e12                         # covariance diagonal beyond which P has exploded
+
+    def __post_init__(self) -> None:
+        choices = {'discretisation': ('euler', 'rk4'), 'correlation': ('full', 'paper', 'none'),
+                   'jacobian': tuple(METHODS)}
+        for key, valid in choices.items():
+            if getattr(self, key) not in valid:
+                raise ValueError(f'{key} must be one of {", ".join(valid)}, got {getattr(self, key)!r}')
+        if not self.T > 0:
+            raise ValueError(f'T must be positive, got {self.T}')
+        if self.gate_probability is not None and not 0.0 < self.gate_probability < 1.0:
+            raise ValueError(f'gate_probability must be in (0, 1) or None, got {self.gate_probability}')
+
+
+@dataclass
+class StepResult:
+    """What one sample produced; the state is the corrected chi_k(+) (REP-103 axes)."""
+
+    chi: np.ndarray
+    P: np.ndarray
+    y_pred: np.ndarray            # h(chi_k(-))
+    innovation: np.ndarray        # y - h(chi_k(-)), NaN where not used
+    innovation_cov: np.ndarray    # H P H^T + R (all sensors)
+    used: np.ndarray              # bool per sensor: finite and accepted by the gate
+    rejected: np.ndarray          # bool per sensor: finite but rejected by the gate
+    nis: float                    # normalised innovation squared of the used sensors
+    dof: int
+    event: str | None = None      # reset reason, if any
+
+    @property
+    def std(self) -> np.ndarray:
+        return np.sqrt(np.clip(np.diag(self.P), 0.0, None))
+
+
+@dataclass
+class FilterCounters:
+    steps: int = 0
+    measurements_used: int = 0
+    measurements_nonfinite: int = 0
+    measurements_rejected: int = 0
+    resets: int = 0
+    reset_reasons: list[str] = field(default_factory=list)
+
+
+class ExtendedKalmanFilter:
+    """Adaptive EKF on a :class:`System`; parameter states are part of ``system``."""
+
+    def __init__(self, system: System, noise: NoiseMatrices, chi0: np.ndarray, P0: np.ndarray,
+                 options: EKFOptions | None = None) -> None:
+        self.system = system
+        self.options = options or EKFOptions()
+        if tuple(noise.state_names) != tuple(system.state_names) or noise.m != system.m:
+            raise NoiseMatrixError(
+                f'noise matrices are for states {list(noise.state_names)} and sensors {list(noise.sensor_names)}, '
+                f'the filter has states {list(system.state_names)} and {system.m} sensors; '
+                f'use NoiseMatrices.select() with the configured names')
+        self.noise = noise
+        self.Q, self.R, self.S = noise.Q, noise.R, noise.S
+        self._jac = METHODS[self.options.jacobian]
+        self._gate = (None if self.options.gate_probability is None
+                      else float(chi2.ppf(self.options.gate_probability, 1)))
+        n = system.n
+        self._lower = np.maximum(system.lower, np.r_[self.options.state_lower, np.full(n - 5, -np.inf)])
+        self._upper = np.minimum(system.upper, np.r_[self.options.state_upper, np.full(n - 5, np.inf)])
+        self.chi0 = np.array(chi0, dtype=float)
+        self.P0 = np.array(P0, dtype=float)
+        if self.chi0.shape != (n,) or self.P0.shape != (n, n):
+            raise ValueError(f'chi0 must have shape ({n},) and P0 ({n}, {n})')
+        self.reset()
+
+    # -- state handling -----------------------------------------------------------------
+    def reset(self, chi: np.ndarray | None = None, P: np.ndarray | None = None) -> None:
+        self.chi = (self.chi0 if chi is None else np.asarray(chi, dtype=float)).copy()
+        self.P = (self.P0 if P is None else np.asarray(P, dtype=float)).copy()
+        self._good = (self.chi.copy(), self.P.copy())
+        self.counters = FilterCounters()
+
+    def _health(self) -> str | None:
+        """Reason why (chi, P) is unusable, or None."""
+        if not (np.all(np.isfinite(self.chi)) and np.all(np.isfinite(self.P))):
+            return 'non-finite state or covariance'
+        d = np.diag(self.P)
+        if d.min() <= 0.0:
+            return 'covariance lost positive-definiteness (non-positive variance)'
+        if d.max() > self.options.p_max:
+            return f'covariance exploded (max variance {d.max():.3g})'
+        bad = np.flatnonzero((self.chi < self._lower) | (self.chi > self._upper))
+        if bad.size:
+            i = int(bad[0])
+            return (f'state {self.system.state_names[i]} = {self.chi[i]:.4g} left its bounds '
+                    f'[{self._lower[i]:.4g}, {self._upper[i]:.4g}]')
+        try:
+            np.linalg.cholesky(self.P)
+        except np.linalg.LinAlgError:
+            return 'covariance lost positive-definiteness'
+        return None
+
+    def _check(self) -> str | None:
+        reason = self._health()
+        if reason is None:
+            if self.counters.steps % self.options.good_state_interval == 0:
+                self._good = (self.chi.copy(), self.P.copy())
+            return None
+        return self._restore(reason)
+
+    def _restore(self, reason: str) -> str:
+        if not self.options.reset_on_divergence:
+            raise FilterDivergedError(reason)
+        self.chi, self.P = self._good[0].copy(), self._good[1].copy()
+        self.counters.resets += 1
+        self.counters.reset_reasons.append(reason)
+        return f'reset to last good state: {reason}'
+
+    def _clip_parameters(self) -> None:
+        lo, hi = self.system.lower[5:], self.system.upper[5:]
+        self.chi[5:] = np.clip(self.chi[5:], lo, hi)
+
+    def _linearise(self, chi: np.ndarray, inputs: np.ndarray):
+        (f, y), (F, H) = self._jac(lambda c: self.system.evaluate(c, inputs), chi)
+        return f, y, F, H
+
+    # -- the two steps ------------------------------------------------------------------
+    def update(self, y: np.ndarray, inputs: np.ndarray) -> StepResult:
+        """Sensor correction (19) with the Joseph form of the covariance update."""
+        y = np.asarray(y, dtype=float)
+        if y.shape != (self.system.m,):
+            raise MeasurementError(f'expected {self.system.m} measurements, got shape {y.shape}')
+        inputs = np.asarray(inputs, dtype=float)
+        if inputs.shape != (2,) or not np.all(np.isfinite(inputs)):
+            raise MeasurementError(f'inputs must be 2 finite numbers [steer, w], got {inputs}')
+        _, y_pred, _, H = self._linearise(self.chi, inputs)
+        P = self.P
+        Sall = H @ P @ H.T + self.R
+        e_all = y - y_pred
+        finite = np.isfinite(y)
+        used = finite.copy()
+        if self._gate is not None:
+            d2 = np.where(finite, e_all, 0.0) ** 2 / np.diag(Sall)
+            used &= d2 <= self._gate
+        rejected = finite & ~used
+        self.counters.measurements_nonfinite += int((~finite).sum())
+        self.counters.measurements_rejected += int(rejected.sum())
+        self.counters.measurements_used += int(used.sum())
+        nis = 0.0
+        if used.any():
+            Hv, e = H[used], e_all[used]
+            Rv = self.R[np.ix_(used, used)]
+            Sv = Sall[np.ix_(used, used)]
+            try:
+                cho = scipy.linalg.cho_factor(Sv)
+            except (np.linalg.LinAlgError, ValueError):
+                raise FilterDivergedError('innovation covariance lost positive-definiteness') from None
+            K = scipy.linalg.cho_solve(cho, Hv @ P).T          # P H^T S^-1
+            self.chi = self.chi + K @ e
+            IKH = np.eye(self.system.n) - K @ Hv
+            self.P = IKH @ P @ IKH.T + K @ Rv @ K.T
+            self.P = 0.5 * (self.P + self.P.T)
+            nis = float(e @ scipy.linalg.cho_solve(cho, e))
+            self._clip_parameters()
+        innovation = np.where(used, e_all, np.nan)
+        self._last_used = used
+        self._last_y = y
+        return StepResult(chi=self.chi.copy(), P=self.P.copy(), y_pred=y_pred, innovation=innovation,
+                          innovation_cov=Sall, used=used, rejected=rejected, nis=nis, dof=int(used.sum()))
+
+    def predict(self, inputs: np.ndarray, y: np.ndarray | None = None, used: np.ndarray | None = None) -> None:
+        """Propagation (18) over one sample with inputs held; ``y``, ``used``: the sensors of this
+        sample for the decorrelation term (default: those of the last update)."""
+        opt = self.options
+        T = opt.T
+        inputs = np.asarray(inputs, dtype=float)
+        f, y_post, F, H = self._linearise(self.chi, inputs)
+        if y is None:
+            y = getattr(self, '_last_y', None)
+            used = getattr(self, '_last_used', None)
+        if used is None and y is not None:
+            used = np.isfinite(y)
+        n = self.system.n
+        corr = np.zeros(n)
+        G = F
+        Qbar = T * self.Q
+        if opt.correlation != 'none' and y is not None and used is not None and used.any():
+            Sv, Rv, Hv = self.S[:, used], self.R[np.ix_(used, used)], H[used]
+            SRinv = np.linalg.solve(Rv, Sv.T).T
+            G = F - SRinv @ Hv
+            Qbar = T * (self.Q - SRinv @ Sv.T)
+            if opt.correlation == 'full':
+                corr = SRinv @ (y[used] - y_post[used])
+        Qbar = 0.5 * (Qbar + Qbar.T)
+
+        rho = float(np.abs(np.linalg.eigvals(G)).max()) if np.all(np.isfinite(G)) else 0.0
+        nsub = int(min(opt.max_substeps, max(1, np.ceil(T * rho / opt.max_step_rho))))
+        h = T / nsub
+        chi = self.chi
+        if opt.discretisation == 'euler':
+            # (21), sub-stepped only where T rho(G) is large. The covariance step is written
+            # Phi P Phi^T + h Q-bar with Phi = I + h G: equal to (21) to first order in h, but
+            # it cannot lose positive-definiteness.
+            for i in range(nsub):
+                fi = f if i == 0 else self.system.evaluate(chi, inputs)[0]
+                chi = chi + h * (fi + corr)
+            Phi = np.eye(n) + h * G
+            P = self.P
+            for _ in range(nsub):
+                P = Phi @ P @ Phi.T + h * Qbar
+        else:
+            fun = lambda c: self.system.evaluate(c, inputs)[0] + corr  # noqa: E731
+            for i in range(nsub):
+                k1 = f + corr if i == 0 else fun(chi)
+                k2 = fun(chi + 0.5 * h * k1)
+                k3 = fun(chi + 0.5 * h * k2)
+                k4 = fun(chi + h * k3)
+                chi = chi + h / 6.0 * (k1 + 2 * k2 + 2 * k3 + k4)
+            # Van Loan: exact Phi and discrete noise for G, Q-bar held over the sample.
+            Mvl = np.zeros((2 * n, 2 * n))
+            Mvl[:n, :n] = -G
+            Mvl[:n, n:] = Qbar
+            Mvl[n:, n:] = G.T
+            E = scipy.linalg.expm(Mvl * T)
+            Phi = E[n:, n:].T
+            Qd = Phi @ E[:n, n:]
+            P = Phi @ self.P @ Phi.T + Qd
+        self.chi = chi
+        self.P = 0.5 * (P + P.T)
+        self._clip_parameters()
+
+    def step(self, y: np.ndarray, inputs: np.ndarray) -> StepResult:
+        """One sample: correct with ``y`` then propagate to the next sample.
+
+        A prior, correction or propagation that leaves the filter unusable (see ``_health``)
+        restores the last good state, and the result carries the reason in ``event``."""
+        event = self._check()
+        try:
+            res = self.update(y, inputs)
+        except FilterDivergedError as exc:
+            event = self._restore(str(exc))
+            m = self.system.m
+            res = StepResult(chi=self.chi.copy(), P=self.P.copy(), y_pred=np.full(m, np.nan),
+                             innovation=np.full(m, np.nan), innovation_cov=np.full((m, m), np.nan),
+                             used=np.zeros(m, bool), rejected=np.zeros(m, bool), nis=0.0, dof=0)
+        else:
+            event = self._check() or event
+            if event is None:
+                self.predict(inputs, y, res.used)
+        self.counters.steps += 1
+        event = self._check() or event
+        res.event = event
+        if event:
+            res.chi, res.P = self.chi.copy(), self.P.copy()
+        return res
+
+
+@dataclass
+class FilterHistory:
+    """Time histories of a filter run (corrected estimates chi_k(+))."""
+
+    state_names: tuple[str, ...]
+    sensor_names: tuple[str, ...]
+    chi: np.ndarray        # (N, n)
+    std: np.ndarray        # (N, n)
+    y_pred: np.ndarray     # (N, m)
+    innovation: np.ndarray
+    innovation_std: np.ndarray
+    nis: np.ndarray        # (N,)
+    dof: np.ndarray
+    events: list[tuple[int, str]]
+
+    def state(self, name: str) -> np.ndarray:
+        return self.chi[:, self.state_names.index(name)]
+
+    def state_std(self, name: str) -> np.ndarray:
+        return self.std[:, self.state_names.index(name)]
+
+
+def run_filter(ekf: ExtendedKalmanFilter, measurements: np.ndarray, inputs: np.ndarray,
+               sensor_names: Sequence[str] | None = None) -> FilterHistory:
+    """Run ``ekf`` over (N, m) measurements and (N, 2) inputs."""
+    N = len(measurements)
+    n, m = ekf.system.n, ekf.system.m
+    out = FilterHistory(tuple(ekf.system.state_names), tuple(sensor_names or range(m)),
+                        np.empty((N, n)), np.empty((N, n)), np.empty((N, m)), np.empty((N, m)),
+                        np.empty((N, m)), np.empty(N), np.empty(N, dtype=int), [])
+    for k in range(N):
+        r = ekf.step(measurements[k], inputs[k])
+        out.chi[k], out.std[k] = r.chi, r.std
+        out.y_pred[k], out.innovation[k] = r.y_pred, r.innovation
+        out.innovation_std[k] = np.sqrt(np.diag(r.innovation_cov))
+        out.nis[k], out.dof[k] = r.nis, r.dof
+        if r.event:
+            out.events.append((k, r.event))
+    return out

@@ -1,0 +1,162 @@
+"""Noise matrices Q, R, S of eq. (16) with the state and sensor names they belong to.
+
+Units (see ``docs/observer_model.md``, "From residuals to intensities"): ``Q`` and ``S`` are
+second moments of the *derivative* residuals omega_k (state units per second) and ``R`` of the
+sensor residuals v_k, sampled every ``T``. The continuous-time intensity of the propagation
+(18) is ``Q_c = T Q``: a white process with intensity ``Q_c`` averaged over one sample has
+covariance ``Q_c / T``. ``S`` enters ``G = F - S R^-1 H`` unscaled.
+"""
+from __future__ import annotations
+
+import os
+import tempfile
+from collections.abc import Sequence
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import yaml
+
+from .errors import NoiseMatrixError
+
+FORMAT = 'vehicle_estimator/noise_matrices'
+VERSION = 1
+
+
+@dataclass
+class NoiseMatrices:
+    state_names: tuple[str, ...]
+    sensor_names: tuple[str, ...]
+    Q: np.ndarray
+    R: np.ndarray
+    S: np.ndarray
+    T: float = 0.02
+    kind: str = 'identified'
+    meta: dict[str, Any] = field(default_factory=dict)
+
+    def __post_init__(self) -> None:
+        self.state_names = tuple(self.state_names)
+        self.sensor_names = tuple(self.sensor_names)
+        self.Q = np.asarray(self.Q, dtype=float)
+        self.R = np.asarray(self.R, dtype=float)
+        self.S = np.asarray(self.S, dtype=float)
+        self.validate()
+
+    @property
+    def n(self) -> int:
+        return len(self.state_names)
+
+    @property
+    def m(self) -> int:
+        return len(self.sensor_names)
+
+    def validate(self) -> None:
+        n, m = self.n, self.m
+        for name, mat, shape in (('Q', self.Q, (n, n)), ('R', self.R, (m, m)), ('S', self.S, (n, m))):
+            if mat.shape != shape:
+                raise NoiseMatrixError(f'{name} has shape {mat.shape}, expected {shape} for states '
+                                       f'{list(self.state_names)} and sensors {list(self.sensor_names)}')
+            if not np.all(np.isfinite(mat)):
+                raise NoiseMatrixError(f'{name} contains non-finite entries')
+        for name, mat in (('Q', self.Q), ('R', self.R)):
+            if not np.allclose(mat, mat.T, rtol=1e-9, atol=1e-12 * max(1.0, np.abs(mat).max())):
+                raise NoiseMatrixError(f'{name} is not symmetric')
+        try:
+            np.linalg.cholesky(self.R)
+        except np.linalg.LinAlgError:
+            raise NoiseMatrixError('R is not positive definite') from None
+        # The joint second moment [[Q, S], [S', R]] must be positive semi-definite, i.e.
+        # Q - S R^-1 S' >= 0, or the decorrelated intensity Q-bar of (18) is indefinite.
+        Qbar = self.Q - self.S @ np.linalg.solve(self.R, self.S.T)
+        lam = np.linalg.eigvalsh(0.5 * (Qbar + Qbar.T))
+        scale = max(1e-300, np.abs(np.linalg.eigvalsh(self.Q)).max())
+        if lam.min() < -1e-8 * scale:
+            raise NoiseMatrixError(
+                f'[[Q, S], [S^T, R]] is not positive semi-definite (min eigenvalue of Q - S R^-1 S^T '
+                f'is {lam.min():.3g})')
+        if self.T <= 0:
+            raise NoiseMatrixError(f'sample time T must be positive, got {self.T}')
+
+    def select(self, state_names: Sequence[str], sensor_names: Sequence[str]) -> NoiseMatrices:
+        """The sub-blocks for a set of states and sensors (a marginal of the joint moment)."""
+        missing_x = [s for s in state_names if s not in self.state_names]
+        missing_y = [s for s in sensor_names if s not in self.sensor_names]
+        if missing_x or missing_y:
+            parts = []
+            if missing_x:
+                parts.append(f'states {missing_x} (file has {list(self.state_names)})')
+            if missing_y:
+                parts.append(f'sensors {missing_y} (file has {list(self.sensor_names)})')
+            raise NoiseMatrixError('noise matrices do not cover the configured ' + ' and '.join(parts))
+        ix = [self.state_names.index(s) for s in state_names]
+        iy = [self.sensor_names.index(s) for s in sensor_names]
+        return NoiseMatrices(tuple(state_names), tuple(sensor_names), self.Q[np.ix_(ix, ix)],
+                             self.R[np.ix_(iy, iy)], self.S[np.ix_(ix, iy)], self.T, self.kind, dict(self.meta))
+
+    def without_correlation(self) -> NoiseMatrices:
+        return NoiseMatrices(self.state_names, self.sensor_names, self.Q, self.R, np.zeros_like(self.S),
+                             self.T, self.kind, dict(self.meta))
+
+    # -- files ----------------------------------------------------------------------------
+    def to_dict(self) -> dict[str, Any]:
+        return {
+            'format': FORMAT, 'version': VERSION, 'kind': self.kind, 'T': float(self.T),
+            'units': 'Q, S: second moments of derivative residuals (state units/s); R: of sensor residuals; '
+                     'continuous intensity Q_c = T Q',
+            'states': list(self.state_names), 'sensors': list(self.sensor_names),
+            'Q': self.Q.tolist(), 'R': self.R.tolist(), 'S': self.S.tolist(),
+            'meta': _plain(self.meta),
+        }
+
+    def save(self, path: str | os.PathLike) -> Path:
+        """Write atomically (temporary file, then rename) so a crash keeps the old file."""
+        path = Path(path)
+        path.parent.mkdir(parents=True, exist_ok=True)
+        text = yaml.safe_dump(self.to_dict(), sort_keys=False, default_flow_style=None, width=200)
+        fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=path.name, suffix='.tmp')
+        with os.fdopen(fd, 'w') as fh:
+            fh.write(text)
+        os.replace(tmp, path)
+        return path
+
+    @classmethod
+    def from_dict(cls, data: Any, source: str = '<dict>') -> NoiseMatrices:
+        if not isinstance(data, dict):
+            raise NoiseMatrixError(f'{source}: expected a mapping, got {type(data).__name__}')
+        if data.get('format') != FORMAT:
+            raise NoiseMatrixError(f'{source}: not a noise-matrix file (format {data.get("format")!r}, expected {FORMAT!r})')
+        missing = [k for k in ('states', 'sensors', 'Q', 'R', 'S') if k not in data]
+        if missing:
+            raise NoiseMatrixError(f'{source}: missing key(s) {", ".join(missing)}')
+        try:
+            return cls(data['states'], data['sensors'], np.array(data['Q'], dtype=float),
+                       np.array(data['R'], dtype=float), np.array(data['S'], dtype=float),
+                       float(data.get('T', 0.02)), str(data.get('kind', 'identified')), dict(data.get('meta') or {}))
+        except NoiseMatrixError as exc:
+            raise NoiseMatrixError(f'{source}: {exc}') from None
+        except (TypeError, ValueError) as exc:
+            raise NoiseMatrixError(f'{source}: malformed matrix ({exc})') from None
+
+    @classmethod
+    def load(cls, path: str | os.PathLike) -> NoiseMatrices:
+        path = Path(path)
+        if not path.is_file():
+            raise NoiseMatrixError(f'noise-matrix file {str(path)!r} does not exist')
+        try:
+            data = yaml.safe_load(path.read_text())
+        except yaml.YAMLError as exc:
+            raise NoiseMatrixError(f'{path}: not valid YAML ({exc})') from None
+        return cls.from_dict(data, str(path))
+
+
+def _plain(obj: Any) -> Any:
+    if isinstance(obj, dict):
+        return {str(k): _plain(v) for k, v in obj.items()}
+    if isinstance(obj, (list, tuple)):
+        return [_plain(v) for v in obj]
+    if isinstance(obj, np.ndarray):
+        return obj.tolist()
+    if isinstance(obj, np.generic):
+        return obj.item()
+    return obj

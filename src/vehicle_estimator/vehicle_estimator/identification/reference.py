@@ -1,0 +1,93 @@
+"""A reference run: true states, inputs, sensors and (time-varying) true parameters."""
+from __future__ import annotations
+
+from collections.abc import Mapping, Sequence
+from dataclasses import dataclass, field
+from typing import Any
+
+import numpy as np
+
+from ..model.observer import STATE_NAMES
+from .errors import ReferenceRunError
+
+MIN_SAMPLES = 50
+
+
+@dataclass
+class ReferenceRun:
+    """Sampled every ``T``; states and sensors in REP-103 axes, SI units.
+
+    ``states``: (N, 5) true [u, v, p, r, roll] of the observer's reference point;
+    ``inputs``: (N, 2) [steer, w]; ``sensors``: name -> (N,) measured values;
+    ``eta``: parameter name -> (N,) true values (those that vary, or that are known).
+    """
+
+    T: float
+    states: np.ndarray
+    inputs: np.ndarray
+    sensors: dict[str, np.ndarray]
+    eta: dict[str, np.ndarray] = field(default_factory=dict)
+    meta: dict[str, Any] = field(default_factory=dict)
+
+    def __post_init__(self) -> None:
+        self.states = np.asarray(self.states, dtype=float)
+        self.inputs = np.asarray(self.inputs, dtype=float)
+        N = len(self.states)
+        if self.states.shape != (N, 5):
+            raise ReferenceRunError(f'states must have shape (N, 5) for {STATE_NAMES}, got {self.states.shape}')
+        if self.inputs.shape != (N, 2):
+            raise ReferenceRunError(f'inputs must have shape (N, 2) [steer, w], got {self.inputs.shape}')
+        if N < MIN_SAMPLES:
+            raise ReferenceRunError(f'reference run too short: {N} samples, need at least {MIN_SAMPLES}')
+        for name, arr in list(self.sensors.items()) + list(self.eta.items()):
+            if np.shape(arr) != (N,):
+                raise ReferenceRunError(f'channel {name!r} has shape {np.shape(arr)}, expected ({N},)')
+        if not (np.all(np.isfinite(self.states)) and np.all(np.isfinite(self.inputs))):
+            raise ReferenceRunError('reference states or inputs contain non-finite values')
+
+    @property
+    def N(self) -> int:
+        return len(self.states)
+
+    def measurements(self, names: Sequence[str]) -> np.ndarray:
+        missing = [n for n in names if n not in self.sensors]
+        if missing:
+            raise ReferenceRunError(f'reference run lacks sensor channel(s) {missing}; it has {sorted(self.sensors)}')
+        return np.column_stack([np.asarray(self.sensors[n], dtype=float) for n in names])
+
+    @classmethod
+    def from_sim(cls, sim: Any, front_wheels: Sequence[str] = ('wheel_speed_fl', 'wheel_speed_fr')) -> ReferenceRun:
+        """From a source-simulator result (``vehicle_source_sim.SimResult``, duck-typed)."""
+        truth: Mapping[str, np.ndarray] = sim.truth
+        states = np.column_stack([truth[k] for k in STATE_NAMES])
+        w = np.mean([sim.sensors[k] for k in front_wheels], axis=0)
+        inputs = np.column_stack([sim.sensors['steer'], w])
+        sensors = {k: np.asarray(v, dtype=float) for k, v in sim.sensors.items()}
+        eta = {k: np.asarray(v, dtype=float) for k, v in getattr(sim, 'eta_true', {}).items()}
+        return cls(T=float(sim.T), states=states, inputs=inputs, sensors=sensors, eta=eta,
+                   meta={'scenario': getattr(sim, 'scenario', None), 'seed': getattr(sim, 'seed', None)})
+
+
+def derivative(x: np.ndarray, T: float, method: str = 'forward') -> np.ndarray:
+    """Time derivative along axis 0 of samples ``x`` taken every ``T``.
+
+    ``'forward'`` (default): (x_{k+1} - x_k) / T, the last sample repeated. With the Euler step
+    (21) the filter's one-sample prediction error is exactly T times the residual built on this
+    difference, and it covers the same interval [t_k, t_k+1] as the correlation with v_k that S
+    describes, so Q and S from it are those the discrete filter experiences.
+    ``'central5'``: fourth-order central difference (second order at the ends); for a signal
+    band-limited to 5 Hz at 50 Hz its error is below 1 % of the derivative, against about 7 %
+    for the plain central difference. Use it for the derivative itself (e.g. to study the model
+    error), not for white test signals.
+    """
+    x = np.asarray(x, dtype=float)
+    if method == 'forward':
+        d = np.empty_like(x)
+        d[:-1] = (x[1:] - x[:-1]) / T
+        d[-1] = d[-2]
+        return d
+    if method == 'central5':
+        d = np.gradient(x, T, axis=0, edge_order=2)
+        d[2:-2] = (-x[4:] + 8.0 * x[3:-1] - 8.0 * x[1:-3] + x[:-4]) / (12.0 * T)
+        return d
+    raise ValueError(f"derivative method must be 'forward' or 'central5', got {method!r}")

@@ -1,0 +1,25 @@
+"""Exceptions of the observer-model subpackage."""
+
+
+class ModelError(Exception):
+    """Base class of observer-model errors."""
+
+
+class UnknownParameterError(ModelError, KeyError):
+    """A parameter name that is not one of the 23 observer parameters."""
+
+    def __init__(self, name: str, valid: tuple[str, ...]) -> None:
+        super().__init__(f'unknown parameter {name!r}; valid names: {", ".join(valid)}')
+        self.name = name
+        self.valid = valid
+
+    def __str__(self) -> str:  # KeyError would quote the whole message
+        return self.args[0]
+
+
+class SensorConfigError(ModelError, ValueError):
+    """A sensor set-up that cannot be built (unknown kind, bad position, duplicate name)."""
+
+
+class ParameterValueError(ModelError, ValueError):
+    """A parameter value outside its physical range or of the wrong type."""

@@ -1,0 +1,89 @@
+"""The 23 observer parameters of Table 1, their units, defaults and physical bounds.
+
+Parameter vectors are plain ``numpy`` arrays in the order of :data:`PARAM_NAMES`, so that the
+model can be evaluated on a batch of perturbed parameter vectors (complex-step Jacobians of the
+parameter states, Sec. 3.3) without dictionaries in the hot path.
+"""
+from __future__ import annotations
+
+from collections.abc import Mapping
+from dataclasses import dataclass
+
+import numpy as np
+
+from .errors import ParameterValueError, UnknownParameterError
+
+
+@dataclass(frozen=True)
+class ParameterSpec:
+    name: str
+    default: float
+    unit: str
+    description: str
+    lower: float
+    upper: float
+
+
+#: Table 1 of the paper. Bounds are physical limits used to keep adapted parameters sane;
+#: they are wide on purpose (Sec. 4.6 starts m, Ixx, Izz at 100).
+PARAMETERS: tuple[ParameterSpec, ...] = (
+    ParameterSpec('Ixx', 600.0, 'kg m^2', 'roll moment of inertia about the CoG', 1.0, 1e5),
+    ParameterSpec('Izz', 1300.0, 'kg m^2', 'yaw moment of inertia about the CoG', 1.0, 1e5),
+    ParameterSpec('Ixz', 80.0, 'kg m^2', 'roll/yaw product of inertia', -1e4, 1e4),
+    ParameterSpec('m', 830.0, 'kg', 'vehicle mass', 1.0, 1e5),
+    ParameterSpec('b', 1.1, 'm', 'CoG to front axle, longitudinal', 0.01, 10.0),
+    ParameterSpec('c', 1.4, 'm', 'CoG to rear axle, longitudinal', 0.01, 10.0),
+    ParameterSpec('h', 0.347, 'm', 'CoG height above the roll axis', 0.0, 3.0),
+    ParameterSpec('h0', 0.3, 'm', 'roll axis height above ground below the CoG', -1.0, 3.0),
+    ParameterSpec('hf', 0.45, 'm', 'roll axis to x axis (CoG level) vertical distance at front axle', -3.0, 3.0),
+    ParameterSpec('hr', 0.25, 'm', 'roll axis to x axis (CoG level) vertical distance at rear axle', -3.0, 3.0),
+    ParameterSpec('tf', 1.5, 'm', 'front track', 0.1, 5.0),
+    ParameterSpec('tr', 1.5, 'm', 'rear track', 0.1, 5.0),
+    ParameterSpec('Kf', 34000.0, 'N m/rad', 'front roll stiffness', 1.0, 1e7),
+    ParameterSpec('Kr', 22500.0, 'N m/rad', 'rear roll stiffness', 1.0, 1e7),
+    ParameterSpec('Bf', 1700.0, 'N m s/rad', 'front roll damping', 0.0, 1e6),
+    ParameterSpec('Br', 1700.0, 'N m s/rad', 'rear roll damping', 0.0, 1e6),
+    ParameterSpec('B', 0.714, '-', 'Pacejka stiffness factor (of normalised slip)', 1e-3, 100.0),
+    ParameterSpec('C', 1.4, '-', 'Pacejka shape factor', 1e-3, 2.0),
+    ParameterSpec('D', 1.0, '-', 'Pacejka peak factor (of mu Fz)', 1e-3, 10.0),
+    ParameterSpec('E', -0.2, '-', 'Pacejka curvature factor', -10.0, 1.0),
+    ParameterSpec('C_alpha', 35000.0, 'N/rad', 'zero-slip cornering stiffness per tyre', 1.0, 1e7),
+    ParameterSpec('K_x', 35000.0, 'N', 'zero-slip longitudinal slip stiffness per tyre', 1.0, 1e7),
+    ParameterSpec('mu', 1.0, '-', 'tyre-road friction coefficient', 0.01, 3.0),
+)
+
+PARAM_NAMES: tuple[str, ...] = tuple(p.name for p in PARAMETERS)
+PARAM_INDEX: dict[str, int] = {name: i for i, name in enumerate(PARAM_NAMES)}
+SPECS: dict[str, ParameterSpec] = {p.name: p for p in PARAMETERS}
+
+
+def param_index(name: str) -> int:
+    """Index of parameter ``name`` in a parameter vector; clear error for unknown names."""
+    try:
+        return PARAM_INDEX[name]
+    except KeyError:
+        raise UnknownParameterError(name, PARAM_NAMES) from None
+
+
+def default_parameters() -> np.ndarray:
+    """Table 1 defaults as a parameter vector."""
+    return np.array([p.default for p in PARAMETERS], dtype=float)
+
+
+def parameter_vector(values: Mapping[str, float] | None = None, base: np.ndarray | None = None) -> np.ndarray:
+    """Parameter vector from Table 1 defaults (or ``base``) with ``values`` overriding by name."""
+    eta = default_parameters() if base is None else np.array(base, dtype=float)
+    for name, value in (values or {}).items():
+        i = param_index(name)
+        if isinstance(value, bool) or not isinstance(value, (int, float, np.floating, np.integer)):
+            raise ParameterValueError(f'parameter {name!r} must be a number, got {value!r}')
+        spec = PARAMETERS[i]
+        if not (spec.lower <= float(value) <= spec.upper):
+            raise ParameterValueError(
+                f'parameter {name!r} = {value} is outside its physical range [{spec.lower}, {spec.upper}] {spec.unit}')
+        eta[i] = float(value)
+    return eta
+
+
+def as_dict(eta: np.ndarray) -> dict[str, float]:
+    return {name: float(eta[i]) for i, name in enumerate(PARAM_NAMES)}

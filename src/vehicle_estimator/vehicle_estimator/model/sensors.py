@@ -1,0 +1,158 @@
+"""Sensor models of eq. (10), generalised to any set of accelerometers, gyros and speed.
+
+Positions are given in REP-103 body axes relative to a reference that moves with the adapted
+parameters, as in the paper: ``axle: front`` places the sensor ``x`` metres ahead of the front
+axle, whose distance from the CoG is the parameter ``b`` (``rear``: behind by ``c``; ``cog``:
+relative to the CoG). ``z`` is the height above the roll axis, ``y`` the offset to the left.
+
+Accelerometers measure specific force, as a real one does: the acceleration of their point of
+the rolling body minus gravity, in body axes. For a sensor on the roll axis at rest with the
+body rolled by ``phi`` (right side down) the lateral reading is ``+g sin(phi)`` in REP-103.
+``accelerometer_model='paper'`` gives eq. (10) as printed (no gravity, no centripetal term of
+the sensor's distance from the CoG).
+"""
+from __future__ import annotations
+
+from collections.abc import Iterable, Mapping, Sequence
+from dataclasses import dataclass
+from typing import Literal
+
+import numpy as np
+
+from .errors import SensorConfigError
+from .parameters import PARAM_INDEX
+
+SensorKind = Literal['accel_x', 'accel_y', 'gyro_x', 'gyro_z', 'speed']
+SENSOR_KINDS: tuple[str, ...] = ('accel_x', 'accel_y', 'gyro_x', 'gyro_z', 'speed')
+AXLES: tuple[str, ...] = ('front', 'rear', 'cog')
+#: REP-103 sign of each kind relative to the SAE quantity computed internally.
+_KIND_SIGN = {'accel_x': 1.0, 'accel_y': -1.0, 'gyro_x': 1.0, 'gyro_z': -1.0, 'speed': 1.0}
+_UNITS = {'accel_x': 'm/s^2', 'accel_y': 'm/s^2', 'gyro_x': 'rad/s', 'gyro_z': 'rad/s', 'speed': 'm/s'}
+
+
+@dataclass(frozen=True)
+class Sensor:
+    name: str
+    kind: SensorKind
+    axle: Literal['front', 'rear', 'cog'] = 'cog'
+    x: float = 0.0
+    y: float = 0.0
+    z: float = 0.0
+
+    def __post_init__(self) -> None:
+        if self.kind not in SENSOR_KINDS:
+            raise SensorConfigError(
+                f'sensor {self.name!r}: unknown kind {self.kind!r}; valid kinds: {", ".join(SENSOR_KINDS)}')
+        if self.axle not in AXLES:
+            raise SensorConfigError(
+                f'sensor {self.name!r}: unknown axle {self.axle!r}; valid choices: {", ".join(AXLES)}')
+        for key in ('x', 'y', 'z'):
+            value = getattr(self, key)
+            if isinstance(value, bool) or not isinstance(value, (int, float)) or not np.isfinite(value):
+                raise SensorConfigError(f'sensor {self.name!r}: position {key} must be a finite number, got {value!r}')
+
+    @property
+    def unit(self) -> str:
+        return _UNITS[self.kind]
+
+
+#: The paper's sensors: two accelerometer pairs, front pair 0.3 m and rear pair 0.5 m above the
+#: roll axis over the axles, and the roll- and yaw-rate gyros of Secs. 4.4 and 4.6.
+PAPER_SENSORS: dict[str, Sensor] = {
+    'ax_front': Sensor('ax_front', 'accel_x', 'front', 0.0, 0.0, 0.3),
+    'ay_front': Sensor('ay_front', 'accel_y', 'front', 0.0, 0.0, 0.3),
+    'ax_rear': Sensor('ax_rear', 'accel_x', 'rear', 0.0, 0.0, 0.5),
+    'ay_rear': Sensor('ay_rear', 'accel_y', 'rear', 0.0, 0.0, 0.5),
+    'roll_rate': Sensor('roll_rate', 'gyro_x'),
+    'yaw_rate': Sensor('yaw_rate', 'gyro_z'),
+    'speed': Sensor('speed', 'speed'),
+}
+FOUR_ACCELEROMETERS: tuple[str, ...] = ('ax_front', 'ay_front', 'ax_rear', 'ay_rear')
+
+
+class SensorSet:
+    """An ordered set of sensors and their measurement function h of eq. (17)."""
+
+    def __init__(self, sensors: Iterable[Sensor],
+                 accelerometer_model: Literal['specific_force', 'paper'] = 'specific_force') -> None:
+        self.sensors: tuple[Sensor, ...] = tuple(sensors)
+        if not self.sensors:
+            raise SensorConfigError('the sensor set is empty; at least one sensor is needed')
+        names = [s.name for s in self.sensors]
+        dup = sorted({n for n in names if names.count(n) > 1})
+        if dup:
+            raise SensorConfigError(f'duplicate sensor names: {", ".join(dup)}')
+        if accelerometer_model not in ('specific_force', 'paper'):
+            raise SensorConfigError(
+                f"accelerometer_model must be 'specific_force' or 'paper', got {accelerometer_model!r}")
+        self.accelerometer_model = accelerometer_model
+        self.names: tuple[str, ...] = tuple(names)
+        self.sign = np.array([_KIND_SIGN[s.kind] for s in self.sensors])
+
+    @classmethod
+    def from_names(cls, names: Sequence[str], **kw) -> SensorSet:
+        """A set of the standard sensors (:data:`PAPER_SENSORS`) by name."""
+        unknown = [n for n in names if n not in PAPER_SENSORS]
+        if unknown:
+            raise SensorConfigError(
+                f'unknown sensor(s) {", ".join(map(repr, unknown))}; standard sensors: {", ".join(PAPER_SENSORS)}')
+        return cls([PAPER_SENSORS[n] for n in names], **kw)
+
+    @classmethod
+    def from_config(cls, entries: Mapping[str, Mapping] | Sequence[Mapping], **kw) -> SensorSet:
+        """Sensors from configuration: ``{name: {kind, axle, x, y, z}}`` or a list with ``name``."""
+        items = entries.items() if isinstance(entries, Mapping) else ((e.get('name'), e) for e in entries)
+        sensors = []
+        for name, entry in items:
+            if not isinstance(name, str) or not name:
+                raise SensorConfigError(f'every sensor needs a name, got {name!r}')
+            if entry is None and name in PAPER_SENSORS:
+                sensors.append(PAPER_SENSORS[name])
+                continue
+            if not isinstance(entry, Mapping):
+                raise SensorConfigError(f'sensor {name!r}: expected a mapping of kind/axle/x/y/z, got {entry!r}')
+            allowed = {'name', 'kind', 'axle', 'x', 'y', 'z'}
+            bad = sorted(set(entry) - allowed)
+            if bad:
+                raise SensorConfigError(
+                    f'sensor {name!r}: unknown key(s) {", ".join(bad)}; valid keys: {", ".join(sorted(allowed))}')
+            base = PAPER_SENSORS.get(name)
+            if 'kind' not in entry and base is None:
+                raise SensorConfigError(f'sensor {name!r}: missing key kind; valid kinds: {", ".join(SENSOR_KINDS)}')
+            fields = {k: entry.get(k, getattr(base, k) if base else (0.0 if k in 'xyz' else 'cog'))
+                      for k in ('kind', 'axle', 'x', 'y', 'z')}
+            sensors.append(Sensor(name=name, **fields))
+        return cls(sensors, **kw)
+
+    def __len__(self) -> int:
+        return len(self.sensors)
+
+    def measure_sae(self, x, xdot, eta, g: float = 9.81):
+        """Sensor values (REP-103 sign) from SAE state, SAE derivatives and parameters."""
+        u, v, p, r, phi = x
+        udot, vdot, pdot, rdot, _ = xdot
+        b, c = eta[PARAM_INDEX['b']], eta[PARAM_INDEX['c']]
+        paper = self.accelerometer_model == 'paper'
+        out = []
+        for s in self.sensors:
+            if s.kind == 'gyro_x':
+                val = p
+            elif s.kind == 'gyro_z':
+                val = r
+            elif s.kind == 'speed':
+                val = u
+            else:
+                # Position relative to the reference point O below the CoG, SAE axes.
+                px = s.x + (b if s.axle == 'front' else -c if s.axle == 'rear' else 0.0)
+                py, pz = -s.y, -s.z
+                if s.kind == 'accel_x':
+                    # a_O + w' x rho + w x (w x rho) with w = (p, 0, r): eq. (10) s1, s3.
+                    val = udot - r * v - rdot * py + r * p * pz
+                    if not paper:
+                        val = val - r * r * px
+                else:
+                    val = vdot + r * u + rdot * px - pdot * pz          # eq. (10) s2, s4
+                    if not paper:
+                        val = val - (r * r + p * p) * py - g * np.sin(phi)
+            out.append(val * np.ones_like(u))
+        return np.stack(out) * self.sign.reshape((-1,) + (1,) * (np.ndim(u)))

@@ -1,0 +1,58 @@
+"""Accuracy of the Jacobians (20) against a high-accuracy reference.
+
+Reference: Richardson-extrapolated central differences evaluated in extended precision
+(numpy longdouble, 64-bit mantissa). Stated bound: complex step <= 1e-9 of the largest entry.
+Measured (relative to the largest entry): complex step 3e-15 at 18 m/s, 2e-11 at large slips,
+1e-10 near standstill, where the reference itself limits the comparison; central differences
+(relative step 1e-6, the paper's method) 2e-11 to 1e-9.
+"""
+import numpy as np
+import pytest
+
+from vehicle_estimator.filters.jacobian import central_difference, complex_step
+from vehicle_estimator.model import FOUR_ACCELEROMETERS, ObserverSystem, SensorSet
+
+CASES = [
+    (np.array([18.0, -0.3, 0.1, 0.3, 0.03, 0.5, 1.0]), np.array([0.06, 18.3])),
+    (np.array([6.0, 0.8, -0.4, -0.9, -0.05, 0.5, 1.0]), np.array([-0.3, 5.0])),   # large slips
+    (np.array([0.2, 0.05, 0.0, 0.02, 0.0, 0.5, 1.0]), np.array([0.1, 0.4])),      # near standstill
+]
+
+
+def reference_jacobian(fn, x):
+    xl = x.astype(np.longdouble)
+    n = x.size
+    cols_f, cols_h = [], []
+    for j in range(n):
+        def d(step):
+            e = np.zeros(n, dtype=np.longdouble)
+            e[j] = step
+            fp, hp = fn((xl + e)[:, None])
+            fm, hm = fn((xl - e)[:, None])
+            return (fp[:, 0] - fm[:, 0]) / (2 * step), (hp[:, 0] - hm[:, 0]) / (2 * step)
+        s = np.longdouble(1e-3) * max(1.0, abs(float(x[j])))
+        # three-level Richardson extrapolation of the O(s^2) central difference
+        d1, d2, d3 = d(s), d(s / 2), d(s / 4)
+        r = [(4 * b - a) / 3 for a, b in zip(d1, d2)], [(4 * b - a) / 3 for a, b in zip(d2, d3)]
+        cols_f.append((16 * r[1][0] - r[0][0]) / 15)
+        cols_h.append((16 * r[1][1] - r[0][1]) / 15)
+    return np.array(cols_f, dtype=float).T, np.array(cols_h, dtype=float).T
+
+
+@pytest.mark.parametrize('chi,inputs', CASES)
+def test_complex_step_jacobian_against_extended_precision_reference(chi, inputs):
+    sysm = ObserverSystem(SensorSet.from_names(FOUR_ACCELEROMETERS + ('roll_rate',)), adapted=('h', 'b'))
+    chi = chi.copy()
+    chi[5:] = [0.347, 1.1]
+    fn = lambda c: sysm.evaluate(c, inputs.astype(c.dtype))  # noqa: E731
+    Fref, Href = reference_jacobian(fn, chi)
+    (f, y), (F, H) = complex_step(fn, chi)
+    scale_F = np.abs(Fref).max()
+    scale_H = np.abs(Href).max()
+    err_cs = max(np.abs(F - Fref).max() / scale_F, np.abs(H - Href).max() / scale_H)
+    (_, _), (Fc, Hc) = central_difference(fn, chi)
+    err_cd = max(np.abs(Fc - Fref).max() / scale_F, np.abs(Hc - Href).max() / scale_H)
+    assert err_cs < 1e-9
+    assert err_cs < err_cd          # the complex step is the more accurate of the two
+    f_plain, y_plain = sysm.evaluate(chi, inputs)
+    assert np.allclose(f, f_plain, rtol=1e-14, atol=1e-12) and np.allclose(y, y_plain, rtol=1e-14, atol=1e-12)

@@ -1,0 +1,141 @@
+"""Physics checks of the observer model (Sec. 2.2) against independent, analytic results."""
+import numpy as np
+import pytest
+
+from vehicle_estimator.model import (FOUR_ACCELEROMETERS, ModelOptions, ObserverSystem, Sensor, SensorSet,
+                                     UnknownParameterError, default_parameters, param_index, parameter_vector)
+from vehicle_estimator.model.observer import evaluate_sae, magic_formula_ratio
+
+G = 9.81
+
+
+def system(names=FOUR_ACCELEROMETERS + ('roll_rate', 'yaw_rate'), **kw):
+    return ObserverSystem(SensorSet.from_names(names), **kw)
+
+
+def steady_state(sysm, u, steer, T=0.002, t_end=8.0):
+    chi = sysm.initial_state(u)
+    inputs = np.array([steer, u])
+    for _ in range(int(t_end / T)):
+        f = sysm.derivatives(chi, inputs)
+        f[0] = 0.0                      # hold the speed (free-rolling fronts would slow it)
+        chi = chi + T * f
+    return chi
+
+
+def test_static_loads_sum_to_weight_and_split_by_b_c():
+    sysm = system()
+    out = sysm.outputs(sysm.initial_state(10.0), np.array([0.0, 10.0]))
+    eta = sysm.eta
+    m, b, c = eta[param_index('m')], eta[param_index('b')], eta[param_index('c')]
+    assert out.Fz.sum() == pytest.approx(m * G, rel=1e-12)
+    assert out.Fz[0] == pytest.approx(c * m * G / (2 * (b + c)), rel=1e-12)
+    assert out.Fz[2] == pytest.approx(b * m * G / (2 * (b + c)), rel=1e-12)
+
+
+def test_steady_state_yaw_rate_matches_linear_bicycle_model():
+    # Small steer: tyres are linear (slope B C D C_alpha), and in steady state the roll freedom
+    # does not change the axle forces, so the classic bicycle-model yaw gain must hold.
+    sysm = system()
+    u, steer = 15.0, 0.005
+    chi = steady_state(sysm, u, steer)
+    eta = sysm.eta
+    m, b, c = eta[param_index('m')], eta[param_index('b')], eta[param_index('c')]
+    Cax = 2 * eta[param_index('C_alpha')] * np.prod(eta[[param_index(k) for k in 'BCD']])
+    L = b + c
+    K_us = m / L * (c / Cax - b / Cax)
+    r_expected = u * steer / (L + K_us * u ** 2)
+    assert chi[3] == pytest.approx(r_expected, rel=5e-3)
+    # lateral acceleration balance: steady state vdot = pdot = 0, so s_y = u r + g sin(roll)
+    f, y = sysm.evaluate(chi, np.array([steer, u]))
+    assert np.abs(f[1:4]).max() < 1e-6
+    s_y_cog = u * chi[3] + G * np.sin(chi[4])
+    lever = b * 0.0  # steady state: rdot = 0, so the front sensor's lever arm does not matter
+    assert y[1] == pytest.approx(s_y_cog + lever, rel=1e-6)
+
+
+def test_turn_left_rolls_outward_and_loads_outer_wheels():
+    sysm = system()
+    chi = steady_state(sysm, 18.0, 0.03)
+    out = sysm.outputs(chi, np.array([0.03, 18.0]))
+    assert chi[3] > 0          # REP-103: positive steer turns left, yaw rate positive
+    assert chi[4] > 0          # roll about +x: right side down, i.e. outward in a left turn
+    assert out.Fz[1] > out.Fz[0] and out.Fz[3] > out.Fz[2]   # right (outer) wheels carry more
+    assert out.Fz.sum() == pytest.approx(830 * G, rel=1e-9)
+    assert np.all(out.Fy > 0)  # all tyres push toward the centre of the turn (left)
+
+
+def test_lateral_force_saturates_at_friction_limit():
+    s = np.linspace(1e-6, 50, 2000)
+    F = s * magic_formula_ratio(s, 0.714, 1.4, 1.0, -0.2)
+    assert F.max() <= 1.0 + 1e-12
+    assert F.max() > 0.99
+    assert F[0] / s[0] == pytest.approx(0.714 * 1.4 * 1.0, rel=1e-9)
+    # whole-vehicle: with huge steer the tyre forces never exceed mu Fz
+    sysm = system()
+    out = sysm.outputs(np.array([20.0, -3.0, 0.0, 1.0, 0.05]), np.array([0.6, 20.0]))
+    assert np.all(np.hypot(out.Fx, out.Fy) <= 1.0 * out.Fz + 1e-6)
+
+
+def test_load_transfer_fixed_point_has_converged():
+    x = np.array([20.0, 1.0, 0.2, -0.4, -0.04])
+    eta = default_parameters()
+    a = evaluate_sae(x, eta, 0.05, 20.5, ModelOptions(fz_iterations=2))
+    b = evaluate_sae(x, eta, 0.05, 20.5, ModelOptions(fz_iterations=30))
+    assert np.max(np.abs(a.Fz - b.Fz)) < 1e-3 * 830 * G / 4
+    assert np.max(np.abs(a.xdot - b.xdot)) < 1e-3
+
+
+@pytest.mark.parametrize('u', [-8.0, -0.3, 0.0, 1e-9, 0.2, 3.0])
+def test_low_and_zero_speed_are_finite(u):
+    sysm = system()
+    rng = np.random.default_rng(3)
+    for _ in range(50):
+        chi = np.array([u, *rng.normal(0, [1.0, 0.5, 0.5, 0.1])])
+        steer, w = rng.uniform(-0.6, 0.6), u + rng.normal(0, 2.0)
+        f, y = sysm.evaluate(chi, np.array([steer, w]))
+        assert np.all(np.isfinite(f)) and np.all(np.isfinite(y))
+
+
+def test_reversing_tyre_forces_oppose_lateral_sliding():
+    sysm = system()
+    for u in (-5.0, 5.0):
+        out = sysm.outputs(np.array([u, 0.5, 0.0, 0.0, 0.0]), np.array([0.0, u]))
+        assert np.all(out.Fy < 0)   # sliding left (v > 0, REP-103) -> forces to the right
+
+
+def test_accelerometer_measures_gravity_of_roll():
+    # Standing still (no rates), rolled right side down: the specific force has +g sin(roll) on
+    # the left-pointing y axis of every accelerometer and nothing on x (the observer has no
+    # pitch); the paper's gravity-free form (10) lacks exactly that term.
+    chi = np.array([0.0, 0.0, 0.0, 0.0, 0.05])
+    inputs = np.array([0.0, 0.0])
+    _, y_sf = system(FOUR_ACCELEROMETERS).evaluate(chi, inputs)
+    paper = ObserverSystem(SensorSet.from_names(FOUR_ACCELEROMETERS, accelerometer_model='paper'))
+    _, y_p = paper.evaluate(chi, inputs)
+    assert y_sf - y_p == pytest.approx([0.0, G * np.sin(0.05), 0.0, G * np.sin(0.05)], abs=1e-12)
+
+
+def test_paper_sensor_form_equals_eq_10():
+    sysm = ObserverSystem(SensorSet.from_names(FOUR_ACCELEROMETERS, accelerometer_model='paper'))
+    chi = np.array([17.0, -0.3, 0.1, 0.25, 0.02])
+    f, y = sysm.evaluate(chi, np.array([0.04, 17.2]))
+    # eq. (10) in SAE: s1 = udot - r (v + hfs p), s2 = vdot + hfs pdot + b rdot + r u
+    u, v, p, r = chi[0], -chi[1], chi[2], -chi[3]
+    ud, vd, pd, rd = f[0], -f[1], f[2], -f[3]
+    b, c = 1.1, 1.4
+    s = [ud - r * (v + 0.3 * p), vd + 0.3 * pd + b * rd + r * u, ud - r * (v + 0.5 * p), vd + 0.5 * pd - c * rd + r * u]
+    assert y == pytest.approx(np.array([s[0], -s[1], s[2], -s[3]]), rel=1e-12)
+
+
+def test_configuration_errors_name_the_problem():
+    with pytest.raises(UnknownParameterError, match='valid names: Ixx'):
+        parameter_vector({'mass': 800})
+    with pytest.raises(ValueError, match='outside its physical range'):
+        parameter_vector({'m': -5})
+    with pytest.raises(ValueError, match='valid kinds'):
+        Sensor('x', 'magnetometer')
+    with pytest.raises(ValueError, match='standard sensors'):
+        SensorSet.from_names(['ay_middle'])
+    with pytest.raises(ValueError, match='unknown key'):
+        SensorSet.from_config({'ay_front': {'kind': 'accel_y', 'height': 0.3}})
