@@ -117,6 +117,7 @@ class ExtendedKalmanFilter:
         n = system.n
         self._lower = np.maximum(system.lower, np.r_[self.options.state_lower, np.full(n - 5, -np.inf)])
         self._upper = np.minimum(system.upper, np.r_[self.options.state_upper, np.full(n - 5, np.inf)])
+        self.frozen = np.zeros(n, dtype=bool)
         self.chi0 = np.array(chi0, dtype=float)
         self.P0 = np.array(P0, dtype=float)
         if self.chi0.shape != (n,) or self.P0.shape != (n, n):
@@ -129,6 +130,14 @@ class ExtendedKalmanFilter:
         self.P = (self.P0 if P is None else np.asarray(P, dtype=float)).copy()
         self._good = (self.chi.copy(), self.P.copy())
         self.counters = FilterCounters()
+
+    def freeze(self, mask: np.ndarray) -> None:
+        """Hold the states where ``mask`` is True (e.g. the parameter states, to stop
+        adaptation): their gain rows are zeroed and they get no process noise."""
+        mask = np.asarray(mask, dtype=bool)
+        if mask.shape != (self.system.n,):
+            raise ValueError(f'freeze mask must have {self.system.n} entries')
+        self.frozen = mask.copy()
 
     def _health(self) -> str | None:
         """Reason why (chi, P) is unusable, or None."""
@@ -206,6 +215,7 @@ class ExtendedKalmanFilter:
             except (np.linalg.LinAlgError, ValueError):
                 raise FilterDivergedError('innovation covariance lost positive-definiteness') from None
             K = scipy.linalg.cho_solve(cho, Hv @ P).T          # P H^T S^-1
+            K[self.frozen] = 0.0                                 # Joseph form stays exact
             self.chi = self.chi + K @ e
             IKH = np.eye(self.system.n) - K @ Hv
             self.P = IKH @ P @ IKH.T + K @ Rv @ K.T
@@ -242,6 +252,10 @@ class ExtendedKalmanFilter:
             if opt.correlation == 'full':
                 corr = SRinv @ (y[used] - y_post[used])
         Qbar = 0.5 * (Qbar + Qbar.T)
+        if self.frozen.any():
+            corr[self.frozen] = 0.0
+            Qbar[self.frozen, :] = 0.0
+            Qbar[:, self.frozen] = 0.0
 
         rho = float(np.abs(np.linalg.eigvals(G)).max()) if np.all(np.isfinite(G)) else 0.0
         nsub = int(min(opt.max_substeps, max(1, np.ceil(T * rho / opt.max_step_rho))))

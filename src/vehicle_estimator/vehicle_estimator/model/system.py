@@ -88,7 +88,8 @@ class ObserverSystem:
         """Derivatives, sensors and tyre quantities at one extended state (REP-103)."""
         ev, x_sae, eta = self._evaluate(chi, inputs)
         y = self.sensors.measure_sae(x_sae, ev.xdot, eta, self.options.g)
-        return SystemOutputs(xdot=ev.xdot * STATE_SIGN, y=y, Fz=ev.Fz, alpha=-ev.alpha,
+        sign = STATE_SIGN.reshape((5,) + (1,) * (chi.ndim - 1))
+        return SystemOutputs(xdot=ev.xdot * sign, y=y, Fz=ev.Fz, alpha=-ev.alpha,
                              Fy=-ev.Fty, Fx=ev.Ftx)
 
     def simulate(self, chi0: np.ndarray, inputs: np.ndarray, T: float, substeps: int = 4) -> np.ndarray:

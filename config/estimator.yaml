@@ -1,0 +1,62 @@
+# Estimator configuration (validated at start-up by vehicle_estimator.config).
+# Axes: ROS REP-103 body axes (x forward, y left, z up); SI units throughout.
+
+# Observer-model parameters (Table 1 of the paper). Omitted ones take their Table 1 defaults;
+# valid names: Ixx Izz Ixz m b c h h0 hf hr tf tr Kf Kr Bf Br B C D E C_alpha K_x mu
+vehicle:
+  m: 830.0          # kg
+  Ixx: 600.0        # kg m^2, roll inertia about the CoG (see model.roll_inertia)
+  Izz: 1300.0       # kg m^2
+  Ixz: 80.0         # kg m^2
+  b: 1.1            # m, CoG to front axle
+  c: 1.4            # m, CoG to rear axle
+  h: 0.347          # m, CoG above the roll axis
+  h0: 0.3           # m, roll axis above ground below the CoG
+  hf: 0.45          # m, roll axis below CoG level at the front axle
+  hr: 0.25          # m, roll axis below CoG level at the rear axle
+  tf: 1.5           # m
+  tr: 1.5           # m
+  Kf: 34000.0       # N m/rad
+  Kr: 22500.0       # N m/rad
+  Bf: 1700.0        # N m s/rad
+  Br: 1700.0        # N m s/rad
+  C_alpha: 35000.0  # N/rad per tyre
+  K_x: 35000.0      # N per unit slip, per tyre
+  mu: 1.0
+
+# Modelling options (not vehicle parameters).
+model:
+  roll_inertia: cog     # cog: Ixx about the CoG, Ixx + m h^2 about the roll axis; roll_axis: as printed
+  u_min: 0.5            # m/s, slip regularisation at low speed
+  fz_iterations: 2      # fixed-point passes of the load transfer (9)
+
+# Sensors: standard names (ax_front, ay_front, ax_rear, ay_rear, roll_rate, yaw_rate, speed)
+# take their standard positions; any entry may set kind (accel_x, accel_y, gyro_x, gyro_z,
+# speed), axle (front, rear, cog: the reference its x is measured from), x, y, z (m; z above
+# the roll axis).
+sensors:
+  ax_front: {kind: accel_x, axle: front, x: 0.0, y: 0.0, z: 0.3}
+  ay_front: {kind: accel_y, axle: front, x: 0.0, y: 0.0, z: 0.3}
+  ax_rear:  {kind: accel_x, axle: rear,  x: 0.0, y: 0.0, z: 0.5}
+  ay_rear:  {kind: accel_y, axle: rear,  x: 0.0, y: 0.0, z: 0.5}
+accelerometer_model: specific_force   # or: paper (eq. (10) without gravity)
+
+# Parameters appended to the state (Sec. 3.3), by name: initial value, initial std, optional
+# process_std (overrides the noise file's random-walk intensity), bounds.
+adapt:
+  h: {initial: 0.7, std: 0.3, lower: 0.0, upper: 1.5}
+  b: {initial: 0.2, std: 0.5, lower: 0.05, upper: 2.4}
+
+# Noise matrices Q, R, S (file written by `vehicle-estimator identify`); path relative to this file.
+noise:
+  file: noise/ekf_cog_lambda0.2.yaml
+
+filter:
+  T: 0.02                   # s, sample time
+  discretisation: euler     # euler (eq. (21)) or rk4
+  correlation: full         # full, paper or none (see docs/observer_model.md)
+  jacobian: complex_step    # or central_difference (the paper's)
+  gate_probability: null    # per-sensor innovation gate, e.g. 0.9999; null: no gating
+
+initial_state_std: {u: 0.5, v: 0.2, p: 0.1, r: 0.05, roll: 0.02}
+input_timeout: 0.5          # s, steer / wheel speed older than this holds the estimate

@@ -1,0 +1,184 @@
+"""Estimator configuration: YAML under ``config/``, validated at start-up.
+
+Every error names the bad key (as a dotted path) and the valid choices. See
+``config/estimator.yaml`` for a documented example of every key.
+"""
+from __future__ import annotations
+
+import os
+from collections.abc import Mapping
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import yaml
+
+from .errors import ConfigError
+from .filters import EKFOptions, NoiseMatrices, NoiseMatrixError
+from .model import (PAPER_SENSORS, PARAM_NAMES, SPECS, STATE_NAMES, ModelError, ModelOptions, SensorSet,
+                    parameter_vector)
+
+TOP_KEYS = ('vehicle', 'model', 'sensors', 'accelerometer_model', 'adapt', 'noise', 'filter',
+            'initial_state_std', 'input_timeout')
+MODEL_KEYS = ('g', 'u_min', 'fz_eps', 'fz_iterations', 'roll_inertia', 'fx_yaw_moment')
+FILTER_KEYS = ('T', 'discretisation', 'correlation', 'jacobian', 'gate_probability', 'max_step_rho',
+               'max_substeps', 'reset_on_divergence')
+ADAPT_KEYS = ('initial', 'std', 'process_std', 'lower', 'upper')
+NOISE_KEYS = ('file',)
+DEFAULT_STATE_STD = {'u': 0.5, 'v': 0.2, 'p': 0.1, 'r': 0.05, 'roll': 0.02}
+
+
+@dataclass
+class AdaptedParameter:
+    name: str
+    initial: float
+    std: float
+    process_std: float | None = None    # overrides the noise file's intensity: Q_aa = process_std^2
+    lower: float = -np.inf
+    upper: float = np.inf
+
+
+@dataclass
+class EstimatorConfig:
+    eta: np.ndarray
+    model: ModelOptions
+    sensors: SensorSet
+    adapted: list[AdaptedParameter]
+    filter: EKFOptions
+    noise_file: Path | None
+    initial_state_std: dict[str, float]
+    input_timeout: float = 0.5
+    source: str = '<dict>'
+    raw: dict[str, Any] = field(default_factory=dict)
+
+    @property
+    def adapted_names(self) -> tuple[str, ...]:
+        return tuple(a.name for a in self.adapted)
+
+    @property
+    def state_names(self) -> tuple[str, ...]:
+        return STATE_NAMES + self.adapted_names
+
+    def load_noise(self) -> NoiseMatrices:
+        """The noise matrices for exactly the configured states and sensors."""
+        if self.noise_file is None:
+            raise ConfigError(f'{self.source}: noise.file is not set; identify matrices with '
+                              f'`vehicle-estimator identify` or give a file')
+        try:
+            nm = NoiseMatrices.load(self.noise_file).select(self.state_names, self.sensors.names)
+        except NoiseMatrixError as exc:
+            raise ConfigError(f'{self.source}: noise.file: {exc}') from None
+        return self.apply_process_std(nm)
+
+    def apply_process_std(self, nm: NoiseMatrices) -> NoiseMatrices:
+        Q = nm.Q.copy()
+        S = nm.S.copy()
+        for i, a in enumerate(self.adapted, start=5):
+            if a.process_std is not None:
+                Q[i, :] = 0.0
+                Q[:, i] = 0.0
+                S[i, :] = 0.0
+                Q[i, i] = a.process_std ** 2
+        return NoiseMatrices(nm.state_names, nm.sensor_names, Q, nm.R, S, nm.T, nm.kind, nm.meta)
+
+
+def _check_keys(section: Any, valid: tuple[str, ...], where: str) -> Mapping:
+    if section is None:
+        return {}
+    if not isinstance(section, Mapping):
+        raise ConfigError(f'{where}: expected a mapping with keys {", ".join(valid)}, got {type(section).__name__}')
+    bad = [k for k in section if k not in valid]
+    if bad:
+        raise ConfigError(f'{where}: unknown key(s) {", ".join(map(str, bad))}; valid keys: {", ".join(valid)}')
+    return section
+
+
+def _number(value: Any, where: str, positive: bool = False) -> float:
+    if isinstance(value, bool) or not isinstance(value, (int, float)):
+        raise ConfigError(f'{where}: expected a number, got {value!r}')
+    if not np.isfinite(value) or (positive and value <= 0):
+        raise ConfigError(f'{where}: expected a {"positive " if positive else ""}finite number, got {value!r}')
+    return float(value)
+
+
+def from_dict(data: Any, source: str = '<dict>', base_dir: str | os.PathLike | None = None) -> EstimatorConfig:
+    """Validate a configuration mapping (see ``config/estimator.yaml``)."""
+    top = _check_keys(data, TOP_KEYS, source)
+    try:
+        vehicle = _check_keys(top.get('vehicle'), PARAM_NAMES, f'{source}: vehicle')
+        eta = parameter_vector(dict(vehicle))
+    except ModelError as exc:
+        raise ConfigError(f'{source}: vehicle: {exc}') from None
+
+    model_sec = _check_keys(top.get('model'), MODEL_KEYS, f'{source}: model')
+    try:
+        model = ModelOptions(**model_sec)
+    except (TypeError, ValueError) as exc:
+        raise ConfigError(f'{source}: model: {exc}') from None
+
+    sensors_sec = top.get('sensors', list(PAPER_SENSORS)[:4])
+    acc_model = top.get('accelerometer_model', 'specific_force')
+    try:
+        if isinstance(sensors_sec, list) and all(isinstance(s, str) for s in sensors_sec):
+            sensors = SensorSet.from_names(sensors_sec, accelerometer_model=acc_model)
+        else:
+            sensors = SensorSet.from_config(sensors_sec, accelerometer_model=acc_model)
+    except (ModelError, AttributeError, TypeError) as exc:
+        raise ConfigError(f'{source}: sensors: {exc}') from None
+
+    adapt_sec = top.get('adapt') or {}
+    if not isinstance(adapt_sec, Mapping):
+        raise ConfigError(f'{source}: adapt: expected a mapping of parameter name to settings; '
+                          f'valid names: {", ".join(PARAM_NAMES)}')
+    adapted = []
+    for name, entry in adapt_sec.items():
+        where = f'{source}: adapt.{name}'
+        if name not in SPECS:
+            raise ConfigError(f'{where}: unknown parameter; valid names: {", ".join(PARAM_NAMES)}')
+        entry = _check_keys(entry, ADAPT_KEYS, where)
+        spec = SPECS[name]
+        lower = _number(entry.get('lower', spec.lower), f'{where}.lower')
+        upper = _number(entry.get('upper', spec.upper), f'{where}.upper')
+        if not lower < upper:
+            raise ConfigError(f'{where}: lower ({lower}) must be below upper ({upper})')
+        initial = _number(entry.get('initial', float(eta[PARAM_NAMES.index(name)])), f'{where}.initial')
+        if not lower <= initial <= upper:
+            raise ConfigError(f'{where}.initial = {initial} is outside [{lower}, {upper}]')
+        std = _number(entry.get('std', 0.2 * abs(initial) or 1.0), f'{where}.std', positive=True)
+        pstd = entry.get('process_std')
+        adapted.append(AdaptedParameter(name, initial, std,
+                                        None if pstd is None else _number(pstd, f'{where}.process_std', True),
+                                        lower, upper))
+
+    filter_sec = _check_keys(top.get('filter'), FILTER_KEYS, f'{source}: filter')
+    try:
+        options = EKFOptions(**filter_sec)
+    except (TypeError, ValueError) as exc:
+        raise ConfigError(f'{source}: filter: {exc}') from None
+
+    noise_sec = _check_keys(top.get('noise'), NOISE_KEYS, f'{source}: noise')
+    noise_file = None
+    if noise_sec.get('file'):
+        noise_file = Path(noise_sec['file'])
+        if not noise_file.is_absolute() and base_dir is not None:
+            noise_file = Path(base_dir) / noise_file
+
+    std_sec = _check_keys(top.get('initial_state_std'), STATE_NAMES, f'{source}: initial_state_std')
+    state_std = {k: _number(std_sec.get(k, v), f'{source}: initial_state_std.{k}', positive=True)
+                 for k, v in DEFAULT_STATE_STD.items()}
+    timeout = _number(top.get('input_timeout', 0.5), f'{source}: input_timeout', positive=True)
+    return EstimatorConfig(eta=eta, model=model, sensors=sensors, adapted=adapted, filter=options,
+                           noise_file=noise_file, initial_state_std=state_std, input_timeout=timeout,
+                           source=source, raw=dict(top))
+
+
+def load(path: str | os.PathLike) -> EstimatorConfig:
+    path = Path(path)
+    if not path.is_file():
+        raise ConfigError(f'configuration file {str(path)!r} does not exist')
+    try:
+        data = yaml.safe_load(path.read_text())
+    except yaml.YAMLError as exc:
+        raise ConfigError(f'{path}: not valid YAML ({exc})') from None
+    return from_dict(data, str(path), base_dir=path.parent)

@@ -1,0 +1,126 @@
+"""The configured estimator: named inputs in, named estimates out.
+
+This is what the ROS nodes, the replay and the experiments call; it holds no numerics of its
+own beyond assembling the filter from a configuration and naming its results.
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from .config import EstimatorConfig
+from .filters import ExtendedKalmanFilter, NoiseMatrices, StepResult
+from .filters.jacobian import complex_step
+from .model import ObserverSystem, param_index
+
+STATE_FIELDS = ('u', 'v', 'p', 'r', 'roll')
+
+
+@dataclass
+class Estimate:
+    """Estimates at one sample (REP-103 axes, SI units)."""
+
+    states: dict[str, float]          # u, v, p, r, roll, sideslip
+    state_std: dict[str, float]
+    parameters: dict[str, float]
+    parameter_std: dict[str, float]
+    Fz: np.ndarray                    # fl, fr, rl, rr, N
+    Fz_std: np.ndarray
+    alpha: np.ndarray                 # slip angles (tan), fl, fr, rl, rr
+    sensor_names: tuple[str, ...]
+    measured: np.ndarray
+    predicted: np.ndarray
+    innovation: np.ndarray
+    innovation_std: np.ndarray
+    used: np.ndarray
+    rejected: np.ndarray
+    nis: float
+    dof: int
+    covariance: np.ndarray
+    state_names: tuple[str, ...]
+    adapting: bool
+    event: str | None
+
+
+class Estimator:
+    def __init__(self, config: EstimatorConfig, noise: NoiseMatrices | None = None) -> None:
+        self.config = config
+        self.system = ObserverSystem(config.sensors, config.adapted_names, config.eta, config.model)
+        for i, a in enumerate(config.adapted, start=5):
+            self.system.lower[i] = a.lower
+            self.system.upper[i] = a.upper
+        nm = config.load_noise() if noise is None else config.apply_process_std(
+            noise.select(self.system.state_names, config.sensors.names))
+        self.noise = nm
+        std = [config.initial_state_std[k] for k in STATE_FIELDS] + [a.std for a in config.adapted]
+        self.P0 = np.diag(np.square(std))
+        chi0 = self.system.initial_state(0.0, [a.initial for a in config.adapted])
+        self.ekf = ExtendedKalmanFilter(self.system, nm, chi0, self.P0, config.filter)
+        self.started = False
+        self.adapting = True
+
+    @property
+    def sensor_names(self) -> tuple[str, ...]:
+        return self.system.sensors.names
+
+    def reset(self, u0: float | None = None, parameters: dict[str, float] | None = None) -> None:
+        """Back to the configured initial state (speed ``u0``), optionally with learned parameters."""
+        chi0 = self.ekf.chi0.copy()
+        if u0 is not None:
+            chi0[0] = u0
+        for name, value in (parameters or {}).items():
+            if name in self.system.adapted:
+                chi0[5 + self.system.adapted.index(name)] = value
+        self.ekf.reset(chi0, self.P0)
+        self.started = u0 is not None
+
+    def set_adaptation(self, enabled: bool) -> None:
+        self.adapting = bool(enabled)
+        mask = np.zeros(self.system.n, dtype=bool)
+        mask[5:] = not self.adapting
+        self.ekf.freeze(mask)
+
+    def step(self, measurements: np.ndarray, steer: float, w: float, with_load_std: bool = True) -> Estimate:
+        """One sample: ``measurements`` in the configured sensor order (NaN where missing)."""
+        if not self.started:
+            self.reset(u0=float(w))
+        inputs = np.array([steer, w], dtype=float)
+        res = self.ekf.step(np.asarray(measurements, dtype=float), inputs)
+        return self._estimate(res, np.asarray(measurements, dtype=float), inputs, with_load_std)
+
+    def _loads(self, chi: np.ndarray, inputs: np.ndarray, P: np.ndarray, with_std: bool):
+        if not with_std:
+            out = self.system.outputs(chi, inputs)
+            return out.Fz, np.full(4, np.nan), out.alpha
+
+        def fn(c):
+            o = self.system.outputs(c, inputs.astype(c.dtype))
+            return o.Fz, o.alpha
+        (Fz, alpha), (J, _) = complex_step(fn, chi)
+        return Fz, np.sqrt(np.clip(np.einsum('ij,jk,ik->i', J, P, J), 0, None)), alpha
+
+    def _estimate(self, res: StepResult, y: np.ndarray, inputs: np.ndarray, with_load_std: bool) -> Estimate:
+        chi, P = res.chi, res.P
+        std = res.std
+        names = self.system.state_names
+        states = {k: float(chi[i]) for i, k in enumerate(STATE_FIELDS)}
+        state_std = {k: float(std[i]) for i, k in enumerate(STATE_FIELDS)}
+        # Sideslip of the CoG, which lies h above the reference point: v_cg = v - h p.
+        h = float(self.system.parameters_of(chi)[param_index('h')])
+        u, v, p = chi[0], chi[1], chi[2]
+        ureg = np.hypot(u, self.system.options.u_min)
+        states['sideslip'] = float(np.arctan2(v - h * p, ureg))
+        g = np.zeros(self.system.n)
+        den = ureg ** 2 + (v - h * p) ** 2
+        g[0], g[1], g[2] = -(v - h * p) / den, ureg / den, -h * ureg / den
+        state_std['sideslip'] = float(np.sqrt(max(g @ P @ g, 0.0)))
+        Fz, Fz_std, alpha = self._loads(chi, inputs, P, with_load_std)
+        params = {n: float(chi[5 + i]) for i, n in enumerate(self.system.adapted)}
+        pstd = {n: float(std[5 + i]) for i, n in enumerate(self.system.adapted)}
+        return Estimate(states=states, state_std=state_std, parameters=params, parameter_std=pstd,
+                        Fz=Fz, Fz_std=Fz_std, alpha=alpha, sensor_names=self.sensor_names, measured=y,
+                        predicted=res.y_pred, innovation=res.innovation,
+                        innovation_std=np.sqrt(np.diag(res.innovation_cov)), used=res.used,
+                        rejected=res.rejected, nis=res.nis, dof=res.dof, covariance=P, state_names=names,
+                        adapting=self.adapting, event=res.event)

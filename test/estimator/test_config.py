@@ -1,0 +1,76 @@
+"""Configuration validation: errors name the key and the valid choices."""
+from pathlib import Path
+
+import numpy as np
+import pytest
+import yaml
+
+from vehicle_estimator import config as cfg
+from vehicle_estimator.errors import ConfigError
+from vehicle_estimator.estimator import Estimator
+from vehicle_estimator.filters import NoiseMatrices
+
+REPO = Path(__file__).resolve().parents[2]
+
+
+def base():
+    return yaml.safe_load((REPO / 'config' / 'estimator.yaml').read_text())
+
+
+def test_example_configuration_is_valid():
+    c = cfg.from_dict(base(), 'estimator.yaml')
+    assert c.state_names == ('u', 'v', 'p', 'r', 'roll', 'h', 'b')
+    assert c.sensors.names == ('ax_front', 'ay_front', 'ax_rear', 'ay_rear')
+    assert c.adapted[0].initial == 0.7
+
+
+@pytest.mark.parametrize('mutate,message', [
+    (lambda d: d.update(vehicl={}), 'unknown key.*vehicl.*valid keys: vehicle'),
+    (lambda d: d['vehicle'].update(mass=3), 'unknown key.*mass.*valid keys: Ixx'),
+    (lambda d: d['vehicle'].update(m='heavy'), "parameter 'm' must be a number"),
+    (lambda d: d['adapt'].update(cog_height={}), 'adapt.cog_height: unknown parameter; valid names: Ixx'),
+    (lambda d: d['adapt']['h'].update(initial=5.0), r'adapt.h.initial = 5.0 is outside \[0.0, 1.5\]'),
+    (lambda d: d['adapt']['h'].update(speed=1), 'unknown key.*speed.*valid keys: initial'),
+    (lambda d: d['sensors'].update(gps={'kind': 'gnss'}), 'valid kinds: accel_x'),
+    (lambda d: d['sensors']['ay_front'].update(axle='middle'), 'valid choices: front, rear, cog'),
+    (lambda d: d.update(accelerometer_model='ideal'), "'specific_force' or 'paper'"),
+    (lambda d: d['filter'].update(discretisation='rk45'), 'discretisation must be one of euler, rk4'),
+    (lambda d: d['filter'].update(T=-1), 'T must be positive'),
+    (lambda d: d['model'].update(roll_inertia='cg'), "roll_inertia must be 'cog' or 'roll_axis'"),
+    (lambda d: d.update(initial_state_std={'u': 0}), 'initial_state_std.u: expected a positive'),
+])
+def test_bad_configuration_names_the_problem(mutate, message):
+    d = base()
+    mutate(d)
+    with pytest.raises(ConfigError, match=message):
+        cfg.from_dict(d, 'estimator.yaml')
+
+
+def test_noise_file_must_match_configured_states_and_sensors(tmp_path):
+    d = base()
+    states = ('u', 'v', 'p', 'r', 'roll', 'h')          # lacks b
+    sensors = ('ax_front', 'ay_front', 'ax_rear', 'ay_rear')
+    NoiseMatrices(states, sensors, np.eye(6), np.eye(4), np.zeros((6, 4))).save(tmp_path / 'n.yaml')
+    d['noise']['file'] = str(tmp_path / 'n.yaml')
+    c = cfg.from_dict(d, 'estimator.yaml')
+    with pytest.raises(ConfigError, match=r"states \['b'\]"):
+        c.load_noise()
+    d['noise']['file'] = str(tmp_path / 'missing.yaml')
+    with pytest.raises(ConfigError, match='does not exist'):
+        cfg.from_dict(d, 'estimator.yaml').load_noise()
+
+
+def test_estimator_facade_names_its_outputs_and_can_stop_adapting(tmp_path):
+    c = cfg.from_dict(base(), 'estimator.yaml')
+    n = len(c.state_names)
+    nm = NoiseMatrices(c.state_names, c.sensors.names, np.diag([0.3] * 5 + [1e-3, 1e-3]) ** 2,
+                       np.eye(4) * 1.6 ** 2, np.zeros((n, 4)))
+    est = Estimator(c, nm)
+    e = est.step(np.array([0.1, 2.0, 0.1, 2.0]), 0.02, 18.0)
+    assert set(e.states) == {'u', 'v', 'p', 'r', 'roll', 'sideslip'}
+    assert set(e.parameters) == {'h', 'b'} and e.parameters['h'] != 0.7   # adapted by the sample
+    assert e.Fz.sum() == pytest.approx(830 * 9.81, rel=1e-6) and np.all(e.Fz_std > 0)
+    est.set_adaptation(False)
+    before = dict(est.step(np.array([0.1, 2.0, 0.1, 2.0]), 0.02, 18.0).parameters)
+    after = est.step(np.array([3.0, -5.0, 3.0, -5.0]), 0.02, 18.0).parameters
+    assert after == before
