@@ -60,6 +60,9 @@ $(ROS_STAMP): requirements-ros.txt | $(BASE_STAMP)
 # index); it is set for every step since `cmake --build` may re-run the configure step.
 $(MSGS_STAMP): $(ROS_STAMP) $(MSGS_INPUTS)
 	@echo "==> building estimator_msgs and installing it into $(VENV) (CMake, ~20 s; log: $(LOGDIR)/estimator_msgs.log)"
+	@for tool in cmake cc c++; do command -v $$tool >/dev/null || { \
+		echo "==> $$tool not found: building estimator_msgs needs CMake and a C/C++ compiler" \
+			"(Debian: apt-get install cmake g++)"; exit 1; }; done
 	@if [ -f $(MSGS_BUILD)/install_manifest.txt ]; then \
 		xargs -d '\n' rm -f < $(MSGS_BUILD)/install_manifest.txt; fi
 	@export AMENT_PREFIX_PATH=$(VENV_ABS) && $(call logged,estimator_msgs) \
