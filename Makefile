@@ -47,8 +47,7 @@ $(BASE_STAMP): requirements.txt
 	@echo "==> creating virtual environment in $(VENV)"
 	@test -x $(PY) || $(PYTHON) -m venv $(VENV)
 	@echo "==> installing Python dependencies (requirements.txt)"
-	@$(call logged,pip-base) $(PIP) install --upgrade pip
-	@$(call logged,pip-base) $(PIP) install -r requirements.txt; $(done_in)
+	@$(call logged,pip-base) $(PIP) install --upgrade pip && run $(PIP) install -r requirements.txt; $(done_in)
 	@touch $@
 
 $(ROS_STAMP): requirements-ros.txt | $(BASE_STAMP)
@@ -74,7 +73,8 @@ $(MSGS_STAMP): $(ROS_STAMP) $(MSGS_INPUTS)
 
 $(STAMP): $(BASE_STAMP) src/vehicle_estimator/setup.py src/vehicle_source_sim/setup.py
 	@echo "==> installing vehicle_source_sim and vehicle_estimator (editable)"
-	@$(PIP) install -q --no-deps --no-build-isolation -e src/vehicle_source_sim -e src/vehicle_estimator
+	@$(call logged,pip-editable) $(PIP) install --no-deps --no-build-isolation \
+		-e src/vehicle_source_sim -e src/vehicle_estimator
 	@touch $@
 
 # colcon must never crawl the venv (it holds the ROS wheels' package.xml files)
