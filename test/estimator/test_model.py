@@ -106,14 +106,27 @@ def test_reversing_tyre_forces_oppose_lateral_sliding():
 
 def test_accelerometer_measures_gravity_of_roll():
     # Standing still (no rates), rolled right side down: the specific force has +g sin(roll) on
-    # the left-pointing y axis of every accelerometer and nothing on x (the observer has no
-    # pitch); the paper's gravity-free form (10) lacks exactly that term.
+    # the left-pointing y axis and nothing on x (the observer has no pitch); the paper's
+    # gravity-free form (10) lacks exactly that term. Sensors at O, so lever arms do not enter.
     chi = np.array([0.0, 0.0, 0.0, 0.0, 0.05])
     inputs = np.array([0.0, 0.0])
-    _, y_sf = system(FOUR_ACCELEROMETERS).evaluate(chi, inputs)
-    paper = ObserverSystem(SensorSet.from_names(FOUR_ACCELEROMETERS, accelerometer_model='paper'))
-    _, y_p = paper.evaluate(chi, inputs)
-    assert y_sf - y_p == pytest.approx([0.0, G * np.sin(0.05), 0.0, G * np.sin(0.05)], abs=1e-12)
+    at_O = [Sensor('ax', 'accel_x'), Sensor('ay', 'accel_y')]
+    _, y_sf = ObserverSystem(SensorSet(at_O)).evaluate(chi, inputs)
+    _, y_p = ObserverSystem(SensorSet(at_O, accelerometer_model='paper')).evaluate(chi, inputs)
+    assert y_sf - y_p == pytest.approx([0.0, G * np.sin(0.05)], abs=1e-12)
+
+
+def test_sensor_lever_arm_is_height_above_the_reference_point():
+    # 0.3 m above the front roll centre is 0.3 + (h - hf) = 0.197 m above O, b ahead of it:
+    # the same point described two ways must read the same.
+    chi = np.array([17.0, -0.3, 0.2, 0.25, 0.02])
+    inputs = np.array([0.04, 17.2])
+    a = SensorSet([Sensor('a', 'accel_y', 'front', z=0.3), Sensor('c', 'accel_x', 'rear', z=0.5)])
+    b = SensorSet([Sensor('a', 'accel_y', 'cog', x=1.1, z=0.3 + 0.347 - 0.45),
+                   Sensor('c', 'accel_x', 'cog', x=-1.4, z=0.5 + 0.347 - 0.25)])
+    _, ya = ObserverSystem(a).evaluate(chi, inputs)
+    _, yb = ObserverSystem(b).evaluate(chi, inputs)
+    assert ya == pytest.approx(yb, rel=1e-12)
 
 
 def test_paper_sensor_form_equals_eq_10():

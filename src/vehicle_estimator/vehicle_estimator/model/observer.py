@@ -38,6 +38,10 @@ class ModelOptions:
     model or a measurement gives); ``'roll_axis'`` uses ``Ixx`` in eq. (5) as printed.
     ``fz_iterations``: fixed-point passes of eq. (9), whose geometric load transfer depends on
     the axle lateral force, which depends on the loads.
+    ``h_geometry``: what an adapted CoG height h moves. ``'fixed_roll_centres'``: the CoG moves
+    and the suspension (the roll centres' heights above ground) stays, so h_f and h_r, measured
+    from the CoG level, move with h; ``'paper'``: h_f, h_r stay, i.e. the roll axis moves with the
+    CoG and the roll moment of the lateral forces hardly depends on h.
     """
 
     g: float = 9.81
@@ -46,10 +50,13 @@ class ModelOptions:
     fz_iterations: int = 2
     roll_inertia: Literal['cog', 'roll_axis'] = 'cog'
     fx_yaw_moment: bool = True    # yaw moment of left/right longitudinal force difference
+    h_geometry: Literal['fixed_roll_centres', 'paper'] = 'fixed_roll_centres'
 
     def __post_init__(self) -> None:
         if self.roll_inertia not in ('cog', 'roll_axis'):
             raise ValueError(f"roll_inertia must be 'cog' or 'roll_axis', got {self.roll_inertia!r}")
+        if self.h_geometry not in ('fixed_roll_centres', 'paper'):
+            raise ValueError(f"h_geometry must be 'fixed_roll_centres' or 'paper', got {self.h_geometry!r}")
         if self.u_min <= 0 or self.fz_eps <= 0 or self.fz_iterations < 0:
             raise ValueError('u_min and fz_eps must be positive and fz_iterations >= 0')
 

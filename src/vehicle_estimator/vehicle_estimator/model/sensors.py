@@ -3,13 +3,18 @@
 Positions are given in REP-103 body axes relative to a reference that moves with the adapted
 parameters, as in the paper: ``axle: front`` places the sensor ``x`` metres ahead of the front
 axle, whose distance from the CoG is the parameter ``b`` (``rear``: behind by ``c``; ``cog``:
-relative to the CoG). ``z`` is the height above the roll axis, ``y`` the offset to the left.
+relative to the CoG). ``z`` is the height above the roll axis at that axle (the roll centre;
+for ``cog``: above the reference point O), ``y`` the offset to the left.
+
+A rigid body cannot roll about an inclined axis without yawing, so the kinematics use the
+sensor's height above O (z plus the roll centre's height above O, h - h_f at the front): the
+front pair of the paper sits 0.197 m and the rear pair 0.597 m above O.
 
 Accelerometers measure specific force, as a real one does: the acceleration of their point of
 the rolling body minus gravity, in body axes. For a sensor on the roll axis at rest with the
 body rolled by ``phi`` (right side down) the lateral reading is ``+g sin(phi)`` in REP-103.
 ``accelerometer_model='paper'`` gives eq. (10) as printed (no gravity, no centripetal term of
-the sensor's distance from the CoG).
+the sensor's distance from the CoG, lever arm z above the roll axis).
 """
 from __future__ import annotations
 
@@ -132,6 +137,11 @@ class SensorSet:
         u, v, p, r, phi = x
         udot, vdot, pdot, rdot, _ = xdot
         b, c = eta[PARAM_INDEX['b']], eta[PARAM_INDEX['c']]
+        h = eta[PARAM_INDEX['h']]
+        # Height of the roll axis at each axle above the reference point O: the rigid body
+        # rolls about the horizontal axis through O, so the lever arm of p and p-dot is the
+        # sensor's height above O, not above the (inclined) roll axis at its axle.
+        z_axle = {'front': h - eta[PARAM_INDEX['hf']], 'rear': h - eta[PARAM_INDEX['hr']], 'cog': 0.0}
         paper = self.accelerometer_model == 'paper'
         out = []
         for s in self.sensors:
@@ -144,7 +154,7 @@ class SensorSet:
             else:
                 # Position relative to the reference point O below the CoG, SAE axes.
                 px = s.x + (b if s.axle == 'front' else -c if s.axle == 'rear' else 0.0)
-                py, pz = -s.y, -s.z
+                py, pz = -s.y, -(s.z if paper else s.z + z_axle[s.axle])
                 if s.kind == 'accel_x':
                     # a_O + w' x rho + w x (w x rho) with w = (p, 0, r): eq. (10) s1, s3.
                     val = udot - r * v - rdot * py + r * p * pz

@@ -13,10 +13,11 @@ from dataclasses import dataclass
 import numpy as np
 
 from .observer import STATE_NAMES, STATE_SIGN, ModelEvaluation, ModelOptions, evaluate_sae
-from .parameters import PARAM_NAMES, SPECS, default_parameters, param_index
+from .parameters import PARAM_INDEX, PARAM_NAMES, SPECS, default_parameters, param_index
 from .sensors import SensorSet
 
 INPUT_NAMES: tuple[str, ...] = ('steer', 'w')
+_H, _HF, _HR = PARAM_INDEX['h'], PARAM_INDEX['hf'], PARAM_INDEX['hr']
 
 
 @dataclass
@@ -50,7 +51,9 @@ class ObserverSystem:
         self.m = len(sensors)
         self.lower = np.concatenate([np.full(5, -np.inf), [SPECS[n].lower for n in self.adapted]])
         self.upper = np.concatenate([np.full(5, np.inf), [SPECS[n].upper for n in self.adapted]])
-        self._sign = np.concatenate([STATE_SIGN, np.ones(len(self.adapted))])
+        self._h_moves_cog_only = 'h' in self.adapted and self.options.h_geometry == 'fixed_roll_centres'
+        if self._h_moves_cog_only and ('hf' in self.adapted or 'hr' in self.adapted):
+            raise ValueError("adapting h with hf or hr needs ModelOptions(h_geometry='paper')")
 
     def initial_state(self, u0: float, eta_a0: Sequence[float] | None = None) -> np.ndarray:
         chi = np.zeros(self.n)
@@ -65,6 +68,11 @@ class ObserverSystem:
         else:
             eta = np.repeat(self.eta.astype(chi.dtype)[:, None], chi.shape[1], axis=1)
         eta[self.adapted_index] = chi[5:]
+        if self._h_moves_cog_only:
+            # the roll centres stay where the configuration put them (ModelOptions.h_geometry)
+            dh = chi[5 + self.adapted.index('h')] - self.eta[_H]
+            eta[_HF] = self.eta[_HF] + dh
+            eta[_HR] = self.eta[_HR] + dh
         return eta
 
     def _evaluate(self, chi, inputs) -> tuple[ModelEvaluation, np.ndarray, np.ndarray]:
