@@ -1,0 +1,523 @@
+"""Equations of motion of the source vehicle and their fixed-step RK4 integration.
+
+The hot path is written as scalar code on flat ``float64`` arrays and compiled with numba
+(``@njit(cache=True)``); without numba the same functions run as plain Python (correct, about
+two orders of magnitude slower). See ``docs/source_model.md`` for the equations.
+
+State vector (REP-103 body axes at the CoG, SI):
+
+====  ===========  ======================================================================
+ idx  name         meaning
+====  ===========  ======================================================================
+ 0-2  u, v, w      body-frame velocity of the CoG
+ 3-5  p, q, r      body angular velocity (roll, pitch, yaw rate)
+ 6-8  roll, pitch, yaw   Z-Y-X Euler angles of the body relative to the level road
+ 9    heave        vertical (world) displacement of the CoG from its static height, up +
+ 10-11 X, Y        world position of the CoG on the road plane
+ 12-15 omega_*     wheel spin speeds fl, fr, rl, rr (positive rolling forward)
+ 16   drive_torque actual total drive torque at the front wheels (lagged demand)
+====  ===========  ======================================================================
+"""
+from __future__ import annotations
+
+import math
+
+import numpy as np
+
+from .params import PARAM_NAMES, SourceParams
+
+try:  # pragma: no cover - exercised implicitly
+    from numba import njit
+
+    HAVE_NUMBA = True
+except ImportError:  # pragma: no cover
+    HAVE_NUMBA = False
+
+    def njit(*args, **kwargs):
+        if len(args) == 1 and callable(args[0]) and not kwargs:
+            return args[0]
+        return lambda f: f
+
+
+STATE_NAMES: tuple[str, ...] = (
+    'u_cg', 'v_cg', 'w', 'p', 'q', 'r', 'roll', 'pitch', 'yaw', 'heave', 'X', 'Y',
+    'omega_fl', 'omega_fr', 'omega_rl', 'omega_rr', 'drive_torque')
+NX = len(STATE_NAMES)
+WHEELS: tuple[str, ...] = ('fl', 'fr', 'rl', 'rr')
+
+# Parameter-vector layout: every SourceParams field in declaration order, then the tyre
+# reference loads (nominal static corner loads, fixed during a run).
+_PV_ORDER = (
+    'm', 'Ixx', 'Iyy', 'Izz', 'Ixz', 'b', 'c', 'tf', 'tr', 'h_cg', 'h_rc_f', 'h_rc_r',
+    'sv_slope_f', 'sv_slope_r', 'k_spring_f', 'k_spring_r', 'Kf', 'Kr', 'Bf', 'Br',
+    'camber_static_f', 'camber_static_r', 'camber_gain_f', 'camber_gain_r', 'roll_steer_f',
+    'roll_steer_r', 'R_f', 'R_r', 'Iw_f', 'Iw_r', 'T_max', 'tau_drive', 'f_rr', 'v_rr',
+    'rho_air', 'Cd', 'A_front', 'h_aero', 'C_alpha', 'K_x', 'mu', 'B_y', 'C_y', 'D_y', 'E_y',
+    'B_x', 'C_x', 'D_x', 'E_x', 'mu_x_ratio', 'cs_peak_load', 'mu_load_exp', 'camber_thrust',
+    'mu_camber', 'g', 'v_reg_long', 'v_reg_lat', 'Fz0_f', 'Fz0_r')
+(P_M, P_IXX, P_IYY, P_IZZ, P_IXZ, P_B, P_C, P_TF, P_TR, P_HCG, P_HRCF, P_HRCR,
+ P_SVF, P_SVR, P_KSF, P_KSR, P_KF, P_KR, P_BF, P_BR,
+ P_CSTF, P_CSTR, P_CGF, P_CGR, P_RSF,
+ P_RSR, P_RF, P_RR, P_IWF, P_IWR, P_TMAX, P_TAU, P_FRR, P_VRR,
+ P_RHO, P_CD, P_AF, P_HA, P_CA, P_KX, P_MU, P_BY, P_CY, P_DY, P_EY,
+ P_BX, P_CX, P_DX, P_EX, P_MUXR, P_CSPK, P_MULE, P_CTH,
+ P_MUC, P_G, P_VRL, P_VRLAT, P_FZ0F, P_FZ0R) = range(len(_PV_ORDER))
+PV_NAMES: tuple[str, ...] = _PV_ORDER
+assert PV_NAMES[:-2] == PARAM_NAMES, 'parameter-vector layout out of step with SourceParams'
+PV_INDEX = {n: i for i, n in enumerate(PV_NAMES)}
+
+# Auxiliary outputs of one right-hand-side evaluation.
+A_FNG = 0           # 3: non-gravitational force on the vehicle, body axes (tyres + aero), N
+A_WHEEL = 3         # 4 blocks of W_N per wheel
+(W_FZ, W_FX, W_FY, W_ALPHA, W_KAPPA, W_CAMBER, W_DELTA, W_DEFL, W_VX, W_JACK,
+ W_VY, W_DDOT, W_MRR, W_SUSP, W_CPX, W_CPY, W_CPZ) = range(17)
+W_N = 17
+A_AERO = A_WHEEL + 4 * W_N  # 3: drag force, body axes, N
+NAUX = A_AERO + 3
+
+
+def param_vector(params: SourceParams) -> np.ndarray:
+    d = params.as_dict()
+    vals = [d[n] for n in PARAM_NAMES] + [params.static_axle_load('f'), params.static_axle_load('r')]
+    return np.array(vals, dtype=np.float64)
+
+
+@njit(cache=True)
+def _smooth_abs(v, v0):
+    """|v| above v0, the parabola (v^2 + v0^2)/(2 v0) below: C1, never below v0/2."""
+    a = abs(v)
+    if a >= v0:
+        return a
+    return (v * v + v0 * v0) / (2.0 * v0)
+
+
+@njit(cache=True)
+def _mf_ratio(s, B, C, D, E):
+    """Omega(s)/s of the normalised magic formula Omega(s) = D sin(C atan(Bs - E(Bs - atan Bs)))."""
+    if s < 1e-7:
+        return B * C * D
+    bs = B * s
+    return D * math.sin(C * math.atan(bs - E * (bs - math.atan(bs)))) / s
+
+
+@njit(cache=True)
+def tyre_forces(Fz, tan_alpha, kappa, lean, Fz0, pv):
+    """Combined-slip tyre forces (Fx, Fy) in the wheel frame, N.
+
+    ``lean``: inclination of the wheel plane toward +y (rad, the camber seen along the wheel's
+    lateral axis); it adds camber thrust and reduces friction quadratically.
+    """
+    if Fz <= 0.0:
+        return 0.0, 0.0
+    zeta = Fz / Fz0
+    zp = pv[P_CSPK]
+    Ca = pv[P_CA] * math.sin(2.0 * math.atan(zeta / zp)) / math.sin(2.0 * math.atan(1.0 / zp))
+    Kx = pv[P_KX] * zeta
+    zs = zeta if zeta > 1e-6 else 1e-6
+    fc = 1.0 - pv[P_MUC] * lean * lean
+    if fc < 0.05:
+        fc = 0.05
+    muy = pv[P_MU] * zs ** (-pv[P_MULE]) * fc
+    mux = pv[P_MUXR] * muy
+    sy = Ca * (tan_alpha + pv[P_CTH] * lean) / (muy * Fz)
+    sx = Kx * kappa / (mux * Fz)
+    s = math.sqrt(sx * sx + sy * sy)
+    Fx = mux * Fz * _mf_ratio(s, pv[P_BX], pv[P_CX], pv[P_DX], pv[P_EX]) * sx
+    Fy = muy * Fz * _mf_ratio(s, pv[P_BY], pv[P_CY], pv[P_DY], pv[P_EY]) * sy
+    return Fx, Fy
+
+
+@njit(cache=True)
+def _load(F, S, tan_a, kappa, lean, Fz0, pv, cd, sd, mx, my, mz):
+    """Residual of the wheel's vertical equilibrium at trial load F, and its tyre forces.
+
+    The massless wheel is in equilibrium when the ground force G (horizontal-frame components
+    hx, hy, F) does on the linkage direction n the work of the suspension force S:
+    G . n = S, i.e. F = (S - mx hx - my hy) / mz with m = n in the horizontal frame.
+    """
+    fx, fy = tyre_forces(F, tan_a, kappa, lean, Fz0, pv)
+    hx = cd * fx - sd * fy
+    hy = sd * fx + cd * fy
+    target = (S - mx * hx - my * hy) / mz
+    return target - F, fx, fy, hx, hy
+
+
+@njit(cache=True)
+def rhs(x, pv, steer, Tdem, xd, aux, wk):
+    """State derivative ``xd`` and auxiliary outputs ``aux`` (``wk``: scratch, >= 40)."""
+    u = x[0]
+    v = x[1]
+    w = x[2]
+    p = x[3]
+    q = x[4]
+    r = x[5]
+    phi = x[6]
+    th = x[7]
+    psi = x[8]
+    heave = x[9]
+    Tdr = x[16]
+
+    m = pv[P_M]
+    g = pv[P_G]
+    b = pv[P_B]
+    c = pv[P_C]
+    L = b + c
+    hcg = pv[P_HCG]
+    sphi = math.sin(phi)
+    cphi = math.cos(phi)
+    sth = math.sin(th)
+    cth = math.cos(th)
+    spsi = math.sin(psi)
+    cpsi = math.cos(psi)
+    R20 = -sth
+    R21 = cth * sphi
+    R22 = cth * cphi
+
+    # --- pass 1: suspension kinematics at each corner ------------------------------------------
+    # The contact patch moves relative to the body along n = (e, side*klat, 1) per unit of
+    # suspension compression d: klat = 2 h_rc / t (front view, line to the roll centre),
+    # e = +sv_slope_f front / -sv_slope_r rear (side view, line to the pitch centre).
+    for i in range(4):
+        front = i < 2
+        side = 1.0 if (i % 2) == 0 else -1.0
+        if front:
+            xi = b
+            t = pv[P_TF]
+            hrc = pv[P_HRCF]
+            e = pv[P_SVF]
+        else:
+            xi = -c
+            t = pv[P_TR]
+            hrc = pv[P_HRCR]
+            e = -pv[P_SVR]
+        yi = 0.5 * side * t
+        klat = 2.0 * hrc / t
+        nz = R20 * e + R21 * side * klat + R22       # world-vertical component of n
+        # d keeps the contact patch on the road plane
+        d = (hcg * (R22 - 1.0) - heave - R20 * xi - R21 * yi) / nz
+        rx = xi + e * d
+        ry = yi + side * klat * d
+        rz = -hcg + d
+        V0x = u + q * rz - r * ry
+        V0y = v + r * rx - p * rz
+        V0z = w + p * ry - q * rx
+        dd = -(R20 * V0x + R21 * V0y + R22 * V0z) / nz
+        k = 10 * i
+        wk[k + 0] = d
+        wk[k + 1] = dd
+        wk[k + 2] = rx
+        wk[k + 3] = ry
+        wk[k + 4] = rz
+        wk[k + 5] = V0x + e * dd
+        wk[k + 6] = V0y + side * klat * dd
+        wk[k + 7] = V0z + dd
+        wk[k + 8] = klat
+        wk[k + 9] = e
+
+    # --- pass 2: suspension forces, tyres, loads, body loads -------------------------------------
+    Fbx = 0.0
+    Fby = 0.0
+    Fbz = 0.0
+    Mx = 0.0
+    My = 0.0
+    Mz = 0.0
+    Hwx = 0.0
+    Hwy = 0.0
+    a11 = pv[P_IXX]
+    a12 = 0.0
+    a22 = pv[P_IYY]
+    F0f = m * g * c / (2.0 * L)
+    F0r = m * g * b / (2.0 * L)
+    for i in range(4):
+        front = i < 2
+        side = 1.0 if (i % 2) == 0 else -1.0
+        k = 10 * i
+        d = wk[k + 0]
+        dd = wk[k + 1]
+        rx = wk[k + 2]
+        ry = wk[k + 3]
+        rz = wk[k + 4]
+        Vx = wk[k + 5]
+        Vy = wk[k + 6]
+        Vz = wk[k + 7]
+        klat = wk[k + 8]
+        e = wk[k + 9]
+        ko = 10 * (i ^ 1)          # the other wheel of the axle
+        if front:
+            t = pv[P_TF]
+            F0 = F0f
+            ks = pv[P_KSF]
+            cdmp = 2.0 * pv[P_BF] / (t * t)
+            karb = pv[P_KF] - ks * t * t / 2.0
+            delta = steer + pv[P_RSF] * phi
+            lean = side * pv[P_CSTF] - pv[P_CGF] * phi
+            R = pv[P_RF]
+            Iw = pv[P_IWF]
+            Fz0 = pv[P_FZ0F]
+            Tw = 0.5 * Tdr
+        else:
+            t = pv[P_TR]
+            F0 = F0r
+            ks = pv[P_KSR]
+            cdmp = 2.0 * pv[P_BR] / (t * t)
+            karb = pv[P_KR] - ks * t * t / 2.0
+            delta = pv[P_RSR] * phi
+            lean = side * pv[P_CSTR] - pv[P_CGR] * phi
+            R = pv[P_RR]
+            Iw = pv[P_IWR]
+            Fz0 = pv[P_FZ0R]
+            Tw = 0.0
+        # anti-roll bar: moment karb * (d_right - d_left)/t as a force couple at the wheels
+        d_other = wk[ko + 0]
+        if side > 0.0:
+            Farb = -karb * (d_other - d) / (t * t)
+        else:
+            Farb = karb * (d - d_other) / (t * t)
+        S = F0 + ks * d + cdmp * dd + Farb
+
+        # slip at the contact patch (velocity on the road plane, then in the wheel frame)
+        Hx = cth * Vx + sth * (sphi * Vy + cphi * Vz)
+        Hy = cphi * Vy - sphi * Vz
+        cd = math.cos(delta)
+        sd = math.sin(delta)
+        Vcx = cd * Hx + sd * Hy
+        Vcy = -sd * Hx + cd * Hy
+        om = x[12 + i]
+        kappa = (om * R - Vcx) / _smooth_abs(Vcx, pv[P_VRL])
+        tan_a = -Vcy / _smooth_abs(Vcx, pv[P_VRLAT])
+
+        # linkage direction n in the horizontal frame: m = Ry(theta) Rx(phi) n
+        sk = side * klat
+        n2 = sphi * sk + cphi
+        mx = cth * e + sth * n2
+        my = cphi * sk - sphi
+        mz = -sth * e + cth * n2
+        # vertical load: one fixed-point and one secant step on the equilibrium residual
+        Fa = S if S > 0.0 else 0.0
+        ga, fx, fy, hx, hy = _load(Fa, S, tan_a, kappa, lean, Fz0, pv, cd, sd, mx, my, mz)
+        Fb = Fa + ga
+        if Fb < 0.0:
+            Fb = 0.0
+        gb, fx, fy, hx, hy = _load(Fb, S, tan_a, kappa, lean, Fz0, pv, cd, sd, mx, my, mz)
+        den = gb - ga
+        Fz = Fb - gb * (Fb - Fa) / den if abs(den) > 1e-9 else Fb + gb
+        if Fz < 0.0:
+            Fz = 0.0
+        gc, fx, fy, hx, hy = _load(Fz, S, tan_a, kappa, lean, Fz0, pv, cd, sd, mx, my, mz)
+
+        # force of the (massless) wheel on the body = ground force, body axes
+        a_ = cth * hx - sth * Fz
+        c_ = sth * hx + cth * Fz
+        gx = a_
+        gy = cphi * hy + sphi * c_
+        gz = -sphi * hy + cphi * c_
+        Fbx += gx
+        Fby += gy
+        Fbz += gz
+        Mx += ry * gz - rz * gy
+        My += rz * gx - rx * gz
+        Mz += rx * gy - ry * gx
+        # spin axis; wheel spin (relative to the body) and its reaction on the body
+        ayx = -sd
+        ayy = cd
+        Mrr = pv[P_FRR] * Fz * R * math.tanh(om * R / pv[P_VRR])
+        Wi = Tw - R * fx - Mrr
+        wk[k + 9] = Wi / Iw
+        wk[k + 8] = ayx
+        wk[k + 7] = ayy
+        Mx += (R * fx - Tw) * ayx
+        My += (R * fx - Tw) * ayy
+        Hwx += Iw * om * ayx
+        Hwy += Iw * om * ayy
+        a11 -= Iw * ayx * ayx
+        a12 -= Iw * ayx * ayy
+        a22 -= Iw * ayy * ayy
+
+        ka = A_WHEEL + W_N * i
+        aux[ka + W_FZ] = Fz
+        aux[ka + W_FX] = fx
+        aux[ka + W_FY] = fy
+        aux[ka + W_ALPHA] = math.atan(tan_a)
+        aux[ka + W_KAPPA] = kappa
+        aux[ka + W_CAMBER] = side * lean
+        aux[ka + W_DELTA] = delta
+        aux[ka + W_DEFL] = d
+        aux[ka + W_VX] = Vcx
+        aux[ka + W_JACK] = Fz - S
+        aux[ka + W_VY] = Vcy
+        aux[ka + W_DDOT] = dd
+        aux[ka + W_MRR] = Mrr
+        aux[ka + W_SUSP] = S
+        aux[ka + W_CPX] = rx
+        aux[ka + W_CPY] = ry
+        aux[ka + W_CPZ] = rz
+
+    # aerodynamic drag, opposite to the velocity of the CoG through still air, acting at the
+    # point h_aero above the ground below the CoG
+    kd = -0.5 * pv[P_RHO] * pv[P_CD] * pv[P_AF] * math.sqrt(u * u + v * v + w * w)
+    Dx = kd * u
+    Dy = kd * v
+    Dz = kd * w
+    za = pv[P_HA] - hcg
+    Fbx += Dx
+    Fby += Dy
+    Fbz += Dz
+    Mx -= za * Dy
+    My += za * Dx
+    aux[A_FNG + 0] = Fbx
+    aux[A_FNG + 1] = Fby
+    aux[A_FNG + 2] = Fbz
+    aux[A_AERO + 0] = Dx
+    aux[A_AERO + 1] = Dy
+    aux[A_AERO + 2] = Dz
+
+    # --- rigid body: Newton (gravity in body axes) ---------------------------------------------
+    xd[0] = Fbx / m + g * sth - (q * w - r * v)
+    xd[1] = Fby / m - g * cth * sphi - (r * u - p * w)
+    xd[2] = Fbz / m - g * cth * cphi - (p * v - q * u)
+    # --- Euler: H = J w + sum Iw omega_i y_i (J: whole vehicle, wheels as if locked) --------------
+    # (J - sum Iw y_i y_i^T) wdot = M - sum W_i y_i - w x H,  Iw omega_i' = W_i - Iw y_i . wdot
+    Ixx = pv[P_IXX]
+    Iyy = pv[P_IYY]
+    Izz = pv[P_IZZ]
+    Ixz = pv[P_IXZ]
+    Hx_ = Ixx * p + Ixz * r + Hwx
+    Hy_ = Iyy * q + Hwy
+    Hz_ = Ixz * p + Izz * r
+    bx = Mx - (q * Hz_ - r * Hy_)
+    by = My - (r * Hx_ - p * Hz_)
+    bz = Mz - (p * Hy_ - q * Hx_)
+    # symmetric 3x3 [[a11,a12,Ixz],[a12,a22,0],[Ixz,0,Izz]] by cofactors
+    a13 = Ixz
+    a33 = Izz
+    c11 = a22 * a33
+    c12 = -a12 * a33
+    c13 = -a22 * a13
+    c22 = a11 * a33 - a13 * a13
+    c23 = a12 * a13
+    c33 = a11 * a22 - a12 * a12
+    det = a11 * c11 + a12 * c12 + a13 * c13
+    pd = (c11 * bx + c12 * by + c13 * bz) / det
+    qd = (c12 * bx + c22 * by + c23 * bz) / det
+    rd = (c13 * bx + c23 * by + c33 * bz) / det
+    xd[3] = pd
+    xd[4] = qd
+    xd[5] = rd
+    for i in range(4):
+        k = 10 * i
+        xd[12 + i] = wk[k + 9] - (wk[k + 8] * pd + wk[k + 7] * qd)
+    # Z-Y-X Euler-angle kinematics
+    xd[6] = p + (q * sphi + r * cphi) * sth / cth
+    xd[7] = q * cphi - r * sphi
+    xd[8] = (q * sphi + r * cphi) / cth
+    # world velocity of the CoG
+    xd[9] = R20 * u + R21 * v + R22 * w
+    xd[10] = cpsi * cth * u + (cpsi * sth * sphi - spsi * cphi) * v + (cpsi * sth * cphi + spsi * sphi) * w
+    xd[11] = spsi * cth * u + (spsi * sth * sphi + cpsi * cphi) * v + (spsi * sth * cphi - cpsi * sphi) * w
+    xd[16] = (Tdem - Tdr) / pv[P_TAU]
+
+
+@njit(cache=True)
+def _inputs_at(t, U, dt_in, pidx, pv_base, pv):
+    """Linear interpolation of the input table; writes perturbed parameters into ``pv``."""
+    n = U.shape[0]
+    s = t / dt_in
+    if s <= 0.0:
+        i = 0
+        f = 0.0
+    else:
+        i = int(s)
+        f = s - i
+        if i >= n - 1:
+            i = n - 2
+            f = 1.0
+    steer = U[i, 0] + f * (U[i + 1, 0] - U[i, 0])
+    Tdem = U[i, 1] + f * (U[i + 1, 1] - U[i, 1])
+    for j in range(pidx.shape[0]):
+        col = 2 + j
+        pv[pidx[j]] = pv_base[pidx[j]] + U[i, col] + f * (U[i + 1, col] - U[i, col])
+    return steer, Tdem
+
+
+@njit(cache=True)
+def integrate(x0, pv_base, pidx, U, dt_in, dt, n_samples, sub, max_angle):
+    """Classical RK4 with step ``dt``; the state is stored every ``sub`` steps.
+
+    Returns the samples and how many of them are valid: integration stops early at a
+    non-finite state or when |roll| or |pitch| exceeds ``max_angle`` (a roll-over).
+    """
+    nx = x0.shape[0]
+    X = np.empty((n_samples, nx))
+    x = x0.copy()
+    X[0, :] = x
+    pv = pv_base.copy()
+    k1 = np.empty(nx)
+    k2 = np.empty(nx)
+    k3 = np.empty(nx)
+    k4 = np.empty(nx)
+    xt = np.empty(nx)
+    aux = np.empty(NAUX)
+    wk = np.empty(40)
+    step = 0
+    for kk in range(1, n_samples):
+        for _ in range(sub):
+            t = step * dt
+            st, Td = _inputs_at(t, U, dt_in, pidx, pv_base, pv)
+            rhs(x, pv, st, Td, k1, aux, wk)
+            for j in range(nx):
+                xt[j] = x[j] + 0.5 * dt * k1[j]
+            st, Td = _inputs_at(t + 0.5 * dt, U, dt_in, pidx, pv_base, pv)
+            rhs(xt, pv, st, Td, k2, aux, wk)
+            for j in range(nx):
+                xt[j] = x[j] + 0.5 * dt * k2[j]
+            rhs(xt, pv, st, Td, k3, aux, wk)
+            for j in range(nx):
+                xt[j] = x[j] + dt * k3[j]
+            st, Td = _inputs_at(t + dt, U, dt_in, pidx, pv_base, pv)
+            rhs(xt, pv, st, Td, k4, aux, wk)
+            for j in range(nx):
+                x[j] += dt / 6.0 * (k1[j] + 2.0 * k2[j] + 2.0 * k3[j] + k4[j])
+            step += 1
+        X[kk, :] = x
+        ok = abs(x[6]) <= max_angle and abs(x[7]) <= max_angle
+        for j in range(nx):
+            if not math.isfinite(x[j]):
+                ok = False
+        if not ok:
+            for k2 in range(kk + 1, n_samples):
+                X[k2, :] = x
+            return X, kk + 1
+    return X, n_samples
+
+
+@njit(cache=True)
+def evaluate(X, times, pv_base, pidx, U, dt_in):
+    """Derivatives, auxiliary outputs, inputs and parameters at each stored sample."""
+    n = X.shape[0]
+    nx = X.shape[1]
+    XD = np.empty((n, nx))
+    AUX = np.empty((n, NAUX))
+    INP = np.empty((n, 2))
+    PV = np.empty((n, pv_base.shape[0]))
+    pv = pv_base.copy()
+    xd = np.empty(nx)
+    aux = np.empty(NAUX)
+    wk = np.empty(40)
+    for k in range(n):
+        st, Td = _inputs_at(times[k], U, dt_in, pidx, pv_base, pv)
+        rhs(X[k], pv, st, Td, xd, aux, wk)
+        XD[k, :] = xd
+        AUX[k, :] = aux
+        INP[k, 0] = st
+        INP[k, 1] = Td
+        PV[k, :] = pv
+    return XD, AUX, INP, PV
+
+
+@njit(cache=True)
+def rhs_once(x, pv, steer, Tdem):
+    xd = np.zeros(x.shape[0])
+    aux = np.empty(NAUX)
+    wk = np.empty(40)
+    rhs(x, pv, steer, Tdem, xd, aux, wk)
+    return xd, aux
