@@ -49,7 +49,7 @@ adapt:
 
 # Noise matrices Q, R, S (file written by `vehicle-estimator identify`); path relative to this file.
 noise:
-  file: noise/ekf_cog_lambda0.2.yaml
+  file: noise/ekf_h_b_lambda0.2.yaml
 
 filter:
   T: 0.02                   # s, sample time

@@ -117,6 +117,9 @@ class NoiseMatrices:
         fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=path.name, suffix='.tmp')
         with os.fdopen(fd, 'w') as fh:
             fh.write(text)
+            fh.flush()
+            os.fsync(fh.fileno())
+        os.chmod(tmp, 0o644)
         os.replace(tmp, path)
         return path
 

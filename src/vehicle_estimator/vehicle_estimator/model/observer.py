@@ -42,6 +42,10 @@ class ModelOptions:
     and the suspension (the roll centres' heights above ground) stays, so h_f and h_r, measured
     from the CoG level, move with h; ``'paper'``: h_f, h_r stay, i.e. the roll axis moves with the
     CoG and the roll moment of the lateral forces hardly depends on h.
+    ``roll_centre_slip``: the tyres' lateral velocity is that of the body's roll centre (its
+    kinematic definition), which differs from (8) by (hf - h) p at the front and (hr - h) p at
+    the rear. Off by default, as (8) is printed; on the source simulator it halves the yaw
+    acceleration model error.
     """
 
     g: float = 9.81
@@ -51,6 +55,7 @@ class ModelOptions:
     roll_inertia: Literal['cog', 'roll_axis'] = 'cog'
     fx_yaw_moment: bool = True    # yaw moment of left/right longitudinal force difference
     h_geometry: Literal['fixed_roll_centres', 'paper'] = 'fixed_roll_centres'
+    roll_centre_slip: bool = False
 
     def __post_init__(self) -> None:
         if self.roll_inertia not in ('cog', 'roll_axis'):
@@ -85,6 +90,13 @@ def magic_formula_ratio(s, B, C, D, E):
     return D * np.sin(C * np.arctan(Bs - E * (Bs - np.arctan(Bs)))) / s
 
 
+def _smooth_positive(F, eps):
+    """max(F, 0) smoothed over eps: (F + sqrt(F^2 + eps^2)) / 2, in the form without
+    cancellation for negative F (both forms are the same analytic function)."""
+    root = np.sqrt(F * F + eps * eps)
+    return np.where(np.real(F) >= 0, 0.5 * (F + root), 0.5 * eps * eps / (root - F))
+
+
 def evaluate_sae(x, eta, delta, w, opt: ModelOptions = ModelOptions()) -> ModelEvaluation:
     """Eqs. (2)-(9) in SAE axes: state derivatives and tyre quantities.
 
@@ -100,8 +112,15 @@ def evaluate_sae(x, eta, delta, w, opt: ModelOptions = ModelOptions()) -> ModelE
     # denominator sqrt(u^2 + u_min^2) keeps them finite at standstill, and the form
     # (u delta - v_t)/|u| keeps the tyre force opposing lateral sliding when reversing.
     ureg = np.sqrt(u * u + opt.u_min ** 2)
-    a_f = (u * delta - (v + b * r)) / ureg
-    a_r = (c * r - v) / ureg
+    vt_f = v + b * r
+    vt_r = v - c * r
+    if opt.roll_centre_slip:
+        # The contact patches move laterally with the body's roll centre (its kinematic
+        # definition), which lies hf - h (front) and hr - h (rear) below O.
+        vt_f = vt_f - (e[_HF] - h) * p
+        vt_r = vt_r - (e[_HR] - h) * p
+    a_f = (u * delta - vt_f) / ureg
+    a_r = -vt_r / ureg
     ux_f = u / np.sqrt(1.0 + a_f * a_f)                    # u cos(alpha)
     kappa_f = (w - ux_f) / np.sqrt(ux_f * ux_f + opt.u_min ** 2)
     zero = 0.0 * u
@@ -126,7 +145,7 @@ def evaluate_sae(x, eta, delta, w, opt: ModelOptions = ModelOptions()) -> ModelE
         dFzf = (Fy_f * h_rf + Msf) / e[_TF]
         dFzr = (Fy_r * h_rr + Msr) / e[_TR]
         Fz = np.stack(np.broadcast_arrays(Fzf0 + dFzf, Fzf0 - dFzf, Fzr0 + dFzr, Fzr0 - dFzr))
-        muFz = mu * 0.5 * (Fz + np.sqrt(Fz * Fz + opt.fz_eps ** 2))
+        muFz = mu * _smooth_positive(Fz, opt.fz_eps)
         # (7): normalised slips, combined on the friction circle.
         sy_f = Ca * a_f / muFz[:2]
         sx_f = Kx * kappa_f / muFz[:2]

@@ -1,0 +1,190 @@
+"""The experiments of Secs. 4.2-4.6, each a function returning its runs and metrics."""
+from __future__ import annotations
+
+from collections.abc import Sequence
+from dataclasses import dataclass, field
+from typing import Any
+
+import numpy as np
+
+from ..identification import ReferenceRun
+from ..model import FOUR_ACCELEROMETERS
+from .design import ALL_SENSORS, NoiseDesign, simulate
+from .runs import EKFRun, run_ekf, run_linear, run_open_loop
+
+STATE_KEYS = ('u', 'v', 'p', 'r', 'roll')
+SENSOR_KEYS = FOUR_ACCELEROMETERS
+WITH_ROLL = FOUR_ACCELEROMETERS + ('roll_rate',)
+#: Prior standard deviations of adapted parameters started far from their values: wide enough
+#: to say "somewhere in the range of passenger cars", independent of the source's values.
+PRIOR_STD = {'h': 0.5, 'b': 1.0, 'm': 1000.0, 'Ixx': 1000.0, 'Izz': 2000.0, 'C_alpha': 7000.0}
+COG_START = {'h': 0.7, 'b': 0.2}
+MULTI_START = {'m': 100.0, 'Ixx': 100.0, 'Izz': 100.0, 'b': 0.5}
+
+
+def rms(a: np.ndarray, b: np.ndarray) -> float:
+    return float(np.sqrt(np.mean((np.asarray(a) - np.asarray(b)) ** 2)))
+
+
+@dataclass
+class Case:
+    """A test run with its truth."""
+
+    sim: Any
+    run: ReferenceRun
+
+    @classmethod
+    def make(cls, scenario: str, seed: int, T: float) -> Case:
+        sim = simulate(scenario, seed, T=T)
+        return cls(sim, ReferenceRun.from_sim(sim))
+
+    def truth(self, name: str) -> np.ndarray:
+        return np.asarray(self.sim.truth[name])
+
+    def sensor_true(self, name: str) -> np.ndarray:
+        return np.asarray(self.sim.sensors_clean[name])
+
+    def eta(self, name: str) -> float:
+        return float(np.mean(self.sim.eta_true[name]))
+
+
+def state_rms(case: Case, est: EKFRun) -> dict[str, float]:
+    out = {k: rms(est.state(k), case.truth(k)) for k in STATE_KEYS}
+    for i, s in enumerate(est.sensor_names):
+        if s in SENSOR_KEYS:
+            out[s] = rms(est.y_post[:, i], case.sensor_true(s))
+    return out
+
+
+def settling_time(t: np.ndarray, x: np.ndarray, target: float, tol: float = 0.1) -> float:
+    """First time after which |x - target| <= tol |target| for the rest of the run (inf if never)."""
+    bad = np.flatnonzero(np.abs(x - target) > tol * abs(target))
+    if bad.size == 0:
+        return float(t[0])
+    if bad[-1] == len(x) - 1:
+        return float('inf')
+    return float(t[bad[-1] + 1])
+
+
+def final(x: np.ndarray, T: float, window: float = 1.0) -> float:
+    return float(np.mean(x[-int(round(window / T)):]))
+
+
+def adapted_summary(case: Case, est: EKFRun, T: float) -> dict[str, dict[str, float]]:
+    out = {}
+    for name in est.adapted:
+        truth = case.eta(name)
+        x = est.state(name)
+        value = final(x, T)
+        out[name] = {'truth': truth, 'final': value, 'final_std': float(est.std(name)[-1]),
+                     'rel_error': (value - truth) / truth, 'settling_time': settling_time(est.t, x, truth)}
+    return out
+
+
+# -- Sec. 4.2 -------------------------------------------------------------------------------
+@dataclass
+class NonAdaptive:
+    case: Case
+    ekf: EKFRun
+    linear: Any
+    open_loop: EKFRun
+    rms: dict[str, dict[str, float]] = field(default_factory=dict)
+
+
+def non_adaptive(nd: NoiseDesign, seed: int) -> NonAdaptive:
+    case = Case.make('step_steer', seed, nd.design.T)
+    ekf = run_ekf(case.run, nd.ekf, FOUR_ACCELEROMETERS)
+    lin = run_linear(case.run, nd.linear_model, nd.linear, FOUR_ACCELEROMETERS)
+    ol = run_open_loop(case.run, FOUR_ACCELEROMETERS)
+    i2 = FOUR_ACCELEROMETERS.index('ay_front')
+    s2 = case.sensor_true('ay_front')
+    res = NonAdaptive(case, ekf, lin, ol)
+    res.rms['ekf'] = {k: rms(ekf.state(k), case.truth(k)) for k in ('v', 'r', 'p', 'roll')} | {
+        's2': rms(ekf.y_post[:, i2], s2)}
+    res.rms['linear'] = {k: rms(lin.state(k), case.truth(k)) for k in ('v', 'r', 'p', 'roll')} | {
+        's2': rms(lin.y[:, i2], s2)}
+    res.rms['open_loop'] = {k: rms(ol.state(k), case.truth(k)) for k in ('v', 'r', 'p', 'roll')} | {
+        's2': rms(ol.y_post[:, i2], s2)}
+    fz_true = np.column_stack([case.truth(f'Fz_{w}') for w in ('fl', 'fr', 'rl', 'rr')])
+    res.rms['ekf']['Fz'] = rms(ekf.Fz, fz_true)
+    res.rms['open_loop']['Fz'] = rms(ol.Fz, fz_true)
+    return res
+
+
+# -- Sec. 4.3 -------------------------------------------------------------------------------
+@dataclass
+class CAlpha:
+    base: NonAdaptive
+    ekf: EKFRun
+    summary: dict[str, dict[str, float]]
+    rms_v_adapted: float
+    rms_v_fixed: float
+
+
+def c_alpha(nd: NoiseDesign, base: NonAdaptive) -> CAlpha:
+    lam = nd.design.lambda_default
+    start = {'C_alpha': (35000.0, PRIOR_STD['C_alpha'])}
+    ekf = run_ekf(base.case.run, nd.for_parameters(('C_alpha',), lam), FOUR_ACCELEROMETERS, start)
+    return CAlpha(base, ekf, adapted_summary(base.case, ekf, nd.design.T),
+                  rms(ekf.state('v'), base.case.truth('v')), base.rms['ekf']['v'])
+
+
+# -- Sec. 4.4 -------------------------------------------------------------------------------
+@dataclass
+class CogResult:
+    lam: float
+    sensors: tuple[str, ...]
+    ekf: EKFRun
+    summary: dict[str, dict[str, float]]
+    rms: dict[str, float]
+
+
+def cog_run(nd: NoiseDesign, case: Case, lam: float, sensors: Sequence[str], noise=None) -> CogResult:
+    noise = nd.for_parameters(('h', 'b'), lam) if noise is None else noise
+    start = {k: (v, PRIOR_STD[k]) for k, v in COG_START.items()}
+    ekf = run_ekf(case.run, noise, sensors, start)
+    return CogResult(lam, tuple(sensors), ekf, adapted_summary(case, ekf, nd.design.T), state_rms(case, ekf))
+
+
+def cog_identification(nd: NoiseDesign, seed: int) -> tuple[Case, list[CogResult]]:
+    case = Case.make('cog_identification', seed, nd.design.T)
+    out = [cog_run(nd, case, lam, sensors) for sensors in (FOUR_ACCELEROMETERS, WITH_ROLL)
+           for lam in nd.design.lambdas]
+    return case, out
+
+
+# -- Sec. 4.5 -------------------------------------------------------------------------------
+def nominal_matrices(nd: NoiseDesign, case: Case) -> dict[str, CogResult]:
+    lam = nd.design.lambda_default
+    out = {}
+    for lm in nd.design.lambda_mods:
+        out[f'nominal {lm}'] = cog_run(nd, case, lam, FOUR_ACCELEROMETERS, nd.nominal(('h', 'b'), lam, lm))
+    out['identified'] = cog_run(nd, case, lam, FOUR_ACCELEROMETERS)
+    return out
+
+
+# -- Sec. 4.6 -------------------------------------------------------------------------------
+@dataclass
+class MultiResult:
+    label: str
+    ekf: EKFRun
+    summary: dict[str, dict[str, float]]
+    events: int
+
+
+def multi_parameter(nd: NoiseDesign, seed: int) -> tuple[Case, list[MultiResult]]:
+    names = tuple(MULTI_START)
+    lam = nd.design.lambda_default
+    case = Case.make('multi_parameter', seed, nd.design.T)
+    start = {k: (v, PRIOR_STD[k]) for k, v in MULTI_START.items()}
+    runs = [('identified', nd.for_parameters(names, lam))]
+    runs += [(f'nominal {lm}', nd.nominal(names, lam, lm)) for lm in nd.design.lambda_mods]
+    out = []
+    for label, noise in runs:
+        ekf = run_ekf(case.run, noise, ALL_SENSORS, start)
+        out.append(MultiResult(label, ekf, adapted_summary(case, ekf, nd.design.T), len(ekf.history.events)))
+    return case, out
+
+
+def parameter_sets() -> list[tuple[str, ...]]:
+    return [('C_alpha',), ('h', 'b'), tuple(MULTI_START)]

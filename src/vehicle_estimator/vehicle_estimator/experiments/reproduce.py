@@ -1,0 +1,325 @@
+"""``vehicle-estimator reproduce --out DIR``: every experiment of Sec. 4, figures and a report."""
+from __future__ import annotations
+
+import json
+import time
+from dataclasses import asdict
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from . import experiments as ex
+from .design import Design, NoiseDesign, identify_noise
+
+PAPER_TABLE2 = {  # Table 2 of the paper: nominal 0.5, nominal 0.05, identified
+    'u': (.1252, .1189, .1180), 'v': (.0440, .0333, .0461), 'p': (.0510, .0274, .0447),
+    'r': (.0336, .0184, .0241), 'roll': (.0060, .0029, .0044), 'ax_front': (.2814, .0813, .0827),
+    'ay_front': (.8295, .7401, .7863), 'ax_rear': (.2842, .0795, .0811), 'ay_rear': (.8539, .4884, .7628),
+}
+UNITS = {'u': 'm/s', 'v': 'm/s', 'p': 'rad/s', 'r': 'rad/s', 'roll': 'rad', 'h': 'm', 'b': 'm', 'm': 'kg',
+         'Ixx': 'kg m²', 'Izz': 'kg m²', 'C_alpha': 'N/rad'}
+
+
+def _plt():
+    import matplotlib
+    matplotlib.use('Agg')
+    import matplotlib.pyplot as plt
+    return plt
+
+
+def run_all(design: Design | None = None, seeds: bool = True) -> dict[str, Any]:
+    """All experiments; ``seeds``: also repeat the adaptive ones over ``design.repeat_seeds``."""
+    design = design or Design()
+    t0 = time.process_time()
+    nd = identify_noise(design, ex.parameter_sets())
+    out: dict[str, Any] = {'design': design, 'noise': nd}
+    out['non_adaptive'] = na = ex.non_adaptive(nd, design.test_seed)
+    out['c_alpha'] = ex.c_alpha(nd, na)
+    out['cog_case'], out['cog'] = ex.cog_identification(nd, design.test_seed)
+    out['nominal'] = ex.nominal_matrices(nd, out['cog_case'])
+    out['multi_case'], out['multi'] = ex.multi_parameter(nd, design.test_seed)
+    if seeds:
+        rep: dict[str, list] = {'cog': [], 'multi': [], 'non_adaptive': [], 'c_alpha': []}
+        for s in design.repeat_seeds:
+            case = ex.Case.make('cog_identification', s, design.T)
+            rep['cog'].append(ex.cog_run(nd, case, design.lambda_default, ex.FOUR_ACCELEROMETERS).summary)
+            rep['multi'].append(ex.multi_parameter(nd, s)[1][0].summary)
+            nas = ex.non_adaptive(nd, s)
+            rep['non_adaptive'].append(nas.rms)
+            ca = ex.c_alpha(nd, nas)
+            rep['c_alpha'].append({'rms_v_adapted': ca.rms_v_adapted, 'rms_v_fixed': ca.rms_v_fixed})
+        out['repeats'] = rep
+    out['cpu_seconds'] = time.process_time() - t0
+    return out
+
+
+def claims(res: dict[str, Any]) -> list[tuple[str, bool, str]]:
+    """The paper's claims as measured here: (claim, holds, measured figures)."""
+    na, ca = res['non_adaptive'], res['c_alpha']
+    out = []
+    e, lin = na.rms['ekf'], na.rms['linear']
+    ok = all(e[k] < lin[k] for k in ('v', 'r', 's2'))
+    out.append(('§4.2 EKF beats the linear KF in v, r and s2 (RMS)', ok,
+                ', '.join(f'{k}: {e[k]:.4f} vs {lin[k]:.4f}' for k in ('v', 'r', 's2'))))
+    red = 1 - ca.rms_v_adapted / ca.rms_v_fixed
+    out.append(('§4.3 adapting C_alpha lowers RMS v by >= 30 %', red >= 0.3,
+                f'{ca.rms_v_fixed:.4f} -> {ca.rms_v_adapted:.4f} m/s ({100 * red:.0f} %)'))
+    cog = res['cog']
+    ok = all(abs(r.summary[k]['rel_error']) <= 0.1 for r in cog for k in ('h', 'b'))
+    worst = max(abs(r.summary[k]['rel_error']) for r in cog for k in ('h', 'b'))
+    out.append(('§4.4 h and b within 10 % for every lambda (with and without roll-rate sensor)', ok,
+                f'worst relative error {100 * worst:.1f} %'))
+    acc = [r for r in cog if r.sensors == ex.FOUR_ACCELEROMETERS]
+    ts = [max(r.summary['h']['settling_time'], r.summary['b']['settling_time']) for r in acc]
+    out.append(('§4.4 larger lambda converges faster (settling to 10 % of h and b, 4 accelerometers)',
+                ts[-1] < ts[0] and all(np.diff([t for t in ts if np.isfinite(t)]) <= 0.5),
+                ', '.join(f'λ={r.lam}: {t:.2f} s' for r, t in zip(acc, ts))))
+    nom = res['nominal']
+    ok = all(abs(nom[k].summary[p]['rel_error']) <= 0.1 for k in nom if k.startswith('nominal') for p in ('h', 'b'))
+    out.append(('§4.5 nominal matrices bring h and b within 10 %', ok,
+                '; '.join(f'{k}: h {100 * nom[k].summary["h"]["rel_error"]:+.1f} %, b {100 * nom[k].summary["b"]["rel_error"]:+.1f} %'
+                          for k in nom)))
+    multi = res['multi'][0].summary
+    lim = {'m': 0.1, 'b': 0.1, 'Ixx': 0.2, 'Izz': 0.2}
+    ok = all(abs(multi[k]['rel_error']) <= lim[k] for k in lim)
+    out.append(('§4.6 m, b within 10 %, Ixx, Izz within 20 % from [100, 100, 100, 0.5]', ok,
+                ', '.join(f'{k} {100 * multi[k]["rel_error"]:+.1f} %' for k in lim)))
+    ident = nom['identified'].rms
+    paper = {k: v[2] for k, v in PAPER_TABLE2.items()}
+    ok = all(ident[k] <= paper[k] for k in ex.STATE_KEYS)
+    out.append(("Table 2: identified-matrix RMS state errors no worse than the paper's", ok,
+                ', '.join(f'{k} {ident[k]:.4f} ({paper[k]:.4f})' for k in ex.STATE_KEYS)))
+    return out
+
+
+# -- figures --------------------------------------------------------------------------------
+def _band(ax, t, x, s, color, label):
+    ax.plot(t, x, color=color, label=label)
+    ax.fill_between(t, x - 2 * s, x + 2 * s, color=color, alpha=0.15, linewidth=0)
+
+
+def figures(res: dict[str, Any], out: Path) -> list[Path]:
+    plt = _plt()
+    paths = []
+
+    def save(fig, name):
+        p = out / name
+        fig.tight_layout()
+        fig.savefig(p, dpi=110)
+        plt.close(fig)
+        paths.append(p)
+
+    ref = res['noise'].reference
+    sim = res['non_adaptive'].case.sim
+    t = np.arange(ref.N) * ref.T
+    fig, axs = plt.subplots(3, 1, figsize=(8, 6), sharex=True)
+    import vehicle_source_sim  # noqa: F401  (the reference run came from it)
+    idsim = ex.simulate('noise_identification', res['design'].identification_seed, T=res['design'].T)
+    axs[0].plot(t, np.degrees(ref.inputs[:, 0]))
+    axs[0].set_ylabel('steer δ (deg)')
+    axs[1].plot(t, idsim.inputs['throttle'])
+    axs[1].set_ylabel('throttle (-)')
+    axs[2].plot(t, ref.inputs[:, 1])
+    axs[2].set_ylabel('front wheel speed w (m/s)')
+    axs[2].set_xlabel('time (s)')
+    axs[0].set_title('Fig. 2: inputs of the noise-identification run')
+    save(fig, 'fig2_noise_identification_inputs.png')
+
+    na = res['non_adaptive']
+    c = na.case
+    tt = na.ekf.t
+    fig, axs = plt.subplots(4, 2, figsize=(11, 10), sharex=True)
+    panels = [('v', 'v (m/s)'), ('r', 'r (rad/s)'), ('p', 'p (rad/s)'), ('roll', 'roll angle (rad)')]
+    for ax, (k, lab) in zip(axs.flat, panels):
+        ax.plot(tt, c.truth(k), 'k', label='source')
+        ax.plot(tt, na.linear.state(k), 'tab:orange', label='linear KF')
+        ax.plot(tt, na.ekf.state(k), 'tab:blue', label='EKF')
+        ax.plot(tt, na.open_loop.state(k), 'tab:blue', ls=':', label='EKF model, open loop')
+        ax.set_ylabel(lab)
+    ax = axs.flat[4]
+    i2 = na.ekf.sensor_names.index('ay_front')
+    ax.plot(tt, c.sensor_true('ay_front'), 'k', label='source (noise-free)')
+    ax.plot(tt, na.linear.y[:, i2], 'tab:orange')
+    ax.plot(tt, na.ekf.y_post[:, i2], 'tab:blue')
+    ax.plot(tt, na.open_loop.y_post[:, i2], 'tab:blue', ls=':')
+    ax.set_ylabel('s2 = ay_front (m/s²)')
+    for ax, (w, lab) in zip(axs.flat[5:7], [(('fl', 'fr'), 'front'), (('rl', 'rr'), 'rear')]):
+        for j, wh in enumerate(w):
+            ix = ('fl', 'fr', 'rl', 'rr').index(wh)
+            ax.plot(tt, c.truth(f'Fz_{wh}'), 'k', ls='-' if j == 0 else '--')
+            ax.plot(tt, na.ekf.Fz[:, ix], 'tab:blue', ls='-' if j == 0 else '--')
+            ax.plot(tt, na.open_loop.Fz[:, ix], 'tab:blue', ls=':')
+        ax.set_ylabel(f'Fz {lab} left (—), right (--) (N)')
+    ax = axs.flat[7]
+    ax.plot(tt, c.truth('u'), 'k')
+    ax.plot(tt, na.ekf.state('u'), 'tab:blue')
+    ax.plot(tt, na.open_loop.state('u'), 'tab:blue', ls=':')
+    ax.set_ylabel('u (m/s)')
+    for ax in axs[-1]:
+        ax.set_xlabel('time (s)')
+    axs[0, 0].legend(fontsize=8)
+    fig.suptitle('Fig. 3: non-adaptive observers, 4° step steer at 18 m/s')
+    save(fig, 'fig3_non_adaptive.png')
+
+    ca = res['c_alpha']
+    fig, axs = plt.subplots(2, 1, figsize=(8, 6), sharex=True)
+    _band(axs[0], tt, ca.ekf.state('C_alpha') / 1000, ca.ekf.std('C_alpha') / 1000, 'tab:blue', 'EKF ±2σ')
+    axs[0].axhline(ca.summary['C_alpha']['truth'] / 1000, color='k', ls='--', label='source (static load)')
+    axs[0].set_ylabel('C_α (kN/rad)')
+    axs[0].legend(fontsize=8)
+    axs[1].plot(tt, c.truth('v'), 'k', label='source')
+    axs[1].plot(tt, na.ekf.state('v'), 'tab:blue', ls=':', label='EKF, C_α fixed')
+    axs[1].plot(tt, ca.ekf.state('v'), 'tab:blue', label='EKF, C_α adapted')
+    axs[1].set_ylabel('v (m/s)')
+    axs[1].set_xlabel('time (s)')
+    axs[1].legend(fontsize=8)
+    axs[0].set_title(f'Fig. 4: C_α adaptation (λ = {res["design"].lambda_default})')
+    save(fig, 'fig4_c_alpha.png')
+
+    cog, case = res['cog'], res['cog_case']
+    fig, axs = plt.subplots(3, 2, figsize=(11, 9))
+    colors = dict(zip(res['design'].lambdas, ('tab:blue', 'tab:orange', 'tab:green', 'tab:red')))
+    for col, sensors in enumerate((ex.FOUR_ACCELEROMETERS, ex.WITH_ROLL)):
+        for r in (x for x in cog if x.sensors == sensors):
+            for row, k in enumerate(('h', 'b')):
+                _band(axs[row, col], r.ekf.t, r.ekf.state(k), r.ekf.std(k), colors[r.lam], f'λ = {r.lam}')
+        for row, k in enumerate(('h', 'b')):
+            axs[row, col].axhline(case.eta(k), color='k', ls='--', label='source')
+            axs[row, col].set_ylabel(f'{k} ({UNITS[k]})')
+        axs[0, col].set_title('4 accelerometers' + (' + roll-rate gyro' if col else ''))
+    axs[0, 0].legend(fontsize=8)
+    r_lam = next(x for x in cog if x.sensors == ex.WITH_ROLL and x.lam == res['design'].lambda_default)
+    tc = r_lam.ekf.t
+    for col, sl in enumerate((tc <= 2.0, tc >= tc[-1] - 2.0)):
+        axs[2, col].plot(tc[sl], case.truth('p')[sl], 'k', label='source')
+        axs[2, col].plot(tc[sl], r_lam.ekf.state('p')[sl], 'tab:green', label=f'EKF λ = {r_lam.lam}, with roll gyro')
+        axs[2, col].set_ylabel('p (rad/s)')
+        axs[2, col].set_xlabel('time (s)')
+    axs[2, 0].legend(fontsize=8)
+    fig.suptitle('Fig. 5: CoG identification, η_a = [h, b] from [0.7, 0.2] (bands ±2σ)')
+    save(fig, 'fig5_cog.png')
+
+    nom = res['nominal']
+    fig, axs = plt.subplots(2, 1, figsize=(8, 6), sharex=True)
+    for (label, r), col in zip(nom.items(), ('tab:orange', 'tab:green', 'tab:blue')):
+        for row, k in enumerate(('h', 'b')):
+            _band(axs[row], r.ekf.t, r.ekf.state(k), r.ekf.std(k), col, label)
+    for row, k in enumerate(('h', 'b')):
+        axs[row].axhline(case.eta(k), color='k', ls='--', label='source')
+        axs[row].set_ylabel(f'{k} ({UNITS[k]})')
+    axs[1].set_xlabel('time (s)')
+    axs[0].legend(fontsize=8)
+    axs[0].set_title('Fig. 6: nominal (λ_mod) vs identified Q, R, S; four accelerometers')
+    save(fig, 'fig6_nominal.png')
+
+    mcase = res['multi_case']
+    fig, axs = plt.subplots(2, 2, figsize=(11, 7), sharex=True)
+    for ax, k in zip(axs.flat, ex.MULTI_START):
+        for mr, col in zip(res['multi'], ('tab:blue', 'tab:orange', 'tab:green')):
+            _band(ax, mr.ekf.t, mr.ekf.state(k), mr.ekf.std(k), col, mr.label)
+        ax.axhline(mcase.eta(k), color='k', ls='--', label='source')
+        ax.set_ylabel(f'{k} ({UNITS[k]})')
+        ax.set_ylim(0, 2.5 * mcase.eta(k))
+    for ax in axs[-1]:
+        ax.set_xlabel('time (s)')
+    axs[0, 0].legend(fontsize=8)
+    fig.suptitle('Fig. 7: multi-parameter identification from [100, 100, 100, 0.5]; 4 accelerometers + 2 gyros')
+    save(fig, 'fig7_multi.png')
+    return paths
+
+
+# -- report ---------------------------------------------------------------------------------
+def _fmt(x: float) -> str:
+    return '∞' if not np.isfinite(x) else f'{x:.4g}'
+
+
+def report(res: dict[str, Any], out: Path, figs: list[Path]) -> Path:
+    d = res['design']
+    lines = ['# Reproduction of Sec. 4', '',
+             f'Generated by `vehicle-estimator reproduce`. Identification seed {d.identification_seed}, test seed '
+             f'{d.test_seed}, repeats over seeds {list(d.repeat_seeds)}, T = {d.T} s. CPU time '
+             f'{res["cpu_seconds"]:.1f} s. Design: `{json.dumps(asdict(d))}`.', '',
+             '## Claims', '', '| claim | holds | measured |', '|---|---|---|']
+    for text, ok, meas in claims(res):
+        lines.append(f'| {text} | {"yes" if ok else "**no**"} | {meas} |')
+    na = res['non_adaptive']
+    lines += ['', '## §4.2 Non-adaptive observers (RMS errors, step steer)', '',
+              '| filter | v (m/s) | r (rad/s) | p (rad/s) | roll (rad) | s2 (m/s²) | Fz (N) |', '|---|---|---|---|---|---|---|']
+    for k, r in na.rms.items():
+        lines.append(f'| {k} | ' + ' | '.join(_fmt(r.get(c, np.nan)) if c in r else '–'
+                                              for c in ('v', 'r', 'p', 'roll', 's2', 'Fz')) + ' |')
+    ca = res['c_alpha']
+    s = ca.summary['C_alpha']
+    lines += ['', '## §4.3 C_alpha adaptation', '',
+              f'C_α ends at {s["final"]:.0f} ± {2 * s["final_std"]:.0f} N/rad (2σ); the source tyre\'s cornering stiffness '
+              f'at static load is {s["truth"]:.0f} N/rad (the source tyre is load dependent, so the value that best '
+              f'explains the turn differs). RMS v: {ca.rms_v_fixed:.4f} m/s fixed, {ca.rms_v_adapted:.4f} m/s adapted.']
+    lines += ['', '## §4.4 CoG identification', '',
+              '| sensors | λ | h final ± 2σ (m) | h error | b final ± 2σ (m) | b error | settling h, b (s) |',
+              '|---|---|---|---|---|---|---|']
+    for r in res['cog']:
+        h, b = r.summary['h'], r.summary['b']
+        lines.append(f'| {"4 acc" if len(r.sensors) == 4 else "4 acc + roll"} | {r.lam} | {h["final"]:.3f} ± '
+                     f'{2 * h["final_std"]:.3f} | {100 * h["rel_error"]:+.1f} % | {b["final"]:.3f} ± {2 * b["final_std"]:.3f} | '
+                     f'{100 * b["rel_error"]:+.1f} % | {_fmt(h["settling_time"])}, {_fmt(b["settling_time"])} |')
+    lines.append(f'\nSource values: h = {res["cog_case"].eta("h"):.3f} m, b = {res["cog_case"].eta("b"):.3f} m.')
+    lines += ['', '## §4.5 Table 2: RMS errors during adaptation (ours / paper)', '',
+              '| state/sensor | ' + ' | '.join(res['nominal']) + ' |', '|---|' + '---|' * len(res['nominal'])]
+    for k in PAPER_TABLE2:
+        lines.append(f'| {k} | ' + ' | '.join(f'{r.rms[k]:.4f} / {PAPER_TABLE2[k][i]:.4f}'
+                                              for i, r in enumerate(res['nominal'].values())) + ' |')
+    lines += ['', 'Final parameters: ' + '; '.join(
+        f'{k}: h {r.summary["h"]["final"]:.3f}, b {r.summary["b"]["final"]:.3f}' for k, r in res['nominal'].items())]
+    lines += ['', '## §4.6 Multi-parameter identification', '',
+              '| matrices | ' + ' | '.join(f'{k} final (error)' for k in ex.MULTI_START) + ' | resets |',
+              '|---|' + '---|' * (len(ex.MULTI_START) + 1)]
+    for mr in res['multi']:
+        lines.append(f'| {mr.label} | ' + ' | '.join(
+            f'{mr.summary[k]["final"]:.4g} ({100 * mr.summary[k]["rel_error"]:+.0f} %)' for k in ex.MULTI_START)
+            + f' | {mr.events} |')
+    lines.append('\nSource values: ' + ', '.join(f'{k} = {res["multi_case"].eta(k):.4g}' for k in ex.MULTI_START))
+    if 'repeats' in res:
+        rep = res['repeats']
+        lines += ['', '## Repeats over seeds (mean ± standard deviation)', '']
+        for key, label, names in (('cog', 'CoG, λ = 0.2, 4 acc', ('h', 'b')), ('multi', 'multi-parameter', tuple(ex.MULTI_START))):
+            for n in names:
+                errs = np.array([r[n]['rel_error'] for r in rep[key]]) * 100
+                lines.append(f'- {label}, {n}: final error {errs.mean():+.1f} ± {errs.std():.1f} % '
+                             f'(worst {errs[np.argmax(np.abs(errs))]:+.1f} %)')
+        for k in ('v', 'r', 's2'):
+            e = np.array([r['ekf'][k] for r in rep['non_adaptive']])
+            lin = np.array([r['linear'][k] for r in rep['non_adaptive']])
+            lines.append(f'- step steer RMS {k}: EKF {e.mean():.4f} ± {e.std():.4f}, linear {lin.mean():.4f} ± {lin.std():.4f}')
+        red = np.array([1 - r['rms_v_adapted'] / r['rms_v_fixed'] for r in rep['c_alpha']]) * 100
+        lines.append(f'- C_α adaptation: RMS v reduction {red.mean():.0f} ± {red.std():.0f} %')
+    lines += ['', '## Figures', ''] + [f'![{p.stem}]({p.name})' for p in figs]
+    lines += ['', '## Identified matrices', '', 'Written to `noise/` beside this report (YAML with state and sensor names).']
+    path = out / 'report.md'
+    path.write_text('\n'.join(lines) + '\n')
+    return path
+
+
+def save_noise(res: dict[str, Any], out: str | Path, subdir: str = 'noise') -> list[Path]:
+    """The identified matrices as YAML: ``ekf.yaml``, ``linear.yaml`` and one file per
+    parameter set and lambda, ``ekf_<names>_lambda<lambda>.yaml``."""
+    nd: NoiseDesign = res['noise']
+    d = Path(out) / subdir
+    paths = [nd.ekf.save(d / 'ekf.yaml'), nd.linear.save(d / 'linear.yaml')]
+    for (names, lam), nm in nd.adaptive.items():
+        if names:
+            paths.append(nm.save(d / f'ekf_{"_".join(names)}_lambda{lam}.yaml'))
+    return paths
+
+
+def main(out: str | Path, seeds: bool = True) -> Path:
+    out = Path(out)
+    out.mkdir(parents=True, exist_ok=True)
+    res = run_all(seeds=seeds)
+    save_noise(res, out)
+    figs = figures(res, out)
+    path = report(res, out, figs)
+    for text, ok, meas in claims(res):
+        print(f'[{"holds" if ok else "FAILS"}] {text}: {meas}')
+    print(f'report: {path}')
+    return path

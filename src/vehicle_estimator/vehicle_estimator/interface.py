@@ -1,0 +1,170 @@
+"""The topic contract, without ROS: topic names, message types and plain-dict messages.
+
+Nodes (rclpy), the bag tools (rosbags) and the replay all build their messages from the
+dictionaries made here, so the live system and the offline tools publish the same fields.
+A message dictionary mirrors the ``.msg`` definition: nested dicts for nested messages, lists
+for arrays, ``header`` as ``{'stamp': {'sec': s, 'nanosec': ns}, 'frame_id': ...}``.
+Axes are REP-103 body axes (x forward, y left, z up), units SI.
+"""
+from __future__ import annotations
+
+import math
+from collections.abc import Mapping, Sequence
+from dataclasses import dataclass
+from typing import Any
+
+import numpy as np
+
+from .estimator import Estimate
+
+BASE_FRAME = 'base_link'
+
+#: Inputs published by the simulator (and by a vehicle), consumed by the EKF node.
+TOPIC_ACCEL_FRONT = '/vehicle/accel/front'
+TOPIC_ACCEL_REAR = '/vehicle/accel/rear'
+TOPIC_GYRO = '/vehicle/gyro'
+TOPIC_STEER = '/vehicle/steer'
+TOPIC_WHEEL_SPEEDS = '/vehicle/wheel_speeds'
+TOPIC_GROUND_TRUTH = '/vehicle/ground_truth'
+#: Outputs of the EKF node.
+TOPIC_STATE = '/estimator/state'
+TOPIC_PARAMETERS = '/estimator/parameters'
+TOPIC_TYRE_LOADS = '/estimator/tyre_loads'
+TOPIC_INNOVATIONS = '/estimator/innovations'
+TOPIC_DIAGNOSTICS = '/diagnostics'
+
+MESSAGE_TYPES: dict[str, str] = {
+    TOPIC_ACCEL_FRONT: 'sensor_msgs/msg/Imu',
+    TOPIC_ACCEL_REAR: 'sensor_msgs/msg/Imu',
+    TOPIC_GYRO: 'sensor_msgs/msg/Imu',
+    TOPIC_STEER: 'estimator_msgs/msg/SteeringAngle',
+    TOPIC_WHEEL_SPEEDS: 'estimator_msgs/msg/WheelSpeeds',
+    TOPIC_GROUND_TRUTH: 'estimator_msgs/msg/VehicleState',
+    TOPIC_STATE: 'estimator_msgs/msg/VehicleState',
+    TOPIC_PARAMETERS: 'estimator_msgs/msg/EstimatedParameters',
+    TOPIC_TYRE_LOADS: 'estimator_msgs/msg/TyreLoads',
+    TOPIC_INNOVATIONS: 'estimator_msgs/msg/Innovations',
+    TOPIC_DIAGNOSTICS: 'diagnostic_msgs/msg/DiagnosticArray',
+}
+INPUT_TOPICS = (TOPIC_ACCEL_FRONT, TOPIC_ACCEL_REAR, TOPIC_GYRO, TOPIC_STEER, TOPIC_WHEEL_SPEEDS)
+
+
+@dataclass(frozen=True)
+class Channel:
+    """Where one estimator input lives: topic and dotted field path."""
+
+    topic: str
+    field: str
+
+
+#: Standard sensor names (see ``model.sensors.PAPER_SENSORS``) on the simulator's topics.
+SENSOR_CHANNELS: dict[str, Channel] = {
+    'ax_front': Channel(TOPIC_ACCEL_FRONT, 'linear_acceleration.x'),
+    'ay_front': Channel(TOPIC_ACCEL_FRONT, 'linear_acceleration.y'),
+    'ax_rear': Channel(TOPIC_ACCEL_REAR, 'linear_acceleration.x'),
+    'ay_rear': Channel(TOPIC_ACCEL_REAR, 'linear_acceleration.y'),
+    'roll_rate': Channel(TOPIC_GYRO, 'angular_velocity.x'),
+    'yaw_rate': Channel(TOPIC_GYRO, 'angular_velocity.z'),
+}
+STEER_CHANNEL = Channel(TOPIC_STEER, 'angle')
+WHEEL_CHANNELS = {w: Channel(TOPIC_WHEEL_SPEEDS, w) for w in ('front_left', 'front_right', 'rear_left', 'rear_right')}
+
+
+def header(stamp_ns: int, frame_id: str = BASE_FRAME) -> dict[str, Any]:
+    return {'stamp': {'sec': int(stamp_ns // 1_000_000_000), 'nanosec': int(stamp_ns % 1_000_000_000)},
+            'frame_id': frame_id}
+
+
+def stamp_ns(hdr: Mapping[str, Any]) -> int:
+    return int(hdr['stamp']['sec']) * 1_000_000_000 + int(hdr['stamp']['nanosec'])
+
+
+def get_field(msg: Any, path: str) -> Any:
+    """``linear_acceleration.y`` of a message object or dict."""
+    obj = msg
+    for part in path.split('.'):
+        obj = obj[part] if isinstance(obj, Mapping) else getattr(obj, part)
+    return obj
+
+
+def front_wheel_speed(front_left: float, front_right: float) -> float:
+    """The observer's input w: the mean of the measured front wheels (NaN ones ignored)."""
+    vals = [x for x in (front_left, front_right) if math.isfinite(x)]
+    return sum(vals) / len(vals) if vals else math.nan
+
+
+# -- inputs -----------------------------------------------------------------------------------
+_UNUSED = [-1.0] + [0.0] * 8        # sensor_msgs/Imu: covariance[0] = -1 marks a field as absent
+_ZERO9 = [0.0] * 9
+
+
+def imu(stamp: int, accel: Sequence[float] | None = None, gyro: Sequence[float] | None = None,
+        accel_var: float = 0.0, gyro_var: float = 0.0, frame_id: str = BASE_FRAME) -> dict[str, Any]:
+    """An Imu dict with the unused parts flagged per the message's convention. NaN components
+    of ``accel``/``gyro`` are axes this sensor does not measure."""
+    def vec(v):
+        return {'x': float(v[0]), 'y': float(v[1]), 'z': float(v[2])}
+    nan3 = (math.nan, math.nan, math.nan)
+    return {
+        'header': header(stamp, frame_id),
+        'orientation': {'x': 0.0, 'y': 0.0, 'z': 0.0, 'w': 1.0},
+        'orientation_covariance': list(_UNUSED),
+        'angular_velocity': vec(gyro if gyro is not None else nan3),
+        'angular_velocity_covariance': (np.diag([gyro_var] * 3).ravel().tolist() if gyro is not None else list(_UNUSED)),
+        'linear_acceleration': vec(accel if accel is not None else nan3),
+        'linear_acceleration_covariance': (np.diag([accel_var] * 3).ravel().tolist() if accel is not None else list(_UNUSED)),
+    }
+
+
+def sim_sample_messages(sim: Any, k: int, stamp: int, noise_var: Mapping[str, float] | None = None) -> dict[str, dict]:
+    """Input and ground-truth messages of sample ``k`` of a ``vehicle_source_sim.SimResult``."""
+    s = sim.sensors
+    var = noise_var or {}
+    out = {
+        TOPIC_ACCEL_FRONT: imu(stamp, accel=(s['ax_front'][k], s['ay_front'][k], math.nan), accel_var=var.get('ax_front', 0.0)),
+        TOPIC_ACCEL_REAR: imu(stamp, accel=(s['ax_rear'][k], s['ay_rear'][k], math.nan), accel_var=var.get('ax_rear', 0.0)),
+        TOPIC_GYRO: imu(stamp, gyro=(s['roll_rate'][k], math.nan, s['yaw_rate'][k]), gyro_var=var.get('roll_rate', 0.0)),
+        TOPIC_STEER: {'header': header(stamp), 'angle': float(s['steer'][k])},
+        TOPIC_WHEEL_SPEEDS: {'header': header(stamp), **{
+            w: float(s[f'wheel_speed_{a}'][k]) for w, a in (('front_left', 'fl'), ('front_right', 'fr'),
+                                                          ('rear_left', 'rl'), ('rear_right', 'rr'))}},
+    }
+    tr = sim.truth
+    truth = {'header': header(stamp), **{k2: float(tr[k2][k]) for k2 in ('u', 'v', 'p', 'r', 'roll', 'sideslip')},
+             **{f'{k2}_std': 0.0 for k2 in ('u', 'v', 'p', 'r', 'roll', 'sideslip')},
+             'covariance': [], 'state_names': [], 'pitch': float(tr['pitch'][k]), 'heave': float(tr['heave'][k]),
+             'fz_front_left': float(tr['Fz_fl'][k]), 'fz_front_right': float(tr['Fz_fr'][k]),
+             'fz_rear_left': float(tr['Fz_rl'][k]), 'fz_rear_right': float(tr['Fz_rr'][k])}
+    out[TOPIC_GROUND_TRUTH] = truth
+    return out
+
+
+# -- outputs ----------------------------------------------------------------------------------
+def estimate_messages(est: Estimate, stamp: int, bounds: Mapping[str, tuple[float, float]] | None = None,
+                      gate: float = math.inf) -> dict[str, dict]:
+    """The EKF node's output messages for one estimate (stamped with the measurement time)."""
+    hdr = header(stamp)
+    s, sd = est.states, est.state_std
+    state = {'header': hdr, **{k: s[k] for k in ('u', 'v', 'p', 'r', 'roll', 'sideslip')},
+             **{f'{k}_std': sd[k] for k in ('u', 'v', 'p', 'r', 'roll', 'sideslip')},
+             'covariance': np.asarray(est.covariance, dtype=float).ravel().tolist(),
+             'state_names': list(est.state_names), 'pitch': math.nan, 'heave': math.nan,
+             'fz_front_left': float(est.Fz[0]), 'fz_front_right': float(est.Fz[1]),
+             'fz_rear_left': float(est.Fz[2]), 'fz_rear_right': float(est.Fz[3])}
+    bounds = bounds or {}
+    params = {'header': hdr, 'adapting': bool(est.adapting), 'parameters': [
+        {'name': n, 'value': est.parameters[n], 'std': est.parameter_std[n],
+         'lower': float(bounds.get(n, (-math.inf, math.inf))[0]), 'upper': float(bounds.get(n, (-math.inf, math.inf))[1])}
+        for n in est.parameters]}
+    names = ('front_left', 'front_right', 'rear_left', 'rear_right')
+    loads = {'header': hdr, **{n: float(est.Fz[i]) for i, n in enumerate(names)},
+             **{f'{n}_std': float(est.Fz_std[i]) for i, n in enumerate(names)}}
+    chans = []
+    for i, name in enumerate(est.sensor_names):
+        std = float(est.innovation_std[i])
+        inn = float(est.measured[i] - est.predicted[i])
+        chans.append({'sensor': name, 'measured': float(est.measured[i]), 'predicted': float(est.predicted[i]),
+                      'innovation': inn, 'std': std, 'accepted': bool(est.used[i]),
+                      'nis': (inn / std) ** 2 if std > 0 and math.isfinite(inn) else math.nan, 'gate': float(gate)})
+    innov = {'header': hdr, 'sensors': chans, 'nis': float(est.nis), 'dof': int(est.dof)}
+    return {TOPIC_STATE: state, TOPIC_PARAMETERS: params, TOPIC_TYRE_LOADS: loads, TOPIC_INNOVATIONS: innov}
