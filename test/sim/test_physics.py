@@ -307,3 +307,23 @@ def test_rollover_is_reported_not_returned():
     """Beyond two-wheel lift there is no body-ground contact: a clear error, not garbage."""
     with pytest.raises(vs.SimulationError, match='rolled'):
         vs.simulate(constant_scenario('tip', 8.0, 25.0, steer=0.15, throttle=1.0))
+
+
+# --- robustness over random constant manoeuvres ---------------------------------------------------------
+from hypothesis import HealthCheck, given, settings  # noqa: E402
+from hypothesis import strategies as st  # noqa: E402
+
+
+@settings(max_examples=12, deadline=None, suppress_health_check=[HealthCheck.too_slow])
+@given(speed=st.floats(0.0, 40.0), steer=st.floats(-0.35, 0.35), throttle=st.floats(0.0, 1.0))
+def test_random_constant_manoeuvres_stay_finite(speed, steer, throttle):
+    """Any speed, steer and throttle: finite results, or a roll-over reported as such."""
+    try:
+        res = vs.simulate(constant_scenario('any', 3.0, speed, steer=steer, throttle=throttle),
+                          noise=vs.NoiseConfig.zero(), T=0.05)
+    except vs.SimulationError as exc:
+        assert 'rolled' in str(exc)
+        return
+    for k, v in res.truth.items():
+        assert np.all(np.isfinite(v)), k
+    assert np.all(res.truth['Fz_fl'] >= 0.0)

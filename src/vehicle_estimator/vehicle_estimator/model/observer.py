@@ -94,7 +94,8 @@ def _smooth_positive(F, eps):
     """max(F, 0) smoothed over eps: (F + sqrt(F^2 + eps^2)) / 2, in the form without
     cancellation for negative F (both forms are the same analytic function)."""
     root = np.sqrt(F * F + eps * eps)
-    return np.where(np.real(F) >= 0, 0.5 * (F + root), 0.5 * eps * eps / (root - F))
+    with np.errstate(divide='ignore', invalid='ignore'):      # the branch not taken may overflow
+        return np.where(np.real(F) >= 0, 0.5 * (F + root), 0.5 * eps * eps / (root - F))
 
 
 def evaluate_sae(x, eta, delta, w, opt: ModelOptions = ModelOptions()) -> ModelEvaluation:
