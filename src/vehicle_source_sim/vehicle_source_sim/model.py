@@ -111,7 +111,10 @@ def tyre_forces(Fz, tan_alpha, kappa, lean, Fz0, pv):
         return 0.0, 0.0
     zeta = Fz / Fz0
     zp = pv[P_CSPK]
-    Ca = pv[P_CA] * math.sin(2.0 * math.atan(zeta / zp)) / math.sin(2.0 * math.atan(1.0 / zp))
+    # sin(2 atan(z/zp)) / sin(2 atan(1/zp)), with sin(2 atan x) = 2x / (1 + x^2)
+    xz = zeta / zp
+    x1 = 1.0 / zp
+    Ca = pv[P_CA] * (xz / (1.0 + xz * xz)) * ((1.0 + x1 * x1) / x1)
     Kx = pv[P_KX] * zeta
     zs = zeta if zeta > 1e-6 else 1e-6
     fc = 1.0 - pv[P_MUC] * lean * lean
@@ -292,18 +295,36 @@ def rhs(x, pv, steer, Tdem, xd, aux, wk):
         mx = cth * e + sth * n2
         my = cphi * sk - sphi
         mz = -sth * e + cth * n2
-        # vertical load: one fixed-point and one secant step on the equilibrium residual
+        # vertical load: a Newton step (tyre forces taken as proportional to load), then secant
+        # steps on the equilibrium residual until it is below 1e-8 Fz0 (smooth, monotonic in F)
+        tol = 1e-8 * Fz0
         Fa = S if S > 0.0 else 0.0
         ga, fx, fy, hx, hy = _load(Fa, S, tan_a, kappa, lean, Fz0, pv, cd, sd, mx, my, mz)
-        Fb = Fa + ga
-        if Fb < 0.0:
-            Fb = 0.0
-        gb, fx, fy, hx, hy = _load(Fb, S, tan_a, kappa, lean, Fz0, pv, cd, sd, mx, my, mz)
-        den = gb - ga
-        Fz = Fb - gb * (Fb - Fa) / den if abs(den) > 1e-9 else Fb + gb
-        if Fz < 0.0:
-            Fz = 0.0
-        gc, fx, fy, hx, hy = _load(Fz, S, tan_a, kappa, lean, Fz0, pv, cd, sd, mx, my, mz)
+        Fz = Fa
+        if abs(ga) > tol:
+            slope = -1.0
+            if Fa > 0.0:
+                slope -= (mx * hx + my * hy) / (mz * Fa)
+            if slope > -0.2:
+                slope = -0.2
+            Fb = Fa - ga / slope
+            if Fb < 0.0:
+                Fb = 0.0
+            gb, fx, fy, hx, hy = _load(Fb, S, tan_a, kappa, lean, Fz0, pv, cd, sd, mx, my, mz)
+            Fz = Fb
+            for _ in range(12):
+                den = gb - ga
+                if abs(gb) <= tol or abs(den) < 1e-12:
+                    break
+                Fc = Fb - gb * (Fb - Fa) / den
+                if Fc < 0.0:
+                    Fc = 0.0
+                gc, fx, fy, hx, hy = _load(Fc, S, tan_a, kappa, lean, Fz0, pv, cd, sd, mx, my, mz)
+                Fa = Fb
+                ga = gb
+                Fb = Fc
+                gb = gc
+                Fz = Fc
 
         # force of the (massless) wheel on the body = ground force, body axes
         a_ = cth * hx - sth * Fz
