@@ -3,9 +3,11 @@ from __future__ import annotations
 
 from dataclasses import dataclass, field
 
+import numpy as np
+
 from ..filters import LinearModel, NoiseMatrices
 from ..identification import ReferenceRun, Residuals, ekf_residuals, identify, linear_residuals, nominal
-from ..model import FOUR_ACCELEROMETERS, ObserverSystem, SensorSet
+from ..model import FOUR_ACCELEROMETERS, ObserverSystem, SensorSet, default_parameters, param_index
 
 ALL_SENSORS: tuple[str, ...] = FOUR_ACCELEROMETERS + ('roll_rate', 'yaw_rate')
 
@@ -22,6 +24,19 @@ class Design:
     lambda_mods: tuple[float, ...] = (0.5, 0.05)
     linear_u0: float = 18.0
     T: float = 0.02
+    #: How lambda sets the parameter perturbation eps_a ~ N(0, lambda eta_a) of Sec. 4.3:
+    #: 'variance' reads lambda eta_a as the variance, as N(0, [8 rho]^2) of eq. (11) does in the
+    #: same paper; 'std' reads it as the standard deviation.
+    perturbation: str = 'variance'
+
+    def perturbation_std(self, name: str, lam: float) -> float:
+        """Relative standard deviation of the perturbation of parameter ``name``."""
+        eta = float(default_parameters()[param_index(name)])
+        if self.perturbation == 'variance':
+            return float(np.sqrt(lam * eta) / eta)
+        if self.perturbation == 'std':
+            return lam
+        raise ValueError(f"perturbation must be 'variance' or 'std', got {self.perturbation!r}")
 
 
 @dataclass
@@ -63,7 +78,7 @@ def identify_noise(design: Design, parameter_sets: list[tuple[str, ...]]) -> Noi
         lams = design.lambdas if names == ('h', 'b') else (design.lambda_default,)
         for lam in lams:
             run = ReferenceRun.from_sim(simulate('noise_identification', design.identification_seed,
-                                                 {n: lam for n in names}, design.T))
+                                                 {n: design.perturbation_std(n, lam) for n in names}, design.T))
             system = ObserverSystem(SensorSet.from_names(ALL_SENSORS), names)
             res = ekf_residuals(run, system)
             nd.residuals[(names, lam)] = res

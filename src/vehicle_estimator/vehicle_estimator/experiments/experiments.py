@@ -56,14 +56,20 @@ def state_rms(case: Case, est: EKFRun) -> dict[str, float]:
     return out
 
 
-def settling_time(t: np.ndarray, x: np.ndarray, target: float, tol: float = 0.1) -> float:
-    """First time after which |x - target| <= tol |target| for the rest of the run (inf if never)."""
-    bad = np.flatnonzero(np.abs(x - target) > tol * abs(target))
+def settling_time(t: np.ndarray, x: np.ndarray, target: float, tol: float = 0.1, window: float = 1.0) -> float:
+    """First time after which the trailing ``window``-second mean of ``x`` stays within
+    ``tol`` of ``target`` (relative) to the end of the run; inf if it never settles. The mean
+    keeps the random-walk jitter of a parameter state from hiding its convergence."""
+    T = float(t[1] - t[0])
+    n = max(1, int(round(window / T)))
+    c = np.cumsum(np.r_[0.0, x])
+    mean = (c[n:] - c[:-n]) / n                    # mean over samples [k - n + 1, k]
+    bad = np.flatnonzero(np.abs(mean - target) > tol * abs(target))
     if bad.size == 0:
-        return float(t[0])
-    if bad[-1] == len(x) - 1:
+        return float(t[n - 1])
+    if bad[-1] == len(mean) - 1:
         return float('inf')
-    return float(t[bad[-1] + 1])
+    return float(t[bad[-1] + n])
 
 
 def final(x: np.ndarray, T: float, window: float = 1.0) -> float:

@@ -69,10 +69,10 @@ def claims(res: dict[str, Any]) -> list[tuple[str, bool, str]]:
     ok = all(abs(r.summary[k]['rel_error']) <= 0.1 for r in cog for k in ('h', 'b'))
     worst = max(abs(r.summary[k]['rel_error']) for r in cog for k in ('h', 'b'))
     out.append(('§4.4 h and b within 10 % for every lambda (with and without roll-rate sensor)', ok,
-                f'worst relative error {100 * worst:.1f} %'))
+                f'worst relative error {100 * worst:.1f} % (final: mean of the last second)'))
     acc = [r for r in cog if r.sensors == ex.FOUR_ACCELEROMETERS]
     ts = [max(r.summary['h']['settling_time'], r.summary['b']['settling_time']) for r in acc]
-    out.append(('§4.4 larger lambda converges faster (settling to 10 % of h and b, 4 accelerometers)',
+    out.append(('§4.4 larger lambda converges faster (1-s mean of h and b settles within 10 %, 4 accelerometers)',
                 ts[-1] < ts[0] and all(np.diff([t for t in ts if np.isfinite(t)]) <= 0.5),
                 ', '.join(f'λ={r.lam}: {t:.2f} s' for r, t in zip(acc, ts))))
     nom = res['nominal']
@@ -183,7 +183,10 @@ def figures(res: dict[str, Any], out: Path) -> list[Path]:
     for col, sensors in enumerate((ex.FOUR_ACCELEROMETERS, ex.WITH_ROLL)):
         for r in (x for x in cog if x.sensors == sensors):
             for row, k in enumerate(('h', 'b')):
-                _band(axs[row, col], r.ekf.t, r.ekf.state(k), r.ekf.std(k), colors[r.lam], f'λ = {r.lam}')
+                if r.lam == res['design'].lambda_default:
+                    _band(axs[row, col], r.ekf.t, r.ekf.state(k), r.ekf.std(k), colors[r.lam], f'λ = {r.lam} ±2σ')
+                else:
+                    axs[row, col].plot(r.ekf.t, r.ekf.state(k), color=colors[r.lam], lw=0.8, label=f'λ = {r.lam}')
         for row, k in enumerate(('h', 'b')):
             axs[row, col].axhline(case.eta(k), color='k', ls='--', label='source')
             axs[row, col].set_ylabel(f'{k} ({UNITS[k]})')
@@ -197,7 +200,7 @@ def figures(res: dict[str, Any], out: Path) -> list[Path]:
         axs[2, col].set_ylabel('p (rad/s)')
         axs[2, col].set_xlabel('time (s)')
     axs[2, 0].legend(fontsize=8)
-    fig.suptitle('Fig. 5: CoG identification, η_a = [h, b] from [0.7, 0.2] (bands ±2σ)')
+    fig.suptitle('Fig. 5: CoG identification, η_a = [h, b] from [0.7, 0.2]')
     save(fig, 'fig5_cog.png')
 
     nom = res['nominal']
@@ -243,6 +246,13 @@ def report(res: dict[str, Any], out: Path, figs: list[Path]) -> Path:
              '## Claims', '', '| claim | holds | measured |', '|---|---|---|']
     for text, ok, meas in claims(res):
         lines.append(f'| {text} | {"yes" if ok else "**no**"} | {meas} |')
+    if 'alternative' in res:
+        other, alt = res['alternative']
+        lines += ['', f'The parameter perturbation of Sec. 4.3, eps ~ N(0, λη), is read here with λη as the '
+                  f'**{d.perturbation}** (as N(0, [8ρ]²) of eq. (11) is written). With λη read as the {other} '
+                  'instead (all else equal, no repeats):', '', '| claim | holds | measured |', '|---|---|---|']
+        for text, ok, meas in alt:
+            lines.append(f'| {text} | {"yes" if ok else "**no**"} | {meas} |')
     na = res['non_adaptive']
     lines += ['', '## §4.2 Non-adaptive observers (RMS errors, step steer)', '',
               '| filter | v (m/s) | r (rad/s) | p (rad/s) | roll (rad) | s2 (m/s²) | Fz (N) |', '|---|---|---|---|---|---|---|']
@@ -312,10 +322,19 @@ def save_noise(res: dict[str, Any], out: str | Path, subdir: str = 'noise') -> l
     return paths
 
 
+def alternative_reading(res: dict[str, Any]) -> tuple[str, list[tuple[str, bool, str]]]:
+    """The claims again with the other reading of the perturbation scale N(0, lambda eta)."""
+    d: Design = res['design']
+    other = 'std' if d.perturbation == 'variance' else 'variance'
+    alt = run_all(Design(**{**asdict(d), 'perturbation': other}), seeds=False)
+    return other, claims(alt)
+
+
 def main(out: str | Path, seeds: bool = True) -> Path:
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)
     res = run_all(seeds=seeds)
+    res['alternative'] = alternative_reading(res)
     save_noise(res, out)
     figs = figures(res, out)
     path = report(res, out, figs)

@@ -298,6 +298,11 @@ class ExtendedKalmanFilter:
 
         A prior, correction or propagation that leaves the filter unusable (see ``_health``)
         restores the last good state, and the result carries the reason in ``event``."""
+        # Non-finite intermediate values are caught by the health check, not by warnings.
+        with np.errstate(all='ignore'):
+            return self._step(y, inputs)
+
+    def _step(self, y: np.ndarray, inputs: np.ndarray) -> StepResult:
         event = self._check()
         try:
             res = self.update(y, inputs)
