@@ -13,6 +13,7 @@ is what makes P the covariance of the filter that is actually run, so it is the 
 """
 from __future__ import annotations
 
+import math
 from collections.abc import Sequence
 from dataclasses import dataclass, field
 from typing import Literal, Protocol
@@ -21,6 +22,7 @@ import numpy as np
 import scipy.linalg
 from scipy.stats import chi2
 
+from . import compiled
 from .errors import FilterDivergedError, MeasurementError, NoiseMatrixError
 from .jacobian import METHODS
 from .noise import NoiseMatrices
@@ -38,9 +40,11 @@ class System(Protocol):
 
 @dataclass(frozen=True)
 class EKFOptions:
-    """Filter choices. ``max_step_rho``: Euler sub-steps are added when T times the spectral
-    radius of G exceeds it (low speed makes the tyre lag stiff); at the paper's 18 m/s one step
-    is taken, as in (21)."""
+    """Filter choices. ``max_step_rho``: Euler sub-steps are added when T times the stiffness of
+    G exceeds it (low speed makes the tyre lag stiff); the stiffness is estimated as twice the
+    largest diagonal entry of G, which bounds its spectral radius to within ~30 % on this model
+    (an eigenvalue solve would cost as much as the rest of the sample). At the paper's 18 m/s
+    one step is taken, as in (21)."""
 
     T: float = 0.02
     discretisation: Literal['euler', 'rk4'] = 'euler'
@@ -54,10 +58,13 @@ class EKFOptions:
     state_lower: tuple[float, ...] = (-100.0, -50.0, -20.0, -20.0, -1.5)
     state_upper: tuple[float, ...] = (100.0, 50.0, 20.0, 20.0, 1.5)
     p_max: float = 1e12                         # covariance diagonal beyond which P has exploded
+    #: 'auto': the compiled sample (filters/compiled.py) where it applies (Euler, complex step,
+    #: an ObserverSystem), else the Python reference; 'reference' forces the Python path.
+    backend: Literal['auto', 'reference'] = 'auto'
 
     def __post_init__(self) -> None:
         choices = {'discretisation': ('euler', 'rk4'), 'correlation': ('full', 'paper', 'none'),
-                   'jacobian': tuple(METHODS)}
+                   'jacobian': tuple(METHODS), 'backend': ('auto', 'reference')}
         for key, valid in choices.items():
             if getattr(self, key) not in valid:
                 raise ValueError(f'{key} must be one of {", ".join(valid)}, got {getattr(self, key)!r}')
@@ -118,8 +125,14 @@ class ExtendedKalmanFilter:
         self._lower = np.maximum(system.lower, np.r_[self.options.state_lower, np.full(n - 5, -np.inf)])
         self._upper = np.minimum(system.upper, np.r_[self.options.state_upper, np.full(n - 5, np.inf)])
         self.frozen = np.zeros(n, dtype=bool)
+        self._args = None          # constant arguments of the compiled sample, built on first use
         self.chi0 = np.array(chi0, dtype=float)
         self.P0 = np.array(P0, dtype=float)
+        opt = self.options
+        self._compiled = (opt.backend == 'auto' and opt.discretisation == 'euler' and opt.jacobian == 'complex_step'
+                          and all(hasattr(system, a) for a in ('eta', 'adapted_index', '_opt', '_sens')))
+        self._corr_code = {'none': compiled.CORR_NONE, 'full': compiled.CORR_FULL,
+                           'paper': compiled.CORR_PAPER}[opt.correlation]
         if self.chi0.shape != (n,) or self.P0.shape != (n, n):
             raise ValueError(f'chi0 must have shape ({n},) and P0 ({n}, {n})')
         self.reset()
@@ -138,6 +151,7 @@ class ExtendedKalmanFilter:
         if mask.shape != (self.system.n,):
             raise ValueError(f'freeze mask must have {self.system.n} entries')
         self.frozen = mask.copy()
+        self._args = None
 
     def _health(self) -> str | None:
         """Reason why (chi, P) is unusable, or None."""
@@ -257,7 +271,7 @@ class ExtendedKalmanFilter:
             Qbar[self.frozen, :] = 0.0
             Qbar[:, self.frozen] = 0.0
 
-        rho = float(np.abs(np.linalg.eigvals(G)).max()) if np.all(np.isfinite(G)) else 0.0
+        rho = float(2.0 * np.abs(np.diag(G)).max()) if np.all(np.isfinite(G)) else 0.0
         nsub = int(min(opt.max_substeps, max(1, np.ceil(T * rho / opt.max_step_rho))))
         h = T / nsub
         chi = self.chi
@@ -298,6 +312,8 @@ class ExtendedKalmanFilter:
 
         A prior, correction or propagation that leaves the filter unusable (see ``_health``)
         restores the last good state, and the result carries the reason in ``event``."""
+        if self._compiled:
+            return self._step_compiled(y, inputs)
         # Non-finite intermediate values are caught by the health check, not by warnings.
         with np.errstate(all='ignore'):
             return self._step(y, inputs)
@@ -308,10 +324,7 @@ class ExtendedKalmanFilter:
             res = self.update(y, inputs)
         except FilterDivergedError as exc:
             event = self._restore(str(exc))
-            m = self.system.m
-            res = StepResult(chi=self.chi.copy(), P=self.P.copy(), y_pred=np.full(m, np.nan),
-                             innovation=np.full(m, np.nan), innovation_cov=np.full((m, m), np.nan),
-                             used=np.zeros(m, bool), rejected=np.zeros(m, bool), nis=0.0, dof=0)
+            res = self._empty_result()
         else:
             event = self._check() or event
             if event is None:
@@ -321,6 +334,62 @@ class ExtendedKalmanFilter:
         res.event = event
         if event:
             res.chi, res.P = self.chi.copy(), self.P.copy()
+        return res
+
+    def _empty_result(self) -> StepResult:
+        m = self.system.m
+        return StepResult(chi=self.chi.copy(), P=self.P.copy(), y_pred=np.full(m, np.nan),
+                          innovation=np.full(m, np.nan), innovation_cov=np.full((m, m), np.nan),
+                          used=np.zeros(m, bool), rejected=np.zeros(m, bool), nis=0.0, dof=0)
+
+    _REASONS = {
+        compiled.INNOVATION_NOT_PD: 'innovation covariance lost positive-definiteness',
+        compiled.NON_FINITE: 'non-finite state or covariance',
+        compiled.NON_POSITIVE_VARIANCE: 'covariance lost positive-definiteness (non-positive variance)',
+        compiled.P_NOT_PD: 'covariance lost positive-definiteness',
+    }
+
+    def _step_compiled(self, y: np.ndarray, inputs: np.ndarray) -> StepResult:
+        """The same sample as the reference path, in one compiled call (filters/compiled.py)."""
+        y = np.asarray(y, dtype=float)
+        if y.shape != (self.system.m,):
+            raise MeasurementError(f'expected {self.system.m} measurements, got shape {y.shape}')
+        steer, w = (float(v) for v in inputs) if len(inputs) == 2 else (np.nan, np.nan)
+        if not (math.isfinite(steer) and math.isfinite(w)):
+            raise MeasurementError(f'inputs must be 2 finite numbers [steer, w], got {inputs}')
+        sysm = self.system
+        if self._args is None:
+            o = self.options
+            self._args = (sysm.eta, sysm.adapted_index, sysm._opt, sysm._sens, self.Q, self.R, self.S, o.T,
+                          self.frozen.copy(), sysm.lower[5:].copy(), sysm.upper[5:].copy(), self._lower, self._upper,
+                          self._corr_code, self._gate or 0.0, o.max_step_rho, o.max_substeps, o.p_max)
+        chi, P, chi_post, P_post, y_pred, innov, Sall, used, rejected, nis, status, index = compiled.ekf_step(
+            self.chi, self.P, y, steer, w, *self._args)
+        n_used, n_rejected = int(used.sum()), int(rejected.sum())
+        self.counters.measurements_nonfinite += int(np.count_nonzero(~np.isfinite(y)))
+        self.counters.measurements_rejected += n_rejected
+        self.counters.measurements_used += n_used
+        event = None
+        if status == compiled.OK:
+            self.chi, self.P = chi, P
+            if self.counters.steps % self.options.good_state_interval == 0:
+                self._good = (chi.copy(), P.copy())
+            out_chi, out_P = chi_post, P_post
+        else:
+            if status == compiled.EXPLODED:
+                reason = f'covariance exploded (max variance {np.nanmax(np.diag(P)):.3g})'
+            elif status == compiled.OUT_OF_BOUNDS:
+                i = int(index)
+                reason = (f'state {sysm.state_names[i]} = {chi[i]:.4g} left its bounds '
+                          f'[{self._lower[i]:.4g}, {self._upper[i]:.4g}]')
+            else:
+                reason = self._REASONS[int(status)]
+            event = self._restore(reason)
+            out_chi, out_P = self.chi.copy(), self.P.copy()
+        self.counters.steps += 1
+        res = StepResult(chi=out_chi, P=out_P, y_pred=y_pred, innovation=innov,
+                         innovation_cov=Sall, used=used, rejected=rejected, nis=float(nis),
+                         dof=n_used, event=event)
         return res
 
 

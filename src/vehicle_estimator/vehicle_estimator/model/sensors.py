@@ -25,7 +25,6 @@ from typing import Literal
 import numpy as np
 
 from .errors import SensorConfigError
-from .parameters import PARAM_INDEX
 
 SensorKind = Literal['accel_x', 'accel_y', 'gyro_x', 'gyro_z', 'speed']
 SENSOR_KINDS: tuple[str, ...] = ('accel_x', 'accel_y', 'gyro_x', 'gyro_z', 'speed')
@@ -132,37 +131,9 @@ class SensorSet:
     def __len__(self) -> int:
         return len(self.sensors)
 
-    def measure_sae(self, x, xdot, eta, g: float = 9.81):
-        """Sensor values (REP-103 sign) from SAE state, SAE derivatives and parameters."""
-        u, v, p, r, phi = x
-        udot, vdot, pdot, rdot, _ = xdot
-        b, c = eta[PARAM_INDEX['b']], eta[PARAM_INDEX['c']]
-        h = eta[PARAM_INDEX['h']]
-        # Height of the roll axis at each axle above the reference point O: the rigid body
-        # rolls about the horizontal axis through O, so the lever arm of p and p-dot is the
-        # sensor's height above O, not above the (inclined) roll axis at its axle.
-        z_axle = {'front': h - eta[PARAM_INDEX['hf']], 'rear': h - eta[PARAM_INDEX['hr']], 'cog': 0.0}
-        paper = self.accelerometer_model == 'paper'
-        out = []
-        for s in self.sensors:
-            if s.kind == 'gyro_x':
-                val = p
-            elif s.kind == 'gyro_z':
-                val = r
-            elif s.kind == 'speed':
-                val = u
-            else:
-                # Position relative to the reference point O below the CoG, SAE axes.
-                px = s.x + (b if s.axle == 'front' else -c if s.axle == 'rear' else 0.0)
-                py, pz = -s.y, -(s.z if paper else s.z + z_axle[s.axle])
-                if s.kind == 'accel_x':
-                    # a_O + w' x rho + w x (w x rho) with w = (p, 0, r): eq. (10) s1, s3.
-                    val = udot - r * v - rdot * py + r * p * pz
-                    if not paper:
-                        val = val - r * r * px
-                else:
-                    val = vdot + r * u + rdot * px - pdot * pz          # eq. (10) s2, s4
-                    if not paper:
-                        val = val - (r * r + p * p) * py - g * np.sin(phi)
-            out.append(val * np.ones_like(u))
-        return np.stack(out) * self.sign.reshape((-1,) + (1,) * (np.ndim(u)))
+    def table(self) -> np.ndarray:
+        """The sensor set as the compiled kernel reads it (``kernel.S_*`` columns)."""
+        kinds = {k: i for i, k in enumerate(SENSOR_KINDS)}
+        axles = {a: i for i, a in enumerate(AXLES)}
+        return np.array([[kinds[s.kind], axles[s.axle], s.x, s.y, s.z, _KIND_SIGN[s.kind]]
+                         for s in self.sensors], dtype=float)

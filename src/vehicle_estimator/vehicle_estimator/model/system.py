@@ -12,12 +12,12 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from .observer import STATE_NAMES, STATE_SIGN, ModelEvaluation, ModelOptions, evaluate_sae
-from .parameters import PARAM_INDEX, PARAM_NAMES, SPECS, default_parameters, param_index
+from . import kernel
+from .observer import STATE_NAMES, ModelOptions
+from .parameters import PARAM_NAMES, SPECS, default_parameters, param_index
 from .sensors import SensorSet
 
 INPUT_NAMES: tuple[str, ...] = ('steer', 'w')
-_H, _HF, _HR = PARAM_INDEX['h'], PARAM_INDEX['hf'], PARAM_INDEX['hr']
 
 
 @dataclass
@@ -51,9 +51,11 @@ class ObserverSystem:
         self.m = len(sensors)
         self.lower = np.concatenate([np.full(5, -np.inf), [SPECS[n].lower for n in self.adapted]])
         self.upper = np.concatenate([np.full(5, np.inf), [SPECS[n].upper for n in self.adapted]])
-        self._h_moves_cog_only = 'h' in self.adapted and self.options.h_geometry == 'fixed_roll_centres'
-        if self._h_moves_cog_only and ('hf' in self.adapted or 'hr' in self.adapted):
+        if ('h' in self.adapted and self.options.h_geometry == 'fixed_roll_centres'
+                and ('hf' in self.adapted or 'hr' in self.adapted)):
             raise ValueError("adapting h with hf or hr needs ModelOptions(h_geometry='paper')")
+        self._opt = self.options.vector(sensors.accelerometer_model == 'paper')
+        self._sens = sensors.table()
 
     def initial_state(self, u0: float, eta_a0: Sequence[float] | None = None) -> np.ndarray:
         chi = np.zeros(self.n)
@@ -62,43 +64,31 @@ class ObserverSystem:
         return chi
 
     def parameters_of(self, chi: np.ndarray) -> np.ndarray:
-        """Full parameter vector(s) with the adapted entries taken from ``chi`` (n,) or (n, N)."""
-        if chi.ndim == 1:
-            eta = self.eta.astype(chi.dtype)
-        else:
-            eta = np.repeat(self.eta.astype(chi.dtype)[:, None], chi.shape[1], axis=1)
-        eta[self.adapted_index] = chi[5:]
-        if self._h_moves_cog_only:
-            # the roll centres stay where the configuration put them (ModelOptions.h_geometry)
-            dh = chi[5 + self.adapted.index('h')] - self.eta[_H]
-            eta[_HF] = self.eta[_HF] + dh
-            eta[_HR] = self.eta[_HR] + dh
-        return eta
+        """Full parameter vector with the adapted entries taken from ``chi`` (n,)."""
+        return kernel.full_parameters(np.asarray(chi), self.eta, self.adapted_index, self._opt)
 
-    def _evaluate(self, chi, inputs) -> tuple[ModelEvaluation, np.ndarray, np.ndarray]:
-        x_sae = chi[:5] * STATE_SIGN.reshape((5,) + (1,) * (chi.ndim - 1))
-        eta = self.parameters_of(chi)
-        ev = evaluate_sae(x_sae, eta, -inputs[0], inputs[1], self.options)
-        return ev, x_sae, eta
+    def _batch(self, chi, inputs):
+        chi = np.asarray(chi)
+        single = chi.ndim == 1
+        C = chi.reshape(self.n, -1)
+        dt = np.result_type(C, np.asarray(inputs), np.float64)
+        U = np.broadcast_to(np.asarray(inputs, dtype=dt).reshape(2, -1), (2, C.shape[1]))
+        out = kernel.system_eval_batch(np.ascontiguousarray(C, dtype=dt), np.ascontiguousarray(U),
+                                       self.eta, self.adapted_index, self._opt, self._sens)
+        return (tuple(o[:, 0] for o in out) if single else out)
 
     def evaluate(self, chi: np.ndarray, inputs: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """``(chi_dot, y)`` for extended state(s) ``chi`` of shape (n,) or (n, N), real or complex."""
-        ev, x_sae, eta = self._evaluate(chi, inputs)
-        y = self.sensors.measure_sae(x_sae, ev.xdot, eta, self.options.g)
-        sign = STATE_SIGN.reshape((5,) + (1,) * (chi.ndim - 1))
-        chidot = np.concatenate([ev.xdot * sign, np.zeros_like(chi[5:])])
+        chidot, y, *_ = self._batch(chi, inputs)
         return chidot, y
 
     def derivatives(self, chi: np.ndarray, inputs: np.ndarray) -> np.ndarray:
         return self.evaluate(chi, inputs)[0]
 
     def outputs(self, chi: np.ndarray, inputs: np.ndarray) -> SystemOutputs:
-        """Derivatives, sensors and tyre quantities at one extended state (REP-103)."""
-        ev, x_sae, eta = self._evaluate(chi, inputs)
-        y = self.sensors.measure_sae(x_sae, ev.xdot, eta, self.options.g)
-        sign = STATE_SIGN.reshape((5,) + (1,) * (chi.ndim - 1))
-        return SystemOutputs(xdot=ev.xdot * sign, y=y, Fz=ev.Fz, alpha=-ev.alpha,
-                             Fy=-ev.Fty, Fx=ev.Ftx)
+        """Derivatives, sensors and tyre quantities at extended state(s) (REP-103)."""
+        chidot, y, Fz, alpha, Ftx, Fty = self._batch(chi, inputs)
+        return SystemOutputs(xdot=chidot[:5], y=y, Fz=Fz, alpha=-alpha, Fy=-Fty, Fx=Ftx)
 
     def simulate(self, chi0: np.ndarray, inputs: np.ndarray, T: float, substeps: int = 4) -> np.ndarray:
         """Open-loop run of the model (no sensor feedback) with RK4, inputs held over each sample;

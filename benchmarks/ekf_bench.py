@@ -1,0 +1,157 @@
+"""EKF step timing against a peer (filterpy's ExtendedKalmanFilter), in one run.
+
+    .venv/bin/python benchmarks/ekf_bench.py [--steps N]
+
+For each case (states / sensors) it times one full sample — sensor correction (19), propagation
+(18), both complex-step Jacobians (20) of the full Pacejka model — through:
+
+* ``kernel``: the compiled sample alone (``filters.compiled.ekf_step``),
+* ``api``: ``ExtendedKalmanFilter.step`` (the kernel plus its Python wrapper),
+* ``reference``: the readable Python path of ``ekf.py`` (same numbers, see test_compiled.py),
+* ``filterpy``: the same model and sensors driven through ``filterpy.kalman.ExtendedKalmanFilter``
+  (its update with our Jacobians, its predict with the Euler step), a peer a user might pick.
+
+Where the formulations coincide (no correlation term S, no gating, one Euler step) the estimates
+of ours and filterpy's are compared over the run and must agree to 1e-9 (relative). Medians and
+90th percentiles of per-sample wall time on one core; the real-time factor is T / median.
+"""
+from __future__ import annotations
+
+import argparse
+import os
+import platform
+import time
+
+import numpy as np
+
+from vehicle_estimator.filters import EKFOptions, ExtendedKalmanFilter, NoiseMatrices
+from vehicle_estimator.filters import compiled
+from vehicle_estimator.filters.jacobian import complex_step
+from vehicle_estimator.model import FOUR_ACCELEROMETERS, ObserverSystem, SensorSet
+
+T = 0.02
+CASES = [
+    ('5 states, 4 sensors', (), FOUR_ACCELEROMETERS),
+    ('7 states (h, b), 4 sensors', ('h', 'b'), FOUR_ACCELEROMETERS),
+    ('9 states (m, Ixx, Izz, b), 6 sensors', ('m', 'Ixx', 'Izz', 'b'), FOUR_ACCELEROMETERS + ('roll_rate', 'yaw_rate')),
+]
+
+
+def machine() -> str:
+    cpu = 'unknown CPU'
+    try:
+        for line in open('/proc/cpuinfo'):
+            if line.startswith('model name'):
+                cpu = line.split(':', 1)[1].strip()
+                break
+    except OSError:
+        pass
+    import numba
+    return (f'{cpu}, {os.cpu_count()} cores, Python {platform.python_version()}, numpy {np.__version__}, '
+            f'numba {numba.__version__}')
+
+
+def problem(adapted, sensors, N, seed=0):
+    sysm = ObserverSystem(SensorSet.from_names(sensors), adapted=adapted)
+    n, m = sysm.n, sysm.m
+    rng = np.random.default_rng(seed)
+    Q = np.diag(np.r_[[0.3, 0.4, 0.2, 0.3, 0.01], np.full(n - 5, 1e-2)]) ** 2
+    R = np.eye(m) * 1.6 ** 2
+    nm = NoiseMatrices(sysm.state_names, sensors, Q, R, np.zeros((n, m)), T)
+    t = np.arange(N) * T
+    U = np.column_stack([0.03 * np.sin(2 * np.pi * 0.7 * t), np.full(N, 18.0)])
+    # measurements of the model itself (true parameters) plus the paper's sensor noise
+    base = ObserverSystem(sysm.sensors)
+    X = base.simulate(base.initial_state(18.0), U, T)
+    Y = base.evaluate(X.T, U.T)[1].T + rng.normal(0.0, 1.0, (N, m)) * np.sqrt(np.diag(R))
+    return sysm, nm, Y, U
+
+
+def timed(fn, N):
+    out = np.empty(N)
+    for k in range(N):
+        t0 = time.perf_counter()
+        fn(k)
+        out[k] = time.perf_counter() - t0
+    return out
+
+
+def make_peer(sysm, nm, chi0, P0):
+    from filterpy.kalman import ExtendedKalmanFilter as FilterpyEKF
+
+    class Peer(FilterpyEKF):
+        inputs = np.zeros(2)
+
+        def predict_x(self, u=0):
+            self.x = self.x + T * sysm.derivatives(self.x, self.inputs)
+
+    peer = Peer(dim_x=sysm.n, dim_z=sysm.m)
+    peer.x, peer.P, peer.R, peer.Q = chi0.copy(), P0.copy(), nm.R.copy(), T * T * nm.Q
+    return peer
+
+
+def peer_step(peer, sysm, y, u):
+    def jac(x):
+        return complex_step(lambda c: sysm.evaluate(c, u.astype(c.dtype)), x)
+    (_, _), (_, H) = jac(peer.x)
+    peer.update(y, HJacobian=lambda x: H, Hx=lambda x: sysm.evaluate(x, u)[1])
+    (_, _), (F, _) = jac(peer.x)
+    peer.F = np.eye(sysm.n) + T * F
+    peer.inputs = u
+    peer.predict()
+
+
+def run_case(label, adapted, sensors, N):
+    sysm, nm, Y, U = problem(adapted, sensors, N)
+    chi0 = sysm.initial_state(18.0)
+    P0 = np.eye(sysm.n) * 0.01
+    opts = EKFOptions(T=T, correlation='none')
+    ours = ExtendedKalmanFilter(sysm, nm, chi0, P0, opts)
+    ref = ExtendedKalmanFilter(sysm, nm, chi0, P0, EKFOptions(T=T, correlation='none', backend='reference'))
+    peer = make_peer(sysm, nm, chi0, P0)
+    # warm-up (compilation is cached on disk, but the first call still loads it)
+    ExtendedKalmanFilter(sysm, nm, chi0, P0, opts).step(Y[0], U[0])
+
+    est_ours = np.empty((N, sysm.n))
+    est_peer = np.empty((N, sysm.n))
+
+    def step_ours(k):
+        ours.step(Y[k], U[k])
+        est_ours[k] = ours.chi
+
+    def step_peer(k):
+        peer_step(peer, sysm, Y[k], U[k])
+        est_peer[k] = peer.x
+
+    t_api = timed(step_ours, N)
+    t_peer = timed(step_peer, N)
+    t_ref = timed(lambda k: ref.step(Y[k], U[k]), min(N, 500))
+    args = ours._args
+    chi, P = ours.chi.copy(), ours.P.copy()
+    t_kernel = timed(lambda k: compiled.ekf_step(chi, P, Y[k], U[k, 0], U[k, 1], *args), N)
+    scale = np.maximum(np.abs(est_peer), 1.0)
+    err = float(np.max(np.abs(est_ours - est_peer) / scale))
+    return label, {'kernel': t_kernel, 'api': t_api, 'reference': t_ref, 'filterpy': t_peer}, err
+
+
+def main(argv=None):
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument('--steps', type=int, default=2000)
+    args = ap.parse_args(argv)
+    print(f'machine: {machine()}')
+    print(f'{args.steps} samples per case, T = {T} s; times per sample in microseconds\n')
+    print(f'{"case":40s} {"path":10s} {"median":>8s} {"p90":>8s} {"peer/ours":>10s} {"x real time":>12s}')
+    for label, adapted, sensors in CASES:
+        label, times, err = run_case(label, adapted, sensors, args.steps)
+        peer_med = np.median(times['filterpy'])
+        for path, t in times.items():
+            med, p90 = np.median(t) * 1e6, np.percentile(t, 90) * 1e6
+            print(f'{label:40s} {path:10s} {med:8.1f} {p90:8.1f} {peer_med * 1e6 / med:10.2f} {T / (med * 1e-6):12.0f}')
+        ok = err < 1e-9
+        print(f'{"":40s} estimates vs filterpy: max relative difference {err:.2e} ({"agree" if ok else "DIFFER"})\n')
+        if not ok:
+            raise SystemExit('estimates differ from the peer where the formulations coincide')
+
+
+if __name__ == '__main__':
+    main()

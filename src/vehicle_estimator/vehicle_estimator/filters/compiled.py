@@ -1,0 +1,235 @@
+"""The EKF sample of ``ekf.py`` as one compiled function (the fast path of issue 8).
+
+``ExtendedKalmanFilter`` runs this when its options allow (Euler propagation, complex-step
+Jacobians); the Python methods ``update``/``predict`` of ``ekf.py`` are the readable reference,
+and ``test/estimator/test_compiled.py`` holds the two to the same numbers. The model is not
+repeated here: both call ``model.kernel``.
+"""
+from __future__ import annotations
+
+import numpy as np
+from numba import njit
+
+from ..model.kernel import system_eval
+from .jacobian import COMPLEX_STEP
+
+# status codes of ekf_step / health
+OK, INNOVATION_NOT_PD, NON_FINITE, NON_POSITIVE_VARIANCE, EXPLODED, OUT_OF_BOUNDS, P_NOT_PD = range(7)
+CORR_NONE, CORR_FULL, CORR_PAPER = range(3)
+
+
+@njit(cache=True)
+def linearise(chi, steer, w, eta_base, adapted, opt, sens):
+    """f, h and their complex-step Jacobians F, H (20) at ``chi``."""
+    n = chi.size
+    m = sens.shape[0]
+    F = np.empty((n, n))
+    H = np.empty((m, n))
+    f = np.empty(n)
+    y = np.empty(m)
+    c = np.empty(n, np.complex128)
+    cd = np.empty(n, np.complex128)
+    yc = np.empty(m, np.complex128)
+    t4 = np.empty((4, 4), np.complex128)
+    for j in range(n):
+        for i in range(n):
+            c[i] = chi[i]
+        c[j] += 1j * COMPLEX_STEP
+        system_eval(c, steer, w, eta_base, adapted, opt, sens, cd, yc, t4[0], t4[1], t4[2], t4[3])
+        for i in range(n):
+            F[i, j] = cd[i].imag / COMPLEX_STEP
+        for i in range(m):
+            H[i, j] = yc[i].imag / COMPLEX_STEP
+        if j == 0:
+            for i in range(n):
+                f[i] = cd[i].real
+            for i in range(m):
+                y[i] = yc[i].real
+    return f, y, F, H
+
+
+@njit(cache=True)
+def derivative(chi, steer, w, eta_base, adapted, opt, sens):
+    n = chi.size
+    cd = np.empty(n)
+    yc = np.empty(sens.shape[0])
+    t4 = np.empty((4, 4))
+    system_eval(chi, steer, w, eta_base, adapted, opt, sens, cd, yc, t4[0], t4[1], t4[2], t4[3])
+    return cd
+
+
+@njit(cache=True)
+def cholesky(A):
+    """Lower Cholesky factor of a small symmetric matrix, and whether it is positive definite
+    (plain loops: no exception machinery, no LAPACK call overhead at these sizes)."""
+    n = A.shape[0]
+    L = np.zeros((n, n))
+    for j in range(n):
+        d = A[j, j]
+        for k in range(j):
+            d -= L[j, k] * L[j, k]
+        if not d > 0.0:
+            return L, False
+        L[j, j] = np.sqrt(d)
+        for i in range(j + 1, n):
+            v = A[i, j]
+            for k in range(j):
+                v -= L[i, k] * L[j, k]
+            L[i, j] = v / L[j, j]
+    return L, True
+
+
+@njit(cache=True)
+def cho_solve(L, B):
+    """Solve (L L^T) X = B for X, B of shape (n, k)."""
+    n = L.shape[0]
+    X = B.copy()
+    k = X.shape[1]
+    for c in range(k):
+        for i in range(n):
+            v = X[i, c]
+            for j in range(i):
+                v -= L[i, j] * X[j, c]
+            X[i, c] = v / L[i, i]
+        for i in range(n - 1, -1, -1):
+            v = X[i, c]
+            for j in range(i + 1, n):
+                v -= L[j, i] * X[j, c]
+            X[i, c] = v / L[i, i]
+    return X
+
+
+@njit(cache=True)
+def health(chi, P, lower, upper, p_max):
+    """(status, index) of the checks of ``ExtendedKalmanFilter._health``."""
+    n = chi.size
+    for i in range(n):
+        if not np.isfinite(chi[i]):
+            return NON_FINITE, i
+        for j in range(n):
+            if not np.isfinite(P[i, j]):
+                return NON_FINITE, i
+    for i in range(n):
+        if P[i, i] <= 0.0:
+            return NON_POSITIVE_VARIANCE, i
+    for i in range(n):
+        if P[i, i] > p_max:
+            return EXPLODED, i
+    for i in range(n):
+        if chi[i] < lower[i] or chi[i] > upper[i]:
+            return OUT_OF_BOUNDS, i
+    if not cholesky(P)[1]:
+        return P_NOT_PD, 0
+    return OK, 0
+
+
+@njit(cache=True)
+def ekf_step(chi, P, y, steer, w, eta_base, adapted, opt, sens, Q, R, S, T, frozen, plo, phi,
+             lower, upper, corr_mode, gate, max_step_rho, max_sub, p_max):
+    """Update (19) then propagation (18), as ``ExtendedKalmanFilter.update`` and ``predict``.
+
+    Returns (chi_k+1(-), P_k+1(-), chi_k(+), P_k(+), y_pred, innovation, S_all, used, rejected,
+    nis, status, index)."""
+    n = chi.size
+    m = y.size
+    chi = chi.copy()
+    P = P.copy()
+    st, ix = health(chi, P, lower, upper, p_max)
+    y_pred = np.full(m, np.nan)
+    innov = np.full(m, np.nan)
+    Sall = np.full((m, m), np.nan)
+    used = np.zeros(m, np.bool_)
+    rejected = np.zeros(m, np.bool_)
+    if st != OK:
+        return chi, P, chi, P, y_pred, innov, Sall, used, rejected, 0.0, st, ix
+
+    # -- correction (19), Joseph form ---------------------------------------------------------
+    f, y_pred, F, H = linearise(chi, steer, w, eta_base, adapted, opt, sens)
+    Sall = H @ P @ H.T + R
+    nused = 0
+    for j in range(m):
+        if np.isfinite(y[j]):
+            e = y[j] - y_pred[j]
+            if gate <= 0.0 or e * e / Sall[j, j] <= gate:
+                used[j] = True
+                nused += 1
+            else:
+                rejected[j] = True
+    idx = np.empty(nused, np.int64)
+    k = 0
+    for j in range(m):
+        if used[j]:
+            idx[k] = j
+            k += 1
+    nis = 0.0
+    if nused > 0:
+        Hv = H[idx]
+        ev = np.empty(nused)
+        for a in range(nused):
+            ev[a] = y[idx[a]] - y_pred[idx[a]]
+            innov[idx[a]] = ev[a]
+        Rv = R[idx][:, idx]
+        Sv = Sall[idx][:, idx]
+        Ls, ok = cholesky(Sv)
+        if not ok:
+            return chi, P, chi, P, y_pred, innov, Sall, used, rejected, 0.0, INNOVATION_NOT_PD, 0
+        K = cho_solve(Ls, Hv @ P).T
+        for i in range(n):
+            if frozen[i]:
+                for a in range(nused):
+                    K[i, a] = 0.0
+        chi = chi + K @ ev
+        IKH = np.eye(n) - K @ Hv
+        P = IKH @ P @ IKH.T + K @ Rv @ K.T
+        P = 0.5 * (P + P.T)
+        sol = cho_solve(Ls, ev.reshape(nused, 1))
+        for a in range(nused):
+            nis += ev[a] * sol[a, 0]
+        for i in range(5, n):
+            chi[i] = min(max(chi[i], plo[i - 5]), phi[i - 5])
+    st, ix = health(chi, P, lower, upper, p_max)
+    if st != OK:
+        return chi, P, chi, P, y_pred, innov, Sall, used, rejected, nis, st, ix
+    chi_post = chi.copy()
+    P_post = P.copy()
+
+    # -- propagation (18) with the decorrelation of S ------------------------------------------
+    f, y_post, F, H = linearise(chi, steer, w, eta_base, adapted, opt, sens)
+    corr = np.zeros(n)
+    G = F
+    Qbar = T * Q
+    if corr_mode != CORR_NONE and nused > 0:
+        Sv = S[:, idx]
+        Rv = R[idx][:, idx]
+        Lr, _ = cholesky(Rv)
+        SRinv = cho_solve(Lr, Sv.T.copy()).T
+        G = F - SRinv @ H[idx]
+        Qbar = T * (Q - SRinv @ Sv.T)
+        if corr_mode == CORR_FULL:
+            r = np.empty(nused)
+            for a in range(nused):
+                r[a] = y[idx[a]] - y_post[idx[a]]
+            corr = SRinv @ r
+    Qbar = 0.5 * (Qbar + Qbar.T)
+    for i in range(n):
+        if frozen[i]:
+            corr[i] = 0.0
+            for j in range(n):
+                Qbar[i, j] = 0.0
+                Qbar[j, i] = 0.0
+    rho = 0.0
+    for i in range(n):
+        rho = max(rho, 2.0 * abs(G[i, i]))
+    nsub = int(min(max_sub, max(1.0, np.ceil(T * rho / max_step_rho))))
+    h = T / nsub
+    for s in range(nsub):
+        fi = f if s == 0 else derivative(chi, steer, w, eta_base, adapted, opt, sens)
+        chi = chi + h * (fi + corr)
+    Phi = np.eye(n) + h * G
+    for s in range(nsub):
+        P = Phi @ P @ Phi.T + h * Qbar
+    P = 0.5 * (P + P.T)
+    for i in range(5, n):
+        chi[i] = min(max(chi[i], plo[i - 5]), phi[i - 5])
+    st, ix = health(chi, P, lower, upper, p_max)
+    return chi, P, chi_post, P_post, y_pred, innov, Sall, used, rejected, nis, st, ix

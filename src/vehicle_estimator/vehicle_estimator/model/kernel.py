@@ -1,0 +1,301 @@
+"""The observer model (eqs. (2)-(10)) as compiled scalar code: the one implementation.
+
+Everything else calls these functions: ``observer.evaluate_sae`` and ``ObserverSystem`` run
+them over batches, the compiled filter step (``filters/compiled.py``) calls them directly.
+They are written for numba (``@njit(cache=True)``), take real or complex arguments (the
+complex step of the Jacobians), and contain no ``abs``/``max`` or branch on a state value that
+would break the complex step (the one branch, in the load smoothing, chooses between two
+forms of the same analytic function). Equations and sign conventions: see ``observer.py`` and
+``docs/observer_model.md``; inside, axes are SAE (x forward, y right, z down).
+"""
+from __future__ import annotations
+
+import numpy as np
+from numba import njit
+
+# option vector (ModelOptions.vector())
+OPT_G, OPT_UMIN, OPT_FZEPS, OPT_FZITER, OPT_ROLL_COG, OPT_FXYAW, OPT_RCSLIP, OPT_PAPER_ACC, OPT_HFIXED = range(9)
+N_OPT = 9
+# sensor table columns (SensorSet.table())
+S_KIND, S_AXLE, S_X, S_Y, S_Z, S_SIGN = range(6)
+K_ACCEL_X, K_ACCEL_Y, K_GYRO_X, K_GYRO_Z, K_SPEED = range(5)
+A_FRONT, A_REAR, A_COG = range(3)
+
+(IXX, IZZ, IXZ, M, B, C, H, H0, HF, HR, TF, TR, KF, KR, BF, BR,
+ PB, PC, PD, PE, CA, KX, MU) = range(23)
+N_PARAM = 23
+STATE_SIGN = np.array([1.0, -1.0, 1.0, -1.0, 1.0])
+
+
+# Elementary functions for the complex step. The imaginary part of every complex number in this
+# module is a complex-step perturbation (~1e-20 times a derivative), so f(a + ib) = f(a) + ib f'(a)
+# holds to the last bit; these first-order forms are exact for that use, accept real arguments
+# unchanged, and cost a real evaluation instead of a general complex one. They are not general
+# complex functions.
+@njit(cache=True, inline='always')
+def _atan(x):
+    a = x.real
+    return np.arctan(a) + (x - a) / (1.0 + a * a)
+
+
+@njit(cache=True, inline='always')
+def _sin(x):
+    a = x.real
+    return np.sin(a) + (x - a) * np.cos(a)
+
+
+@njit(cache=True, inline='always')
+def _cos(x):
+    a = x.real
+    return np.cos(a) - (x - a) * np.sin(a)
+
+
+@njit(cache=True, inline='always')
+def _sqrt(x):
+    a = x.real
+    r = np.sqrt(a)
+    return r + (x - a) / (2.0 * r)
+
+
+@njit(cache=True)
+def magic_formula_ratio(s, Bp, Cp, Dp, Ep):
+    """Omega(s)/s of the normalised magic formula (7), smooth through s = 0."""
+    Bs = Bp * s
+    return Dp * _sin(Cp * _atan(Bs - Ep * (Bs - _atan(Bs)))) / s
+
+
+@njit(cache=True)
+def smooth_positive(F, eps):
+    """max(F, 0) smoothed over eps, (F + sqrt(F^2 + eps^2))/2, without cancellation for F < 0."""
+    root = _sqrt(F * F + eps * eps)
+    if F.real >= 0.0:
+        return 0.5 * (F + root)
+    return 0.5 * eps * eps / (root - F)
+
+
+@njit(cache=True)
+def model_sae(x, e, delta, w, opt, xdot, Fz, alpha, kappa, Ftx, Fty, Fx, Fy):
+    """Eqs. (2)-(9): writes the state derivatives and the tyre quantities (wheels fl, fr, rl, rr)."""
+    u, v, p, r, phi = x[0], x[1], x[2], x[3], x[4]
+    m, b, c, h = e[M], e[B], e[C], e[H]
+    g = opt[OPT_G]
+    umin2 = opt[OPT_UMIN] * opt[OPT_UMIN]
+
+    # (8) as tan(alpha) = lateral / longitudinal tyre velocity, regularised at standstill
+    ureg = _sqrt(u * u + umin2)
+    vt_f = v + b * r
+    vt_r = v - c * r
+    if opt[OPT_RCSLIP] != 0.0:
+        vt_f = vt_f - (e[HF] - h) * p
+        vt_r = vt_r - (e[HR] - h) * p
+    a_f = (u * delta - vt_f) / ureg
+    a_r = -vt_r / ureg
+    ux_f = u / _sqrt(1.0 + a_f * a_f)
+    kappa_f = (w - ux_f) / _sqrt(ux_f * ux_f + umin2)
+
+    # (9) static, geometric (roll-centre) and suspension load transfer; fixed-point passes
+    L = b + c
+    Fzf0 = c * m * g / (2.0 * L)
+    Fzr0 = b * m * g / (2.0 * L)
+    h_rf = e[H0] + h - e[HF]
+    h_rr = e[H0] + h - e[HR]
+    Msf = -e[KF] * phi - e[BF] * p
+    Msr = -e[KR] * phi - e[BR] * p
+    cd = _cos(delta)
+    sd = _sin(delta)
+    eps = opt[OPT_FZEPS]
+    Fy_f = 0.0 * u
+    Fy_r = 0.0 * u
+    n_iter = int(opt[OPT_FZITER])
+    for _ in range(n_iter + 1):
+        dFzf = (Fy_f * h_rf + Msf) / e[TF]
+        dFzr = (Fy_r * h_rr + Msr) / e[TR]
+        Fz[0] = Fzf0 + dFzf
+        Fz[1] = Fzf0 - dFzf
+        Fz[2] = Fzr0 + dFzr
+        Fz[3] = Fzr0 - dFzr
+        Fy_f = 0.0 * u
+        Fy_r = 0.0 * u
+        for i in range(4):
+            muFz = e[MU] * smooth_positive(Fz[i], eps)
+            if i < 2:
+                sy = e[CA] * a_f / muFz                       # (7) normalised slips
+                sx = e[KX] * kappa_f / muFz
+            else:
+                sy = e[CA] * a_r / muFz
+                sx = 0.0 * u
+            s = _sqrt(sx * sx + sy * sy + 1e-12)               # friction circle
+            k = muFz * magic_formula_ratio(s, e[PB], e[PC], e[PD], e[PE])
+            Ftx[i] = k * sx
+            Fty[i] = k * sy
+            if i < 2:
+                # (6), with the rotation of the steered tyre forces (printed sign corrected)
+                Fx[i] = Ftx[i] * cd - Fty[i] * sd
+                Fy[i] = Ftx[i] * sd + Fty[i] * cd
+                Fy_f = Fy_f + Fy[i]
+            else:
+                Fx[i] = Ftx[i]
+                Fy[i] = Fty[i]
+                Fy_r = Fy_r + Fy[i]
+    alpha[0] = a_f
+    alpha[1] = a_f
+    alpha[2] = a_r
+    alpha[3] = a_r
+    kappa[0] = kappa_f
+    kappa[1] = kappa_f
+    kappa[2] = 0.0 * u
+    kappa[3] = 0.0 * u
+
+    sum_Fx = Fx[0] + Fx[1] + Fx[2] + Fx[3]
+    sum_Fy = Fy_f + Fy_r
+    Mz = b * Fy_f - c * Fy_r                                    # (4)
+    if opt[OPT_FXYAW] != 0.0:
+        Mz = Mz + 0.5 * e[TF] * (Fx[0] - Fx[1]) + 0.5 * e[TR] * (Fx[2] - Fx[3])
+    M_roll = (-m * h * u * r - (e[BF] + e[BR]) * p                # (5), right-hand side
+              + (m * g * h - e[KF] - e[KR]) * phi
+              + (h - e[HF]) * Fy_f + (h - e[HR]) * Fy_r)
+    # mass-matrix system (2), (4), (5) in closed form (see docs/observer_model.md)
+    Ixz = e[IXZ]
+    Izz = e[IZZ]
+    Ixx_cg = e[IXX] if opt[OPT_ROLL_COG] != 0.0 else e[IXX] - m * h * h
+    F1 = sum_Fy - m * u * r
+    R3 = M_roll - h * F1
+    det = Ixx_cg * Izz - Ixz * Ixz
+    pdot = (Izz * R3 + Ixz * Mz) / det
+    rdot = (Ixz * R3 + Ixx_cg * Mz) / det
+    xdot[0] = sum_Fx / m + r * v + h * r * p                  # (3)
+    xdot[1] = F1 / m - h * pdot
+    xdot[2] = pdot
+    xdot[3] = rdot
+    xdot[4] = p
+
+
+@njit(cache=True)
+def sensors_sae(x, xdot, e, opt, sens, y):
+    """Eq. (10) generalised (see ``sensors.py``): REP-103 sensor values into ``y``."""
+    u, v, p, r, phi = x[0], x[1], x[2], x[3], x[4]
+    udot, vdot, pdot, rdot = xdot[0], xdot[1], xdot[2], xdot[3]
+    paper = opt[OPT_PAPER_ACC] != 0.0
+    g = opt[OPT_G]
+    for j in range(sens.shape[0]):
+        kind = int(sens[j, S_KIND])
+        if kind == K_GYRO_X:
+            val = p
+        elif kind == K_GYRO_Z:
+            val = r
+        elif kind == K_SPEED:
+            val = u
+        else:
+            axle = int(sens[j, S_AXLE])
+            if axle == A_FRONT:
+                px = sens[j, S_X] + e[B]
+                z_axle = e[H] - e[HF]
+            elif axle == A_REAR:
+                px = sens[j, S_X] - e[C]
+                z_axle = e[H] - e[HR]
+            else:
+                px = sens[j, S_X] + 0.0 * e[B]
+                z_axle = 0.0 * e[H]
+            py = -sens[j, S_Y]
+            # lever arm from O: height above O (rigid body), or above the roll axis (paper)
+            pz = -sens[j, S_Z] if paper else -(sens[j, S_Z] + z_axle)
+            if kind == K_ACCEL_X:
+                val = udot - r * v - rdot * py + r * p * pz
+                if not paper:
+                    val = val - r * r * px
+            else:
+                val = vdot + r * u + rdot * px - pdot * pz
+                if not paper:
+                    val = val - (r * r + p * p) * py - g * _sin(phi)
+        y[j] = sens[j, S_SIGN] * val
+
+
+@njit(cache=True)
+def full_parameters(chi, eta_base, adapted, opt):
+    """Parameter vector with the adapted entries from ``chi`` (ModelOptions.h_geometry)."""
+    eta = eta_base.astype(chi.dtype)
+    for i in range(adapted.size):
+        eta[adapted[i]] = chi[5 + i]
+        if adapted[i] == H and opt[OPT_HFIXED] != 0.0:
+            dh = chi[5 + i] - eta_base[H]
+            eta[HF] = eta_base[HF] + dh
+            eta[HR] = eta_base[HR] + dh
+    return eta
+
+
+@njit(cache=True)
+def system_eval(chi, steer, w, eta_base, adapted, opt, sens, chidot, y, Fz, alpha, Ftx, Fty):
+    """f_chi and h of eqs. (17), (22) at one extended state (REP-103 in and out)."""
+    eta = full_parameters(chi, eta_base, adapted, opt)
+    x = np.empty(5, chi.dtype)
+    for i in range(5):
+        x[i] = STATE_SIGN[i] * chi[i]
+    xdot = np.empty(5, chi.dtype)
+    kappa = np.empty(4, chi.dtype)
+    Fx = np.empty(4, chi.dtype)
+    Fy = np.empty(4, chi.dtype)
+    model_sae(x, eta, -steer, w, opt, xdot, Fz, alpha, kappa, Ftx, Fty, Fx, Fy)
+    sensors_sae(x, xdot, eta, opt, sens, y)
+    for i in range(5):
+        chidot[i] = STATE_SIGN[i] * xdot[i]
+    for i in range(5, chi.size):
+        chidot[i] = 0.0
+
+
+@njit(cache=True)
+def system_eval_batch(chi, inputs, eta_base, adapted, opt, sens):
+    """Columns of ``chi`` (n, N) with inputs (2, N): (chidot (n, N), y (m, N), Fz, alpha, Ftx, Fty (4, N))."""
+    n, N = chi.shape
+    m = sens.shape[0]
+    dt = chi.dtype
+    chidot = np.empty((n, N), dt)
+    y = np.empty((m, N), dt)
+    Fz = np.empty((4, N), dt)
+    alpha = np.empty((4, N), dt)
+    Ftx = np.empty((4, N), dt)
+    Fty = np.empty((4, N), dt)
+    c = np.empty(n, dt)
+    cd = np.empty(n, dt)
+    yk = np.empty(m, dt)
+    f4 = np.empty((4, 4), dt)
+    for k in range(N):
+        for i in range(n):
+            c[i] = chi[i, k]
+        system_eval(c, inputs[0, k], inputs[1, k], eta_base, adapted, opt, sens, cd, yk,
+                    f4[0], f4[1], f4[2], f4[3])
+        for i in range(n):
+            chidot[i, k] = cd[i]
+        for j in range(m):
+            y[j, k] = yk[j]
+        for i in range(4):
+            Fz[i, k] = f4[0, i]
+            alpha[i, k] = f4[1, i]
+            Ftx[i, k] = f4[2, i]
+            Fty[i, k] = f4[3, i]
+    return chidot, y, Fz, alpha, Ftx, Fty
+
+
+@njit(cache=True)
+def model_sae_batch(x, eta, delta, w, opt):
+    """``model_sae`` over columns: x (5, N), eta (23, N), delta, w (N,) -> (xdot, Fz, alpha, kappa,
+    Ftx, Fty, Fx, Fy)."""
+    N = x.shape[1]
+    dt = x.dtype
+    xdot = np.empty((5, N), dt)
+    out = np.empty((7, 4, N), dt)
+    xk = np.empty(5, dt)
+    ek = np.empty(N_PARAM, dt)
+    xd = np.empty(5, dt)
+    t = np.empty((7, 4), dt)
+    for k in range(N):
+        for i in range(5):
+            xk[i] = x[i, k]
+        for i in range(N_PARAM):
+            ek[i] = eta[i, k]
+        model_sae(xk, ek, delta[k], w[k], opt, xd, t[0], t[1], t[2], t[3], t[4], t[5], t[6])
+        for i in range(5):
+            xdot[i, k] = xd[i]
+        for j in range(7):
+            for i in range(4):
+                out[j, i, k] = t[j, i]
+    return xdot, out[0], out[1], out[2], out[3], out[4], out[5], out[6]
