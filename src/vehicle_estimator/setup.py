@@ -19,6 +19,10 @@ setup(
     entry_points={
         'console_scripts': [
             'vehicle-estimator = vehicle_estimator.cli:main',
+            'ekf_node = vehicle_estimator.nodes.ekf_node:main',
+            'recorder = vehicle_estimator.nodes.recorder:main',
+            'player = vehicle_estimator.nodes.player:main',
+            'demo = vehicle_estimator.nodes.demo:main',
         ],
     },
 )

@@ -19,6 +19,7 @@ setup(
     entry_points={
         'console_scripts': [
             'source-sim = vehicle_source_sim.cli:main',
+            'sim_node = vehicle_source_sim.nodes.sim_node:main',
         ],
     },
 )
