@@ -1,0 +1,43 @@
+# ROS 2 parameters of ekf_node (package vehicle_estimator):
+#   ekf_node --ros-args --params-file config/ekf_node.yaml [-p name:=value]
+# Every parameter is listed with its default; unknown names are an error at start-up.
+# The README ("Topics and parameters") is the reference; times in s, rates in Hz.
+ekf_node:
+  ros__parameters:
+    # Estimator configuration (model, sensors, adapted parameters, noise-matrix file, T):
+    # relative paths are looked up in the working directory, then in the source tree.
+    config: config/estimator.yaml
+    adaptation: true              # parameter adaptation at start (also ~/set_adaptation at run time)
+
+    topics:
+      accel_front: /vehicle/accel/front
+      accel_rear: /vehicle/accel/rear
+      gyro: /vehicle/gyro
+      steer: /vehicle/steer
+      wheel_speeds: /vehicle/wheel_speeds
+      state: /estimator/state
+      parameters: /estimator/parameters
+      tyre_loads: /estimator/tyre_loads
+      innovations: /estimator/innovations
+      diagnostics: /diagnostics
+    # Sensors of the configuration without a standard topic: NAME=TOPIC:FIELD (message type
+    # channel_type); empty strings are ignored.
+    channels: ['']
+    channel_type: sensor_msgs/msg/Imu
+
+    # Synchronisation of one sample's messages by header stamp
+    sync_tolerance: 0.001         # s: stamps closer than this belong to one sample (< T/2)
+    sync_timeout: 0.1             # s receive time: then the sample goes with NaN for what is missing
+    max_pending_samples: 50       # bound of the synchronisation buffer
+    topic_timeout: 0.5            # s receive time: a silent topic is reported (WARN), no longer awaited
+    input_timeout: 0.0            # s measurement time steer / wheel speed are held; 0: from the config
+    stale_timeout: 2.0            # s receive time without a processed sample: ERROR
+
+    # QoS
+    input_reliability: best_effort   # sensor data; or reliable
+    input_queue_depth: 50
+    output_queue_depth: 100          # outputs are reliable
+
+    publish_rate: 0.0             # Hz measurement time; 0: outputs for every sample
+    diagnostics_period: 1.0       # s steady clock
+    frame_id: base_link

@@ -1,0 +1,372 @@
+"""``ekf_node``: the configured estimator on ROS 2 topics.
+
+Subscribes to the input topics of the contract (``vehicle_estimator.interface``), groups the
+messages of one sample by header stamp (``nodes.sync``), steps ``Estimator`` once per sample and
+publishes its outputs stamped with the measurement time. Reports on ``/diagnostics``; services
+``~/reset`` (std_srvs/Trigger) and ``~/set_adaptation`` (estimator_msgs/srv/SetAdaptation).
+All parameters are declared up front (README "Topics and parameters"); unknown ones are an error.
+
+    ekf_node --ros-args --params-file config/ekf_node.yaml [-p name:=value]
+"""
+from __future__ import annotations
+
+import math
+import time
+from collections import deque
+from pathlib import Path
+
+import numpy as np
+from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
+from rclpy.clock import Clock, ClockType
+from rclpy.node import Node
+from rclpy.parameter import Parameter
+from rcl_interfaces.msg import SetParametersResult
+from std_srvs.srv import Trigger
+
+from .. import config as estimator_config
+from .. import interface as I
+from ..errors import ConfigError
+from ..estimator import Estimator
+from .messages import fill, message_class
+from .ros import StartupError, check_overrides, declare, main_of, reliable_qos, say, sensor_qos
+from .sync import InputHold, StampSynchronizer, sample_inputs
+
+NODE_NAME = 'ekf_node'
+#: parameter name (under ``topics.``) -> default topic
+INPUT_TOPIC_PARAMS = {'accel_front': I.TOPIC_ACCEL_FRONT, 'accel_rear': I.TOPIC_ACCEL_REAR, 'gyro': I.TOPIC_GYRO,
+                      'steer': I.TOPIC_STEER, 'wheel_speeds': I.TOPIC_WHEEL_SPEEDS}
+OUTPUT_TOPIC_PARAMS = {'state': I.TOPIC_STATE, 'parameters': I.TOPIC_PARAMETERS, 'tyre_loads': I.TOPIC_TYRE_LOADS,
+                       'innovations': I.TOPIC_INNOVATIONS}
+LEVEL_NAMES = {DiagnosticStatus.OK: 'OK', DiagnosticStatus.WARN: 'WARN', DiagnosticStatus.ERROR: 'ERROR'}
+
+
+def resolve_config_path(text: str) -> Path:
+    """Absolute as given; relative: to the working directory, else to the source tree's root."""
+    path = Path(text).expanduser()
+    if path.is_absolute() or path.exists():
+        return path
+    for parent in Path(__file__).resolve().parents:
+        if (parent / path).exists() and (parent / 'config').is_dir():
+            return parent / path
+    return path
+
+
+def parse_channel(entry: str) -> tuple[str, I.Channel]:
+    """``NAME=TOPIC:FIELD`` (e.g. ``ay_mid=/imu/mid:linear_acceleration.y``)."""
+    name, sep, rest = entry.partition('=')
+    topic, sep2, fieldpath = rest.rpartition(':')
+    if not (sep and sep2 and name.strip() and topic.strip() and fieldpath.strip()):
+        raise StartupError(f'parameter channels: entry {entry!r} must read NAME=TOPIC:FIELD, '
+                           f'e.g. ay_mid=/vehicle/accel/mid:linear_acceleration.y')
+    return name.strip(), I.Channel(topic.strip(), fieldpath.strip())
+
+
+class EkfNode(Node):
+    def __init__(self) -> None:
+        super().__init__(NODE_NAME)
+        self.exit_code = 0
+        self._declare_parameters()
+        check_overrides(self)
+        p = self.params
+        try:
+            self.config = estimator_config.load(resolve_config_path(p['config']))
+            self.estimator = Estimator(self.config)
+        except (ConfigError, OSError, ValueError) as exc:
+            raise StartupError(f'parameter config = {p["config"]!r}: {exc}') from None
+        self.T = float(self.config.filter.T)
+        self.bounds = {a.name: (a.lower, a.upper) for a in self.config.adapted}
+        gate = getattr(self.estimator.ekf, '_gate', None)
+        self.gate = math.inf if gate is None else float(gate)
+        self.estimator.set_adaptation(p['adaptation'])
+
+        # inputs: sensor channels of the configured sensors, steer, front wheel speeds
+        remap = {v: p[f'topics.{k}'] for k, v in INPUT_TOPIC_PARAMS.items()}
+        channels = {n: I.Channel(remap.get(c.topic, c.topic), c.field) for n, c in I.SENSOR_CHANNELS.items()}
+        channels.update(dict(parse_channel(e) for e in p['channels']))
+        unknown = [n for n in self.estimator.sensor_names if n not in channels]
+        if unknown:
+            raise StartupError(f'sensor(s) {", ".join(unknown)} of {p["config"]} have no topic: add '
+                               f'NAME=TOPIC:FIELD entries to parameter channels (known: {", ".join(channels)})')
+        self.sensor_channels = [channels[n] for n in self.estimator.sensor_names]
+        self.steer_channel = I.Channel(remap[I.STEER_CHANNEL.topic], I.STEER_CHANNEL.field)
+        self.wheel_channels = [I.Channel(remap[I.WHEEL_CHANNELS[w].topic], I.WHEEL_CHANNELS[w].field)
+                               for w in ('front_left', 'front_right')]
+        topic_types = {remap[t]: I.MESSAGE_TYPES[t] for t in I.INPUT_TOPICS}
+        for n, ch in channels.items():
+            if n in self.estimator.sensor_names and ch.topic not in topic_types:
+                topic_types[ch.topic] = p['channel_type']
+        self.input_topics = list(dict.fromkeys([c.topic for c in self.sensor_channels] + [self.steer_channel.topic]
+                                               + [c.topic for c in self.wheel_channels]))
+        # Every standard input topic is subscribed, used or not, so that a publisher waiting for
+        # its subscribers (sim_node, player) sees this node on all of them; unused ones are counted only.
+        self.subscribed_topics = list(dict.fromkeys(self.input_topics + list(remap.values())))
+        self.unused_messages = {t: 0 for t in self.subscribed_topics if t not in self.input_topics}
+        self.sync = StampSynchronizer(self.input_topics, tolerance_ns=int(round(p['sync_tolerance'] * 1e9)),
+                                      timeout=p['sync_timeout'], max_pending=p['max_pending_samples'],
+                                      topic_timeout=p['topic_timeout'])
+        timeout = p['input_timeout'] if p['input_timeout'] > 0 else self.config.input_timeout
+        self.hold = InputHold(int(round(timeout * 1e9)))
+        if p['sync_tolerance'] >= 0.5 * self.T:
+            raise StartupError(f'parameter sync_tolerance = {p["sync_tolerance"]} s must be below half the '
+                               f'sample time T/2 = {0.5 * self.T} s of {p["config"]}')
+
+        in_qos = sensor_qos(p['input_queue_depth'], reliable=p['input_reliability'] == 'reliable')
+        self.subscriptions_ = []
+        for topic in self.subscribed_topics:
+            cls = message_class(topic_types[topic])
+            self.subscriptions_.append(self.create_subscription(
+                cls, topic, lambda msg, t=topic: self._on_message(t, msg), in_qos))
+        out_qos = reliable_qos(p['output_queue_depth'])
+        self.out_topics = {I.TOPIC_STATE: p['topics.state'], I.TOPIC_PARAMETERS: p['topics.parameters'],
+                           I.TOPIC_TYRE_LOADS: p['topics.tyre_loads'], I.TOPIC_INNOVATIONS: p['topics.innovations']}
+        self.out_classes = {k: message_class(I.MESSAGE_TYPES[k]) for k in self.out_topics}
+        self.pubs = {k: self.create_publisher(self.out_classes[k], t, out_qos) for k, t in self.out_topics.items()}
+        self.diag_pub = self.create_publisher(DiagnosticArray, p['topics.diagnostics'], reliable_qos(10))
+        from estimator_msgs.srv import SetAdaptation
+        self.create_service(Trigger, '~/reset', self._on_reset)
+        self.create_service(SetAdaptation, '~/set_adaptation', self._on_set_adaptation)
+        self.add_on_set_parameters_callback(self._on_set_parameters)
+
+        # counters and health
+        self.processed = 0
+        self.published = 0
+        self.held_steps = 0           # samples not stepped: steer or wheel speed unavailable
+        self.nonfinite = 0
+        self.rejected = 0
+        self.stamp_gaps = 0
+        self.missed_samples = 0       # inferred from stamp gaps
+        self.resets: list[tuple[str, int | None]] = []    # (reason, stamp)
+        self.last_stamp: int | None = None
+        self.last_publish_stamp: int | None = None
+        self.last_estimate = None
+        self.step_times: deque[float] = deque(maxlen=500)
+        self._period_start = time.monotonic()
+        self._period_processed = 0
+        self._period_resets = 0
+        self._last_processed_wall: float | None = None
+        steady = Clock(clock_type=ClockType.STEADY_TIME)
+        self.create_timer(min(p['sync_timeout'] / 2, 0.05), self._poll, clock=steady)
+        self.create_timer(p['diagnostics_period'], self._publish_diagnostics, clock=steady)
+        self.get_logger().info(
+            f'{p["config"]}: sensors {", ".join(self.estimator.sensor_names)}; adapting '
+            f'{", ".join(self.estimator.system.adapted) or "nothing"}; inputs {", ".join(self.input_topics)}; '
+            f'T = {self.T} s; use_sim_time = {self.get_parameter("use_sim_time").value}')
+
+    # -- parameters ---------------------------------------------------------------------------
+    def _declare_parameters(self) -> None:
+        d = lambda *a, **k: declare(self, *a, **k)  # noqa: E731
+        p = {}
+        p['config'] = d('config', 'config/estimator.yaml',
+                        'estimator configuration YAML (model, sensors, adapted parameters, noise file, T); a '
+                        'relative path is looked up in the working directory, then in the source tree', read_only=True)
+        for k, v in INPUT_TOPIC_PARAMS.items():
+            p[f'topics.{k}'] = d(f'topics.{k}', v, f'input topic ({I.MESSAGE_TYPES[v]})', read_only=True)
+        for k, v in OUTPUT_TOPIC_PARAMS.items():
+            p[f'topics.{k}'] = d(f'topics.{k}', v, f'output topic ({I.MESSAGE_TYPES[v]})', read_only=True)
+        p['topics.diagnostics'] = d('topics.diagnostics', I.TOPIC_DIAGNOSTICS, 'diagnostics topic', read_only=True)
+        p['channels'] = d('channels', [''], 'extra or replacement sensor channels NAME=TOPIC:FIELD for '
+                          'sensors of the configuration without a standard topic', read_only=True)
+        p['channels'] = [e for e in p['channels'] if e]
+        p['channel_type'] = d('channel_type', 'sensor_msgs/msg/Imu', 'message type of the topics added by channels',
+                              read_only=True)
+        p['sync_tolerance'] = d('sync_tolerance', 0.001, 's: stamps closer than this belong to one sample',
+                                lower=0.0, upper=1.0, read_only=True)
+        p['sync_timeout'] = d('sync_timeout', 0.1, 's (receive time): a sample waits this long for the rest of '
+                              'its messages, then goes with NaN for what is missing', lower=0.001, upper=10.0,
+                              read_only=True)
+        p['topic_timeout'] = d('topic_timeout', 0.5, 's (receive time): a topic silent this long is reported '
+                               '(WARN) and no longer awaited', lower=0.001, upper=60.0, read_only=True)
+        p['stale_timeout'] = d('stale_timeout', 2.0, 's (receive time): no sample processed this long after '
+                               'the first one is an ERROR', lower=0.01, upper=600.0, read_only=True)
+        p['max_pending_samples'] = d('max_pending_samples', 50, 'bound of the synchronisation buffer (samples)',
+                                     lower=1, upper=100000, read_only=True)
+        p['input_queue_depth'] = d('input_queue_depth', 50, 'QoS depth of each input subscription',
+                                   lower=1, upper=100000, read_only=True)
+        p['input_reliability'] = d('input_reliability', 'best_effort', 'QoS reliability of the input subscriptions '
+                                   '(best_effort: sensor data, matches any publisher)',
+                                   choices=('best_effort', 'reliable'), read_only=True)
+        p['output_queue_depth'] = d('output_queue_depth', 100, 'QoS depth of the output publishers (reliable)',
+                                    lower=1, upper=100000, read_only=True)
+        p['input_timeout'] = d('input_timeout', 0.0, 's (measurement time): steer / wheel speed held this long '
+                               'over gaps, then the estimate is held; 0: input_timeout of the configuration',
+                               lower=0.0, upper=60.0, read_only=True)
+        p['publish_rate'] = d('publish_rate', 0.0, 'Hz (measurement time): output decimation; 0: every sample',
+                              lower=0.0, upper=10000.0, read_only=True)
+        p['diagnostics_period'] = d('diagnostics_period', 1.0, 's (steady clock) between /diagnostics messages',
+                                    lower=0.01, upper=3600.0, read_only=True)
+        p['frame_id'] = d('frame_id', I.BASE_FRAME, 'frame_id of the outputs', read_only=True)
+        p['adaptation'] = d('adaptation', True, 'parameter adaptation on/off (also ~/set_adaptation)')
+        self.params = p
+
+    def _on_set_parameters(self, params: list[Parameter]) -> SetParametersResult:
+        for prm in params:
+            if prm.name == 'adaptation':
+                if prm.type_ != Parameter.Type.BOOL:
+                    return SetParametersResult(successful=False, reason='adaptation must be a bool')
+                self.estimator.set_adaptation(prm.value)
+                self.get_logger().info(f'parameter adaptation {"enabled" if prm.value else "disabled"}')
+        return SetParametersResult(successful=True)
+
+    # -- services -----------------------------------------------------------------------------
+    def _on_reset(self, request, response):
+        self._reset('service request')
+        response.success = True
+        response.message = 'filter reset to the configured initial state'
+        return response
+
+    def _on_set_adaptation(self, request, response):
+        result = self.set_parameters([Parameter('adaptation', Parameter.Type.BOOL, bool(request.enable))])[0]
+        response.success = bool(result.successful)
+        response.message = ('adaptation ' + ('enabled' if request.enable else 'disabled')) if result.successful \
+            else result.reason
+        return response
+
+    def _reset(self, reason: str) -> None:
+        self.estimator.reset()
+        self.sync.reset()
+        self.hold.reset()
+        self.last_stamp = None
+        self.last_publish_stamp = None
+        self.resets.append((reason, None))
+        self._period_resets += 1
+        self.get_logger().warning(f'reset: {reason}')
+
+    # -- samples ------------------------------------------------------------------------------
+    def _on_message(self, topic: str, msg) -> None:
+        if topic in self.unused_messages:
+            self.unused_messages[topic] += 1
+            return
+        stamp = msg.header.stamp.sec * 1_000_000_000 + msg.header.stamp.nanosec
+        for sample in self.sync.add(topic, stamp, msg, time.monotonic()):
+            self._process(sample)
+
+    def _poll(self) -> None:
+        for sample in self.sync.poll(time.monotonic()):
+            self._process(sample)
+
+    def _process(self, sample) -> None:
+        y, steer, w = sample_inputs(sample.messages, self.sensor_channels, self.steer_channel, *self.wheel_channels)
+        steer = self.hold('steer', sample.stamp, steer)
+        w = self.hold('w', sample.stamp, w)
+        if self.last_stamp is not None:
+            gap = (sample.stamp - self.last_stamp) / 1e9
+            if gap > 1.5 * self.T:
+                self.stamp_gaps += 1
+                self.missed_samples += max(int(round(gap / self.T)) - 1, 0)
+        self.last_stamp = sample.stamp
+        if not (math.isfinite(steer) and math.isfinite(w)):
+            self.held_steps += 1
+            return
+        t0 = time.perf_counter()
+        est = self.estimator.step(y, steer, w)
+        self.step_times.append(time.perf_counter() - t0)
+        self.processed += 1
+        self._period_processed += 1
+        self._last_processed_wall = time.monotonic()
+        self.nonfinite += int(np.count_nonzero(~np.isfinite(y)))
+        self.rejected += int(np.count_nonzero(est.rejected))
+        if est.event:
+            self.resets.append((est.event, sample.stamp))
+            self._period_resets += 1
+            self.get_logger().warning(f'filter event at stamp {sample.stamp}: {est.event}')
+        self.last_estimate = est
+        rate = self.params['publish_rate']
+        if rate > 0 and self.last_publish_stamp is not None and \
+                sample.stamp - self.last_publish_stamp < 1e9 / rate - 0.5 * self.T * 1e9:
+            return
+        self.last_publish_stamp = sample.stamp
+        frame = self.params['frame_id']
+        for key, data in I.estimate_messages(est, sample.stamp, self.bounds, self.gate).items():
+            if 'header' in data:
+                data['header']['frame_id'] = frame
+            self.pubs[key].publish(fill(self.out_classes[key](), data))
+        self.published += 1
+
+    # -- diagnostics --------------------------------------------------------------------------
+    def health(self, now: float) -> tuple[int, str, list[str]]:
+        """(level, message, silent topics) at steady time ``now``."""
+        silent = [t for t in self.input_topics
+                  if self.sync.last_seen(t) is None or now - self.sync.last_seen(t) > self.params['topic_timeout']]
+        if self.processed == 0:
+            heard = any(self.sync.last_seen(t) is not None for t in self.input_topics)
+            return (DiagnosticStatus.WARN, 'waiting for inputs' if not heard else
+                    'inputs arriving, no sample processed yet (steer / wheel speed missing?)', silent)
+        if self._last_processed_wall is not None and now - self._last_processed_wall > self.params['stale_timeout']:
+            return DiagnosticStatus.ERROR, f'stale: no sample processed for {now - self._last_processed_wall:.1f} s', silent
+        est = self.last_estimate
+        if est is not None and not (all(map(math.isfinite, est.states.values()))
+                                    and all(map(math.isfinite, est.parameters.values()))):
+            return DiagnosticStatus.ERROR, 'non-finite estimate', silent
+        if self._period_resets:
+            return DiagnosticStatus.WARN, f'filter reset: {self.resets[-1][0]}', silent
+        if silent:
+            return DiagnosticStatus.WARN, f'no data on {", ".join(silent)}', silent
+        return DiagnosticStatus.OK, 'running', silent
+
+    def diagnostics(self) -> DiagnosticArray:
+        now = time.monotonic()
+        level, message, silent = self.health(now)
+        span = max(now - self._period_start, 1e-9)
+        rate = self._period_processed / span
+        self._period_start, self._period_processed, self._period_resets = now, 0, 0
+        sc = self.sync.counters
+        est = self.last_estimate
+        steps = np.array(self.step_times) * 1e3 if self.step_times else np.array([math.nan])
+        values = {
+            'update_rate_hz': f'{rate:.2f}',
+            'samples_processed': self.processed,
+            'samples_published': self.published,
+            'samples_dropped': sc.late + self.held_steps,
+            'samples_incomplete': sc.incomplete,
+            'samples_held_no_input': self.held_steps,
+            'samples_missed_stamp_gaps': self.missed_samples,
+            'messages_received': sc.messages,
+            'messages_late_dropped': sc.late,
+            'messages_duplicate': sc.duplicates,
+            'sync_timeouts': sc.timeouts,
+            'sync_overflows': sc.overflows,
+            'sync_pending': self.sync.pending,
+            'inputs_held': self.hold.held,
+            'measurements_rejected': self.rejected,
+            'measurements_nonfinite': self.nonfinite,
+            'resets': len(self.resets),
+            'last_reset_reason': self.resets[-1][0] if self.resets else '',
+            'sensor_timeouts': ', '.join(silent),
+            'adapting': self.estimator.adapting,
+            'last_stamp': '' if self.last_stamp is None else f'{self.last_stamp / 1e9:.3f}',
+            'step_time_ms_mean': f'{float(np.mean(steps)):.3f}',
+            'step_time_ms_max': f'{float(np.max(steps)):.3f}',
+        }
+        for t in self.input_topics:
+            values[f'messages {t}'] = sc.per_topic.get(t, 0)
+        for t, n in self.unused_messages.items():
+            values[f'messages {t} (not used)'] = n
+        if est is not None:
+            for n, v in est.parameters.items():
+                values[f'parameter {n}'] = f'{v:.6g} +- {est.parameter_std[n]:.3g}'
+        status = DiagnosticStatus(level=level, name=f'{self.get_name()}: filter', message=message,
+                                  hardware_id='vehicle_estimator',
+                                  values=[KeyValue(key=k, value=str(v)) for k, v in values.items()])
+        arr = DiagnosticArray(status=[status])
+        arr.header.stamp = self.get_clock().now().to_msg()
+        return arr
+
+    def _publish_diagnostics(self) -> None:
+        self.diag_pub.publish(self.diagnostics())
+
+    def close(self) -> None:
+        try:
+            for sample in self.sync.flush():
+                self._process(sample)
+            self._publish_diagnostics()
+        except Exception as exc:   # context already shut down: nothing to publish into  # noqa: BLE001
+            say(self, f'final outputs not published: {exc}', 'warning')
+        say(self, f'stopped: {self.processed} samples processed, {self.published} published')
+
+
+def main(args: list[str] | None = None) -> int:
+    return main_of(EkfNode, args=args)
+
+
+if __name__ == '__main__':
+    raise SystemExit(main())
