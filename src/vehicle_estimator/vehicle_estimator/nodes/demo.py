@@ -1,0 +1,274 @@
+"""``demo`` (``make demo``): the source simulator and the EKF node live on loopback.
+
+1. reserves a free ROS_DOMAIN_ID (loopback-only discovery);
+2. starts ``ekf_node`` (config/ekf_node.yaml) as a process and waits until this process's
+   subscriptions have matched its outputs;
+3. starts ``sim_node`` (config/sim_node.yaml: cog_identification, 50 Hz, real time, 10 s), which
+   waits for the EKF node and this process on every input topic;
+4. records every topic of the contract into ``bags/demo_<YYYYmmdd_HHMMSS>/`` (rosbag2, MCAP) and
+   prints the adapted parameters with 2-sigma as they converge;
+5. stops the EKF node with SIGTERM and prints a summary: final parameters with 2-sigma against
+   the simulator's true values, RMS state errors against the ground truth, samples processed,
+   latency and CPU.
+Node logs go to ``<bag>/logs/``.
+"""
+from __future__ import annotations
+
+import argparse
+import math
+import signal
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+
+from .. import interface as I
+from . import launch
+
+STATE_FIELDS = ('u', 'v', 'p', 'r', 'roll', 'sideslip')
+UNITS = {'u': 'm/s', 'v': 'm/s', 'p': 'rad/s', 'r': 'rad/s', 'roll': 'rad', 'sideslip': 'rad'}
+
+
+def repo_root() -> Path:
+    for parent in Path(__file__).resolve().parents:
+        if (parent / 'config' / 'ekf_node.yaml').is_file():
+            return parent
+    return Path.cwd()
+
+
+def true_parameters(source_config: str | None) -> dict[str, float]:
+    """Observer-equivalent parameters of the source vehicle (unperturbed scenarios)."""
+    from vehicle_source_sim import SourceParams, default_config_path, load_config
+
+    cfg = source_config or default_config_path()
+    params = load_config(cfg)[0] if cfg else SourceParams()
+    return params.observer_equivalent()
+
+
+class Monitor:
+    """Collects what the demo needs from the recorded messages (decoded from their CDR bytes)."""
+
+    def __init__(self, live: bool) -> None:
+        from rclpy.serialization import deserialize_message
+
+        from .messages import message_class
+        self.deserialize = deserialize_message
+        self.cls = {t: message_class(I.MESSAGE_TYPES[t]) for t in
+                    (I.TOPIC_STATE, I.TOPIC_GROUND_TRUTH, I.TOPIC_PARAMETERS, I.TOPIC_DIAGNOSTICS)}
+        self.truth: dict[int, tuple[float, ...]] = {}
+        self.state: dict[int, tuple[float, ...]] = {}
+        self.latency: list[float] = []
+        self.parameters = None
+        self.first_stamp: int | None = None
+        self.diag: dict[str, str] = {}
+        self.live = live
+
+    def __call__(self, topic: str, data: bytes, receive_ns: int) -> None:
+        cls = self.cls.get(topic)
+        if cls is None:
+            return
+        msg = self.deserialize(data, cls)
+        if topic == I.TOPIC_DIAGNOSTICS:
+            for st in msg.status:
+                if st.name.endswith(': filter'):
+                    self.diag = {kv.key: kv.value for kv in st.values}
+                    self.diag['_level'] = str(st.level[0] if isinstance(st.level, bytes) else st.level)
+                    self.diag['_message'] = st.message
+            return
+        stamp = msg.header.stamp.sec * 1_000_000_000 + msg.header.stamp.nanosec
+        if self.first_stamp is None:
+            self.first_stamp = stamp
+        if topic == I.TOPIC_PARAMETERS:
+            self.parameters = (stamp, [(p.name, p.value, p.std) for p in msg.parameters])
+        elif topic == I.TOPIC_STATE:
+            self.state[stamp] = tuple(getattr(msg, f) for f in STATE_FIELDS)
+            if self.live:
+                self.latency.append((time.time_ns() - stamp) / 1e6)
+        elif topic == I.TOPIC_GROUND_TRUTH:
+            self.truth[stamp] = tuple(getattr(msg, f) for f in STATE_FIELDS)
+
+    def line(self, truth: dict[str, float]) -> str:
+        if self.parameters is None:
+            return 'waiting for estimates ...'
+        stamp, params = self.parameters
+        t = (stamp - self.first_stamp) / 1e9
+        parts = [f'{n} = {v:7.3f} +- {2 * s:5.3f} (true {truth.get(n, math.nan):.3f})' for n, v, s in params]
+        return f't = {t:5.2f} s  ' + '   '.join(parts) + f'   [{len(self.state)} samples]'
+
+    def rms(self) -> dict[str, float]:
+        common = sorted(set(self.state) & set(self.truth))
+        if not common:
+            return {}
+        e = np.array([self.state[s] for s in common]) - np.array([self.truth[s] for s in common])
+        return dict(zip(STATE_FIELDS, np.sqrt(np.mean(e ** 2, axis=0))))
+
+
+def build_parser() -> argparse.ArgumentParser:
+    ap = argparse.ArgumentParser(prog='demo', description=__doc__.split('\n\n')[0])
+    ap.add_argument('--scenario', default=None, help='scenario of sim_node (default: from config/sim_node.yaml)')
+    ap.add_argument('--seed', type=int, default=None, help='seed (default: from config/sim_node.yaml)')
+    ap.add_argument('--duration', type=float, default=None, help='s (default: from config/sim_node.yaml)')
+    ap.add_argument('--fast', type=float, default=0.0, metavar='SPEEDUP',
+                    help='run SPEEDUP x faster than real time with /clock (use_sim_time) instead of live')
+    ap.add_argument('--bags', type=Path, default=None, help='folder for the bag (default: bags/ of the repository)')
+    ap.add_argument('--domain-id', type=int, default=None, help='ROS_DOMAIN_ID (default: a free one)')
+    ap.add_argument('--ekf-params', type=Path, default=None, help='params file of ekf_node (config/ekf_node.yaml)')
+    ap.add_argument('--sim-params', type=Path, default=None, help='params file of sim_node (config/sim_node.yaml)')
+    return ap
+
+
+def main(argv: list[str] | None = None) -> int:
+    args = build_parser().parse_args(sys.argv[1:] if argv is None else argv)
+    root = repo_root()
+    ekf_params = args.ekf_params or root / 'config' / 'ekf_node.yaml'
+    sim_params = args.sim_params or root / 'config' / 'sim_node.yaml'
+    if args.domain_id is None:
+        domain, lock = launch.allocate_domain_id()
+    else:
+        domain, lock = args.domain_id, None
+    import os
+    os.environ['ROS_DOMAIN_ID'] = str(domain)
+    launch.force_loopback(os.environ)
+    env = launch.ros_environment(domain)
+    bag = (args.bags or root / 'bags') / time.strftime('demo_%Y%m%d_%H%M%S')
+
+    stop: list[int] = []
+
+    def on_signal(signum, frame):
+        if stop:
+            raise KeyboardInterrupt
+        stop.append(signum)
+    signal.signal(signal.SIGINT, on_signal)
+    signal.signal(signal.SIGTERM, on_signal)
+
+    import rclpy
+    from rclpy.executors import SingleThreadedExecutor
+    from rclpy.signals import SignalHandlerOptions
+
+    from .recorder import BagRecorder
+
+    print(f'==> demo on loopback, ROS_DOMAIN_ID={domain} (ROS_AUTOMATIC_DISCOVERY_RANGE=LOCALHOST)', flush=True)
+    rclpy.init(args=[], domain_id=domain, signal_handler_options=SignalHandlerOptions.NO)
+    node = rclpy.create_node('demo')
+    executor = SingleThreadedExecutor()
+    executor.add_node(node)
+    live = args.fast <= 0
+    monitor = Monitor(live)
+    recorder = BagRecorder(node, bag, dict(I.MESSAGE_TYPES), listener=monitor)
+    logs = bag / 'logs'
+    logs.mkdir(parents=True, exist_ok=True)
+    procs: dict[str, launch.NodeProcess] = {}
+    truth = true_parameters(None)
+    rc = 0
+    tty = sys.stdout.isatty()
+
+    def spin_until(cond, timeout: float, what: str) -> bool:
+        deadline = time.monotonic() + timeout
+        while not cond():
+            if stop:
+                raise KeyboardInterrupt
+            for name, p in procs.items():
+                if p.poll() is not None and p.poll() != 0:
+                    raise RuntimeError(f'{name} exited with status {p.poll()} while {what}; log: {p.log_path}\n'
+                                       + p.output()[-2000:])
+            if time.monotonic() > deadline:
+                return False
+            executor.spin_once(timeout_sec=0.05)
+        return True
+
+    try:
+        ekf_args = ['--params-file', str(ekf_params)] + (['-p', 'use_sim_time:=true'] if not live else [])
+        print(f'==> starting ekf_node ({ekf_params.relative_to(root) if ekf_params.is_relative_to(root) else ekf_params})',
+              flush=True)
+        procs['ekf_node'] = launch.NodeProcess('ekf_node', env, ekf_args, log=logs / 'ekf_node.log', cwd=root)
+        outputs = [I.TOPIC_STATE, I.TOPIC_PARAMETERS, I.TOPIC_TYRE_LOADS, I.TOPIC_INNOVATIONS]
+        if not spin_until(lambda: recorder.matched(outputs), 60.0, 'starting'):
+            raise RuntimeError('ekf_node outputs not matched within 60 s')
+        sim_args = ['--params-file', str(sim_params), '-p', 'min_subscribers:=2',
+                    '-p', 'min_ground_truth_subscribers:=1']
+        for key, value in (('scenario', args.scenario), ('seed', args.seed), ('duration', args.duration)):
+            if value is not None:
+                sim_args += ['-p', f'{key}:={value}']
+        if not live:
+            sim_args += ['-p', 'real_time:=false', '-p', f'speedup:={args.fast}', '-p', 'publish_clock:=true']
+        print('==> starting sim_node (' + ' '.join(a for a in sim_args[2:] if a != '-p') + ')', flush=True)
+        procs['sim_node'] = launch.NodeProcess('sim_node', env, sim_args, log=logs / 'sim_node.log', cwd=root)
+        print(f'==> recording into {bag.relative_to(root) if bag.is_relative_to(root) else bag}', flush=True)
+        t_start = time.monotonic()
+        last_print = 0.0
+
+        def sim_done():
+            nonlocal last_print
+            now = time.monotonic()
+            if now - last_print >= (0.25 if tty else 1.0):
+                last_print = now
+                text = monitor.line(truth)
+                print(('\r' + text + '\033[K') if tty else '  ' + text, end='' if tty else '\n', flush=True)
+            return procs['sim_node'].poll() is not None
+        spin_until(sim_done, 3600.0, 'running')
+        if tty:
+            print(flush=True)
+        wall = time.monotonic() - t_start
+        if procs['sim_node'].poll() != 0:
+            raise RuntimeError(f'sim_node exited with status {procs["sim_node"].poll()}:\n'
+                               + procs['sim_node'].output()[-2000:])
+        # every ground-truth sample estimated, and diagnostics that count all of them
+        spin_until(lambda: len(monitor.state) >= len(monitor.truth), 10.0, 'finishing')
+        spin_until(lambda: int(monitor.diag.get('samples_processed', -1)) >= len(monitor.state), 5.0, 'finishing')
+        cpu = procs['ekf_node'].cpu_seconds()
+        ekf_rc = procs['ekf_node'].stop(signal.SIGTERM)
+        if ekf_rc != 0:
+            rc = 1
+            print(f'ekf_node exited with status {ekf_rc}; log: {procs["ekf_node"].log_path}')
+        recorder.close()
+        summary(monitor, truth, procs, wall, cpu, recorder, root, live)
+    except KeyboardInterrupt:
+        print('\n==> interrupted', flush=True)
+        rc = 130
+    except RuntimeError as exc:
+        print(f'\n==> demo failed: {exc}', flush=True)
+        rc = 1
+    finally:
+        for p in procs.values():
+            p.stop(signal.SIGTERM)
+        recorder.close()
+        executor.shutdown()
+        node.destroy_node()
+        rclpy.try_shutdown()
+        if lock is not None:
+            lock.close()
+    return rc
+
+
+def summary(monitor: Monitor, truth: dict[str, float], procs, wall: float, cpu: float | None, recorder,
+            root: Path, live: bool) -> None:
+    print('==> summary')
+    d = monitor.diag
+    print(f'  samples: {len(monitor.truth)} published by sim_node, {d.get("samples_processed", "?")} processed by '
+          f'ekf_node ({d.get("samples_dropped", "?")} dropped, {d.get("samples_incomplete", "?")} incomplete), '
+          f'{len(monitor.state)} estimates received; filter health: {d.get("_message", "?")}')
+    if monitor.parameters is not None:
+        print(f'  {"parameter":10s} {"estimate":>10s} {"2-sigma":>9s} {"true":>8s} {"error/sigma":>12s}')
+        for n, v, s in monitor.parameters[1]:
+            tv = truth.get(n, math.nan)
+            print(f'  {n:10s} {v:10.4f} {2 * s:9.4f} {tv:8.4f} {(v - tv) / s if s > 0 else math.nan:12.2f}')
+    rms = monitor.rms()
+    if rms:
+        print('  RMS error vs ground truth: ' + ', '.join(f'{k} {v:.4g} {UNITS[k]}' for k, v in rms.items())
+              + f' ({len(set(monitor.state) & set(monitor.truth))} samples)')
+    if live and monitor.latency:
+        lat = np.array(monitor.latency)
+        print(f'  latency measurement stamp -> estimate here: median {np.median(lat):.1f} ms, '
+              f'95 % {np.percentile(lat, 95):.1f} ms, max {lat.max():.1f} ms')
+    if cpu is not None:
+        print(f'  ekf_node CPU: {cpu:.2f} s (start-up included) over a {wall:.1f} s run; mean EKF step '
+              f'{d.get("step_time_ms_mean", "?")} ms')
+    path = recorder.path
+    size = sum(f.stat().st_size for f in path.glob('*.mcap')) if path.exists() else 0
+    shown = path.relative_to(root) if path.is_relative_to(root) else path
+    print(f'  bag: {shown} ({sum(recorder.counts.values())} messages, {size / 1e6:.1f} MB; logs in {shown}/logs)')
+
+
+if __name__ == '__main__':
+    raise SystemExit(main())
