@@ -1,0 +1,139 @@
+"""Settings of the monitor and the dashboard: ``config/monitor.yaml`` (validated; every error
+names the bad key and the valid ones)."""
+from __future__ import annotations
+
+import math
+from collections.abc import Mapping
+from dataclasses import dataclass, field, fields
+from pathlib import Path
+from typing import Any
+
+from .rules import RuleSettings
+
+RULE_KEYS = tuple(f.name for f in fields(RuleSettings))
+TOP_KEYS = ('rule', 'parameters', 'evaluate_every', 'nis_window', 'nis_probability', 'topic_timeout',
+            'history_points', 'dashboard', 'truth')
+DASHBOARD_KEYS = ('host', 'port', 'update_period', 'plot_height', 'columns')
+
+
+class MonitorConfigError(ValueError):
+    pass
+
+
+@dataclass(frozen=True)
+class DashboardSettings:
+    host: str = '127.0.0.1'      # bound to loopback unless asked otherwise
+    port: int = 5006
+    update_period: float = 0.5   # s between pushes of new points to each open page
+    plot_height: int = 190       # px
+    columns: int = 3             # plots per row
+
+
+@dataclass(frozen=True)
+class MonitorSettings:
+    rule: RuleSettings = field(default_factory=RuleSettings)
+    parameters: dict[str, dict[str, Any]] = field(default_factory=dict)   # per-parameter rule overrides
+    evaluate_every: float = 0.5      # s of measurement time between verdict evaluations
+    nis_window: float = 10.0         # s of measurement time for the mean NIS and its chi-square band
+    nis_probability: float = 0.95    # two-sided probability of the band
+    topic_timeout: float = 1.0       # s of wall time without messages before a topic counts as silent
+    history_points: int = 2000       # points kept per plotted series (progressive decimation beyond)
+    dashboard: DashboardSettings = field(default_factory=DashboardSettings)
+    truth: dict[str, float] = field(default_factory=dict)  # true parameter values, when known
+
+    def rule_for(self, name: str) -> RuleSettings:
+        from .rules import settings_for
+        return settings_for(name, self.rule, self.parameters)
+
+
+def _number(value: Any, where: str, *, positive: bool = True, integer: bool = False) -> float:
+    if isinstance(value, bool) or not isinstance(value, (int, float)) or not math.isfinite(value):
+        raise MonitorConfigError(f'{where}: expected a number, got {value!r}')
+    if integer and int(value) != value:
+        raise MonitorConfigError(f'{where}: expected an integer, got {value!r}')
+    if positive and value <= 0:
+        raise MonitorConfigError(f'{where}: must be > 0, got {value!r}')
+    return int(value) if integer else float(value)
+
+
+def _check_keys(data: Mapping[str, Any], valid: tuple[str, ...], where: str) -> None:
+    bad = sorted(set(data) - set(valid))
+    if bad:
+        raise MonitorConfigError(f'{where}: unknown key(s) {", ".join(map(repr, bad))}; valid keys: {", ".join(valid)}')
+
+
+def _rule(data: Mapping[str, Any], base: RuleSettings, where: str) -> RuleSettings:
+    if not isinstance(data, Mapping):
+        raise MonitorConfigError(f'{where}: expected a mapping of {", ".join(RULE_KEYS)}')
+    _check_keys(data, RULE_KEYS, where)
+    values = {f.name: getattr(base, f.name) for f in fields(RuleSettings)}
+    values.update(data)
+    try:
+        return RuleSettings(**values)
+    except (TypeError, ValueError) as exc:
+        raise MonitorConfigError(f'{where}: {exc}') from None
+
+
+def from_dict(data: Mapping[str, Any] | None, source: str = '<dict>') -> MonitorSettings:
+    data = dict(data or {})
+    _check_keys(data, TOP_KEYS, source)
+    rule = _rule(data.get('rule') or {}, RuleSettings(), f'{source}: rule')
+    params: dict[str, dict[str, Any]] = {}
+    for name, over in (data.get('parameters') or {}).items():
+        _rule(over or {}, rule, f'{source}: parameters.{name}')   # validates
+        params[str(name)] = dict(over or {})
+    dash = data.get('dashboard') or {}
+    if not isinstance(dash, Mapping):
+        raise MonitorConfigError(f'{source}: dashboard: expected a mapping of {", ".join(DASHBOARD_KEYS)}')
+    _check_keys(dash, DASHBOARD_KEYS, f'{source}: dashboard')
+    d = DashboardSettings()
+    dashboard = DashboardSettings(
+        host=str(dash.get('host', d.host)),
+        port=_number(dash.get('port', d.port), f'{source}: dashboard.port', positive=False, integer=True),
+        update_period=_number(dash.get('update_period', d.update_period), f'{source}: dashboard.update_period'),
+        plot_height=_number(dash.get('plot_height', d.plot_height), f'{source}: dashboard.plot_height', integer=True),
+        columns=_number(dash.get('columns', d.columns), f'{source}: dashboard.columns', integer=True))
+    if not 0 <= dashboard.port <= 65535:
+        raise MonitorConfigError(f'{source}: dashboard.port must be 0..65535, got {dashboard.port}')
+    truth = {str(k): _number(v, f'{source}: truth.{k}', positive=False) for k, v in (data.get('truth') or {}).items()}
+    m = MonitorSettings()
+    prob = _number(data.get('nis_probability', m.nis_probability), f'{source}: nis_probability')
+    if not prob < 1:
+        raise MonitorConfigError(f'{source}: nis_probability must be in (0, 1), got {prob}')
+    points = _number(data.get('history_points', m.history_points), f'{source}: history_points', integer=True)
+    if points < 16:
+        raise MonitorConfigError(f'{source}: history_points must be >= 16, got {points}')
+    return MonitorSettings(
+        rule=rule, parameters=params,
+        evaluate_every=_number(data.get('evaluate_every', m.evaluate_every), f'{source}: evaluate_every'),
+        nis_window=_number(data.get('nis_window', m.nis_window), f'{source}: nis_window'),
+        nis_probability=prob,
+        topic_timeout=_number(data.get('topic_timeout', m.topic_timeout), f'{source}: topic_timeout'),
+        history_points=points, dashboard=dashboard, truth=truth)
+
+
+def load(path: str | Path | None) -> MonitorSettings:
+    """Settings from a YAML file (None: the defaults)."""
+    if path is None:
+        return MonitorSettings()
+    import yaml
+    path = Path(path)
+    try:
+        data = yaml.safe_load(path.read_text()) or {}
+    except OSError as exc:
+        raise MonitorConfigError(f'{path}: cannot read: {exc.strerror}') from None
+    except yaml.YAMLError as exc:
+        raise MonitorConfigError(f'{path}: not valid YAML: {exc}') from None
+    if not isinstance(data, Mapping):
+        raise MonitorConfigError(f'{path}: top level must be a mapping with keys {", ".join(TOP_KEYS)}')
+    return from_dict(data, str(path))
+
+
+def default_config_path() -> Path | None:
+    """``config/monitor.yaml`` of the source tree, when the package runs from it."""
+    here = Path(__file__).resolve()
+    for parent in here.parents:
+        cand = parent / 'config' / 'monitor.yaml'
+        if cand.is_file():
+            return cand
+    return None
