@@ -149,3 +149,15 @@ def test_gate_rejects_outliers_and_counts_them():
     assert ekf.counters.measurements_rejected >= n_spikes
     assert ekf.counters.measurements_rejected < n_spikes + 5
     assert np.sqrt(np.mean((h.chi[:, 1] - X[:, 1]) ** 2)) < 0.05
+
+
+def test_readings_beyond_the_physical_range_are_skipped_and_counted():
+    sysm, nm = make()
+    X, Y, U = self_generated(sysm, nm, 200, T, seed=5)
+    Y = Y.copy()
+    Y[40:60, 1] = 3000.0                     # a broken accelerometer reading 300 g
+    ekf = ExtendedKalmanFilter(sysm, nm, X[0], P0_for(sysm), EKFOptions(T=T))
+    h = run_filter(ekf, Y, U)
+    assert ekf.counters.measurements_out_of_range == 20
+    assert np.all(np.isnan(h.innovation[40:60, 1]))
+    assert np.sqrt(np.mean((h.chi[:, 1] - X[:, 1]) ** 2)) < 0.05

@@ -100,6 +100,7 @@ class FilterCounters:
     measurements_used: int = 0
     measurements_nonfinite: int = 0
     measurements_rejected: int = 0
+    measurements_out_of_range: int = 0
     resets: int = 0
     reset_reasons: list[str] = field(default_factory=list)
 
@@ -307,11 +308,24 @@ class ExtendedKalmanFilter:
         self.P = 0.5 * (P + P.T)
         self._clip_parameters()
 
+    def _in_range(self, y: np.ndarray) -> np.ndarray:
+        """``y`` with readings beyond the sensors' physical range replaced by NaN (counted)."""
+        y = np.asarray(y, dtype=float)
+        limits = getattr(self.system, 'measurement_limits', None)
+        if limits is None or y.shape != limits.shape:
+            return y
+        bad = np.abs(y) > limits
+        if bad.any():
+            y = np.where(bad, np.nan, y)
+            self.counters.measurements_out_of_range += int(bad.sum())
+        return y
+
     def step(self, y: np.ndarray, inputs: np.ndarray) -> StepResult:
         """One sample: correct with ``y`` then propagate to the next sample.
 
         A prior, correction or propagation that leaves the filter unusable (see ``_health``)
         restores the last good state, and the result carries the reason in ``event``."""
+        y = self._in_range(y)
         if self._compiled:
             return self._step_compiled(y, inputs)
         # Non-finite intermediate values are caught by the health check, not by warnings.
@@ -333,7 +347,15 @@ class ExtendedKalmanFilter:
         event = self._check() or event
         res.event = event
         if event:
-            res.chi, res.P = self.chi.copy(), self.P.copy()
+            res = self._discarded(res)
+        return res
+
+    def _discarded(self, res: StepResult) -> StepResult:
+        """A sample whose result was thrown away by a reset: no sensor counts as used."""
+        res.chi, res.P = self.chi.copy(), self.P.copy()
+        res.used = np.zeros(self.system.m, bool)
+        res.innovation = np.full(self.system.m, np.nan)
+        res.nis, res.dof = 0.0, 0
         return res
 
     def _empty_result(self) -> StepResult:
@@ -390,7 +412,7 @@ class ExtendedKalmanFilter:
         res = StepResult(chi=out_chi, P=out_P, y_pred=y_pred, innovation=innov,
                          innovation_cov=Sall, used=used, rejected=rejected, nis=float(nis),
                          dof=n_used, event=event)
-        return res
+        return self._discarded(res) if event else res
 
 
 @dataclass

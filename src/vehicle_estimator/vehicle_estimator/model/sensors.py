@@ -32,6 +32,9 @@ AXLES: tuple[str, ...] = ('front', 'rear', 'cog')
 #: REP-103 sign of each kind relative to the SAE quantity computed internally.
 _KIND_SIGN = {'accel_x': 1.0, 'accel_y': -1.0, 'gyro_x': 1.0, 'gyro_z': -1.0, 'speed': 1.0}
 _UNITS = {'accel_x': 'm/s^2', 'accel_y': 'm/s^2', 'gyro_x': 'rad/s', 'gyro_z': 'rad/s', 'speed': 'm/s'}
+#: Physical range of each kind: a reading beyond it is a broken sensor, not a vehicle state, and
+#: is skipped like a NaN (10 g; 20 rad/s; 150 m/s). A sensor's ``limit`` overrides it.
+DEFAULT_LIMITS = {'accel_x': 100.0, 'accel_y': 100.0, 'gyro_x': 20.0, 'gyro_z': 20.0, 'speed': 150.0}
 
 
 @dataclass(frozen=True)
@@ -42,6 +45,7 @@ class Sensor:
     x: float = 0.0
     y: float = 0.0
     z: float = 0.0
+    limit: float | None = None
 
     def __post_init__(self) -> None:
         if self.kind not in SENSOR_KINDS:
@@ -55,9 +59,17 @@ class Sensor:
             if isinstance(value, bool) or not isinstance(value, (int, float)) or not np.isfinite(value):
                 raise SensorConfigError(f'sensor {self.name!r}: position {key} must be a finite number, got {value!r}')
 
+        if self.limit is not None and (isinstance(self.limit, bool) or not isinstance(self.limit, (int, float))
+                                       or not self.limit > 0):
+            raise SensorConfigError(f'sensor {self.name!r}: limit must be a positive number, got {self.limit!r}')
+
     @property
     def unit(self) -> str:
         return _UNITS[self.kind]
+
+    @property
+    def range_limit(self) -> float:
+        return float(DEFAULT_LIMITS[self.kind] if self.limit is None else self.limit)
 
 
 #: The paper's sensors: two accelerometer pairs, front pair 0.3 m and rear pair 0.5 m above the
@@ -92,6 +104,7 @@ class SensorSet:
         self.accelerometer_model = accelerometer_model
         self.names: tuple[str, ...] = tuple(names)
         self.sign = np.array([_KIND_SIGN[s.kind] for s in self.sensors])
+        self.limits = np.array([s.range_limit for s in self.sensors])
 
     @classmethod
     def from_names(cls, names: Sequence[str], **kw) -> SensorSet:
@@ -115,7 +128,7 @@ class SensorSet:
                 continue
             if not isinstance(entry, Mapping):
                 raise SensorConfigError(f'sensor {name!r}: expected a mapping of kind/axle/x/y/z, got {entry!r}')
-            allowed = {'name', 'kind', 'axle', 'x', 'y', 'z'}
+            allowed = {'name', 'kind', 'axle', 'x', 'y', 'z', 'limit'}
             bad = sorted(set(entry) - allowed)
             if bad:
                 raise SensorConfigError(
@@ -125,6 +138,7 @@ class SensorSet:
                 raise SensorConfigError(f'sensor {name!r}: missing key kind; valid kinds: {", ".join(SENSOR_KINDS)}')
             fields = {k: entry.get(k, getattr(base, k) if base else (0.0 if k in 'xyz' else 'cog'))
                       for k in ('kind', 'axle', 'x', 'y', 'z')}
+            fields['limit'] = entry.get('limit')
             sensors.append(Sensor(name=name, **fields))
         return cls(sensors, **kw)
 

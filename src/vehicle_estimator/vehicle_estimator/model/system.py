@@ -54,6 +54,7 @@ class ObserverSystem:
         if ('h' in self.adapted and self.options.h_geometry == 'fixed_roll_centres'
                 and ('hf' in self.adapted or 'hr' in self.adapted)):
             raise ValueError("adapting h with hf or hr needs ModelOptions(h_geometry='paper')")
+        self.measurement_limits = sensors.limits
         self._opt = self.options.vector(sensors.accelerometer_model == 'paper')
         self._sens = sensors.table()
 
