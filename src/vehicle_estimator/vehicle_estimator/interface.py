@@ -26,6 +26,9 @@ TOPIC_GYRO = '/vehicle/gyro'
 TOPIC_STEER = '/vehicle/steer'
 TOPIC_WHEEL_SPEEDS = '/vehicle/wheel_speeds'
 TOPIC_GROUND_TRUTH = '/vehicle/ground_truth'
+#: True values of the physical parameters a run varies (simulator only; needed to identify the
+#: parameter blocks of the noise matrices, see ``true_parameters_message``).
+TOPIC_TRUE_PARAMETERS = '/vehicle/true_parameters'
 #: Outputs of the EKF node.
 TOPIC_STATE = '/estimator/state'
 TOPIC_PARAMETERS = '/estimator/parameters'
@@ -40,6 +43,7 @@ MESSAGE_TYPES: dict[str, str] = {
     TOPIC_STEER: 'estimator_msgs/msg/SteeringAngle',
     TOPIC_WHEEL_SPEEDS: 'estimator_msgs/msg/WheelSpeeds',
     TOPIC_GROUND_TRUTH: 'estimator_msgs/msg/VehicleState',
+    TOPIC_TRUE_PARAMETERS: 'estimator_msgs/msg/EstimatedParameters',
     TOPIC_STATE: 'estimator_msgs/msg/VehicleState',
     TOPIC_PARAMETERS: 'estimator_msgs/msg/EstimatedParameters',
     TOPIC_TYRE_LOADS: 'estimator_msgs/msg/TyreLoads',
@@ -137,6 +141,24 @@ def sim_sample_messages(sim: Any, k: int, stamp: int, noise_var: Mapping[str, fl
              'fz_rear_left': float(tr['Fz_rl'][k]), 'fz_rear_right': float(tr['Fz_rr'][k])}
     out[TOPIC_GROUND_TRUTH] = truth
     return out
+
+
+def sim_true_parameter_names(sim: Any) -> list[str]:
+    """Parameters of a simulator run worth publishing on TOPIC_TRUE_PARAMETERS: the perturbed
+    ones and every parameter whose true value varies (e.g. c and h0 follow a perturbed b, h),
+    in the simulator's order; empty for a run without perturbation."""
+    perturbed = {k for k, lam in (getattr(sim, 'perturb', None) or {}).items() if lam}
+    if not perturbed:
+        return []
+    eta = sim.eta_true
+    return [k for k in eta if k in perturbed or float(np.max(eta[k])) != float(np.min(eta[k]))]
+
+
+def true_parameters_message(stamp: int, values: Mapping[str, float]) -> dict[str, Any]:
+    """The true parameter values at one sample as an EstimatedParameters dict (std 0 as in
+    ground-truth messages, unbounded, adapting false)."""
+    return {'header': header(stamp), 'adapting': False, 'parameters': [
+        {'name': n, 'value': float(v), 'std': 0.0, 'lower': -math.inf, 'upper': math.inf} for n, v in values.items()]}
 
 
 # -- outputs ----------------------------------------------------------------------------------
