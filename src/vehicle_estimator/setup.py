@@ -23,6 +23,8 @@ setup(
             'recorder = vehicle_estimator.nodes.recorder:main',
             'player = vehicle_estimator.nodes.player:main',
             'demo = vehicle_estimator.nodes.demo:main',
+            'monitor = vehicle_estimator.monitor.cli:monitor_main',
+            'dashboard = vehicle_estimator.monitor.cli:dashboard_main',
         ],
     },
 )
