@@ -35,8 +35,8 @@ ekf_node:
 
     # QoS
     input_reliability: best_effort   # sensor data; or reliable
-    input_queue_depth: 50
-    output_queue_depth: 100          # outputs are reliable
+    input_queue_depth: 200
+    output_queue_depth: 200          # outputs are reliable
 
     publish_rate: 0.0             # Hz measurement time; 0: outputs for every sample
     diagnostics_period: 1.0       # s steady clock

@@ -71,6 +71,10 @@ class EkfNode(Node):
         try:
             self.config = estimator_config.load(resolve_config_path(p['config']))
             self.estimator = Estimator(self.config)
+            # one throw-away step first: a compiled filter (numba) compiles or loads its kernels
+            # on its first call (~0.3 s), which would otherwise delay the first live sample
+            warm = Estimator(self.config)
+            warm.step(np.zeros(len(warm.sensor_names)), 0.0, 15.0)
         except (ConfigError, OSError, ValueError) as exc:
             raise StartupError(f'parameter config = {p["config"]!r}: {exc}') from None
         self.T = float(self.config.filter.T)
@@ -180,12 +184,12 @@ class EkfNode(Node):
                                'the first one is an ERROR', lower=0.01, upper=600.0, read_only=True)
         p['max_pending_samples'] = d('max_pending_samples', 50, 'bound of the synchronisation buffer (samples)',
                                      lower=1, upper=100000, read_only=True)
-        p['input_queue_depth'] = d('input_queue_depth', 50, 'QoS depth of each input subscription',
+        p['input_queue_depth'] = d('input_queue_depth', 200, 'QoS depth of each input subscription',
                                    lower=1, upper=100000, read_only=True)
         p['input_reliability'] = d('input_reliability', 'best_effort', 'QoS reliability of the input subscriptions '
                                    '(best_effort: sensor data, matches any publisher)',
                                    choices=('best_effort', 'reliable'), read_only=True)
-        p['output_queue_depth'] = d('output_queue_depth', 100, 'QoS depth of the output publishers (reliable)',
+        p['output_queue_depth'] = d('output_queue_depth', 200, 'QoS depth of the output publishers (reliable)',
                                     lower=1, upper=100000, read_only=True)
         p['input_timeout'] = d('input_timeout', 0.0, 's (measurement time): steer / wheel speed held this long '
                                'over gaps, then the estimate is held; 0: input_timeout of the configuration',
