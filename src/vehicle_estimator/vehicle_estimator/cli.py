@@ -33,11 +33,16 @@ def build_parser() -> argparse.ArgumentParser:
     d.add_argument('--out', default='config/noise', help='output folder (default: config/noise)')
     d.add_argument('--seed', type=int, default=1, help='seed of the identification run (default: 1)')
     d.set_defaults(func=_design_noise)
+    from .bags.cli import add_commands
+    add_commands(sub)
     return p
 
 
 def main(argv: list[str] | None = None) -> int:
     args = build_parser().parse_args(argv)
+    from .bags.cli import BAG_COMMANDS, run
+    if args.command in BAG_COMMANDS:
+        return run(args)
     return args.func(args)
 
 

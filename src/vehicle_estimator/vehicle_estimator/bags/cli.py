@@ -1,0 +1,191 @@
+"""Subcommands of ``vehicle-estimator`` for bags: sim-to-bag, make-sample-bags, bag-info, identify,
+replay. Exit status: 0 done; 2 bad input (bag, mapping, configuration), message on stderr;
+3 the bag was damaged or cut off: replayed up to the damage, outputs kept."""
+from __future__ import annotations
+
+import argparse
+import sys
+from pathlib import Path
+
+from ..errors import ConfigError
+from ..filters import NoiseMatrixError
+from .errors import BagError
+
+SAMPLE_BAGS = (
+    # (folder name, scenario, seed, perturbation): seeds of experiments.design.Design
+    ('noise_identification_seed1', 'noise_identification', 1, {}),
+    ('noise_identification_seed1_h_b_lambda0.2', 'noise_identification', 1, {'h': 0.2, 'b': 0.2}),
+    ('cog_identification_seed101', 'cog_identification', 101, {}),
+)
+
+
+def _perturb(text: str | None) -> dict[str, float]:
+    out: dict[str, float] = {}
+    for item in (text or '').split(','):
+        item = item.strip()
+        if not item:
+            continue
+        name, sep, value = item.partition('=')
+        try:
+            out[name.strip()] = float(value) if sep else 0.2
+        except ValueError:
+            raise argparse.ArgumentTypeError(f'--perturb: expected name=lambda[,name=lambda], got {item!r}') from None
+    return out
+
+
+def _names(text: str | None) -> tuple[str, ...]:
+    return tuple(s.strip() for s in (text or '').replace(' ', ',').split(',') if s.strip())
+
+
+def cmd_sim_to_bag(args: argparse.Namespace) -> int:
+    import vehicle_source_sim as vss
+
+    from .simbag import write_sim_bag
+    try:
+        sim = vss.simulate(args.scenario, seed=args.seed, duration=args.duration, perturb=_perturb(args.perturb),
+                           T=args.T)
+    except (ValueError, vss.ConfigError, vss.SimulationError) as exc:
+        print(f'error: {exc}', file=sys.stderr)
+        return 2
+    out = write_sim_bag(sim, args.out, start_ns=int(round(args.start_time * 1e9)), overwrite=args.force)
+    print(f'{out}: {args.scenario} seed {args.seed}, {sim.N} samples ({sim.t[-1]:.2f} s)')
+    return 0
+
+
+def make_sample_bags(out: str | Path = 'bags', force: bool = False) -> list[Path]:
+    import vehicle_source_sim as vss
+
+    from .simbag import write_sim_bag
+    paths = []
+    for name, scenario, seed, perturb in SAMPLE_BAGS:
+        sim = vss.simulate(scenario, seed=seed, perturb=perturb or None)
+        paths.append(write_sim_bag(sim, Path(out) / name, overwrite=force))
+    return paths
+
+
+def cmd_make_sample_bags(args: argparse.Namespace) -> int:
+    for p in make_sample_bags(args.out, args.force):
+        size = sum(f.stat().st_size for f in p.iterdir())
+        print(f'{p}  ({size / 1024:.0f} KiB)')
+    return 0
+
+
+def cmd_bag_info(args: argparse.Namespace) -> int:
+    from . import cdr
+    from .bagfile import open_bag
+    from .simbag import read_description
+    bag = open_bag(args.bag)
+    print(f'{bag.path}: {bag.storage}, {len(bag.files)} file(s)')
+    print(bag.describe())
+    desc = read_description(bag.custom_data)
+    if desc:
+        print(f'run: {desc.get("scenario")} seed {desc.get("seed")} T {desc.get("T")} perturb {desc.get("perturb")}')
+    if args.fields:
+        store = bag.typestore
+        for t in sorted(bag.topics.values(), key=lambda t: t.name):
+            if t.type in store.fielddefs:
+                print(f'{t.name} [{t.type}]:')
+                for f in cdr.list_fields(store, t.type):
+                    print(f'    {f}')
+    return 0
+
+
+def cmd_identify(args: argparse.Namespace) -> int:
+    from . import identify as ident
+    from .mapping import load as load_mapping
+    params = _names(args.parameters)
+    sensors = _names(args.sensors) or ident.ALL_SENSORS
+    mapping = load_mapping(args.mapping) if args.mapping else None
+    res = ident.run(args.bags, params, sensors, lambda_mod=args.lambda_mod, reference=args.reference or (),
+                    lam=args.lam, mapping=mapping, center=args.center, T=args.T)
+    out = Path(args.out) if args.out else Path('out/noise') / ident.default_name(params, res.lam, args.lambda_mod)
+    if out.is_dir() or str(args.out or '').endswith('/'):
+        out = out / ident.default_name(params, res.lam, args.lambda_mod)
+    res.noise.save(out)
+    print(res.report)
+    print(f'wrote {out}')
+    return 0
+
+
+def cmd_replay(args: argparse.Namespace) -> int:
+    from .replay import replay
+    res = replay(args.bag, args.config, args.out, mapping=args.mapping, noise=args.noise, csv=not args.no_csv,
+                 plots=not args.no_plots, overwrite=args.force,
+                 progress=None if args.quiet else (lambda m: print(m, file=sys.stderr)))
+    s = res.summary
+    st = s['steps']
+    print(f'{res.out}: {st["estimated"]} steps in {st["segments"]} segment(s) over {st["duration_s"]:.2f} s '
+          f'({st["skipped_no_input"]} skipped without inputs); real-time factor {s["timing"]["real_time_factor"]}')
+    for k, v in s['rms_vs_truth'].items():
+        print(f'  RMS error {k:>16s}: {v["rms"]:.4g}')
+    for w in s['warnings']:
+        print(f'warning: {w}', file=sys.stderr)
+    if res.read_error is not None:
+        print(f'error: {res.read_error}\nthe outputs in {res.out} cover the part read before the damage',
+              file=sys.stderr)
+        return 3
+    return 0
+
+
+def add_commands(sub: argparse._SubParsersAction) -> None:
+    s = sub.add_parser('sim-to-bag', help='write a simulator scenario straight to an MCAP bag (rosbag2 folder)')
+    s.add_argument('scenario', help='scenario name (noise_identification, step_steer, cog_identification, '
+                                    'multi_parameter)')
+    s.add_argument('--out', required=True, help='output bag folder')
+    s.add_argument('--seed', type=int, default=0, help='random seed (default: 0)')
+    s.add_argument('--duration', type=float, default=None, help='s (default: the scenario\'s)')
+    s.add_argument('--perturb', default=None, help='parameters to vary, name=lambda,... (e.g. h=0.2,b=0.2); '
+                                                   'adds /vehicle/true_parameters')
+    s.add_argument('--T', type=float, default=0.02, help='sample time, s (default: 0.02)')
+    s.add_argument('--start-time', type=float, default=0.0, help='stamp of the first sample, s (default: 0)')
+    s.add_argument('--force', action='store_true', help='overwrite an existing bag')
+    s.set_defaults(func=cmd_sim_to_bag)
+
+    m = sub.add_parser('make-sample-bags', help='(re)write the sample bags under bags/')
+    m.add_argument('--out', default='bags', help='folder (default: bags)')
+    m.add_argument('--force', action='store_true', help='overwrite existing bags')
+    m.set_defaults(func=cmd_make_sample_bags)
+
+    b = sub.add_parser('bag-info', help='topics, types and counts of a bag (--fields: numeric field paths)')
+    b.add_argument('bag')
+    b.add_argument('--fields', action='store_true', help='list the numeric field paths of every topic')
+    b.set_defaults(func=cmd_bag_info)
+
+    i = sub.add_parser('identify', help='noise matrices Q, R, S from bags (writes the file the EKF node loads)')
+    i.add_argument('bags', nargs='*', help='bag(s); several are pooled')
+    i.add_argument('--parameters', default='', help='adapted parameters of the parameter blocks, e.g. h,b')
+    i.add_argument('--sensors', default='', help='sensor set (default: the six standard sensors)')
+    i.add_argument('--lambda-mod', type=float, default=None, dest='lambda_mod',
+                   help='build nominal matrices (Sec. 4.5) scaled by this; for logs without ground truth')
+    i.add_argument('--reference', nargs='+', default=None, help='reference bag(s) with ground truth for --lambda-mod')
+    i.add_argument('--lambda', type=float, default=None, dest='lam',
+                   help='lambda of the parameter perturbation, when the bag does not record it')
+    i.add_argument('--mapping', default=None, help='mapping file for bags with other topics')
+    i.add_argument('--center', action='store_true', help='covariances about the mean instead of second moments')
+    i.add_argument('--T', type=float, default=None, help='sample time, s (default: from the bag)')
+    i.add_argument('--out', '-o', default=None, help='output file or folder (default: out/noise/<name>.yaml)')
+    i.set_defaults(func=cmd_identify)
+
+    r = sub.add_parser('replay', help='replay a bag through the EKF as fast as possible; MCAP, CSV and PNG out')
+    r.add_argument('bag')
+    r.add_argument('--config', required=True, help='estimator configuration (e.g. config/estimator.yaml)')
+    r.add_argument('--out', required=True, help='output folder')
+    r.add_argument('--mapping', default=None, help='mapping file (default: the suite\'s own topics)')
+    r.add_argument('--noise', default=None, help='noise-matrix file (default: the configuration\'s noise.file)')
+    r.add_argument('--no-plots', action='store_true')
+    r.add_argument('--no-csv', action='store_true')
+    r.add_argument('--force', action='store_true', help='replace outputs in a non-empty --out')
+    r.add_argument('--quiet', action='store_true')
+    r.set_defaults(func=cmd_replay)
+
+
+def run(args: argparse.Namespace) -> int:
+    """Run a bag subcommand; expected errors become a message and status 2."""
+    try:
+        return args.func(args)
+    except (BagError, ConfigError, NoiseMatrixError, argparse.ArgumentTypeError) as exc:
+        print(f'error: {exc}', file=sys.stderr)
+        return 2
+
+
+BAG_COMMANDS = ('sim-to-bag', 'make-sample-bags', 'bag-info', 'identify', 'replay')

@@ -1,0 +1,343 @@
+"""Noise matrices Q, R, S from recorded bags (the offline QRS identifier).
+
+A bag with sensor inputs and ground truth gives reference runs (``identification.ReferenceRun``)
+on the replay's timeline (the same sampling rules); their residuals along the observer model
+(``identification.ekf_residuals``) are pooled over all bags and turned into Q, R, S by
+``identification.identify`` -- exactly what ``experiments.design.identify_noise`` does in memory,
+so a simulator bag gives the matrices of the run it was written from, bit for bit.
+
+Parameter blocks: with ``parameters`` (e.g. h, b) the true parameter time series of
+``/vehicle/true_parameters`` become the extra states; lambda is read from the bag's run
+description (``sim-to-bag --perturb``). Nominal matrices (Sec. 4.5, ``lambda_mod``) are built
+from the residuals of reference bags with ground truth, for logs that have none; those logs
+fix the sensor set and are checked against the reference (sample time, sensor noise floor).
+"""
+from __future__ import annotations
+
+import math
+import os
+from collections.abc import Sequence
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from .. import interface as itf
+from ..filters import NoiseMatrices
+from ..identification import ReferenceRun, ReferenceRunError, Residuals, ekf_residuals, identify, nominal
+from ..identification.reference import MIN_SAMPLES
+from ..model import PAPER_SENSORS, STATE_NAMES, ObserverSystem, SensorSet
+from . import mapping as mp
+from .bagfile import open_bag
+from .errors import IdentifyError
+from .extract import load_channels
+from .simbag import read_description
+
+ALL_SENSORS: tuple[str, ...] = ('ax_front', 'ay_front', 'ax_rear', 'ay_rear', 'roll_rate', 'yaw_rate')
+SHORT_RUN_S = 10.0             # below this a warning says the matrices will be noisy
+NONSTATIONARY_RMS_RATIO = 1.5  # max/min RMS of a sensor residual over the four quarters of the data
+NONSTATIONARY_MEAN_SHIFT = 0.5  # max - min of the quarter means, in units of the overall RMS
+
+
+@dataclass
+class BagRuns:
+    """Reference runs found in one bag."""
+
+    path: str
+    runs: list[ReferenceRun]
+    sensors: tuple[str, ...]                 # sensor channels present
+    has_truth: bool
+    description: dict[str, Any]
+    T: float
+    steps: int
+    warnings: list[str] = field(default_factory=list)
+    sensor_data: dict[str, np.ndarray] = field(default_factory=dict)   # for logs without truth
+
+    @property
+    def samples(self) -> int:
+        return sum(r.N for r in self.runs)
+
+
+@dataclass
+class Identification:
+    noise: NoiseMatrices
+    residuals: Residuals
+    bags: list[BagRuns]
+    warnings: list[str]
+    report: str
+    lam: float | dict[str, float] | None
+    lambda_mod: float | None
+
+
+def _sample_time(stamps: np.ndarray) -> float:
+    d = np.diff(np.unique(stamps))
+    if not len(d):
+        raise IdentifyError('fewer than two samples on the step topic')
+    return float(np.median(d)) / 1e9
+
+
+def bag_runs(path: str | os.PathLike, parameters: Sequence[str] = (), sensors: Sequence[str] = ALL_SENSORS,
+             mapping: mp.BagMapping | None = None, T: float | None = None, input_timeout: float = 0.5) -> BagRuns:
+    """Reference runs (contiguous stretches where truth, inputs and sensors are all present)."""
+    bag = open_bag(path)
+    topics = set(bag.topics)
+    warnings: list[str] = []
+    if mapping is None:
+        present = [s for s in sensors if s in itf.SENSOR_CHANNELS and itf.SENSOR_CHANNELS[s].topic in topics]
+        mapping = mp.default(topics, tuple(present) or tuple(sensors[:1]))
+    present = tuple(s for s in sensors if s in mapping.sensors and mapping.sensors[s].topic in topics)
+    missing = [s for s in sensors if s not in present]
+    if missing:
+        warnings.append(f'{bag.path}: missing sensor channel(s) {", ".join(missing)}: identified without them')
+    if not present:
+        raise IdentifyError(f'{bag.path}: none of the sensors {", ".join(sensors)} is in the bag; it contains:\n'
+                            + bag.describe())
+    kinds = {s: PAPER_SENSORS[s].kind if s in PAPER_SENSORS else 'accel_x' for s in present}
+    mapping = mp.BagMapping({s: mapping.sensors[s] for s in present}, mapping.steer, mapping.w, mapping.positions,
+                            mapping.truth, mapping.true_parameters, mapping.step_on, mapping.time_source,
+                            mapping.time_jump, mapping.source).for_sensors(present, kinds)
+    truth_names = [f'truth.{k}' for k in STATE_NAMES]
+    has_truth = all(n[6:] in mapping.truth and mapping.truth[n[6:]].topic in topics for n in truth_names)
+    ch = load_channels(bag, mapping, parameters if has_truth else (), optional=('truth.',))
+    warnings += ch.warnings
+    desc = read_description(bag.custom_data)
+    step_stamps = ch.topics[mapping.step_on].stamps
+    if T is None:
+        T = float(desc['T']) if 'T' in desc else _sample_time(step_stamps)
+    tl = ch.timeline(mapping.step_on, T, input_timeout, mapping.time_jump)
+    warnings += [w for w in tl.warnings if w not in warnings]
+    runs: list[ReferenceRun] = []
+    sensor_data: dict[str, list[np.ndarray]] = {s: [] for s in present}
+    T_ns = int(round(T * 1e9))
+    if parameters and has_truth:
+        if not mapping.true_parameters:
+            raise IdentifyError(f'{bag.path}: no true parameter topic ({itf.TOPIC_TRUE_PARAMETERS}) for the parameter '
+                                f'blocks of {", ".join(parameters)}; write the identification run with these '
+                                f'parameters perturbed (vehicle-estimator sim-to-bag noise_identification '
+                                f'--perturb {",".join(f"{p}=0.2" for p in parameters)})')
+    for seg in tl.segments:
+        v = seg.values
+        cols = [v[f'sensor.{s}'] for s in present]
+        need = [v['input.steer'], v['input.w']] + cols
+        if has_truth:
+            need += [v[n] for n in truth_names]
+            for p in parameters:
+                arr = v.get(f'param.{p}')
+                if arr is None or not np.isfinite(arr).any():
+                    raise IdentifyError(
+                        f'{bag.path}: no true values of parameter {p!r} on {mapping.true_parameters} '
+                        f'(it carries: {", ".join(desc.get("true_parameters", [])) or "unknown"}); write the '
+                        f'identification run with {p} perturbed (sim-to-bag --perturb {p}=0.2)')
+                need.append(arr)
+        ok = np.all(np.isfinite(np.vstack(need)), axis=0) if need else np.ones(len(seg.stamps), bool)
+        gaps = np.diff(seg.stamps) > int(1.5 * T_ns)
+        # contiguous stretches: all present and no gap in time
+        brk = np.flatnonzero(~ok)
+        starts = np.concatenate([[0], np.flatnonzero(gaps) + 1])
+        cuts = sorted(set(starts.tolist()) | set(brk.tolist()) | set((brk + 1).tolist()) | {len(ok)})
+        for a, b in zip(cuts[:-1], cuts[1:]):
+            if b <= a or not ok[a:b].all():
+                continue
+            if b - a < MIN_SAMPLES:
+                warnings.append(f'{bag.path}: segment {seg.index}: a stretch of {b - a} samples (< {MIN_SAMPLES}) '
+                                f'with every channel present was left out')
+                continue
+            sl = slice(a, b)
+            for s in present:
+                sensor_data[s].append(v[f'sensor.{s}'][sl])
+            if not has_truth:
+                continue
+            states = np.column_stack([v[n][sl] for n in truth_names])
+            inputs = np.column_stack([v['input.steer'][sl], v['input.w'][sl]])
+            sens = {s: v[f'sensor.{s}'][sl] for s in present}
+            eta = {p: v[f'param.{p}'][sl] for p in parameters}
+            try:
+                runs.append(ReferenceRun(T, states, inputs, sens, eta, meta={'bag': str(bag.path), 'segment': seg.index}))
+            except ReferenceRunError as exc:
+                warnings.append(f'{bag.path}: segment {seg.index}: {exc}')
+    return BagRuns(str(bag.path), runs, present, has_truth, desc, T, tl.steps, warnings,
+                   {s: np.concatenate(x) if x else np.zeros(0) for s, x in sensor_data.items()})
+
+
+def _lambda_of(bags: Sequence[BagRuns], parameters: Sequence[str]) -> float | dict[str, float] | None:
+    lams: dict[str, set[float]] = {p: set() for p in parameters}
+    for b in bags:
+        pert = b.description.get('perturb') or {}
+        for p in parameters:
+            if p in pert:
+                lams[p].add(float(pert[p]))
+    vals = {p: sorted(v) for p, v in lams.items()}
+    if not parameters or any(not v for v in vals.values()):
+        return None
+    if any(len(v) > 1 for v in vals.values()):
+        raise IdentifyError(f'pooled bags were perturbed with different lambdas: {vals}; pool bags of one lambda')
+    single = {p: v[0] for p, v in vals.items()}
+    return next(iter(single.values())) if len(set(single.values())) == 1 else single
+
+
+def default_name(parameters: Sequence[str], lam: Any, lambda_mod: float | None) -> str:
+    name = 'ekf'
+    if parameters:
+        name += '_' + '_'.join(parameters)
+        if isinstance(lam, float):
+            name += f'_lambda{lam}'
+    if lambda_mod is not None:
+        name += f'_nominal{lambda_mod}'
+    return name + '.yaml'
+
+
+def run(bags: Sequence[str | os.PathLike], parameters: Sequence[str] = (), sensors: Sequence[str] = ALL_SENSORS,
+        lambda_mod: float | None = None, reference: Sequence[str | os.PathLike] = (), lam: float | None = None,
+        mapping: mp.BagMapping | None = None, center: bool = False, T: float | None = None) -> Identification:
+    """Identify (or, with ``lambda_mod``, build nominal) noise matrices from bags."""
+    if not bags and not reference:
+        raise IdentifyError('no bags given')
+    parameters = tuple(parameters)
+    logs = [bag_runs(b, parameters, sensors, mapping, T) for b in bags]
+    refs = [bag_runs(b, parameters, sensors, None if mapping is None else mapping, T) for b in reference]
+    warnings = [w for b in logs + refs for w in b.warnings]
+    with_truth = [b for b in logs + refs if b.has_truth]
+    without = [b for b in logs + refs if not b.has_truth]
+    if lambda_mod is None and without:
+        raise IdentifyError(
+            f'no ground truth ({itf.TOPIC_GROUND_TRUTH} or a truth mapping) in {", ".join(b.path for b in without)}; '
+            f'identified matrices need it. For a log without ground truth build nominal matrices from a reference '
+            f'run: --lambda-mod 0.5 --reference bags/noise_identification_seed1')
+    if not with_truth:
+        raise IdentifyError('none of the bags has ground truth; nominal matrices need a reference run with it: give '
+                            '--reference BAG (e.g. bags/noise_identification_seed1)')
+    # the sensor set: present in every bag (the logs without truth decide for nominal matrices)
+    used = tuple(s for s in sensors if all(s in b.sensors for b in logs + refs))
+    if not used:
+        raise IdentifyError('no sensor channel is present in every bag')
+    dropped = [s for s in sensors if s not in used and all(s not in w for w in warnings)]
+    if dropped:
+        warnings.append(f'sensor(s) {", ".join(dropped)} not in every bag: identified without them')
+    Ts = sorted({round(b.T, 9) for b in logs + refs})
+    if len(Ts) > 1:
+        raise IdentifyError(f'bags have different sample times {Ts} s; identify them separately')
+    system = ObserverSystem(SensorSet.from_names(used), parameters)
+    res_list = []
+    for b in with_truth:
+        for r in b.runs:
+            try:
+                res_list.append(ekf_residuals(r, system))
+            except ReferenceRunError as exc:
+                raise IdentifyError(f'{b.path}: {exc}') from None
+    if not res_list:
+        raise IdentifyError(f'no stretch of at least {MIN_SAMPLES} samples with truth, inputs and every sensor '
+                            f'in {", ".join(b.path for b in with_truth)}')
+    pooled = Residuals.pool(res_list)
+    duration = len(pooled.v) * pooled.T
+    if duration < SHORT_RUN_S:
+        warnings.append(f'only {duration:.1f} s of data (< {SHORT_RUN_S:.0f} s): the matrices will be noisy; the '
+                        f'paper identifies from a 15 s run')
+    lam_found = _lambda_of(with_truth, parameters)
+    if lam is not None:
+        lam_found = float(lam)
+    elif parameters and lam_found is None:
+        warnings.append('lambda of the parameter perturbation is unknown (no run description in the bag); '
+                        'give --lambda to record it')
+    src = [Path(b.path).name for b in with_truth]
+    seeds = sorted({b.description.get('seed') for b in with_truth if 'seed' in b.description})
+    meta: dict[str, Any] = {'filter': 'ekf', 'source': 'bags', 'bags': src}
+    if seeds:
+        meta['seed'] = seeds[0] if len(seeds) == 1 else seeds
+    if parameters:
+        meta['perturbed'] = list(parameters)
+        if lam_found is not None:
+            meta['lambda'] = lam_found
+    if lambda_mod is None:
+        nm = identify(pooled, center=center, meta=meta)
+    else:
+        nm = nominal(pooled, lambda_mod, meta=meta)
+        for b in without:
+            warnings += _noise_floor_check(b, pooled)
+    warnings += _stationarity(pooled)
+    report = format_report(nm, pooled, logs + refs, warnings, lambda_mod)
+    return Identification(nm, pooled, logs + refs, warnings, report, lam_found, lambda_mod)
+
+
+def _noise_floor_check(log: BagRuns, ref: Residuals) -> list[str]:
+    """A log's sensor noise (first differences / sqrt 2, which removes the slow signal) against
+    the reference residual RMS the nominal R is scaled from."""
+    out = []
+    _, v_rms = ref.rms()
+    for j, s in enumerate(ref.sensor_names):
+        y = log.sensor_data.get(s)
+        if y is None or len(y) < MIN_SAMPLES:
+            out.append(f'{log.path}: sensor {s}: too short to check its noise ({0 if y is None else len(y)} samples)')
+            continue
+        floor = float(np.std(np.diff(y)) / math.sqrt(2))
+        if floor > 2 * v_rms[j]:
+            out.append(f'{log.path}: sensor {s}: noise floor {floor:.3g} is {floor / v_rms[j]:.1f}x the reference '
+                       f'residual RMS {v_rms[j]:.3g}: the nominal R is likely too small for this log')
+    return out
+
+
+def _stationarity(res: Residuals) -> list[str]:
+    out = []
+    n = len(res.v)
+    if n < 4 * MIN_SAMPLES:
+        return out
+    q = np.array_split(np.arange(n), 4)
+    for j, s in enumerate(res.sensor_names):
+        x = res.v[:, j]
+        rms = np.array([np.sqrt(np.mean(x[i] ** 2)) for i in q])
+        mean = np.array([np.mean(x[i]) for i in q])
+        total = float(np.sqrt(np.mean(x ** 2)))
+        ratio = float(rms.max() / max(rms.min(), 1e-300))
+        shift = float((mean.max() - mean.min()) / max(total, 1e-300))
+        if ratio > NONSTATIONARY_RMS_RATIO or shift > NONSTATIONARY_MEAN_SHIFT:
+            out.append(f'sensor {s}: residual not stationary over the run (quarter RMS {", ".join(f"{r:.3g}" for r in rms)}; '
+                       f'quarter means {", ".join(f"{m:.3g}" for m in mean)}): check for drift, bias steps or dropouts')
+    return out
+
+
+def _cond(M: np.ndarray) -> float:
+    try:
+        return float(np.linalg.cond(M))
+    except np.linalg.LinAlgError:
+        return math.inf
+
+
+def format_report(nm: NoiseMatrices, res: Residuals, bags: Sequence[BagRuns], warnings: Sequence[str],
+                  lambda_mod: float | None) -> str:
+    lines = []
+    kind = 'nominal (lambda_mod = %g)' % lambda_mod if lambda_mod is not None else 'identified'
+    lines.append(f'Noise matrices: {kind}; states {", ".join(nm.state_names)}; sensors {", ".join(nm.sensor_names)}; '
+                 f'T = {nm.T:g} s')
+    for b in bags:
+        d = b.description
+        what = f'{d.get("scenario")} seed {d.get("seed")}' if d else 'recorded log'
+        pert = d.get('perturb') if d else None
+        lines.append(f'  {b.path}: {what}{" perturb " + str(pert) if pert else ""}; {len(b.runs)} run(s), '
+                     f'{b.samples} samples ({b.samples * b.T:.1f} s); ground truth: {"yes" if b.has_truth else "no"}')
+    w_rms, v_rms = res.rms()
+    lines.append(f'Residuals: {len(res.v)} samples pooled')
+    lines.append('  model error RMS (omega, state units/s):')
+    for n, r in zip(res.state_names, w_rms):
+        lines.append(f'    {n:>10s}  {r:.4g}')
+    lines.append('  sensor error RMS (v, sensor units):')
+    for n, r in zip(res.sensor_names, v_rms):
+        lines.append(f'    {n:>10s}  {r:.4g}')
+    Q, R, S = res.second_moments()
+    dq, dr = np.sqrt(np.clip(np.diag(Q), 1e-300, None)), np.sqrt(np.clip(np.diag(R), 1e-300, None))
+    corr = S / np.outer(dq, dr)
+    lines.append('  correlation of model and sensor errors, S_ij / sqrt(Q_ii R_jj) (identified S):')
+    lines.append('    ' + ' ' * 10 + ''.join(f'{s[:9]:>10s}' for s in res.sensor_names))
+    for i, n in enumerate(res.state_names):
+        lines.append(f'    {n:>10s}' + ''.join(f'{c:10.3f}' for c in corr[i]))
+    strong = [(res.state_names[i], res.sensor_names[j], corr[i, j]) for i in range(corr.shape[0])
+              for j in range(corr.shape[1]) if abs(corr[i, j]) >= 0.3]
+    if strong:
+        lines.append('    strong (|rho| >= 0.3): ' + ', '.join(f'{a}/{b} {c:+.2f}' for a, b, c in strong))
+    joint = np.block([[nm.Q, nm.S], [nm.S.T, nm.R]])
+    lines.append(f'  condition numbers: Q {_cond(nm.Q):.3g}, R {_cond(nm.R):.3g}, [[Q, S], [S^T, R]] {_cond(joint):.3g}')
+    if warnings:
+        lines.append('Warnings:')
+        lines += [f'  - {w}' for w in warnings]
+    else:
+        lines.append('Warnings: none')
+    return '\n'.join(lines)

@@ -1,0 +1,296 @@
+"""Mapping files: where each estimator input lives in a bag, and how to convert it.
+
+A mapping says, for every configured sensor, the steering input and the wheel-speed input w
+(and optionally ground truth), which topic and field path to read, and how to turn the raw
+number into the estimator's quantity::
+
+    value = sign * (scale * raw + offset)
+
+where ``sign`` is +1 for a REP-103 (ISO 8855: x forward, y left, z up) log and, for an SAE J670
+log (x forward, y right, z down), -1 for the quantities whose sign flips with the y and z axes:
+lateral acceleration, yaw rate, steering angle, lateral velocity, sideslip. ``scale`` and
+``offset`` carry units and calibrations (deg -> rad, hand-wheel -> road-wheel angle, rad/s x
+rolling radius -> m/s). See ``config/mapping_example.yaml`` for every key, and the README
+section "Replaying a real log" for the timing rules.
+
+Without a mapping file the suite's own topics are used (``interface.SENSOR_CHANNELS`` etc.),
+which is what the simulator node, ``sim-to-bag`` and the live recorder write.
+"""
+from __future__ import annotations
+
+import math
+import os
+from collections.abc import Mapping
+from dataclasses import dataclass, field, replace
+from pathlib import Path
+from typing import Any
+
+import yaml
+
+from .. import interface as itf
+from .errors import MappingError
+
+FORMAT = 'vehicle_estimator/bag_mapping'
+VERSION = 1
+TOP_KEYS = ('format', 'version', 'description', 'convention', 'time', 'sensors', 'inputs', 'truth',
+            'true_parameters')
+TIME_KEYS = ('source', 'step_on', 'time_jump')
+SOURCE_KEYS = ('topic', 'field', 'scale', 'offset', 'convention', 'stamp')
+SENSOR_KEYS = SOURCE_KEYS + ('position',)
+POSITION_KEYS = ('axle', 'x', 'y', 'z')
+W_KEYS = ('front_left', 'front_right', 'fallback')
+CONVENTIONS = {'REP-103': 'REP-103', 'REP103': 'REP-103', 'ISO-8855': 'REP-103', 'ISO8855': 'REP-103',
+               'ROS': 'REP-103', 'SAE': 'SAE', 'SAE-J670': 'SAE'}
+TIME_SOURCES = ('header', 'log')
+#: Sign of each quantity in an SAE log relative to REP-103 (the estimator's axes).
+SAE_SIGN = {'accel_x': 1.0, 'accel_y': -1.0, 'gyro_x': 1.0, 'gyro_z': -1.0, 'speed': 1.0, 'steer': -1.0,
+            'w': 1.0, 'u': 1.0, 'v': -1.0, 'p': 1.0, 'r': -1.0, 'roll': 1.0, 'sideslip': -1.0, 'load': 1.0,
+            'parameter': 1.0}
+TRUTH_QUANTITIES = {'u': 'u', 'v': 'v', 'p': 'p', 'r': 'r', 'roll': 'roll', 'sideslip': 'sideslip',
+                    'fz_front_left': 'load', 'fz_front_right': 'load', 'fz_rear_left': 'load',
+                    'fz_rear_right': 'load'}
+DEFAULT_TIME_JUMP = 1.0
+
+
+@dataclass(frozen=True)
+class Source:
+    """One scalar channel of a bag: ``value = sign * (scale * raw + offset)``."""
+
+    topic: str
+    field: str
+    scale: float = 1.0
+    offset: float = 0.0
+    convention: str = 'REP-103'
+    stamp: str | None = None        # 'header' | 'log'; None: the mapping's time.source
+    quantity: str = ''              # accel_y, steer, ... (decides the SAE sign)
+
+    @property
+    def sign(self) -> float:
+        return SAE_SIGN.get(self.quantity, 1.0) if self.convention == 'SAE' else 1.0
+
+
+@dataclass(frozen=True)
+class WheelInput:
+    """The observer's input w (m/s): read directly, or the mean of the measured front wheels
+    (``interface.front_wheel_speed``), with an optional fallback (vehicle speed: front wheels
+    rolling freely) used at steps where the front wheels give nothing."""
+
+    direct: Source | None = None
+    front_left: Source | None = None
+    front_right: Source | None = None
+    fallback: Source | None = None
+
+    def sources(self) -> dict[str, Source]:
+        out = {}
+        for k in ('direct', 'front_left', 'front_right', 'fallback'):
+            s = getattr(self, k)
+            if s is not None:
+                out[f'w.{k}'] = s
+        return out
+
+
+@dataclass
+class BagMapping:
+    sensors: dict[str, Source]
+    steer: Source
+    w: WheelInput
+    positions: dict[str, dict[str, Any]] = field(default_factory=dict)
+    truth: dict[str, Source] = field(default_factory=dict)
+    true_parameters: str | None = None
+    step_on: str | None = None            # None: the topic of the first configured sensor
+    time_source: str = 'header'
+    time_jump: float = DEFAULT_TIME_JUMP
+    source: str = '<default>'
+    description: str = ''
+
+    def channels(self) -> dict[str, Source]:
+        """Every channel by name: ``sensor.<name>``, ``steer``, ``w.<part>``, ``truth.<name>``."""
+        out = {f'sensor.{k}': v for k, v in self.sensors.items()}
+        out['steer'] = self.steer
+        out.update(self.w.sources())
+        out.update({f'truth.{k}': v for k, v in self.truth.items()})
+        return out
+
+    def topics(self) -> set[str]:
+        t = {s.topic for s in self.channels().values()}
+        if self.true_parameters:
+            t.add(self.true_parameters)
+        if self.step_on:
+            t.add(self.step_on)
+        return t
+
+    def stamp_of(self, s: Source) -> str:
+        return s.stamp or self.time_source
+
+    def for_sensors(self, names: tuple[str, ...], kinds: Mapping[str, str]) -> BagMapping:
+        """This mapping checked against the configured sensors: every one must be mapped;
+        quantities (for the SAE signs) set from their kinds."""
+        missing = [n for n in names if n not in self.sensors]
+        if missing:
+            raise MappingError(f'{self.source}: no entry for configured sensor(s) {", ".join(missing)} under '
+                               f'sensors; mapped: {", ".join(self.sensors) or "none"}')
+        sensors = {n: replace(self.sensors[n], quantity=kinds[n]) for n in names}
+        return replace(self, sensors=sensors, step_on=self.step_on or sensors[names[0]].topic,
+                       positions={k: v for k, v in self.positions.items() if k in names})
+
+
+# -- parsing ------------------------------------------------------------------------------------
+def _keys(section: Any, valid: tuple[str, ...], where: str) -> Mapping[str, Any]:
+    if not isinstance(section, Mapping):
+        raise MappingError(f'{where}: expected a mapping with keys {", ".join(valid)}, got {_tn(section)}')
+    bad = [str(k) for k in section if k not in valid]
+    if bad:
+        raise MappingError(f'{where}: unknown key(s) {", ".join(bad)}; valid keys: {", ".join(valid)}')
+    return section
+
+
+def _tn(x: Any) -> str:
+    return f'{type(x).__name__} {x!r}' if not isinstance(x, (dict, list)) else type(x).__name__
+
+
+def _num(v: Any, where: str) -> float:
+    if isinstance(v, bool) or not isinstance(v, (int, float)) or not math.isfinite(v):
+        raise MappingError(f'{where}: expected a finite number, got {_tn(v)}')
+    return float(v)
+
+
+def _convention(v: Any, where: str) -> str:
+    key = str(v).upper().replace(' ', '-').replace('_', '-')
+    if key not in CONVENTIONS:
+        raise MappingError(f'{where}: unknown sign convention {v!r}; valid: REP-103 (= ISO-8855: x forward, '
+                           f'y left, z up) or SAE (J670: x forward, y right, z down)')
+    return CONVENTIONS[key]
+
+
+def _source(entry: Any, where: str, convention: str, quantity: str, valid=SOURCE_KEYS) -> Source:
+    e = _keys(entry, valid, where)
+    for k in ('topic', 'field'):
+        if k not in e:
+            raise MappingError(f'{where}: missing key {k!r} (every entry needs topic and field)')
+        if not isinstance(e[k], str) or not e[k].strip():
+            raise MappingError(f'{where}.{k}: expected a non-empty string, got {_tn(e[k])}')
+    topic = e['topic'].strip()
+    if not topic.startswith('/'):
+        topic = '/' + topic
+    stamp = e.get('stamp')
+    if stamp is not None and stamp not in TIME_SOURCES:
+        raise MappingError(f'{where}.stamp: expected one of {", ".join(TIME_SOURCES)}, got {stamp!r}')
+    scale = _num(e.get('scale', 1.0), f'{where}.scale')
+    if scale == 0:
+        raise MappingError(f'{where}.scale: must not be 0')
+    return Source(topic, e['field'].strip(), scale, _num(e.get('offset', 0.0), f'{where}.offset'),
+                  _convention(e['convention'], f'{where}.convention') if 'convention' in e else convention,
+                  stamp, quantity)
+
+
+def _wheel(entry: Any, where: str, convention: str) -> WheelInput:
+    if not isinstance(entry, Mapping):
+        raise MappingError(f'{where}: expected a mapping, got {_tn(entry)}')
+    if 'from' in entry:
+        e = dict(entry)
+        what = e.pop('from')
+        if what != 'vehicle_speed':
+            raise MappingError(f'{where}.from: unknown derivation {what!r}; valid: vehicle_speed')
+        return WheelInput(fallback=_source(e, where, convention, 'w'))
+    if 'topic' in entry:
+        return WheelInput(direct=_source(entry, where, convention, 'w'))
+    e = _keys(entry, W_KEYS, where)
+    parts = {k: _source(e[k], f'{where}.{k}', convention, 'w') for k in ('front_left', 'front_right') if k in e}
+    fb = None
+    if 'fallback' in e:
+        f = e['fallback']
+        if not isinstance(f, Mapping):
+            raise MappingError(f'{where}.fallback: expected a mapping, got {_tn(f)}')
+        f = dict(f)
+        what = f.pop('from', 'vehicle_speed')
+        if what != 'vehicle_speed':
+            raise MappingError(f'{where}.fallback.from: unknown derivation {what!r}; valid: vehicle_speed')
+        fb = _source(f, f'{where}.fallback', convention, 'w')
+    if not parts and fb is None:
+        raise MappingError(f'{where}: give topic/field (w itself), front_left and/or front_right, or '
+                           f'from: vehicle_speed with topic/field')
+    return WheelInput(None, parts.get('front_left'), parts.get('front_right'), fb)
+
+
+def from_dict(data: Any, source: str = '<dict>') -> BagMapping:
+    top = _keys(data, TOP_KEYS, source)
+    if top.get('format', FORMAT) != FORMAT:
+        raise MappingError(f'{source}: format is {top.get("format")!r}, expected {FORMAT!r}')
+    if top.get('version', VERSION) != VERSION:
+        raise MappingError(f'{source}: version {top.get("version")!r} not supported (expected {VERSION})')
+    conv = _convention(top.get('convention', 'REP-103'), f'{source}: convention')
+    time = _keys(top.get('time') or {}, TIME_KEYS, f'{source}: time')
+    tsrc = time.get('source', 'header')
+    if tsrc not in TIME_SOURCES:
+        raise MappingError(f'{source}: time.source: expected one of {", ".join(TIME_SOURCES)}, got {tsrc!r}')
+    step_on = time.get('step_on')
+    if step_on is not None and (not isinstance(step_on, str) or not step_on.strip()):
+        raise MappingError(f'{source}: time.step_on: expected a topic name, got {_tn(step_on)}')
+    jump = _num(time.get('time_jump', DEFAULT_TIME_JUMP), f'{source}: time.time_jump')
+    if jump <= 0:
+        raise MappingError(f'{source}: time.time_jump must be positive, got {jump}')
+
+    sensors_sec = top.get('sensors')
+    if not isinstance(sensors_sec, Mapping) or not sensors_sec:
+        raise MappingError(f'{source}: sensors: expected a mapping of sensor name -> topic/field entry '
+                           f'(the names of the estimator configuration, e.g. ay_front)')
+    sensors, positions = {}, {}
+    for name, entry in sensors_sec.items():
+        where = f'{source}: sensors.{name}'
+        e = _keys(entry, SENSOR_KEYS, where)
+        if 'position' in e:
+            pos = _keys(e['position'], POSITION_KEYS, f'{where}.position')
+            positions[str(name)] = {k: (v if k == 'axle' else _num(v, f'{where}.position.{k}')) for k, v in pos.items()}
+        sensors[str(name)] = _source({k: v for k, v in e.items() if k != 'position'}, where, conv, '')
+
+    inputs = _keys(top.get('inputs'), ('steer', 'w'), f'{source}: inputs')
+    for k in ('steer', 'w'):
+        if k not in inputs:
+            raise MappingError(f'{source}: inputs: missing {k!r} (inputs need steer and w)')
+    steer = _source(inputs['steer'], f'{source}: inputs.steer', conv, 'steer')
+    w = _wheel(inputs['w'], f'{source}: inputs.w', conv)
+
+    truth = {}
+    truth_sec = top.get('truth') or {}
+    if not isinstance(truth_sec, Mapping):
+        raise MappingError(f'{source}: truth: expected a mapping of {", ".join(TRUTH_QUANTITIES)} -> entry')
+    for name, entry in truth_sec.items():
+        if name not in TRUTH_QUANTITIES:
+            raise MappingError(f'{source}: truth.{name}: unknown quantity; valid: {", ".join(TRUTH_QUANTITIES)}')
+        truth[name] = _source(entry, f'{source}: truth.{name}', conv, TRUTH_QUANTITIES[name])
+    tp = top.get('true_parameters')
+    if tp is not None and (not isinstance(tp, str) or not tp.startswith('/')):
+        raise MappingError(f'{source}: true_parameters: expected a topic name (estimator_msgs/EstimatedParameters), '
+                           f'got {_tn(tp)}')
+    return BagMapping(sensors, steer, w, positions, truth, tp, step_on.strip() if step_on else None, tsrc, jump,
+                      source, str(top.get('description', '')))
+
+
+def load(path: str | os.PathLike) -> BagMapping:
+    p = Path(path)
+    if not p.is_file():
+        raise MappingError(f'mapping file {str(p)!r} does not exist')
+    try:
+        data = yaml.safe_load(p.read_text())
+    except yaml.YAMLError as exc:
+        raise MappingError(f'{p}: not valid YAML ({exc})') from None
+    return from_dict(data, str(p))
+
+
+def default(bag_topics: set[str] | None = None, sensor_names: tuple[str, ...] | None = None) -> BagMapping:
+    """The suite's own topics (simulator, live nodes, sim-to-bag). Ground truth and true
+    parameters are included when the bag has them (``bag_topics``)."""
+    names = tuple(sensor_names) if sensor_names is not None else tuple(itf.SENSOR_CHANNELS)
+    unknown = [n for n in names if n not in itf.SENSOR_CHANNELS]
+    if unknown:
+        raise MappingError(f'sensor(s) {", ".join(unknown)} have no standard topic; give a mapping file '
+                           f'(--mapping, see config/mapping_example.yaml); standard: {", ".join(itf.SENSOR_CHANNELS)}')
+    sensors = {n: Source(itf.SENSOR_CHANNELS[n].topic, itf.SENSOR_CHANNELS[n].field) for n in names}
+    steer = Source(itf.STEER_CHANNEL.topic, itf.STEER_CHANNEL.field, quantity='steer')
+    w = WheelInput(None, Source(itf.WHEEL_CHANNELS['front_left'].topic, 'front_left', quantity='w'),
+                   Source(itf.WHEEL_CHANNELS['front_right'].topic, 'front_right', quantity='w'))
+    truth = {}
+    if bag_topics is None or itf.TOPIC_GROUND_TRUTH in bag_topics:
+        truth = {k: Source(itf.TOPIC_GROUND_TRUTH, k, quantity=q) for k, q in TRUTH_QUANTITIES.items()}
+    tp = itf.TOPIC_TRUE_PARAMETERS if bag_topics is None or itf.TOPIC_TRUE_PARAMETERS in bag_topics else None
+    return BagMapping(sensors, steer, w, {}, truth, tp, None, 'header', DEFAULT_TIME_JUMP, '<default mapping>')

@@ -1,0 +1,87 @@
+"""PNG plots of a replay: states, parameters and tyre loads with 2-sigma bands (and ground truth
+where the bag has it), innovations with their 2-sigma bands."""
+from __future__ import annotations
+
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+MAX_POINTS = 20000     # longer runs are thinned (every k-th step) for plotting only
+UNITS = {'u': 'm/s', 'v': 'm/s', 'p': 'rad/s', 'r': 'rad/s', 'roll': 'rad', 'sideslip': 'rad'}
+
+
+def _thin(n: int) -> slice:
+    return slice(None, None, max(1, int(np.ceil(n / MAX_POINTS))))
+
+
+def _band(ax, t, x, s, label, truth=None):
+    ax.fill_between(t, x - 2 * s, x + 2 * s, color='C0', alpha=0.25, lw=0, label='±2σ')
+    ax.plot(t, x, color='C0', lw=0.8, label=label)
+    if truth is not None:
+        ax.plot(t, truth, color='k', lw=0.8, ls='--', label='truth')
+
+
+def _save(fig, path: Path) -> Path:
+    fig.tight_layout()
+    fig.savefig(path, dpi=90, metadata={'Software': None})
+    import matplotlib.pyplot as plt
+    plt.close(fig)
+    return path
+
+
+def plot_all(tab: dict[str, np.ndarray], table: Any, out: Path) -> dict[str, Path]:
+    import matplotlib
+    matplotlib.use('Agg')
+    import matplotlib.pyplot as plt
+
+    sl = _thin(len(tab['t']))
+    t = tab['t'][sl]
+    paths = {}
+
+    def col(name):
+        return tab[name][sl] if name in tab else None
+
+    fig, axes = plt.subplots(3, 2, figsize=(11, 8), sharex=True)
+    for ax, k in zip(axes.ravel(), ('u', 'v', 'p', 'r', 'roll', 'sideslip')):
+        _band(ax, t, col(k), col(f'{k}_std'), k, col(f'true_{k}'))
+        ax.set_ylabel(f'{k} [{UNITS[k]}]')
+        ax.grid(alpha=0.3)
+    axes[0, 0].legend(fontsize=7, loc='best')
+    for ax in axes[-1]:
+        ax.set_xlabel('t [s]')
+    paths['plot_states'] = _save(fig, out / 'states.png')
+
+    params = list(table.params)
+    if params:
+        fig, axes = plt.subplots(len(params), 1, figsize=(9, 2.6 * len(params)), sharex=True, squeeze=False)
+        for ax, p in zip(axes[:, 0], params):
+            _band(ax, t, col(p), col(f'{p}_std'), p, col(f'true_{p}'))
+            ax.set_ylabel(p)
+            ax.grid(alpha=0.3)
+        axes[0, 0].legend(fontsize=7, loc='best')
+        axes[-1, 0].set_xlabel('t [s]')
+        paths['plot_parameters'] = _save(fig, out / 'parameters.png')
+
+    fig, axes = plt.subplots(2, 2, figsize=(11, 6), sharex=True)
+    for ax, w in zip(axes.ravel(), ('front_left', 'front_right', 'rear_left', 'rear_right')):
+        _band(ax, t, col(f'fz_{w}'), col(f'fz_{w}_std'), f'Fz {w}', col(f'true_fz_{w}'))
+        ax.set_ylabel(f'Fz {w} [N]')
+        ax.grid(alpha=0.3)
+    axes[0, 0].legend(fontsize=7, loc='best')
+    for ax in axes[-1]:
+        ax.set_xlabel('t [s]')
+    paths['plot_tyre_loads'] = _save(fig, out / 'tyre_loads.png')
+
+    sensors = list(table.sensors)
+    fig, axes = plt.subplots(len(sensors), 1, figsize=(9, 2.2 * len(sensors)), sharex=True, squeeze=False)
+    for ax, s in zip(axes[:, 0], sensors):
+        x, sd = col(f'innov_{s}'), col(f'innov_{s}_std')
+        ax.fill_between(t, -2 * sd, 2 * sd, color='C1', alpha=0.25, lw=0, label='±2σ')
+        ax.plot(t, x, color='C1', lw=0.6, label='innovation')
+        ax.set_ylabel(s)
+        ax.grid(alpha=0.3)
+    axes[0, 0].legend(fontsize=7, loc='best')
+    axes[-1, 0].set_xlabel('t [s]')
+    paths['plot_innovations'] = _save(fig, out / 'innovations.png')
+    return paths

@@ -1,0 +1,217 @@
+"""From decoded channels to filter steps: the timing rules of the replay (and of identification).
+
+Rules (also in the README, "Replaying a real log"):
+
+* Time: each message's time is its ``header.stamp`` (``time.source: header``, the default; types
+  without a header use the log time) or its log time (``time.source: log``).
+* Order, per topic, in file order: a message not later than the latest one of its topic is
+  dropped and counted (``duplicate`` when equal, ``out_of_order`` when earlier); a message
+  earlier by ``time_jump`` (default 1 s) or more is a *backward jump* (a looped or restarted
+  recording): the topic starts a new piece. The n-th piece of every topic belongs to the n-th
+  *segment*; each segment is replayed from a freshly initialised filter. Pieces beyond the step
+  topic's last segment are dropped and counted.
+* Steps: the filter steps at the times of the messages of the step topic (``time.step_on``,
+  default the topic of the first configured sensor), at most once per filter period T: a message
+  makes a step when it is at least 0.75 T after the previous step (a 100 Hz IMU drives a 50 Hz
+  filter with every second message).
+* Sensors and truth: at a step at t, a channel gives its newest sample with time in
+  (t_prev, t], t_prev the previous step (t - T at the first); without one it is NaN for that step
+  (the filter predicts without it). Superseded samples within a period are not used.
+* Inputs (steer, wheel speeds, vehicle speed): the newest sample with time <= t is held; one older
+  than the configuration's ``input_timeout`` is stale. w is the mean of the front wheels given
+  (``interface.front_wheel_speed``), else the fallback (vehicle speed). A step without a fresh
+  steer or w is skipped (no estimate, counted) until the inputs return.
+"""
+from __future__ import annotations
+
+from collections.abc import Mapping
+from dataclasses import dataclass, field
+
+import numpy as np
+
+STEP_TOLERANCE = 0.75
+
+
+@dataclass
+class TopicTimes:
+    """Times (ns) and file-order numbers of one topic's decoded messages."""
+
+    stamps: np.ndarray
+    order: np.ndarray
+
+
+@dataclass
+class OrderStats:
+    duplicates: int = 0
+    out_of_order: int = 0
+    jumps: int = 0
+    beyond_last_segment: int = 0
+
+
+@dataclass
+class Segment:
+    index: int
+    stamps: np.ndarray                    # (K,) int64 ns, the steps
+    values: dict[str, np.ndarray]         # channel -> (K,) sampled per its rule
+    skipped: int = 0                      # steps without fresh inputs
+    decimated: int = 0                    # step-topic messages within 0.75 T of a step
+
+
+@dataclass
+class Timeline:
+    segments: list[Segment]
+    order_stats: dict[str, OrderStats]
+    step_topic: str
+    T: float
+    warnings: list[str] = field(default_factory=list)
+
+    @property
+    def steps(self) -> int:
+        return sum(len(s.stamps) for s in self.segments)
+
+
+def pieces(stamps: np.ndarray, jump_ns: int) -> tuple[np.ndarray, np.ndarray, OrderStats]:
+    """(kept mask, piece number of each message, counts) under the order rule."""
+    n = len(stamps)
+    st = OrderStats()
+    if n == 0:
+        return np.zeros(0, bool), np.zeros(0, np.int64), st
+    if n == 1 or bool(np.all(np.diff(stamps) > 0)):
+        return np.ones(n, bool), np.zeros(n, np.int64), st
+    keep = np.zeros(n, bool)
+    piece = np.zeros(n, np.int64)
+    cur = None
+    p = 0
+    for i, s in enumerate(stamps.tolist()):
+        if cur is None or s > cur:
+            keep[i] = True
+            cur = s
+        elif s <= cur - jump_ns:
+            p += 1
+            st.jumps += 1
+            keep[i] = True
+            cur = s
+        elif s == cur:
+            st.duplicates += 1
+        else:
+            st.out_of_order += 1
+        piece[i] = p
+    return keep, piece, st
+
+
+def decimate(stamps: np.ndarray, T_ns: int) -> np.ndarray:
+    """Indices of the step-topic messages that make steps (>= 0.75 T after the previous step)."""
+    if len(stamps) == 0:
+        return np.zeros(0, np.int64)
+    gap = int(round(STEP_TOLERANCE * T_ns))
+    d = np.diff(stamps)
+    if bool(np.all(d >= gap)):
+        return np.arange(len(stamps))
+    out = [0]
+    last = int(stamps[0])
+    for i, s in enumerate(stamps.tolist()[1:], start=1):
+        if s - last >= gap:
+            out.append(i)
+            last = s
+    return np.asarray(out, dtype=np.int64)
+
+
+def sample_window(stamps: np.ndarray, values: np.ndarray, steps: np.ndarray, T_ns: int) -> np.ndarray:
+    """Newest sample in (previous step, step]; NaN where there is none."""
+    out = np.full(len(steps), np.nan)
+    if len(stamps) == 0 or len(steps) == 0:
+        return out
+    j = np.searchsorted(stamps, steps, side='right') - 1
+    prev = np.empty_like(steps)
+    prev[0] = steps[0] - T_ns
+    prev[1:] = steps[:-1]
+    ok = j >= 0
+    jj = np.where(ok, j, 0)
+    ok &= stamps[jj] > prev
+    out[ok] = values[jj[ok]]
+    return out
+
+
+def sample_hold(stamps: np.ndarray, values: np.ndarray, steps: np.ndarray, timeout_ns: int) -> np.ndarray:
+    """Newest sample at or before each step, NaN when none or older than ``timeout_ns``."""
+    out = np.full(len(steps), np.nan)
+    if len(stamps) == 0 or len(steps) == 0:
+        return out
+    j = np.searchsorted(stamps, steps, side='right') - 1
+    ok = j >= 0
+    jj = np.where(ok, j, 0)
+    ok &= (steps - stamps[jj]) <= timeout_ns
+    out[ok] = values[jj[ok]]
+    return out
+
+
+def front_wheels(fl: np.ndarray, fr: np.ndarray) -> np.ndarray:
+    """``interface.front_wheel_speed`` element-wise (the mean of the finite ones)."""
+    a, b = np.isfinite(fl), np.isfinite(fr)
+    out = np.full(len(fl), np.nan)
+    both = a & b
+    out[both] = (fl[both] + fr[both]) / 2
+    out[a & ~b] = fl[a & ~b]
+    out[b & ~a] = fr[b & ~a]
+    return out
+
+
+def build(topics: Mapping[str, TopicTimes], channels: Mapping[str, tuple[str, np.ndarray, str]],
+          step_topic: str, T: float, input_timeout: float, time_jump: float) -> Timeline:
+    """Segments of steps with every channel sampled.
+
+    ``channels``: name -> (topic, values aligned with that topic's messages, rule) with rule
+    ``window`` (sensors, truth) or ``hold`` (inputs). Channels ``steer`` and ``w.direct`` /
+    ``w.front_left`` / ``w.front_right`` / ``w.fallback`` make the inputs ``steer`` and ``w``."""
+    T_ns = int(round(T * 1e9))
+    jump_ns = int(round(time_jump * 1e9))
+    timeout_ns = int(round(input_timeout * 1e9))
+    order_stats: dict[str, OrderStats] = {}
+    split: dict[str, list[tuple[np.ndarray, np.ndarray]]] = {}     # topic -> per piece (index array)
+    for topic, tt in topics.items():
+        keep, piece, st = pieces(tt.stamps, jump_ns)
+        order_stats[topic] = st
+        idx = np.flatnonzero(keep)
+        split[topic] = [idx[piece[idx] == p] for p in range(int(piece[idx].max()) + 1 if idx.size else 0)]
+    nseg = len(split.get(step_topic, []))
+    for topic, parts in split.items():
+        extra = parts[nseg:]
+        order_stats[topic].beyond_last_segment = int(sum(len(p) for p in extra))
+    segments = []
+    warnings: list[str] = []
+    for s in range(nseg):
+        idx = split[step_topic][s]
+        st = topics[step_topic].stamps[idx]
+        chosen = decimate(st, T_ns)
+        steps = st[chosen]
+        vals: dict[str, np.ndarray] = {}
+        for name, (topic, values, rule) in channels.items():
+            parts = split.get(topic, [])
+            if s >= len(parts):
+                vals[name] = np.full(len(steps), np.nan)
+                continue
+            ii = parts[s]
+            cs, cv = topics[topic].stamps[ii], np.asarray(values)[ii]
+            vals[name] = (sample_hold(cs, cv, steps, timeout_ns) if rule == 'hold'
+                          else sample_window(cs, cv, steps, T_ns))
+        steer = vals.get('steer', np.full(len(steps), np.nan))
+        if 'w.direct' in vals:
+            w = vals['w.direct']
+        else:
+            w = front_wheels(vals.get('w.front_left', np.full(len(steps), np.nan)),
+                             vals.get('w.front_right', np.full(len(steps), np.nan)))
+        if 'w.fallback' in vals:
+            w = np.where(np.isfinite(w), w, vals['w.fallback'])
+        good = np.isfinite(steer) & np.isfinite(w)
+        vals['input.steer'] = steer
+        vals['input.w'] = w
+        seg = Segment(s, steps[good], {k: v[good] for k, v in vals.items()}, int((~good).sum()),
+                      int(len(st) - len(chosen)))
+        segments.append(seg)
+        if len(steps) > 2:
+            period = float(np.median(np.diff(steps))) / 1e9
+            if abs(period - T) > 0.1 * T:
+                warnings.append(f'segment {s}: steps every {period * 1e3:.1f} ms on {step_topic}, but the filter '
+                                f'period T is {T * 1e3:.1f} ms; set filter.T to the step topic\'s period or step on '
+                                f'a topic at least as fast as 1/T')
+    return Timeline(segments, order_stats, step_topic, T, warnings)
