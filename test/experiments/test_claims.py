@@ -16,7 +16,7 @@ from vehicle_estimator.experiments.reproduce import PAPER_TABLE2
 
 DESIGN = Design()
 H_BIASED = pytest.mark.xfail(strict=True, reason=(
-    'h converges 30-60 % low (measured 0.16 m with 4 accelerometers, 0.26 m with a roll-rate gyro, '
+    'h converges 27-66 % low (measured 0.12-0.17 m with 4 accelerometers, 0.25-0.26 m with a roll-rate gyro, '
     'source 0.362 m): a prediction-error sweep shows the data favour a low h under the observer '
     'structure, and even on exact-model data h is only known to ~20 % from 10 s at this noise'))
 
@@ -114,7 +114,7 @@ def test_cog_every_lambda_and_larger_lambda_is_faster():
 @pytest.mark.slow
 @pytest.mark.xfail(strict=True, reason=(
     'from [100, 100, 100, 0.5] the first second diverges (covariance resets) and the parameters '
-    'stall at their bounds: measured m -63 %, b -95 %, Ixx -65 %, Izz -99 %'))
+    'stall near their bounds: measured m -78 %, b -92 %, Ixx -59 %, Izz -99 %'))
 def test_multi_parameter_identification():
     nd = identify_noise(DESIGN, [tuple(ex.MULTI_START)])
     _, results = ex.multi_parameter(nd, DESIGN.test_seed)
