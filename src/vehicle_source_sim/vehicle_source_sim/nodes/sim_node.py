@@ -5,7 +5,8 @@ time); then sample k goes out at ``start + k T`` (T = 1/rate): in real time on a
 timer, or ``speedup`` times faster with ``/clock`` for ``use_sim_time`` consumers. Each sample is
 ``/clock`` (if published) and then the five input topics (sensor-data QoS) and the ground truth
 (reliable), all stamped with the simulated time ``start + k T``; the messages are those of
-``vehicle_estimator.interface.sim_sample_messages`` (the bag tools write the same).
+``vehicle_estimator.interface.sim_sample_messages`` (the bag tools write the same). A run with
+perturbed parameters also publishes their true values on ``/vehicle/true_parameters``.
 Publishing starts once the subscribers have matched (``min_subscribers`` on every input topic,
 ``min_ground_truth_subscribers`` on the ground truth) or ``match_timeout`` has passed; the node
 exits at the end of the scenario (``exit_at_end``) or on SIGINT/SIGTERM.
@@ -61,8 +62,8 @@ class SimNode(Node):
         self.frame_id = d('frame_id', I.BASE_FRAME, 'frame_id of every message', **ro)
         self.wait = d('wait_for_subscribers', True, 'wait for subscribers before publishing the first sample', **ro)
         self.min_subs = d('min_subscribers', 1, 'subscribers each input topic needs before starting', lower=0, **ro)
-        self.min_truth_subs = d('min_ground_truth_subscribers', 0, 'subscribers the ground truth needs before '
-                                'starting', lower=0, **ro)
+        self.min_truth_subs = d('min_ground_truth_subscribers', 0, 'subscribers the ground truth (and the true '
+                                'parameters of a perturbed run) need before starting', lower=0, **ro)
         self.match_timeout = d('match_timeout', 30.0, 's to wait for subscribers, then start anyway; 0: forever',
                                lower=0.0, **ro)
         self.exit_at_end = d('exit_at_end', True, 'exit after the last sample (else stay up until SIGINT/SIGTERM)',
@@ -101,6 +102,12 @@ class SimNode(Node):
         self.pubs = {t: self.create_publisher(self.classes[t], t, in_qos) for t in I.INPUT_TOPICS}
         self.pubs[I.TOPIC_GROUND_TRUTH] = self.create_publisher(self.classes[I.TOPIC_GROUND_TRUTH],
                                                                 I.TOPIC_GROUND_TRUTH, reliable_qos(100))
+        # a perturbed run also publishes its true parameter time series (as the bag writer does)
+        self.true_names = I.sim_true_parameter_names(self.sim)
+        if self.true_names:
+            self.classes[I.TOPIC_TRUE_PARAMETERS] = message_class(I.MESSAGE_TYPES[I.TOPIC_TRUE_PARAMETERS])
+            self.pubs[I.TOPIC_TRUE_PARAMETERS] = self.create_publisher(
+                self.classes[I.TOPIC_TRUE_PARAMETERS], I.TOPIC_TRUE_PARAMETERS, reliable_qos(100))
         self.clock_pub = None
         if self.publish_clock:
             self.clock_pub = self.create_publisher(
@@ -118,8 +125,9 @@ class SimNode(Node):
 
     # -- start --------------------------------------------------------------------------------
     def _matched(self) -> bool:
+        truth = [t for t in (I.TOPIC_GROUND_TRUTH, I.TOPIC_TRUE_PARAMETERS) if t in self.pubs]
         return (all(self.pubs[t].get_subscription_count() >= self.min_subs for t in I.INPUT_TOPICS)
-                and self.pubs[I.TOPIC_GROUND_TRUTH].get_subscription_count() >= self.min_truth_subs)
+                and all(self.pubs[t].get_subscription_count() >= self.min_truth_subs for t in truth))
 
     def _check_matched(self) -> None:
         if self.state != 'waiting':
@@ -164,7 +172,11 @@ class SimNode(Node):
             clock = ClockMsg()
             clock.clock.sec, clock.clock.nanosec = divmod(stamp, 1_000_000_000)
             self.clock_pub.publish(clock)
-        for topic, data in I.sim_sample_messages(self.sim, k, stamp, self.noise_var).items():
+        messages = I.sim_sample_messages(self.sim, k, stamp, self.noise_var)
+        if self.true_names:
+            messages[I.TOPIC_TRUE_PARAMETERS] = I.true_parameters_message(
+                stamp, {n: self.sim.eta_true[n][k] for n in self.true_names})
+        for topic, data in messages.items():
             if 'header' in data:
                 data['header']['frame_id'] = self.frame_id
             self.pubs[topic].publish(fill(self.classes[topic](), data))
