@@ -62,6 +62,9 @@ class Monitor:
         self.parameters = None
         self.first_stamp: int | None = None
         self.diag: dict[str, str] = {}
+        self.health_reports: list[tuple[float, str]] = []    # (receive time, 'LEVEL: message')
+        self.last_truth = 0.0                                # receive time of the last ground truth
+        self.running = False
         self.live = live
 
     def __call__(self, topic: str, data: bytes, receive_ns: int) -> None:
@@ -72,9 +75,12 @@ class Monitor:
         if topic == I.TOPIC_DIAGNOSTICS:
             for st in msg.status:
                 if st.name.endswith(': filter'):
+                    before = int(self.diag.get('samples_processed', 0))
                     self.diag = {kv.key: kv.value for kv in st.values}
-                    self.diag['_level'] = str(st.level[0] if isinstance(st.level, bytes) else st.level)
-                    self.diag['_message'] = st.message
+                    level = st.level[0] if isinstance(st.level, bytes) else int(st.level)
+                    if self.running and int(self.diag.get('samples_processed', 0)) > before:
+                        key = f'{("OK", "WARN", "ERROR", "STALE")[min(level, 3)]}: {st.message}'
+                        self.health_reports.append((time.monotonic(), key))
             return
         stamp = msg.header.stamp.sec * 1_000_000_000 + msg.header.stamp.nanosec
         if self.first_stamp is None:
@@ -87,10 +93,19 @@ class Monitor:
                 self.latency.append((time.time_ns() - stamp) / 1e6)
         elif topic == I.TOPIC_GROUND_TRUTH:
             self.truth[stamp] = tuple(getattr(msg, f) for f in STATE_FIELDS)
+            self.last_truth = time.monotonic()
+
+    def health(self) -> dict[str, int]:
+        """Health reports while the scenario ran (after its end the inputs go silent, then stale)."""
+        out: dict[str, int] = {}
+        for t, key in self.health_reports:
+            if t <= self.last_truth + 0.25:
+                out[key] = out.get(key, 0) + 1
+        return out
 
     def line(self, truth: dict[str, float]) -> str:
         if self.parameters is None:
-            return 'waiting for estimates ...'
+            return ''
         stamp, params = self.parameters
         t = (stamp - self.first_stamp) / 1e9
         parts = [f'{n} = {v:7.3f} +- {2 * s:5.3f} (true {truth.get(n, math.nan):.3f})' for n, v, s in params]
@@ -124,7 +139,8 @@ def main(argv: list[str] | None = None) -> int:
     ekf_params = args.ekf_params or root / 'config' / 'ekf_node.yaml'
     sim_params = args.sim_params or root / 'config' / 'sim_node.yaml'
     if args.domain_id is None:
-        domain, lock = launch.allocate_domain_id()
+        # from the top of the range: the tests take the lowest free ids, people pick small ones
+        domain, lock = launch.allocate_domain_id(range(launch.DOMAIN_IDS.stop - 1, 0, -1))
     else:
         domain, lock = args.domain_id, None
     import os
@@ -194,7 +210,9 @@ def main(argv: list[str] | None = None) -> int:
             sim_args += ['-p', 'real_time:=false', '-p', f'speedup:={args.fast}', '-p', 'publish_clock:=true']
         print('==> starting sim_node (' + ' '.join(a for a in sim_args[2:] if a != '-p') + ')', flush=True)
         procs['sim_node'] = launch.NodeProcess('sim_node', env, sim_args, log=logs / 'sim_node.log', cwd=root)
-        print(f'==> recording into {bag.relative_to(root) if bag.is_relative_to(root) else bag}', flush=True)
+        print(f'==> recording into {bag.relative_to(root) if bag.is_relative_to(root) else bag}; sim_node '
+              f'simulates the scenario, then publishes {"live" if live else f"{args.fast:g}x faster"}', flush=True)
+        monitor.running = True
         t_start = time.monotonic()
         last_print = 0.0
 
@@ -204,12 +222,14 @@ def main(argv: list[str] | None = None) -> int:
             if now - last_print >= (0.25 if tty else 1.0):
                 last_print = now
                 text = monitor.line(truth)
-                print(('\r' + text + '\033[K') if tty else '  ' + text, end='' if tty else '\n', flush=True)
+                if text:
+                    print(('\r' + text + '\033[K') if tty else '  ' + text, end='' if tty else '\n', flush=True)
             return procs['sim_node'].poll() is not None
         spin_until(sim_done, 3600.0, 'running')
         if tty:
             print(flush=True)
         wall = time.monotonic() - t_start
+        monitor.running = False
         if procs['sim_node'].poll() != 0:
             raise RuntimeError(f'sim_node exited with status {procs["sim_node"].poll()}:\n'
                                + procs['sim_node'].output()[-2000:])
@@ -247,7 +267,11 @@ def summary(monitor: Monitor, truth: dict[str, float], procs, wall: float, cpu: 
     d = monitor.diag
     print(f'  samples: {len(monitor.truth)} published by sim_node, {d.get("samples_processed", "?")} processed by '
           f'ekf_node ({d.get("samples_dropped", "?")} dropped, {d.get("samples_incomplete", "?")} incomplete), '
-          f'{len(monitor.state)} estimates received; filter health: {d.get("_message", "?")}')
+          f'{len(monitor.state)} estimates received')
+    health = monitor.health()
+    if health:
+        print('  filter health during the run (/diagnostics): '
+              + ', '.join(f'{k} ({n}x)' for k, n in sorted(health.items())))
     if monitor.parameters is not None:
         print(f'  {"parameter":10s} {"estimate":>10s} {"2-sigma":>9s} {"true":>8s} {"error/sigma":>12s}')
         for n, v, s in monitor.parameters[1]:
@@ -262,8 +286,9 @@ def summary(monitor: Monitor, truth: dict[str, float], procs, wall: float, cpu: 
         print(f'  latency measurement stamp -> estimate here: median {np.median(lat):.1f} ms, '
               f'95 % {np.percentile(lat, 95):.1f} ms, max {lat.max():.1f} ms')
     if cpu is not None:
-        print(f'  ekf_node CPU: {cpu:.2f} s (start-up included) over a {wall:.1f} s run; mean EKF step '
-              f'{d.get("step_time_ms_mean", "?")} ms')
+        print(f'  ekf_node CPU: {cpu:.2f} s (start-up included) over a {wall:.1f} s run; per sample: EKF step '
+              f'{d.get("step_time_ms_mean", "?")} ms, sample in -> outputs published {d.get("processing_ms_mean", "?")} '
+              f'ms (mean of the last 500)')
     path = recorder.path
     size = sum(f.stat().st_size for f in path.glob('*.mcap')) if path.exists() else 0
     shown = path.relative_to(root) if path.is_relative_to(root) else path

@@ -143,7 +143,8 @@ class EkfNode(Node):
         self.last_stamp: int | None = None
         self.last_publish_stamp: int | None = None
         self.last_estimate = None
-        self.step_times: deque[float] = deque(maxlen=500)
+        self.step_times: deque[float] = deque(maxlen=500)      # Estimator.step
+        self.proc_times: deque[float] = deque(maxlen=500)      # sample released -> outputs published
         self._period_start = time.monotonic()
         self._period_processed = 0
         self._period_resets = 0
@@ -249,6 +250,7 @@ class EkfNode(Node):
             self._process(sample)
 
     def _process(self, sample) -> None:
+        t_in = time.perf_counter()
         y, steer, w = sample_inputs(sample.messages, self.sensor_channels, self.steer_channel, *self.wheel_channels)
         steer = self.hold('steer', sample.stamp, steer)
         w = self.hold('w', sample.stamp, w)
@@ -285,6 +287,7 @@ class EkfNode(Node):
                 data['header']['frame_id'] = frame
             self.pubs[key].publish(fill(self.out_classes[key](), data))
         self.published += 1
+        self.proc_times.append(time.perf_counter() - t_in)
 
     # -- diagnostics --------------------------------------------------------------------------
     def health(self, now: float) -> tuple[int, str, list[str]]:
@@ -316,6 +319,7 @@ class EkfNode(Node):
         sc = self.sync.counters
         est = self.last_estimate
         steps = np.array(self.step_times) * 1e3 if self.step_times else np.array([math.nan])
+        procs = np.array(self.proc_times) * 1e3 if self.proc_times else np.array([math.nan])
         values = {
             'update_rate_hz': f'{rate:.2f}',
             'samples_processed': self.processed,
@@ -340,6 +344,8 @@ class EkfNode(Node):
             'last_stamp': '' if self.last_stamp is None else f'{self.last_stamp / 1e9:.3f}',
             'step_time_ms_mean': f'{float(np.mean(steps)):.3f}',
             'step_time_ms_max': f'{float(np.max(steps)):.3f}',
+            'processing_ms_mean': f'{float(np.mean(procs)):.3f}',
+            'processing_ms_max': f'{float(np.max(procs)):.3f}',
         }
         for t in self.input_topics:
             values[f'messages {t}'] = sc.per_topic.get(t, 0)

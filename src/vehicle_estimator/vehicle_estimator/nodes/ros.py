@@ -29,7 +29,7 @@ def declare(node: Node, name: str, default: Any, description: str, *, lower: flo
         lo = -math.inf if lower is None else lower
         hi = math.inf if upper is None else upper
         if isinstance(default, int):
-            desc.integer_range = [IntegerRange(from_value=int(max(lo, -2**62)), to_value=int(min(hi, 2**62)), step=0)]
+            desc.integer_range = [IntegerRange(from_value=int(max(lo, -2**31)), to_value=int(min(hi, 2**31 - 1)), step=0)]
         else:
             desc.floating_point_range = [FloatingPointRange(from_value=float(max(lo, -1.7e308)),
                                                             to_value=float(min(hi, 1.7e308)), step=0.0)]
