@@ -65,6 +65,7 @@ class Bag:
     _readers: dict[Path, mcapio.McapReader] = field(default_factory=dict)
     _scan_cache: ReadResult | None = None
     _store: Any = None
+    notes: list[str] = field(default_factory=list)
 
     # -- topics ---------------------------------------------------------------------------
     @property
@@ -92,6 +93,8 @@ class Bag:
                 complete = False
         if not complete:
             # no index: learn the channels by reading the whole bag once (kept for read())
+            self.notes.append(f'{self.path}: no summary (index) at the end of the file: the recording was not '
+                              f'closed properly; read record by record')
             self._scan_cache = self._scan(None)
         for f in self.files:
             r = self._reader(f)
@@ -271,13 +274,14 @@ class OutputBag:
     """A rosbag2 folder with one MCAP file, written from row blocks (see McapWriter)."""
 
     def __init__(self, path: str | os.PathLike, topics: Mapping[str, str], store: Any = None,
-                 custom_data: Mapping[str, str] | None = None, compression: str = 'zstd') -> None:
+                 custom_data: Mapping[str, str] | None = None, compression: str = 'zstd',
+                 chunk_size: int = 1 << 20) -> None:
         self.path = Path(path)
         if self.path.exists():
             raise BagError(f'output bag {self.path} exists already; remove it or choose another --out')
         self.path.mkdir(parents=True)
         self.file = self.path / f'{self.path.name}.mcap'
-        self.writer = mcapio.McapWriter(self.file, compression=compression)
+        self.writer = mcapio.McapWriter(self.file, compression=compression, chunk_size=chunk_size)
         self.topics = dict(topics)
         self.custom_data = dict(custom_data or {})
         self.channels: dict[str, int] = {}
@@ -337,7 +341,17 @@ class OutputBag:
     def __enter__(self) -> OutputBag:
         return self
 
-    def __exit__(self, *exc: Any) -> None:
-        self.close()
+    def __exit__(self, exc_type: Any, *exc: Any) -> None:
+        if exc_type is None:
+            self.close()
+        else:
+            self.abort()
+
+    def abort(self) -> None:
+        """After an error: flush what was written and close the file (no summary, no metadata.yaml;
+        the linear reader reads it)."""
+        if not self.closed:
+            self.writer.abort()
+            self.closed = True
 
 

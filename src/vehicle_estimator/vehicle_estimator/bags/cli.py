@@ -91,16 +91,17 @@ def cmd_bag_info(args: argparse.Namespace) -> int:
 
 
 def cmd_identify(args: argparse.Namespace) -> int:
-    from . import identify as ident
+    from .identify import ALL_SENSORS, default_name
+    from .identify import run as identify
     from .mapping import load as load_mapping
     params = _names(args.parameters)
-    sensors = _names(args.sensors) or ident.ALL_SENSORS
+    sensors = _names(args.sensors) or ALL_SENSORS
     mapping = load_mapping(args.mapping) if args.mapping else None
-    res = ident.run(args.bags, params, sensors, lambda_mod=args.lambda_mod, reference=args.reference or (),
+    res = identify(args.bags, params, sensors, lambda_mod=args.lambda_mod, reference=args.reference or (),
                     lam=args.lam, mapping=mapping, center=args.center, T=args.T)
-    out = Path(args.out) if args.out else Path('out/noise') / ident.default_name(params, res.lam, args.lambda_mod)
+    out = Path(args.out) if args.out else Path('out/noise') / default_name(params, res.lam, args.lambda_mod)
     if out.is_dir() or str(args.out or '').endswith('/'):
-        out = out / ident.default_name(params, res.lam, args.lambda_mod)
+        out = out / default_name(params, res.lam, args.lambda_mod)
     res.noise.save(out)
     print(res.report)
     print(f'wrote {out}')

@@ -13,8 +13,9 @@ from .errors import BagDataError, FieldPathError, MappingError, MessageDecodeErr
 from .mapping import BagMapping, Source
 from .timeline import Timeline, TopicTimes, build
 
-#: How each channel is sampled at the steps (see timeline).
-HOLD_PREFIXES = ('steer', 'w.')
+#: Decoded values beyond this magnitude (in SI units, after scale and offset) cannot be physical:
+#: they are treated as missing and counted (damaged data that still decodes, a wrong field).
+IMPLAUSIBLE = 1e9
 
 
 @dataclass
@@ -26,6 +27,7 @@ class Channels:
     read: ReadResult
     messages: dict[str, int] = field(default_factory=dict)       # read per topic
     undecodable: dict[str, int] = field(default_factory=dict)
+    implausible: dict[str, int] = field(default_factory=dict)    # per channel
     stamp_source: dict[str, str] = field(default_factory=dict)
     seconds_read: float = 0.0
     seconds_decode: float = 0.0
@@ -38,6 +40,7 @@ class Channels:
 
 
 def _rule(name: str) -> str:
+    """How a channel is sampled at the steps (see timeline): inputs hold, the rest window."""
     return 'hold' if name == 'steer' or name.startswith('w.') else 'window'
 
 
@@ -98,7 +101,7 @@ def load_channels(bag: Bag, mapping: BagMapping, parameters: Sequence[str] = (),
     t1 = time.perf_counter()
     topics: dict[str, TopicTimes] = {}
     channels: dict[str, tuple[str, np.ndarray, str]] = {}
-    counts, bad = {}, {}
+    counts, bad, implausible = {}, {}, {}
     for topic, chans in by_topic.items():
         tm = read.topics.get(topic)
         dec = decoders[topic]
@@ -120,11 +123,19 @@ def load_channels(bag: Bag, mapping: BagMapping, parameters: Sequence[str] = (),
         col = {r.path: j for j, r in enumerate(dec.resolved)}
         for name, s in chans.items():
             raw = values[ok, col[s.field]]
-            channels[name] = (topic, s.sign * (s.scale * raw + s.offset), _rule(name))
+            val = s.sign * (s.scale * raw + s.offset)
+            wild = np.abs(val) > IMPLAUSIBLE
+            if wild.any():
+                implausible[name] = int(wild.sum())
+                warnings.append(f'{name} ({topic} {s.field}): {implausible[name]} value(s) beyond {IMPLAUSIBLE:g} '
+                                f'treated as missing')
+                val = np.where(wild, np.nan, val)
+            channels[name] = (topic, val, _rule(name))
     t2 = time.perf_counter()
+    warnings = list(bag.notes) + warnings
     if read.error is not None:
         warnings.append(str(read.error))
-    return Channels(topics, channels, read, counts, bad, stamp_src, t1 - t0, t2 - t1, warnings)
+    return Channels(topics, channels, read, counts, bad, implausible, stamp_src, t1 - t0, t2 - t1, warnings)
 
 
 def require_samples(ch: Channels, names: Sequence[str], what: str) -> None:

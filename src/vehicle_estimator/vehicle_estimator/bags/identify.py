@@ -189,13 +189,15 @@ def default_name(parameters: Sequence[str], lam: Any, lambda_mod: float | None) 
 
 def run(bags: Sequence[str | os.PathLike], parameters: Sequence[str] = (), sensors: Sequence[str] = ALL_SENSORS,
         lambda_mod: float | None = None, reference: Sequence[str | os.PathLike] = (), lam: float | None = None,
-        mapping: mp.BagMapping | None = None, center: bool = False, T: float | None = None) -> Identification:
-    """Identify (or, with ``lambda_mod``, build nominal) noise matrices from bags."""
+        mapping: mp.BagMapping | None = None, center: bool = False, T: float | None = None,
+        reference_mapping: mp.BagMapping | None = None) -> Identification:
+    """Identify (or, with ``lambda_mod``, build nominal) noise matrices from bags. ``mapping``
+    applies to ``bags``, ``reference_mapping`` to ``reference`` (None: the suite's own topics)."""
     if not bags and not reference:
         raise IdentifyError('no bags given')
     parameters = tuple(parameters)
     logs = [bag_runs(b, parameters, sensors, mapping, T) for b in bags]
-    refs = [bag_runs(b, parameters, sensors, None if mapping is None else mapping, T) for b in reference]
+    refs = [bag_runs(b, parameters, sensors, reference_mapping, T) for b in reference]
     warnings = [w for b in logs + refs for w in b.warnings]
     with_truth = [b for b in logs + refs if b.has_truth]
     without = [b for b in logs + refs if not b.has_truth]

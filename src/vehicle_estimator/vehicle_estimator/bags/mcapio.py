@@ -246,18 +246,22 @@ class McapReader:
         wanted_cache: dict[int, bool] = {}
         times, datas, order = res.times, res.datas, res.order
 
-        def records(buf: bytes | memoryview, base: int, in_chunk: bool) -> None:
+        def records(buf: bytes | memoryview, base: int, in_chunk: bool, partial: bool = False) -> None:
             nonlocal number, last_time
             n = len(buf)
             p = 0
             unpack_rec, unpack_msg = _REC.unpack_from, _MSG.unpack_from
             while p < n:
                 if p + 9 > n:
+                    if partial:
+                        return
                     raise BagCorruptError(f'record header cut at byte {p} of a chunk', offset=base)
                 op, ln = unpack_rec(buf, p)
                 b = p + 9
                 e = b + ln
                 if e > n:
+                    if partial:
+                        return
                     raise BagCorruptError(f'record of {ln} bytes runs past its chunk', offset=base)
                 if op == OP_MESSAGE:
                     cid, _seq, lt = unpack_msg(buf, b)
@@ -296,8 +300,14 @@ class McapReader:
                     if op in (OP_DATA_END, OP_FOOTER):
                         break
                     if pos + 9 + ln > self.size:
-                        raise BagTruncatedError(f'record (opcode {op:#x}) of {ln} bytes at byte {pos} ends '
-                                                f'{pos + 9 + ln - self.size} bytes past the end of the file')
+                        what = 'chunk' if op == OP_CHUNK else f'record (opcode {op:#x})'
+                        if op == OP_CHUNK:
+                            # a chunk cut off by the end of the file: keep its complete records
+                            records(self._partial_chunk(fh.read()), pos, True, partial=True)
+                        start = pos
+                        pos = self.size
+                        raise BagTruncatedError(f'cut off: the file ends inside a {what} of {9 + ln} bytes that '
+                                                f'starts at byte {start}')
                     if op == OP_CHUNK and not everything and pos in self.chunk_channels:
                         ids = self.chunk_channels[pos]
                         if not any(accept(c) for c in ids):
@@ -312,16 +322,32 @@ class McapReader:
                     pos += 9 + ln
             except (BagTruncatedError, BagCorruptError) as exc:
                 cls = type(exc)
-                res.error = cls(f'{self.path}: {exc} (read {pos} of {self.size} bytes, {res.messages} '
-                                f'messages; last log time {_fmt_ns(last_time)})', path=self.path, offset=pos,
-                                size=self.size, messages=res.messages, last_time_ns=last_time)
+                res.error = cls(f'{self.path}: {exc}; read up to byte {pos} of {self.size}: {res.messages} '
+                                f'messages, the last at log time {_fmt_ns(last_time)}', path=self.path,
+                                offset=pos, size=self.size, messages=res.messages, last_time_ns=last_time)
             except (struct.error, ValueError, UnicodeDecodeError) as exc:
-                res.error = BagCorruptError(f'{self.path}: malformed record at byte {pos} ({exc}); read {pos} of '
-                                            f'{self.size} bytes, {res.messages} messages; last log time '
+                res.error = BagCorruptError(f'{self.path}: malformed record at byte {pos} ({exc}); read up to byte '
+                                            f'{pos} of {self.size}: {res.messages} messages, the last at log time '
                                             f'{_fmt_ns(last_time)}', path=self.path, offset=pos, size=self.size,
                                             messages=res.messages, last_time_ns=last_time)
         res.offset = pos
         return res
+
+    def _partial_chunk(self, body: bytes) -> bytes:
+        """As much of a cut-off chunk's records as its compressed prefix decompresses to."""
+        try:
+            comp, p = _string(body, 28)
+            data = body[p + 8:]
+            if comp == '':
+                return data
+            if comp == 'zstd':
+                return _zstd().ZstdDecompressor().decompress(data)
+            if comp == 'lz4':
+                import lz4.frame
+                return lz4.frame.LZ4FrameDecompressor().decompress(data)
+        except Exception:   # noqa: BLE001 - nothing recoverable
+            return b''
+        return b''
 
     def _chunk_records(self, body: bytes, pos: int) -> bytes:
         if len(body) < 40:

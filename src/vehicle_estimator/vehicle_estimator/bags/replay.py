@@ -128,14 +128,16 @@ class _Table:
         return np.array(self.rows, dtype=np.float64)
 
 
-def replay(bag_path: str | os.PathLike, config: EstimatorConfig | str | os.PathLike, out: str | os.PathLike,
+def replay(bag_path: str | os.PathLike, config: EstimatorConfig | dict | str | os.PathLike, out: str | os.PathLike,
            mapping: mp.BagMapping | str | os.PathLike | None = None, noise: NoiseMatrices | str | None = None,
            csv: bool = True, plots: bool = True, overwrite: bool = False,
            progress: Callable[[str], None] | None = None) -> ReplayResult:
     """Replay ``bag_path`` through the EKF configured by ``config``; outputs under ``out``."""
     t_start = time.perf_counter()
     say = progress or (lambda _msg: None)
-    if not isinstance(config, EstimatorConfig):
+    if isinstance(config, dict):
+        config = cfgmod.from_dict(config, '<dict>')
+    elif not isinstance(config, EstimatorConfig):
         config = cfgmod.load(config)
     if isinstance(noise, (str, os.PathLike)):
         noise = NoiseMatrices.load(noise)
@@ -193,11 +195,17 @@ def replay(bag_path: str | os.PathLike, config: EstimatorConfig | str | os.PathL
                 t0 = time.perf_counter()
                 e = est.step(Y[k], steer_l[k], w_l[k])
                 t1 = time.perf_counter()
-                msgs = itf.estimate_messages(e, stamp, bounds, gate)
+                try:
+                    msgs = itf.estimate_messages(e, stamp, bounds, gate)
+                except OverflowError:       # an absurd innovation (NIS beyond float range)
+                    msgs = None
+                    events.append({'segment': seg.index, 'stamp_ns': int(stamp),
+                                   'event': 'output messages not written: innovation overflow'})
                 t_build += time.perf_counter() - t1
                 t_filter += t1 - t0
-                pending.append(msgs)
-                pend_stamps.append(stamp)
+                if msgs is not None:
+                    pending.append(msgs)
+                    pend_stamps.append(stamp)
                 table.add(e, stamp, seg.index, steer_l[k], w_l[k], Y[k], tuple(truth_rows[k]) if truth_rows else ())
                 if e.event:
                     events.append({'segment': seg.index, 'stamp_ns': int(stamp), 'event': str(e.event)})

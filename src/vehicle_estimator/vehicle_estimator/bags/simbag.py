@@ -1,5 +1,9 @@
 """Simulator runs straight to MCAP bags (rosbag2 folder, metadata version 8), faster than real time.
 
+Written with :class:`bagfile.OutputBag` (the file structure of rosbags' MCAP writer, with chunk
+CRCs and 64 KiB chunks, so damage is detected and a cut-off file loses little; rosbags, the mcap
+library and Foxglove read it).
+
 The bag holds what the simulator node publishes (``interface.sim_sample_messages``: the five
 input topics with sensor noise, and ``/vehicle/ground_truth``), stamped ``start + k T`` in header
 and log time, and, when the run perturbs parameters, ``/vehicle/true_parameters`` (their true
@@ -14,9 +18,11 @@ from collections.abc import Mapping
 from pathlib import Path
 from typing import Any
 
+import numpy as np
 import yaml
 
 from .. import interface as itf
+from .bagfile import OutputBag
 from .cdr import BatchEncoder
 from .errors import BagError
 from .typestores import writer_typestore
@@ -24,6 +30,9 @@ from .typestores import writer_typestore
 CUSTOM_KEY = 'vehicle_estimator'
 #: Samples serialised per batch (bounds memory for long runs).
 BATCH = 5000
+#: Uncompressed chunk size: a recording cut off mid-chunk loses at most the unreadable rest of
+#: one chunk (rosbags' own writer uses 1 MiB, i.e. the whole of a small bag).
+CHUNK_SIZE = 1 << 16
 
 
 def run_description(sim: Any, start_ns: int) -> dict[str, Any]:
@@ -46,11 +55,8 @@ def read_description(custom_data: Mapping[str, str]) -> dict[str, Any]:
 
 
 def write_sim_bag(sim: Any, out: str | os.PathLike, start_ns: int = 0, overwrite: bool = False,
-                  compress: bool = True) -> Path:
+                  chunk_size: int = CHUNK_SIZE) -> Path:
     """Write a ``vehicle_source_sim.SimResult`` as a rosbag2/MCAP folder at ``out``."""
-    from rosbags.rosbag2 import StoragePlugin, Writer
-    from rosbags.rosbag2.enums import CompressionFormat, CompressionMode
-
     out = Path(out)
     if out.exists():
         if not overwrite:
@@ -62,32 +68,34 @@ def write_sim_bag(sim: Any, out: str | os.PathLike, start_ns: int = 0, overwrite
     noise_var = {k: v * v for k, v in sim.noise.std().items()}
     pnames = itf.sim_true_parameter_names(sim)
     topics = list(itf.INPUT_TOPICS) + [itf.TOPIC_GROUND_TRUTH] + ([itf.TOPIC_TRUE_PARAMETERS] if pnames else [])
-    stamps = [start_ns + int(round(k * sim.T * 1e9)) for k in range(sim.N)]
+    stamps = np.array([start_ns + int(round(k * sim.T * 1e9)) for k in range(sim.N)], dtype=np.int64)
 
     def messages(k: int) -> dict[str, dict]:
-        m = itf.sim_sample_messages(sim, k, stamps[k], noise_var)
+        m = itf.sim_sample_messages(sim, k, int(stamps[k]), noise_var)
         if pnames:
             m[itf.TOPIC_TRUE_PARAMETERS] = itf.true_parameters_message(
-                stamps[k], {n: sim.eta_true[n][k] for n in pnames})
+                int(stamps[k]), {n: sim.eta_true[n][k] for n in pnames})
         return m
 
-    writer = Writer(out, version=8, storage_plugin=StoragePlugin.MCAP)
-    if compress:
-        writer.set_compression(CompressionMode.STORAGE, CompressionFormat.ZSTD)
     desc = run_description(sim, start_ns)
     desc['true_parameters'] = pnames
-    writer.set_custom_data(CUSTOM_KEY, yaml.safe_dump(desc, sort_keys=True))
-    with writer:
-        conns = {t: writer.add_connection(t, itf.MESSAGE_TYPES[t], typestore=store) for t in topics}
-        first = messages(0)
-        enc = {t: BatchEncoder(store, itf.MESSAGE_TYPES[t], first[t]) for t in topics}
+    first = messages(0)
+    enc = {t: BatchEncoder(store, itf.MESSAGE_TYPES[t], first[t]) for t in topics}
+    with OutputBag(out, {t: itf.MESSAGE_TYPES[t] for t in topics}, store,
+                   custom_data={CUSTOM_KEY: yaml.safe_dump(desc, sort_keys=True)}, chunk_size=chunk_size) as bag:
         for a in range(0, sim.N, BATCH):
             batch = [first] if a == 0 else []
             batch += [messages(k) for k in range(a + len(batch), min(sim.N, a + BATCH))]
-            datas = {t: enc[t].encode_bytes([m[t] for m in batch]) for t in topics}
+            st = stamps[a:a + len(batch)]
+            blocks, own = [], {}
+            for t in topics:
+                rows, o = enc[t].encode([m[t] for m in batch])
+                blocks.append(rows)
+                own.update({(t, i): b for i, b in o.items()})
+            if not own:
+                bag.write_rows(topics, st, blocks)
+                continue
             for i in range(len(batch)):
-                for t in topics:
-                    writer.write(conns[t], stamps[a + i], datas[t][i])
+                for j, t in enumerate(topics):
+                    bag.write(t, int(st[i]), own.get((t, i)) or blocks[j][i].tobytes())
     return out
-
-
