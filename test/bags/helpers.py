@@ -1,0 +1,186 @@
+"""Helpers of the bag tests: in-memory reference pipeline, a vendor log with foreign types, bag
+surgery (duplicates, loops)."""
+from __future__ import annotations
+
+import math
+from pathlib import Path
+
+import numpy as np
+
+from vehicle_estimator import config as C
+from vehicle_estimator import interface as itf
+from vehicle_estimator.estimator import Estimator
+
+REPO = Path(__file__).resolve().parents[2]
+CONFIG = REPO / 'config' / 'estimator.yaml'
+MAPPING_EXAMPLE = REPO / 'config' / 'mapping_example.yaml'
+SAMPLE_BAGS = REPO / 'bags'
+
+#: Types of the vendor log, not installed anywhere: the replay can only know them from the bag.
+VENDOR_MSGS = {
+    'vendor_msgs/msg/SteeringReport': (
+        'std_msgs/Header header\n'
+        'float32 steering_wheel_angle  # deg, positive clockwise\n'
+        'float32 steering_wheel_rate   # deg/s\n'
+        'uint8 status\n'
+        'string driver_mode\n'),
+    'vendor_msgs/msg/WheelSpeedReport': (
+        'std_msgs/Header header\n'
+        'float64 front_left   # rad/s\n'
+        'float64 front_right\n'
+        'float64 rear_left\n'
+        'float64 rear_right\n'
+        'uint8 valid_mask\n'),
+}
+
+
+def config_dict(sensors=None, **over):
+    import yaml
+    raw = yaml.safe_load(CONFIG.read_text())
+    raw['noise'] = {'file': str((CONFIG.parent / raw['noise']['file']).resolve())}
+    if sensors is not None:
+        raw['sensors'] = list(sensors)
+    raw.update(over)
+    return raw
+
+
+def load_config(sensors=None, **over):
+    return C.from_dict(config_dict(sensors, **over), 'test config')
+
+
+def run_in_memory(cfg, noise, Y, steer, w):
+    """The Estimator over arrays, as a node or experiment would drive it."""
+    est = Estimator(cfg, noise)
+    out = []
+    for k in range(len(Y)):
+        out.append(est.step(np.asarray(Y[k], float), float(steer[k]), float(w[k])))
+    return out
+
+
+def sim_inputs(sim, cfg):
+    """Measurements and inputs of a simulator run in the configured order (the in-memory pipeline)."""
+    Y = np.column_stack([sim.sensors[n] for n in cfg.sensors.names])
+    w = np.array([itf.front_wheel_speed(a, b) for a, b in zip(sim.sensors['wheel_speed_fl'],
+                                                              sim.sensors['wheel_speed_fr'])])
+    return Y, np.asarray(sim.sensors['steer']), w
+
+
+def estimates_table(ests):
+    """The replay table's columns from Estimate objects."""
+    cols = {k: np.array([e.states[k] for e in ests]) for k in ('u', 'v', 'p', 'r', 'roll', 'sideslip')}
+    cols.update({f'{k}_std': np.array([e.state_std[k] for e in ests]) for k in ('u', 'v', 'p', 'r', 'roll')})
+    for p in ests[0].parameters:
+        cols[p] = np.array([e.parameters[p] for e in ests])
+        cols[f'{p}_std'] = np.array([e.parameter_std[p] for e in ests])
+    cols['fz_front_left'] = np.array([e.Fz[0] for e in ests])
+    cols['nis'] = np.array([e.nis for e in ests])
+    return cols
+
+
+def assert_same_estimates(table, ests):
+    exp = estimates_table(ests)
+    assert len(table['u']) == len(ests)
+    for k, v in exp.items():
+        np.testing.assert_array_equal(table[k], v, err_msg=k)
+
+
+# -- a vendor log: foreign types, 100 Hz IMU, 20 Hz steering, 50 Hz wheel speeds ----------------
+def vendor_store():
+    from rosbags.typesys import Stores, get_types_from_msg, get_typestore
+    store = get_typestore(Stores.ROS2_JAZZY)
+    types = {}
+    for name, text in VENDOR_MSGS.items():
+        types.update(get_types_from_msg(text, name))
+    store.register(types)
+    return store
+
+
+def write_vendor_bag(sim, path, mapping, latency_ns=2_000_000, wheel_gap=(1.0, 2.0)):
+    """A log as a vehicle would record it, from a simulator run sampled at 100 Hz: IMU every
+    sample, wheel speeds every 2nd (with a dropout ``wheel_gap`` s), odometry every 2nd,
+    steering every 5th; log time = stamp + latency. Raw values are the mapping's inverse (so the
+    test can compute what the replay must read). Returns the raw values written."""
+    from rosbags.rosbag2 import StoragePlugin, Writer
+    from rosbags.rosbag2.enums import CompressionFormat, CompressionMode
+
+    store = vendor_store()
+    T = store.types
+    Header, Time = T['std_msgs/msg/Header'], T['builtin_interfaces/msg/Time']
+    V3, Q = T['geometry_msgs/msg/Vector3'], T['geometry_msgs/msg/Quaternion']
+    Imu, Steer = T['sensor_msgs/msg/Imu'], T['vendor_msgs/msg/SteeringReport']
+    Wheels, Odom = T['vendor_msgs/msg/WheelSpeedReport'], T['nav_msgs/msg/Odometry']
+    Pose, PoseC = T['geometry_msgs/msg/Pose'], T['geometry_msgs/msg/PoseWithCovariance']
+    Twist, TwistC, Point = T['geometry_msgs/msg/Twist'], T['geometry_msgs/msg/TwistWithCovariance'], T['geometry_msgs/msg/Point']
+    steer_s = mapping.steer
+    fl_s, fr_s = mapping.w.front_left, mapping.w.front_right
+    s = sim.sensors
+    raw = {'steer': {}, 'fl': {}, 'fr': {}, 'odom': {}}
+
+    def hdr(k):
+        st = int(round(k * sim.T * 1e9))
+        return Header(Time(st // 1_000_000_000, st % 1_000_000_000), 'base_link'), st
+
+    cov = np.zeros(9)
+    w = Writer(path, version=8, storage_plugin=StoragePlugin.MCAP)
+    w.set_compression(CompressionMode.STORAGE, CompressionFormat.ZSTD)
+    with w:
+        c_imu = w.add_connection('/imu/data', 'sensor_msgs/msg/Imu', typestore=store)
+        c_st = w.add_connection('/vehicle/steering_report', 'vendor_msgs/msg/SteeringReport', typestore=store)
+        c_wh = w.add_connection('/vehicle/wheel_speed_report', 'vendor_msgs/msg/WheelSpeedReport', typestore=store)
+        c_od = w.add_connection('/vehicle/odom', 'nav_msgs/msg/Odometry', typestore=store)
+        for k in range(sim.N):
+            h, st = hdr(k)
+            lt = st + latency_ns
+            imu = Imu(h, Q(0.0, 0.0, 0.0, 1.0), cov.copy(), V3(float(s['roll_rate'][k]), 0.0, float(s['yaw_rate'][k])),
+                      cov.copy(), V3(float(s['ax_front'][k]), float(s['ay_front'][k]), 9.81), cov.copy())
+            w.write(c_imu, lt, store.serialize_cdr(imu, 'sensor_msgs/msg/Imu'))
+            if k % 5 == 0:
+                # SAE hand-wheel angle in degrees: value = -scale * raw
+                r = np.float32(-float(s['steer'][k]) / steer_s.scale)
+                raw['steer'][st] = float(r)
+                msg = Steer(h, r, np.float32(0.0), 1, 'manual')
+                w.write(c_st, lt, store.serialize_cdr(msg, 'vendor_msgs/msg/SteeringReport'))
+            if k % 2 == 0:
+                t = k * sim.T
+                if not (wheel_gap[0] <= t < wheel_gap[1]):
+                    a = float(s['wheel_speed_fl'][k]) / fl_s.scale
+                    b = float(s['wheel_speed_fr'][k]) / fr_s.scale
+                    raw['fl'][st], raw['fr'][st] = a, b
+                    msg = Wheels(h, a, b, float(s['wheel_speed_rl'][k]) / 0.31, float(s['wheel_speed_rr'][k]) / 0.31, 15)
+                    w.write(c_wh, lt, store.serialize_cdr(msg, 'vendor_msgs/msg/WheelSpeedReport'))
+                speed = float(sim.truth['u'][k])
+                raw['odom'][st] = speed
+                od = Odom(h, 'base_link', PoseC(Pose(Point(0.0, 0.0, 0.0), Q(0.0, 0.0, 0.0, 1.0)), np.zeros(36)),
+                          TwistC(Twist(V3(speed, 0.0, 0.0), V3(0.0, 0.0, 0.0)), np.zeros(36)))
+                w.write(c_od, lt, store.serialize_cdr(od, 'nav_msgs/msg/Odometry'))
+    return raw
+
+
+def vendor_expectation(sim, mapping, raw, cfg, T_filter=0.02, input_timeout=0.5):
+    """What the documented timing rules give for the vendor log, computed by hand: steps at
+    every second IMU message; IMU values at the step; steering and wheels held (newest at or
+    before the step, stale after input_timeout); w = mean of the front wheels, else odometry."""
+    stride = int(round(T_filter / sim.T))
+    ks = np.arange(0, sim.N, stride)
+    stamps = np.array([int(round(k * sim.T * 1e9)) for k in ks])
+    names = cfg.sensors.names
+    field = {'ax_front': 'ax_front', 'ay_front': 'ay_front', 'roll_rate': 'roll_rate', 'yaw_rate': 'yaw_rate'}
+    Y = np.column_stack([np.asarray(sim.sensors[field[n]])[ks] for n in names])
+    tout = int(round(input_timeout * 1e9))
+
+    def held(series, t):
+        times = [x for x in series if x <= t]
+        if not times:
+            return math.nan
+        last = max(times)
+        return series[last] if t - last <= tout else math.nan
+
+    st_s, fl_s, fr_s, fb_s = mapping.steer, mapping.w.front_left, mapping.w.front_right, mapping.w.fallback
+    steer = np.array([st_s.sign * (st_s.scale * held(raw['steer'], t) + st_s.offset) for t in stamps])
+    fl = np.array([fl_s.sign * (fl_s.scale * held(raw['fl'], t) + fl_s.offset) for t in stamps])
+    fr = np.array([fr_s.sign * (fr_s.scale * held(raw['fr'], t) + fr_s.offset) for t in stamps])
+    fb = np.array([fb_s.sign * (fb_s.scale * held(raw['odom'], t) + fb_s.offset) for t in stamps])
+    w = np.array([itf.front_wheel_speed(a, b) for a, b in zip(fl, fr)])
+    used_fallback = ~np.isfinite(w)
+    w = np.where(np.isfinite(w), w, fb)
+    return stamps, Y, steer, w, used_fallback

@@ -1,0 +1,322 @@
+"""Bag trouble is reported clearly: missing topics, unknown field paths, truncated and corrupt
+files (replayed up to the damage, outputs kept), timestamps going backwards (documented rules),
+bad mapping files, identification without what it needs; CLI exit codes."""
+from __future__ import annotations
+
+import shutil
+
+import numpy as np
+import pytest
+
+import vehicle_source_sim as vss
+from vehicle_estimator import bags
+from vehicle_estimator.bags import mcapio
+from vehicle_estimator.bags.mapping import from_dict
+
+from .helpers import MAPPING_EXAMPLE, SAMPLE_BAGS, config_dict
+
+
+def mcap_of(bag):
+    return next(bags.open_bag(bag).files.__iter__())
+
+
+def mapping_dict(**over):
+    d = {'sensors': {n: {'topic': '/vehicle/accel/front' if 'front' in n else '/vehicle/accel/rear',
+                         'field': f'linear_acceleration.{n[1]}'} for n in ('ax_front', 'ay_front', 'ax_rear', 'ay_rear')},
+         'inputs': {'steer': {'topic': '/vehicle/steer', 'field': 'angle'},
+                    'w': {'front_left': {'topic': '/vehicle/wheel_speeds', 'field': 'front_left'},
+                          'front_right': {'topic': '/vehicle/wheel_speeds', 'field': 'front_right'}}}}
+    d.update(over)
+    return d
+
+
+# -- topics and fields ------------------------------------------------------------------------
+def test_missing_topic_names_what_the_bag_contains(test_bag, config, noise_file, tmp_path):
+    d = mapping_dict()
+    d['sensors']['ay_rear']['topic'] = '/imu/nope'
+    with pytest.raises(bags.TopicNotFoundError) as exc:
+        bags.replay(test_bag, config, tmp_path / 'o', mapping=from_dict(d), noise=noise_file, plots=False)
+    msg = str(exc.value)
+    assert '/imu/nope' in msg and '/vehicle/accel/front' in msg and 'sensor_msgs/msg/Imu' in msg
+
+
+def test_unknown_field_path_names_the_fields_that_exist(test_bag, config, noise_file, tmp_path):
+    d = mapping_dict()
+    d['sensors']['ay_front']['field'] = 'linear_acceleration.w'
+    with pytest.raises(bags.FieldPathError) as exc:
+        bags.replay(test_bag, config, tmp_path / 'o', mapping=from_dict(d), noise=noise_file, plots=False)
+    msg = str(exc.value)
+    assert 'ay_front' in msg and "'w'" in msg and 'x (float64), y (float64), z (float64)' in msg
+
+
+@pytest.mark.parametrize('path,words', [
+    ('header', ['std_msgs/msg/Header', 'stamp, frame_id']),
+    ('header.frame_id', ['string', 'not a number']),
+    ('orientation_covariance', ['array', 'index']),
+    ('orientation_covariance.9', ['out of range']),
+    ('orientation_covariance[x]', ['selects by name']),
+    ('linear_acceleration[x]', ['no field', 'x (float64)']),
+    ('linear..x', ['malformed']),
+])
+def test_field_path_errors(path, words):
+    from vehicle_estimator.bags.cdr import resolve
+    from vehicle_estimator.bags.typestores import writer_typestore
+    with pytest.raises(bags.FieldPathError) as exc:
+        resolve(writer_typestore(), 'sensor_msgs/msg/Imu', path)
+    for w in words:
+        assert w in str(exc.value)
+
+
+def test_not_a_bag(tmp_path):
+    with pytest.raises(bags.BagNotFoundError, match='does not exist'):
+        bags.open_bag(tmp_path / 'nothing')
+    f = tmp_path / 'x.mcap'
+    f.write_bytes(b'hello, not a bag at all')
+    with pytest.raises(bags.BagFormatError, match='not an MCAP file'):
+        bags.open_bag(f)
+    (tmp_path / 'empty').mkdir()
+    with pytest.raises(bags.BagNotFoundError, match='no metadata.yaml'):
+        bags.open_bag(tmp_path / 'empty')
+
+
+# -- truncated and corrupt files --------------------------------------------------------------
+@pytest.fixture(scope='module')
+def full_replay(tmp_path_factory, noise_file):
+    """The committed CoG test bag (15 chunks of 64 KiB) replayed in full, for the damaged copies."""
+    out = tmp_path_factory.mktemp('full') / 'out'
+    return bags.replay(SAMPLE_BAGS / 'cog_identification_seed101', config_dict(), out, noise=noise_file, plots=False)
+
+
+def _cfg():
+    from vehicle_estimator import config as C
+    return C.from_dict(config_dict(), 'test')
+
+
+@pytest.mark.parametrize('fraction', [0.35, 0.8, 0.999])
+def test_truncated_bag_is_replayed_up_to_the_cut(full_replay, noise_file, tmp_path, fraction):
+    data = mcap_of(SAMPLE_BAGS / 'cog_identification_seed101').read_bytes()
+    f = tmp_path / 'cut.mcap'
+    f.write_bytes(data[:int(len(data) * fraction)])
+    res = bags.replay(f, _cfg(), tmp_path / 'out', noise=noise_file, plots=False)
+    n = res.steps
+    assert 0 < n <= full_replay.steps
+    if fraction < 0.99:
+        assert isinstance(res.read_error, bags.BagTruncatedError)
+        err = res.read_error
+        assert err.messages > 0 and err.offset == len(data[:int(len(data) * fraction)])
+        assert 'cut off' in str(err) and 'messages' in str(err) and n < full_replay.steps
+        assert res.summary['read']['error']
+    else:     # the data section is complete, only the index is cut: everything is read
+        assert res.read_error is None and n == full_replay.steps
+        assert any('no summary' in w for w in res.summary['warnings'])
+    # what was read is replayed exactly as in the full replay, and the outputs are valid bags
+    for k in ('u', 'v', 'h', 'b', 'nis'):
+        np.testing.assert_array_equal(res.table[k], full_replay.table[k][:n])
+    from rosbags.rosbag2 import Reader
+    with Reader(res.paths['bag']) as r:
+        assert r.message_count == 4 * n
+    assert (res.out / 'estimates.csv').read_text().count('\n') == n + 1
+
+
+def test_corrupt_chunk_is_reported_with_how_far_it_was_read(full_replay, noise_file, tmp_path):
+    data = bytearray(mcap_of(SAMPLE_BAGS / 'cog_identification_seed101').read_bytes())
+    mid = len(data) // 2
+    data[mid:mid + 40] = bytes(40)
+    f = tmp_path / 'bad.mcap'
+    f.write_bytes(bytes(data))
+    res = bags.replay(f, _cfg(), tmp_path / 'out', noise=noise_file, plots=False)
+    err = res.read_error
+    assert isinstance(err, bags.BagCorruptError)
+    assert 0 < err.offset < mid and err.messages > 0 and err.last_time_ns is not None
+    assert f'read up to byte {err.offset} of {len(data)}' in str(err)
+    n = res.steps
+    assert 0 < n < full_replay.steps
+    np.testing.assert_array_equal(res.table['u'], full_replay.table['u'][:n])
+
+
+def test_garbage_after_the_header_is_a_corrupt_record(tmp_path):
+    data = mcap_of(SAMPLE_BAGS / 'cog_identification_seed101').read_bytes()
+    f = tmp_path / 'g.mcap'
+    f.write_bytes(data[:60] + bytes(range(256)) * 4)
+    r = mcapio.McapReader(f)
+    res = r.scan()
+    assert isinstance(res.error, bags.BagReadError) and res.messages == 0
+
+
+def test_cli_exit_status_3_for_a_damaged_bag(tmp_path, noise_file, capsys):
+    from vehicle_estimator.cli import main
+    data = mcap_of(SAMPLE_BAGS / 'cog_identification_seed101').read_bytes()
+    f = tmp_path / 'cut.mcap'
+    f.write_bytes(data[:len(data) // 2])
+    rc = main(['replay', str(f), '--config', 'config/estimator.yaml', '--noise', str(noise_file), '--out',
+               str(tmp_path / 'o'), '--no-plots', '--quiet'])
+    err = capsys.readouterr().err
+    assert rc == 3 and 'cut off' in err and 'outputs' in err
+    assert (tmp_path / 'o' / 'estimates' / 'metadata.yaml').is_file()
+
+
+def test_cli_exit_status_2_with_the_message(test_bag, tmp_path, capsys):
+    from vehicle_estimator.cli import main
+    m = tmp_path / 'm.yaml'
+    m.write_text('sensors: {ax_front: {topic: /x, field: y}}\ninputs: {steer: {topic: /s, field: a}, '
+                 'w: {topic: /w, field: b}}\nbogus: 1\n')
+    rc = main(['replay', str(test_bag), '--config', 'config/estimator.yaml', '--mapping', str(m), '--out',
+               str(tmp_path / 'o')])
+    err = capsys.readouterr().err
+    assert rc == 2 and 'unknown key(s) bogus' in err and 'valid keys' in err
+
+
+# -- timestamps going backwards ----------------------------------------------------------------
+def _rewrite(src, dst, edit):
+    """Copy a bag message by message through ``edit(list of (topic, type, t, raw))``."""
+    from vehicle_estimator.bags.bagfile import OutputBag
+    bag = bags.open_bag(src)
+    res = bag.read()
+    msgs = []
+    for tm in res.topics.values():
+        msgs += [(tm.topic, tm.type, int(t), d, int(o)) for t, d, o in zip(tm.log_times, tm.datas, tm.order)]
+    msgs.sort(key=lambda m: m[4])
+    msgs = edit([m[:4] for m in msgs])
+    types = {m[0]: m[1] for m in msgs}
+    with OutputBag(dst, types) as out:
+        for topic, _, t, d in msgs:
+            out.write(topic, t, d)
+    return dst
+
+
+def _restamp(raw, stamp):
+    """The same CDR message with another header stamp (bytes 4..12)."""
+    import struct
+    return raw[:4] + struct.pack('<iI', stamp // 1_000_000_000, stamp % 1_000_000_000) + raw[12:]
+
+
+def test_duplicates_and_out_of_order_messages_are_dropped_and_counted(test_bag, config, noise_file, replayed,
+                                                                      tmp_path):
+    def edit(msgs):
+        out = []
+        for i, (topic, typ, t, d) in enumerate(msgs):
+            out.append((topic, typ, t, d))
+            if topic == '/vehicle/accel/front' and i % 97 == 0:
+                out.append((topic, typ, t, d))                              # duplicate
+            if topic == '/vehicle/accel/rear' and i % 89 == 0 and t > 100_000_000:
+                out.append((topic, typ, t, _restamp(d, t - 50_000_000)))    # 50 ms late
+        return out
+    bag = _rewrite(test_bag, tmp_path / 'dup', edit)
+    res = bags.replay(bag, config, tmp_path / 'out', noise=noise_file, plots=False)
+    topics = res.summary['topics']
+    assert topics['/vehicle/accel/front']['duplicates'] > 0
+    assert topics['/vehicle/accel/rear']['out_of_order'] > 0
+    assert res.summary['steps']['segments'] == 1
+    for k in ('u', 'h', 'nis'):
+        np.testing.assert_array_equal(res.table[k], replayed.table[k])
+
+
+def test_looped_bag_restarts_the_filter_per_segment(test_bag, config, noise_file, replayed, tmp_path):
+    """The recording twice in a row (stamps start again): two segments, the second replayed
+    from a fresh filter and therefore identical to the first."""
+    def edit(msgs):
+        last = max(m[2] for m in msgs)
+        return msgs + [(topic, typ, t + last + 20_000_000, d) for topic, typ, t, d in msgs]
+    bag = _rewrite(test_bag, tmp_path / 'loop', edit)
+    res = bags.replay(bag, config, tmp_path / 'out', noise=noise_file, plots=False)
+    n = replayed.steps
+    assert res.summary['steps']['segments'] == 2 and res.steps == 2 * n
+    assert res.summary['topics']['/vehicle/accel/front']['backward_jumps'] == 1
+    seg = res.table['segment']
+    for k in ('u', 'v', 'h', 'b', 'stamp_ns'):
+        np.testing.assert_array_equal(res.table[k][seg == 0], replayed.table[k])
+        np.testing.assert_array_equal(res.table[k][seg == 1], replayed.table[k])
+
+
+def test_inputs_missing_skip_steps(test_bag, config, noise_file, replayed, tmp_path):
+    """Steering silent for 1 s: held for input_timeout (0.5 s), then steps are skipped."""
+    def edit(msgs):
+        return [m for m in msgs if not (m[0] == '/vehicle/steer' and 1.0e9 <= m[2] < 2.0e9)]
+    bag = _rewrite(test_bag, tmp_path / 'gap', edit)
+    res = bags.replay(bag, config, tmp_path / 'out', noise=noise_file, plots=False)
+    skipped = res.summary['steps']['skipped_no_input']
+    assert skipped == 25          # (1.5 s, 2.0 s): older than 0.5 s; the step at 2.0 s has steering again
+    assert res.steps == replayed.steps - skipped
+
+
+# -- mapping files -----------------------------------------------------------------------------
+@pytest.mark.parametrize('edit,words', [
+    (lambda d: d.update(bogus=1), ['unknown key(s) bogus', 'valid keys']),
+    (lambda d: d['sensors']['ax_front'].update(scale='x'), ['sensors.ax_front.scale', 'number']),
+    (lambda d: d['sensors']['ax_front'].update(convention='NED'), ['unknown sign convention', 'SAE']),
+    (lambda d: d['sensors']['ax_front'].pop('field'), ['missing key', 'field']),
+    (lambda d: d['inputs'].pop('w'), ["missing 'w'"]),
+    (lambda d: d['inputs']['w'].update(fallback={'from': 'gps', 'topic': '/g', 'field': 'v'}), ['vehicle_speed']),
+    (lambda d: d.update(time={'source': 'wall'}), ['time.source', 'header, log']),
+    (lambda d: d.update(truth={'yaw': {'topic': '/t', 'field': 'x'}}), ['truth.yaw', 'valid: u, v']),
+])
+def test_mapping_errors_name_the_key_and_the_choices(edit, words):
+    d = mapping_dict()
+    edit(d)
+    with pytest.raises(bags.MappingError) as exc:
+        from_dict(d, 'm.yaml')
+    for w in words:
+        assert w in str(exc.value)
+
+
+def test_mapping_must_cover_every_configured_sensor(config):
+    d = mapping_dict()
+    del d['sensors']['ay_rear']
+    with pytest.raises(bags.MappingError, match='ay_rear'):
+        from_dict(d).for_sensors(config.sensors.names, {s.name: s.kind for s in config.sensors.sensors})
+
+
+def test_mapping_file_errors(tmp_path):
+    with pytest.raises(bags.MappingError, match='does not exist'):
+        bags.load_mapping(tmp_path / 'none.yaml')
+    f = tmp_path / 'bad.yaml'
+    f.write_text('sensors: [unclosed')
+    with pytest.raises(bags.MappingError, match='not valid YAML'):
+        bags.load_mapping(f)
+    assert bags.load_mapping(MAPPING_EXAMPLE).steer.convention == 'SAE'
+
+
+# -- identification ----------------------------------------------------------------------------
+def test_identify_parameters_need_their_true_values(tmp_path):
+    sim = vss.simulate('noise_identification', seed=1, duration=2.0)
+    bag = bags.write_sim_bag(sim, tmp_path / 'plain')
+    with pytest.raises(bags.IdentifyError, match='perturb h=0.2'):
+        bags.identify([bag], parameters=('h',))
+
+
+def test_identify_parameter_not_carried(id_bag):
+    with pytest.raises(bags.IdentifyError, match="parameter 'm'"):
+        bags.identify([id_bag], parameters=('m',))
+
+
+def test_identify_warns_on_missing_channels_and_short_runs(id_bag, tmp_path):
+    def edit(msgs):
+        return [m for m in msgs if m[0] != '/vehicle/gyro']
+    bag = _rewrite(id_bag, tmp_path / 'nogyro', edit)
+    res = bags.identify([bag])
+    assert res.noise.sensor_names == ('ax_front', 'ay_front', 'ax_rear', 'ay_rear')
+    text = ' '.join(res.warnings)
+    assert 'missing sensor channel(s) roll_rate, yaw_rate' in text and 's of data' in text
+
+
+def test_identify_warns_on_non_stationary_channels(tmp_path):
+    sim = vss.simulate('noise_identification', seed=3, duration=6.0)
+    sim.sensors['ay_rear'] = sim.sensors['ay_rear'] + np.where(sim.t > 3.0, 2.0, 0.0)   # a bias step
+    bag = bags.write_sim_bag(sim, tmp_path / 'drift')
+    res = bags.identify([bag])
+    assert any('ay_rear' in w and 'not stationary' in w for w in res.warnings)
+    assert not any('ax_front' in w and 'not stationary' in w for w in res.warnings)
+
+
+def test_identify_without_any_bag():
+    with pytest.raises(bags.IdentifyError, match='no bags'):
+        bags.identify([])
+
+
+def test_out_folder_is_not_overwritten(test_bag, config, noise_file, tmp_path):
+    out = tmp_path / 'o'
+    out.mkdir()
+    (out / 'x').write_text('keep')
+    with pytest.raises(bags.BagError, match='not empty'):
+        bags.replay(test_bag, config, out, noise=noise_file, plots=False)
+    shutil.rmtree(out)

@@ -1,0 +1,122 @@
+"""A vehicle log with foreign message types (embedded definitions only: vendor_msgs exists nowhere
+but in the bag), a plain sensor_msgs/Imu on /imu/data at 100 Hz, 20 Hz steering in SAE degrees
+of hand-wheel angle, 50 Hz wheel speeds in rad/s with a dropout bridged by the vehicle speed --
+replayed through config/mapping_example.yaml with the documented timing rules."""
+from __future__ import annotations
+
+import importlib.util
+
+import numpy as np
+import pytest
+
+import vehicle_source_sim as vss
+from vehicle_estimator import bags
+from vehicle_estimator.filters import NoiseMatrices
+
+from .helpers import (MAPPING_EXAMPLE, assert_same_estimates, load_config, run_in_memory, vendor_expectation,
+                      write_vendor_bag)
+
+SENSORS = ('ax_front', 'ay_front', 'roll_rate', 'yaw_rate')
+
+
+@pytest.fixture(scope='module')
+def mapping():
+    return bags.load_mapping(MAPPING_EXAMPLE)
+
+
+@pytest.fixture(scope='module')
+def vendor(tmp_path_factory, mapping):
+    sim = vss.simulate('cog_identification', seed=101, duration=3.0, T=0.01)
+    path = tmp_path_factory.mktemp('vendor') / 'log'
+    raw = write_vendor_bag(sim, path, mapping)
+    return sim, path, raw
+
+
+@pytest.fixture(scope='module')
+def vendor_config():
+    return load_config(SENSORS)
+
+
+@pytest.fixture(scope='module')
+def vendor_replay(vendor, vendor_config, noise_file, tmp_path_factory):
+    _, path, _ = vendor
+    return bags.replay(path, vendor_config, tmp_path_factory.mktemp('vr') / 'out', mapping=MAPPING_EXAMPLE,
+                       noise=noise_file, plots=False)
+
+
+def test_vendor_types_are_not_installed():
+    assert importlib.util.find_spec('vendor_msgs') is None
+    from vehicle_estimator.bags.typestores import writer_typestore
+    assert 'vendor_msgs/msg/SteeringReport' not in writer_typestore().fielddefs
+
+
+def test_the_bag_embeds_their_definitions(vendor):
+    bag = bags.open_bag(vendor[1])
+    t = bag.topics['/vehicle/steering_report']
+    assert t.type == 'vendor_msgs/msg/SteeringReport' and 'steering_wheel_angle' in t.schema
+    assert 'vendor_msgs/msg/WheelSpeedReport' in bag.typestore.fielddefs
+
+
+def test_replay_through_mapping_follows_the_rate_rules(vendor, mapping, vendor_config, vendor_replay, noise_file):
+    sim, _, raw = vendor
+    stamps, Y, steer, w, fallback = vendor_expectation(sim, mapping, raw, vendor_config)
+    assert fallback.any() and not fallback.all()       # the odometry bridged the wheel-speed dropout
+    ests = run_in_memory(vendor_config, NoiseMatrices.load(noise_file), Y, steer, w)
+    assert vendor_replay.read_error is None
+    np.testing.assert_array_equal(vendor_replay.table['stamp_ns'], stamps)
+    np.testing.assert_array_equal(vendor_replay.table['steer'], steer)
+    np.testing.assert_array_equal(vendor_replay.table['w'], w)
+    assert_same_estimates(vendor_replay.table, ests)
+    s = vendor_replay.summary
+    assert s['steps']['decimated'] == sim.N - len(stamps)     # every second IMU message
+    assert s['topics']['/imu/data']['time'] == 'header'
+    assert s['rms_vs_truth'] == {}
+
+
+def test_steering_sign_and_scale(vendor, vendor_replay, mapping):
+    """SAE hand-wheel degrees -> REP-103 road-wheel radians, held between the 20 Hz messages."""
+    sim = vendor[0]
+    t = vendor_replay.table
+    k = np.round(t['stamp_ns'] / 1e9 / sim.T).astype(int)
+    held = np.asarray(sim.sensors['steer'])[(k // 5) * 5]
+    np.testing.assert_allclose(t['steer'], held, rtol=1e-6, atol=1e-9)   # float32 in the vendor message
+    assert mapping.steer.sign == -1.0 and mapping.w.front_left.sign == 1.0
+
+
+def test_mapping_example_covers_the_default_configuration(mapping):
+    from vehicle_estimator import config as C
+
+    from .helpers import CONFIG
+    cfg = C.load(CONFIG)
+    m = mapping.for_sensors(cfg.sensors.names, {s.name: s.kind for s in cfg.sensors.sensors})
+    assert set(m.sensors) == set(cfg.sensors.names)
+    assert m.step_on == '/imu/data' and m.positions['ax_front']['axle'] == 'front'
+    assert m.sensors['ay_rear'].topic == '/imu/rear/data'
+
+
+def test_sensor_positions_of_the_mapping_reach_the_filter(vendor_config):
+    from vehicle_estimator.bags.mapping import from_dict
+    from vehicle_estimator.bags.replay import configure
+    m = from_dict({'sensors': {n: {'topic': '/imu/data', 'field': 'linear_acceleration.x'} for n in SENSORS} | {
+        'ay_front': {'topic': '/imu/data', 'field': 'linear_acceleration.y',
+                     'position': {'axle': 'cog', 'x': 0.4, 'z': 0.1}}},
+        'inputs': {'steer': {'topic': '/s', 'field': 'angle'}, 'w': {'topic': '/w', 'field': 'x'}}})
+    cfg = configure(vendor_config, m.for_sensors(SENSORS, {s.name: s.kind for s in vendor_config.sensors.sensors}))
+    ay = next(s for s in cfg.sensors.sensors if s.name == 'ay_front')
+    assert (ay.axle, ay.x, ay.z, ay.kind) == ('cog', 0.4, 0.1, 'accel_y')
+    ax = next(s for s in cfg.sensors.sensors if s.name == 'ax_front')
+    assert (ax.axle, ax.z) == ('front', 0.3)
+
+
+def test_nominal_matrices_for_a_log_without_ground_truth(vendor, id_bag):
+    """The log decides the sensors; the reference run gives the residual scales."""
+    _, path, _ = vendor
+    res = bags.identify([path], sensors=SENSORS, lambda_mod=0.5, reference=[id_bag], T=0.02,
+                        mapping=bags.load_mapping(MAPPING_EXAMPLE))
+    assert res.noise.kind == 'nominal' and res.noise.sensor_names == SENSORS
+    assert any('ground truth: no' in line for line in res.report.splitlines())
+
+
+def test_identified_matrices_need_ground_truth(vendor):
+    with pytest.raises(bags.IdentifyError, match='lambda-mod'):
+        bags.identify([vendor[1]], sensors=SENSORS, mapping=bags.load_mapping(MAPPING_EXAMPLE))

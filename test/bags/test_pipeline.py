@@ -1,0 +1,228 @@
+"""Simulator bag -> QRS identifier -> replay gives what the in-memory pipeline gives, bit for bit;
+replays are deterministic; the sample bags are what `make-sample-bags` writes."""
+from __future__ import annotations
+
+import filecmp
+
+import numpy as np
+import pytest
+
+import vehicle_source_sim as vss
+from vehicle_estimator import bags
+from vehicle_estimator import interface as itf
+from vehicle_estimator.experiments.design import ALL_SENSORS
+from vehicle_estimator.filters import NoiseMatrices
+from vehicle_estimator.identification import ReferenceRun, Residuals, ekf_residuals, identify, nominal
+from vehicle_estimator.model import ObserverSystem, SensorSet
+
+from .helpers import SAMPLE_BAGS, assert_same_estimates, run_in_memory, sim_inputs
+
+
+def in_memory_matrices(sims, parameters=()):
+    system = ObserverSystem(SensorSet.from_names(ALL_SENSORS), tuple(parameters))
+    return Residuals.pool([ekf_residuals(ReferenceRun.from_sim(s), system) for s in sims])
+
+
+def test_sim_bag_holds_the_sim_node_topics(id_bag, id_sim):
+    bag = bags.open_bag(id_bag)
+    expected = set(itf.INPUT_TOPICS) | {itf.TOPIC_GROUND_TRUTH, itf.TOPIC_TRUE_PARAMETERS}
+    assert set(bag.topics) == expected
+    for t in expected:
+        assert bag.topics[t].type == itf.MESSAGE_TYPES[t]
+        assert bag.topics[t].count == id_sim.N
+    desc = bags.read_description(bag.custom_data)
+    assert desc['scenario'] == 'noise_identification' and desc['seed'] == 1
+    assert desc['perturb'] == {'h': 0.2, 'b': 0.2}
+    assert {'h', 'b'} <= set(desc['true_parameters'])
+
+
+def test_sim_bag_messages_are_the_sim_node_messages(id_bag, id_sim):
+    """Decoded with rosbags from the bag: the dicts of interface.sim_sample_messages."""
+    from rosbags.rosbag2 import Reader
+
+    from vehicle_estimator.bags.typestores import writer_typestore
+    store = writer_typestore()
+    noise_var = {k: v * v for k, v in id_sim.noise.std().items()}
+    seen = 0
+    with Reader(id_bag) as r:
+        for conn, t, raw in r.messages():
+            k = int(round(t / 1e9 / id_sim.T))
+            msg = store.deserialize_cdr(raw, conn.msgtype)
+            if conn.topic == itf.TOPIC_TRUE_PARAMETERS:
+                values = {p.name: p.value for p in msg.parameters}
+                assert values['h'] == id_sim.eta_true['h'][k] and values['b'] == id_sim.eta_true['b'][k]
+                continue
+            exp = itf.sim_sample_messages(id_sim, k, t, noise_var)[conn.topic]
+            if conn.msgtype == 'sensor_msgs/msg/Imu':
+                for part in ('linear_acceleration', 'angular_velocity'):
+                    got = getattr(msg, part)
+                    np.testing.assert_array_equal([got.x, got.y, got.z], [exp[part][a] for a in 'xyz'])
+                np.testing.assert_array_equal(msg.linear_acceleration_covariance, exp['linear_acceleration_covariance'])
+            elif conn.topic == itf.TOPIC_STEER:
+                assert msg.angle == exp['angle']
+            else:
+                for f in ('front_left', 'u', 'roll', 'fz_rear_right'):
+                    if f in exp:
+                        assert getattr(msg, f) == exp[f]
+            assert itf.stamp_ns({'stamp': {'sec': msg.header.stamp.sec, 'nanosec': msg.header.stamp.nanosec}}) == t
+            seen += 1
+    assert seen == 6 * id_sim.N
+
+
+def test_identify_from_bag_equals_in_memory(identified, id_sim):
+    """The matrices of experiments.design.identify_noise's recipe on the SimResult, exactly."""
+    res = in_memory_matrices([id_sim], ('h', 'b'))
+    nm = identify(res)
+    assert identified.noise.state_names == nm.state_names and identified.noise.sensor_names == nm.sensor_names
+    for name in ('Q', 'R', 'S'):
+        np.testing.assert_array_equal(getattr(identified.noise, name), getattr(nm, name), err_msg=name)
+    assert identified.noise.meta['lambda'] == 0.2
+    assert identified.noise.meta['perturbed'] == ['h', 'b']
+    for word in ('model error RMS', 'sensor error RMS', 'correlation', 'condition numbers', 'Warnings'):
+        assert word in identified.report
+
+
+def test_replay_equals_in_memory_estimator(replayed, test_sim, config, noise_file):
+    """Sim bag -> identified matrices (from a bag) -> replay == Estimator over the SimResult."""
+    Y, steer, w = sim_inputs(test_sim, config)
+    ests = run_in_memory(config, NoiseMatrices.load(noise_file), Y, steer, w)
+    assert replayed.read_error is None
+    assert replayed.steps == test_sim.N
+    assert_same_estimates(replayed.table, ests)
+    np.testing.assert_array_equal(replayed.table['stamp_ns'], np.round(test_sim.t * 1e9))
+    assert set(replayed.summary['rms_vs_truth']) >= {'u', 'v', 'p', 'r', 'roll', 'sideslip', 'fz_front_left'}
+    rms_v = np.sqrt(np.mean((replayed.table['v'] - test_sim.truth['v']) ** 2))
+    assert replayed.summary['rms_vs_truth']['v']['rms'] == pytest.approx(rms_v, rel=1e-12)
+
+
+def test_replay_output_bag_holds_the_estimator_topics(replayed, test_sim):
+    from rosbags.rosbag2 import Reader
+
+    from vehicle_estimator.bags.typestores import writer_typestore
+    store = writer_typestore()
+    with Reader(replayed.paths['bag']) as r:
+        assert {c.topic: c.msgtype for c in r.connections} == {
+            t: itf.MESSAGE_TYPES[t] for t in (itf.TOPIC_STATE, itf.TOPIC_PARAMETERS, itf.TOPIC_TYRE_LOADS,
+                                              itf.TOPIC_INNOVATIONS)}
+        assert r.message_count == 4 * test_sim.N
+        u, h, nis = [], [], []
+        for conn, t, raw in r.messages():
+            msg = store.deserialize_cdr(raw, conn.msgtype)
+            if conn.topic == itf.TOPIC_STATE:
+                u.append(msg.u)
+                assert msg.state_names == ['u', 'v', 'p', 'r', 'roll', 'h', 'b'] and len(msg.covariance) == 49
+            elif conn.topic == itf.TOPIC_PARAMETERS:
+                h.append({p.name: p.value for p in msg.parameters}['h'])
+            elif conn.topic == itf.TOPIC_INNOVATIONS:
+                nis.append(msg.nis)
+    np.testing.assert_array_equal(u, replayed.table['u'])
+    np.testing.assert_array_equal(h, replayed.table['h'])
+    np.testing.assert_array_equal(nis, replayed.table['nis'])
+
+
+def test_output_bag_reads_with_the_mcap_library(replayed):
+    from mcap.reader import make_reader
+    f = replayed.paths['bag'] / 'estimates.mcap'
+    with open(f, 'rb') as fh:
+        reader = make_reader(fh, validate_crcs=True)
+        summary = reader.get_summary()
+        assert summary.statistics.message_count == 4 * replayed.steps
+        assert {s.encoding for s in summary.schemas.values()} == {'ros2msg'}
+        n = sum(1 for _ in reader.iter_messages(log_time_order=True))
+    assert n == 4 * replayed.steps
+
+
+def test_replay_is_bit_identical(test_bag, config, noise_file, replayed, tmp_path):
+    again = bags.replay(test_bag, config, tmp_path / 'again', noise=noise_file, plots=False)
+    for rel in ('estimates/estimates.mcap', 'estimates/metadata.yaml', 'estimates.csv'):
+        assert filecmp.cmp(replayed.out / rel, again.out / rel, shallow=False), rel
+
+
+def test_pooled_bags_equal_pooled_residuals(id_bag, id_sim, tmp_path):
+    other = vss.simulate('noise_identification', seed=2, duration=3.0, perturb={'h': 0.2, 'b': 0.2})
+    bag2 = bags.write_sim_bag(other, tmp_path / 'id2')
+    got = bags.identify([id_bag, bag2], parameters=('h', 'b'))
+    exp = identify(in_memory_matrices([id_sim, other], ('h', 'b')))
+    for name in ('Q', 'R', 'S'):
+        np.testing.assert_array_equal(getattr(got.noise, name), getattr(exp, name), err_msg=name)
+    assert got.noise.meta['seed'] == [1, 2]
+
+
+def test_identify_five_state_matrices_from_unperturbed_bag(tmp_path):
+    sim = vss.simulate('noise_identification', seed=1, duration=3.0)
+    bag = bags.write_sim_bag(sim, tmp_path / 'plain')
+    assert itf.TOPIC_TRUE_PARAMETERS not in bags.open_bag(bag).topics
+    got = bags.identify([bag])
+    exp = identify(in_memory_matrices([sim]))
+    assert got.noise.state_names == ('u', 'v', 'p', 'r', 'roll')
+    np.testing.assert_array_equal(got.noise.Q, exp.Q)
+    np.testing.assert_array_equal(got.noise.S, exp.S)
+
+
+def test_nominal_matrices_from_reference(identified, id_bag, id_sim):
+    got = bags.identify([], parameters=('h', 'b'), lambda_mod=0.5, reference=[id_bag])
+    exp = nominal(in_memory_matrices([id_sim], ('h', 'b')), 0.5)
+    np.testing.assert_array_equal(got.noise.Q, exp.Q)
+    np.testing.assert_array_equal(got.noise.R, exp.R)
+    assert not got.noise.S.any() and got.noise.kind == 'nominal'
+
+
+def test_identify_cli_writes_the_file_the_ekf_loads(id_bag, tmp_path, capsys):
+    from vehicle_estimator.cli import main
+    out = tmp_path / 'noise'
+    out.mkdir()
+    assert main(['identify', str(id_bag), '--parameters', 'h,b', '--out', str(out)]) == 0
+    text = capsys.readouterr().out
+    assert 'condition numbers' in text
+    f = out / 'ekf_h_b_lambda0.2.yaml'
+    nm = NoiseMatrices.load(f)
+    assert nm.state_names == ('u', 'v', 'p', 'r', 'roll', 'h', 'b')
+
+
+def test_sample_bags_are_regenerable(tmp_path):
+    """bags/ holds exactly what `vehicle-estimator make-sample-bags` writes (if this fails after a
+    change of the simulator or the bag writer, run that command with --force and commit bags/)."""
+    from vehicle_estimator.bags.cli import SAMPLE_BAGS as NAMES
+    from vehicle_estimator.bags.cli import make_sample_bags
+    make_sample_bags(tmp_path)
+    for name, *_ in NAMES:
+        for f in ('metadata.yaml', f'{name}.mcap'):
+            assert filecmp.cmp(SAMPLE_BAGS / name / f, tmp_path / name / f, shallow=False), f'{name}/{f}'
+        assert (SAMPLE_BAGS / name / f'{name}.mcap').stat().st_size < 500_000
+
+
+def test_sample_identification_bag_gives_the_design_matrices():
+    """The committed h,b bag identifies to the matrices experiments.design builds in memory."""
+    got = bags.identify([SAMPLE_BAGS / 'noise_identification_seed1_h_b_lambda0.2'], parameters=('h', 'b'))
+    sim = vss.simulate('noise_identification', seed=1, perturb={'h': 0.2, 'b': 0.2})
+    exp = identify(in_memory_matrices([sim], ('h', 'b')))
+    np.testing.assert_array_equal(got.noise.Q, exp.Q)
+    np.testing.assert_array_equal(got.noise.S, exp.S)
+
+
+def test_cli_sim_to_bag_then_replay_writes_every_output(tmp_path, noise_file, capsys):
+    from vehicle_estimator.cli import main
+    bag = tmp_path / 'run'
+    assert main(['sim-to-bag', 'step_steer', '--out', str(bag), '--duration', '1.5', '--seed', '3',
+                 '--perturb', 'h=0.1', '--start-time', '100']) == 0
+    b = bags.open_bag(bag)
+    assert itf.TOPIC_TRUE_PARAMETERS in b.topics and bags.read_description(b.custom_data)['perturb'] == {'h': 0.1}
+    assert main(['sim-to-bag', 'step_steer', '--out', str(bag)]) == 2          # exists: not overwritten
+    assert 'exists already' in capsys.readouterr().err
+    out = tmp_path / 'out'
+    assert main(['replay', str(bag), '--config', 'config/estimator.yaml', '--noise', str(noise_file),
+                 '--out', str(out)]) == 0
+    text = capsys.readouterr().out
+    assert 'RMS error' in text and 'real-time factor' in text
+    for f in ('estimates/metadata.yaml', 'estimates/estimates.mcap', 'estimates.csv', 'summary.yaml',
+              'states.png', 'parameters.png', 'tyre_loads.png', 'innovations.png'):
+        assert (out / f).is_file(), f
+    header = (out / 'estimates.csv').read_text().splitlines()[0].split(',')
+    for c in ('t', 'stamp_ns', 'u', 'sideslip_std', 'h', 'b_std', 'fz_rear_right_std', 'innov_ay_rear',
+              'true_u', 'true_h', 'true_fz_front_left'):
+        assert c in header, c
+    import yaml
+    s = yaml.safe_load((out / 'summary.yaml').read_text())
+    assert s['steps']['first_stamp_ns'] == 100_000_000_000 and 'h' in s['rms_vs_truth']
+    assert main(['bag-info', str(bag), '--fields']) == 0
+    assert 'parameters[i].value' in capsys.readouterr().out
