@@ -7,7 +7,7 @@ writes a rosbag2 folder (metadata.yaml version 8, one MCAP file) from numpy row 
 from __future__ import annotations
 
 import os
-from collections.abc import Iterable, Mapping, Sequence
+from collections.abc import Callable, Iterable, Mapping, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -151,51 +151,78 @@ class Bag:
         return self._store
 
     # -- messages -------------------------------------------------------------------------
-    def read(self, topics: Iterable[str] | None = None) -> ReadResult:
+    def read(self, topics: Iterable[str] | None = None,
+             sink: Callable[[dict[str, TopicMessages]], None] | None = None) -> ReadResult:
         """Raw messages of ``topics`` (None: every topic). Damage stops the read and is
-        returned in ``error``, with every message before it kept."""
+        returned in ``error``, with every message before it kept. With ``sink`` the messages
+        are handed over in batches (bounded memory) and the result holds only the counts."""
         wanted = None if topics is None else set(topics)
         if self._scan_cache is not None:
             res = self._scan_cache
             sel = {k: v for k, v in res.topics.items() if wanted is None or k in wanted}
+            if sink is not None:
+                sink(sel)
+                sel = {}
             return ReadResult(sel, res.messages, res.error, res.bytes_read)
         if self.storage == 'sqlite3':
-            return self._sqlite_read(wanted)
-        return self._scan(wanted)
+            res = self._sqlite_read(wanted)
+            if sink is not None:
+                sink(res.topics)
+                res.topics = {}
+            return res
+        return self._scan(wanted, sink)
 
-    def _scan(self, wanted: set[str] | None) -> ReadResult:
+    def _scan(self, wanted: set[str] | None, sink: Callable[[dict[str, TopicMessages]], None] | None = None
+              ) -> ReadResult:
         per_topic: dict[str, list[tuple[list[int], list[bytes], list[int]]]] = {}
         types: dict[str, str] = {}
         total = 0
         number = 0
         nbytes = 0
         error = None
-        for f in self.files:
-            r = self._reader(f)
-            res = r.scan(wanted_topics=wanted) if wanted is not None else r.scan()
+        unzip = mcapio._zstd().decompress if self.info.get('compression_mode') == 'message' else None
+
+        def collect(r: mcapio.McapReader, res: mcapio.ScanResult, base: int) -> None:
             for cid, times in res.times.items():
+                if not times:
+                    continue
                 ch = r.channels[cid]
                 sch = r.schemas.get(ch.schema_id)
                 types.setdefault(ch.topic, sch.name if sch else '')
-                per_topic.setdefault(ch.topic, []).append(
-                    (times, res.datas[cid], [number + o for o in res.order[cid]]))
+                per_topic.setdefault(ch.topic, []).append((times, res.datas[cid], [base + o for o in res.order[cid]]))
+
+        def merged() -> dict[str, TopicMessages]:
+            out = {}
+            for topic, parts in per_topic.items():
+                datas = [d for p in parts for d in p[1]]
+                if unzip is not None:
+                    datas = [unzip(d) for d in datas]
+                out[topic] = TopicMessages(topic, types[topic], np.array([t for p in parts for t in p[0]], np.int64),
+                                           datas, np.array([o for p in parts for o in p[2]], np.int64))
+            per_topic.clear()
+            return out
+
+        def handler(r: mcapio.McapReader, base: int) -> Callable[[mcapio.ScanResult], None]:
+            def on_batch(b: mcapio.ScanResult) -> None:
+                collect(r, b, base)
+                sink(merged())
+            return on_batch
+
+        for f in self.files:
+            r = self._reader(f)
+            res = r.scan(wanted_topics=wanted, on_batch=None if sink is None else handler(r, number))
+            collect(r, res, number)
             number += res.messages
             total += res.messages
             nbytes += res.offset
             if res.error is not None:
                 error = res.error
                 break
-        out = {}
-        for topic, parts in per_topic.items():
-            times = [t for p in parts for t in p[0]]
-            datas = [d for p in parts for d in p[1]]
-            order = [o for p in parts for o in p[2]]
-            out[topic] = TopicMessages(topic, types[topic], np.array(times, dtype=np.int64), datas,
-                                       np.array(order, dtype=np.int64))
-        if self.info.get('compression_mode') == 'message':
-            z = mcapio._zstd()
-            for tm in out.values():
-                tm.datas = [z.decompress(d) for d in tm.datas]
+        out = merged()
+        if sink is not None:
+            if out:
+                sink(out)
+            out = {}
         return ReadResult(out, total, error, nbytes)
 
     def _sqlite_read(self, wanted: set[str] | None) -> ReadResult:

@@ -111,7 +111,7 @@ def cmd_identify(args: argparse.Namespace) -> int:
 def cmd_replay(args: argparse.Namespace) -> int:
     from .replay import replay
     res = replay(args.bag, args.config, args.out, mapping=args.mapping, noise=args.noise, csv=not args.no_csv,
-                 plots=not args.no_plots, overwrite=args.force,
+                 plots=not args.no_plots, overwrite=args.force, keep_table=False,
                  progress=None if args.quiet else (lambda m: print(m, file=sys.stderr)))
     s = res.summary
     st = s['steps']

@@ -32,6 +32,7 @@ class Channels:
     seconds_read: float = 0.0
     seconds_decode: float = 0.0
     warnings: list[str] = field(default_factory=list)
+    types: dict[str, str] = field(default_factory=dict)
 
     def timeline(self, step_topic: str, T: float, input_timeout: float, time_jump: float) -> Timeline:
         tl = build(self.topics, self.channels, step_topic, T, input_timeout, time_jump)
@@ -96,34 +97,55 @@ def load_channels(bag: Bag, mapping: BagMapping, parameters: Sequence[str] = (),
         stamp_src[topic] = 'header' if use_header else 'log'
         decoders[topic] = cdr.BatchDecoder(store, typ, uniq, with_stamp=use_header)
 
+    # decode batch by batch as the bag is read: only numbers are kept, never all raw messages
+    parts: dict[str, list[tuple[np.ndarray, np.ndarray, np.ndarray]]] = {t: [] for t in by_topic}
+    counts = dict.fromkeys(by_topic, 0)
+    bad = dict.fromkeys(by_topic, 0)
+    first_bad: dict[str, str] = {}
+    t_decode = 0.0
+
+    def sink(batch) -> None:
+        nonlocal t_decode
+        t = time.perf_counter()
+        for topic, tm in batch.items():
+            if topic not in decoders or not len(tm):
+                continue
+            dec = decoders[topic]
+            before = len(dec.failed)
+            values, stamps, ok = dec.decode(tm.datas)
+            counts[topic] += len(tm)
+            nbad = int((~ok).sum())
+            if nbad:
+                bad[topic] += nbad
+                first_bad.setdefault(topic, dec.failed[before][1] if len(dec.failed) > before else '?')
+            st = stamps if stamps is not None else tm.log_times
+            parts[topic].append((st[ok], tm.order[ok], values[ok]))
+        t_decode += time.perf_counter() - t
+
     t0 = time.perf_counter()
-    read = bag.read(needed)
+    read = bag.read(needed, sink=sink)
+    t_read = time.perf_counter() - t0 - t_decode
     t1 = time.perf_counter()
     topics: dict[str, TopicTimes] = {}
     channels: dict[str, tuple[str, np.ndarray, str]] = {}
-    counts, bad, implausible = {}, {}, {}
+    implausible: dict[str, int] = {}
     for topic, chans in by_topic.items():
-        tm = read.topics.get(topic)
         dec = decoders[topic]
-        if tm is None or not len(tm):
-            topics[topic] = TopicTimes(np.zeros(0, np.int64), np.zeros(0, np.int64))
-            for name, s in chans.items():
-                channels[name] = (topic, np.zeros(0), _rule(name))
-            counts[topic] = 0
-            continue
-        values, stamps, ok = dec.decode(tm.datas)
-        cdr.raise_if_all_failed(dec, topic, len(tm))
-        counts[topic] = len(tm)
-        bad[topic] = int((~ok).sum())
+        if counts[topic] and bad[topic] == counts[topic]:
+            raise MessageDecodeError(f'{topic}: none of its {counts[topic]} messages decode as {dec.typename} '
+                                     f'(first: {first_bad.get(topic)})')
         if bad[topic]:
-            warnings.append(f'{topic}: {bad[topic]} of {len(tm)} messages could not be decoded and were dropped '
-                            f'(first: {dec.failed[0][1]})')
-        st = stamps if stamps is not None else tm.log_times
-        topics[topic] = TopicTimes(st[ok], tm.order[ok])
+            warnings.append(f'{topic}: {bad[topic]} of {counts[topic]} messages could not be decoded and were '
+                            f'dropped (first: {first_bad.get(topic)})')
+        p = parts[topic]
+        st = np.concatenate([x[0] for x in p]) if p else np.zeros(0, np.int64)
+        order = np.concatenate([x[1] for x in p]) if p else np.zeros(0, np.int64)
+        values = np.vstack([x[2] for x in p]) if p else np.zeros((0, len(dec.resolved)))
+        p.clear()
+        topics[topic] = TopicTimes(st, order)
         col = {r.path: j for j, r in enumerate(dec.resolved)}
         for name, s in chans.items():
-            raw = values[ok, col[s.field]]
-            val = s.sign * (s.scale * raw + s.offset)
+            val = s.sign * (s.scale * values[:, col[s.field]] + s.offset)
             wild = np.abs(val) > IMPLAUSIBLE
             if wild.any():
                 implausible[name] = int(wild.sum())
@@ -131,11 +153,12 @@ def load_channels(bag: Bag, mapping: BagMapping, parameters: Sequence[str] = (),
                                 f'treated as missing')
                 val = np.where(wild, np.nan, val)
             channels[name] = (topic, val, _rule(name))
-    t2 = time.perf_counter()
+    t_decode += time.perf_counter() - t1
     warnings = list(bag.notes) + warnings
     if read.error is not None:
         warnings.append(str(read.error))
-    return Channels(topics, channels, read, counts, bad, implausible, stamp_src, t1 - t0, t2 - t1, warnings)
+    return Channels(topics, channels, read, counts, bad, implausible, stamp_src, t_read, t_decode, warnings,
+                    {t: present[t].type for t in by_topic})
 
 
 def require_samples(ch: Channels, names: Sequence[str], what: str) -> None:

@@ -18,7 +18,7 @@ import io
 import os
 import struct
 import zlib
-from collections.abc import Iterable, Mapping, Sequence
+from collections.abc import Callable, Iterable, Mapping, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import BinaryIO
@@ -224,10 +224,15 @@ class McapReader:
         self.metadata[name] = meta
 
     def scan(self, wanted: Iterable[int] | None = None, wanted_topics: Iterable[str] | None = None,
-             first_number: int = 0) -> ScanResult:
+             first_number: int = 0, on_batch: Callable[[ScanResult], None] | None = None,
+             batch_messages: int = 20000) -> ScanResult:
         """Read the data section; keep messages of channel ids ``wanted`` or topics
         ``wanted_topics`` (None for both: every channel). Never raises on damage: the error is
-        returned in the result together with everything read before it."""
+        returned in the result together with everything read before it.
+
+        With ``on_batch`` the kept messages are handed over in batches of about
+        ``batch_messages`` (at chunk boundaries) instead of being collected, so memory stays
+        bounded; the returned result then holds no messages, only the counts and the error."""
         want_ids = None if wanted is None else set(wanted)
         want_topics = None if wanted_topics is None else set(wanted_topics)
         everything = want_ids is None and want_topics is None
@@ -245,9 +250,19 @@ class McapReader:
 
         wanted_cache: dict[int, bool] = {}
         times, datas, order = res.times, res.datas, res.order
+        kept = 0
+
+        def flush() -> None:
+            nonlocal kept
+            if on_batch is None or not kept:
+                return
+            on_batch(ScanResult(dict(times), dict(datas), dict(order), kept))
+            for cid in list(times):
+                times[cid], datas[cid], order[cid] = [], [], []
+            kept = 0
 
         def records(buf: bytes | memoryview, base: int, in_chunk: bool, partial: bool = False) -> None:
-            nonlocal number, last_time
+            nonlocal number, last_time, kept
             n = len(buf)
             p = 0
             unpack_rec, unpack_msg = _REC.unpack_from, _MSG.unpack_from
@@ -274,6 +289,7 @@ class McapReader:
                         times[cid].append(lt)
                         datas[cid].append(bytes(buf[b + 22:e]))
                         order[cid].append(number)
+                        kept += 1
                     number += 1
                     res.messages += 1
                     last_time = lt
@@ -320,6 +336,8 @@ class McapReader:
                     elif op in (OP_MESSAGE, OP_SCHEMA, OP_CHANNEL, OP_METADATA):
                         records(head + body, pos, False)
                     pos += 9 + ln
+                    if kept >= batch_messages:
+                        flush()
             except (BagTruncatedError, BagCorruptError) as exc:
                 cls = type(exc)
                 res.error = cls(f'{self.path}: {exc}; read up to byte {pos} of {self.size}: {res.messages} '
@@ -331,6 +349,7 @@ class McapReader:
                                             f'{_fmt_ns(last_time)}', path=self.path, offset=pos, size=self.size,
                                             messages=res.messages, last_time_ns=last_time)
         res.offset = pos
+        flush()
         return res
 
     def _partial_chunk(self, body: bytes) -> bytes:

@@ -93,23 +93,44 @@ def _gate(config: EstimatorConfig) -> float:
 
 
 class _Table:
-    """Per-step rows of numbers, collected as tuples (cheap) and stacked at the end."""
+    """Per-step rows of numbers: collected as tuples per block (cheap), then appended to the CSV,
+    folded into the RMS sums and thinned for the plots, so memory does not grow with the log
+    (unless the whole table is kept for the caller)."""
 
-    def __init__(self, est: Estimator, truth_names: list[str], param_truth: list[str]) -> None:
-        self.sensors = est.sensor_names
-        self.params = est.system.adapted
-        self.truth_names = truth_names
-        self.param_truth = param_truth
+    def __init__(self, sensors: tuple[str, ...], params: tuple[str, ...], truth_names: list[str],
+                 param_truth: list[str], csv_path: Path | None, keep: bool, stride: int) -> None:
+        self.sensors = sensors
+        self.params = params
         cols = ['t', 'stamp_ns', 'segment', 'steer', 'w']
-        cols += [f'y_{s}' for s in self.sensors]
+        cols += [f'y_{s}' for s in sensors]
         cols += list(STATE_KEYS) + [f'{k}_std' for k in STATE_KEYS]
-        cols += list(self.params) + [f'{p}_std' for p in self.params]
+        cols += list(params) + [f'{p}_std' for p in params]
         cols += [f'fz_{w}' for w in WHEELS] + [f'fz_{w}_std' for w in WHEELS]
-        cols += [f'innov_{s}' for s in self.sensors] + [f'innov_{s}_std' for s in self.sensors]
-        cols += [f'accepted_{s}' for s in self.sensors] + ['nis', 'dof', 'reset']
+        cols += [f'innov_{s}' for s in sensors] + [f'innov_{s}_std' for s in sensors]
+        cols += [f'accepted_{s}' for s in sensors] + ['nis', 'dof', 'reset']
         cols += [f'true_{n}' for n in truth_names] + [f'true_{p}' for p in param_truth]
         self.columns = cols
+        index = {c: i for i, c in enumerate(cols)}
+        pairs = [k for k in STATE_KEYS if k in truth_names] + [f'fz_{w}' for w in WHEELS if f'fz_{w}' in truth_names]
+        pairs += list(param_truth)
+        self.pairs = [(c, index[c], index[f'true_{c}']) for c in pairs]
+        self.sq = dict.fromkeys(pairs, 0.0)
+        self.n = dict.fromkeys(pairs, 0)
+        ints = {'stamp_ns', 'segment', 'dof', 'reset'} | {c for c in cols if c.startswith('accepted_')}
+        self.fmt = ['%d' if c in ints else '%.10g' for c in cols]
         self.rows: list[tuple] = []
+        self.kept: list[np.ndarray] = []
+        self.keep = keep
+        self.stride = max(1, stride)
+        self.count = 0
+        self.csv_path = csv_path
+        self.csv_tmp = None
+        self.fh = None
+        if csv_path is not None:
+            self.csv_tmp = csv_path.with_suffix('.csv.tmp')
+            self.fh = open(self.csv_tmp, 'w')   # noqa: SIM115 - closed in close()
+            self.fh.write(','.join(cols) + '\n')
+        self.seconds_csv = 0.0
 
     def add(self, e: Estimate, stamp: int, seg: int, steer: float, w: float, y: np.ndarray, truth: tuple) -> None:
         s, sd = e.states, e.state_std
@@ -122,17 +143,53 @@ class _Table:
             *(e.measured - e.predicted).tolist(), *e.innovation_std.tolist(), *e.used.tolist(),
             e.nis, e.dof, 1 if e.event else 0, *truth))
 
-    def array(self) -> np.ndarray:
+    def flush(self) -> None:
         if not self.rows:
-            return np.zeros((0, len(self.columns)))
-        return np.array(self.rows, dtype=np.float64)
+            return
+        arr = np.array(self.rows, dtype=np.float64)
+        self.rows = []
+        for c, i, j in self.pairs:
+            d = arr[:, i] - arr[:, j]
+            ok = np.isfinite(d)
+            self.sq[c] += float(np.sum(d[ok] ** 2))
+            self.n[c] += int(ok.sum())
+        if self.fh is not None:
+            t = time.perf_counter()
+            np.savetxt(self.fh, arr, fmt=self.fmt, delimiter=',')
+            self.seconds_csv += time.perf_counter() - t
+        if self.keep:
+            self.kept.append(arr)
+        else:
+            idx = np.arange(self.count, self.count + len(arr))
+            self.kept.append(arr[idx % self.stride == 0])
+        self.count += len(arr)
+
+    def close(self) -> Path | None:
+        self.flush()
+        if self.fh is not None:
+            self.fh.close()
+            self.fh = None
+            os.replace(self.csv_tmp, self.csv_path)
+            return self.csv_path
+        return None
+
+    def table(self) -> dict[str, np.ndarray]:
+        arr = np.vstack(self.kept) if self.kept else np.zeros((0, len(self.columns)))
+        return {c: arr[:, i] for i, c in enumerate(self.columns)}
+
+    def rms(self) -> dict[str, Any]:
+        return {c: {'rms': float(np.sqrt(self.sq[c] / self.n[c])), 'samples': int(self.n[c])}
+                for c in self.sq if self.n[c]}
 
 
 def replay(bag_path: str | os.PathLike, config: EstimatorConfig | dict | str | os.PathLike, out: str | os.PathLike,
            mapping: mp.BagMapping | str | os.PathLike | None = None, noise: NoiseMatrices | str | None = None,
-           csv: bool = True, plots: bool = True, overwrite: bool = False,
+           csv: bool = True, plots: bool = True, overwrite: bool = False, keep_table: bool = True,
            progress: Callable[[str], None] | None = None) -> ReplayResult:
-    """Replay ``bag_path`` through the EKF configured by ``config``; outputs under ``out``."""
+    """Replay ``bag_path`` through the EKF configured by ``config``; outputs under ``out``.
+
+    ``keep_table``: the result's ``table`` holds every step (memory grows with the log); False
+    keeps only the rows plotted (at most ``plots.MAX_POINTS``), for long logs."""
     t_start = time.perf_counter()
     say = progress or (lambda _msg: None)
     if isinstance(config, dict):
@@ -165,22 +222,22 @@ def replay(bag_path: str | os.PathLike, config: EstimatorConfig | dict | str | o
     truth_names = [k for k in mp.TRUTH_QUANTITIES if f'truth.{k}' in ch.channels and len(ch.channels[f'truth.{k}'][1])]
     param_truth = [p for p in adapted if f'param.{p}' in ch.channels and np.isfinite(ch.channels[f'param.{p}'][1]).any()]
 
+    from .plots import MAX_POINTS
     t_filter = t_encode = t_build = 0.0
     store = writer_typestore()
     bounds = {a.name: (a.lower, a.upper) for a in config.adapted}
     gate = _gate(config)
+    table = _Table(config.sensors.names, tuple(adapted), truth_names, param_truth,
+                   out / 'estimates.csv' if csv else None, keep_table, -(-tl.steps // MAX_POINTS))
     outbag = OutputBag(out / 'estimates', {t: itf.MESSAGE_TYPES[t] for t in OUTPUT_TOPICS}, store,
                        custom_data={'vehicle_estimator': yaml.safe_dump(
                            {'source': 'vehicle-estimator replay', 'bag': str(Path(bag_path)),
                             'config': config.source, 'mapping': bm.source}, sort_keys=True)})
     encoders: dict[str, BatchEncoder] | None = None
-    table: _Table | None = None
     events: list[dict[str, Any]] = []
     try:
         for seg in tl.segments:
             est = Estimator(config, noise)
-            if table is None:
-                table = _Table(est, truth_names, param_truth)
             v = seg.values
             Y = np.column_stack([v[f'sensor.{s}'] for s in config.sensors.names]) if len(seg.stamps) else \
                 np.zeros((0, len(config.sensors.names)))
@@ -214,26 +271,23 @@ def replay(bag_path: str | os.PathLike, config: EstimatorConfig | dict | str | o
                     encoders = _write(outbag, store, encoders, pending, pend_stamps)
                     t_encode += time.perf_counter() - t2
                     pending, pend_stamps = [], []
+                    table.flush()
             t2 = time.perf_counter()
             encoders = _write(outbag, store, encoders, pending, pend_stamps)
             t_encode += time.perf_counter() - t2
+            table.flush()
     finally:
         t2 = time.perf_counter()
         outbag.close()
         t_encode += time.perf_counter() - t2
-    if table is None:
-        table = _Table(Estimator(config, noise), truth_names, param_truth)
-    arr = table.array()
-    tab = {c: arr[:, i] for i, c in enumerate(table.columns)}
+        csv_path = table.close()
+    tab = table.table()
     paths = {'bag': out / 'estimates'}
-    t3 = time.perf_counter()
-    if csv:
-        paths['csv'] = _write_csv(out / 'estimates.csv', table.columns, arr)
-    t_csv = time.perf_counter() - t3
-    errors = _rms(tab, truth_names, param_truth)
-    summary = _summary(bag_path, config, bm, ch, tl, tab, errors, events)
+    if csv_path is not None:
+        paths['csv'] = csv_path
+    summary = _summary(bag_path, config, bm, ch, tl, table.count, table.rms(), events)
     t4 = time.perf_counter()
-    if plots and len(arr):
+    if plots and len(tab['t']):
         from .plots import plot_all
         paths.update(plot_all(tab, table, out))
     t_plots = time.perf_counter() - t4
@@ -241,7 +295,7 @@ def replay(bag_path: str | os.PathLike, config: EstimatorConfig | dict | str | o
     total = time.perf_counter() - t_start
     summary['timing'] = {k: round(v, 4) for k, v in {
         'read_s': ch.seconds_read, 'decode_s': ch.seconds_decode, 'filter_s': t_filter,
-        'build_messages_s': t_build, 'encode_write_s': t_encode, 'csv_s': t_csv, 'plots_s': t_plots,
+        'build_messages_s': t_build, 'encode_write_s': t_encode, 'csv_s': table.seconds_csv, 'plots_s': t_plots,
         'total_s': total}.items()}
     summary['timing']['real_time_factor'] = round(duration / total, 1) if total > 0 else None
     paths['summary'] = _write_yaml(out / 'summary.yaml', summary)
@@ -295,38 +349,13 @@ def _write(outbag: OutputBag, store: Any, encoders: dict[str, BatchEncoder] | No
     return encoders
 
 
-def _write_csv(path: Path, columns: list[str], arr: np.ndarray) -> Path:
-    ints = {'stamp_ns', 'segment', 'dof', 'reset'} | {c for c in columns if c.startswith('accepted_')}
-    fmt = ['%d' if c in ints else '%.10g' for c in columns]
-    tmp = path.with_suffix('.csv.tmp')
-    with open(tmp, 'w') as fh:
-        fh.write(','.join(columns) + '\n')
-        if len(arr):
-            np.savetxt(fh, arr, fmt=fmt, delimiter=',')
-    os.replace(tmp, path)
-    return path
-
-
-def _rms(tab: dict[str, np.ndarray], truth_names: list[str], param_truth: list[str]) -> dict[str, Any]:
-    out: dict[str, Any] = {}
-    pairs = [(k, k) for k in STATE_KEYS if k in truth_names]
-    pairs += [(f'fz_{w}', f'fz_{w}') for w in WHEELS if f'fz_{w}' in truth_names]
-    pairs += [(p, p) for p in param_truth]
-    for est_col, true_name in pairs:
-        e, t = tab[est_col], tab[f'true_{true_name}']
-        ok = np.isfinite(e) & np.isfinite(t)
-        if ok.any():
-            out[est_col] = {'rms': float(np.sqrt(np.mean((e[ok] - t[ok]) ** 2))), 'samples': int(ok.sum())}
-    return out
-
-
-def _summary(bag_path, config, bm, ch, tl: Timeline, tab, errors, events) -> dict[str, Any]:
-    stamps = tab['stamp_ns'] if len(tab['stamp_ns']) else np.zeros(0)
+def _summary(bag_path, config, bm, ch, tl: Timeline, steps: int, errors, events) -> dict[str, Any]:
+    stamps = np.concatenate([s.stamps for s in tl.segments]) if tl.segments else np.zeros(0, np.int64)
     duration = sum(float(s.stamps[-1] - s.stamps[0]) / 1e9 + config.filter.T for s in tl.segments if len(s.stamps))
     topics = {}
     for t, n in sorted(ch.messages.items()):
         st = tl.order_stats.get(t)
-        topics[t] = {'type': ch.read.topics[t].type if t in ch.read.topics else None, 'messages': int(n),
+        topics[t] = {'type': ch.types.get(t), 'messages': int(n),
                      'undecodable': int(ch.undecodable.get(t, 0)), 'time': ch.stamp_source.get(t),
                      'duplicates': st.duplicates if st else 0, 'out_of_order': st.out_of_order if st else 0,
                      'backward_jumps': st.jumps if st else 0,
@@ -338,10 +367,10 @@ def _summary(bag_path, config, bm, ch, tl: Timeline, tab, errors, events) -> dic
         'read': {'messages': int(ch.read.messages), 'bytes': int(ch.read.bytes_read),
                  'error': None if ch.read.error is None else str(ch.read.error)},
         'topics': topics,
-        'steps': {'estimated': int(len(stamps)), 'skipped_no_input': int(sum(s.skipped for s in tl.segments)),
+        'steps': {'estimated': int(steps), 'skipped_no_input': int(sum(s.skipped for s in tl.segments)),
                   'decimated': int(sum(s.decimated for s in tl.segments)), 'segments': len(tl.segments),
-                  'first_stamp_ns': int(stamps[0]) if len(stamps) else None,
-                  'last_stamp_ns': int(stamps[-1]) if len(stamps) else None, 'duration_s': round(duration, 6)},
+                  'first_stamp_ns': int(stamps[0]) if steps else None,
+                  'last_stamp_ns': int(stamps[steps - 1]) if steps else None, 'duration_s': round(duration, 6)},
         'filter_events': events,
         'rms_vs_truth': errors,
         'warnings': list(dict.fromkeys(tl.warnings)),

@@ -78,16 +78,35 @@ def reader_typestore(schemas: Iterable[tuple[str, str, str]], fallback: bool = T
             merged[name] = fields
     origin = dict.fromkeys(merged, 'bag')
     if fallback:
+        # installed definitions for what the bag references but does not define (and for
+        # topics without an embedded definition), with everything those reference in turn
         std = writer_typestore()
-        extra = {n: std.fielddefs[n] for n in std.fielddefs if n not in merged}
-        origin.update(dict.fromkeys(extra, 'installed'))
-        merged = {**extra, **merged}
+        todo = [t for t, _, data in schemas if not data and t not in merged]
+        todo += [r for f in merged.values() for r in _references(f) if r not in merged]
+        while todo:
+            name = todo.pop()
+            if name in merged or name not in std.fielddefs:
+                continue
+            merged[name] = std.fielddefs[name]
+            origin[name] = 'installed'
+            todo += [r for r in _references(merged[name]) if r not in merged]
     store = get_typestore(Stores.EMPTY)
     try:
         store.register(merged)
     except Exception as exc:
         raise SchemaError(f'cannot register the bag\'s message definitions: {exc}') from None
     return store, origin
+
+
+def _references(fielddefs: Any) -> list[str]:
+    """Type names a (consts, fields) definition refers to."""
+    out = []
+    for _name, (node, detail) in fielddefs[1]:
+        if node == 2:                      # NAME
+            out.append(detail)
+        elif node in (3, 4) and detail[0][0] == 2:   # ARRAY / SEQUENCE of a message
+            out.append(detail[0][1])
+    return out
 
 
 def typestore_has(store: Any, typename: str) -> bool:
