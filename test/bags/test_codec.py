@@ -183,3 +183,26 @@ def test_chunks_without_wanted_channels_are_skipped(tmp_path, store):
     assert r.has_summary and len(r.chunk_channels) > 5
     res = r.scan(wanted_topics=['/small'])
     assert [len(v) for v in res.times.values()] == [10] and res.messages < 100   # only the last chunk read
+
+
+@pytest.mark.parametrize('storage', ['sqlite3', 'mcap-file-compressed'])
+def test_other_rosbag2_storages(tmp_path, store, storage):
+    """sqlite3 bags (read through rosbags) and MCAP bags compressed as a whole file (.mcap.zstd)."""
+    from rosbags.rosbag2 import StoragePlugin, Writer
+    from rosbags.rosbag2.enums import CompressionFormat, CompressionMode
+    typ = 'estimator_msgs/msg/SteeringAngle'
+    w = Writer(tmp_path / 'b', version=8,
+               storage_plugin=StoragePlugin.SQLITE3 if storage == 'sqlite3' else StoragePlugin.MCAP)
+    if storage != 'sqlite3':
+        w.set_compression(CompressionMode.FILE, CompressionFormat.ZSTD)
+    with w:
+        c = w.add_connection('/vehicle/steer', typ, typestore=store)
+        for i in range(50):
+            w.write(c, i * 1000, _raw(store, typ, {'header': itf.header(i * 1000), 'angle': i / 4}))
+    bag = open_bag(tmp_path / 'b')
+    assert bag.topics['/vehicle/steer'].count == 50
+    got = []
+    bag.read(['/vehicle/steer'], sink=lambda b: got.extend(b['/vehicle/steer'].datas))
+    v, st, ok = cdr.BatchDecoder(bag.typestore, typ, ['angle'], True).decode(got)
+    np.testing.assert_array_equal(v[:, 0], np.arange(50) / 4)
+    np.testing.assert_array_equal(st, np.arange(50) * 1000)

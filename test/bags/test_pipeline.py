@@ -226,3 +226,17 @@ def test_cli_sim_to_bag_then_replay_writes_every_output(tmp_path, noise_file, ca
     assert s['steps']['first_stamp_ns'] == 100_000_000_000 and 'h' in s['rms_vs_truth']
     assert main(['bag-info', str(bag), '--fields']) == 0
     assert 'parameters[i].value' in capsys.readouterr().out
+
+
+def test_long_logs_keep_only_the_plotted_rows(test_bag, config, noise_file, replayed, tmp_path, monkeypatch):
+    """keep_table=False (the CLI): the CSV has every step, memory only the rows plotted."""
+    from vehicle_estimator.bags import plots
+    monkeypatch.setattr(plots, 'MAX_POINTS', 50)
+    res = bags.replay(test_bag, config, tmp_path / 'o', noise=noise_file, plots=False, keep_table=False)
+    n = replayed.steps
+    stride = -(-n // 50)
+    np.testing.assert_array_equal(res.table['u'], replayed.table['u'][::stride])
+    assert (res.out / 'estimates.csv').read_text().count('\n') == n + 1
+    for k, v in replayed.summary['rms_vs_truth'].items():
+        assert res.summary['rms_vs_truth'][k]['rms'] == pytest.approx(v['rms'], rel=1e-12)
+        assert res.summary['rms_vs_truth'][k]['samples'] == v['samples']
