@@ -111,14 +111,23 @@ def test_cog_every_lambda_and_larger_lambda_is_faster():
     assert ts[-1] < ts[0], ts
 
 
-@pytest.mark.slow
-@pytest.mark.xfail(strict=True, reason=(
-    'from [100, 100, 100, 0.5] the first second diverges (covariance resets) and the parameters '
-    'stall near their bounds: measured m -78 %, b -92 %, Ixx -59 %, Izz -99 %'))
-def test_multi_parameter_identification():
+@pytest.fixture(scope='module')
+def multi_run():
     nd = identify_noise(DESIGN, [tuple(ex.MULTI_START)])
-    _, results = ex.multi_parameter(nd, DESIGN.test_seed)
-    s = results[0].summary
+    return ex.multi_parameter(nd, DESIGN.test_seed)[1][0].summary
+
+
+def test_multi_parameter_inertias_within_20_percent(multi_run):
+    # the part of Sec. 4.6 that holds: both inertias from 100 kg m^2 to within 20 %, no reset
+    for k in ('Ixx', 'Izz'):
+        assert abs(multi_run[k]['rel_error']) <= 0.2, (k, multi_run[k])
+
+
+@pytest.mark.xfail(strict=True, reason=(
+    'Ixx and Izz are within 20 % but m and b end 16 % low (measured m -16 %, b -16 %, Ixx -1 %, '
+    'Izz -17 %; five seeds: m -16 +- 3 %, b -18 +- 8 %)'))
+def test_multi_parameter_identification(multi_run):
+    s = multi_run
     assert abs(s['m']['rel_error']) <= 0.1 and abs(s['b']['rel_error']) <= 0.1, s
     assert abs(s['Ixx']['rel_error']) <= 0.2 and abs(s['Izz']['rel_error']) <= 0.2, s
 

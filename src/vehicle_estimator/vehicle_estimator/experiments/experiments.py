@@ -15,11 +15,19 @@ from .runs import EKFRun, run_ekf, run_linear, run_open_loop
 STATE_KEYS = ('u', 'v', 'p', 'r', 'roll')
 SENSOR_KEYS = FOUR_ACCELEROMETERS
 WITH_ROLL = FOUR_ACCELEROMETERS + ('roll_rate',)
-#: Prior standard deviations of adapted parameters started far from their values: wide enough
-#: to say "somewhere in the range of passenger cars", independent of the source's values.
-PRIOR_STD = {'h': 0.5, 'b': 1.0, 'm': 1000.0, 'Ixx': 1000.0, 'Izz': 2000.0, 'C_alpha': 7000.0}
 COG_START = {'h': 0.7, 'b': 0.2}
 MULTI_START = {'m': 100.0, 'Ixx': 100.0, 'Izz': 100.0, 'b': 0.5}
+#: Initial standard deviation of a parameter started at a guess (Secs. 4.4, 4.6), relative to
+#: the guess: the guess is known to its order of magnitude only. (A wider prior, e.g. "any
+#: passenger car", lets the first corrections jump far outside the linearisation's validity
+#: and the multi-parameter run diverges; measured in docs/reproduction.md.)
+GUESS_REL_STD = 1.0
+#: C_alpha starts at its nominal value (Sec. 4.3), known to lambda = 20 %.
+C_ALPHA_REL_STD = 0.2
+
+
+def start_at(guess: dict[str, float]) -> dict[str, tuple[float, float]]:
+    return {k: (v, GUESS_REL_STD * abs(v)) for k, v in guess.items()}
 
 
 def rms(a: np.ndarray, b: np.ndarray) -> float:
@@ -129,7 +137,7 @@ class CAlpha:
 
 def c_alpha(nd: NoiseDesign, base: NonAdaptive) -> CAlpha:
     lam = nd.design.lambda_default
-    start = {'C_alpha': (35000.0, PRIOR_STD['C_alpha'])}
+    start = {'C_alpha': (35000.0, C_ALPHA_REL_STD * 35000.0)}
     ekf = run_ekf(base.case.run, nd.for_parameters(('C_alpha',), lam), FOUR_ACCELEROMETERS, start)
     return CAlpha(base, ekf, adapted_summary(base.case, ekf, nd.design.T),
                   rms(ekf.state('v'), base.case.truth('v')), base.rms['ekf']['v'])
@@ -147,8 +155,7 @@ class CogResult:
 
 def cog_run(nd: NoiseDesign, case: Case, lam: float, sensors: Sequence[str], noise=None) -> CogResult:
     noise = nd.for_parameters(('h', 'b'), lam) if noise is None else noise
-    start = {k: (v, PRIOR_STD[k]) for k, v in COG_START.items()}
-    ekf = run_ekf(case.run, noise, sensors, start)
+    ekf = run_ekf(case.run, noise, sensors, start_at(COG_START))
     return CogResult(lam, tuple(sensors), ekf, adapted_summary(case, ekf, nd.design.T), state_rms(case, ekf))
 
 
@@ -182,7 +189,7 @@ def multi_parameter(nd: NoiseDesign, seed: int) -> tuple[Case, list[MultiResult]
     names = tuple(MULTI_START)
     lam = nd.design.lambda_default
     case = Case.make('multi_parameter', seed, nd.design.T)
-    start = {k: (v, PRIOR_STD[k]) for k, v in MULTI_START.items()}
+    start = start_at(MULTI_START)
     runs = [('identified', nd.for_parameters(names, lam))]
     runs += [(f'nominal {lm}', nd.nominal(names, lam, lm)) for lm in nd.design.lambda_mods]
     out = []
