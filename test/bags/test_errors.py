@@ -320,3 +320,87 @@ def test_out_folder_is_not_overwritten(test_bag, config, noise_file, tmp_path):
     with pytest.raises(bags.BagError, match='not empty'):
         bags.replay(test_bag, config, out, noise=noise_file, plots=False)
     shutil.rmtree(out)
+
+
+# -- fuzzing -----------------------------------------------------------------------------------
+def _mutate(data: bytes, rng) -> bytes:
+    d = bytearray(data)
+    kind = rng.choice(['cut', 'flip', 'zeros', 'cut+flip', 'header', 'footer'])
+    if kind.startswith('cut'):
+        d = d[:rng.randrange(len(d))]
+    if kind.endswith('flip'):
+        for _ in range(rng.randint(1, 20)):
+            if d:
+                d[rng.randrange(len(d))] ^= 1 << rng.randrange(8)
+    if kind == 'zeros' and d:
+        a = rng.randrange(len(d))
+        d[a:a + 300] = bytes(len(d[a:a + 300]))
+    if kind == 'header':
+        d[rng.randrange(8, 200)] ^= 0xFF
+    if kind == 'footer':
+        d[len(d) - rng.randrange(1, 400)] ^= 0xFF
+    return bytes(d)
+
+
+def test_fuzzed_files_fail_only_with_bag_errors(tmp_path):
+    """Random cuts and bit flips: reading ends with the data it could read, or a BagError --
+    never another exception, never a hang."""
+    import random
+
+    from vehicle_estimator.bags import cdr
+    data = mcap_of(SAMPLE_BAGS / 'cog_identification_seed101').read_bytes()
+    rng = random.Random(1)
+    f = tmp_path / 'f.mcap'
+    outcomes = set()
+    for _ in range(80):
+        f.write_bytes(_mutate(data, rng))
+        try:
+            bag = bags.open_bag(f)
+            res = bag.read()
+            for tm in res.topics.values():
+                if tm.type in bag.typestore.fielddefs:
+                    cdr.BatchDecoder(bag.typestore, tm.type, [], with_stamp=True).decode(tm.datas)
+            outcomes.add('read' if res.error is None else type(res.error).__name__)
+        except bags.BagError as exc:
+            outcomes.add(type(exc).__name__)
+    assert {'BagTruncatedError', 'BagCorruptError'} <= outcomes
+
+
+def test_fuzzed_bags_replay_or_fail_cleanly(tmp_path, noise_file):
+    import random
+    data = mcap_of(SAMPLE_BAGS / 'cog_identification_seed101').read_bytes()
+    rng = random.Random(7)
+    for i in range(6):
+        f = tmp_path / f'f{i}.mcap'
+        f.write_bytes(_mutate(data, rng))
+        try:
+            res = bags.replay(f, _cfg(), tmp_path / f'o{i}', noise=noise_file, plots=False)
+        except bags.BagError:
+            continue
+        assert (res.out / 'estimates' / 'metadata.yaml').is_file()
+
+
+def test_fuzzed_mapping_files_fail_with_mapping_errors():
+    import random
+    rng = random.Random(3)
+    junk = [None, 0, 1.5, 'x', [], ['a'], {}, {'topic': 3}, {'field': None}, True, {'from': 'x'}]
+    base = mapping_dict()
+    for _ in range(200):
+        d = {k: (dict(v) if isinstance(v, dict) else v) for k, v in base.items()}
+        d['sensors'] = {k: dict(v) for k, v in base['sensors'].items()}
+        where = rng.choice(['top', 'sensor', 'input', 'w', 'time'])
+        if where == 'top':
+            d[rng.choice(['sensors', 'inputs', 'time', 'truth', 'convention', 'version'])] = rng.choice(junk)
+        elif where == 'sensor':
+            d['sensors']['ax_front'][rng.choice(['topic', 'field', 'scale', 'offset', 'convention', 'position',
+                                                 'stamp'])] = rng.choice(junk)
+        elif where == 'input':
+            d['inputs'] = dict(base['inputs'], steer=rng.choice(junk))
+        elif where == 'w':
+            d['inputs'] = dict(base['inputs'], w=rng.choice(junk))
+        else:
+            d['time'] = {rng.choice(['source', 'step_on', 'time_jump', 'x']): rng.choice(junk)}
+        try:
+            from_dict(d)
+        except bags.MappingError:
+            pass

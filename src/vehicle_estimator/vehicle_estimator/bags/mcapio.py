@@ -158,11 +158,14 @@ class McapReader:
         op, ln = _REC.unpack(head)
         if op != OP_HEADER:
             raise BagFormatError(f'{self.path}: MCAP header record missing (opcode {op:#x})')
-        body = fh.read(ln)
-        if len(body) < ln:
+        if 17 + ln > self.size:
             raise BagTruncatedError(f'{self.path}: file ends inside the MCAP header', path=self.path, offset=8,
                                     size=self.size)
-        self.profile, _ = _string(body, 0)
+        body = fh.read(ln)
+        try:
+            self.profile, _ = _string(body, 0)
+        except (struct.error, ValueError, UnicodeDecodeError) as exc:
+            raise BagFormatError(f'{self.path}: malformed MCAP header record ({exc})') from None
 
     def _read_summary(self, fh: BinaryIO) -> None:
         if self.size < self.data_start + 37:
@@ -198,9 +201,11 @@ class McapReader:
                 meta_offsets.append(_U64.unpack_from(body, 0)[0])
             pos += 9 + ln
         for off in meta_offsets:
+            if not self.data_start <= off < self.size - 9:
+                raise ValueError('metadata index points outside the file')
             fh.seek(off)
             op, ln = _REC.unpack(fh.read(9))
-            if op == OP_METADATA:
+            if op == OP_METADATA and off + 9 + ln <= self.size:
                 self._metadata(fh.read(ln))
         self.has_summary = True
 
