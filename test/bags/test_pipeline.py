@@ -240,3 +240,17 @@ def test_long_logs_keep_only_the_plotted_rows(test_bag, config, noise_file, repl
     for k, v in replayed.summary['rms_vs_truth'].items():
         assert res.summary['rms_vs_truth'][k]['rms'] == pytest.approx(v['rms'], rel=1e-12)
         assert res.summary['rms_vs_truth'][k]['samples'] == v['samples']
+
+
+def test_identify_through_a_mapping_with_truth(id_bag, identified):
+    """A mapping that names every channel (truth included) gives what the default topics give."""
+    from vehicle_estimator.bags.mapping import from_dict
+    sensors = {n: {'topic': c.topic, 'field': c.field} for n, c in itf.SENSOR_CHANNELS.items()}
+    truth = {k: {'topic': itf.TOPIC_GROUND_TRUTH, 'field': k} for k in ('u', 'v', 'p', 'r', 'roll')}
+    m = from_dict({'sensors': sensors, 'truth': truth, 'true_parameters': itf.TOPIC_TRUE_PARAMETERS,
+                   'inputs': {'steer': {'topic': itf.TOPIC_STEER, 'field': 'angle'},
+                              'w': {'front_left': {'topic': itf.TOPIC_WHEEL_SPEEDS, 'field': 'front_left'},
+                                    'front_right': {'topic': itf.TOPIC_WHEEL_SPEEDS, 'field': 'front_right'}}}})
+    got = bags.identify([id_bag], parameters=('h', 'b'), mapping=m)
+    for name in ('Q', 'R', 'S'):
+        np.testing.assert_array_equal(getattr(got.noise, name), getattr(identified.noise, name))
