@@ -81,7 +81,7 @@ def test_live_verdict_equals_the_offline_rule_on_the_same_history():
     # (the live monitor's times come from the ns stamps: equal up to rounding)
     assert live.status == offline.status
     assert (live.rsd, live.drift, live.value) == pytest.approx((offline.rsd, offline.drift, offline.value), rel=1e-2)
-    live_codes = mon.buffers['verdict/h'].columns_dict()['code']
+    live_codes = mon.buffers['verdict'].columns_dict()['code:h']
     code = {'not-excited': 0, 'settling': 1, 'settled': 2}
     assert list(live_codes) == [code[v.status] for _, v in hist]
 
@@ -158,9 +158,25 @@ def test_history_points_bound_the_plotted_series():
     mon = Monitor(MonitorSettings(history_points=100))
     _feed(mon, 0, 1000)
     assert all(len(b) <= 100 for b in mon.buffers.values())
-    assert set(mon.keys()) >= {'param/b', 'param/h', 'state/v', 'truth/v', 'load/front_left',
-                               'truth_load/front_left', 'innov/ay_front', 'nis', 'input/steer',
-                               'input/lateral_accel', 'verdict/b'}
+    assert mon.keys() == ['input:steer', 'input:lateral_accel', 'truth', 'state', 'param', 'verdict', 'load',
+                          'innov']      # one table per topic, in the order of the first messages
+    assert mon.buffers['param'].columns == ('t', 'value:h', 'std:h', 'value:b', 'std:b')
+    assert mon.buffers['innov'].columns[:5] == ('t', 'nis', 'dof', 'inn:ax_front', 'std:ax_front')
+
+
+def test_a_table_starts_over_when_its_names_change():
+    from vehicle_estimator.monitor.buffers import Cursor
+    mon = Monitor()
+    _feed(mon, 0, 100)
+    _, cursor, reset = mon.read('param', None)
+    assert reset
+    msg = fake_run.messages(100)[itf.TOPIC_PARAMETERS]
+    msg['parameters'].append({'name': 'm', 'value': 830.0, 'std': 50.0, 'lower': 0.0, 'upper': math.inf})
+    mon.feed(itf.TOPIC_PARAMETERS, msg)
+    cols, cursor2, reset = mon.read('param', cursor)
+    assert reset and list(cols) == ['t', 'value:h', 'std:h', 'value:b', 'std:b', 'value:m', 'std:m']
+    assert len(cols['t']) == 1 and isinstance(cursor2, Cursor)
+    assert mon.snapshot().parameters[-1].name == 'm'
 
 
 def test_terminal_lines_and_rich_view(run30):
@@ -192,7 +208,8 @@ def test_report_is_self_contained(tmp_path, run30):
     mon, _ = run30
     path = write_html(mon.series(), tmp_path / 'r' / 'report.html', title='test <run>')
     html = path.read_text()
-    assert 'series:param/b' in html and 'series:nis' in html and 'series:truth/v' in html
+    assert 'series:param:b' in html and 'series:innov:nis' in html and 'series:truth:v' in html
+    assert 'series:truth:fz_front_left' in html and 'series:input:steer' in html
     assert 'test &lt;run&gt;' in html
     assert not re.search(r'<(script|link)[^>]+(src|href)=["\']?(https?:)?//', html), 'loads something from outside'
     assert 'cdn.bokeh.org' not in html
@@ -213,7 +230,7 @@ def test_report_from_plain_arrays_computes_the_verdicts(tmp_path):
     assert verdicts['drifting'][0] == SETTLING and 'drift' in verdicts['drifting'][1]
     assert verdicts['b'][0] == SETTLED
     html = write_html(series, tmp_path / 'plain.html', max_points=500).read_text()
-    assert 'series:param/drifting' in html and '(true 1.1)' in html and '&gt;settling&lt;' in html
+    assert 'series:param:drifting' in html and '(true 1.1)' in html and '&gt;settling&lt;' in html
 
 
 def test_series_from_messages_matches_the_live_monitor():

@@ -13,15 +13,19 @@ rate (for the verdict, excitation and NIS), bounded by ``max_rows`` as well.
 """
 from __future__ import annotations
 
+import itertools
 from collections import deque
 from collections.abc import Sequence
 from dataclasses import dataclass
 
 import numpy as np
 
+_ids = itertools.count(1)
+
 
 @dataclass(frozen=True)
 class Cursor:
+    buffer: int = 0            # which buffer (a replaced buffer never matches)
     generation: int = -1
     count: int = 0
 
@@ -37,6 +41,7 @@ class DecimatingBuffer:
         self.stride = 1
         self.generation = 0       # incremented at each compaction
         self.offered = 0          # rows offered since the start
+        self.id = next(_ids)
 
     def append(self, row: Sequence[float]) -> bool:
         """Offer one row (in column order); returns whether it was kept."""
@@ -66,8 +71,9 @@ class DecimatingBuffer:
     def since(self, cursor: Cursor | None) -> tuple[np.ndarray, Cursor, bool]:
         """Rows added since ``cursor`` -> ``(rows, new cursor, reset)``; ``reset`` means the rows
         replace everything the reader had (first read, or the buffer was compacted)."""
-        new = Cursor(self.generation, self.count)
-        if cursor is None or cursor.generation != self.generation or cursor.count > self.count:
+        new = Cursor(self.id, self.generation, self.count)
+        if cursor is None or cursor.buffer != self.id or cursor.generation != self.generation \
+                or cursor.count > self.count:
             return self.array(), new, True
         return self._data[cursor.count:self.count].copy(), new, False
 

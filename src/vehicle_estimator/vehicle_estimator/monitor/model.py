@@ -3,9 +3,14 @@
 :class:`Monitor` takes the messages of the topic contract (``vehicle_estimator.interface``: the
 same dicts the nodes, the bag tools and the replay build) through :meth:`Monitor.feed`, and keeps
 
-- bounded plot histories (:class:`~.buffers.DecimatingBuffer`, one per plotted series, keys
-  ``param/<name>``, ``state/<name>``, ``truth/<name>``, ``load/<wheel>``, ``truth_load/<wheel>``,
-  ``innov/<sensor>``, ``nis``, ``input/<name>``, ``verdict/<name>``);
+- bounded plot histories (:class:`~.buffers.DecimatingBuffer`), one table per topic, so that a
+  page gets one update per topic: ``param`` (columns ``t``, ``value:<name>``, ``std:<name>``),
+  ``true_param`` (``value:<name>``), ``state`` (``value:<state>``, ``std:<state>``), ``truth``
+  (``value:<state>``, ``fz:<wheel>``), ``load`` (``value:<wheel>``, ``std:<wheel>``), ``innov``
+  (``nis``, ``dof``, ``inn:<sensor>``, ``std:<sensor>``), ``input:steer`` and
+  ``input:lateral_accel`` (``value:steer``, ``value:lateral_accel``), ``verdict``
+  (``code:<name>``: 0 not-excited, 1 settling, 2 settled). A table whose set of names changes
+  (another parameter or sensor set) starts over;
 - full-rate windows of the last seconds (parameters, inputs, NIS) for the verdict of
   :mod:`.rules`, evaluated every ``evaluate_every`` seconds of measurement time (so a replay of
   the same messages gives the same verdicts);
@@ -33,11 +38,15 @@ from .settings import MonitorSettings
 
 STATE_KEYS = ('u', 'v', 'p', 'r', 'roll', 'sideslip')
 WHEELS = ('front_left', 'front_right', 'rear_left', 'rear_right')
+STATE_COLUMNS = ('t',) + tuple(c for k in STATE_KEYS for c in (f'value:{k}', f'std:{k}'))
+TRUTH_COLUMNS = ('t',) + tuple(f'value:{k}' for k in STATE_KEYS) + tuple(f'fz:{w}' for w in WHEELS)
+LOAD_COLUMNS = ('t',) + tuple(c for w in WHEELS for c in (f'value:{w}', f'std:{w}'))
 VERDICT_CODE = {NOT_EXCITED: 0, SETTLING: 1, SETTLED: 2}
 DIAG_LEVELS = {0: 'OK', 1: 'WARN', 2: 'ERROR', 3: 'STALE'}
 #: Topics the monitor listens to, and which of them it expects to hear from.
 TOPICS = (itf.TOPIC_PARAMETERS, itf.TOPIC_STATE, itf.TOPIC_TYRE_LOADS, itf.TOPIC_INNOVATIONS, itf.TOPIC_DIAGNOSTICS,
-          itf.TOPIC_GROUND_TRUTH, itf.TOPIC_STEER, itf.TOPIC_ACCEL_FRONT, itf.TOPIC_ACCEL_REAR, itf.TOPIC_WHEEL_SPEEDS)
+          itf.TOPIC_GROUND_TRUTH, itf.TOPIC_TRUE_PARAMETERS, itf.TOPIC_STEER, itf.TOPIC_ACCEL_FRONT,
+          itf.TOPIC_ACCEL_REAR, itf.TOPIC_WHEEL_SPEEDS)
 ESTIMATOR_TOPICS = (itf.TOPIC_PARAMETERS, itf.TOPIC_STATE, itf.TOPIC_TYRE_LOADS, itf.TOPIC_INNOVATIONS)
 DIAGNOSTICS_TIMEOUT = 5.0   # s (wall): diagnostics come at ~1 Hz, so /diagnostics gets at least this
 
@@ -116,7 +125,8 @@ class Monitor:
     def __init__(self, settings: MonitorSettings | None = None, truth: Mapping[str, float] | None = None,
                  clock: Callable[[], float] = time.monotonic) -> None:
         self.settings = settings or MonitorSettings()
-        self.truth: dict[str, float] = {**self.settings.truth, **dict(truth or {})}
+        self.truth: dict[str, float] = {**self.settings.truth, **dict(truth or {})}   # constant, given
+        self.true_values: dict[str, float] = {}     # latest of /vehicle/true_parameters (perturbed runs)
         self.clock = clock
         self.lock = threading.RLock()
         self.t0_ns: int | None = None
@@ -180,14 +190,16 @@ class Monitor:
 
     def _buf(self, key: str, columns: tuple[str, ...]) -> DecimatingBuffer:
         b = self.buffers.get(key)
-        if b is None:
+        if b is None or b.columns != columns:
+            if b is None:
+                self.order.append(key)
             b = self.buffers[key] = DecimatingBuffer(columns, self.settings.history_points)
-            self.order.append(key)
         return b
 
     def _parameters(self, t: float, msg: Mapping[str, Any]) -> None:
         self.adapting = bool(msg.get('adapting', True))
         self.stamps.append(t)
+        cols, row = ['t'], [t]
         for p in msg.get('parameters', ()):
             name = str(p['name'])
             value, std = _f(p.get('value')), _f(p.get('std'))
@@ -196,12 +208,15 @@ class Monitor:
                 self.param_names.append(name)
             self.bounds[name] = (_f(p.get('lower', -math.inf)), _f(p.get('upper', math.inf)))
             self.param_windows[name].append(t, value, std)
-            self._buf(f'param/{name}', ('t', 'value', 'std')).append((t, value, std))
+            cols += [f'value:{name}', f'std:{name}']
+            row += [value, std]
+        self._buf('param', tuple(cols)).append(row)
         if t >= self._next_eval:
             self._evaluate(t)
             self._next_eval = t + self.settings.evaluate_every
 
     def _evaluate(self, t: float) -> None:
+        cols, row = ['t'], [t]
         for name in self.param_names:
             s = self.settings.rule_for(name)
             rows = self.param_windows[name].arrays(3)
@@ -214,7 +229,9 @@ class Monitor:
             self.verdicts[name] = v
             if v.status != NOT_EXCITED and v.samples:
                 self.last_excited[name] = (v.status, t)
-            self._buf(f'verdict/{name}', ('t', 'code')).append((t, VERDICT_CODE[v.status]))
+            cols.append(f'code:{name}')
+            row.append(VERDICT_CODE[v.status])
+        self._buf('verdict', tuple(cols)).append(row)
 
     def _excitation(self, t: float, window: float) -> Excitation:
         def pair(w: TimeWindow):
@@ -223,35 +240,42 @@ class Monitor:
         return excitation(t, window, lateral=pair(self.lateral), steer=pair(self.steer),
                           longitudinal=pair(self.longitudinal), speed=pair(self.speed))
 
+    def _true_parameters(self, t: float, msg: Mapping[str, Any]) -> None:
+        cols, row = ['t'], [t]
+        for p in msg.get('parameters', ()):
+            name, value = str(p['name']), _f(p.get('value'))
+            self.true_values[name] = value
+            cols.append(f'value:{name}')
+            row.append(value)
+        self._buf('true_param', tuple(cols)).append(row)
+
     def _state(self, t: float, msg: Mapping[str, Any]) -> None:
         self._wall.append(self.clock())
-        for k in STATE_KEYS:
-            self._buf(f'state/{k}', ('t', 'value', 'std')).append((t, _f(msg.get(k)), _f(msg.get(f'{k}_std'))))
+        self._buf('state', STATE_COLUMNS).append([t] + [x for k in STATE_KEYS
+                                                         for x in (_f(msg.get(k)), _f(msg.get(f'{k}_std')))])
         if itf.TOPIC_WHEEL_SPEEDS not in self.counts:
             self.speed.append(t, _f(msg.get('u')))
 
     def _truth(self, t: float, msg: Mapping[str, Any]) -> None:
-        for k in STATE_KEYS:
-            self._buf(f'truth/{k}', ('t', 'value')).append((t, _f(msg.get(k))))
-        for w in WHEELS:
-            self._buf(f'truth_load/{w}', ('t', 'value')).append((t, _f(msg.get(f'fz_{w}'))))
+        self._buf('truth', TRUTH_COLUMNS).append([t] + [_f(msg.get(k)) for k in STATE_KEYS]
+                                                 + [_f(msg.get(f'fz_{w}')) for w in WHEELS])
 
     def _loads(self, t: float, msg: Mapping[str, Any]) -> None:
-        for w in WHEELS:
-            self._buf(f'load/{w}', ('t', 'value', 'std')).append((t, _f(msg.get(w)), _f(msg.get(f'{w}_std'))))
+        self._buf('load', LOAD_COLUMNS).append([t] + [x for w in WHEELS for x in (_f(msg.get(w)), _f(msg.get(f'{w}_std')))])
 
     def _innovations(self, t: float, msg: Mapping[str, Any]) -> None:
         nis, dof = _f(msg.get('nis')), _f(msg.get('dof'))
-        self._buf('nis', ('t', 'nis', 'dof')).append((t, nis, dof))
         if math.isfinite(nis) and dof > 0:
             self.nis_window.append(t, nis, dof)
         lateral = []
+        cols, row = ['t', 'nis', 'dof'], [t, nis, dof]
         for ch in msg.get('sensors', ()):
             name = str(ch.get('sensor'))
-            self._buf(f'innov/{name}', ('t', 'innovation', 'std', 'accepted')).append(
-                (t, _f(ch.get('innovation')), _f(ch.get('std')), 1.0 if ch.get('accepted') else 0.0))
+            cols += [f'inn:{name}', f'std:{name}']
+            row += [_f(ch.get('innovation')), _f(ch.get('std'))]
             if name.startswith('ay') and math.isfinite(_f(ch.get('measured'))):
                 lateral.append(_f(ch.get('measured')))
+        self._buf('innov', tuple(cols)).append(row)
         if lateral and not self._lateral_from_inputs:       # no accelerometer topic: the EKF's own inputs
             self.lateral.append(t, float(np.mean(lateral)))
 
@@ -269,12 +293,12 @@ class Monitor:
     def _accel_front(self, t: float, msg: Mapping[str, Any]) -> None:
         self._accel(t, msg)
         lin = msg.get('linear_acceleration') or {}
-        self._buf('input/lateral_accel', ('t', 'value')).append((t, _f(lin.get('y'))))
+        self._buf('input:lateral_accel', ('t', 'value:lateral_accel')).append((t, _f(lin.get('y'))))
 
     def _steer(self, t: float, msg: Mapping[str, Any]) -> None:
         angle = _f(msg.get('angle'))
         self.steer.append(t, angle)
-        self._buf('input/steer', ('t', 'value')).append((t, angle))
+        self._buf('input:steer', ('t', 'value:steer')).append((t, angle))
 
     def _wheels(self, t: float, msg: Mapping[str, Any]) -> None:
         w = itf.front_wheel_speed(_f(msg.get('front_left')), _f(msg.get('front_right')))
@@ -283,6 +307,7 @@ class Monitor:
 
     _handlers: dict[str, Callable[[Monitor, float, Mapping[str, Any]], None]] = {
         itf.TOPIC_PARAMETERS: _parameters, itf.TOPIC_STATE: _state, itf.TOPIC_GROUND_TRUTH: _truth,
+        itf.TOPIC_TRUE_PARAMETERS: _true_parameters,
         itf.TOPIC_TYRE_LOADS: _loads, itf.TOPIC_INNOVATIONS: _innovations,
         itf.TOPIC_ACCEL_FRONT: _accel_front, itf.TOPIC_ACCEL_REAR: _accel,
         itf.TOPIC_STEER: _steer, itf.TOPIC_WHEEL_SPEEDS: _wheels,
@@ -359,7 +384,8 @@ class Monitor:
                 change = float(a[-1, 1] - a[0, 1]) if a.shape[0] else math.nan
                 le = self.last_excited.get(name)
                 lo, hi = self.bounds.get(name, (-math.inf, math.inf))
-                rows.append(ParameterRow(name, value, std, change, v, self.truth.get(name, math.nan), lo, hi,
+                truth = self.true_values.get(name, self.truth.get(name, math.nan))
+                rows.append(ParameterRow(name, value, std, change, v, truth, lo, hi,
                                          le[0] if le else None, le[1] if le else math.nan))
             rate, rate_wall = self._rates()
             timeouts, health = self._timeouts_and_health()
@@ -381,24 +407,51 @@ class Monitor:
             return list(self.order)
 
     def series(self) -> dict[str, Any]:
-        """Everything plotted, as plain arrays: the input of ``report.write_html``."""
+        """Everything plotted, as plain arrays: the input of ``report.write_html`` (one dict per
+        series, see :mod:`.report`)."""
         with self.lock:
-            out: dict[str, Any] = {'parameters': {}, 'states': {}, 'states_truth': {}, 'tyre_loads': {},
-                                   'tyre_loads_truth': {}, 'innovations': {}, 'inputs': {}, 'verdict_history': {},
-                                   'truth': dict(self.truth)}
-            group = {'param': 'parameters', 'state': 'states', 'truth': 'states_truth', 'load': 'tyre_loads',
-                     'truth_load': 'tyre_loads_truth', 'innov': 'innovations', 'input': 'inputs',
-                     'verdict': 'verdict_history'}
-            for key in self.order:
-                cols = self.buffers[key].columns_dict()
-                if key == 'nis':
-                    out['nis'] = cols
-                    continue
-                kind, name = key.split('/', 1)
-                out[group[kind]][name] = cols
+            tables = {key: self.buffers[key].columns_dict() for key in self.order}
+            out: dict[str, Any] = {'truth': dict(self.truth)}
+            out.update(split_tables(tables))
             out['verdicts'] = {name: v.status for name, v in self.verdicts.items()}
             out['verdict_reasons'] = {name: v.reason for name, v in self.verdicts.items()}
             return out
+
+
+def split_tables(tables: Mapping[str, Mapping[str, np.ndarray]]) -> dict[str, Any]:
+    """The monitor's per-topic tables as the report's per-series dicts."""
+    out: dict[str, Any] = {g: {} for g in ('parameters', 'parameters_truth', 'states', 'states_truth', 'tyre_loads',
+                                           'tyre_loads_truth', 'innovations', 'inputs', 'verdict_history')}
+    for key, cols in tables.items():
+        t = cols['t']
+        names = [c.split(':', 1)[1] for c in cols if c.startswith('value:')]
+        if key in ('param', 'state', 'load'):
+            group = {'param': 'parameters', 'state': 'states', 'load': 'tyre_loads'}[key]
+            for n in names:
+                out[group][n] = {'t': t, 'value': cols[f'value:{n}'], 'std': cols[f'std:{n}']}
+        elif key == 'true_param':
+            for n in names:
+                out['parameters_truth'][n] = {'t': t, 'value': cols[f'value:{n}']}
+        elif key == 'truth':
+            for n in names:
+                out['states_truth'][n] = {'t': t, 'value': cols[f'value:{n}']}
+            for c in cols:
+                if c.startswith('fz:'):
+                    out['tyre_loads_truth'][c[3:]] = {'t': t, 'value': cols[c]}
+        elif key == 'innov':
+            out['nis'] = {'t': t, 'nis': cols['nis'], 'dof': cols['dof']}
+            for c in cols:
+                if c.startswith('inn:'):
+                    s = c[4:]
+                    out['innovations'][s] = {'t': t, 'innovation': cols[c], 'std': cols[f'std:{s}']}
+        elif key.startswith('input:'):
+            for n in names:
+                out['inputs'][n] = {'t': t, 'value': cols[f'value:{n}']}
+        elif key == 'verdict':
+            for c in cols:
+                if c.startswith('code:'):
+                    out['verdict_history'][c[5:]] = {'t': t, 'code': cols[c]}
+    return out
 
 
 def series_from_messages(messages: Iterable[tuple[str, Mapping[str, Any]]], settings: MonitorSettings | None = None,

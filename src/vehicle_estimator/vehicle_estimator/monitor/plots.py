@@ -1,18 +1,21 @@
 """The dashboard's figures (Bokeh), shared by the live server (:mod:`.dashboard`) and the HTML
 report (:mod:`.report`): the same plots, filled by streaming or all at once.
 
-Series are addressed by the monitor's buffer keys (``param/b``, ``state/v``, ``truth/v``,
-``load/front_left``, ``truth_load/front_left``, ``innov/ay_front``, ``nis``, ``input/steer``,
-``input/lateral_accel``). Each gets one ``ColumnDataSource`` named ``series:<key>`` (the browser
-test finds them by that name) and its glyphs in the figure of its group:
+Data come as *tables*: the monitor's per-topic buffers (``param``, ``true_param``, ``state``,
+``truth``, ``load``, ``innov``, ``input:steer``, ``input:lateral_accel``; columns in
+:mod:`.model`), or, for a report, one table per series with a key ``<kind>:<name>`` (e.g.
+``param:b``). Each table is one ``ColumnDataSource`` named ``series:<key>`` (the browser test
+finds them by that name), so a live page gets one update per topic. Its series get glyphs in
+the figure of their group:
 
-- parameters: one figure each, estimate with its 2-sigma band, the true value dashed when known;
+- parameters: one figure each, estimate with its 2-sigma band, the true value dashed when known
+  (a constant given by the user, or the time series /vehicle/true_parameters of a perturbed run);
 - states u, v, p, r, roll, sideslip: estimate with 2-sigma band, ground truth;
-- tyre loads (one figure per wheel): estimate with 2-sigma band, ground truth;
+- tyre loads (one figure per wheel, 2 x 2): estimate with 2-sigma band, ground truth;
 - innovations: every channel normalised by its standard deviation (innovation / std), with the
   +-2 band; NIS: the joint NIS of each update with its 97.5 % chi-square bound and the dof (the
   expected value);
-- inputs: steer and lateral acceleration (the excitation the verdict looks at).
+- inputs: steer (in degrees) and lateral acceleration (the excitation the verdict looks at).
 All x axes (measurement time since the first message) are linked.
 """
 from __future__ import annotations
@@ -22,8 +25,6 @@ from collections.abc import Mapping
 from typing import Any
 
 import numpy as np
-
-from .model import STATE_KEYS, WHEELS
 
 PARAM_UNITS = {
     'm': 'kg', 'Ixx': 'kg m^2', 'Izz': 'kg m^2', 'Ixz': 'kg m^2', 'b': 'm', 'c': 'm', 'h': 'm', 'h0': 'm',
@@ -42,51 +43,60 @@ GROUPS = (('param', 'Parameter estimates (2-sigma band; true value dashed)'),
           ('load', 'Tyre loads Fz [N] against ground truth (2-sigma band)'),
           ('innov', 'Innovations and NIS'),
           ('input', 'Inputs (excitation)'))
-KIND_GROUP = {'param': 'param', 'state': 'state', 'truth': 'state', 'load': 'load', 'truth_load': 'load',
-              'innov': 'innov', 'nis': 'innov', 'input': 'input'}
-#: Group names of the report's series dict -> buffer-key kinds.
-SERIES_GROUPS = {'parameters': 'param', 'states': 'state', 'states_truth': 'truth', 'tyre_loads': 'load',
-                 'tyre_loads_truth': 'truth_load', 'innovations': 'innov', 'inputs': 'input'}
+#: Plots per row of each group (at most ``columns``): the four wheels as a 2 x 2 grid.
+GROUP_COLUMNS = {'load': 2, 'innov': 2, 'input': 2}
 
 
 def _arr(cols: Mapping[str, Any], name: str, n: int) -> np.ndarray:
-    if name in cols and cols[name] is not None:
-        a = np.asarray(cols[name], dtype=float).ravel()
-        if a.size == n:
-            return a
-        if a.size == 1:
-            return np.full(n, float(a[0]))
-    return np.full(n, np.nan)
+    a = np.asarray(cols[name], dtype=float).ravel()
+    if a.size == n:
+        return a
+    if a.size == 1:
+        return np.full(n, float(a[0]))
+    raise ValueError(f'column {name!r} has {a.size} values for {n} times')
 
 
 def source_columns(key: str, cols: Mapping[str, Any]) -> dict[str, np.ndarray]:
-    """Plotted columns of one series from its raw columns (the monitor's buffer columns)."""
-    kind = key.split('/', 1)[0]
+    """Plotted columns of a table from its raw columns: ``value:X`` with ``std:X`` gives
+    ``value:X``, ``lo:X``, ``hi:X`` (2 sigma); ``inn:S`` with ``std:S`` gives ``z:S`` (normalised
+    innovation); ``nis`` and ``dof`` give ``nis``, ``upper`` (97.5 % chi-square bound), ``dof``;
+    ``input:steer`` is converted to degrees; other columns pass through."""
     t = np.asarray(cols.get('t', ()), dtype=float).ravel()
     n = t.size
-    if kind in ('param', 'state', 'load'):
-        v, s = _arr(cols, 'value', n), _arr(cols, 'std', n)
-        return {'t': t, 'value': v, 'lo': v - 2 * s, 'hi': v + 2 * s}
-    if kind == 'innov':
-        inn, s = _arr(cols, 'innovation', n), _arr(cols, 'std', n)
-        with np.errstate(divide='ignore', invalid='ignore'):
-            z = np.where(s > 0, inn / s, np.nan)
-        return {'t': t, 'z': z}
-    if kind == 'nis':
-        from scipy.stats import chi2
-        nis, dof = _arr(cols, 'nis', n), _arr(cols, 'dof', n)
-        with np.errstate(invalid='ignore'):
-            upper = np.where(dof > 0, chi2.ppf(0.975, np.where(dof > 0, dof, 1)), np.nan)
-        return {'t': t, 'nis': nis, 'upper': upper, 'dof': np.where(dof > 0, dof, np.nan)}
-    v = _arr(cols, 'value', n)
-    if key == 'input/steer':
-        v = np.degrees(v)
-    return {'t': t, 'value': v}
+    out = {'t': t}
+    for c in cols:
+        if c == 't' or c.startswith('std:'):
+            continue
+        if c.startswith('value:'):
+            name = c[6:]
+            v = _arr(cols, c, n)
+            if key.startswith('input:steer'):
+                v = np.degrees(v)
+            out[c] = v
+            if f'std:{name}' in cols:
+                s = _arr(cols, f'std:{name}', n)
+                out[f'lo:{name}'] = v - 2 * s
+                out[f'hi:{name}'] = v + 2 * s
+        elif c.startswith('inn:'):
+            name = c[4:]
+            inn = _arr(cols, c, n)
+            s = _arr(cols, f'std:{name}', n) if f'std:{name}' in cols else np.full(n, np.nan)
+            with np.errstate(divide='ignore', invalid='ignore'):
+                out[f'z:{name}'] = np.where(s > 0, inn / s, np.nan)
+        elif c == 'dof':
+            from scipy.stats import chi2
+            dof = _arr(cols, c, n)
+            ok = dof > 0
+            out['dof'] = np.where(ok, dof, np.nan)
+            out['upper'] = np.where(ok, chi2.ppf(0.975, np.where(ok, dof, 1.0)), np.nan)
+        else:
+            out[c] = _arr(cols, c, n)
+    return out
 
 
-def decimate(cols: Mapping[str, np.ndarray], max_points: int) -> dict[str, np.ndarray]:
+def decimate(cols: Mapping[str, Any], max_points: int) -> dict[str, Any]:
     """Every k-th row so that at most ``max_points`` remain (the last row is always kept)."""
-    n = len(cols.get('t', ()))
+    n = len(np.atleast_1d(cols.get('t', ())))
     if n <= max_points:
         return dict(cols)
     idx = np.unique(np.r_[np.arange(0, n, int(math.ceil(n / max_points))), n - 1])
@@ -102,9 +112,12 @@ class PlotSet:
 
     def __init__(self, *, plot_height: int = 190, columns: int = 3, truth: Mapping[str, float] | None = None,
                  title: str = 'vehicle-estimator: parameter convergence') -> None:
+        from bokeh.core.validation import silence
+        from bokeh.core.validation.warnings import EMPTY_LAYOUT
         from bokeh.layouts import column
         from bokeh.models import DataRange1d, Div
 
+        silence(EMPTY_LAYOUT, True)      # groups fill as their first messages arrive
         self.plot_height = plot_height
         self.columns = columns
         self.truth = {k: float(v) for k, v in (truth or {}).items() if v is not None and math.isfinite(v)}
@@ -112,12 +125,10 @@ class PlotSet:
         self.sources: dict[str, Any] = {}
         self.truth_sources: dict[str, Any] = {}
         self.figures: dict[str, Any] = {}
+        self._glyphs: set[tuple[str, str]] = set()
         self.header = Div(text='', sizing_mode='stretch_width', name='header')
         self._grids: dict[str, Any] = {}
         self._cells: dict[str, list] = {}
-        from bokeh.core.validation import silence
-        from bokeh.core.validation.warnings import EMPTY_LAYOUT
-        silence(EMPTY_LAYOUT, True)      # groups fill as their first messages arrive
         self._blocks: dict[str, tuple] = {}
         blocks = [Div(text=f'<h2 style="margin:4px 0">{title}</h2>', sizing_mode='stretch_width'), self.header]
         for group, heading in GROUPS:
@@ -131,7 +142,7 @@ class PlotSet:
         self._innov_count = 0
 
     # -- figures ------------------------------------------------------------------------------
-    def _figure(self, name: str, title: str, group: str, y_label: str = ''):
+    def _figure(self, name: str, title: str, group: str):
         from bokeh.layouts import row
         from bokeh.plotting import figure
 
@@ -140,77 +151,90 @@ class PlotSet:
             return fig
         fig = figure(title=title, height=self.plot_height, sizing_mode='stretch_width', x_range=self.x_range,
                      tools='pan,wheel_zoom,box_zoom,reset,save', active_scroll=None, name=f'figure:{name}',
-                     x_axis_label='t [s]', y_axis_label=y_label, output_backend='canvas')
+                     x_axis_label='t [s]', output_backend='canvas')
         fig.title.text_font_size = '11pt'
         fig.toolbar.logo = None
         self.figures[name] = fig
         cells = self._cells[group]
         cells.append(fig)
-        rows = [row(*cells[i:i + self.columns], sizing_mode='stretch_width')
-                for i in range(0, len(cells), self.columns)]
-        self._grids[group].children = rows
+        ncol = min(self.columns, GROUP_COLUMNS.get(group, self.columns))
+        self._grids[group].children = [row(*cells[i:i + ncol], sizing_mode='stretch_width')
+                                       for i in range(0, len(cells), ncol)]
         return fig
 
-    def _band(self, fig, src, color: str, label: str | None = None) -> None:
-        fig.varea(x='t', y1='lo', y2='hi', source=src, fill_color=color, fill_alpha=0.2)
-        fig.line(x='t', y='value', source=src, line_color=color, line_width=1.5,
+    def _param_figure(self, name: str):
+        key = f'param/{name}'
+        if key in self.figures:
+            return self.figures[key]
+        from bokeh.models import ColumnDataSource
+        unit = PARAM_UNITS.get(name)
+        truth = self.truth.get(name)
+        title = name + (f' [{unit}]' if unit else '') + (f'  (true {truth:.4g})' if truth is not None else '')
+        fig = self._figure(key, title, 'param')
+        if truth is not None:
+            ts = ColumnDataSource(data={'t': np.empty(0), 'value': np.empty(0)}, name=f'truth:{key}')
+            self.truth_sources[name] = ts
+            fig.line(x='t', y='value', source=ts, line_color=TRUTH, line_dash='dashed', line_width=1.5)
+        return fig
+
+    @staticmethod
+    def _band(fig, src, name: str, color: str, label: str | None = None) -> None:
+        fig.varea(x='t', y1=f'lo:{name}', y2=f'hi:{name}', source=src, fill_color=color, fill_alpha=0.2)
+        fig.line(x='t', y=f'value:{name}', source=src, line_color=color, line_width=1.5,
                  **({'legend_label': label} if label else {}))
 
-    def ensure(self, key: str):
-        """The ColumnDataSource of ``key``, creating it and its glyphs on first use."""
-        src = self.sources.get(key)
-        if src is not None:
-            return src
-        from bokeh.models import BoxAnnotation, ColumnDataSource
+    @staticmethod
+    def _truth_line(fig, src, column: str) -> None:
+        fig.line(x='t', y=column, source=src, line_color=TRUTH, line_width=1.2, line_alpha=0.8, legend_label='truth')
 
-        kind, _, name = key.partition('/')
-        empty = {c: np.empty(0) for c in source_columns(key, {'t': np.empty(0)})}
-        src = ColumnDataSource(data=empty, name=f'series:{key}')
-        self.sources[key] = src
-        if kind == 'param':
-            unit = PARAM_UNITS.get(name)
-            truth = self.truth.get(name)
-            title = name + (f' [{unit}]' if unit else '') + (f'  (true {truth:.4g})' if truth is not None else '')
-            fig = self._figure(key, title, 'param')
-            self._band(fig, src, ESTIMATE)
-            if truth is not None:
-                ts = ColumnDataSource(data={'t': np.empty(0), 'value': np.empty(0)}, name=f'truth:{key}')
-                self.truth_sources[key] = ts
-                fig.line(x='t', y='value', source=ts, line_color=TRUTH, line_dash='dashed', line_width=1.5)
-        elif kind in ('state', 'truth'):
-            fig = self._figure(f'state/{name}', STATE_TITLES.get(name, name), 'state')
-            if kind == 'state':
-                self._band(fig, src, ESTIMATE, 'estimate')
-            else:
-                fig.line(x='t', y='value', source=src, line_color=TRUTH, line_width=1.2, line_alpha=0.8,
-                         legend_label='truth')
-            self._legend(fig)
-        elif kind in ('load', 'truth_load'):
-            fig = self._figure(f'load/{name}', f'Fz {name.replace("_", " ")} [N]', 'load')
-            if kind == 'load':
-                self._band(fig, src, ESTIMATE, 'estimate')
-            else:
-                fig.line(x='t', y='value', source=src, line_color=TRUTH, line_width=1.2, line_alpha=0.8,
-                         legend_label='truth')
-            self._legend(fig)
-        elif kind == 'innov':
-            fig = self.figures.get('innov')
-            if fig is None:
-                fig = self._figure('innov', 'normalised innovations (innovation / std), +-2 band', 'innov')
-                fig.add_layout(BoxAnnotation(bottom=-2, top=2, fill_alpha=0.08, fill_color='green'))
-            color = PALETTE[self._innov_count % len(PALETTE)]
-            self._innov_count += 1
-            fig.line(x='t', y='z', source=src, line_color=color, line_width=1, legend_label=name)
-            self._legend(fig)
-        elif kind == 'nis':
-            fig = self._figure('nis', 'joint NIS per update (97.5 % chi-square bound dashed, dof dotted)', 'innov')
-            fig.line(x='t', y='nis', source=src, line_color=ESTIMATE, line_width=1)
-            fig.line(x='t', y='upper', source=src, line_color=TRUTH, line_dash='dashed')
-            fig.line(x='t', y='dof', source=src, line_color='#2ca02c', line_dash='dotted', line_width=1.5)
-        else:
-            fig = self._figure(key, INPUT_TITLES.get(name, name), 'input')
-            fig.line(x='t', y='value', source=src, line_color='#555555', line_width=1)
-        return src
+    def _glyphs_for(self, key: str, src, columns) -> None:
+        """Glyphs for the series of table ``key`` that have none yet."""
+        from bokeh.models import BoxAnnotation
+
+        kind = key.split(':', 1)[0]
+        for c in columns:
+            if (key, c) in self._glyphs or c == 't':
+                continue
+            prefix, _, name = c.partition(':')
+            if kind == 'param' and prefix == 'value':
+                self._band(self._param_figure(name), src, name, ESTIMATE)
+            elif kind == 'true_param' and prefix == 'value':
+                self._param_figure(name).line(x='t', y=c, source=src, line_color=TRUTH, line_dash='dashed',
+                                              line_width=1.5)
+            elif kind == 'state' and prefix == 'value':
+                fig = self._figure(f'state/{name}', STATE_TITLES.get(name, name), 'state')
+                self._band(fig, src, name, ESTIMATE, 'estimate')
+                self._legend(fig)
+            elif kind == 'truth' and prefix == 'value':
+                fig = self._figure(f'state/{name}', STATE_TITLES.get(name, name), 'state')
+                self._truth_line(fig, src, c)
+                self._legend(fig)
+            elif kind in ('load', 'truth') and prefix in ('value', 'fz'):
+                fig = self._figure(f'load/{name}', f'Fz {name.replace("_", " ")} [N]', 'load')
+                if kind == 'load':
+                    self._band(fig, src, name, ESTIMATE, 'estimate')
+                else:
+                    self._truth_line(fig, src, c)
+                self._legend(fig)
+            elif kind == 'innov' and prefix == 'z':
+                fig = self.figures.get('innov')
+                if fig is None:
+                    fig = self._figure('innov', 'normalised innovations (innovation / std), +-2 band', 'innov')
+                    fig.add_layout(BoxAnnotation(bottom=-2, top=2, fill_alpha=0.08, fill_color='green'))
+                color = PALETTE[self._innov_count % len(PALETTE)]
+                self._innov_count += 1
+                fig.line(x='t', y=c, source=src, line_color=color, line_width=1, legend_label=name)
+                self._legend(fig)
+            elif kind == 'innov' and c == 'nis':
+                fig = self._figure('nis', 'joint NIS per update (97.5 % chi-square bound dashed, dof dotted)',
+                                   'innov')
+                fig.line(x='t', y='nis', source=src, line_color=ESTIMATE, line_width=1)
+                fig.line(x='t', y='upper', source=src, line_color=TRUTH, line_dash='dashed')
+                fig.line(x='t', y='dof', source=src, line_color='#2ca02c', line_dash='dotted', line_width=1.5)
+            elif kind == 'input' and prefix == 'value':
+                fig = self._figure(f'input/{name}', INPUT_TITLES.get(name, name), 'input')
+                fig.line(x='t', y=c, source=src, line_color='#555555', line_width=1)
+            self._glyphs.add((key, c))
 
     def prune(self) -> None:
         """Drop the groups that got no figure (for a static report)."""
@@ -230,25 +254,54 @@ class PlotSet:
             fig.legend.orientation = 'horizontal'
 
     # -- data -----------------------------------------------------------------------------------
+    def _source(self, key: str, data: dict[str, np.ndarray]):
+        from bokeh.models import ColumnDataSource
+        src = self.sources.get(key)
+        if src is None:
+            src = self.sources[key] = ColumnDataSource(data=data, name=f'series:{key}')
+        return src
+
     def set(self, key: str, cols: Mapping[str, Any]) -> None:
-        """Replace the data of ``key`` (raw columns)."""
-        self.ensure(key).data = source_columns(key, cols)
+        """Replace the data of table ``key`` (raw columns)."""
+        data = source_columns(key, cols)
+        src = self.sources.get(key)
+        if src is not None:
+            n = len(data['t'])
+            for c in src.data:                 # columns a previous name set had: keep them, empty
+                data.setdefault(c, np.full(n, np.nan))
+            src.data = data
+        else:
+            src = self._source(key, data)
+        self._glyphs_for(key, src, data)
 
     def stream(self, key: str, cols: Mapping[str, Any]) -> None:
-        """Append rows to ``key`` (raw columns)."""
+        """Append rows to table ``key`` (raw columns; the same columns as at its last ``set``)."""
         data = source_columns(key, cols)
-        if len(data['t']):
-            self.ensure(key).stream(data)
+        n = len(data['t'])
+        if not n:
+            return
+        src = self.sources.get(key)
+        if src is None:
+            self.set(key, cols)
+            return
+        for c in src.data:
+            data.setdefault(c, np.full(n, np.nan))
+        src.stream(data)
 
     def update_truth_lines(self) -> None:
-        """Stretch the dashed true-value lines over the time range of their estimate."""
-        for key, ts in self.truth_sources.items():
-            t = self.sources[key].data['t']
-            if len(t):
-                t0, t1 = float(t[0]), float(t[-1])
-                if list(ts.data['t']) != [t0, t1]:
-                    v = self.truth[key.split('/', 1)[1]]
-                    ts.data = {'t': np.array([t0, t1]), 'value': np.array([v, v])}
+        """Stretch the dashed constant true-value lines over the time range of the estimates."""
+        t_range = None
+        for key, src in self.sources.items():
+            if key.split(':', 1)[0] == 'param' and len(src.data['t']):
+                t = src.data['t']
+                lo, hi = float(t[0]), float(t[-1])
+                t_range = (lo, hi) if t_range is None else (min(t_range[0], lo), max(t_range[1], hi))
+        if t_range is None:
+            return
+        for name, ts in self.truth_sources.items():
+            if list(ts.data['t']) != list(t_range):
+                v = self.truth[name]
+                ts.data = {'t': np.array(t_range), 'value': np.array([v, v])}
 
 
 def header_html(snapshot, window: float) -> str:
@@ -276,3 +329,38 @@ def header_html(snapshot, window: float) -> str:
             f'<table style="border-collapse:collapse" cellpadding="3"><tr style="text-align:left">'
             f'<th>parameter</th><th>value</th><th>2 sigma</th><th>change {window:g} s</th><th>truth</th>'
             f'<th>verdict</th><th>why</th></tr>{"".join(rows)}</table>{status}</div>')
+
+
+#: Report series groups -> (table kind, raw column names of one series named n).
+SERIES_TABLES = {
+    'parameters': ('param', lambda n: {'value': f'value:{n}', 'std': f'std:{n}'}),
+    'parameters_truth': ('true_param', lambda n: {'value': f'value:{n}'}),
+    'states': ('state', lambda n: {'value': f'value:{n}', 'std': f'std:{n}'}),
+    'states_truth': ('truth', lambda n: {'value': f'value:{n}'}),
+    'tyre_loads': ('load', lambda n: {'value': f'value:{n}', 'std': f'std:{n}'}),
+    'tyre_loads_truth': ('truth', lambda n: {'value': f'fz:{n}'}),
+    'innovations': ('innov', lambda n: {'innovation': f'inn:{n}', 'std': f'std:{n}'}),
+    'inputs': ('input', lambda n: {'value': f'value:{n}'}),
+}
+
+
+def series_tables(series: Mapping[str, Any]) -> dict[str, dict[str, np.ndarray]]:
+    """The report's per-series dicts as tables ``<kind>:<group>/<name>`` (one series each)."""
+    tables: dict[str, dict[str, np.ndarray]] = {}
+    for group, (kind, names) in SERIES_TABLES.items():
+        for name, s in (series.get(group) or {}).items():
+            if not s or len(np.atleast_1d(s.get('t', ()))) == 0:
+                continue
+            cols = {'t': np.asarray(s['t'], dtype=float)}
+            for field, col in names(name).items():
+                if field in s and s[field] is not None:
+                    cols[col] = np.asarray(s[field], dtype=float)
+            key = f'{kind}:{name}' if group != 'tyre_loads_truth' else f'{kind}:fz_{name}'
+            if kind == 'input':
+                key = f'input:{name}'
+            tables[key] = cols
+    nis = series.get('nis')
+    if nis and len(np.atleast_1d(nis.get('t', ()))):
+        tables['innov:nis'] = {'t': np.asarray(nis['t'], dtype=float), 'nis': np.asarray(nis['nis'], dtype=float),
+                               'dof': np.asarray(nis.get('dof', np.nan), dtype=float)}
+    return tables

@@ -12,6 +12,7 @@ present), or directly with plain arrays::
     write_html({
         'parameters': {'b': {'t': t, 'value': b, 'std': b_std}, ...},   # s, SI units
         'truth': {'b': 1.1},                                             # true parameter values
+        'parameters_truth': {'b': {'t': t, 'value': b_true}},           # ... or their time series
         'states': {'v': {'t': t, 'value': v, 'std': v_std}, ...},        # u v p r roll sideslip
         'states_truth': {'v': {'t': t_gt, 'value': v_gt}, ...},
         'tyre_loads': {'front_left': {'t': t, 'value': fz, 'std': fz_std}, ...},
@@ -39,7 +40,7 @@ from typing import Any
 import numpy as np
 
 from .model import series_from_messages
-from .plots import SERIES_GROUPS, PlotSet, decimate
+from .plots import PlotSet, decimate, series_tables
 from .rules import verdict_history
 from .settings import MonitorSettings
 
@@ -74,7 +75,10 @@ def verdicts_of(series: Mapping[str, Any], settings: MonitorSettings | None = No
 
 def _summary_html(series: Mapping[str, Any], verdicts: Mapping[str, tuple[str, str]]) -> str:
     colors = {'settled': '#2ca02c', 'settling': '#d4a017', 'not-excited': '#9467bd'}
-    truth = series.get('truth') or {}
+    truth = dict(series.get('truth') or {})
+    for name, s in (series.get('parameters_truth') or {}).items():
+        if s and len(np.atleast_1d(s.get('value', ()))):
+            truth[name] = float(np.atleast_1d(s['value'])[-1])
     rows = []
     for name, s in (series.get('parameters') or {}).items():
         v = np.asarray(s.get('value', ()), dtype=float)
@@ -103,14 +107,8 @@ def write_html(series: Mapping[str, Any], path: str | Path, *, title: str | None
 
     title = title or 'vehicle-estimator report'
     plots = PlotSet(truth=series.get('truth') or {}, title=escape(title))
-    for group, kind in SERIES_GROUPS.items():
-        for name, cols in (series.get(group) or {}).items():
-            if cols is None or len(np.atleast_1d(cols.get('t', ()))) == 0:
-                continue
-            plots.set(f'{kind}/{name}', decimate({k: np.asarray(v, dtype=float) for k, v in cols.items()}, max_points))
-    nis = series.get('nis')
-    if nis and len(np.atleast_1d(nis.get('t', ()))):
-        plots.set('nis', decimate({k: np.asarray(v, dtype=float) for k, v in nis.items()}, max_points))
+    for key, cols in series_tables(series).items():
+        plots.set(key, decimate(cols, max_points))
     plots.update_truth_lines()
     plots.prune()
     plots.header.text = _summary_html(series, verdicts_of(series, settings))
