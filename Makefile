@@ -120,11 +120,26 @@ DEMO_ARGS ?=
 demo: setup
 	@$(VENV)/bin/demo $(DEMO_ARGS)
 
-test: setup colcon
+# Headless Chromium from Debian, for the dashboard's browser test (test/monitor/test_live.py):
+# installed when /usr/bin/chromium is missing (needs root and apt-get, as on CI; ~1 min, log in
+# .venv/log/chromium.log). Where it cannot be installed the test is skipped and says why.
+CHROMIUM := /usr/bin/chromium
+.PHONY: browser
+browser:
+	@if [ -x $(CHROMIUM) ]; then :; \
+	elif [ "$$(id -u)" = 0 ] && command -v apt-get >/dev/null; then \
+		echo "==> installing chromium from Debian for the dashboard's browser test (apt-get, ~1 min; log: $(LOGDIR)/chromium.log)"; \
+		mkdir -p $(LOGDIR); SECONDS=0; \
+		if { apt-get update && DEBIAN_FRONTEND=noninteractive apt-get install -y chromium; } >$(LOGDIR)/chromium.log 2>&1; \
+		then echo "    done in $${SECONDS}s"; \
+		else echo "==> chromium could not be installed (see $(LOGDIR)/chromium.log): the browser test will be skipped"; fi; \
+	else echo "==> $(CHROMIUM) is missing and cannot be installed here (needs root and apt-get): the browser test will be skipped"; fi
+
+test: setup colcon browser
 	@echo "==> running the test suite"
 	@$(PY) -m pytest
 
-test-all: setup colcon
+test-all: setup colcon browser
 	@$(PY) -m pytest -m ""
 
 clean:
