@@ -5,6 +5,12 @@ on use_sim_time), recorded by the recorder process; then the bag played back int
 the services, and clean shutdown on SIGTERM/SIGINT. The same scenario run through ``Estimator``
 in this process is the reference: same stamps and inputs, so the node's estimates must be the
 same numbers.
+
+The inputs go reliably here (``reliable_inputs``, ``input_reliability: reliable``, history for
+the whole run, a sync timeout longer than Fast DDS's 3 s heartbeat that triggers repairs): the
+default sensor-data QoS is best effort, which on a starved CPU (a busy 2-core CI machine, 5x real
+time) loses samples, and this test checks the nodes, not the transport. ``make demo`` runs the
+default QoS live.
 """
 import math
 import signal
@@ -122,6 +128,10 @@ class Observer:
         self.node.destroy_node()
 
 
+EKF_ARGS = ['--params-file', str(EKF_PARAMS), '-p', 'use_sim_time:=true', '-p', 'input_reliability:=reliable',
+            '-p', 'sync_timeout:=5.0', '-p', 'topic_timeout:=10.0']
+
+
 def sim_args(*extra):
     return ['--params-file', str(SIM_PARAMS), '-p', f'scenario:={SCENARIO}', '-p', f'seed:={SEED}',
             '-p', 'duration:=0.0', '-p', f'start_time:={START}', *extra]
@@ -134,11 +144,9 @@ def system(ros_env, rclpy_context, reference, tmp_path_factory):
     obs = Observer(rclpy_context)
     procs = {}
     try:
-        procs['ekf_node'] = NodeProcess('ekf_node', ros_env, ['--params-file', str(EKF_PARAMS),
-                                                              '-p', 'use_sim_time:=true'],
-                                        log=logs / 'ekf_node.log', cwd=ROOT)
-        procs['recorder'] = NodeProcess('recorder', ros_env, args=['-o', str(bag), *I.INPUT_TOPICS,
-                                                                   I.TOPIC_GROUND_TRUTH],
+        procs['ekf_node'] = NodeProcess('ekf_node', ros_env, EKF_ARGS, log=logs / 'ekf_node.log', cwd=ROOT)
+        procs['recorder'] = NodeProcess('recorder', ros_env, args=['-o', str(bag), '--qos', 'reliable',
+                                                                   *I.INPUT_TOPICS, I.TOPIC_GROUND_TRUTH],
                                         log=logs / 'recorder.log', cwd=ROOT)
         obs.spin_until(lambda: all(obs.subs[t].get_publisher_count() > 0 for t in OUTPUTS),
                        'waiting for the EKF outputs', procs.values())
@@ -146,7 +154,8 @@ def system(ros_env, rclpy_context, reference, tmp_path_factory):
         # inputs: the EKF node and the recorder; ground truth: the recorder and this process
         procs['sim_node'] = NodeProcess('sim_node', ros_env, sim_args(
             '-p', 'real_time:=false', '-p', f'speedup:={SPEEDUP}', '-p', 'publish_clock:=true',
-            '-p', 'min_subscribers:=2', '-p', 'min_ground_truth_subscribers:=2'),
+            '-p', 'min_subscribers:=2', '-p', 'min_ground_truth_subscribers:=2',
+            '-p', 'reliable_inputs:=true', '-p', 'input_queue_depth:=1000'),
             log=logs / 'sim_node.log', cwd=ROOT)
         obs.spin_until(lambda: procs['sim_node'].poll() is not None, 'running the scenario', procs.values())
         obs.spin_until(lambda: len(obs.received[I.TOPIC_STATE]) >= reference.N, 'waiting for the last estimates',
@@ -322,7 +331,8 @@ def test_player_replays_the_bag_into_the_ekf(system, recorded_bag, reference, ro
     assert future.result().success
     obs.clear()
     player = NodeProcess('player', ros_env, args=[str(recorded_bag.path), '--rate', '1', '--wait-subscribers', '1',
-                                                  '--topics', *I.INPUT_TOPICS], log=system.logs / 'player.log')
+                                                  '--depth', '1000', '--topics', *I.INPUT_TOPICS],
+                         log=system.logs / 'player.log')
     try:
         obs.spin_until(lambda: player.poll() is not None, 'playing the bag', [ekf, player])
         assert player.poll() == 0, player.output()
@@ -357,7 +367,7 @@ def test_services_reset_and_set_adaptation(system, reference, rclpy_context):
     res = call(Trigger, '/ekf_node/reset', Trigger.Request())
     assert res.success
     obs.clear()
-    pubs = {t: obs.node.create_publisher(message_class(I.MESSAGE_TYPES[t]), t, reliable_qos(50))
+    pubs = {t: obs.node.create_publisher(message_class(I.MESSAGE_TYPES[t]), t, reliable_qos(100))
             for t in I.INPUT_TOPICS}
     obs.spin_until(lambda: all(p.get_subscription_count() >= 1 for p in pubs.values()), 'matching', [ekf])
     K = 10

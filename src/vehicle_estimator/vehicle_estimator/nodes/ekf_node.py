@@ -139,7 +139,8 @@ class EkfNode(Node):
         self.rejected = 0
         self.stamp_gaps = 0
         self.missed_samples = 0       # inferred from stamp gaps
-        self.resets: list[tuple[str, int | None]] = []    # (reason, stamp)
+        self.reset_count = 0
+        self.last_reset_reason = ''
         self.last_stamp: int | None = None
         self.last_publish_stamp: int | None = None
         self.last_estimate = None
@@ -232,9 +233,13 @@ class EkfNode(Node):
         self.hold.reset()
         self.last_stamp = None
         self.last_publish_stamp = None
-        self.resets.append((reason, None))
-        self._period_resets += 1
+        self._count_reset(reason)
         self.get_logger().warning(f'reset: {reason}')
+
+    def _count_reset(self, reason: str) -> None:
+        self.reset_count += 1
+        self.last_reset_reason = reason
+        self._period_resets += 1
 
     # -- samples ------------------------------------------------------------------------------
     def _on_message(self, topic: str, msg) -> None:
@@ -272,8 +277,7 @@ class EkfNode(Node):
         self.nonfinite += int(np.count_nonzero(~np.isfinite(y)))
         self.rejected += int(np.count_nonzero(est.rejected))
         if est.event:
-            self.resets.append((est.event, sample.stamp))
-            self._period_resets += 1
+            self._count_reset(est.event)
             self.get_logger().warning(f'filter event at stamp {sample.stamp}: {est.event}')
         self.last_estimate = est
         rate = self.params['publish_rate']
@@ -305,7 +309,7 @@ class EkfNode(Node):
                                     and all(map(math.isfinite, est.parameters.values()))):
             return DiagnosticStatus.ERROR, 'non-finite estimate', silent
         if self._period_resets:
-            return DiagnosticStatus.WARN, f'filter reset: {self.resets[-1][0]}', silent
+            return DiagnosticStatus.WARN, f'filter reset: {self.last_reset_reason}', silent
         if silent:
             return DiagnosticStatus.WARN, f'no data on {", ".join(silent)}', silent
         return DiagnosticStatus.OK, 'running', silent
@@ -337,8 +341,8 @@ class EkfNode(Node):
             'inputs_held': self.hold.held,
             'measurements_rejected': self.rejected,
             'measurements_nonfinite': self.nonfinite,
-            'resets': len(self.resets),
-            'last_reset_reason': self.resets[-1][0] if self.resets else '',
+            'resets': self.reset_count,
+            'last_reset_reason': self.last_reset_reason,
             'sensor_timeouts': ', '.join(silent),
             'adapting': self.estimator.adapting,
             'last_stamp': '' if self.last_stamp is None else f'{self.last_stamp / 1e9:.3f}',

@@ -27,7 +27,7 @@ from rclpy.utilities import remove_ros_args
 
 from .. import interface as I
 from .messages import message_class
-from .ros import main_of, reliable_qos, say, sensor_qos
+from .ros import StartupError, main_of, reliable_qos, say, sensor_qos
 
 RELIABLE_DEPTH = 1000
 BEST_EFFORT_DEPTH = 200
@@ -75,8 +75,12 @@ class BagRecorder:
     """Records raw messages of ``node``'s subscriptions into an MCAP rosbag2 folder ``path``."""
 
     def __init__(self, node: Node, path: str | os.PathLike, topics: Mapping[str, str] | None = None,
-                 discover: bool = False, listener=None) -> None:
-        """``listener(topic, data, receive_ns)``, if given, sees every recorded message."""
+                 discover: bool = False, listener=None, qos: str = 'auto') -> None:
+        """``listener(topic, data, receive_ns)``, if given, sees every recorded message; ``qos``:
+        ``auto`` (see the module docstring), ``reliable`` or ``best_effort`` for every topic."""
+        if qos not in ('auto', 'reliable', 'best_effort'):
+            raise ValueError(f"qos must be auto, reliable or best_effort, got {qos!r}")
+        self.qos = qos
         from rosbags.rosbag2 import StoragePlugin, Writer
 
         self.node = node
@@ -100,7 +104,9 @@ class BagRecorder:
 
     def _qos(self, topic: str):
         infos = self.node.get_publishers_info_by_topic(topic)
-        if infos:
+        if self.qos != 'auto':
+            reliable = self.qos == 'reliable'
+        elif infos:
             reliable = all(i.qos_profile.reliability == ReliabilityPolicy.RELIABLE for i in infos)
         else:
             reliable = topic not in I.INPUT_TOPICS
@@ -157,10 +163,10 @@ class RecorderNode(Node):
         for t in unknown:                    # not in the contract: the type comes from the graph
             types = dict(self.get_topic_names_and_types()).get(t)
             if not types:
-                raise SystemExit(f'recorder: topic {t} is not in the contract and has no publisher yet; '
-                                 f'use --all, or start its publisher first')
+                raise StartupError(f'topic {t} is not in the contract and has no publisher yet: its type is '
+                                   f'unknown; use --all, or start its publisher first')
             topics[t] = types[0]
-        self.recorder = BagRecorder(self, args.output, topics, discover=args.all)
+        self.recorder = BagRecorder(self, args.output, topics, discover=args.all, qos=args.qos)
         self.t_end = None if args.duration <= 0 else time.monotonic() + args.duration
         self.exit_code = 0
         say(self, f'recording {", ".join(topics) or "(discovering)"} into {args.output}')
@@ -182,6 +188,9 @@ def build_parser() -> argparse.ArgumentParser:
                     help='bag folder to create (default: bags/rec_<YYYYmmdd_HHMMSS>)')
     ap.add_argument('--all', action='store_true', help='record every topic that appears')
     ap.add_argument('--duration', type=float, default=0.0, help='stop after this many seconds (default: never)')
+    ap.add_argument('--qos', choices=('auto', 'reliable', 'best_effort'), default='auto',
+                    help='subscription reliability (auto: reliable where every publisher is; reliable does not '
+                         'match best-effort publishers)')
     return ap
 
 
