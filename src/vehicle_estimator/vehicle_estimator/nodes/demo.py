@@ -215,10 +215,13 @@ def main(argv: list[str] | None = None) -> int:
         monitor.running = True
         t_start = time.monotonic()
         last_print = 0.0
+        run_start: list[tuple[float, float | None]] = []      # (time, ekf_node CPU) at the first estimate
 
         def sim_done():
             nonlocal last_print
             now = time.monotonic()
+            if not run_start and monitor.state:
+                run_start.append((now, procs['ekf_node'].cpu_seconds()))
             if now - last_print >= (0.25 if tty else 1.0):
                 last_print = now
                 text = monitor.line(truth)
@@ -237,6 +240,11 @@ def main(argv: list[str] | None = None) -> int:
         spin_until(lambda: len(monitor.state) >= len(monitor.truth), 10.0, 'finishing')
         spin_until(lambda: int(monitor.diag.get('samples_processed', -1)) >= len(monitor.state), 5.0, 'finishing')
         cpu = procs['ekf_node'].cpu_seconds()
+        if run_start and cpu is not None and run_start[0][1] is not None:      # CPU share while samples flowed
+            span = max(monitor.last_truth - run_start[0][0], 1e-9)
+            cpu = (cpu, cpu - run_start[0][1] if monitor.last_truth > run_start[0][0] else None, span)
+        else:
+            cpu = (cpu, None, None)
         ekf_rc = procs['ekf_node'].stop(signal.SIGTERM)
         if ekf_rc != 0:
             rc = 1
@@ -261,7 +269,7 @@ def main(argv: list[str] | None = None) -> int:
     return rc
 
 
-def summary(monitor: Monitor, truth: dict[str, float], procs, wall: float, cpu: float | None, recorder,
+def summary(monitor: Monitor, truth: dict[str, float], procs, wall: float, cpu: tuple, recorder,
             root: Path, live: bool) -> None:
     print('==> summary')
     d = monitor.diag
@@ -285,10 +293,13 @@ def summary(monitor: Monitor, truth: dict[str, float], procs, wall: float, cpu: 
         lat = np.array(monitor.latency)
         print(f'  latency measurement stamp -> estimate here: median {np.median(lat):.1f} ms, '
               f'95 % {np.percentile(lat, 95):.1f} ms, max {lat.max():.1f} ms')
-    if cpu is not None:
-        print(f'  ekf_node CPU: {cpu:.2f} s (start-up included) over a {wall:.1f} s run; per sample: EKF step '
+    total, during, span = cpu
+    if total is not None:
+        share = f'{during:.2f} s while samples flowed ({100 * during / span:.0f} % of one core), ' \
+            if during is not None else ''
+        print(f'  ekf_node CPU: {share}{total:.2f} s with start-up; per sample: EKF step '
               f'{d.get("step_time_ms_mean", "?")} ms, sample in -> outputs published {d.get("processing_ms_mean", "?")} '
-              f'ms (mean of the last 500)')
+              f'ms (means of the last 500)')
     path = recorder.path
     size = sum(f.stat().st_size for f in path.glob('*.mcap')) if path.exists() else 0
     shown = path.relative_to(root) if path.is_relative_to(root) else path
