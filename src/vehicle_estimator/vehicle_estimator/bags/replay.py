@@ -243,39 +243,38 @@ def replay(bag_path: str | os.PathLike, config: EstimatorConfig | dict | str | o
                 np.zeros((0, len(config.sensors.names)))
             steer, w = v['input.steer'], v['input.w']
             truth_cols = [v[f'truth.{n}'] for n in truth_names] + [v[f'param.{p}'] for p in param_truth]
-            truth_rows = np.column_stack(truth_cols).tolist() if truth_cols and len(seg.stamps) else None
-            stamps = seg.stamps.tolist()
-            steer_l, w_l = steer.tolist(), w.tolist()
+            truth_all = np.column_stack(truth_cols) if truth_cols and len(seg.stamps) else None
             pending: list[dict[str, dict]] = []
             pend_stamps: list[int] = []
-            for k, stamp in enumerate(stamps):
-                t0 = time.perf_counter()
-                e = est.step(Y[k], steer_l[k], w_l[k])
-                t1 = time.perf_counter()
-                try:
-                    msgs = itf.estimate_messages(e, stamp, bounds, gate)
-                except OverflowError:       # an absurd innovation (NIS beyond float range)
-                    msgs = None
-                    events.append({'segment': seg.index, 'stamp_ns': int(stamp),
-                                   'event': 'output messages not written: innovation overflow'})
-                t_build += time.perf_counter() - t1
-                t_filter += t1 - t0
-                if msgs is not None:
-                    pending.append(msgs)
-                    pend_stamps.append(stamp)
-                table.add(e, stamp, seg.index, steer_l[k], w_l[k], Y[k], tuple(truth_rows[k]) if truth_rows else ())
-                if e.event:
-                    events.append({'segment': seg.index, 'stamp_ns': int(stamp), 'event': str(e.event)})
-                if len(pending) >= BLOCK:
-                    t2 = time.perf_counter()
-                    encoders = _write(outbag, store, encoders, pending, pend_stamps)
-                    t_encode += time.perf_counter() - t2
-                    pending, pend_stamps = [], []
-                    table.flush()
-            t2 = time.perf_counter()
-            encoders = _write(outbag, store, encoders, pending, pend_stamps)
-            t_encode += time.perf_counter() - t2
-            table.flush()
+            for a in range(0, len(seg.stamps), BLOCK):       # Python lists per block only
+                b = min(a + BLOCK, len(seg.stamps))
+                stamps, steer_l, w_l = seg.stamps[a:b].tolist(), steer[a:b].tolist(), w[a:b].tolist()
+                truth_rows = truth_all[a:b].tolist() if truth_all is not None else None
+                Yb = Y[a:b]
+                for k, stamp in enumerate(stamps):
+                    t0 = time.perf_counter()
+                    e = est.step(Yb[k], steer_l[k], w_l[k])
+                    t1 = time.perf_counter()
+                    try:
+                        msgs = itf.estimate_messages(e, stamp, bounds, gate)
+                    except OverflowError:       # an absurd innovation (NIS beyond float range)
+                        msgs = None
+                        events.append({'segment': seg.index, 'stamp_ns': int(stamp),
+                                       'event': 'output messages not written: innovation overflow'})
+                    t_build += time.perf_counter() - t1
+                    t_filter += t1 - t0
+                    if msgs is not None:
+                        pending.append(msgs)
+                        pend_stamps.append(stamp)
+                    table.add(e, stamp, seg.index, steer_l[k], w_l[k], Yb[k],
+                              tuple(truth_rows[k]) if truth_rows else ())
+                    if e.event:
+                        events.append({'segment': seg.index, 'stamp_ns': int(stamp), 'event': str(e.event)})
+                t2 = time.perf_counter()
+                encoders = _write(outbag, store, encoders, pending, pend_stamps)
+                t_encode += time.perf_counter() - t2
+                pending, pend_stamps = [], []
+                table.flush()
     finally:
         t2 = time.perf_counter()
         outbag.close()
