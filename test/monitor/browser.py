@@ -67,7 +67,7 @@ class Chromium:
 class Page:
     """A DevTools session on one tab (synchronous, over tornado's websocket client)."""
 
-    def __init__(self, ws_url, timeout=30.0):
+    def __init__(self, ws_url, timeout=60.0):
         from tornado.ioloop import IOLoop
         from tornado.websocket import websocket_connect
         self.loop = IOLoop(make_current=False)

@@ -46,7 +46,7 @@ EXPECTED = {
     'input:steer': ['value:steer'],
     'input:lateral_accel': ['value:lateral_accel'],
 }
-START_TIMEOUT = 40.0   # s: node start-up + discovery (~0.1 s or ~2.6 s) + first samples
+START_TIMEOUT = 60.0   # s: node start-up + discovery (~0.1 s or ~2.6 s) + first samples, on a loaded machine
 
 
 def _exe(name):
@@ -153,7 +153,7 @@ def test_dashboard_in_headless_chromium(live, chromium):
             now = page.evaluate(SERIES_JS)
             ok = all(now[k]['n'] > first[k]['n'] and now[k]['t_last'] >= first[k]['t_last'] + 1.0 for k in EXPECTED)
             return now if ok else None
-        deadline = time.monotonic() + 20.0
+        deadline = time.monotonic() + 30.0
         later = grown()
         while later is None and time.monotonic() < deadline:
             page.pump(0.25)

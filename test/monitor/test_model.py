@@ -95,11 +95,12 @@ def test_silent_topics_and_diagnostics():
     assert set(silent) == set(fake_run.messages(0)) - {itf.TOPIC_GYRO}    # (the monitor does not read the gyro)
     assert all(4.9 < a < 5.1 for topic, a in silent.items() if topic != itf.TOPIC_DIAGNOSTICS)
     mon.feed(itf.TOPIC_DIAGNOSTICS, {'header': itf.header(0), 'status': [
-        {'level': b'\x01', 'name': 'ekf_node: sensors', 'message': 'steer timed out', 'hardware_id': '',
-         'values': [{'key': 'timeout: /vehicle/steer', 'value': '0.8 s'}, {'key': 'rejected', 'value': '3'}]}]})
+        {'level': b'\x01', 'name': 'ekf_node: filter', 'message': 'no data on /vehicle/steer', 'hardware_id': '',
+         'values': [{'key': 'sensor_timeouts', 'value': '/vehicle/steer'}, {'key': 'sync_timeouts', 'value': '3'},
+                    {'key': 'timeout: gps', 'value': '0.8 s'}, {'key': 'rejected', 'value': '3'}]}]})
     s = mon.snapshot()
     assert s.health == 'WARN'
-    assert s.timeouts == ['timeout: /vehicle/steer: 0.8 s']
+    assert s.timeouts == ['/vehicle/steer', 'timeout: gps: 0.8 s']      # (sync_timeouts is a counter)
     never = Monitor(clock=clock)
     clock.now += 2.0
     assert set(never.silent_topics()) == {itf.TOPIC_PARAMETERS, itf.TOPIC_STATE, itf.TOPIC_TYRE_LOADS,

@@ -367,10 +367,22 @@ class Monitor:
         for d in self.diagnostics.values():
             worst = max(worst, d.level)
             for k, v in d.values.items():
-                key = k.lower()
-                if ('timeout' in key or 'timed out' in key or 'timing out' in key or 'stale' in key) and \
-                        v.strip().lower() not in ('', '0', 'false', 'none', '[]', '-', 'no'):
-                    timeouts.append(f'{k}: {v}' if v.strip().lower() not in ('true', 'yes', '1') else k)
+                key, val = k.lower(), v.strip()
+                if not ('timeout' in key or 'timed out' in key or 'timing out' in key or 'stale' in key):
+                    continue
+                if val.lower() in ('', 'false', 'none', '[]', '-', 'no'):
+                    continue
+                try:
+                    float(val)          # a counter (e.g. sync_timeouts: 3), not a sensor
+                    continue
+                except ValueError:
+                    pass
+                if val.lower() in ('true', 'yes'):
+                    timeouts.append(k)
+                elif 'sensor' in key:
+                    timeouts.append(val)            # ekf_node: sensor_timeouts = the silent topics
+                else:
+                    timeouts.append(f'{k}: {v}')
         health = DIAG_LEVELS.get(worst, 'unknown') if worst >= 0 else 'unknown'
         return timeouts, health
 
