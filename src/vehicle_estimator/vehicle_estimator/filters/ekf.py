@@ -145,6 +145,11 @@ class ExtendedKalmanFilter:
         self._good = (self.chi.copy(), self.P.copy())
         self.counters = FilterCounters()
 
+    @property
+    def gate_threshold(self) -> float:
+        """The per-sensor NIS threshold (chi-square, 1 dof) of the gate; inf without gating."""
+        return float('inf') if self._gate is None else self._gate
+
     def freeze(self, mask: np.ndarray) -> None:
         """Hold the states where ``mask`` is True (e.g. the parameter states, to stop
         adaptation): their gain rows are zeroed and they get no process noise."""

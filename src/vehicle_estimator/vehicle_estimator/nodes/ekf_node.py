@@ -79,8 +79,7 @@ class EkfNode(Node):
             raise StartupError(f'parameter config = {p["config"]!r}: {exc}') from None
         self.T = float(self.config.filter.T)
         self.bounds = {a.name: (a.lower, a.upper) for a in self.config.adapted}
-        gate = getattr(self.estimator.ekf, '_gate', None)
-        self.gate = math.inf if gate is None else float(gate)
+        self.gate = self.estimator.ekf.gate_threshold
         self.estimator.set_adaptation(p['adaptation'])
 
         # inputs: sensor channels of the configured sensors, steer, front wheel speeds
