@@ -12,12 +12,12 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
-import yaml
 
 from .errors import ConfigError
 from .filters import EKFOptions, NoiseMatrices, NoiseMatrixError
 from .model import (PAPER_SENSORS, PARAM_NAMES, SPECS, STATE_NAMES, ModelError, ModelOptions, SensorSet,
                     parameter_vector)
+from .yamlio import read_yaml
 
 TOP_KEYS = ('vehicle', 'model', 'sensors', 'accelerometer_model', 'adapt', 'noise', 'filter',
             'initial_state_std', 'input_timeout')
@@ -175,10 +175,5 @@ def from_dict(data: Any, source: str = '<dict>', base_dir: str | os.PathLike | N
 
 def load(path: str | os.PathLike) -> EstimatorConfig:
     path = Path(path)
-    if not path.is_file():
-        raise ConfigError(f'configuration file {str(path)!r} does not exist')
-    try:
-        data = yaml.safe_load(path.read_text())
-    except yaml.YAMLError as exc:
-        raise ConfigError(f'{path}: not valid YAML ({exc})') from None
+    data = read_yaml(path, 'configuration file', ConfigError)
     return from_dict(data, str(path), base_dir=path.parent)

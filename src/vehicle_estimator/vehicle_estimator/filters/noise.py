@@ -9,15 +9,14 @@ covariance ``Q_c / T``. ``S`` enters ``G = F - S R^-1 H`` unscaled.
 from __future__ import annotations
 
 import os
-import tempfile
 from collections.abc import Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
 import numpy as np
-import yaml
 
+from ..yamlio import read_yaml, write_atomic
 from .errors import NoiseMatrixError
 
 FORMAT = 'vehicle_estimator/noise_matrices'
@@ -111,17 +110,7 @@ class NoiseMatrices:
 
     def save(self, path: str | os.PathLike) -> Path:
         """Write atomically (temporary file, then rename) so a crash keeps the old file."""
-        path = Path(path)
-        path.parent.mkdir(parents=True, exist_ok=True)
-        text = yaml.safe_dump(self.to_dict(), sort_keys=False, default_flow_style=None, width=200)
-        fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=path.name, suffix='.tmp')
-        with os.fdopen(fd, 'w') as fh:
-            fh.write(text)
-            fh.flush()
-            os.fsync(fh.fileno())
-        os.chmod(tmp, 0o644)
-        os.replace(tmp, path)
-        return path
+        return write_atomic(path, self.to_dict(), default_flow_style=None, width=200)
 
     @classmethod
     def from_dict(cls, data: Any, source: str = '<dict>') -> NoiseMatrices:
@@ -143,14 +132,7 @@ class NoiseMatrices:
 
     @classmethod
     def load(cls, path: str | os.PathLike) -> NoiseMatrices:
-        path = Path(path)
-        if not path.is_file():
-            raise NoiseMatrixError(f'noise-matrix file {str(path)!r} does not exist')
-        try:
-            data = yaml.safe_load(path.read_text())
-        except yaml.YAMLError as exc:
-            raise NoiseMatrixError(f'{path}: not valid YAML ({exc})') from None
-        return cls.from_dict(data, str(path))
+        return cls.from_dict(read_yaml(path, 'noise-matrix file', NoiseMatrixError), str(path))
 
 
 def _plain(obj: Any) -> Any:
