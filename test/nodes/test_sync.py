@@ -31,16 +31,38 @@ def test_complete_sample_is_released_when_its_last_message_arrives():
     assert s.pending == 0 and s.counters.released == 1 and s.counters.incomplete == 0
 
 
-def test_a_newer_complete_sample_releases_older_incomplete_ones_first():
-    s = make()
+def test_a_newer_complete_sample_waits_for_an_older_incomplete_one_until_its_timeout():
+    s = make(timeout=0.1)
     s.add(A, 0, 'a0', now=0.0)
     s.add(B, 0, 'b0', now=0.0)            # C of stamp 0 lost
     for t in (A, B):
         s.add(t, 20 * MS, t, now=0.02)
-    out = s.add(C, 20 * MS, 'c1', now=0.02)
+    assert s.add(C, 20 * MS, 'c1', now=0.02) == []         # in stamp order: 0 first
+    out = s.poll(0.1)
     assert stamps(out) == [0, 20 * MS]
-    assert out[0].missing == (C,) and out[0].reason == 'newer' and out[1].complete
+    assert out[0].missing == (C,) and out[0].reason == 'timeout' and out[1].complete
     assert s.counters.incomplete == 1
+
+
+def test_out_of_order_messages_within_the_window_are_reordered():
+    s2 = make(timeout=0.1)
+    s2.add(A, 0, 'a0', now=0.0)                              # sample 0 opened first ...
+    for t in (A, B, C):                                      # ... sample 1 completes before it
+        assert s2.add(t, 20 * MS, t + '1', now=0.01) == []
+    out = s2.add(C, 0, 'c0', now=0.02) + s2.add(B, 0, 'b0', now=0.03)   # sample 0's rest, reversed
+    assert stamps(out) == [0, 20 * MS] and all(x.complete for x in out)
+    assert out[0].messages == {A: 'a0', B: 'b0', C: 'c0'}
+    assert s2.counters.late == 0 and s2.counters.timeouts == 0
+
+
+def test_a_message_older_than_every_pending_sample_opens_its_own_and_goes_first():
+    s = make(timeout=0.1)
+    for t in (A, B):
+        s.add(t, 20 * MS, t, now=0.0)
+    for t in (A, B):
+        s.add(t, 0, t, now=0.01)                             # the older stamp arrives second
+    out = s.add(C, 0, 'c0', now=0.01) + s.add(C, 20 * MS, 'c1', now=0.01)
+    assert stamps(out) == [0, 20 * MS]
 
 
 def test_timeout_releases_an_incomplete_sample():
@@ -95,18 +117,63 @@ def test_a_topic_never_heard_of_is_awaited_only_for_topic_timeout():
     assert all(delay[k] == 0 for k in range(15, 30)) and max(delay.values()) <= 13
 
 
-def test_late_and_duplicate_messages_are_counted():
+def test_late_messages_are_dropped_and_counted():
+    s = make()
+    for t in (A, B):
+        s.add(t, 20 * MS, t, now=0.0)
+    assert stamps(s.poll(0.2)) == [20 * MS]                  # timed out without C
+    assert s.add(C, 20 * MS, 'late', now=0.21) == []        # its sample is gone: late
+    assert s.add(A, 0, 'older', now=0.21) == []             # older than the last release: late
+    assert s.counters.late == 2 and s.counters.duplicates == 0 and s.pending == 0
+
+
+def test_duplicates_are_dropped_and_counted_the_first_copy_is_kept():
     s = make()
     for t in (A, B, C):
         s.add(t, 20 * MS, t, now=0.0)
-    assert s.add(A, 20 * MS, 'late', now=0.01) == []        # already released
-    assert s.add(A, 0, 'older', now=0.01) == []             # older than the last release
-    assert s.counters.late == 2 and s.pending == 0
+    assert s.add(A, 20 * MS, 'again', now=0.01) == []       # already released: a duplicate
     s.add(A, 40 * MS, 'first', now=0.02)
-    s.add(A, 40 * MS, 'second', now=0.02)
+    s.add(A, 40 * MS, 'second', now=0.02)                   # pending: a duplicate
     s.add(B, 40 * MS, 'b', now=0.02)
     out = s.add(C, 40 * MS, 'c', now=0.02)
-    assert s.counters.duplicates == 1 and out[0].messages[A] == 'second'
+    assert s.counters.duplicates == 2 and s.counters.late == 0
+    assert out[0].messages[A] == 'first'
+    assert s.counters.released == 2
+
+
+def test_a_backwards_time_jump_resets_and_marks_the_first_sample_after_it():
+    s = make(timeout=0.1, jump_threshold=1.0, max_pending=100)
+    for k in range(100):                                     # 2 s of samples
+        feed(s, k, (A, B, C))
+    s.add(A, 100 * 20 * MS, 'pending', now=2.0)             # pending when the jump comes
+    assert s.add(A, 0, 'restart', now=2.01) == []           # back to stamp 0 (> 1 s back)
+    c = s.counters
+    assert c.time_jumps == 1 and c.dropped_on_jump == 1 and c.late == 0 and s.pending == 1
+    out = s.add(B, 0, 'b', now=2.01) + s.add(C, 0, 'c', now=2.01)
+    assert stamps(out) == [0] and out[0].time_jump == (99 * 20 * MS, 0) and out[0].complete
+    out = [x for t in (A, B, C) for x in s.add(t, 20 * MS, t, now=2.03)]
+    assert stamps(out) == [20 * MS] and out[0].time_jump is None      # the new timeline goes on
+
+
+def test_a_small_step_back_is_late_not_a_jump():
+    s = make(jump_threshold=1.0, max_pending=5)
+    for k in range(100):
+        feed(s, k, (A, B, C))
+    assert s.add(A, 60 * 20 * MS, 'x', now=2.0) == []        # 0.78 s back: within the threshold,
+    # and older than the 5 remembered samples: late
+    assert s.counters.time_jumps == 0 and s.counters.late == 1
+
+
+def test_duplicates_and_jumps_never_grow_memory():
+    s = make(max_pending=5, jump_threshold=0.5)
+    for rep in range(20):                                    # a bag looping 20 times, every message twice
+        for k in range(50):
+            for t in (A, B, C):
+                s.add(t, k * 20 * MS, t, now=rep + k * 0.001)
+                s.add(t, k * 20 * MS, t, now=rep + k * 0.001)
+            assert s.pending <= 5 and len(s._recent) <= 5
+    c = s.counters
+    assert c.time_jumps == 19 and c.duplicates == 20 * 50 * 3 and c.released == 20 * 50
 
 
 def test_pending_samples_are_bounded():
@@ -144,6 +211,8 @@ def test_rejects_bad_settings_and_unknown_topics():
         make(timeout=0.0)
     with pytest.raises(ValueError, match='topic_timeout > timeout'):
         make(timeout=0.5, topic_timeout=0.5)
+    with pytest.raises(ValueError, match='jump_threshold > 0'):
+        make(jump_threshold=0.0)
     with pytest.raises(KeyError, match='/a, /b, /c'):
         make().add('/x', 0, None, now=0.0)
 

@@ -2,21 +2,39 @@
 
 The EKF node (and anything else that feeds the estimator from separate topics) puts every
 arriving message into a :class:`StampSynchronizer`; it groups messages by header stamp and
-releases a sample, oldest first, when
+releases samples strictly in stamp order. The oldest pending sample goes when
 
-1. all *awaited* topics of its stamp have arrived (then every older pending sample is released
-   first, with what it has), or
-2. it has waited ``timeout`` seconds (receive time) for the rest, or
-3. more than ``max_pending`` samples are pending (the oldest goes, with what it has).
+1. all *awaited* topics of its stamp have arrived ('complete'), or
+2. it has waited ``timeout`` seconds (receive time) for the rest ('timeout', NaN for what is
+   missing), or
+3. more than ``max_pending`` samples are pending ('overflow', with what it has).
+
+A complete sample behind an older incomplete one waits for it (at most ``timeout``): that is the
+reorder window.
 
 A topic is awaited while it is alive: it is part of the last released sample, or it delivered a
 message within the last ``topic_timeout`` seconds (receive time; a topic never heard of counts
 from the first message of any topic). So a sensor that dies delays the samples of the next
 ``topic_timeout`` seconds by at most ``timeout`` each, and then no longer, while after a pause of
 the whole stream the first sample still waits for every topic of the sample before the pause.
-A message whose stamp is at or before the last released sample is late: it is dropped and
-counted. Stamps within ``tolerance`` of a pending sample's stamp join that sample; the sample
-keeps its first stamp. Nothing grows without bound: at most ``max_pending`` samples are held.
+Stamps within ``tolerance`` of a pending sample's stamp join that sample; the sample keeps its
+first stamp. Nothing grows without bound: at most ``max_pending`` samples are held.
+
+Time rules (each counted in :class:`SyncCounters`):
+
+- **Out of order** within the window: a message older than a pending sample but newer than the
+  last released one joins (or opens) its own sample, and samples still go in stamp order.
+- **Duplicate**: a second message of one topic for one stamp (pending, or already released and
+  still remembered, the last ``max_pending`` released samples) is dropped (the first is kept) and
+  counted in ``duplicates``.
+- **Late**: any other message whose stamp is at or before the last released sample (its sample
+  is gone) is dropped and counted in ``late``.
+- **Backwards time jump**: a stamp more than ``jump_threshold`` seconds before the last released
+  sample (a looped bag, a restarted simulator) is not late but a new timeline: the pending samples
+  of the old one are dropped (``dropped_on_jump``), the synchroniser resets, ``time_jumps`` is
+  counted, the message opens the first sample of the new timeline, and the first sample released
+  after it carries ``time_jump = (old stamp, new stamp)`` so that the consumer resets its filter
+  (the EKF node keeps the learned parameters) before stepping it.
 
 :func:`sample_inputs` turns one sample's messages into the estimator's arguments, and
 :class:`InputHold` holds steer and wheel speed over short gaps (``input_timeout`` of the
@@ -25,6 +43,7 @@ estimator configuration, in measurement time).
 from __future__ import annotations
 
 import math
+from collections import deque
 from collections.abc import Iterable, Mapping, Sequence
 from dataclasses import dataclass, field
 from typing import Any
@@ -41,7 +60,8 @@ class Sample:
     stamp: int                                  # ns, the measurement time
     messages: dict[str, Any]
     missing: tuple[str, ...] = ()               # synchronised topics without a message
-    reason: str = 'complete'                    # complete (all awaited topics), newer, timeout, overflow, flush
+    reason: str = 'complete'                    # complete (all awaited topics), timeout, overflow, flush
+    time_jump: tuple[int, int] | None = None    # first sample after a backwards jump: (last stamp before, first after)
 
     @property
     def complete(self) -> bool:
@@ -52,7 +72,9 @@ class Sample:
 class SyncCounters:
     messages: int = 0
     late: int = 0                 # dropped: stamp at or before the last released sample
-    duplicates: int = 0           # a second message of one topic for one stamp (the newer is kept)
+    duplicates: int = 0           # dropped: a second message of one topic for one stamp (the first is kept)
+    time_jumps: int = 0           # backwards jumps beyond jump_threshold (synchroniser reset)
+    dropped_on_jump: int = 0      # pending samples of the old timeline dropped at a jump
     released: int = 0
     incomplete: int = 0           # released with some topic missing
     timeouts: int = 0
@@ -69,13 +91,16 @@ class _Pending:
 
 class StampSynchronizer:
     def __init__(self, topics: Iterable[str], tolerance_ns: int = 0, timeout: float = 0.1,
-                 max_pending: int = 50, topic_timeout: float = 0.5) -> None:
+                 max_pending: int = 50, topic_timeout: float = 0.5, jump_threshold: float = 1.0) -> None:
         self.topics = tuple(dict.fromkeys(topics))
         if not self.topics:
             raise ValueError('StampSynchronizer needs at least one topic')
-        if tolerance_ns < 0 or not timeout > 0 or max_pending < 1 or not topic_timeout > timeout:
-            raise ValueError(f'StampSynchronizer needs tolerance_ns >= 0, timeout > 0, max_pending >= 1 and '
-                             f'topic_timeout > timeout; got {tolerance_ns}, {timeout}, {max_pending}, {topic_timeout}')
+        if tolerance_ns < 0 or not timeout > 0 or max_pending < 1 or not topic_timeout > timeout \
+                or not jump_threshold > 0:
+            raise ValueError(f'StampSynchronizer needs tolerance_ns >= 0, timeout > 0, max_pending >= 1, '
+                             f'topic_timeout > timeout and jump_threshold > 0; got {tolerance_ns}, {timeout}, '
+                             f'{max_pending}, {topic_timeout}, {jump_threshold}')
+        self.jump_threshold_ns = int(round(jump_threshold * 1e9))
         self.tolerance_ns = int(tolerance_ns)
         self.timeout = float(timeout)
         self.max_pending = int(max_pending)
@@ -89,6 +114,8 @@ class StampSynchronizer:
         self._first_seen: float | None = None
         self._last_seen: dict[str, float] = {}
         self._last_topics: frozenset[str] = frozenset()
+        self._recent: deque[tuple[int, frozenset[str]]] = deque(maxlen=self.max_pending)   # released
+        self._jump: tuple[int, int] | None = None
         if not hasattr(self, 'counters'):
             self.counters = SyncCounters(per_topic={t: 0 for t in self.topics})
 
@@ -123,8 +150,19 @@ class StampSynchronizer:
             self._first_seen = now
         self._last_seen[topic] = now
         stamp = int(stamp)
-        if self._last_released is not None and stamp <= self._last_released + self.tolerance_ns:
-            c.late += 1
+        last = self._last_released
+        if last is not None and stamp < last - self.jump_threshold_ns:
+            c.time_jumps += 1
+            c.dropped_on_jump += len(self._pending)
+            self.reset()
+            self._jump = (last, stamp)
+            self._first_seen = now
+            self._last_seen[topic] = now
+        elif last is not None and stamp <= last + self.tolerance_ns:
+            if any(abs(k - stamp) <= self.tolerance_ns and topic in topics for k, topics in self._recent):
+                c.duplicates += 1
+            else:
+                c.late += 1
             return self.poll(now)
         key = self._match(stamp)
         if key is None:
@@ -133,33 +171,28 @@ class StampSynchronizer:
         entry = self._pending[key]
         if topic in entry.messages:
             c.duplicates += 1
-        entry.messages[topic] = msg
-        out: list[Sample] = []
-        awaited = self.awaited(now)
-        if all(t in entry.messages for t in awaited):
-            out = self._release_upto(key, 'newer')
-        out += self.poll(now)
-        return out
+        else:
+            entry.messages[topic] = msg
+        return self.poll(now)
 
     def poll(self, now: float) -> list[Sample]:
-        """Samples released by a timeout or by the pending bound (call it now and then)."""
+        """Samples released by completion, a timeout or the pending bound, oldest first (call it now and then)."""
         out: list[Sample] = []
         awaited = None
         while self._pending:
             key = min(self._pending)
             entry = self._pending[key]
-            if len(self._pending) > self.max_pending:
+            if awaited is None:
+                awaited = self.awaited(now)
+            if all(t in entry.messages for t in awaited):
+                reason = 'complete'
+            elif len(self._pending) > self.max_pending:
                 reason = 'overflow'
                 self.counters.overflows += 1
             elif now - entry.first >= self.timeout:
                 reason = 'timeout'
                 self.counters.timeouts += 1
             else:
-                if awaited is None:
-                    awaited = self.awaited(now)
-                if all(t in entry.messages for t in awaited):    # a topic died meanwhile
-                    out += self._release_upto(key, 'newer')
-                    continue
                 break
             out.append(self._release(key, reason))
         return out
@@ -181,11 +214,6 @@ class StampSynchronizer:
                 return min(near, key=lambda k: abs(k - stamp))
         return None
 
-    def _release_upto(self, key: int, reason_older: str) -> list[Sample]:
-        out = [self._release(k, reason_older) for k in sorted(k for k in self._pending if k < key)]
-        out.append(self._release(key, 'complete'))
-        return out
-
     def _release(self, key: int, reason: str) -> Sample:
         entry = self._pending.pop(key)
         missing = tuple(t for t in self.topics if t not in entry.messages)
@@ -196,7 +224,9 @@ class StampSynchronizer:
         if self._last_released is None or key > self._last_released:
             self._last_released = key
             self._last_topics = frozenset(entry.messages)
-        return Sample(entry.stamp, entry.messages, missing, reason)
+        self._recent.append((key, frozenset(entry.messages)))
+        jump, self._jump = self._jump, None
+        return Sample(entry.stamp, entry.messages, missing, reason, jump)
 
 
 def sample_inputs(messages: Mapping[str, Any], sensors: Sequence[Channel], steer: Channel,
