@@ -187,6 +187,10 @@ def run(args: argparse.Namespace) -> int:
     except (BagError, ConfigError, NoiseMatrixError, argparse.ArgumentTypeError) as exc:
         print(f'error: {exc}', file=sys.stderr)
         return 2
+    except BrokenPipeError:                  # output piped into head & co.
+        import os
+        os.dup2(os.open(os.devnull, os.O_WRONLY), sys.stdout.fileno())
+        return 0
 
 
 BAG_COMMANDS = ('sim-to-bag', 'make-sample-bags', 'bag-info', 'identify', 'replay')
