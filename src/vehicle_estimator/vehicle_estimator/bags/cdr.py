@@ -560,7 +560,7 @@ class BatchEncoder:
                 vals.append(valf(m))
             else:
                 own[i] = bytes(self.store.serialize_cdr(to_rosbags(self.store, self.typename, m), self.typename))
-                vals.append(valf_default(self.ncols))
+                vals.append((0.0,) * self.ncols)
         if n and self.ncols:
             V = np.array(vals, dtype=np.float64).reshape(n, self.ncols)
             for off, dtype, count, c in self.leaves:
@@ -575,10 +575,6 @@ class BatchEncoder:
     def encode_bytes(self, msgs: Sequence[Mapping[str, Any]]) -> list[bytes]:
         rows, own = self.encode(msgs)
         return [own[i] if i in own else rows[i].tobytes() for i in range(len(msgs))]
-
-
-def valf_default(ncols: int) -> tuple:
-    return (0.0,) * ncols
 
 
 def _get_dict(d: Mapping[str, Any], path: str) -> Any:

@@ -9,7 +9,7 @@ import numpy as np
 
 from . import cdr
 from .bagfile import Bag, ReadResult
-from .errors import BagDataError, FieldPathError, MappingError, MessageDecodeError
+from .errors import FieldPathError, MappingError, MessageDecodeError
 from .mapping import BagMapping, Source
 from .timeline import Timeline, TopicTimes, build
 
@@ -159,10 +159,3 @@ def load_channels(bag: Bag, mapping: BagMapping, parameters: Sequence[str] = (),
         warnings.append(str(read.error))
     return Channels(topics, channels, read, counts, bad, implausible, stamp_src, t_read, t_decode, warnings,
                     {t: present[t].type for t in by_topic})
-
-
-def require_samples(ch: Channels, names: Sequence[str], what: str) -> None:
-    empty = [n for n in names if n in ch.channels and not len(ch.channels[n][1])]
-    if empty:
-        raise BagDataError(f'no messages for {what}: {", ".join(empty)} '
-                           f'(topics {", ".join(sorted({ch.channels[n][0] for n in empty}))})')

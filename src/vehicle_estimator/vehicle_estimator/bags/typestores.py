@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import os
 import sys
-from collections.abc import Iterable, Mapping
+from collections.abc import Iterable
 from functools import lru_cache
 from pathlib import Path
 from typing import Any
@@ -109,16 +109,8 @@ def _references(fielddefs: Any) -> list[str]:
     return out
 
 
-def typestore_has(store: Any, typename: str) -> bool:
-    return typename in store.fielddefs
-
-
 def msgdef_of(typename: str, store: Any | None = None) -> tuple[str, str]:
     """(concatenated ros2msg definition, RIHS01 hash) of a type, for writing a connection."""
     store = store or writer_typestore()
     text, _ = store.generate_msgdef(typename, ros_version=2)
     return text, store.hash_rihs01(typename)
-
-
-def schema_map(items: Mapping[str, tuple[str, str, str]]) -> list[tuple[str, str, str]]:
-    return list(items.values())
