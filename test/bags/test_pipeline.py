@@ -254,3 +254,20 @@ def test_identify_through_a_mapping_with_truth(id_bag, identified):
     got = bags.identify([id_bag], parameters=('h', 'b'), mapping=m)
     for name in ('Q', 'R', 'S'):
         np.testing.assert_array_equal(getattr(got.noise, name), getattr(identified.noise, name))
+
+
+def test_gated_replay_reports_the_gate(test_bag, noise_file, tmp_path):
+    from rosbags.rosbag2 import Reader
+    from scipy.stats import chi2
+
+    from vehicle_estimator.bags.typestores import writer_typestore
+
+    from .helpers import config_dict
+    raw = config_dict()
+    raw['filter'] = dict(raw['filter'], gate_probability=0.9999)
+    res = bags.replay(test_bag, raw, tmp_path / 'o', noise=noise_file, plots=False)
+    store = writer_typestore()
+    with Reader(res.paths['bag']) as r:
+        conn = [c for c in r.connections if c.topic == itf.TOPIC_INNOVATIONS]
+        gates = {s.gate for _, _, d in r.messages(connections=conn) for s in store.deserialize_cdr(d, conn[0].msgtype).sensors}
+    assert gates == {float(chi2.ppf(0.9999, 1))}

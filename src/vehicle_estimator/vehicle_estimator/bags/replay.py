@@ -84,7 +84,12 @@ def configure(config: EstimatorConfig, mapping: mp.BagMapping) -> EstimatorConfi
     return cfgmod.from_dict(raw, f'{config.source} + {mapping.source} (sensor positions)')
 
 
-def _gate(config: EstimatorConfig) -> float:
+def _gate(config: EstimatorConfig, noise: NoiseMatrices | None) -> float:
+    """The per-sensor NIS gate the filter applies (as the EKF node reports it)."""
+    est = Estimator(config, noise)
+    threshold = getattr(est.ekf, 'gate_threshold', None)
+    if threshold is not None:
+        return float(threshold)
     p = config.filter.gate_probability
     if p is None:
         return math.inf
@@ -226,7 +231,7 @@ def replay(bag_path: str | os.PathLike, config: EstimatorConfig | dict | str | o
     t_filter = t_encode = t_build = 0.0
     store = writer_typestore()
     bounds = {a.name: (a.lower, a.upper) for a in config.adapted}
-    gate = _gate(config)
+    gate = _gate(config, noise)
     table = _Table(config.sensors.names, tuple(adapted), truth_names, param_truth,
                    out / 'estimates.csv' if csv else None, keep_table, -(-tl.steps // MAX_POINTS))
     outbag = OutputBag(out / 'estimates', {t: itf.MESSAGE_TYPES[t] for t in OUTPUT_TOPICS}, store,
