@@ -7,7 +7,7 @@ from typing import Any
 
 import numpy as np
 
-MAX_POINTS = 20000     # longer runs are thinned (every k-th step) for plotting only
+MAX_POINTS = 5000      # longer runs are thinned (every k-th step) for plotting only
 UNITS = {'u': 'm/s', 'v': 'm/s', 'p': 'rad/s', 'r': 'rad/s', 'roll': 'rad', 'sideslip': 'rad'}
 
 
