@@ -30,8 +30,15 @@ ekf_node:
     sync_timeout: 0.1             # s receive time: then the sample goes with NaN for what is missing
     max_pending_samples: 50       # bound of the synchronisation buffer
     topic_timeout: 0.5            # s receive time: a silent topic is reported (WARN), no longer awaited
-    input_timeout: 0.0            # s measurement time steer / wheel speed are held; 0: from the config
-    stale_timeout: 2.0            # s receive time without a processed sample: ERROR
+    input_timeout: 0.0            # s measurement time steer / wheel speed are held, then the estimate; 0: config
+    stale_timeout: 2.0            # s receive time: a topic silent this long, or no processed sample: ERROR
+    jump_threshold: 1.0           # s measurement time: a stamp this far back is a time jump -> filter reset
+                                  # (learned parameters kept); less far back: late, dropped and counted
+
+    # Learned parameters: loaded at start if the file exists, saved atomically every save_period
+    # (steady clock; 0: only at shutdown) and at shutdown. '': no file.
+    parameters_file: ''
+    save_period: 60.0
 
     # QoS
     input_reliability: best_effort   # sensor data; or reliable

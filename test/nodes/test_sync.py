@@ -52,7 +52,7 @@ def test_out_of_order_messages_within_the_window_are_reordered():
     out = s2.add(C, 0, 'c0', now=0.02) + s2.add(B, 0, 'b0', now=0.03)   # sample 0's rest, reversed
     assert stamps(out) == [0, 20 * MS] and all(x.complete for x in out)
     assert out[0].messages == {A: 'a0', B: 'b0', C: 'c0'}
-    assert s2.counters.late == 0 and s2.counters.timeouts == 0
+    assert s2.counters.late == 0 and s2.counters.timeouts == 0 and s2.counters.out_of_order == 0
 
 
 def test_a_message_older_than_every_pending_sample_opens_its_own_and_goes_first():
@@ -115,6 +115,22 @@ def test_a_topic_never_heard_of_is_awaited_only_for_topic_timeout():
     # from receive time 0.3 s (sample 15) on, C is not awaited: no delay
     delay = {x.stamp // (20 * MS): k - x.stamp // (20 * MS) for k, x in released}
     assert all(delay[k] == 0 for k in range(15, 30)) and max(delay.values()) <= 13
+
+
+def test_with_the_period_a_complete_sample_after_a_gap_waits_for_the_one_in_between():
+    s = make(timeout=0.1, period_ns=20 * MS)
+    for t in (A, B, C):
+        s.add(t, 0, t, now=0.0)
+    for t in (A, B, C):                                      # sample 2 before sample 1 (swapped)
+        assert s.add(t, 40 * MS, t, now=0.01) == []
+    out = [x for t in (A, B, C) for x in s.add(t, 20 * MS, t, now=0.02)]
+    assert stamps(out) == [20 * MS, 40 * MS] and all(x.complete for x in out)
+    assert s.counters.out_of_order == 1 and s.counters.gap_waits == 1 and s.counters.late == 0
+    for t in (A, B, C):                                      # sample 3 lost: sample 4 waits timeout
+        assert s.add(t, 80 * MS, t, now=0.03) == []
+    assert s.poll(0.12) == []
+    out = s.poll(0.13)
+    assert stamps(out) == [80 * MS] and out[0].complete and s.counters.gap_waits == 2
 
 
 def test_late_messages_are_dropped_and_counted():

@@ -6,11 +6,21 @@ publishes its outputs stamped with the measurement time. Reports on ``/diagnosti
 ``~/reset`` (std_srvs/Trigger) and ``~/set_adaptation`` (estimator_msgs/srv/SetAdaptation).
 All parameters are declared up front (README "Topics and parameters"); unknown ones are an error.
 
+Faults (README "Faults and how the node behaves"): the time rules of ``nodes.sync`` (reorder
+within ``sync_timeout``, duplicates and late messages dropped and counted, a backwards jump of
+more than ``jump_threshold`` resets the filter keeping the learned parameters); a sensor topic
+silent longer than ``topic_timeout`` is a WARN naming it, longer than ``stale_timeout`` an ERROR,
+and its elements are NaN meanwhile (predict-only for them); steer or wheel speed missing longer
+than ``input_timeout`` holds the estimate (the filter is not stepped) and is a WARN. Learned
+parameters start from ``parameters_file`` when it exists and are saved there (atomically) every
+``save_period`` s and at shutdown.
+
     ekf_node --ros-args --params-file config/ekf_node.yaml [-p name:=value]
 """
 from __future__ import annotations
 
 import math
+import threading
 import time
 from collections import deque
 from pathlib import Path
@@ -25,6 +35,7 @@ from std_srvs.srv import Trigger
 
 from .. import config as estimator_config
 from .. import interface as I
+from .. import persistence
 from ..errors import ConfigError
 from ..estimator import Estimator
 from .messages import fill, message_class
@@ -81,6 +92,33 @@ class EkfNode(Node):
         self.bounds = {a.name: (a.lower, a.upper) for a in self.config.adapted}
         self.gate = self.estimator.ekf.gate_threshold
         self.estimator.set_adaptation(p['adaptation'])
+        # learned parameters: start from parameters_file when it exists
+        self.parameters_file = resolve_config_path(p['parameters_file']) if p['parameters_file'] else None
+        self.start_parameters: dict[str, float] = {}
+        self.parameters_saved = 0
+        self.save_errors = 0
+        self._saver: threading.Thread | None = None
+        self._save_lock = threading.Lock()
+        self.parameters_source = 'configuration'
+        if self.parameters_file is not None and self.parameters_file.exists():
+            try:
+                loaded = persistence.load_parameters(self.parameters_file)
+            except (ConfigError, OSError) as exc:
+                raise StartupError(f'parameter parameters_file = {p["parameters_file"]!r}: {exc}') from None
+            ignored = sorted(set(loaded) - set(self.bounds))
+            self.start_parameters = {n: min(max(v, self.bounds[n][0]), self.bounds[n][1])
+                                     for n, v in loaded.items() if n in self.bounds}
+            clipped = [n for n, v in self.start_parameters.items() if v != loaded[n]]
+            self.estimator.reset(u0=None, parameters=self.start_parameters)
+            self.parameters_source = str(self.parameters_file)
+            self.get_logger().info(
+                f'learned parameters from {self.parameters_file}: '
+                + ', '.join(f'{n} = {v:.6g}' for n, v in self.start_parameters.items())
+                + (f'; not adapted, ignored: {", ".join(ignored)}' if ignored else '')
+                + (f'; clipped to their bounds: {", ".join(clipped)}' if clipped else ''))
+        elif self.parameters_file is not None:
+            self.get_logger().info(f'parameters_file {self.parameters_file} does not exist yet: starting from the '
+                                   f'configuration, saving there')
 
         # inputs: sensor channels of the configured sensors, steer, front wheel speeds
         remap = {v: p[f'topics.{k}'] for k, v in INPUT_TOPIC_PARAMS.items()}
@@ -106,7 +144,8 @@ class EkfNode(Node):
         self.unused_messages = {t: 0 for t in self.subscribed_topics if t not in self.input_topics}
         self.sync = StampSynchronizer(self.input_topics, tolerance_ns=int(round(p['sync_tolerance'] * 1e9)),
                                       timeout=p['sync_timeout'], max_pending=p['max_pending_samples'],
-                                      topic_timeout=p['topic_timeout'])
+                                      topic_timeout=p['topic_timeout'], jump_threshold=p['jump_threshold'],
+                                      period_ns=int(round(self.T * 1e9)))
         timeout = p['input_timeout'] if p['input_timeout'] > 0 else self.config.input_timeout
         self.hold = InputHold(int(round(timeout * 1e9)))
         if p['sync_tolerance'] >= 0.5 * self.T:
@@ -136,10 +175,14 @@ class EkfNode(Node):
         self.held_steps = 0           # samples not stepped: steer or wheel speed unavailable
         self.nonfinite = 0
         self.rejected = 0
+        self.out_of_range = 0          # beyond the sensors' physical range (skipped by the filter)
         self.stamp_gaps = 0
         self.missed_samples = 0       # inferred from stamp gaps
         self.reset_count = 0
         self.last_reset_reason = ''
+        self.last_time_jump = ''
+        self.holding = False          # the last sample was not stepped (inputs missing)
+        self.last_rx: dict[str, float] = {}     # topic -> steady receive time of its last message
         self.last_stamp: int | None = None
         self.last_publish_stamp: int | None = None
         self.last_estimate = None
@@ -152,6 +195,8 @@ class EkfNode(Node):
         steady = Clock(clock_type=ClockType.STEADY_TIME)
         self.create_timer(min(p['sync_timeout'] / 2, 0.05), self._poll, clock=steady)
         self.create_timer(p['diagnostics_period'], self._publish_diagnostics, clock=steady)
+        if self.parameters_file is not None and p['save_period'] > 0:
+            self.create_timer(p['save_period'], self._save_in_background, clock=steady)
         self.get_logger().info(
             f'{p["config"]}: sensors {", ".join(self.estimator.sensor_names)}; adapting '
             f'{", ".join(self.estimator.system.adapted) or "nothing"}; inputs {", ".join(self.input_topics)}; '
@@ -181,8 +226,18 @@ class EkfNode(Node):
                               read_only=True)
         p['topic_timeout'] = d('topic_timeout', 0.5, 's (receive time): a topic silent this long is reported '
                                '(WARN) and no longer awaited', lower=0.001, upper=60.0, read_only=True)
-        p['stale_timeout'] = d('stale_timeout', 2.0, 's (receive time): no sample processed this long after '
-                               'the first one is an ERROR', lower=0.01, upper=600.0, read_only=True)
+        p['stale_timeout'] = d('stale_timeout', 2.0, 's (receive time): a topic silent this long, or no sample '
+                               'processed this long after the first one, is an ERROR',
+                               lower=0.01, upper=600.0, read_only=True)
+        p['jump_threshold'] = d('jump_threshold', 1.0, 's (measurement time): a stamp this far before the last '
+                                'processed sample is a backwards time jump (looped bag, restarted simulator): the '
+                                'filter is reset, keeping the learned parameters', lower=0.001, upper=3600.0,
+                                read_only=True)
+        p['parameters_file'] = d('parameters_file', '', 'learned-parameter file (YAML, persistence format): loaded '
+                                 'at start if it exists, saved atomically every save_period and at shutdown; '
+                                 "'': none", read_only=True)
+        p['save_period'] = d('save_period', 60.0, 's (steady clock) between saves of the learned parameters; '
+                             '0: only at shutdown', lower=0.0, upper=86400.0, read_only=True)
         p['max_pending_samples'] = d('max_pending_samples', 50, 'bound of the synchronisation buffer (samples)',
                                      lower=1, upper=100000, read_only=True)
         p['input_queue_depth'] = d('input_queue_depth', 200, 'QoS depth of each input subscription',
@@ -228,12 +283,51 @@ class EkfNode(Node):
 
     def _reset(self, reason: str) -> None:
         self.estimator.reset()
+        self.start_parameters = {}
         self.sync.reset()
         self.hold.reset()
         self.last_stamp = None
         self.last_publish_stamp = None
         self._count_reset(reason)
         self.get_logger().warning(f'reset: {reason}')
+
+    def current_parameters(self) -> dict[str, float]:
+        est = self.last_estimate
+        return dict(est.parameters) if est is not None else dict(self.start_parameters)
+
+    def _on_time_jump(self, old: int, new: int) -> None:
+        """A backwards jump of the stamps (``sync`` rule): a new filter run, learned parameters kept."""
+        self.start_parameters = self.current_parameters()
+        self.estimator.reset(u0=None, parameters=self.start_parameters)
+        self.hold.reset()
+        self.last_stamp = None
+        self.last_publish_stamp = None
+        self.last_time_jump = f'{old / 1e9:.3f} -> {new / 1e9:.3f}'
+        reason = f'time jump back {(old - new) / 1e9:.3f} s (stamp {self.last_time_jump}), parameters kept'
+        self._count_reset(reason)
+        self.get_logger().warning(f'reset: {reason}')
+
+    def _save_in_background(self) -> None:
+        # the write is fsync'ed: off the executor thread, so that a slow disk never delays samples
+        if self._saver is not None and self._saver.is_alive():
+            return
+        self._saver = threading.Thread(target=self.save_parameters, name='save_parameters', daemon=True)
+        self._saver.start()
+
+    def save_parameters(self) -> bool:
+        """The learned parameters to ``parameters_file`` (atomically); False if there is nothing to save or it failed."""
+        est = self.last_estimate
+        if self.parameters_file is None or est is None:
+            return False
+        try:
+            with self._save_lock:
+                persistence.save_parameters(self.parameters_file, dict(est.parameters), dict(est.parameter_std))
+        except OSError as exc:
+            self.save_errors += 1
+            say(self, f'learned parameters not saved to {self.parameters_file}: {exc}', 'error')
+            return False
+        self.parameters_saved += 1
+        return True
 
     def _count_reset(self, reason: str) -> None:
         self.reset_count += 1
@@ -246,7 +340,9 @@ class EkfNode(Node):
             self.unused_messages[topic] += 1
             return
         stamp = msg.header.stamp.sec * 1_000_000_000 + msg.header.stamp.nanosec
-        for sample in self.sync.add(topic, stamp, msg, time.monotonic()):
+        now = time.monotonic()
+        self.last_rx[topic] = now
+        for sample in self.sync.add(topic, stamp, msg, now):
             self._process(sample)
 
     def _poll(self) -> None:
@@ -255,6 +351,8 @@ class EkfNode(Node):
 
     def _process(self, sample) -> None:
         t_in = time.perf_counter()
+        if sample.time_jump is not None:
+            self._on_time_jump(*sample.time_jump)
         y, steer, w = sample_inputs(sample.messages, self.sensor_channels, self.steer_channel, *self.wheel_channels)
         steer = self.hold('steer', sample.stamp, steer)
         w = self.hold('w', sample.stamp, w)
@@ -266,10 +364,17 @@ class EkfNode(Node):
         self.last_stamp = sample.stamp
         if not (math.isfinite(steer) and math.isfinite(w)):
             self.held_steps += 1
+            self.holding = True
             return
+        self.holding = False
+        if not self.estimator.started and self.start_parameters:
+            # Estimator.step's own first-step reset would go back to the configured parameters
+            self.estimator.reset(u0=float(w), parameters=self.start_parameters)
         t0 = time.perf_counter()
+        range0 = self.estimator.ekf.counters.measurements_out_of_range
         est = self.estimator.step(y, steer, w)
         self.step_times.append(time.perf_counter() - t0)
+        self.out_of_range += max(self.estimator.ekf.counters.measurements_out_of_range - range0, 0)
         self.processed += 1
         self._period_processed += 1
         self._last_processed_wall = time.monotonic()
@@ -294,23 +399,36 @@ class EkfNode(Node):
 
     # -- diagnostics --------------------------------------------------------------------------
     def health(self, now: float) -> tuple[int, str, list[str]]:
-        """(level, message, silent topics) at steady time ``now``."""
-        silent = [t for t in self.input_topics
-                  if self.sync.last_seen(t) is None or now - self.sync.last_seen(t) > self.params['topic_timeout']]
-        if self.processed == 0:
-            heard = any(self.sync.last_seen(t) is not None for t in self.input_topics)
+        """(level, message, silent topics) at steady time ``now``; the message lists every problem, worst first."""
+        p = self.params
+        silence = {t: now - self.last_rx[t] if t in self.last_rx else math.inf for t in self.input_topics}
+        silent = [t for t, dt in silence.items() if dt > p['topic_timeout']]
+        if self.processed == 0 and not self.held_steps:
+            heard = bool(self.last_rx)
             return (DiagnosticStatus.WARN, 'waiting for inputs' if not heard else
                     'inputs arriving, no sample processed yet (steer / wheel speed missing?)', silent)
-        if self._last_processed_wall is not None and now - self._last_processed_wall > self.params['stale_timeout']:
-            return DiagnosticStatus.ERROR, f'stale: no sample processed for {now - self._last_processed_wall:.1f} s', silent
+        errors, warnings = [], []
+        if self._last_processed_wall is not None and now - self._last_processed_wall > p['stale_timeout']:
+            errors.append(f'stale: no sample processed for {now - self._last_processed_wall:.1f} s')
+        stale = [t for t, dt in silence.items() if dt > p['stale_timeout']]
+        if stale:
+            errors.append('stale: ' + ', '.join(f'{t} silent {silence[t]:.1f} s' if math.isfinite(silence[t])
+                                                 else f'{t} never heard' for t in stale))
         est = self.last_estimate
         if est is not None and not (all(map(math.isfinite, est.states.values()))
                                     and all(map(math.isfinite, est.parameters.values()))):
-            return DiagnosticStatus.ERROR, 'non-finite estimate', silent
+            errors.append('non-finite estimate')
+        if self.holding:
+            warnings.append('estimate held: steer / wheel speed missing')
         if self._period_resets:
-            return DiagnosticStatus.WARN, f'filter reset: {self.last_reset_reason}', silent
-        if silent:
-            return DiagnosticStatus.WARN, f'no data on {", ".join(silent)}', silent
+            warnings.append(f'filter reset: {self.last_reset_reason}')
+        late = [t for t in silent if t not in stale]
+        if late:
+            warnings.append(f'no data on {", ".join(late)}')
+        if errors:
+            return DiagnosticStatus.ERROR, '; '.join(errors + warnings), silent
+        if warnings:
+            return DiagnosticStatus.WARN, '; '.join(warnings), silent
         return DiagnosticStatus.OK, 'running', silent
 
     def diagnostics(self) -> DiagnosticArray:
@@ -334,15 +452,28 @@ class EkfNode(Node):
             'messages_received': sc.messages,
             'messages_late_dropped': sc.late,
             'messages_duplicate': sc.duplicates,
+            'messages_out_of_order': sc.out_of_order,
+            'sync_gap_waits': sc.gap_waits,
             'sync_timeouts': sc.timeouts,
             'sync_overflows': sc.overflows,
             'sync_pending': self.sync.pending,
             'inputs_held': self.hold.held,
             'measurements_rejected': self.rejected,
             'measurements_nonfinite': self.nonfinite,
+            'measurements_out_of_range': self.out_of_range,
             'resets': self.reset_count,
             'last_reset_reason': self.last_reset_reason,
+            'time_jumps': sc.time_jumps,
+            'last_time_jump': self.last_time_jump,
+            'samples_dropped_on_jump': sc.dropped_on_jump,
+            'estimate_held': self.holding,
             'sensor_timeouts': ', '.join(silent),
+            'sensors_stale': ', '.join(t for t in self.input_topics if t not in self.last_rx
+                                       or now - self.last_rx[t] > self.params['stale_timeout']),
+            'parameters_file': '' if self.parameters_file is None else str(self.parameters_file),
+            'parameters_source': self.parameters_source,
+            'parameters_saved': self.parameters_saved,
+            'parameters_save_errors': self.save_errors,
             'adapting': self.estimator.adapting,
             'last_stamp': '' if self.last_stamp is None else f'{self.last_stamp / 1e9:.3f}',
             'step_time_ms_mean': f'{float(np.mean(steps)):.3f}',
@@ -374,6 +505,8 @@ class EkfNode(Node):
             self._publish_diagnostics()
         except Exception as exc:   # context already shut down: nothing to publish into  # noqa: BLE001
             say(self, f'final outputs not published: {exc}', 'warning')
+        if self.save_parameters():
+            say(self, f'learned parameters saved to {self.parameters_file}')
         say(self, f'stopped: {self.processed} samples processed, {self.published} published')
 
 

@@ -10,7 +10,9 @@ releases samples strictly in stamp order. The oldest pending sample goes when
 3. more than ``max_pending`` samples are pending ('overflow', with what it has).
 
 A complete sample behind an older incomplete one waits for it (at most ``timeout``): that is the
-reorder window.
+reorder window. With ``period_ns`` (the sample time) set, a complete sample more than 1.5 periods
+after the last released one also waits (at most ``timeout``, then it goes as 'complete') for the
+samples in between, whose messages may still be on their way.
 
 A topic is awaited while it is alive: it is part of the last released sample, or it delivered a
 message within the last ``topic_timeout`` seconds (receive time; a topic never heard of counts
@@ -23,7 +25,8 @@ first stamp. Nothing grows without bound: at most ``max_pending`` samples are he
 Time rules (each counted in :class:`SyncCounters`):
 
 - **Out of order** within the window: a message older than a pending sample but newer than the
-  last released one joins (or opens) its own sample, and samples still go in stamp order.
+  last released one joins (or opens) its own sample, samples still go in stamp order, and it is
+  counted in ``out_of_order``.
 - **Duplicate**: a second message of one topic for one stamp (pending, or already released and
   still remembered, the last ``max_pending`` released samples) is dropped (the first is kept) and
   counted in ``duplicates``.
@@ -75,6 +78,8 @@ class SyncCounters:
     duplicates: int = 0           # dropped: a second message of one topic for one stamp (the first is kept)
     time_jumps: int = 0           # backwards jumps beyond jump_threshold (synchroniser reset)
     dropped_on_jump: int = 0      # pending samples of the old timeline dropped at a jump
+    out_of_order: int = 0         # messages older than a pending sample (reordered)
+    gap_waits: int = 0            # complete samples held for a missing predecessor (period_ns)
     released: int = 0
     incomplete: int = 0           # released with some topic missing
     timeouts: int = 0
@@ -87,11 +92,13 @@ class _Pending:
     stamp: int
     first: float                  # receive time of its first message
     messages: dict[str, Any]
+    gap_wait: bool = False        # held for a missing predecessor (counted once)
 
 
 class StampSynchronizer:
     def __init__(self, topics: Iterable[str], tolerance_ns: int = 0, timeout: float = 0.1,
-                 max_pending: int = 50, topic_timeout: float = 0.5, jump_threshold: float = 1.0) -> None:
+                 max_pending: int = 50, topic_timeout: float = 0.5, jump_threshold: float = 1.0,
+                 period_ns: int = 0) -> None:
         self.topics = tuple(dict.fromkeys(topics))
         if not self.topics:
             raise ValueError('StampSynchronizer needs at least one topic')
@@ -101,6 +108,7 @@ class StampSynchronizer:
                              f'topic_timeout > timeout and jump_threshold > 0; got {tolerance_ns}, {timeout}, '
                              f'{max_pending}, {topic_timeout}, {jump_threshold}')
         self.jump_threshold_ns = int(round(jump_threshold * 1e9))
+        self.period_ns = max(int(period_ns), 0)
         self.tolerance_ns = int(tolerance_ns)
         self.timeout = float(timeout)
         self.max_pending = int(max_pending)
@@ -167,6 +175,8 @@ class StampSynchronizer:
         key = self._match(stamp)
         if key is None:
             key = stamp
+            if self._pending and key < max(self._pending):
+                c.out_of_order += 1
             self._pending[key] = _Pending(stamp, now, {})
         entry = self._pending[key]
         if topic in entry.messages:
@@ -186,6 +196,12 @@ class StampSynchronizer:
                 awaited = self.awaited(now)
             if all(t in entry.messages for t in awaited):
                 reason = 'complete'
+                if self.period_ns and self._last_released is not None \
+                        and key - self._last_released > 1.5 * self.period_ns and now - entry.first < self.timeout:
+                    if not entry.gap_wait:
+                        entry.gap_wait = True
+                        self.counters.gap_waits += 1
+                    break
             elif len(self._pending) > self.max_pending:
                 reason = 'overflow'
                 self.counters.overflows += 1
