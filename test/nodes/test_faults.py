@@ -43,6 +43,8 @@ START = 1000.0
 T = 0.02
 RATE = 50.0                        # samples per wall second (real time)
 PASS1 = 300                        # samples of the first pass (6 s), then the restart
+INPUT_DROP = range(200, 260)                    # pass 1: steer silent for 1.2 s (input_timeout 0.5 s)
+INPUT_TIMEOUT = 0.5
 KILLED = 1.5                       # s of silence while the "simulator" restarts
 DROP_TOPIC = I.TOPIC_ACCEL_REAR
 DROP = range(50, 50 + int(4.0 * RATE))          # pass 2: rear accelerometer silent for 4 s
@@ -115,6 +117,11 @@ class FakeSimulator:
         self.node.destroy_node()
 
 
+def held_samples():
+    """Samples of INPUT_DROP after the steer hold of input_timeout: the estimate is held (not stepped)."""
+    return len([k for k in INPUT_DROP if (k - INPUT_DROP.start + 1) * T > INPUT_TIMEOUT + 1e-9])
+
+
 def faulty_messages(sim, k, faults=True):
     msgs = I.sim_sample_messages(sim, k, stamp_ns(k))
     if not faults:
@@ -136,7 +143,7 @@ def run(ros_env, rclpy_context, scenario, tmp_path_factory):
     ekf = NodeProcess('ekf_node', ros_env, [
         '--params-file', str(EKF_PARAMS), '-p', f'config:={scenario.cfg_path}', '-p', 'input_reliability:=reliable',
         '-p', f'sync_timeout:={SYNC_TIMEOUT}', '-p', f'topic_timeout:={TOPIC_TIMEOUT}', '-p', f'stale_timeout:={STALE_TIMEOUT}',
-        '-p', 'diagnostics_period:=0.2', '-p', f'parameters_file:={params_file}', '-p', 'save_period:=2.0'],
+        '-p', f'input_timeout:={INPUT_TIMEOUT}', '-p', 'diagnostics_period:=0.2', '-p', f'parameters_file:={params_file}', '-p', 'save_period:=2.0'],
         log=logs / 'ekf_node.log', cwd=ROOT)
     sim = None
     t_start = time.monotonic()
@@ -160,8 +167,9 @@ def run(ros_env, rclpy_context, scenario, tmp_path_factory):
 
         sim = start_sim('fault_sim_1')
         events.append((time.monotonic(), 'pass 1'))
-        play(range(PASS1), faults=False)
-        obs.spin_until(lambda: len(obs.received[I.TOPIC_STATE]) >= PASS1, 'pass 1 estimates', [ekf], timeout=10)
+        play(range(PASS1), lambda k: (I.TOPIC_STEER,) if k in INPUT_DROP else (), faults=False)
+        obs.spin_until(lambda: obs.received[I.TOPIC_STATE] and I.stamp_ns(obs.received[I.TOPIC_STATE][-1]['header'])
+                       == stamp_ns(PASS1 - 1), 'pass 1 estimates', [ekf], timeout=10)
         sim.close()                                           # the simulator is killed ...
         events.append((time.monotonic(), 'killed'))
         t_kill = time.monotonic()
@@ -190,7 +198,7 @@ def run(ros_env, rclpy_context, scenario, tmp_path_factory):
             return (DROP_TOPIC,) if k in DROP else ()
         play(order, skip_at)
         obs.spin_until(lambda: obs.diagnostics and int(obs.diagnostics[-1].values['samples_processed'])
-                       >= PASS1 + scenario.N, 'the last samples processed', [ekf], timeout=10)
+                       >= PASS1 - held_samples() + scenario.N, 'the last samples processed', [ekf], timeout=10)
         received = list(obs.received[I.TOPIC_STATE])
         parameters = list(obs.received[I.TOPIC_PARAMETERS])
         diags = list(obs.diagnostics)
@@ -219,7 +227,8 @@ def test_the_node_survives_and_processes_every_sample_once(run, scenario):
     assert run.alive and run.rc == 0, run.log[-3000:]
     assert 'Traceback' not in run.log
     first, second = second_pass(run.received)
-    assert [I.stamp_ns(m['header']) for m in first] == [stamp_ns(k) for k in range(PASS1)]
+    held = set(range(INPUT_DROP.stop - held_samples(), INPUT_DROP.stop))
+    assert [I.stamp_ns(m['header']) for m in first] == [stamp_ns(k) for k in range(PASS1) if k not in held]
     # in stamp order, once each: duplicates dropped, the swapped pairs reordered
     assert [I.stamp_ns(m['header']) for m in second] == [stamp_ns(k) for k in range(scenario.N)]
     for m in run.received:
@@ -258,6 +267,32 @@ def test_dropout_is_reported_warn_then_error_and_estimation_resumes(run):
     i_last = max(i for i, x in enumerate(run.diags) if x in during)
     assert any(x.level == 0 and x.message == 'running' for x in run.diags[i_last:])
     assert int(run.diags[-1].values['samples_incomplete']) >= len(DROP) - 1
+
+
+def test_missing_steer_holds_the_input_then_the_estimate_and_reports_it(run):
+    held = [x for x in run.diags if x.values['estimate_held'] == 'True']
+    assert held and all('estimate held: steer / wheel speed missing' in x.message and x.level >= 1 for x in held)
+    assert all(int(x.values['time_jumps']) == 0 for x in held)             # in pass 1
+    d = run.diags[-1].values
+    assert int(d['samples_held_no_input']) == held_samples()
+    assert int(d['inputs_held']) >= len(INPUT_DROP) - held_samples() - 1
+
+
+def test_events_in_order(run):
+    """The sequence of distinct /diagnostics reports (printed with -s: the README table's source)."""
+    seen = []
+    for x in run.diags:
+        if not seen or seen[-1] != (x.level, x.message):
+            seen.append((x.level, x.message))
+    for level, message in seen:
+        print(f'  {level} {message}')
+    print({k: run.diags[-1].values[k] for k in (
+        'samples_processed', 'samples_incomplete', 'samples_held_no_input', 'inputs_held', 'messages_late_dropped',
+        'messages_duplicate', 'messages_out_of_order', 'sync_gap_waits', 'sync_timeouts', 'measurements_rejected',
+        'measurements_nonfinite', 'measurements_out_of_range', 'resets', 'time_jumps', 'parameters_saved')})
+    print(f'wall time of the run: {run.wall:.1f} s')
+    levels = [lv for lv, _ in seen]
+    assert 1 in levels and 2 in levels and seen[-1][0] in (0, 1, 2)
 
 
 def test_outliers_are_rejected_and_counted(run):

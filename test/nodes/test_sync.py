@@ -254,3 +254,5 @@ def test_input_hold():
     assert math.isnan(hold('steer', 200 * MS, math.nan))
     assert math.isnan(hold('w', 0, math.nan))
     assert hold.held == 1 and hold.missing == 2
+    hold.reset()                                             # forgets the values, keeps the counts
+    assert math.isnan(hold('steer', 210 * MS, math.nan)) and hold.held == 1 and hold.missing == 3

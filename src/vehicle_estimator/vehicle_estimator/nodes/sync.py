@@ -266,12 +266,13 @@ class InputHold:
 
     def __init__(self, timeout_ns: int) -> None:
         self.timeout_ns = int(timeout_ns)
+        self.held = 0             # samples that used a held value
+        self.missing = 0          # samples without a usable value
         self.reset()
 
     def reset(self) -> None:
+        """Forget the held values (counters are kept)."""
         self._last: dict[str, tuple[int, float]] = {}
-        self.held = 0             # samples that used a held value
-        self.missing = 0          # samples without a usable value
 
     def __call__(self, name: str, stamp: int, value: float) -> float:
         if math.isfinite(value):
