@@ -139,6 +139,7 @@ def test_dashboard_in_headless_chromium(live, chromium):
             pytest.fail(f'not every series got points within {START_TIMEOUT} s: {got}\ndashboard:\n{dash.output()}\n'
                         f'sim_node:\n{live["procs"]["sim"].output()}\nekf_node:\n{live["procs"]["ekf"].output()}')
         first = page.evaluate(SERIES_JS)
+        page.evaluate('window.__same_page = true')          # gone if the page reloaded
 
         # the plots exist and are drawn
         plots = page.evaluate(PLOTS_JS)
@@ -159,7 +160,7 @@ def test_dashboard_in_headless_chromium(live, chromium):
             page.pump(0.25)
             later = grown()
         assert later is not None, f'no new points in the browser:\nbefore {first}\nafter {page.evaluate(SERIES_JS)}'
-        assert page.evaluate('performance.getEntriesByType("navigation").length') == 1     # never reloaded
+        assert page.evaluate('window.__same_page === true'), 'the page reloaded'
 
         # plausible values reached the page: the true speed of the scenario, the bounds of b
         assert 15.0 < later['truth']['last']['value:u'] < 20.0

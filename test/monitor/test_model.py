@@ -97,10 +97,12 @@ def test_silent_topics_and_diagnostics():
     mon.feed(itf.TOPIC_DIAGNOSTICS, {'header': itf.header(0), 'status': [
         {'level': b'\x01', 'name': 'ekf_node: filter', 'message': 'no data on /vehicle/steer', 'hardware_id': '',
          'values': [{'key': 'sensor_timeouts', 'value': '/vehicle/steer'}, {'key': 'sync_timeouts', 'value': '3'},
+                    {'key': 'sensors_stale', 'value': '/vehicle/steer, /vehicle/gyro'},
                     {'key': 'timeout: gps', 'value': '0.8 s'}, {'key': 'rejected', 'value': '3'}]}]})
     s = mon.snapshot()
     assert s.health == 'WARN'
-    assert s.timeouts == ['/vehicle/steer', 'timeout: gps: 0.8 s']      # (sync_timeouts is a counter)
+    # (sync_timeouts is a counter; a topic listed under two keys counts once)
+    assert s.timeouts == ['/vehicle/steer', '/vehicle/gyro', 'timeout: gps: 0.8 s']
     never = Monitor(clock=clock)
     clock.now += 2.0
     assert set(never.silent_topics()) == {itf.TOPIC_PARAMETERS, itf.TOPIC_STATE, itf.TOPIC_TYRE_LOADS,

@@ -378,11 +378,12 @@ class Monitor:
                 except ValueError:
                     pass
                 if val.lower() in ('true', 'yes'):
-                    timeouts.append(k)
-                elif 'sensor' in key:
-                    timeouts.append(val)            # ekf_node: sensor_timeouts = the silent topics
+                    items = [k]
+                elif 'sensor' in key:               # ekf_node: sensor_timeouts, sensors_stale = topic lists
+                    items = [x.strip() for x in val.split(',') if x.strip()]
                 else:
-                    timeouts.append(f'{k}: {v}')
+                    items = [f'{k}: {v}']
+                timeouts += [x for x in items if x not in timeouts]
         health = DIAG_LEVELS.get(worst, 'unknown') if worst >= 0 else 'unknown'
         return timeouts, health
 

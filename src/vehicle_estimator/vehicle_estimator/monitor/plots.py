@@ -174,7 +174,8 @@ class PlotSet:
         if truth is not None:
             ts = ColumnDataSource(data={'t': np.empty(0), 'value': np.empty(0)}, name=f'truth:{key}')
             self.truth_sources[name] = ts
-            fig.line(x='t', y='value', source=ts, line_color=TRUTH, line_dash='dashed', line_width=1.5)
+            fig.line(x='t', y='value', source=ts, line_color=TRUTH, line_dash='dashed', line_width=1.5,
+                     level='overlay')
         return fig
 
     @staticmethod
@@ -185,7 +186,9 @@ class PlotSet:
 
     @staticmethod
     def _truth_line(fig, src, column: str) -> None:
-        fig.line(x='t', y=column, source=src, line_color=TRUTH, line_width=1.2, line_alpha=0.8, legend_label='truth')
+        # on top of the estimate and its band, whichever topic came first
+        fig.line(x='t', y=column, source=src, line_color=TRUTH, line_width=1.2, line_alpha=0.8, legend_label='truth',
+                 level='overlay')
 
     def _glyphs_for(self, key: str, src, columns) -> None:
         """Glyphs for the series of table ``key`` that have none yet."""
@@ -200,7 +203,7 @@ class PlotSet:
                 self._band(self._param_figure(name), src, name, ESTIMATE)
             elif kind == 'true_param' and prefix == 'value':
                 self._param_figure(name).line(x='t', y=c, source=src, line_color=TRUTH, line_dash='dashed',
-                                              line_width=1.5)
+                                              line_width=1.5, level='overlay')
             elif kind == 'state' and prefix == 'value':
                 fig = self._figure(f'state/{name}', STATE_TITLES.get(name, name), 'state')
                 self._band(fig, src, name, ESTIMATE, 'estimate')
@@ -229,8 +232,9 @@ class PlotSet:
                 fig = self._figure('nis', 'joint NIS per update (97.5 % chi-square bound dashed, dof dotted)',
                                    'innov')
                 fig.line(x='t', y='nis', source=src, line_color=ESTIMATE, line_width=1)
-                fig.line(x='t', y='upper', source=src, line_color=TRUTH, line_dash='dashed')
-                fig.line(x='t', y='dof', source=src, line_color='#2ca02c', line_dash='dotted', line_width=1.5)
+                fig.line(x='t', y='upper', source=src, line_color=TRUTH, line_dash='dashed', level='overlay')
+                fig.line(x='t', y='dof', source=src, line_color='#2ca02c', line_dash='dotted', line_width=2,
+                         level='overlay')
             elif kind == 'input' and prefix == 'value':
                 fig = self._figure(f'input/{name}', INPUT_TITLES.get(name, name), 'input')
                 fig.line(x='t', y=c, source=src, line_color='#555555', line_width=1)
