@@ -19,6 +19,8 @@
   <exec_depend>python3-scipy</exec_depend>
   <exec_depend>python3-yaml</exec_depend>
   <exec_depend>python3-numba</exec_depend>
+  <exec_depend>python3-rich</exec_depend>
+  <!-- the dashboard also needs bokeh (pip install bokeh; no rosdep key on all platforms) -->
 
   <test_depend>python3-pytest</test_depend>
 
