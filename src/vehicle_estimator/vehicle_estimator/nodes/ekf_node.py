@@ -183,6 +183,7 @@ class EkfNode(Node):
         self.last_time_jump = ''
         self.holding = False          # the last sample was not stepped (inputs missing)
         self.last_rx: dict[str, float] = {}     # topic -> steady receive time of its last message
+        self.first_rx: dict[str, float] = {}    # topic -> of its first message
         self.last_stamp: int | None = None
         self.last_publish_stamp: int | None = None
         self.last_estimate = None
@@ -342,6 +343,7 @@ class EkfNode(Node):
         stamp = msg.header.stamp.sec * 1_000_000_000 + msg.header.stamp.nanosec
         now = time.monotonic()
         self.last_rx[topic] = now
+        self.first_rx.setdefault(topic, now)
         for sample in self.sync.add(topic, stamp, msg, now):
             self._process(sample)
 
@@ -398,10 +400,16 @@ class EkfNode(Node):
         self.proc_times.append(time.perf_counter() - t_in)
 
     # -- diagnostics --------------------------------------------------------------------------
+    def silence(self, now: float) -> dict[str, float]:
+        """Seconds (steady) since each input topic's last message; a topic never heard of counts from
+        the first message of any topic."""
+        first = min(self.first_rx.values()) if self.first_rx else now
+        return {t: now - self.last_rx.get(t, first) for t in self.input_topics}
+
     def health(self, now: float) -> tuple[int, str, list[str]]:
         """(level, message, silent topics) at steady time ``now``; the message lists every problem, worst first."""
         p = self.params
-        silence = {t: now - self.last_rx[t] if t in self.last_rx else math.inf for t in self.input_topics}
+        silence = self.silence(now)
         silent = [t for t, dt in silence.items() if dt > p['topic_timeout']]
         if self.processed == 0 and not self.held_steps:
             heard = bool(self.last_rx)
@@ -412,7 +420,7 @@ class EkfNode(Node):
             errors.append(f'stale: no sample processed for {now - self._last_processed_wall:.1f} s')
         stale = [t for t, dt in silence.items() if dt > p['stale_timeout']]
         if stale:
-            errors.append('stale: ' + ', '.join(f'{t} silent {silence[t]:.1f} s' if math.isfinite(silence[t])
+            errors.append('stale: ' + ', '.join(f'{t} silent {silence[t]:.1f} s' if t in self.last_rx
                                                  else f'{t} never heard' for t in stale))
         est = self.last_estimate
         if est is not None and not (all(map(math.isfinite, est.states.values()))
@@ -468,8 +476,7 @@ class EkfNode(Node):
             'samples_dropped_on_jump': sc.dropped_on_jump,
             'estimate_held': self.holding,
             'sensor_timeouts': ', '.join(silent),
-            'sensors_stale': ', '.join(t for t in self.input_topics if t not in self.last_rx
-                                       or now - self.last_rx[t] > self.params['stale_timeout']),
+            'sensors_stale': ', '.join(t for t, dt in self.silence(now).items() if dt > self.params['stale_timeout']),
             'parameters_file': '' if self.parameters_file is None else str(self.parameters_file),
             'parameters_source': self.parameters_source,
             'parameters_saved': self.parameters_saved,
