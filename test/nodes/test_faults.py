@@ -15,6 +15,10 @@ the run is deterministic. In one run of about 20 s:
 Asserted: the node survives (and saves its learned parameters at SIGTERM), reports each event on
 ``/diagnostics``, and its state error over the tail of the second pass is within FACTOR of the
 clean in-memory run's over the same samples.
+
+A second run (``burst``, default node settings, best-effort inputs) sends 2 s at 50 Hz, 3 s at
+500 Hz (10x real time) and 2 s at 50 Hz: the synchroniser stays bounded, memory does not grow and
+the node is not behind at the end.
 """
 import math
 import signal
@@ -337,3 +341,110 @@ def test_a_malformed_parameters_file_stops_the_start_with_a_clear_error(ros_env,
     assert rc == 2
     out = proc.output()
     assert 'parameters_file' in out and 'not a learned-parameter file' in out, out
+
+
+# -- a burst of 10x the rate ----------------------------------------------------------------------
+BURST_RATE, BURST_S, CALM_S = 10 * RATE, 3.0, 2.0
+
+
+def rss_mb(pid):
+    for line in Path(f'/proc/{pid}/status').read_text().splitlines():
+        if line.startswith('VmRSS:'):
+            return int(line.split()[1]) / 1024
+    return math.nan
+
+
+@pytest.fixture(scope='module')
+def burst(ros_env, rclpy_context, scenario, tmp_path_factory):
+    """Default ekf_node settings (best-effort inputs, max_pending_samples 50): 50 Hz for 2 s, 500 Hz
+    for 3 s (stamps still T apart: 10x real time), 50 Hz for 2 s; best-effort publishers."""
+    from diagnostic_msgs.msg import DiagnosticArray
+    from rclpy.executors import SingleThreadedExecutor
+    from rclpy.node import Node
+
+    from vehicle_estimator.nodes.messages import fill, message_class
+    from vehicle_estimator.nodes.ros import reliable_qos, sensor_qos
+
+    logs = tmp_path_factory.mktemp('burst_logs')
+    ekf = NodeProcess('ekf_node', ros_env, ['--params-file', str(EKF_PARAMS), '-p', 'diagnostics_period:=0.2'],
+                      log=logs / 'ekf_node.log', cwd=ROOT)
+    node = Node('burst_test', context=rclpy_context)
+    executor = SingleThreadedExecutor(context=rclpy_context)
+    executor.add_node(node)
+    state_cls = message_class(I.MESSAGE_TYPES[I.TOPIC_STATE])
+    got = SimpleNamespace(stamps=[], diags=[])
+    state_sub = node.create_subscription(state_cls, I.TOPIC_STATE, lambda m: got.stamps.append(
+        m.header.stamp.sec * 1_000_000_000 + m.header.stamp.nanosec), reliable_qos(2000))
+
+    def on_diag(msg):
+        for st in msg.status:
+            if st.name == 'ekf_node: filter':
+                got.diags.append(SimpleNamespace(level=ord(st.level), message=st.message,
+                                                 values={kv.key: kv.value for kv in st.values}))
+    node.create_subscription(DiagnosticArray, I.TOPIC_DIAGNOSTICS, on_diag, reliable_qos(100))
+    classes = {t: message_class(I.MESSAGE_TYPES[t]) for t in I.INPUT_TOPICS}
+    pubs = {t: node.create_publisher(classes[t], t, sensor_qos(50)) for t in I.INPUT_TOPICS}
+
+    def spin_until(cond, what, timeout=TIMEOUT):
+        deadline = time.monotonic() + timeout
+        while not cond():
+            if ekf.poll() is not None:
+                pytest.fail(f'ekf_node exited with {ekf.poll()} while {what}:\n{ekf.output()[-3000:]}')
+            if time.monotonic() > deadline:
+                pytest.fail(f'timed out after {timeout} s: {what}\n{ekf.output()[-2000:]}')
+            executor.spin_once(timeout_sec=0.005)
+
+    try:
+        spin_until(lambda: state_sub.get_publisher_count() > 0 and all(
+            p.get_subscription_count() > 0 for p in pubs.values()), 'matching')
+        k, pending_max, rss = 0, 0, {}
+        t0 = time.monotonic()
+        for phase, rate, seconds in (('before', RATE, CALM_S), ('burst', BURST_RATE, BURST_S),
+                                     ('after', RATE, CALM_S)):
+            rss[phase] = rss_mb(ekf.pid)
+            start, n = time.monotonic(), int(rate * seconds)
+            for i in range(n):
+                msgs = I.sim_sample_messages(scenario.sim, k % scenario.N, stamp_ns(k))
+                for t in I.INPUT_TOPICS:
+                    pubs[t].publish(fill(classes[t](), msgs[t]))
+                k += 1
+                next_t = start + (i + 1) / rate
+                while time.monotonic() < next_t:
+                    executor.spin_once(timeout_sec=max(next_t - time.monotonic(), 0.0))
+                if got.diags:
+                    pending_max = max(pending_max, int(got.diags[-1].values['sync_pending']))
+        sent_wall = time.monotonic() - t0
+        last = stamp_ns(k - 1)
+        t_end = time.monotonic()
+        spin_until(lambda: got.stamps and got.stamps[-1] == last, 'the last sample processed', timeout=10)
+        catch_up = time.monotonic() - t_end
+        rss['end'] = rss_mb(ekf.pid)
+        n_diag = len(got.diags)
+        spin_until(lambda: len(got.diags) > n_diag, 'the next diagnostics', timeout=5)
+        yield SimpleNamespace(sent=k, stamps=list(got.stamps), diags=list(got.diags), rss=rss, catch_up=catch_up,
+                              pending_max=pending_max, sent_wall=sent_wall, alive=ekf.poll() is None,
+                              rc=ekf.stop(signal.SIGTERM), log=ekf.output())
+    finally:
+        ekf.stop(signal.SIGTERM)
+        executor.shutdown()
+        node.destroy_node()
+
+
+def test_a_burst_of_10x_the_rate_is_bounded_and_the_node_catches_up(burst):
+    d = burst.diags[-1].values
+    summary = {'sent': burst.sent, 'estimates': len(burst.stamps), 'catch_up_s': round(burst.catch_up, 3),
+               'sent_wall_s': round(burst.sent_wall, 2), 'rss_mb': {k: round(v, 1) for k, v in burst.rss.items()},
+               'pending_max': burst.pending_max, **{k: d[k] for k in (
+                   'samples_processed', 'samples_missed_stamp_gaps', 'samples_incomplete', 'messages_late_dropped',
+                   'sync_overflows', 'sync_timeouts', 'resets')}}
+    print('burst:', summary)
+    assert burst.alive and burst.rc == 0, burst.log[-3000:]
+    assert 'Traceback' not in burst.log
+    # bounded: the synchroniser never holds more than max_pending_samples, memory does not grow
+    assert burst.pending_max <= 50
+    assert burst.rss['end'] - burst.rss['before'] < 30, summary
+    # not behind: the last sample is out within a second of the last message
+    assert burst.catch_up < 1.0, summary
+    # outputs in stamp order, each once; what was not processed is accounted for as stamp gaps
+    assert burst.stamps == sorted(set(burst.stamps))
+    assert int(d['samples_processed']) + int(d['samples_missed_stamp_gaps']) >= 0.98 * burst.sent, summary
