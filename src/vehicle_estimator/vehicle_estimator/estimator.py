@@ -11,7 +11,7 @@ import numpy as np
 
 from .config import EstimatorConfig
 from .filters import ExtendedKalmanFilter, NoiseMatrices, StepResult
-from .filters.jacobian import complex_step
+from .filters import compiled
 from .model import ObserverSystem, param_index
 
 STATE_FIELDS = ('u', 'v', 'p', 'r', 'roll')
@@ -93,12 +93,8 @@ class Estimator:
         if not with_std:
             out = self.system.outputs(chi, inputs)
             return out.Fz, np.full(4, np.nan), out.alpha
-
-        def fn(c):
-            o = self.system.outputs(c, inputs.astype(c.dtype))
-            return o.Fz, o.alpha
-        (Fz, alpha), (J, _) = complex_step(fn, chi)
-        return Fz, np.sqrt(np.clip(np.einsum('ij,jk,ik->i', J, P, J), 0, None)), alpha
+        s = self.system
+        return compiled.loads(chi, float(inputs[0]), float(inputs[1]), P, s.eta, s.adapted_index, s._opt, s._sens)
 
     def _estimate(self, res: StepResult, y: np.ndarray, inputs: np.ndarray, with_load_std: bool) -> Estimate:
         chi, P = res.chi, res.P

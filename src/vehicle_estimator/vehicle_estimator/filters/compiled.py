@@ -233,3 +233,33 @@ def ekf_step(chi, P, y, steer, w, eta_base, adapted, opt, sens, Q, R, S, T, froz
         chi[i] = min(max(chi[i], plo[i - 5]), phi[i - 5])
     st, ix = health(chi, P, lower, upper, p_max)
     return chi, P, chi_post, P_post, y_pred, innov, Sall, used, rejected, nis, st, ix
+
+
+@njit(cache=True)
+def loads(chi, steer, w, P, eta_base, adapted, opt, sens):
+    """Vertical loads (9), their standard deviations from P (first order) and the slip angles
+    (REP-103 sign) at ``chi``: one complex-step pass per state, as in ``linearise``."""
+    n = chi.size
+    m = sens.shape[0]
+    J = np.empty((4, n))
+    Fz = np.empty(4)
+    alpha = np.empty(4)
+    c = np.empty(n, np.complex128)
+    cd = np.empty(n, np.complex128)
+    yc = np.empty(m, np.complex128)
+    t4 = np.empty((4, 4), np.complex128)
+    for j in range(n):
+        for i in range(n):
+            c[i] = chi[i]
+        c[j] += 1j * COMPLEX_STEP
+        system_eval(c, steer, w, eta_base, adapted, opt, sens, cd, yc, t4[0], t4[1], t4[2], t4[3])
+        for i in range(4):
+            J[i, j] = t4[0, i].imag / COMPLEX_STEP
+        if j == 0:
+            for i in range(4):
+                Fz[i] = t4[0, i].real
+                alpha[i] = -t4[1, i].real
+    var = np.empty(4)
+    for i in range(4):
+        var[i] = max(J[i] @ P @ J[i], 0.0)
+    return Fz, np.sqrt(var), alpha
