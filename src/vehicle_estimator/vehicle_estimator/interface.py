@@ -185,8 +185,9 @@ def estimate_messages(est: Estimate, stamp: int, bounds: Mapping[str, tuple[floa
     for i, name in enumerate(est.sensor_names):
         std = float(est.innovation_std[i])
         inn = float(est.measured[i] - est.predicted[i])
+        z = inn / std if std > 0 and math.isfinite(inn) else math.nan
         chans.append({'sensor': name, 'measured': float(est.measured[i]), 'predicted': float(est.predicted[i]),
                       'innovation': inn, 'std': std, 'accepted': bool(est.used[i]),
-                      'nis': (inn / std) ** 2 if std > 0 and math.isfinite(inn) else math.nan, 'gate': float(gate)})
+                      'nis': z * z, 'gate': float(gate)})    # z * z: inf, not OverflowError, when absurd
     innov = {'header': hdr, 'sensors': chans, 'nis': float(est.nis), 'dof': int(est.dof)}
     return {TOPIC_STATE: state, TOPIC_PARAMETERS: params, TOPIC_TYRE_LOADS: loads, TOPIC_INNOVATIONS: innov}
