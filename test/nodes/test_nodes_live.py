@@ -272,7 +272,10 @@ def test_parameters_move_from_their_start_values(system, reference):
         assert abs(p0['value'] - a.initial) < 0.5 * a.std                # one step from the start
         assert abs(p['value'] - a.initial) > 0.2, (a.name, p['value'], a.initial)
         assert abs(p['value'] - true[a.name]) < 3 * p['std'], (a.name, p['value'], p['std'], true[a.name])
-        assert p['std'] < 0.9 * a.std                                    # learned something
+    # b is learned (its uncertainty shrinks); h is weakly observable here and its random walk
+    # outgrows the information (docs/reproduction.md), so only b's std is held to shrink
+    b = next(p for p in last['parameters'] if p['name'] == 'b')
+    assert b['std'] < 0.9 * next(a.std for a in reference.cfg.adapted if a.name == 'b')
 
 
 def test_diagnostics(system, reference):
