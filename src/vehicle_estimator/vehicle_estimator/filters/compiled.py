@@ -19,14 +19,14 @@ CORR_NONE, CORR_FULL, CORR_PAPER = range(3)
 
 
 @njit(cache=True)
-def linearise(chi, steer, w, eta_base, adapted, opt, sens):
-    """f, h and their complex-step Jacobians F, H (20) at ``chi``."""
+def complex_columns(chi, steer, w, eta_base, adapted, opt, sens):
+    """The model at chi + i h e_j for every state j (complex step): chidot (n, n), y (m, n) and
+    the tyre rows Fz, alpha, Ftx, Fty (4, 4, n), column j for perturbation j."""
     n = chi.size
     m = sens.shape[0]
-    F = np.empty((n, n))
-    H = np.empty((m, n))
-    f = np.empty(n)
-    y = np.empty(m)
+    cols_f = np.empty((n, n), np.complex128)
+    cols_y = np.empty((m, n), np.complex128)
+    cols_t = np.empty((4, 4, n), np.complex128)
     c = np.empty(n, np.complex128)
     cd = np.empty(n, np.complex128)
     yc = np.empty(m, np.complex128)
@@ -36,16 +36,18 @@ def linearise(chi, steer, w, eta_base, adapted, opt, sens):
             c[i] = chi[i]
         c[j] += 1j * COMPLEX_STEP
         system_eval(c, steer, w, eta_base, adapted, opt, sens, cd, yc, t4[0], t4[1], t4[2], t4[3])
-        for i in range(n):
-            F[i, j] = cd[i].imag / COMPLEX_STEP
-        for i in range(m):
-            H[i, j] = yc[i].imag / COMPLEX_STEP
-        if j == 0:
-            for i in range(n):
-                f[i] = cd[i].real
-            for i in range(m):
-                y[i] = yc[i].real
-    return f, y, F, H
+        cols_f[:, j] = cd
+        cols_y[:, j] = yc
+        cols_t[:, :, j] = t4
+    return cols_f, cols_y, cols_t
+
+
+@njit(cache=True)
+def linearise(chi, steer, w, eta_base, adapted, opt, sens):
+    """f, h and their complex-step Jacobians F, H (20) at ``chi``."""
+    cols_f, cols_y, _ = complex_columns(chi, steer, w, eta_base, adapted, opt, sens)
+    return (cols_f[:, 0].real.copy(), cols_y[:, 0].real.copy(),
+            cols_f.imag / COMPLEX_STEP, cols_y.imag / COMPLEX_STEP)
 
 
 @njit(cache=True)
@@ -238,27 +240,11 @@ def ekf_step(chi, P, y, steer, w, eta_base, adapted, opt, sens, Q, R, S, T, froz
 @njit(cache=True)
 def loads(chi, steer, w, P, eta_base, adapted, opt, sens):
     """Vertical loads (9), their standard deviations from P (first order) and the slip angles
-    (REP-103 sign) at ``chi``: one complex-step pass per state, as in ``linearise``."""
-    n = chi.size
-    m = sens.shape[0]
-    J = np.empty((4, n))
-    Fz = np.empty(4)
-    alpha = np.empty(4)
-    c = np.empty(n, np.complex128)
-    cd = np.empty(n, np.complex128)
-    yc = np.empty(m, np.complex128)
-    t4 = np.empty((4, 4), np.complex128)
-    for j in range(n):
-        for i in range(n):
-            c[i] = chi[i]
-        c[j] += 1j * COMPLEX_STEP
-        system_eval(c, steer, w, eta_base, adapted, opt, sens, cd, yc, t4[0], t4[1], t4[2], t4[3])
-        for i in range(4):
-            J[i, j] = t4[0, i].imag / COMPLEX_STEP
-        if j == 0:
-            for i in range(4):
-                Fz[i] = t4[0, i].real
-                alpha[i] = -t4[1, i].real
+    (REP-103 sign) at ``chi``."""
+    _, _, cols_t = complex_columns(chi, steer, w, eta_base, adapted, opt, sens)
+    J = cols_t[0].imag / COMPLEX_STEP                    # dFz / dchi, (4, n)
+    Fz = cols_t[0, :, 0].real.copy()
+    alpha = -cols_t[1, :, 0].real
     var = np.empty(4)
     for i in range(4):
         var[i] = max(J[i] @ P @ J[i], 0.0)
