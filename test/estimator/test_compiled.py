@@ -39,3 +39,21 @@ def test_compiled_and_reference_paths_give_the_same_numbers(correlation, adapted
     assert np.allclose(a.nis, b.nis, rtol=1e-9, atol=1e-9)
     assert np.array_equal(np.isnan(a.innovation), np.isnan(b.innovation))
     assert ea.counters == eb.counters
+
+
+def test_compiled_tyre_load_uncertainty_equals_the_python_complex_step():
+    from vehicle_estimator.filters import compiled
+    from vehicle_estimator.filters.jacobian import complex_step
+    sysm = ObserverSystem(SensorSet.from_names(FOUR_ACCELEROMETERS), adapted=('h', 'b'))
+    chi = np.array([17.0, -0.3, 0.1, 0.25, 0.02, 0.4, 1.0])
+    u = np.array([0.04, 17.3])
+    P = np.diag([0.1, 0.05, 0.05, 0.02, 0.01, 0.2, 0.3]) ** 2
+    Fz, std, alpha = compiled.loads(chi, u[0], u[1], P, sysm.eta, sysm.adapted_index, sysm._opt, sysm._sens)
+
+    def fn(c):
+        o = sysm.outputs(c, u.astype(c.dtype))
+        return o.Fz, o.alpha
+    (Fz_ref, alpha_ref), (J, _) = complex_step(fn, chi)
+    assert Fz == pytest.approx(Fz_ref, rel=1e-12)
+    assert alpha == pytest.approx(alpha_ref, rel=1e-12)
+    assert std == pytest.approx(np.sqrt(np.einsum('ij,jk,ik->i', J, P, J)), rel=1e-9)
