@@ -23,6 +23,11 @@ def test_round_trip_and_start_from_saved_file(tmp_path):
     est = Estimator(c, nm)
     est.reset(u0=18.0, parameters=load_parameters(path))
     assert est.ekf.chi[5:] == pytest.approx([0.41, 1.07])
+    # a deferred restart (speed from the first sample) keeps the parameters too
+    est.reset(parameters=load_parameters(path))
+    est.step(np.full(4, np.nan), 0.0, 17.0)                 # no measurement: the prior is kept
+    assert est.ekf.chi[0] == pytest.approx(17.0, abs=0.1)
+    assert est.ekf.chi[5:] == pytest.approx([0.41, 1.07], abs=1e-6)
 
 
 def test_a_failed_write_leaves_the_previous_file_intact(tmp_path, monkeypatch):

@@ -58,6 +58,7 @@ class Estimator:
         chi0 = self.system.initial_state(0.0, [a.initial for a in config.adapted])
         self.ekf = ExtendedKalmanFilter(self.system, nm, chi0, self.P0, config.filter)
         self.started = False
+        self._start_parameters: dict[str, float] = {}
         self.adapting = True
 
     @property
@@ -65,11 +66,15 @@ class Estimator:
         return self.system.sensors.names
 
     def reset(self, u0: float | None = None, parameters: dict[str, float] | None = None) -> None:
-        """Back to the configured initial state (speed ``u0``), optionally with learned parameters."""
+        """Back to the configured initial state, optionally with learned ``parameters``.
+
+        With ``u0`` the filter restarts now at that speed; without, it restarts at the first
+        sample, from that sample's wheel speed, and still with ``parameters``."""
+        self._start_parameters = dict(parameters or {})
         chi0 = self.ekf.chi0.copy()
         if u0 is not None:
             chi0[0] = u0
-        for name, value in (parameters or {}).items():
+        for name, value in self._start_parameters.items():
             if name in self.system.adapted:
                 chi0[5 + self.system.adapted.index(name)] = value
         self.ekf.reset(chi0, self.P0)
@@ -84,7 +89,7 @@ class Estimator:
     def step(self, measurements: np.ndarray, steer: float, w: float, with_load_std: bool = True) -> Estimate:
         """One sample: ``measurements`` in the configured sensor order (NaN where missing)."""
         if not self.started:
-            self.reset(u0=float(w))
+            self.reset(u0=float(w), parameters=self._start_parameters)
         inputs = np.array([steer, w], dtype=float)
         res = self.ekf.step(np.asarray(measurements, dtype=float), inputs)
         return self._estimate(res, np.asarray(measurements, dtype=float), inputs, with_load_std)
