@@ -18,11 +18,11 @@ of ours and filterpy's are compared over the run and must agree to 1e-9 (relativ
 from __future__ import annotations
 
 import argparse
-import os
-import platform
 import time
 
 import numpy as np
+
+from machine import describe  # benchmarks/machine.py (run as a script from any folder)
 
 from vehicle_estimator.filters import EKFOptions, ExtendedKalmanFilter, NoiseMatrices
 from vehicle_estimator.filters import compiled
@@ -35,20 +35,6 @@ CASES = [
     ('7 states (h, b), 4 sensors', ('h', 'b'), FOUR_ACCELEROMETERS),
     ('9 states (m, Ixx, Izz, b), 6 sensors', ('m', 'Ixx', 'Izz', 'b'), FOUR_ACCELEROMETERS + ('roll_rate', 'yaw_rate')),
 ]
-
-
-def machine() -> str:
-    cpu = 'unknown CPU'
-    try:
-        for line in open('/proc/cpuinfo'):
-            if line.startswith('model name'):
-                cpu = line.split(':', 1)[1].strip()
-                break
-    except OSError:
-        pass
-    import numba
-    return (f'{cpu}, {os.cpu_count()} cores, Python {platform.python_version()}, numpy {np.__version__}, '
-            f'numba {numba.__version__}')
 
 
 def problem(adapted, sensors, N, seed=0):
@@ -138,7 +124,7 @@ def main(argv=None):
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument('--steps', type=int, default=2000)
     args = ap.parse_args(argv)
-    print(f'machine: {machine()}')
+    print(f'machine: {describe()}')
     print(f'{args.steps} samples per case, T = {T} s; times per sample in microseconds\n')
     print(f'{"case":40s} {"path":10s} {"median":>8s} {"p90":>8s} {"peer/ours":>10s} {"x real time":>12s}')
     for label, adapted, sensors in CASES:

@@ -20,8 +20,6 @@ encode+write); the real-time factor is the bag's duration over the stage's time.
 from __future__ import annotations
 
 import argparse
-import os
-import platform
 import resource
 import shutil
 import sys
@@ -29,21 +27,10 @@ import tempfile
 import time
 from pathlib import Path
 
-import numpy as np
+
+from machine import describe  # benchmarks/machine.py (run as a script from any folder)
 
 ROOT = Path(__file__).resolve().parents[1]
-
-
-def machine() -> str:
-    cpu = 'unknown CPU'
-    try:
-        for line in open('/proc/cpuinfo'):
-            if line.startswith('model name'):
-                cpu = line.split(':', 1)[1].strip()
-                break
-    except OSError:
-        pass
-    return f'{cpu}, {os.cpu_count()} cores, Python {platform.python_version()}, numpy {np.__version__}'
 
 
 def rosbags_decode(bag: Path, topics: set[str]) -> tuple[float, int]:
@@ -103,7 +90,7 @@ def main(argv: list[str] | None = None) -> int:
     for p in (bag, out):
         if p.exists():
             shutil.rmtree(p)
-    print(f'machine: {machine()}')
+    print(f'machine: {describe()}')
     if args.bag:
         bag = Path(args.bag)
         info = bags.open_bag(bag)

@@ -111,10 +111,8 @@ def figures(res: dict[str, Any], out: Path) -> list[Path]:
         paths.append(p)
 
     ref = res['noise'].reference
-    sim = res['non_adaptive'].case.sim
     t = np.arange(ref.N) * ref.T
     fig, axs = plt.subplots(3, 1, figsize=(8, 6), sharex=True)
-    import vehicle_source_sim  # noqa: F401  (the reference run came from it)
     idsim = ex.simulate('noise_identification', res['design'].identification_seed, T=res['design'].T)
     axs[0].plot(t, np.degrees(ref.inputs[:, 0]))
     axs[0].set_ylabel('steer δ (deg)')
