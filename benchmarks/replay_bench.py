@@ -27,7 +27,6 @@ import tempfile
 import time
 from pathlib import Path
 
-
 from machine import describe  # benchmarks/machine.py (run as a script from any folder)
 
 ROOT = Path(__file__).resolve().parents[1]
