@@ -369,9 +369,6 @@ class EkfNode(Node):
             self.holding = True
             return
         self.holding = False
-        if not self.estimator.started and self.start_parameters:
-            # Estimator.step's own first-step reset would go back to the configured parameters
-            self.estimator.reset(u0=float(w), parameters=self.start_parameters)
         t0 = time.perf_counter()
         range0 = self.estimator.ekf.counters.measurements_out_of_range
         est = self.estimator.step(y, steer, w)
