@@ -50,8 +50,8 @@ def test_steady_state_yaw_rate_matches_linear_bicycle_model():
     f, y = sysm.evaluate(chi, np.array([steer, u]))
     assert np.abs(f[1:4]).max() < 1e-6
     s_y_cog = u * chi[3] + G * np.sin(chi[4])
-    lever = b * 0.0  # steady state: rdot = 0, so the front sensor's lever arm does not matter
-    assert y[1] == pytest.approx(s_y_cog + lever, rel=1e-6)
+    # in steady state rdot = pdot = 0, so the front sensor's lever arm adds nothing
+    assert y[1] == pytest.approx(s_y_cog, rel=1e-6)
 
 
 def test_turn_left_rolls_outward_and_loads_outer_wheels():

@@ -113,12 +113,9 @@ def non_adaptive(nd: NoiseDesign, seed: int) -> NonAdaptive:
     i2 = FOUR_ACCELEROMETERS.index('ay_front')
     s2 = case.sensor_true('ay_front')
     res = NonAdaptive(case, ekf, lin, ol)
-    res.rms['ekf'] = {k: rms(ekf.state(k), case.truth(k)) for k in ('v', 'r', 'p', 'roll')} | {
-        's2': rms(ekf.y_post[:, i2], s2)}
-    res.rms['linear'] = {k: rms(lin.state(k), case.truth(k)) for k in ('v', 'r', 'p', 'roll')} | {
-        's2': rms(lin.y[:, i2], s2)}
-    res.rms['open_loop'] = {k: rms(ol.state(k), case.truth(k)) for k in ('v', 'r', 'p', 'roll')} | {
-        's2': rms(ol.y_post[:, i2], s2)}
+    for label, run, y in (('ekf', ekf, ekf.y_post), ('linear', lin, lin.y), ('open_loop', ol, ol.y_post)):
+        res.rms[label] = {k: rms(run.state(k), case.truth(k)) for k in ('v', 'r', 'p', 'roll')}
+        res.rms[label]['s2'] = rms(y[:, i2], s2)
     fz_true = np.column_stack([case.truth(f'Fz_{w}') for w in ('fl', 'fr', 'rl', 'rr')])
     res.rms['ekf']['Fz'] = rms(ekf.Fz, fz_true)
     res.rms['open_loop']['Fz'] = rms(ol.Fz, fz_true)
