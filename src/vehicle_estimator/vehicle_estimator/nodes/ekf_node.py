@@ -22,7 +22,10 @@ from __future__ import annotations
 import math
 import threading
 import time
+from bisect import bisect_left
 from collections import deque
+from collections.abc import Sequence
+from itertools import accumulate
 from pathlib import Path
 
 import numpy as np
@@ -49,6 +52,41 @@ INPUT_TOPIC_PARAMS = {'accel_front': I.TOPIC_ACCEL_FRONT, 'accel_rear': I.TOPIC_
 OUTPUT_TOPIC_PARAMS = {'state': I.TOPIC_STATE, 'parameters': I.TOPIC_PARAMETERS, 'tyre_loads': I.TOPIC_TYRE_LOADS,
                        'innovations': I.TOPIC_INNOVATIONS}
 LEVEL_NAMES = {DiagnosticStatus.OK: 'OK', DiagnosticStatus.WARN: 'WARN', DiagnosticStatus.ERROR: 'ERROR'}
+#: latency histogram (arrival of a sample's last message -> its outputs published): bin width, bins
+LATENCY_BIN_NS = 10_000
+LATENCY_BINS = 5000                 # 0 .. 50 ms; beyond goes into the last bin (the exact maximum is kept)
+
+
+class LatencyHistogram:
+    """Latencies in fixed 10 us bins since start: one list increment per sample, percentiles on demand."""
+
+    def __init__(self, bin_ns: int = LATENCY_BIN_NS, bins: int = LATENCY_BINS) -> None:
+        self.bin_ns, self.counts, self.n, self.max_ns = bin_ns, [0] * bins, 0, 0
+        self._last = bins - 1
+
+    def add(self, ns: int) -> None:
+        if ns < 0:                  # clocks of the transport and of this process disagree: not measurable
+            return
+        i = ns // self.bin_ns
+        self.counts[i if i < self._last else self._last] += 1
+        self.n += 1
+        if ns > self.max_ns:
+            self.max_ns = ns
+
+    def percentiles_ms(self, qs: Sequence[float]) -> list[float]:
+        """For each q: the upper edge of the bin holding the q-th percentile (ms; for q = 100 the exact
+        maximum), NaN while empty."""
+        if not self.n:
+            return [math.nan for _ in qs]
+        cum = list(accumulate(self.counts))
+        out = []
+        for q in qs:
+            if q >= 100:
+                out.append(self.max_ns / 1e6)
+                continue
+            i = bisect_left(cum, max(int(math.ceil(q / 100 * self.n)), 1))
+            out.append(min((i + 1) * self.bin_ns, self.max_ns) / 1e6)
+        return out
 
 
 def resolve_config_path(text: str) -> Path:
@@ -156,8 +194,7 @@ class EkfNode(Node):
         self.subscriptions_ = []
         for topic in self.subscribed_topics:
             cls = message_class(topic_types[topic])
-            self.subscriptions_.append(self.create_subscription(
-                cls, topic, lambda msg, t=topic: self._on_message(t, msg), in_qos))
+            self.subscriptions_.append(self.create_subscription(cls, topic, self._callback(topic), in_qos))
         out_qos = reliable_qos(p['output_queue_depth'])
         self.out_topics = {I.TOPIC_STATE: p['topics.state'], I.TOPIC_PARAMETERS: p['topics.parameters'],
                            I.TOPIC_TYRE_LOADS: p['topics.tyre_loads'], I.TOPIC_INNOVATIONS: p['topics.innovations']}
@@ -189,6 +226,8 @@ class EkfNode(Node):
         self.last_estimate = None
         self.step_times: deque[float] = deque(maxlen=500)      # Estimator.step
         self.proc_times: deque[float] = deque(maxlen=500)      # sample released -> outputs published
+        # arrival (DDS reception, system clock) of the message that completed a sample -> outputs published
+        self.latency = LatencyHistogram()
         self._period_start = time.monotonic()
         self._period_processed = 0
         self._period_resets = 0
@@ -336,7 +375,13 @@ class EkfNode(Node):
         self._period_resets += 1
 
     # -- samples ------------------------------------------------------------------------------
-    def _on_message(self, topic: str, msg) -> None:
+    def _callback(self, topic: str):
+        """The subscription callback of ``topic`` (with the message info: its reception time)."""
+        def on_message(msg, info) -> None:
+            self._on_message(topic, msg, info['received_timestamp'])
+        return on_message
+
+    def _on_message(self, topic: str, msg, received_ns: int | None = None) -> None:
         if topic in self.unused_messages:
             self.unused_messages[topic] += 1
             return
@@ -345,13 +390,13 @@ class EkfNode(Node):
         self.last_rx[topic] = now
         self.first_rx.setdefault(topic, now)
         for sample in self.sync.add(topic, stamp, msg, now):
-            self._process(sample)
+            self._process(sample, received_ns)
 
     def _poll(self) -> None:
         for sample in self.sync.poll(time.monotonic()):
             self._process(sample)
 
-    def _process(self, sample) -> None:
+    def _process(self, sample, received_ns: int | None = None) -> None:
         t_in = time.perf_counter()
         if sample.time_jump is not None:
             self._on_time_jump(*sample.time_jump)
@@ -395,6 +440,8 @@ class EkfNode(Node):
             self.pubs[key].publish(fill(self.out_classes[key](), data))
         self.published += 1
         self.proc_times.append(time.perf_counter() - t_in)
+        if received_ns:                              # released by the arrival of its last message
+            self.latency.add(time.time_ns() - received_ns)
 
     # -- diagnostics --------------------------------------------------------------------------
     def silence(self, now: float) -> dict[str, float]:
@@ -484,7 +531,10 @@ class EkfNode(Node):
             'step_time_ms_max': f'{float(np.max(steps)):.3f}',
             'processing_ms_mean': f'{float(np.mean(procs)):.3f}',
             'processing_ms_max': f'{float(np.max(procs)):.3f}',
+            'latency_samples': self.latency.n,
         }
+        for q, v in zip(('p50', 'p90', 'p99', 'max'), self.latency.percentiles_ms((50, 90, 99, 100))):
+            values[f'latency_ms_{q}'] = f'{v:.3f}'
         for t in self.input_topics:
             values[f'messages {t}'] = sc.per_topic.get(t, 0)
         for t, n in self.unused_messages.items():
