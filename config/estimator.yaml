@@ -55,7 +55,7 @@ filter:
   T: 0.02                   # s, sample time
   discretisation: euler     # euler (eq. (21)) or rk4
   correlation: full         # full, paper or none (see docs/observer_model.md)
-  jacobian: complex_step    # or central_difference (the paper's)
+  jacobian: forward         # forward (one pass on the recorded model), complex_step, or central_difference (the paper's)
   gate_probability: null    # per-sensor innovation gate, e.g. 0.9999; null: no gating
 
 initial_state_std: {u: 0.5, v: 0.2, p: 0.1, r: 0.05, roll: 0.02}

@@ -41,14 +41,16 @@ def test_compiled_and_reference_paths_give_the_same_numbers(correlation, adapted
     assert ea.counters == eb.counters
 
 
-def test_compiled_tyre_load_uncertainty_equals_the_python_complex_step():
+@pytest.mark.parametrize('jacobian', ['forward', 'complex_step'])
+def test_compiled_tyre_load_uncertainty_equals_the_python_complex_step(jacobian):
     from vehicle_estimator.filters import compiled
     from vehicle_estimator.filters.jacobian import complex_step
     sysm = ObserverSystem(SensorSet.from_names(FOUR_ACCELEROMETERS), adapted=('h', 'b'))
     chi = np.array([17.0, -0.3, 0.1, 0.25, 0.02, 0.4, 1.0])
     u = np.array([0.04, 17.3])
     P = np.diag([0.1, 0.05, 0.05, 0.02, 0.01, 0.2, 0.3]) ** 2
-    Fz, std, alpha = compiled.loads(chi, u[0], u[1], P, sysm.eta, sysm.adapted_index, sysm._opt, sysm._sens)
+    tape = sysm.tape.args() if jacobian == 'forward' else compiled.NO_TAPE
+    Fz, std, alpha = compiled.loads(chi, u[0], u[1], P, sysm.eta, sysm.adapted_index, sysm._opt, sysm._sens, tape)
 
     def fn(c):
         o = sysm.outputs(c, u.astype(c.dtype))

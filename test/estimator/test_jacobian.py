@@ -103,3 +103,22 @@ def test_compiled_model_equals_the_interpreted_reference(reference, i):
     f, y = make_system().evaluate(case_state(chi), inputs)
     assert np.allclose(f, reference[f'f{i}'], rtol=1e-13, atol=1e-12)
     assert np.allclose(y, reference[f'y{i}'], rtol=1e-13, atol=1e-12)
+
+
+@pytest.mark.parametrize('i', range(len(CASES)))
+def test_forward_mode_jacobian_against_extended_precision_reference(reference, i):
+    # the tape (model/tape.py) is held to the same bound as the complex step; a case with a
+    # lifted wheel (case 1) leaves the tape's recorded branch and must say so
+    chi, inputs = CASES[i]
+    sysm = make_system()
+    chi = case_state(chi)
+    lin = sysm.linearise(chi, inputs)
+    lifted = sysm.outputs(chi, inputs).Fz.min() < 0.0
+    assert (lin is None) == lifted
+    if lifted:
+        return
+    (f, y), (F, H) = lin
+    Fref, Href = reference[f'F{i}'], reference[f'H{i}']
+    err = max(np.abs(F - Fref).max() / np.abs(Fref).max(), np.abs(H - Href).max() / np.abs(Href).max())
+    assert err < 1e-9
+    assert np.allclose(f, reference[f'f{i}'], rtol=1e-13, atol=1e-12)

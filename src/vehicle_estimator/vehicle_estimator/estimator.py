@@ -94,12 +94,17 @@ class Estimator:
         res = self.ekf.step(np.asarray(measurements, dtype=float), inputs)
         return self._estimate(res, np.asarray(measurements, dtype=float), inputs, with_load_std)
 
-    def _loads(self, chi: np.ndarray, inputs: np.ndarray, P: np.ndarray, with_std: bool):
+    def _loads(self, res: StepResult, inputs: np.ndarray, with_std: bool):
+        chi, P = res.chi, res.P
+        if res.loads is not None:
+            return res.loads
         if not with_std:
             out = self.system.outputs(chi, inputs)
             return out.Fz, np.full(4, np.nan), out.alpha
         s = self.system
-        return compiled.loads(chi, float(inputs[0]), float(inputs[1]), P, s.eta, s.adapted_index, s._opt, s._sens)
+        tape = s.tape.args() if self.config.filter.jacobian == 'forward' else compiled.NO_TAPE
+        return compiled.loads(chi, float(inputs[0]), float(inputs[1]), P, s.eta, s.adapted_index, s._opt, s._sens,
+                              tape)
 
     def _estimate(self, res: StepResult, y: np.ndarray, inputs: np.ndarray, with_load_std: bool) -> Estimate:
         chi, P = res.chi, res.P
@@ -116,7 +121,7 @@ class Estimator:
         den = ureg ** 2 + (v - h * p) ** 2
         g[0], g[1], g[2] = -(v - h * p) / den, ureg / den, -h * ureg / den
         state_std['sideslip'] = float(np.sqrt(max(g @ P @ g, 0.0)))
-        Fz, Fz_std, alpha = self._loads(chi, inputs, P, with_load_std)
+        Fz, Fz_std, alpha = self._loads(res, inputs, with_load_std)
         params = {n: float(chi[5 + i]) for i, n in enumerate(self.system.adapted)}
         pstd = {n: float(std[5 + i]) for i, n in enumerate(self.system.adapted)}
         return Estimate(states=states, state_std=state_std, parameters=params, parameter_std=pstd,

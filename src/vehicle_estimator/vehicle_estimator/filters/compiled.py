@@ -1,7 +1,7 @@
 """The EKF sample of ``ekf.py`` as one compiled function (the fast path of issue 8).
 
-``ExtendedKalmanFilter`` runs this when its options allow (Euler propagation, complex-step
-Jacobians); the Python methods ``update``/``predict`` of ``ekf.py`` are the readable reference,
+``ExtendedKalmanFilter`` runs this when its options allow (Euler propagation, forward-mode or
+complex-step Jacobians); the Python methods ``update``/``predict`` of ``ekf.py`` are the readable reference,
 and ``test/estimator/test_compiled.py`` holds the two to the same numbers. The model is not
 repeated here: both call ``model.kernel``.
 """
@@ -11,6 +11,7 @@ import numpy as np
 from numba import njit
 
 from ..model.kernel import system_eval
+from ..model.tape import tape_linearise
 from .jacobian import COMPLEX_STEP
 
 # status codes of ekf_step / health
@@ -42,12 +43,26 @@ def complex_columns(chi, steer, w, eta_base, adapted, opt, sens):
     return cols_f, cols_y, cols_t
 
 
+#: the ``tape`` argument that selects the complex step (``Tape.args()`` selects forward mode)
+NO_TAPE = (np.empty(0, np.int64), np.empty(0, np.int64), np.empty(0, np.int64), np.empty(0, np.int64),
+           np.empty(0, np.int64), np.empty(0, np.int64), np.empty(0), np.empty(0, np.int64), 0)
+
+
 @njit(cache=True)
-def linearise(chi, steer, w, eta_base, adapted, opt, sens):
-    """f, h and their complex-step Jacobians F, H (20) at ``chi``."""
-    cols_f, cols_y, _ = complex_columns(chi, steer, w, eta_base, adapted, opt, sens)
-    return (cols_f[:, 0].real.copy(), cols_y[:, 0].real.copy(),
-            cols_f.imag / COMPLEX_STEP, cols_y.imag / COMPLEX_STEP)
+def linearise(chi, steer, w, eta_base, adapted, opt, sens, tape):
+    """f, h and their Jacobians F, H (20) at ``chi``, with the vertical loads Fz, dFz/dchi and
+    the (SAE) slip angles from the same pass: forward mode on ``tape`` (``model/tape.py``), or
+    the complex step where no tape is given or the sample leaves the tape's recorded branch."""
+    op, a, b, ta, tb, row, const, outputs, n_rows = tape
+    if op.size > 0:
+        f, y, F, H, Fz, JFz, alpha, ok = tape_linearise(op, a, b, ta, tb, row, const, outputs, n_rows,
+                                                         chi, steer, w, eta_base)
+        if ok:
+            return f, y, F, H, Fz, JFz, alpha
+    cols_f, cols_y, cols_t = complex_columns(chi, steer, w, eta_base, adapted, opt, sens)
+    return (cols_f[:, 0].real.copy(), cols_y[:, 0].real.copy(), cols_f.imag / COMPLEX_STEP,
+            cols_y.imag / COMPLEX_STEP, cols_t[0, :, 0].real.copy(), cols_t[0].imag / COMPLEX_STEP,
+            cols_t[1, :, 0].real.copy())
 
 
 @njit(cache=True)
@@ -58,6 +73,46 @@ def derivative(chi, steer, w, eta_base, adapted, opt, sens):
     t4 = np.empty((4, 4))
     system_eval(chi, steer, w, eta_base, adapted, opt, sens, cd, yc, t4[0], t4[1], t4[2], t4[3])
     return cd
+
+
+@njit(cache=True)
+def matmul(A, B):
+    """A @ B for small matrices (plain loops: no BLAS call overhead at these sizes)."""
+    a, b = A.shape
+    c = B.shape[1]
+    C = np.zeros((a, c))
+    for i in range(a):
+        for k in range(b):
+            aik = A[i, k]
+            for j in range(c):
+                C[i, j] += aik * B[k, j]
+    return C
+
+
+@njit(cache=True)
+def sandwich(A, P):
+    """A P A^T, symmetric by construction."""
+    AP = matmul(A, P)
+    a, b = A.shape
+    C = np.empty((a, a))
+    for i in range(a):
+        for j in range(i + 1):
+            v = 0.0
+            for k in range(b):
+                v += AP[i, k] * A[j, k]
+            C[i, j] = v
+            C[j, i] = v
+    return C
+
+
+@njit(cache=True)
+def gather(A, rows, cols):
+    """A[rows][:, cols]."""
+    C = np.empty((rows.size, cols.size))
+    for i in range(rows.size):
+        for j in range(cols.size):
+            C[i, j] = A[rows[i], cols[j]]
+    return C
 
 
 @njit(cache=True)
@@ -126,12 +181,31 @@ def health(chi, P, lower, upper, p_max):
 
 
 @njit(cache=True)
+def load_statistics(Fz, J, alpha_sae, P):
+    """Vertical loads (9), their first-order standard deviations from P (J = dFz/dchi), and the
+    slip angles (REP-103 sign)."""
+    alpha = -alpha_sae
+    n = P.shape[0]
+    std = np.empty(4)
+    for i in range(4):
+        v = 0.0
+        for a in range(n):
+            Pa = 0.0
+            for b in range(n):
+                Pa += P[a, b] * J[i, b]
+            v += J[i, a] * Pa
+        std[i] = np.sqrt(max(v, 0.0))
+    return Fz, std, alpha
+
+
+@njit(cache=True)
 def ekf_step(chi, P, y, steer, w, eta_base, adapted, opt, sens, Q, R, S, T, frozen, plo, phi,
-             lower, upper, corr_mode, gate, max_step_rho, max_sub, p_max):
+             lower, upper, corr_mode, gate, max_step_rho, max_sub, p_max, tape):
     """Update (19) then propagation (18), as ``ExtendedKalmanFilter.update`` and ``predict``.
 
     Returns (chi_k+1(-), P_k+1(-), chi_k(+), P_k(+), y_pred, innovation, S_all, used, rejected,
-    nis, status, index)."""
+    nis, status, index, loads); ``loads`` = (Fz, Fz_std, alpha) at chi_k(+), P_k(+) from the
+    propagation's own linearisation (NaN where the correction failed)."""
     n = chi.size
     m = y.size
     chi = chi.copy()
@@ -142,12 +216,13 @@ def ekf_step(chi, P, y, steer, w, eta_base, adapted, opt, sens, Q, R, S, T, froz
     Sall = np.full((m, m), np.nan)
     used = np.zeros(m, np.bool_)
     rejected = np.zeros(m, np.bool_)
+    no_loads = (np.full(4, np.nan), np.full(4, np.nan), np.full(4, np.nan))
     if st != OK:
-        return chi, P, chi, P, y_pred, innov, Sall, used, rejected, 0.0, st, ix
+        return chi, P, chi, P, y_pred, innov, Sall, used, rejected, 0.0, st, ix, no_loads
 
     # -- correction (19), Joseph form ---------------------------------------------------------
-    f, y_pred, F, H = linearise(chi, steer, w, eta_base, adapted, opt, sens)
-    Sall = H @ P @ H.T + R
+    f, y_pred, F, H, _, _, _ = linearise(chi, steer, w, eta_base, adapted, opt, sens, tape)
+    Sall = sandwich(H, P) + R
     nused = 0
     for j in range(m):
         if np.isfinite(y[j]):
@@ -163,27 +238,31 @@ def ekf_step(chi, P, y, steer, w, eta_base, adapted, opt, sens, Q, R, S, T, froz
         if used[j]:
             idx[k] = j
             k += 1
+    all_n = np.arange(n)
     nis = 0.0
     if nused > 0:
-        Hv = H[idx]
+        Hv = gather(H, idx, all_n)
         ev = np.empty(nused)
         for a in range(nused):
             ev[a] = y[idx[a]] - y_pred[idx[a]]
             innov[idx[a]] = ev[a]
-        Rv = R[idx][:, idx]
-        Sv = Sall[idx][:, idx]
+        Rv = gather(R, idx, idx)
+        Sv = gather(Sall, idx, idx)
         Ls, ok = cholesky(Sv)
         if not ok:
-            return chi, P, chi, P, y_pred, innov, Sall, used, rejected, 0.0, INNOVATION_NOT_PD, 0
-        K = cho_solve(Ls, Hv @ P).T
+            return chi, P, chi, P, y_pred, innov, Sall, used, rejected, 0.0, INNOVATION_NOT_PD, 0, no_loads
+        K = cho_solve(Ls, matmul(Hv, P)).T                 # P H^T S^-1
         for i in range(n):
             if frozen[i]:
                 for a in range(nused):
                     K[i, a] = 0.0
-        chi = chi + K @ ev
-        IKH = np.eye(n) - K @ Hv
-        P = IKH @ P @ IKH.T + K @ Rv @ K.T
-        P = 0.5 * (P + P.T)
+        for i in range(n):
+            for a in range(nused):
+                chi[i] += K[i, a] * ev[a]
+        IKH = -matmul(K, Hv)
+        for i in range(n):
+            IKH[i, i] += 1.0
+        P = sandwich(IKH, P) + sandwich(K, Rv)
         sol = cho_solve(Ls, ev.reshape(nused, 1))
         for a in range(nused):
             nis += ev[a] * sol[a, 0]
@@ -191,27 +270,27 @@ def ekf_step(chi, P, y, steer, w, eta_base, adapted, opt, sens, Q, R, S, T, froz
             chi[i] = min(max(chi[i], plo[i - 5]), phi[i - 5])
     st, ix = health(chi, P, lower, upper, p_max)
     if st != OK:
-        return chi, P, chi, P, y_pred, innov, Sall, used, rejected, nis, st, ix
+        return chi, P, chi, P, y_pred, innov, Sall, used, rejected, nis, st, ix, no_loads
     chi_post = chi.copy()
     P_post = P.copy()
 
     # -- propagation (18) with the decorrelation of S ------------------------------------------
-    f, y_post, F, H = linearise(chi, steer, w, eta_base, adapted, opt, sens)
+    f, y_post, F, H, Fz, JFz, alpha = linearise(chi, steer, w, eta_base, adapted, opt, sens, tape)
+    loads_post = load_statistics(Fz, JFz, alpha, P_post)
     corr = np.zeros(n)
     G = F
     Qbar = T * Q
     if corr_mode != CORR_NONE and nused > 0:
-        Sv = S[:, idx]
-        Rv = R[idx][:, idx]
+        Sv = gather(S, all_n, idx)
+        Rv = gather(R, idx, idx)
         Lr, _ = cholesky(Rv)
         SRinv = cho_solve(Lr, Sv.T.copy()).T
-        G = F - SRinv @ H[idx]
-        Qbar = T * (Q - SRinv @ Sv.T)
+        G = F - matmul(SRinv, gather(H, idx, all_n))
+        Qbar = T * (Q - matmul(SRinv, Sv.T.copy()))
         if corr_mode == CORR_FULL:
-            r = np.empty(nused)
-            for a in range(nused):
-                r[a] = y[idx[a]] - y_post[idx[a]]
-            corr = SRinv @ r
+            for i in range(n):
+                for a in range(nused):
+                    corr[i] += SRinv[i, a] * (y[idx[a]] - y_post[idx[a]])
     Qbar = 0.5 * (Qbar + Qbar.T)
     for i in range(n):
         if frozen[i]:
@@ -226,26 +305,22 @@ def ekf_step(chi, P, y, steer, w, eta_base, adapted, opt, sens, Q, R, S, T, froz
     h = T / nsub
     for s in range(nsub):
         fi = f if s == 0 else derivative(chi, steer, w, eta_base, adapted, opt, sens)
-        chi = chi + h * (fi + corr)
-    Phi = np.eye(n) + h * G
+        for i in range(n):
+            chi[i] += h * (fi[i] + corr[i])
+    Phi = h * G
+    for i in range(n):
+        Phi[i, i] += 1.0
+    hQ = h * Qbar
     for s in range(nsub):
-        P = Phi @ P @ Phi.T + h * Qbar
-    P = 0.5 * (P + P.T)
+        P = sandwich(Phi, P) + hQ
     for i in range(5, n):
         chi[i] = min(max(chi[i], plo[i - 5]), phi[i - 5])
     st, ix = health(chi, P, lower, upper, p_max)
-    return chi, P, chi_post, P_post, y_pred, innov, Sall, used, rejected, nis, st, ix
+    return chi, P, chi_post, P_post, y_pred, innov, Sall, used, rejected, nis, st, ix, loads_post
 
 
 @njit(cache=True)
-def loads(chi, steer, w, P, eta_base, adapted, opt, sens):
-    """Vertical loads (9), their standard deviations from P (first order) and the slip angles
-    (REP-103 sign) at ``chi``."""
-    _, _, cols_t = complex_columns(chi, steer, w, eta_base, adapted, opt, sens)
-    J = cols_t[0].imag / COMPLEX_STEP                    # dFz / dchi, (4, n)
-    Fz = cols_t[0, :, 0].real.copy()
-    alpha = -cols_t[1, :, 0].real
-    var = np.empty(4)
-    for i in range(4):
-        var[i] = max(J[i] @ P @ J[i], 0.0)
-    return Fz, np.sqrt(var), alpha
+def loads(chi, steer, w, P, eta_base, adapted, opt, sens, tape):
+    """``load_statistics`` at ``chi``, ``P`` (a sample whose own linearisation is not at hand)."""
+    _, _, _, _, Fz, JFz, alpha = linearise(chi, steer, w, eta_base, adapted, opt, sens, tape)
+    return load_statistics(Fz, JFz, alpha, P)

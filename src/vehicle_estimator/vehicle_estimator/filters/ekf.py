@@ -49,7 +49,9 @@ class EKFOptions:
     T: float = 0.02
     discretisation: Literal['euler', 'rk4'] = 'euler'
     correlation: Literal['full', 'paper', 'none'] = 'full'
-    jacobian: Literal['complex_step', 'central_difference'] = 'complex_step'
+    #: 'forward': forward mode on the recorded kernel (model/tape.py), one pass for all columns;
+    #: 'complex_step': one complex evaluation per column; 'central_difference': the paper's
+    jacobian: Literal['forward', 'complex_step', 'central_difference'] = 'forward'
     gate_probability: float | None = None      # per-sensor NIS gate (1 dof); None: no gating
     max_step_rho: float = 0.5
     max_substeps: int = 64
@@ -64,7 +66,7 @@ class EKFOptions:
 
     def __post_init__(self) -> None:
         choices = {'discretisation': ('euler', 'rk4'), 'correlation': ('full', 'paper', 'none'),
-                   'jacobian': tuple(METHODS), 'backend': ('auto', 'reference')}
+                   'jacobian': ('forward', *METHODS), 'backend': ('auto', 'reference')}
         for key, valid in choices.items():
             if getattr(self, key) not in valid:
                 raise ValueError(f'{key} must be one of {", ".join(valid)}, got {getattr(self, key)!r}')
@@ -88,6 +90,9 @@ class StepResult:
     nis: float                    # normalised innovation squared of the used sensors
     dof: int
     event: str | None = None      # reset reason, if any
+    #: (Fz, Fz_std, alpha) at chi, P where the compiled sample had them from its propagation
+    #: linearisation (see ``compiled.load_statistics``); None otherwise
+    loads: tuple[np.ndarray, np.ndarray, np.ndarray] | None = None
 
     @property
     def std(self) -> np.ndarray:
@@ -119,7 +124,7 @@ class ExtendedKalmanFilter:
                 f'use NoiseMatrices.select() with the configured names')
         self.noise = noise
         self.Q, self.R, self.S = noise.Q, noise.R, noise.S
-        self._jac = METHODS[self.options.jacobian]
+        self._jac = METHODS['complex_step' if self.options.jacobian == 'forward' else self.options.jacobian]
         self._gate = (None if self.options.gate_probability is None
                       else float(chi2.ppf(self.options.gate_probability, 1)))
         n = system.n
@@ -130,8 +135,9 @@ class ExtendedKalmanFilter:
         self.chi0 = np.array(chi0, dtype=float)
         self.P0 = np.array(P0, dtype=float)
         opt = self.options
-        self._compiled = (opt.backend == 'auto' and opt.discretisation == 'euler' and opt.jacobian == 'complex_step'
-                          and all(hasattr(system, a) for a in ('eta', 'adapted_index', '_opt', '_sens')))
+        self._compiled = (opt.backend == 'auto' and opt.discretisation == 'euler'
+                          and opt.jacobian in ('forward', 'complex_step')
+                          and all(hasattr(system, a) for a in ('eta', 'adapted_index', '_opt', '_sens', 'tape')))
         self._corr_code = {'none': compiled.CORR_NONE, 'full': compiled.CORR_FULL,
                            'paper': compiled.CORR_PAPER}[opt.correlation]
         if self.chi0.shape != (n,) or self.P0.shape != (n, n):
@@ -200,7 +206,10 @@ class ExtendedKalmanFilter:
         self.chi[5:] = np.clip(self.chi[5:], lo, hi)
 
     def _linearise(self, chi: np.ndarray, inputs: np.ndarray):
-        (f, y), (F, H) = self._jac(lambda c: self.system.evaluate(c, inputs), chi)
+        lin = None
+        if self.options.jacobian == 'forward' and hasattr(self.system, 'linearise'):
+            lin = self.system.linearise(chi, inputs)
+        (f, y), (F, H) = lin or self._jac(lambda c: self.system.evaluate(c, inputs), chi)
         return f, y, F, H
 
     # -- the two steps ------------------------------------------------------------------
@@ -358,6 +367,7 @@ class ExtendedKalmanFilter:
     def _discarded(self, res: StepResult) -> StepResult:
         """A sample whose result was thrown away by a reset: no sensor counts as used."""
         res.chi, res.P = self.chi.copy(), self.P.copy()
+        res.loads = None
         res.used = np.zeros(self.system.m, bool)
         res.innovation = np.full(self.system.m, np.nan)
         res.nis, res.dof = 0.0, 0
@@ -389,8 +399,9 @@ class ExtendedKalmanFilter:
             o = self.options
             self._args = (sysm.eta, sysm.adapted_index, sysm._opt, sysm._sens, self.Q, self.R, self.S, o.T,
                           self.frozen.copy(), sysm.lower[5:].copy(), sysm.upper[5:].copy(), self._lower, self._upper,
-                          self._corr_code, self._gate or 0.0, o.max_step_rho, o.max_substeps, o.p_max)
-        chi, P, chi_post, P_post, y_pred, innov, Sall, used, rejected, nis, status, index = compiled.ekf_step(
+                          self._corr_code, self._gate or 0.0, o.max_step_rho, o.max_substeps, o.p_max,
+                          sysm.tape.args() if o.jacobian == 'forward' else compiled.NO_TAPE)
+        chi, P, chi_post, P_post, y_pred, innov, Sall, used, rejected, nis, status, index, loads = compiled.ekf_step(
             self.chi, self.P, y, steer, w, *self._args)
         n_used, n_rejected = int(used.sum()), int(rejected.sum())
         self.counters.measurements_nonfinite += int(np.count_nonzero(~np.isfinite(y)))
@@ -416,7 +427,7 @@ class ExtendedKalmanFilter:
         self.counters.steps += 1
         res = StepResult(chi=out_chi, P=out_P, y_pred=y_pred, innovation=innov,
                          innovation_cov=Sall, used=used, rejected=rejected, nis=float(nis),
-                         dof=n_used, event=event)
+                         dof=n_used, event=event, loads=None if event else loads)
         return self._discarded(res) if event else res
 
 

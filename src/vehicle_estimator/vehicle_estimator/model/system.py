@@ -16,6 +16,7 @@ from . import kernel
 from .observer import STATE_NAMES, ModelOptions
 from .parameters import PARAM_NAMES, SPECS, default_parameters, param_index
 from .sensors import SensorSet
+from .tape import Tape, record, tape_linearise
 
 INPUT_NAMES: tuple[str, ...] = ('steer', 'w')
 
@@ -57,6 +58,21 @@ class ObserverSystem:
         self.measurement_limits = sensors.limits
         self._opt = self.options.vector(sensors.accelerometer_model == 'paper')
         self._sens = sensors.table()
+        self._tape: Tape | None = None
+
+    @property
+    def tape(self) -> Tape:
+        """The kernel recorded for this structure (forward-mode Jacobians, ``model/tape.py``)."""
+        if self._tape is None:
+            self._tape = record(self.n, self.adapted_index, self._opt, self._sens, self.eta)
+        return self._tape
+
+    def linearise(self, chi: np.ndarray, inputs: np.ndarray):
+        """``(f, y), (F, H)`` at ``chi`` by forward mode on the tape (None where the sample
+        leaves the tape's recorded branch; the caller then uses the complex step)."""
+        f, y, F, H, _, _, _, ok = tape_linearise(*self.tape.args(), np.asarray(chi, dtype=float),
+                                                 float(inputs[0]), float(inputs[1]), self.eta)
+        return ((f, y), (F, H)) if ok else None
 
     def initial_state(self, u0: float, eta_a0: Sequence[float] | None = None) -> np.ndarray:
         chi = np.zeros(self.n)

@@ -1,0 +1,101 @@
+"""Forward-mode Jacobians from the recorded kernel (model/tape.py) against the complex step."""
+import numpy as np
+import pytest
+
+from vehicle_estimator.filters import compiled
+from vehicle_estimator.model import FOUR_ACCELEROMETERS, ModelOptions, ObserverSystem, SensorSet
+from vehicle_estimator.model import tape as tp
+
+SENSORS = FOUR_ACCELEROMETERS + ('roll_rate', 'yaw_rate', 'speed')
+STRUCTURES = [
+    dict(adapted=()),
+    dict(adapted=('h', 'b')),
+    dict(adapted=('m', 'Ixx', 'Izz', 'b')),
+    dict(adapted=('C_alpha', 'h', 'c', 'mu'), options=ModelOptions(roll_centre_slip=True, fz_iterations=0)),
+    dict(adapted=('h', 'hf', 'hr'), options=ModelOptions(h_geometry='paper', roll_inertia='roll_axis')),
+    dict(adapted=('b', 'h'), sensors=dict(accelerometer_model='paper')),
+    dict(adapted=('Kf', 'tf', 'D'), sensors=dict(offsets=True)),
+]
+OFFSET_SENSORS = {'ax_nose': dict(kind='accel_x', axle='front', x=0.4, y=0.3, z=0.2),
+                  'ay_nose': dict(kind='accel_y', axle='front', x=0.4, y=-0.3, z=0.2),
+                  'ay_tail': dict(kind='accel_y', axle='rear', x=-0.6, y=0.1, z=0.6),
+                  'ay_cog': dict(kind='accel_y', axle='cog', x=0.1, y=0.2, z=-0.1),
+                  'gx': dict(kind='gyro_x', axle='cog'), 'gz': dict(kind='gyro_z', axle='cog')}
+
+
+def sensor_set(kw):
+    s = kw.get('sensors', {})
+    if s.get('offsets'):
+        return SensorSet.from_config(OFFSET_SENSORS)
+    return SensorSet.from_names(SENSORS, **{k: v for k, v in s.items() if k != 'offsets'})
+
+
+def random_states(sysm, rng, N):
+    for _ in range(N):
+        chi = sysm.initial_state(rng.uniform(0.5, 40.0))
+        chi[1:5] = rng.normal(0.0, [0.5, 0.3, 0.3, 0.05])
+        chi[5:] *= rng.uniform(0.8, 1.2, sysm.n - 5)
+        yield chi, rng.uniform(-0.3, 0.3), chi[0] * rng.uniform(0.9, 1.1)
+
+
+def complex_reference(sysm, chi, steer, w):
+    return compiled.linearise(chi, steer, w, sysm.eta, sysm.adapted_index, sysm._opt, sysm._sens, compiled.NO_TAPE)
+
+
+@pytest.mark.parametrize('structure', range(len(STRUCTURES)))
+def test_tape_gives_the_complex_step_values_and_jacobians(structure):
+    kw = STRUCTURES[structure]
+    sysm = ObserverSystem(sensor_set(kw), kw['adapted'], options=kw.get('options'))
+    rng = np.random.default_rng(structure)
+    checked = 0
+    for chi, steer, w in random_states(sysm, rng, 40):
+        *fwd, ok = tp.tape_linearise(*sysm.tape.args(), chi, steer, w, sysm.eta)
+        ref = complex_reference(sysm, chi, steer, w)
+        if not ok:           # a lifted wheel: the guard sends it to the complex step
+            continue
+        checked += 1
+        for a, b in zip(fwd, ref):
+            # values: the same operations in the same order; derivatives: rounding only
+            scale = np.maximum(np.abs(b).max(), 1.0)
+            assert np.abs(a - b).max() <= 1e-12 * scale
+    assert checked >= 30
+
+
+def test_a_lifted_wheel_leaves_the_recorded_branch_and_falls_back_to_the_complex_step():
+    sysm = ObserverSystem(SensorSet.from_names(FOUR_ACCELEROMETERS), ('h', 'b'))
+    chi = sysm.initial_state(20.0)
+    chi[1:5] = [0.0, 0.0, 0.0, 0.6]            # 0.6 rad of roll unloads one side completely
+    *_, ok = tp.tape_linearise(*sysm.tape.args(), chi, 0.0, 20.0, sysm.eta)
+    assert not ok
+    f, y, F, H, Fz, JFz, alpha = compiled.linearise(chi, 0.0, 20.0, sysm.eta, sysm.adapted_index, sysm._opt,
+                                                    sysm._sens, sysm.tape.args())
+    assert Fz.min() < 0.0
+    ref = complex_reference(sysm, chi, 0.0, 20.0)
+    for a, b in zip((f, y, F, H, Fz, JFz, alpha), ref):
+        assert np.array_equal(a, b)
+
+
+def test_the_filter_gives_the_same_estimates_with_either_jacobian():
+    from vehicle_estimator.filters import EKFOptions, ExtendedKalmanFilter, NoiseMatrices, run_filter
+    from .helpers import self_generated
+    sysm = ObserverSystem(SensorSet.from_names(FOUR_ACCELEROMETERS), ('h', 'b'))
+    nm = NoiseMatrices(sysm.state_names, FOUR_ACCELEROMETERS, np.eye(7) * 1e-3, np.eye(4), np.zeros((7, 4)), 0.02)
+    _, Y, U = self_generated(ObserverSystem(sysm.sensors), NoiseMatrices(
+        sysm.state_names[:5], FOUR_ACCELEROMETERS, np.eye(5) * 0.01, np.eye(4), np.zeros((5, 4)), 0.02), 300, 0.02,
+        seed=5)
+    runs = [run_filter(ExtendedKalmanFilter(sysm, nm, sysm.initial_state(18.0), np.eye(7) * 0.01,
+                                            EKFOptions(jacobian=j, backend=b)), Y, U)
+            for j, b in (('forward', 'auto'), ('complex_step', 'auto'), ('forward', 'reference'))]
+    for other in runs[1:]:
+        assert np.allclose(runs[0].chi, other.chi, rtol=1e-10, atol=1e-12)
+        assert np.allclose(runs[0].std, other.std, rtol=1e-10, atol=1e-14)
+
+
+def test_recording_refuses_a_transcendental_function_of_a_value_with_a_tangent():
+    rec = tp._Recorder()
+    x = tp._Node(rec, rec.emit(tp.OP_CHI, a=0, grad=True), True, 0.3)
+    with pytest.raises(tp.TapeError, match='x.real'):
+        np.sin(x)
+    assert float(np.sin(x.real).v) == pytest.approx(np.sin(0.3))
+    with pytest.raises(tp.TapeError):
+        bool(x)
