@@ -11,6 +11,7 @@ import numpy as np
 
 from .config import EstimatorConfig
 from .filters import ExtendedKalmanFilter, NoiseMatrices, StepResult
+from .filters.ekf import BlockResult
 from .filters import compiled
 from .model import ObserverSystem, param_index
 
@@ -41,6 +42,63 @@ class Estimate:
     state_names: tuple[str, ...]
     adapting: bool
     event: str | None
+
+
+@dataclass
+class EstimateBlock:
+    """Estimates at N samples (``Estimator.run_block``): row k is what ``step`` gives for sample k."""
+
+    states: dict[str, np.ndarray]         # (N,) each: u, v, p, r, roll, sideslip
+    state_std: dict[str, np.ndarray]
+    parameters: dict[str, np.ndarray]
+    parameter_std: dict[str, np.ndarray]
+    Fz: np.ndarray                        # (N, 4)
+    Fz_std: np.ndarray
+    alpha: np.ndarray
+    sensor_names: tuple[str, ...]
+    measured: np.ndarray                  # (N, m)
+    predicted: np.ndarray
+    innovation: np.ndarray
+    innovation_std: np.ndarray
+    used: np.ndarray
+    rejected: np.ndarray
+    nis: np.ndarray                       # (N,)
+    dof: np.ndarray
+    covariance: np.ndarray                # (N, n, n)
+    state_names: tuple[str, ...]
+    adapting: np.ndarray                  # (N,) bool
+    events: list[tuple[int, str]]
+
+    def __len__(self) -> int:
+        return len(self.nis)
+
+    def estimate(self, k: int) -> Estimate:
+        """Sample k as an :class:`Estimate`."""
+        ev = dict(self.events).get(k)
+        return Estimate(states={n: float(v[k]) for n, v in self.states.items()},
+                        state_std={n: float(v[k]) for n, v in self.state_std.items()},
+                        parameters={n: float(v[k]) for n, v in self.parameters.items()},
+                        parameter_std={n: float(v[k]) for n, v in self.parameter_std.items()},
+                        Fz=self.Fz[k], Fz_std=self.Fz_std[k], alpha=self.alpha[k], sensor_names=self.sensor_names,
+                        measured=self.measured[k], predicted=self.predicted[k], innovation=self.innovation[k],
+                        innovation_std=self.innovation_std[k], used=self.used[k], rejected=self.rejected[k],
+                        nis=float(self.nis[k]), dof=int(self.dof[k]), covariance=self.covariance[k],
+                        state_names=self.state_names, adapting=bool(self.adapting[k]), event=ev)
+
+
+def sideslip(chi: np.ndarray, P: np.ndarray, h: np.ndarray, u_min: float) -> tuple[np.ndarray, np.ndarray]:
+    """Sideslip of the CoG and its first-order std for states (N, n), covariances (N, n, n).
+
+    The CoG lies h above the reference point, so its lateral velocity is v - h p."""
+    u, v, p = chi[:, 0], chi[:, 1], chi[:, 2]
+    ureg = np.hypot(u, u_min)
+    vcg = v - h * p
+    beta = np.arctan2(vcg, ureg)
+    g = np.zeros(chi.shape)
+    den = ureg ** 2 + vcg ** 2
+    g[:, 0], g[:, 1], g[:, 2] = -vcg / den, ureg / den, -h * ureg / den
+    var = np.einsum('ki,kij,kj->k', g, P, g)
+    return beta, np.sqrt(np.maximum(var, 0.0))
 
 
 class Estimator:
@@ -94,10 +152,41 @@ class Estimator:
         res = self.ekf.step(np.asarray(measurements, dtype=float), inputs)
         return self._estimate(res, np.asarray(measurements, dtype=float), inputs, with_load_std)
 
+    def run_block(self, measurements: np.ndarray, steer: np.ndarray, w: np.ndarray) -> EstimateBlock:
+        """``step`` over N samples (rows of ``measurements``), healthy samples in one compiled
+        loop: the same numbers as N calls of ``step``, without N Python round trips."""
+        Y = np.asarray(measurements, dtype=float)
+        U = np.column_stack([np.asarray(steer, dtype=float), np.asarray(w, dtype=float)])
+        if len(U) and not self.started:
+            self.reset(u0=float(U[0, 1]), parameters=self._start_parameters)
+        r: BlockResult = self.ekf.run(Y, U)
+        N, names = len(U), self.system.state_names
+        Fz, Fz_std, alpha = (a.copy() for a in r.loads)
+        for k in np.flatnonzero(np.isnan(Fz[:, 0])):       # samples reset: loads at the restored state
+            Fz[k], Fz_std[k], alpha[k] = self._loads_at(r.chi[k], r.P[k], U[k], True)
+        std = r.std
+        beta, beta_std = sideslip(r.chi, r.P, self._h(r.chi), self.system.options.u_min)
+        states = {k: r.chi[:, i] for i, k in enumerate(STATE_FIELDS)} | {'sideslip': beta}
+        state_std = {k: std[:, i] for i, k in enumerate(STATE_FIELDS)} | {'sideslip': beta_std}
+        return EstimateBlock(
+            states=states, state_std=state_std,
+            parameters={p: r.chi[:, 5 + i] for i, p in enumerate(self.system.adapted)},
+            parameter_std={p: std[:, 5 + i] for i, p in enumerate(self.system.adapted)},
+            Fz=Fz, Fz_std=Fz_std, alpha=alpha, sensor_names=self.sensor_names, measured=Y, predicted=r.y_pred,
+            innovation=r.innovation, innovation_std=np.sqrt(r.innovation_var), used=r.used, rejected=r.rejected,
+            nis=r.nis, dof=r.dof, covariance=r.P, state_names=names, adapting=np.full(N, self.adapting),
+            events=r.events)
+
+    def _h(self, chi: np.ndarray) -> np.ndarray:
+        """The CoG height at states (N, n): adapted or configured."""
+        if 'h' in self.system.adapted:
+            return chi[:, 5 + self.system.adapted.index('h')]
+        return np.full(len(chi), self.system.eta[param_index('h')])
+
     def _loads(self, res: StepResult, inputs: np.ndarray, with_std: bool):
-        chi, P = res.chi, res.P
-        if res.loads is not None:
-            return res.loads
+        return res.loads if res.loads is not None else self._loads_at(res.chi, res.P, inputs, with_std)
+
+    def _loads_at(self, chi: np.ndarray, P: np.ndarray, inputs: np.ndarray, with_std: bool):
         if not with_std:
             out = self.system.outputs(chi, inputs)
             return out.Fz, np.full(4, np.nan), out.alpha
@@ -112,15 +201,8 @@ class Estimator:
         names = self.system.state_names
         states = {k: float(chi[i]) for i, k in enumerate(STATE_FIELDS)}
         state_std = {k: float(std[i]) for i, k in enumerate(STATE_FIELDS)}
-        # Sideslip of the CoG, which lies h above the reference point: v_cg = v - h p.
-        h = float(self.system.parameters_of(chi)[param_index('h')])
-        u, v, p = chi[0], chi[1], chi[2]
-        ureg = np.hypot(u, self.system.options.u_min)
-        states['sideslip'] = float(np.arctan2(v - h * p, ureg))
-        g = np.zeros(self.system.n)
-        den = ureg ** 2 + (v - h * p) ** 2
-        g[0], g[1], g[2] = -(v - h * p) / den, ureg / den, -h * ureg / den
-        state_std['sideslip'] = float(np.sqrt(max(g @ P @ g, 0.0)))
+        beta, beta_std = sideslip(chi[None], P[None], self._h(chi[None]), self.system.options.u_min)
+        states['sideslip'], state_std['sideslip'] = float(beta[0]), float(beta_std[0])
         Fz, Fz_std, alpha = self._loads(res, inputs, with_load_std)
         params = {n: float(chi[5 + i]) for i, n in enumerate(self.system.adapted)}
         pstd = {n: float(std[5 + i]) for i, n in enumerate(self.system.adapted)}

@@ -320,6 +320,46 @@ def ekf_step(chi, P, y, steer, w, eta_base, adapted, opt, sens, Q, R, S, T, froz
 
 
 @njit(cache=True)
+def ekf_run(chi, P, Y, steer, w, k0, steps0, good_every, out, eta_base, adapted, opt, sens, Q, R, S, T, frozen,
+            plo, phi, lower, upper, corr_mode, gate, max_step_rho, max_sub, p_max, tape):
+    """``ekf_step`` over the rows ``k0:`` of ``Y`` while every sample is healthy, writing row k
+    of the arrays ``out`` = (chi_post (N, n), P_post (N, n, n), y_pred, innovation, S_diag,
+    used, rejected (N, m), nis (N,), Fz, Fz_std, alpha (N, 4)).
+
+    Stops *before* the first sample whose status is not OK and returns its index (N if none),
+    so that the caller replays that sample through the Python path, which handles the reset.
+    Returns (k_stop, chi, P, good_chi, good_P, good_set); ``good_*``: the last-good state the
+    Python path keeps every ``good_every`` steps (``steps0``: steps before row k0)."""
+    chi_post, P_post, y_pred, innov, S_diag, used, rejected, nis, Fz, Fz_std, alpha = out
+    N, m = Y.shape
+    good_chi = chi.copy()
+    good_P = P.copy()
+    good_set = False
+    for k in range(k0, N):
+        c, Pn, cp, Pp, yp, e, Sall, u, rj, v, st, _, ld = ekf_step(
+            chi, P, Y[k], steer[k], w[k], eta_base, adapted, opt, sens, Q, R, S, T, frozen, plo, phi,
+            lower, upper, corr_mode, gate, max_step_rho, max_sub, p_max, tape)
+        if st != OK:
+            return k, chi, P, good_chi, good_P, good_set
+        chi, P = c, Pn
+        if (steps0 + k - k0) % good_every == 0:
+            good_chi, good_P, good_set = chi.copy(), P.copy(), True
+        chi_post[k] = cp
+        P_post[k] = Pp
+        y_pred[k] = yp
+        innov[k] = e
+        for j in range(m):
+            S_diag[k, j] = Sall[j, j]
+        used[k] = u
+        rejected[k] = rj
+        nis[k] = v
+        Fz[k] = ld[0]
+        Fz_std[k] = ld[1]
+        alpha[k] = ld[2]
+    return N, chi, P, good_chi, good_P, good_set
+
+
+@njit(cache=True)
 def loads(chi, steer, w, P, eta_base, adapted, opt, sens, tape):
     """``load_statistics`` at ``chi``, ``P`` (a sample whose own linearisation is not at hand)."""
     _, _, _, _, Fz, JFz, alpha = linearise(chi, steer, w, eta_base, adapted, opt, sens, tape)

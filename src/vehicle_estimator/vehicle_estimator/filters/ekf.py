@@ -100,6 +100,27 @@ class StepResult:
 
 
 @dataclass
+class BlockResult:
+    """What ``ExtendedKalmanFilter.run`` produced for N samples: row k is sample k's StepResult."""
+
+    chi: np.ndarray               # (N, n) corrected chi_k(+)
+    P: np.ndarray                 # (N, n, n)
+    y_pred: np.ndarray            # (N, m)
+    innovation: np.ndarray        # (N, m), NaN where not used
+    innovation_var: np.ndarray    # (N, m) diagonal of H P H^T + R
+    used: np.ndarray              # (N, m) bool
+    rejected: np.ndarray          # (N, m) bool
+    nis: np.ndarray               # (N,)
+    dof: np.ndarray               # (N,) int
+    loads: tuple[np.ndarray, np.ndarray, np.ndarray]   # Fz, Fz_std, alpha (N, 4); NaN where not at hand
+    events: list[tuple[int, str]]
+
+    @property
+    def std(self) -> np.ndarray:
+        return np.sqrt(np.clip(np.diagonal(self.P, axis1=1, axis2=2), 0.0, None))
+
+
+@dataclass
 class FilterCounters:
     steps: int = 0
     measurements_used: int = 0
@@ -323,10 +344,11 @@ class ExtendedKalmanFilter:
         self._clip_parameters()
 
     def _in_range(self, y: np.ndarray) -> np.ndarray:
-        """``y`` with readings beyond the sensors' physical range replaced by NaN (counted)."""
+        """``y`` (m,) or (N, m) with readings beyond the sensors' physical range replaced by NaN
+        (counted)."""
         y = np.asarray(y, dtype=float)
         limits = getattr(self.system, 'measurement_limits', None)
-        if limits is None or y.shape != limits.shape:
+        if limits is None or y.shape[-1:] != limits.shape:
             return y
         bad = np.abs(y) > limits
         if bad.any():
@@ -386,6 +408,16 @@ class ExtendedKalmanFilter:
         compiled.P_NOT_PD: 'covariance lost positive-definiteness',
     }
 
+    def _compiled_args(self) -> tuple:
+        """The constant arguments of the compiled sample (built on first use, after ``freeze``)."""
+        if self._args is None:
+            o, sysm = self.options, self.system
+            self._args = (sysm.eta, sysm.adapted_index, sysm._opt, sysm._sens, self.Q, self.R, self.S, o.T,
+                          self.frozen.copy(), sysm.lower[5:].copy(), sysm.upper[5:].copy(), self._lower, self._upper,
+                          self._corr_code, self._gate or 0.0, o.max_step_rho, o.max_substeps, o.p_max,
+                          sysm.tape.args() if o.jacobian == 'forward' else compiled.NO_TAPE)
+        return self._args
+
     def _step_compiled(self, y: np.ndarray, inputs: np.ndarray) -> StepResult:
         """The same sample as the reference path, in one compiled call (filters/compiled.py)."""
         y = np.asarray(y, dtype=float)
@@ -395,12 +427,7 @@ class ExtendedKalmanFilter:
         if not (math.isfinite(steer) and math.isfinite(w)):
             raise MeasurementError(f'inputs must be 2 finite numbers [steer, w], got {inputs}')
         sysm = self.system
-        if self._args is None:
-            o = self.options
-            self._args = (sysm.eta, sysm.adapted_index, sysm._opt, sysm._sens, self.Q, self.R, self.S, o.T,
-                          self.frozen.copy(), sysm.lower[5:].copy(), sysm.upper[5:].copy(), self._lower, self._upper,
-                          self._corr_code, self._gate or 0.0, o.max_step_rho, o.max_substeps, o.p_max,
-                          sysm.tape.args() if o.jacobian == 'forward' else compiled.NO_TAPE)
+        self._compiled_args()
         chi, P, chi_post, P_post, y_pred, innov, Sall, used, rejected, nis, status, index, loads = compiled.ekf_step(
             self.chi, self.P, y, steer, w, *self._args)
         n_used, n_rejected = int(used.sum()), int(rejected.sum())
@@ -429,6 +456,57 @@ class ExtendedKalmanFilter:
                          innovation_cov=Sall, used=used, rejected=rejected, nis=float(nis),
                          dof=n_used, event=event, loads=None if event else loads)
         return self._discarded(res) if event else res
+
+    def run(self, Y: np.ndarray, inputs: np.ndarray) -> BlockResult:
+        """``step`` over the rows of ``Y`` (N, m) with ``inputs`` (N, 2): the same numbers, the
+        same counters and events, but the healthy samples run in one compiled loop
+        (``compiled.ekf_run``); a sample that needs a reset goes through ``step``.
+
+        All inputs are checked first: a non-finite one raises before any sample is run."""
+        Y = np.asarray(Y, dtype=float)
+        U = np.asarray(inputs, dtype=float)
+        N, m, n = len(Y), self.system.m, self.system.n
+        if Y.shape != (N, m) or U.shape != (N, 2):
+            raise MeasurementError(f'expected ({N}, {m}) measurements and ({N}, 2) inputs, got {Y.shape}, {U.shape}')
+        bad = np.flatnonzero(~np.isfinite(U).all(axis=1))
+        if bad.size:
+            raise MeasurementError(f'inputs must be finite [steer, w]; row {int(bad[0])} is {U[bad[0]]}')
+        out = (np.empty((N, n)), np.empty((N, n, n)), np.empty((N, m)), np.empty((N, m)), np.empty((N, m)),
+               np.zeros((N, m), bool), np.zeros((N, m), bool), np.empty(N), np.full((N, 4), np.nan),
+               np.full((N, 4), np.nan), np.full((N, 4), np.nan))
+        events: list[tuple[int, str]] = []
+        Y = self._in_range(Y)
+        steer, w = np.ascontiguousarray(U[:, 0]), np.ascontiguousarray(U[:, 1])
+        k = 0
+        while k < N:
+            if self._compiled:
+                stop, chi, P, good_chi, good_P, good_set = compiled.ekf_run(
+                    self.chi, self.P, Y, steer, w, k, self.counters.steps, self.options.good_state_interval,
+                    out, *self._compiled_args())
+                c = self.counters
+                c.measurements_nonfinite += int(np.count_nonzero(~np.isfinite(Y[k:stop])))
+                c.measurements_rejected += int(out[6][k:stop].sum())
+                c.measurements_used += int(out[5][k:stop].sum())
+                c.steps += stop - k
+                self.chi, self.P = chi, P
+                if good_set:
+                    self._good = (good_chi, good_P)
+                k = stop
+                if k == N:
+                    break
+            r = self.step(Y[k], U[k])
+            for arr, val in zip(out[:8], (r.chi, r.P, r.y_pred, r.innovation, np.diag(r.innovation_cov),
+                                          r.used, r.rejected, r.nis)):
+                arr[k] = val
+            if r.loads is not None:
+                for arr, val in zip(out[8:], r.loads):
+                    arr[k] = val
+            if r.event:
+                events.append((k, r.event))
+            k += 1
+        return BlockResult(chi=out[0], P=out[1], y_pred=out[2], innovation=out[3], innovation_var=out[4],
+                           used=out[5], rejected=out[6], nis=out[7], dof=out[5].sum(axis=1), loads=out[8:],
+                           events=events)
 
 
 @dataclass
