@@ -89,6 +89,7 @@ class Observer:
         self.e2e_ns: list[int] = []          # stamp -> reception here, per estimate
         self.first_wall: float | None = None
         self.last_wall: float | None = None
+        self.first_stamp: int | None = None
         self.last_stamp: int | None = None
         self.count = 0
         self.diag: dict[str, str] = {}
@@ -100,6 +101,8 @@ class Observer:
             stamp = msg.header.stamp.sec * 1_000_000_000 + msg.header.stamp.nanosec
             self.e2e_ns.append(info['received_timestamp'] - stamp)
             self.last_stamp = stamp
+            if self.first_stamp is None:
+                self.first_stamp = stamp
             self.count += 1
             self.last_wall = time.monotonic()
             if self.first_wall is None:
@@ -169,6 +172,7 @@ def run_once(duration: float, context, env, logs: Path, *, sample_every: float =
         pending_max = 0
         next_sample = wall0 + sample_every
         cpu_last = (wall0, cpu0, sim_cpu0, obs.count)
+        e2e_from = 0
         while sim.poll() is None:
             obs.spin_for(0.2)
             pending_max = max(pending_max, int(obs.diag.get('sync_pending', 0)))
@@ -177,10 +181,12 @@ def run_once(duration: float, context, env, logs: Path, *, sample_every: float =
                 cpu_last = (obs.last_wall, ekf.cpu_seconds(), sim.cpu_seconds(), obs.count)
             if now >= next_sample:
                 next_sample += sample_every
-                series.append({'t': round(now - wall0, 2), 'rss_mb': rss_mb(ekf.pid),
+                interval = percentiles([x / 1e6 for x in obs.e2e_ns[e2e_from:]], (50, 99))
+                e2e_from = len(obs.e2e_ns)
+                series.append({'t': round(now - wall0, 2), 'rss_mb': round(rss_mb(ekf.pid), 2),
                                'cpu_s': round(ekf.cpu_seconds() - cpu0, 3), 'estimates': obs.count,
                                'sync_pending': int(obs.diag.get('sync_pending', 0)),
-                               'e2e_ms_last': round(obs.e2e_ns[-1] / 1e6, 3) if obs.e2e_ns else math.nan})
+                               'e2e_ms_p50': round(interval['p50'], 3), 'e2e_ms_p99': round(interval['p99'], 3)})
                 if progress:
                     progress(series[-1])
         if sim.poll() != 0:
@@ -191,14 +197,14 @@ def run_once(duration: float, context, env, logs: Path, *, sample_every: float =
         n_diag = obs.diag_count
         wait(lambda: obs.diag_count > n_diag, 'waiting for the last diagnostics', 10, obs, [ekf])
         d = dict(obs.diag)
-        series.append({'t': round(time.monotonic() - wall0, 2), 'rss_mb': rss_mb(ekf.pid),
+        series.append({'t': round(time.monotonic() - wall0, 2), 'rss_mb': round(rss_mb(ekf.pid), 2),
                        'cpu_s': round(ekf.cpu_seconds() - cpu0, 3), 'estimates': obs.count})
         span = max(cpu_last[0] - wall0, 1e-9)
-        stamps_lag = None
         m = pattern.search(sim.output())
-        last_stamp = int(round(float(m.group(2)) * 1e9)) + int(round((n_samples - 1) * T * 1e9))
-        if obs.last_stamp is not None:
-            stamps_lag = (obs.last_stamp - last_stamp) / 1e9       # ~0 when the last sample was estimated
+        stamp0 = int(round(float(m.group(2)) * 1e3)) * 1_000_000          # logged to the ms
+        # samples lost before the first and after the last estimate (stamps are stamp0 + k T)
+        leading = int(round((obs.first_stamp - stamp0) / (T * 1e9)))
+        trailing = n_samples - 1 - int(round((obs.last_stamp - stamp0) / (T * 1e9)))
         e2e = percentiles([x / 1e6 for x in obs.e2e_ns])
         result = {
             'duration_s': duration, 'samples_published': n_samples, 'estimates_received': obs.count,
@@ -206,7 +212,8 @@ def run_once(duration: float, context, env, logs: Path, *, sample_every: float =
             'samples_missed_stamp_gaps': int(d['samples_missed_stamp_gaps']),
             'samples_incomplete': int(d['samples_incomplete']), 'sync_timeouts': int(d['sync_timeouts']),
             'sync_overflows': int(d['sync_overflows']), 'sync_pending_max': pending_max,
-            'resets': int(d['resets']),
+            'samples_held_no_input': int(d['samples_held_no_input']), 'resets': int(d['resets']),
+            'samples_lost_before_first_estimate': leading, 'samples_lost_after_last_estimate': trailing,
             'latency_ms': {q: float(d[f'latency_ms_{q}']) for q in ('p50', 'p90', 'p99', 'max')},
             'latency_samples': int(d['latency_samples']),
             'processing_ms_mean': float(d['processing_ms_mean']), 'step_time_ms_mean': float(d['step_time_ms_mean']),
@@ -214,8 +221,6 @@ def run_once(duration: float, context, env, logs: Path, *, sample_every: float =
             'ekf_cpu_percent': round(100 * (cpu_last[1] - cpu0) / span, 2),
             'sim_cpu_percent': round(100 * (cpu_last[2] - sim_cpu0) / span, 2),
             'cpu_window_s': round(span, 2),
-            'last_stamp_offset_s': stamps_lag,
-            'last_estimate_after_sim_end_s': None,
             'rss_mb': series,
             'diagnostics_reports': obs.reports,
             'loadavg': os.getloadavg(),
