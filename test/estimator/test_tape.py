@@ -93,7 +93,8 @@ def test_the_filter_gives_the_same_estimates_with_either_jacobian():
 
 def test_recording_refuses_a_transcendental_function_of_a_value_with_a_tangent():
     rec = tp._Recorder()
-    x = tp._Node(rec, rec.emit(tp.OP_CHI, a=0, grad=True), True, 0.3)
+    k = rec.emit(tp.OP_CHI, a=0, owns=True)
+    x = tp._Node(rec, k, k, 0.3)
     with pytest.raises(tp.TapeError, match='x.real'):
         np.sin(x)
     assert float(np.sin(x.real).v) == pytest.approx(np.sin(0.3))

@@ -44,33 +44,32 @@ class TapeError(ValueError):
 class _Recorder:
     def __init__(self) -> None:
         self.op: list[int] = []
-        self.a: list[int] = []
+        self.a: list[int] = []          # operand values (node indices; input index for OP_CHI/OP_ETA)
         self.b: list[int] = []
-        self.ta: list[bool] = []        # operand a contributes its tangent
-        self.tb: list[bool] = []
-        self.grad: list[bool] = []      # the result carries a tangent
+        self.ta: list[int] = []         # nodes holding the operands' tangents, -1 for none
+        self.tb: list[int] = []
+        self.owns: list[bool] = []      # the instruction computes a tangent of its own
         self.const: list[float] = []
-        self.value: list[float] = []    # values at the recording point (branch decisions only)
 
-    def emit(self, op, a=-1, b=-1, ta=False, tb=False, grad=False, const=0.0, value=0.0) -> int:
+    def emit(self, op, a=-1, b=-1, ta=-1, tb=-1, owns=False, const=0.0) -> int:
         self.op.append(op)
         self.a.append(a)
         self.b.append(b)
         self.ta.append(ta)
         self.tb.append(tb)
-        self.grad.append(grad)
+        self.owns.append(owns)
         self.const.append(float(const))
-        self.value.append(float(value))
         return len(self.op) - 1
 
 
 class _Node:
-    """A traced scalar: an index on the tape, whether this use carries the tangent, its value."""
+    """A traced scalar: the node of its value, the node holding its tangent (-1: none), and its
+    value at the recording point (which only decides the recorded branch of a guard)."""
 
-    __slots__ = ('rec', 'i', 'grad', 'v')
+    __slots__ = ('rec', 'i', 't', 'v')
 
-    def __init__(self, rec: _Recorder, i: int, grad: bool, v: float) -> None:
-        self.rec, self.i, self.grad, self.v = rec, i, grad, v
+    def __init__(self, rec: _Recorder, i: int, t: int, v: float) -> None:
+        self.rec, self.i, self.t, self.v = rec, i, t, v
 
     # -- operands -----------------------------------------------------------------------
     def _lift(self, x) -> _Node:
@@ -79,15 +78,21 @@ class _Node:
         if isinstance(x, (bool, np.bool_)):
             raise TapeError('a boolean entered the arithmetic')
         c = float(x)
-        return _Node(self.rec, self.rec.emit(OP_CONST, const=c, value=c), False, c)
+        return _Node(self.rec, self.rec.emit(OP_CONST, const=c), -1, c)
 
     def _bin(self, op, other, value, swap=False):
         if op == OP_MUL and not isinstance(other, _Node) and float(other) == 0.0:
             return self._lift(0.0)         # the kernel's typed zeros (0.0 * u): no tangent
         a, b = (self._lift(other), self) if swap else (self, self._lift(other))
-        grad = a.grad or b.grad
-        i = self.rec.emit(op, a.i, b.i, a.grad, b.grad, grad, value=value)
-        return _Node(self.rec, i, grad, value)
+        if op == OP_SUB and a.i == b.i and a.t >= 0 and b.t < 0:
+            # x - x.real, the perturbation of a complex-step form: exactly 0, with x's tangent
+            return _Node(self.rec, self._lift(0.0).i, a.t, 0.0)
+        if op in (OP_ADD, OP_SUB) and (a.t >= 0) != (b.t >= 0) and (op == OP_ADD or a.t >= 0):
+            # one side carries the tangent unchanged: share it instead of copying it
+            return _Node(self.rec, self.rec.emit(op, a.i, b.i), a.t if a.t >= 0 else b.t, value)
+        owns = a.t >= 0 or b.t >= 0
+        i = self.rec.emit(op, a.i, b.i, a.t, b.t, owns)
+        return _Node(self.rec, i, i if owns else -1, value)
 
     def _val(self, other):
         return other.v if isinstance(other, _Node) else float(other)
@@ -117,19 +122,20 @@ class _Node:
         return self._bin(OP_DIV, o, self._val(o) / self.v, swap=True)
 
     def __neg__(self):
-        i = self.rec.emit(OP_NEG, self.i, -1, self.grad, False, self.grad, value=-self.v)
-        return _Node(self.rec, i, self.grad, -self.v)
+        owns = self.t >= 0
+        i = self.rec.emit(OP_NEG, self.i, -1, self.t, -1, owns)
+        return _Node(self.rec, i, i if owns else -1, -self.v)
 
     @property
     def real(self) -> _Node:
-        return _Node(self.rec, self.i, False, self.v)
+        return _Node(self.rec, self.i, -1, self.v)
 
     def _unary(self, fn) -> _Node:
-        if self.grad:
+        if self.t >= 0:
             raise TapeError(f'{fn.__name__} of a value with a tangent: the kernel must apply '
                             'elementary functions to x.real only (see kernel._atan)')
         v = float(fn(self.v))
-        return _Node(self.rec, self.rec.emit(_UNARY[fn], self.i, value=v), False, v)
+        return _Node(self.rec, self.rec.emit(_UNARY[fn], self.i), -1, v)
 
     def __ge__(self, o):
         other = self._lift(o)
@@ -175,22 +181,22 @@ def _python_kernel() -> types.SimpleNamespace:
 
 @dataclass(frozen=True)
 class Tape:
-    """The recorded operations of ``kernel.system_eval`` for one structure (see module doc)."""
+    """The recorded operations of ``kernel.system_eval`` for one structure (see module doc).
 
-    op: np.ndarray        # (K,) int64
-    a: np.ndarray
-    b: np.ndarray
-    ta: np.ndarray        # (K,) tangent row of operand a in this use, -1 for none
-    tb: np.ndarray
-    row: np.ndarray       # (K,) tangent row of the result, -1 for none
-    const: np.ndarray     # (K,) constants, input indices' data, guard outcomes
-    outputs: np.ndarray   # (n + m + 8,) nodes of chidot, y, Fz, alpha
+    ``code`` rows are (op, a, b, ta, tb, row): operand values, the tangent rows of the operands
+    in this operation (-1: none) and the row of the result's own tangent (-1: none or shared).
+    Constants come first; ``start`` is the first instruction to run."""
+
+    code: np.ndarray      # (K, 6) int64
+    const: np.ndarray     # (K,) constants (their slots are final), guard outcomes
+    outputs: np.ndarray   # (n + m + 8, 2): value node and tangent row of chidot, y, Fz, alpha
+    start: int
+    n_rows: int
     n: int
     m: int
-    n_rows: int
 
     def args(self) -> tuple:
-        return (self.op, self.a, self.b, self.ta, self.tb, self.row, self.const, self.outputs, self.n_rows)
+        return (self.code, self.const, self.outputs, self.start, self.n_rows)
 
 
 def record(n: int, adapted: np.ndarray, opt: np.ndarray, sens: np.ndarray, eta: np.ndarray,
@@ -203,74 +209,87 @@ def record(n: int, adapted: np.ndarray, opt: np.ndarray, sens: np.ndarray, eta: 
     w = float(chi[0]) if w is None else w
     X = np.empty(n, dtype=object)
     for i in range(n):
-        X[i] = _Node(rec, rec.emit(OP_CHI, a=i, grad=True, value=chi[i]), True, float(chi[i]))
+        k = rec.emit(OP_CHI, a=i, owns=True)
+        X[i] = _Node(rec, k, k, float(chi[i]))
     E = np.empty(eta.size, dtype=object)
     for j in range(eta.size):
-        E[j] = _Node(rec, rec.emit(OP_ETA, a=j, value=eta[j]), False, float(eta[j]))
-    s = _Node(rec, rec.emit(OP_STEER, value=steer), False, float(steer))
-    wn = _Node(rec, rec.emit(OP_W, value=w), False, float(w))
+        E[j] = _Node(rec, rec.emit(OP_ETA, a=j), -1, float(eta[j]))
+    s = _Node(rec, rec.emit(OP_STEER), -1, float(steer))
+    wn = _Node(rec, rec.emit(OP_W), -1, float(w))
     m = sens.shape[0]
     chidot = np.empty(n, dtype=object)
     y = np.empty(m, dtype=object)
     t4 = np.empty((4, 4), dtype=object)
     py.system_eval(X, s, wn, E, np.asarray(adapted), np.asarray(opt, dtype=float), np.asarray(sens, dtype=float),
                    chidot, y, t4[0], t4[1], t4[2], t4[3])
-    probe = _Node(rec, -1, False, 0.0)
-    outputs = [probe._lift(v).i for v in (*chidot, *y, *t4[0], *t4[1])]
-    return _compact(rec, outputs, n, m)
+    probe = _Node(rec, -1, -1, 0.0)
+    outputs = [probe._lift(v) for v in (*chidot, *y, *t4[0], *t4[1])]
+    return _compact(rec, [(o.i, o.t) for o in outputs], n, m)
 
 
-def _compact(rec: _Recorder, outputs: list[int], n: int, m: int) -> Tape:
-    """Drop what no output or guard needs; number the tangent rows."""
+def _compact(rec: _Recorder, outputs: list[tuple[int, int]], n: int, m: int) -> Tape:
+    """Keep what an output or a guard needs, constants first; number the tangent rows."""
     K = len(rec.op)
-    need = np.zeros(K, bool)
-    for i in outputs:
-        need[i] = True
+    need_v = np.zeros(K, bool)
+    need_t = np.zeros(K, bool)
+    for i, t in outputs:
+        need_v[i] = True
+        if t >= 0:
+            need_t[t] = True
+    leaf = (OP_CHI, OP_ETA)
     for k in range(K - 1, -1, -1):
         if rec.op[k] == OP_GUARD_GE:
-            need[k] = True
-        if need[k]:
+            need_v[k] = True
+        if need_t[k]:
+            need_v[k] = True                # the tangent rules use the values
+            for t in (rec.ta[k], rec.tb[k]):
+                if t >= 0:
+                    need_t[t] = True
+        if need_v[k] and rec.op[k] not in leaf:
             for x in (rec.a[k], rec.b[k]):
-                if x >= 0 and rec.op[k] not in (OP_CHI, OP_ETA):
-                    need[x] = True
-    keep = np.flatnonzero(need)
+                if x >= 0:
+                    need_v[x] = True
+    keep = [k for k in range(K) if need_v[k] and rec.op[k] == OP_CONST] + \
+           [k for k in range(K) if need_v[k] and rec.op[k] != OP_CONST]
+    start = sum(1 for k in keep if rec.op[k] == OP_CONST)
     new = -np.ones(K, np.int64)
-    new[keep] = np.arange(keep.size)
-    row = -np.ones(keep.size, np.int64)
-    rows = 0
+    new[keep] = np.arange(len(keep))
+    rows = -np.ones(K, np.int64)
+    n_rows = 0
+    for k in keep:
+        if rec.owns[k] and need_t[k]:
+            rows[k] = n_rows
+            n_rows += 1
+    code = np.empty((len(keep), 6), np.int64)
     for j, k in enumerate(keep):
-        if rec.grad[k]:
-            row[j] = rows
-            rows += 1
-
-    def remap(x, k):
-        return x if rec.op[k] in (OP_CHI, OP_ETA) or x < 0 else int(new[x])
-    op = np.array([rec.op[k] for k in keep], np.int64)
-    a = np.array([remap(rec.a[k], k) for k in keep], np.int64)
-    b = np.array([remap(rec.b[k], k) for k in keep], np.int64)
-    ta = np.array([row[a[j]] if rec.ta[k] else -1 for j, k in enumerate(keep)], np.int64)
-    tb = np.array([row[b[j]] if rec.tb[k] else -1 for j, k in enumerate(keep)], np.int64)
+        op = rec.op[k]
+        a = rec.a[k] if op in leaf or rec.a[k] < 0 else new[rec.a[k]]
+        b = new[rec.b[k]] if rec.b[k] >= 0 else -1
+        ta = rows[rec.ta[k]] if rec.ta[k] >= 0 and rows[k] >= 0 else -1
+        tb = rows[rec.tb[k]] if rec.tb[k] >= 0 and rows[k] >= 0 else -1
+        code[j] = (op, a, b, ta, tb, rows[k])
     const = np.array([rec.const[k] for k in keep])
-    return Tape(op, a, b, ta, tb, row, const, new[np.array(outputs)], n, m, rows)
+    out = np.array([(new[i], rows[t] if t >= 0 else -1) for i, t in outputs], np.int64)
+    return Tape(code, const, out, start, n_rows, n, m)
 
 
 @njit(cache=True)
-def tape_linearise(op, a, b, ta, tb, row, const, outputs, n_rows, chi, steer, w, eta):
+def tape_linearise(code, const, outputs, start, n_rows, chi, steer, w, eta):
     """Replay the tape with n tangents: (f, y, F, H, Fz, dFz/dchi, alpha, ok) at ``chi``."""
-    K = op.size
+    K = code.shape[0]
     n = chi.size
     V = const.copy()                 # the constants' slots are final
     D = np.empty((n_rows, n))        # every row is written before it is read
-    for k in range(K):
-        o = op[k]
-        r = row[k]
+    for k in range(start, K):
+        o = code[k, 0]
+        r = code[k, 5]
         if o == OP_MUL:
-            x = V[a[k]]
-            yv = V[b[k]]
+            x = V[code[k, 1]]
+            yv = V[code[k, 2]]
             V[k] = x * yv
             if r >= 0:
-                ra = ta[k]
-                rb = tb[k]
+                ra = code[k, 3]
+                rb = code[k, 4]
                 if ra >= 0 and rb >= 0:
                     for j in range(n):
                         D[r, j] = D[ra, j] * yv + x * D[rb, j]
@@ -280,28 +299,31 @@ def tape_linearise(op, a, b, ta, tb, row, const, outputs, n_rows, chi, steer, w,
                 else:
                     for j in range(n):
                         D[r, j] = x * D[rb, j]
-        elif o == OP_ADD or o == OP_SUB:
-            sgn = 1.0 if o == OP_ADD else -1.0
-            V[k] = V[a[k]] + V[b[k]] if o == OP_ADD else V[a[k]] - V[b[k]]
+        elif o == OP_ADD:
+            V[k] = V[code[k, 1]] + V[code[k, 2]]
             if r >= 0:
-                ra = ta[k]
-                rb = tb[k]
-                if ra >= 0 and rb >= 0:
+                ra = code[k, 3]
+                rb = code[k, 4]
+                for j in range(n):
+                    D[r, j] = D[ra, j] + D[rb, j]
+        elif o == OP_SUB:
+            V[k] = V[code[k, 1]] - V[code[k, 2]]
+            if r >= 0:
+                ra = code[k, 3]
+                rb = code[k, 4]
+                if ra >= 0:
                     for j in range(n):
-                        D[r, j] = D[ra, j] + sgn * D[rb, j]
-                elif ra >= 0:
-                    for j in range(n):
-                        D[r, j] = D[ra, j]
+                        D[r, j] = D[ra, j] - D[rb, j]
                 else:
                     for j in range(n):
-                        D[r, j] = sgn * D[rb, j]
+                        D[r, j] = -D[rb, j]
         elif o == OP_DIV:                     # (da - q db) / b
-            yv = V[b[k]]
-            q = V[a[k]] / yv
+            yv = V[code[k, 2]]
+            q = V[code[k, 1]] / yv
             V[k] = q
             if r >= 0:
-                ra = ta[k]
-                rb = tb[k]
+                ra = code[k, 3]
+                rb = code[k, 4]
                 inv = 1.0 / yv
                 if ra >= 0 and rb >= 0:
                     for j in range(n):
@@ -312,45 +334,44 @@ def tape_linearise(op, a, b, ta, tb, row, const, outputs, n_rows, chi, steer, w,
                 else:
                     for j in range(n):
                         D[r, j] = -q * D[rb, j] * inv
-        elif o == OP_CONST:
-            pass
         elif o == OP_SQRT:
-            V[k] = np.sqrt(V[a[k]])
+            V[k] = np.sqrt(V[code[k, 1]])
         elif o == OP_ATAN:
-            V[k] = np.arctan(V[a[k]])
+            V[k] = np.arctan(V[code[k, 1]])
         elif o == OP_SIN:
-            V[k] = np.sin(V[a[k]])
+            V[k] = np.sin(V[code[k, 1]])
         elif o == OP_COS:
-            V[k] = np.cos(V[a[k]])
+            V[k] = np.cos(V[code[k, 1]])
         elif o == OP_NEG:
-            V[k] = -V[a[k]]
+            V[k] = -V[code[k, 1]]
             if r >= 0:
-                ra = ta[k]
+                ra = code[k, 3]
                 for j in range(n):
                     D[r, j] = -D[ra, j]
         elif o == OP_ETA:
-            V[k] = eta[a[k]]
+            V[k] = eta[code[k, 1]]
         elif o == OP_CHI:
-            V[k] = chi[a[k]]
+            V[k] = chi[code[k, 1]]
             for j in range(n):
                 D[r, j] = 0.0
-            D[r, a[k]] = 1.0
+            D[r, code[k, 1]] = 1.0
         elif o == OP_STEER:
             V[k] = steer
         elif o == OP_W:
             V[k] = w
         elif o == OP_GUARD_GE:
-            if (V[a[k]] >= V[b[k]]) != (const[k] != 0.0):
+            if (V[code[k, 1]] >= V[code[k, 2]]) != (const[k] != 0.0):
                 return (np.empty(0), np.empty(0), np.empty((0, 0)), np.empty((0, 0)), np.empty(0),
                         np.empty((0, 0)), np.empty(0), False)
-    m = outputs.size - n - 8
-    val = np.empty(outputs.size)
-    J = np.zeros((outputs.size, n))
-    for i in range(outputs.size):
-        k = outputs[i]
-        val[i] = V[k]
-        if row[k] >= 0:
+    n_out = outputs.shape[0]
+    m = n_out - n - 8
+    val = np.empty(n_out)
+    J = np.zeros((n_out, n))
+    for i in range(n_out):
+        val[i] = V[outputs[i, 0]]
+        r = outputs[i, 1]
+        if r >= 0:
             for j in range(n):
-                J[i, j] = D[row[k], j]
+                J[i, j] = D[r, j]
     return (val[:n].copy(), val[n:n + m].copy(), J[:n].copy(), J[n:n + m].copy(), val[n + m:n + m + 4].copy(),
             J[n + m:n + m + 4].copy(), val[n + m + 4:].copy(), True)
