@@ -3,13 +3,17 @@
     .venv/bin/python benchmarks/ekf_bench.py [--steps N]
 
 For each case (states / sensors) it times one full sample — sensor correction (19), propagation
-(18), both complex-step Jacobians (20) of the full Pacejka model — through:
+(18), both Jacobians (20) of the full Pacejka model — through:
 
-* ``kernel``: the compiled sample alone (``filters.compiled.ekf_step``),
+* ``kernel``: the compiled sample alone (``filters.compiled.ekf_step``, forward-mode Jacobians),
 * ``api``: ``ExtendedKalmanFilter.step`` (the kernel plus its Python wrapper),
+* ``block``: ``ExtendedKalmanFilter.run`` over all samples at once, per sample (the replay's path),
+* ``api-cs``: ``ExtendedKalmanFilter.step`` with ``jacobian='complex_step'`` (the previous default),
 * ``reference``: the readable Python path of ``ekf.py`` (same numbers, see test_compiled.py),
 * ``filterpy``: the same model and sensors driven through ``filterpy.kalman.ExtendedKalmanFilter``
-  (its update with our Jacobians, its predict with the Euler step), a peer a user might pick.
+  (its update and predict, the Euler step), a peer a user might pick. It is given our fastest
+  Jacobians (``ObserverSystem.linearise``, the same forward mode as ours), so the ratio measures
+  the filter implementation, not the model.
 
 Where the formulations coincide (no correlation term S, no gating, one Euler step) the estimates
 of ours and filterpy's are compared over the run and must agree to 1e-9 (relative). Medians and
@@ -78,7 +82,7 @@ def make_peer(sysm, nm, chi0, P0):
 
 def peer_step(peer, sysm, y, u):
     def jac(x):
-        return complex_step(lambda c: sysm.evaluate(c, u.astype(c.dtype)), x)
+        return sysm.linearise(x, u) or complex_step(lambda c: sysm.evaluate(c, u.astype(c.dtype)), x)
     (_, _), (_, H) = jac(peer.x)
     peer.update(y, HJacobian=lambda x: H, Hx=lambda x: sysm.evaluate(x, u)[1])
     (_, _), (F, _) = jac(peer.x)
@@ -94,6 +98,10 @@ def run_case(label, adapted, sensors, N):
     opts = EKFOptions(T=T, correlation='none')
     ours = ExtendedKalmanFilter(sysm, nm, chi0, P0, opts)
     ref = ExtendedKalmanFilter(sysm, nm, chi0, P0, EKFOptions(T=T, correlation='none', backend='reference'))
+    cs = ExtendedKalmanFilter(sysm, nm, chi0, P0, EKFOptions(T=T, correlation='none', jacobian='complex_step'))
+    block = ExtendedKalmanFilter(sysm, nm, chi0, P0, opts)
+    block.run(Y[:2], U[:2])
+    block.reset()
     peer = make_peer(sysm, nm, chi0, P0)
     # warm-up (compilation is cached on disk, but the first call still loads it)
     ExtendedKalmanFilter(sysm, nm, chi0, P0, opts).step(Y[0], U[0])
@@ -112,12 +120,20 @@ def run_case(label, adapted, sensors, N):
     t_api = timed(step_ours, N)
     t_peer = timed(step_peer, N)
     t_ref = timed(lambda k: ref.step(Y[k], U[k]), min(N, 500))
+    t_cs = timed(lambda k: cs.step(Y[k], U[k]), N)
+    t0 = time.perf_counter()
+    block.run(Y, U)
+    t_block = np.full(N, (time.perf_counter() - t0) / N)        # one number: the mean per sample
     args = ours._args
     chi, P = ours.chi.copy(), ours.P.copy()
     t_kernel = timed(lambda k: compiled.ekf_step(chi, P, Y[k], U[k, 0], U[k, 1], *args), N)
     scale = np.maximum(np.abs(est_peer), 1.0)
     err = float(np.max(np.abs(est_ours - est_peer) / scale))
-    return label, {'kernel': t_kernel, 'api': t_api, 'reference': t_ref, 'filterpy': t_peer}, err
+    err_block = float(np.max(np.abs(block.chi - ours.chi) / np.maximum(np.abs(ours.chi), 1.0)))
+    if err_block > 1e-12:
+        raise SystemExit(f'ExtendedKalmanFilter.run differs from step by {err_block:.2e}')
+    return label, {'kernel': t_kernel, 'api': t_api, 'block': t_block, 'api-cs': t_cs, 'reference': t_ref,
+                   'filterpy': t_peer}, err
 
 
 def main(argv=None):
