@@ -54,10 +54,12 @@ def test_tape_gives_the_complex_step_values_and_jacobians(structure):
         if not ok:           # a lifted wheel: the guard sends it to the complex step
             continue
         checked += 1
-        for a, b in zip(fwd, ref):
-            # values: the same operations in the same order; derivatives: rounding only
-            scale = np.maximum(np.abs(b).max(), 1.0)
-            assert np.abs(a - b).max() <= 1e-12 * scale
+        for i, (a, b) in enumerate(zip(fwd, ref)):
+            if i in (0, 1, 4, 6):       # f, y, Fz, alpha: the same operations in the same order
+                np.testing.assert_array_equal(a, b)
+            else:                       # Jacobians: rounding only
+                scale = np.maximum(np.abs(b).max(), 1.0)
+                assert np.abs(a - b).max() <= 1e-12 * scale
     assert checked >= 30
 
 
