@@ -8,6 +8,7 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 import numpy as np
+from numba import njit
 
 from .config import EstimatorConfig
 from .filters import ExtendedKalmanFilter, NoiseMatrices, StepResult
@@ -86,19 +87,29 @@ class EstimateBlock:
                         state_names=self.state_names, adapting=bool(self.adapting[k]), event=ev)
 
 
+@njit(cache=True)
 def sideslip(chi: np.ndarray, P: np.ndarray, h: np.ndarray, u_min: float) -> tuple[np.ndarray, np.ndarray]:
     """Sideslip of the CoG and its first-order std for states (N, n), covariances (N, n, n).
 
-    The CoG lies h above the reference point, so its lateral velocity is v - h p."""
-    u, v, p = chi[:, 0], chi[:, 1], chi[:, 2]
-    ureg = np.hypot(u, u_min)
-    vcg = v - h * p
-    beta = np.arctan2(vcg, ureg)
-    g = np.zeros(chi.shape)
-    den = ureg ** 2 + vcg ** 2
-    g[:, 0], g[:, 1], g[:, 2] = -vcg / den, ureg / den, -h * ureg / den
-    var = np.einsum('ki,kij,kj->k', g, P, g)
-    return beta, np.sqrt(np.maximum(var, 0.0))
+    The CoG lies h above the reference point, so its lateral velocity is v - h p; the speed is
+    regularised as in (8)."""
+    N = chi.shape[0]
+    beta = np.empty(N)
+    std = np.empty(N)
+    g = np.empty(3)
+    for k in range(N):
+        u, v, p = chi[k, 0], chi[k, 1], chi[k, 2]
+        ureg = np.sqrt(u * u + u_min * u_min)
+        vcg = v - h[k] * p
+        beta[k] = np.arctan2(vcg, ureg)
+        den = ureg * ureg + vcg * vcg
+        g[0], g[1], g[2] = -vcg / den, ureg / den, -h[k] * ureg / den
+        var = 0.0
+        for i in range(3):
+            for j in range(3):
+                var += g[i] * P[k, i, j] * g[j]
+        std[k] = np.sqrt(max(var, 0.0))
+    return beta, std
 
 
 class Estimator:
@@ -197,18 +208,19 @@ class Estimator:
 
     def _estimate(self, res: StepResult, y: np.ndarray, inputs: np.ndarray, with_load_std: bool) -> Estimate:
         chi, P = res.chi, res.P
-        std = res.std
+        std = res.std.tolist()
+        x = chi.tolist()
         names = self.system.state_names
-        states = {k: float(chi[i]) for i, k in enumerate(STATE_FIELDS)}
-        state_std = {k: float(std[i]) for i, k in enumerate(STATE_FIELDS)}
+        states = dict(zip(STATE_FIELDS, x))
+        state_std = dict(zip(STATE_FIELDS, std))
         beta, beta_std = sideslip(chi[None], P[None], self._h(chi[None]), self.system.options.u_min)
         states['sideslip'], state_std['sideslip'] = float(beta[0]), float(beta_std[0])
         Fz, Fz_std, alpha = self._loads(res, inputs, with_load_std)
-        params = {n: float(chi[5 + i]) for i, n in enumerate(self.system.adapted)}
-        pstd = {n: float(std[5 + i]) for i, n in enumerate(self.system.adapted)}
+        params = dict(zip(self.system.adapted, x[5:]))
+        pstd = dict(zip(self.system.adapted, std[5:]))
         return Estimate(states=states, state_std=state_std, parameters=params, parameter_std=pstd,
                         Fz=Fz, Fz_std=Fz_std, alpha=alpha, sensor_names=self.sensor_names, measured=y,
                         predicted=res.y_pred, innovation=res.innovation,
-                        innovation_std=np.sqrt(np.diag(res.innovation_cov)), used=res.used,
+                        innovation_std=np.sqrt(res.innovation_cov.diagonal()), used=res.used,
                         rejected=res.rejected, nis=res.nis, dof=res.dof, covariance=P, state_names=names,
                         adapting=self.adapting, event=res.event)

@@ -202,8 +202,9 @@ def ekf_step(chi, P, y, steer, w, eta_base, adapted, opt, sens, Q, R, S, T, froz
     """Update (19) then propagation (18), as ``ExtendedKalmanFilter.update`` and ``predict``.
 
     Returns (chi_k+1(-), P_k+1(-), chi_k(+), P_k(+), y_pred, innovation, S_all, used, rejected,
-    nis, status, index, loads); ``loads`` = (Fz, Fz_std, alpha) at chi_k(+), P_k(+) from the
-    propagation's own linearisation (NaN where the correction failed)."""
+    nis, status, index, loads, counts); ``loads`` (3, 4) = Fz, Fz_std, alpha at chi_k(+), P_k(+)
+    from the propagation's own linearisation (NaN where the correction failed); ``counts`` =
+    (used, rejected, non-finite) measurements."""
     n = chi.size
     m = y.size
     chi = chi.copy()
@@ -214,9 +215,13 @@ def ekf_step(chi, P, y, steer, w, eta_base, adapted, opt, sens, Q, R, S, T, froz
     Sall = np.full((m, m), np.nan)
     used = np.zeros(m, np.bool_)
     rejected = np.zeros(m, np.bool_)
-    no_loads = (np.full(4, np.nan), np.full(4, np.nan), np.full(4, np.nan))
+    loads = np.full((3, 4), np.nan)
+    n_nonfinite = 0
+    for j in range(m):
+        if not np.isfinite(y[j]):
+            n_nonfinite += 1
     if st != OK:
-        return chi, P, chi, P, y_pred, innov, Sall, used, rejected, 0.0, st, ix, no_loads
+        return chi, P, chi, P, y_pred, innov, Sall, used, rejected, 0.0, st, ix, loads, (0, 0, n_nonfinite)
 
     # -- correction (19), Joseph form ---------------------------------------------------------
     f, y_pred, F, H, _, _, _ = linearise(chi, steer, w, eta_base, adapted, opt, sens, tape)
@@ -248,7 +253,8 @@ def ekf_step(chi, P, y, steer, w, eta_base, adapted, opt, sens, Q, R, S, T, froz
         Sv = gather(Sall, idx, idx)
         Ls, ok = cholesky(Sv)
         if not ok:
-            return chi, P, chi, P, y_pred, innov, Sall, used, rejected, 0.0, INNOVATION_NOT_PD, 0, no_loads
+            return (chi, P, chi, P, y_pred, innov, Sall, used, rejected, 0.0, INNOVATION_NOT_PD, 0, loads,
+                    (nused, m - nused - n_nonfinite, n_nonfinite))
         K = cho_solve(Ls, matmul(Hv, P)).T                 # P H^T S^-1
         for i in range(n):
             if frozen[i]:
@@ -266,15 +272,16 @@ def ekf_step(chi, P, y, steer, w, eta_base, adapted, opt, sens, Q, R, S, T, froz
             nis += ev[a] * sol[a, 0]
         for i in range(5, n):
             chi[i] = min(max(chi[i], plo[i - 5]), phi[i - 5])
+    counts = (nused, m - nused - n_nonfinite, n_nonfinite)
     st, ix = health(chi, P, lower, upper, p_max)
     if st != OK:
-        return chi, P, chi, P, y_pred, innov, Sall, used, rejected, nis, st, ix, no_loads
+        return chi, P, chi, P, y_pred, innov, Sall, used, rejected, nis, st, ix, loads, counts
     chi_post = chi.copy()
     P_post = P.copy()
 
     # -- propagation (18) with the decorrelation of S ------------------------------------------
     f, y_post, F, H, Fz, JFz, alpha = linearise(chi, steer, w, eta_base, adapted, opt, sens, tape)
-    loads_post = load_statistics(Fz, JFz, alpha, P_post)
+    loads[0], loads[1], loads[2] = load_statistics(Fz, JFz, alpha, P_post)
     corr = np.zeros(n)
     G = F
     Qbar = T * Q
@@ -314,7 +321,7 @@ def ekf_step(chi, P, y, steer, w, eta_base, adapted, opt, sens, Q, R, S, T, froz
     for i in range(5, n):
         chi[i] = min(max(chi[i], plo[i - 5]), phi[i - 5])
     st, ix = health(chi, P, lower, upper, p_max)
-    return chi, P, chi_post, P_post, y_pred, innov, Sall, used, rejected, nis, st, ix, loads_post
+    return chi, P, chi_post, P_post, y_pred, innov, Sall, used, rejected, nis, st, ix, loads, counts
 
 
 @njit(cache=True)
@@ -334,7 +341,7 @@ def ekf_run(chi, P, Y, steer, w, k0, steps0, good_every, out, eta_base, adapted,
     good_P = P.copy()
     good_set = False
     for k in range(k0, N):
-        c, Pn, cp, Pp, yp, e, Sall, u, rj, v, st, _, ld = ekf_step(
+        c, Pn, cp, Pp, yp, e, Sall, u, rj, v, st, _, ld, _ = ekf_step(
             chi, P, Y[k], steer[k], w[k], eta_base, adapted, opt, sens, Q, R, S, T, frozen, plo, phi,
             lower, upper, corr_mode, gate, max_step_rho, max_sub, p_max, tape)
         if st != OK:

@@ -96,7 +96,7 @@ class StepResult:
 
     @property
     def std(self) -> np.ndarray:
-        return np.sqrt(np.clip(np.diag(self.P), 0.0, None))
+        return np.sqrt(np.maximum(self.P.diagonal(), 0.0))
 
 
 @dataclass
@@ -117,7 +117,7 @@ class BlockResult:
 
     @property
     def std(self) -> np.ndarray:
-        return np.sqrt(np.clip(np.diagonal(self.P, axis1=1, axis2=2), 0.0, None))
+        return np.sqrt(np.maximum(np.diagonal(self.P, axis1=1, axis2=2), 0.0))
 
 
 @dataclass
@@ -428,10 +428,9 @@ class ExtendedKalmanFilter:
             raise MeasurementError(f'inputs must be 2 finite numbers [steer, w], got {inputs}')
         sysm = self.system
         self._compiled_args()
-        chi, P, chi_post, P_post, y_pred, innov, Sall, used, rejected, nis, status, index, loads = compiled.ekf_step(
-            self.chi, self.P, y, steer, w, *self._args)
-        n_used, n_rejected = int(used.sum()), int(rejected.sum())
-        self.counters.measurements_nonfinite += int(np.count_nonzero(~np.isfinite(y)))
+        (chi, P, chi_post, P_post, y_pred, innov, Sall, used, rejected, nis, status, index, loads,
+         (n_used, n_rejected, n_nonfinite)) = compiled.ekf_step(self.chi, self.P, y, steer, w, *self._args)
+        self.counters.measurements_nonfinite += n_nonfinite
         self.counters.measurements_rejected += n_rejected
         self.counters.measurements_used += n_used
         event = None
@@ -454,7 +453,7 @@ class ExtendedKalmanFilter:
         self.counters.steps += 1
         res = StepResult(chi=out_chi, P=out_P, y_pred=y_pred, innovation=innov,
                          innovation_cov=Sall, used=used, rejected=rejected, nis=float(nis),
-                         dof=n_used, event=event, loads=None if event else loads)
+                         dof=n_used, event=event, loads=None if event else (loads[0], loads[1], loads[2]))
         return self._discarded(res) if event else res
 
     def run(self, Y: np.ndarray, inputs: np.ndarray) -> BlockResult:
