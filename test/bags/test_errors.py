@@ -167,7 +167,7 @@ def test_cli_exit_status_2_with_the_message(test_bag, tmp_path, capsys):
 
 
 # -- timestamps going backwards ----------------------------------------------------------------
-def _rewrite(src, dst, edit):
+def _rewrite(src, dst, edit, chunk_size=1 << 20):
     """Copy a bag message by message through ``edit(list of (topic, type, t, raw))``."""
     from vehicle_estimator.bags.bagfile import OutputBag
     bag = bags.open_bag(src)
@@ -178,7 +178,7 @@ def _rewrite(src, dst, edit):
     msgs.sort(key=lambda m: m[4])
     msgs = edit([m[:4] for m in msgs])
     types = {m[0]: m[1] for m in msgs}
-    with OutputBag(dst, types) as out:
+    with OutputBag(dst, types, chunk_size=chunk_size) as out:
         for topic, _, t, d in msgs:
             out.write(topic, t, d)
     return dst

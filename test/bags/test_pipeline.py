@@ -228,13 +228,18 @@ def test_cli_sim_to_bag_then_replay_writes_every_output(tmp_path, noise_file, ca
     assert 'parameters[i].value' in capsys.readouterr().out
 
 
-def test_long_logs_keep_only_the_plotted_rows(test_bag, config, noise_file, replayed, tmp_path, monkeypatch):
-    """keep_table=False (the CLI): the CSV has every step, memory only the rows plotted."""
+@pytest.mark.parametrize('max_points', [50, 7])
+def test_long_logs_keep_only_the_plotted_rows(test_bag, config, noise_file, replayed, tmp_path, monkeypatch,
+                                              max_points):
+    """keep_table=False (the CLI): the CSV has every step, memory only the rows plotted (every
+    k-th step, at most MAX_POINTS rows, however many steps come)."""
     from vehicle_estimator.bags import plots
-    monkeypatch.setattr(plots, 'MAX_POINTS', 50)
+    monkeypatch.setattr(plots, 'MAX_POINTS', max_points)
     res = bags.replay(test_bag, config, tmp_path / 'o', noise=noise_file, plots=False, keep_table=False)
     n = replayed.steps
-    stride = -(-n // 50)
+    kept = len(res.table['u'])
+    assert max_points // 2 <= kept <= max_points
+    stride = int(np.diff(res.table['stamp_ns'][:2])[0] // 20_000_000)
     np.testing.assert_array_equal(res.table['u'], replayed.table['u'][::stride])
     assert (res.out / 'estimates.csv').read_text().count('\n') == n + 1
     for k, v in replayed.summary['rms_vs_truth'].items():

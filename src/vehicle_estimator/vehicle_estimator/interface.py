@@ -191,3 +191,51 @@ def estimate_messages(est: Estimate, stamp: int, bounds: Mapping[str, tuple[floa
                       'nis': z * z, 'gate': float(gate)})    # z * z: inf, not OverflowError, when absurd
     innov = {'header': hdr, 'sensors': chans, 'nis': float(est.nis), 'dof': int(est.dof)}
     return {TOPIC_STATE: state, TOPIC_PARAMETERS: params, TOPIC_TYRE_LOADS: loads, TOPIC_INNOVATIONS: innov}
+
+
+def header_columns(stamps: np.ndarray, frame_id: str = BASE_FRAME) -> dict[str, Any]:
+    """``header`` of many messages column-wise (see ``estimate_message_columns``)."""
+    st = np.asarray(stamps, dtype=np.int64)
+    return {'stamp': {'sec': st // 1_000_000_000, 'nanosec': st % 1_000_000_000}, 'frame_id': frame_id}
+
+
+def estimate_message_columns(block: Any, stamps: np.ndarray, bounds: Mapping[str, tuple[float, float]] | None = None,
+                             gate: float = math.inf) -> dict[str, dict]:
+    """``estimate_messages`` for N estimates at once, column-wise: the same message dicts, with an
+    (N,) array at every numeric field and an (N, k) array at every numeric array (strings and
+    constants as in one message). ``block`` holds the N estimates as arrays
+    (``Estimator.run_block``'s EstimateBlock: ``states``/``state_std``/``parameters``/
+    ``parameter_std`` name -> (N,), ``Fz``/``Fz_std`` (N, 4), ``measured``/``predicted``/
+    ``innovation_std``/``used`` (N, m), ``nis``, ``dof``, ``adapting`` (N,), ``covariance`` (N, n, n),
+    ``state_names``, ``sensor_names``). Row k equals ``estimate_messages`` of estimate k."""
+    st = np.asarray(stamps, dtype=np.int64)
+    N = len(st)
+    hdr = header_columns(st)
+    s, sd = block.states, block.state_std
+    keys = ('u', 'v', 'p', 'r', 'roll', 'sideslip')
+    Fz, Fz_std = np.asarray(block.Fz, dtype=float), np.asarray(block.Fz_std, dtype=float)
+    cov = np.asarray(block.covariance, dtype=float).reshape(N, -1)
+    state = {'header': hdr, **{k: s[k] for k in keys}, **{f'{k}_std': sd[k] for k in keys},
+             'covariance': cov, 'state_names': list(block.state_names), 'pitch': math.nan, 'heave': math.nan,
+             'fz_front_left': Fz[:, 0], 'fz_front_right': Fz[:, 1], 'fz_rear_left': Fz[:, 2], 'fz_rear_right': Fz[:, 3]}
+    bounds = bounds or {}
+    params = {'header': hdr, 'adapting': np.asarray(block.adapting, dtype=bool), 'parameters': [
+        {'name': n, 'value': block.parameters[n], 'std': block.parameter_std[n],
+         'lower': float(bounds.get(n, (-math.inf, math.inf))[0]), 'upper': float(bounds.get(n, (-math.inf, math.inf))[1])}
+        for n in block.parameters]}
+    names = ('front_left', 'front_right', 'rear_left', 'rear_right')
+    loads = {'header': hdr, **{n: Fz[:, i] for i, n in enumerate(names)},
+             **{f'{n}_std': Fz_std[:, i] for i, n in enumerate(names)}}
+    measured, predicted = np.asarray(block.measured, dtype=float), np.asarray(block.predicted, dtype=float)
+    std = np.asarray(block.innovation_std, dtype=float)
+    inn = measured - predicted
+    with np.errstate(divide='ignore', invalid='ignore', over='ignore'):
+        z = np.where((std > 0) & np.isfinite(inn), inn / std, math.nan)
+        nis = z * z
+    used = np.asarray(block.used, dtype=bool)
+    chans = [{'sensor': name, 'measured': measured[:, i], 'predicted': predicted[:, i], 'innovation': inn[:, i],
+              'std': std[:, i], 'accepted': used[:, i], 'nis': nis[:, i], 'gate': float(gate)}
+             for i, name in enumerate(block.sensor_names)]
+    innov = {'header': hdr, 'sensors': chans, 'nis': np.asarray(block.nis, dtype=float),
+             'dof': np.asarray(block.dof)}
+    return {TOPIC_STATE: state, TOPIC_PARAMETERS: params, TOPIC_TYRE_LOADS: loads, TOPIC_INNOVATIONS: innov}

@@ -152,10 +152,12 @@ class Bag:
 
     # -- messages -------------------------------------------------------------------------
     def read(self, topics: Iterable[str] | None = None,
-             sink: Callable[[dict[str, TopicMessages]], None] | None = None) -> ReadResult:
+             sink: Callable[[dict[str, TopicMessages]], None] | None = None,
+             batch_messages: int = 20000) -> ReadResult:
         """Raw messages of ``topics`` (None: every topic). Damage stops the read and is
         returned in ``error``, with every message before it kept. With ``sink`` the messages
-        are handed over in batches (bounded memory) and the result holds only the counts."""
+        are handed over in batches of about ``batch_messages`` (at chunk boundaries; bounded
+        memory) and the result holds only the counts."""
         wanted = None if topics is None else set(topics)
         if self._scan_cache is not None:
             res = self._scan_cache
@@ -170,10 +172,10 @@ class Bag:
                 sink(res.topics)
                 res.topics = {}
             return res
-        return self._scan(wanted, sink)
+        return self._scan(wanted, sink, batch_messages)
 
-    def _scan(self, wanted: set[str] | None, sink: Callable[[dict[str, TopicMessages]], None] | None = None
-              ) -> ReadResult:
+    def _scan(self, wanted: set[str] | None, sink: Callable[[dict[str, TopicMessages]], None] | None = None,
+              batch_messages: int = 20000) -> ReadResult:
         per_topic: dict[str, list[tuple[list[int], list[bytes], list[int]]]] = {}
         types: dict[str, str] = {}
         total = 0
@@ -210,7 +212,8 @@ class Bag:
 
         for f in self.files:
             r = self._reader(f)
-            res = r.scan(wanted_topics=wanted, on_batch=None if sink is None else handler(r, number))
+            res = r.scan(wanted_topics=wanted, on_batch=None if sink is None else handler(r, number),
+                         batch_messages=batch_messages)
             collect(r, res, number)
             number += res.messages
             total += res.messages

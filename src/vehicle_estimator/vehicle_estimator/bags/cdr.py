@@ -499,9 +499,10 @@ class BatchEncoder:
         sig: list[str] = []
         vals: list[str] = []
         self.leaves: list[tuple[int, np.dtype, int | None, int]] = []   # offset, dtype, count, column
+        self.leaf_keys: list[tuple] = []          # where each leaf is in a message dict
         col = 0
 
-        def gen(tname: str, expr: str, prefix: str) -> None:
+        def gen(tname: str, expr: str, prefix: str, keys: tuple) -> None:
             nonlocal col
             for name, (node, detail) in _fields(store, tname):
                 e = f'{expr}[{name!r}]'
@@ -513,9 +514,10 @@ class BatchEncoder:
                         prim, off, _ = lay.leaves[path]
                         vals.append(e)
                         self.leaves.append((off, np.dtype('<' + PRIMITIVES[prim][0]), None, col))
+                        self.leaf_keys.append((*keys, name))
                         col += 1
                 elif node == NAME:
-                    gen(detail, e, path + '.')
+                    gen(detail, e, path + '.', (*keys, name))
                 else:
                     (sub, _n) = detail
                     count = len(_get_dict(template, path))
@@ -527,12 +529,13 @@ class BatchEncoder:
                             prim, off, cnt = lay.leaves[path]
                             vals.append(f'*{e}')
                             self.leaves.append((off, np.dtype('<' + PRIMITIVES[prim][0]), cnt, col))
+                            self.leaf_keys.append((*keys, name))
                             col += cnt
                     else:
                         for i in range(count):
-                            gen(sub[1], f'{e}[{i}]', f'{path}.{i}.')
+                            gen(sub[1], f'{e}[{i}]', f'{path}.{i}.', (*keys, name, i))
 
-        gen(typename, 'm', '')
+        gen(typename, 'm', '', ())
         self.ncols = col
         ns: dict[str, Any] = {}
         exec(f'def signature(m):\n    return ({", ".join(sig)},)\n'                 # noqa: S102 - generated
@@ -572,9 +575,49 @@ class BatchEncoder:
                     view[...] = V[:, c:c + count].astype(dtype)
         return rows, own
 
+    @classmethod
+    def for_columns(cls, store: Any, typename: str, columns: Mapping[str, Any]) -> BatchEncoder:
+        """An encoder for :meth:`encode_columns`, its template the first row of ``columns``."""
+        return cls(store, typename, _first_row(columns))
+
+    def encode_columns(self, columns: Mapping[str, Any], n: int) -> np.ndarray:
+        """Rows (n, size) uint8 of n messages given column-wise: the message dict with, at every
+        numeric field, an (n,) array (or a scalar shared by all rows) and at every numeric array
+        an (n, count) array; strings and the number of elements of sequences are those of the
+        template (shared by all rows). The bytes equal :meth:`encode` of the row dicts (values
+        are converted to the field's type as there)."""
+        rows = np.empty((n, self.size), dtype=np.uint8)
+        rows[:] = self.template_row
+        if not n:
+            return rows
+        for (off, dtype, count, _c), keys in zip(self.leaves, self.leaf_keys):
+            v = columns
+            for k in keys:
+                v = v[k]
+            v = np.asarray(v)
+            if v.dtype != dtype:
+                v = v.astype(dtype)
+            if count is None:
+                _col(rows, off, dtype)[...] = v
+            else:
+                np.ndarray((n, count), dtype=dtype, buffer=rows, offset=off,
+                           strides=(self.size, dtype.itemsize))[...] = v
+        return rows
+
     def encode_bytes(self, msgs: Sequence[Mapping[str, Any]]) -> list[bytes]:
         rows, own = self.encode(msgs)
         return [own[i] if i in own else rows[i].tobytes() for i in range(len(msgs))]
+
+
+def _first_row(v: Any) -> Any:
+    """Row 0 of a column-wise message (see ``BatchEncoder.encode_columns``) as a plain dict."""
+    if isinstance(v, Mapping):
+        return {k: _first_row(x) for k, x in v.items()}
+    if isinstance(v, (list, tuple)):
+        return [_first_row(x) for x in v]
+    if isinstance(v, np.ndarray):
+        return v[0].tolist() if v.ndim else v.item()
+    return v
 
 
 def _get_dict(d: Mapping[str, Any], path: str) -> Any:

@@ -40,7 +40,7 @@ class Channels:
         return tl
 
 
-def _rule(name: str) -> str:
+def channel_rule(name: str) -> str:
     """How a channel is sampled at the steps (see timeline): inputs hold, the rest window."""
     return 'hold' if name == 'steer' or name.startswith('w.') else 'window'
 
@@ -49,11 +49,61 @@ def parameter_sources(topic: str, names: Sequence[str]) -> dict[str, Source]:
     return {f'param.{n}': Source(topic, f'parameters[{n}].value', quantity='parameter') for n in names}
 
 
-def load_channels(bag: Bag, mapping: BagMapping, parameters: Sequence[str] = (),
-                  optional: Sequence[str] = ()) -> Channels:
-    """Read and decode every channel of ``mapping`` (plus true ``parameters`` when the mapping
-    names a true-parameter topic). Channels whose name starts with one of ``optional`` are
-    dropped (with a warning) when their topic is missing instead of failing."""
+@dataclass
+class ChannelPlan:
+    """What to read and how: per topic its channels (name -> Source), its decoder and time source.
+    Shared by the batch reader (:func:`load_channels`) and the replay's streaming reader."""
+
+    bag: Bag
+    by_topic: dict[str, dict[str, Source]]
+    decoders: dict[str, cdr.BatchDecoder]
+    stamp_source: dict[str, str]
+    warnings: list[str]
+    needed: set[str]
+
+    def columns(self, topic: str) -> dict[str, int]:
+        return {r.path: j for j, r in enumerate(self.decoders[topic].resolved)}
+
+    def channel_values(self, topic: str, values: np.ndarray, implausible: dict[str, int]) -> dict[str, np.ndarray]:
+        """The channels of ``topic`` from decoded field columns: ``sign * (scale * raw + offset)``,
+        values beyond IMPLAUSIBLE set to NaN (counted into ``implausible``). Element-wise, so a
+        log decoded in pieces gives the same numbers as decoded at once."""
+        col = self.columns(topic)
+        out = {}
+        for name, s in self.by_topic[topic].items():
+            val = s.sign * (s.scale * values[:, col[s.field]] + s.offset)
+            wild = np.abs(val) > IMPLAUSIBLE
+            if wild.any():
+                implausible[name] = implausible.get(name, 0) + int(wild.sum())
+                val = np.where(wild, np.nan, val)
+            out[name] = val
+        return out
+
+    def final_warnings(self, counts: dict[str, int], bad: dict[str, int], first_bad: dict[str, str],
+                       implausible: dict[str, int]) -> list[str]:
+        """Warnings (and the error for a topic none of whose messages decode) once all is read."""
+        out = []
+        for topic, chans in self.by_topic.items():
+            dec = self.decoders[topic]
+            if counts[topic] and bad[topic] == counts[topic]:
+                raise MessageDecodeError(f'{topic}: none of its {counts[topic]} messages decode as {dec.typename} '
+                                         f'(first: {first_bad.get(topic)})')
+            if bad[topic]:
+                out.append(f'{topic}: {bad[topic]} of {counts[topic]} messages could not be decoded and were '
+                           f'dropped (first: {first_bad.get(topic)})')
+            for name, s in chans.items():
+                if implausible.get(name):
+                    out.append(f'{name} ({topic} {s.field}): {implausible[name]} value(s) beyond {IMPLAUSIBLE:g} '
+                               f'treated as missing')
+        return out
+
+
+def plan_channels(bag: Bag, mapping: BagMapping, parameters: Sequence[str] = (),
+                  optional: Sequence[str] = ()) -> ChannelPlan:
+    """Check every channel of ``mapping`` (plus true ``parameters`` when the mapping names a
+    true-parameter topic) against the bag and set up its decoder. Channels whose name starts
+    with one of ``optional`` are dropped (with a warning) when their topic is missing instead
+    of failing."""
     sources = dict(mapping.channels())
     if mapping.true_parameters and parameters:
         sources.update(parameter_sources(mapping.true_parameters, parameters))
@@ -96,6 +146,17 @@ def load_channels(bag: Bag, mapping: BagMapping, parameters: Sequence[str] = (),
             warnings.append(f'{topic}: type {typ} has no header; its log times are used')
         stamp_src[topic] = 'header' if use_header else 'log'
         decoders[topic] = cdr.BatchDecoder(store, typ, uniq, with_stamp=use_header)
+    return ChannelPlan(bag, by_topic, decoders, stamp_src, warnings, needed)
+
+
+def load_channels(bag: Bag, mapping: BagMapping, parameters: Sequence[str] = (),
+                  optional: Sequence[str] = ()) -> Channels:
+    """Read and decode every channel of ``mapping`` (see :func:`plan_channels`), the whole bag
+    at once (identification; the replay streams instead)."""
+    plan = plan_channels(bag, mapping, parameters, optional)
+    by_topic, decoders, stamp_src, needed = plan.by_topic, plan.decoders, plan.stamp_source, plan.needed
+    warnings = list(plan.warnings)
+    present = bag.topics
 
     # decode batch by batch as the bag is read: only numbers are kept, never all raw messages
     parts: dict[str, list[tuple[np.ndarray, np.ndarray, np.ndarray]]] = {t: [] for t in by_topic}
@@ -129,30 +190,17 @@ def load_channels(bag: Bag, mapping: BagMapping, parameters: Sequence[str] = (),
     topics: dict[str, TopicTimes] = {}
     channels: dict[str, tuple[str, np.ndarray, str]] = {}
     implausible: dict[str, int] = {}
-    for topic, chans in by_topic.items():
+    for topic in by_topic:
         dec = decoders[topic]
-        if counts[topic] and bad[topic] == counts[topic]:
-            raise MessageDecodeError(f'{topic}: none of its {counts[topic]} messages decode as {dec.typename} '
-                                     f'(first: {first_bad.get(topic)})')
-        if bad[topic]:
-            warnings.append(f'{topic}: {bad[topic]} of {counts[topic]} messages could not be decoded and were '
-                            f'dropped (first: {first_bad.get(topic)})')
         p = parts[topic]
         st = np.concatenate([x[0] for x in p]) if p else np.zeros(0, np.int64)
         order = np.concatenate([x[1] for x in p]) if p else np.zeros(0, np.int64)
         values = np.vstack([x[2] for x in p]) if p else np.zeros((0, len(dec.resolved)))
         p.clear()
         topics[topic] = TopicTimes(st, order)
-        col = {r.path: j for j, r in enumerate(dec.resolved)}
-        for name, s in chans.items():
-            val = s.sign * (s.scale * values[:, col[s.field]] + s.offset)
-            wild = np.abs(val) > IMPLAUSIBLE
-            if wild.any():
-                implausible[name] = int(wild.sum())
-                warnings.append(f'{name} ({topic} {s.field}): {implausible[name]} value(s) beyond {IMPLAUSIBLE:g} '
-                                f'treated as missing')
-                val = np.where(wild, np.nan, val)
-            channels[name] = (topic, val, _rule(name))
+        for name, val in plan.channel_values(topic, values, implausible).items():
+            channels[name] = (topic, val, channel_rule(name))
+    warnings += plan.final_warnings(counts, bad, first_bad, implausible)   # raises when none decode
     t_decode += time.perf_counter() - t1
     warnings = list(bag.notes) + warnings
     if read.error is not None:

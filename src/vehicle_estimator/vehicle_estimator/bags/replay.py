@@ -32,18 +32,18 @@ import yaml
 from .. import config as cfgmod
 from .. import interface as itf
 from ..config import EstimatorConfig
-from ..estimator import Estimate, Estimator
+from ..estimator import Estimator
 from ..filters import NoiseMatrices
 from . import mapping as mp
 from .bagfile import OutputBag, open_bag
 from .cdr import BatchEncoder
 from .errors import BagDataError, BagError, BagReadError
-from .extract import load_channels
-from .timeline import Timeline
+from .extract import ChannelPlan, channel_rule, plan_channels
+from .stream import StreamTimeline
 from .typestores import writer_typestore
 
 OUTPUT_TOPICS = (itf.TOPIC_STATE, itf.TOPIC_PARAMETERS, itf.TOPIC_TYRE_LOADS, itf.TOPIC_INNOVATIONS)
-BLOCK = 2000          # steps serialised and written at a time
+BLOCK = 2000          # steps run through the filter, serialised and written at a time (at most)
 STATE_KEYS = ('u', 'v', 'p', 'r', 'roll', 'sideslip')
 WHEELS = ('front_left', 'front_right', 'rear_left', 'rear_right')
 
@@ -98,12 +98,15 @@ def _gate(config: EstimatorConfig, noise: NoiseMatrices | None) -> float:
 
 
 class _Table:
-    """Per-step rows of numbers: collected as tuples per block (cheap), then appended to the CSV,
-    folded into the RMS sums and thinned for the plots, so memory does not grow with the log
-    (unless the whole table is kept for the caller)."""
+    """Per-step rows of numbers, built column-wise per block of steps: appended to the CSV,
+    folded into the RMS sums and kept for the caller (every row with ``keep``, else only the
+    rows plotted: every k-th step, at most ``MAX_POINTS`` rows, k doubling as the log grows), so
+    memory does not grow with the log. The CSV is written with the candidate ground-truth
+    columns; those that turn out empty at the end (a truth topic without messages, a true
+    parameter never given) are dropped then, rewriting the file (rare)."""
 
     def __init__(self, sensors: tuple[str, ...], params: tuple[str, ...], truth_names: list[str],
-                 param_truth: list[str], csv_path: Path | None, keep: bool, stride: int) -> None:
+                 param_truth: list[str], csv_path: Path | None, keep: bool, max_points: int) -> None:
         self.sensors = sensors
         self.params = params
         cols = ['t', 'stamp_ns', 'segment', 'steer', 'w']
@@ -113,6 +116,7 @@ class _Table:
         cols += [f'fz_{w}' for w in WHEELS] + [f'fz_{w}_std' for w in WHEELS]
         cols += [f'innov_{s}' for s in sensors] + [f'innov_{s}_std' for s in sensors]
         cols += [f'accepted_{s}' for s in sensors] + ['nis', 'dof', 'reset']
+        self.n_base = len(cols)
         cols += [f'true_{n}' for n in truth_names] + [f'true_{p}' for p in param_truth]
         self.columns = cols
         index = {c: i for i, c in enumerate(cols)}
@@ -122,11 +126,14 @@ class _Table:
         self.sq = dict.fromkeys(pairs, 0.0)
         self.n = dict.fromkeys(pairs, 0)
         ints = {'stamp_ns', 'segment', 'dof', 'reset'} | {c for c in cols if c.startswith('accepted_')}
-        self.fmt = ['%d' if c in ints else '%.10g' for c in cols]
-        self.rows: list[tuple] = []
+        self.fmts = ['%d' if c in ints else '%.10g' for c in cols]
+        self.fmt = ','.join(self.fmts) + '\n'
         self.kept: list[np.ndarray] = []
+        self.kept_idx: list[np.ndarray] = []
+        self.n_kept = 0
         self.keep = keep
-        self.stride = max(1, stride)
+        self.max_points = max(1, max_points)
+        self.stride = 1
         self.count = 0
         self.csv_path = csv_path
         self.csv_tmp = None
@@ -136,65 +143,194 @@ class _Table:
             self.fh = open(self.csv_tmp, 'w')   # noqa: SIM115 - closed in close()
             self.fh.write(','.join(cols) + '\n')
         self.seconds_csv = 0.0
+        self.dropped: list[str] = []
 
-    def add(self, e: Estimate, stamp: int, seg: int, steer: float, w: float, y: np.ndarray, truth: tuple) -> None:
-        s, sd = e.states, e.state_std
-        self.rows.append((
-            stamp / 1e9, stamp, seg, steer, w, *y.tolist(),
-            s['u'], s['v'], s['p'], s['r'], s['roll'], s['sideslip'],
-            sd['u'], sd['v'], sd['p'], sd['r'], sd['roll'], sd['sideslip'],
-            *[e.parameters[p] for p in self.params], *[e.parameter_std[p] for p in self.params],
-            *e.Fz.tolist(), *e.Fz_std.tolist(),
-            *(e.measured - e.predicted).tolist(), *e.innovation_std.tolist(), *e.used.tolist(),
-            e.nis, e.dof, 1 if e.event else 0, *truth))
-
-    def flush(self) -> None:
-        if not self.rows:
+    def add(self, blk: Any, stamps: np.ndarray, seg: int, steer: np.ndarray, w: np.ndarray, Y: np.ndarray,
+            truth: np.ndarray | None) -> None:
+        K = len(stamps)
+        if not K:
             return
-        arr = np.array(self.rows, dtype=np.float64)
-        self.rows = []
-        for c, i, j in self.pairs:
+        m = len(self.sensors)
+        arr = np.empty((K, len(self.columns)))
+        arr[:, 0] = stamps / 1e9
+        arr[:, 1] = stamps
+        arr[:, 2] = seg
+        arr[:, 3] = steer
+        arr[:, 4] = w
+        c = 5
+        arr[:, c:c + m] = Y
+        c += m
+        for k in STATE_KEYS:
+            arr[:, c] = blk.states[k]
+            c += 1
+        for k in STATE_KEYS:
+            arr[:, c] = blk.state_std[k]
+            c += 1
+        for p in self.params:
+            arr[:, c] = blk.parameters[p]
+            c += 1
+        for p in self.params:
+            arr[:, c] = blk.parameter_std[p]
+            c += 1
+        arr[:, c:c + 4] = blk.Fz
+        arr[:, c + 4:c + 8] = blk.Fz_std
+        c += 8
+        arr[:, c:c + m] = np.asarray(blk.measured) - np.asarray(blk.predicted)
+        arr[:, c + m:c + 2 * m] = blk.innovation_std
+        arr[:, c + 2 * m:c + 3 * m] = blk.used
+        c += 3 * m
+        arr[:, c] = blk.nis
+        arr[:, c + 1] = blk.dof
+        reset = np.zeros(K)
+        for k, why in blk.events:
+            if why:
+                reset[k] = 1
+        arr[:, c + 2] = reset
+        if truth is not None:
+            arr[:, self.n_base:] = truth
+        for name, i, j in self.pairs:
             d = arr[:, i] - arr[:, j]
             ok = np.isfinite(d)
-            self.sq[c] += float(np.sum(d[ok] ** 2))
-            self.n[c] += int(ok.sum())
+            self.sq[name] += float(np.sum(d[ok] ** 2))
+            self.n[name] += int(ok.sum())
         if self.fh is not None:
             t = time.perf_counter()
-            np.savetxt(self.fh, arr, fmt=self.fmt, delimiter=',')
+            rows = arr.tolist()
+            for r, s in zip(rows, np.asarray(stamps).tolist()):
+                r[1] = s                      # the stamp exactly (float64 loses nanoseconds of epoch times)
+            fmt = self.fmt
+            self.fh.write(''.join([fmt % tuple(r) for r in rows]))
             self.seconds_csv += time.perf_counter() - t
+        idx = np.arange(self.count, self.count + K)
+        self.count += K
         if self.keep:
             self.kept.append(arr)
-        else:
-            idx = np.arange(self.count, self.count + len(arr))
-            self.kept.append(arr[idx % self.stride == 0])
-        self.count += len(arr)
+            return
+        sel = idx % self.stride == 0
+        self.kept.append(arr[sel])
+        self.kept_idx.append(idx[sel])
+        self.n_kept += int(sel.sum())
+        while self.n_kept > 2 * self.max_points:
+            self._thin(2)
 
-    def close(self) -> Path | None:
-        self.flush()
+    def _thin(self, factor: int) -> None:
+        self.stride *= factor
+        arr, idx = np.vstack(self.kept), np.concatenate(self.kept_idx)
+        sel = idx % self.stride == 0
+        self.kept, self.kept_idx = [arr[sel]], [idx[sel]]
+        self.n_kept = int(sel.sum())
+
+    def close(self, drop: list[str]) -> Path | None:
+        """Finish the CSV without the (all-NaN) columns ``drop``."""
+        self.dropped = list(drop)
         if self.fh is not None:
             self.fh.close()
             self.fh = None
+            if drop:
+                t = time.perf_counter()
+                _drop_columns(self.csv_tmp, [self.columns.index(c) for c in drop])
+                self.seconds_csv += time.perf_counter() - t
             os.replace(self.csv_tmp, self.csv_path)
             return self.csv_path
         return None
 
+    def abort(self) -> None:
+        if self.fh is not None:
+            self.fh.close()
+            self.fh = None
+        if self.csv_tmp is not None and self.csv_tmp.exists():
+            self.csv_tmp.unlink()
+
     def table(self) -> dict[str, np.ndarray]:
+        if not self.keep and self.n_kept > self.max_points:
+            self._thin(-(-self.n_kept // self.max_points))
         arr = np.vstack(self.kept) if self.kept else np.zeros((0, len(self.columns)))
-        return {c: arr[:, i] for i, c in enumerate(self.columns)}
+        return {c: arr[:, i] for i, c in enumerate(self.columns) if c not in self.dropped}
 
     def rms(self) -> dict[str, Any]:
+        gone = {c[len('true_'):] for c in self.dropped}
         return {c: {'rms': float(np.sqrt(self.sq[c] / self.n[c])), 'samples': int(self.n[c])}
-                for c in self.sq if self.n[c]}
+                for c in self.sq if self.n[c] and c not in gone}
+
+
+def _drop_columns(path: Path, drop: list[int]) -> None:
+    """Rewrite a CSV file without the columns ``drop`` (line by line: flat memory)."""
+    gone = set(drop)
+    tmp = path.with_suffix('.drop.tmp')
+    with open(path) as src, open(tmp, 'w') as dst:
+        for line in src:
+            f = line.rstrip('\n').split(',')
+            dst.write(','.join(x for i, x in enumerate(f) if i not in gone) + '\n')
+    os.replace(tmp, path)
+
+
+class _Abort(Exception):
+    """Carries an exception of the replay out of the bag reader's callback (which takes
+    ValueErrors for damaged records)."""
+
+    def __init__(self, exc: BaseException) -> None:
+        super().__init__(str(exc))
+        self.exc = exc
+
+
+class _Outputs:
+    """Encodes and writes the four output topics of blocks of estimates, column-wise."""
+
+    def __init__(self, outbag: OutputBag, store: Any, bounds: dict[str, tuple[float, float]], gate: float) -> None:
+        self.outbag = outbag
+        self.store = store
+        self.bounds = bounds
+        self.gate = gate
+        self.encoders: dict[str, tuple[tuple, BatchEncoder]] = {}
+        self.seconds_build = 0.0
+        self.seconds_write = 0.0
+
+    def write(self, blk: Any, stamps: np.ndarray) -> None:
+        n = len(stamps)
+        if not n:
+            return
+        t0 = time.perf_counter()
+        cols = itf.estimate_message_columns(blk, stamps, self.bounds, self.gate)
+        t1 = time.perf_counter()
+        rows = []
+        for t in OUTPUT_TOPICS:
+            sig = _layout_key(cols[t])
+            have = self.encoders.get(t)
+            if have is None or have[0] != sig:
+                have = self.encoders[t] = (sig, BatchEncoder.for_columns(self.store, itf.MESSAGE_TYPES[t], cols[t]))
+            rows.append(have[1].encode_columns(cols[t], n))
+        self.outbag.write_rows(OUTPUT_TOPICS, np.asarray(stamps, dtype=np.int64), rows)
+        t2 = time.perf_counter()
+        self.seconds_build += t1 - t0
+        self.seconds_write += t2 - t1
+
+
+def _layout_key(v: Any) -> Any:
+    """What fixes a column-wise message's byte layout: its strings and sequence lengths."""
+    if isinstance(v, dict):
+        return tuple((k, _layout_key(x)) for k, x in v.items())
+    if isinstance(v, (list, tuple)):
+        return (len(v), *(_layout_key(x) for x in v))
+    if isinstance(v, str):
+        return v
+    if isinstance(v, np.ndarray) and v.ndim > 1:
+        return v.shape[1:]
+    return None
 
 
 def replay(bag_path: str | os.PathLike, config: EstimatorConfig | dict | str | os.PathLike, out: str | os.PathLike,
            mapping: mp.BagMapping | str | os.PathLike | None = None, noise: NoiseMatrices | str | None = None,
            csv: bool = True, plots: bool = True, overwrite: bool = False, keep_table: bool = True,
-           progress: Callable[[str], None] | None = None) -> ReplayResult:
+           progress: Callable[[str], None] | None = None, batch_messages: int = 20000,
+           block_steps: int = BLOCK) -> ReplayResult:
     """Replay ``bag_path`` through the EKF configured by ``config``; outputs under ``out``.
 
-    ``keep_table``: the result's ``table`` holds every step (memory grows with the log); False
-    keeps only the rows plotted (at most ``plots.MAX_POINTS``), for long logs."""
+    The bag is streamed: read and decoded in batches of about ``batch_messages`` messages, the
+    steps released by the timeline as soon as they are final, run through the filter and
+    written in blocks of at most ``block_steps`` steps, so memory does not grow with the log
+    (the outputs do not depend on either size). ``keep_table``: the result's ``table`` holds
+    every step (memory grows with the log); False keeps only the rows plotted (at most
+    ``plots.MAX_POINTS``), for long logs."""
     t_start = time.perf_counter()
     say = progress or (lambda _msg: None)
     if isinstance(config, dict):
@@ -216,80 +352,137 @@ def replay(bag_path: str | os.PathLike, config: EstimatorConfig | dict | str | o
     config = configure(config, bm)
     adapted = list(config.adapted_names)
     out = Path(out)
+    plan = plan_channels(bag, bm, adapted, optional=('truth.', 'param.'))
     _prepare_out(out, overwrite)
 
-    ch = load_channels(bag, bm, adapted, optional=('truth.', 'param.'))
-    say(f'read {ch.read.messages} messages ({sum(ch.messages.values())} on mapped topics) in '
-        f'{ch.seconds_read:.2f} s, decoded in {ch.seconds_decode:.2f} s')
-    tl = ch.timeline(bm.step_on, config.filter.T, config.input_timeout, bm.time_jump)
-    if ch.read.error is None and tl.steps == 0:
-        _no_steps(bm, ch, tl)
-    truth_names = [k for k in mp.TRUTH_QUANTITIES if f'truth.{k}' in ch.channels and len(ch.channels[f'truth.{k}'][1])]
-    param_truth = [p for p in adapted if f'param.{p}' in ch.channels and np.isfinite(ch.channels[f'param.{p}'][1]).any()]
+    chan_topic = {name: topic for topic, chans in plan.by_topic.items() for name in chans}
+    info = bag.topics
+    tl = StreamTimeline({name: (topic, channel_rule(name)) for name, topic in chan_topic.items()}, plan.by_topic,
+                        bm.step_on, config.filter.T, config.input_timeout, bm.time_jump,
+                        expected={t: info[t].count for t in plan.by_topic})
+    truth_names = [k for k in mp.TRUTH_QUANTITIES if f'truth.{k}' in chan_topic]
+    param_truth = [p for p in adapted if f'param.{p}' in chan_topic]
+    truth_chans = [f'truth.{n}' for n in truth_names] + [f'param.{p}' for p in param_truth]
+    sensor_chans = [f'sensor.{s}' for s in config.sensors.names]
 
     from .plots import MAX_POINTS
-    t_filter = t_encode = t_build = 0.0
     store = writer_typestore()
     bounds = {a.name: (a.lower, a.upper) for a in config.adapted}
     gate = _gate(config, noise)
     table = _Table(config.sensors.names, tuple(adapted), truth_names, param_truth,
-                   out / 'estimates.csv' if csv else None, keep_table, -(-tl.steps // MAX_POINTS))
+                   out / 'estimates.csv' if csv else None, keep_table, MAX_POINTS)
     outbag = OutputBag(out / 'estimates', {t: itf.MESSAGE_TYPES[t] for t in OUTPUT_TOPICS}, store,
                        custom_data={'vehicle_estimator': yaml.safe_dump(
                            {'source': 'vehicle-estimator replay', 'bag': str(Path(bag_path)),
                             'config': config.source, 'mapping': bm.source}, sort_keys=True)})
-    encoders: dict[str, BatchEncoder] | None = None
+    writer = _Outputs(outbag, store, bounds, gate)
     events: list[dict[str, Any]] = []
+    counts = dict.fromkeys(plan.by_topic, 0)
+    bad = dict.fromkeys(plan.by_topic, 0)
+    decoded = dict.fromkeys(plan.by_topic, 0)
+    first_bad: dict[str, str] = {}
+    implausible: dict[str, int] = {}
+    finite = dict.fromkeys(truth_chans, False)
+    timing = dict.fromkeys(('decode', 'timeline', 'filter', 'table', 'sink'), 0.0)
+    state: dict[str, Any] = {'segment': -1, 'est': None, 'steps': 0}
+
+    def run(blocks) -> None:
+        for sb in blocks:
+            if sb.segment != state['segment']:
+                state['segment'], state['est'] = sb.segment, Estimator(config, noise)
+            v = sb.values
+            for a in range(0, len(sb.stamps), block_steps):
+                b = min(a + block_steps, len(sb.stamps))
+                stamps, steer, w = sb.stamps[a:b], v['input.steer'][a:b], v['input.w'][a:b]
+                Y = np.column_stack([v[c][a:b] for c in sensor_chans]) if sensor_chans else np.zeros((b - a, 0))
+                t0 = time.perf_counter()
+                blk = state['est'].run_block(Y, steer, w)
+                timing['filter'] += time.perf_counter() - t0
+                writer.write(blk, stamps)
+                t0 = time.perf_counter()
+                truth = np.column_stack([v[c][a:b] for c in truth_chans]) if truth_chans else None
+                table.add(blk, stamps, sb.segment, steer, w, Y, truth)
+                for k, why in blk.events:
+                    events.append({'segment': sb.segment, 'stamp_ns': int(stamps[k]), 'event': str(why)})
+                timing['table'] += time.perf_counter() - t0
+                state['steps'] += b - a
+
+    def process(batch) -> None:
+        t = time.perf_counter()
+        for topic, tm in batch.items():
+            if topic not in plan.decoders or not len(tm):
+                continue
+            dec = plan.decoders[topic]
+            before = len(dec.failed)
+            values, stamps, ok = dec.decode(tm.datas)
+            counts[topic] += len(tm)
+            nbad = int((~ok).sum())
+            st = stamps if stamps is not None else tm.log_times
+            if nbad:
+                bad[topic] += nbad
+                first_bad.setdefault(topic, dec.failed[before][1] if len(dec.failed) > before else '?')
+                values, st = values[ok], st[ok]
+            decoded[topic] += len(st)
+            chans = plan.channel_values(topic, values, implausible)
+            for name, val in chans.items():
+                if name in finite and not finite[name]:
+                    finite[name] = bool(np.isfinite(val).any())
+            t1 = time.perf_counter()
+            timing['decode'] += t1 - t
+            tl.feed(topic, st, chans, len(tm))
+            t = time.perf_counter()
+            timing['timeline'] += t - t1
+        blocks = tl.advance()
+        timing['timeline'] += time.perf_counter() - t
+        run(blocks)
+
+    def sink(batch) -> None:
+        t = time.perf_counter()
+        try:
+            process(batch)
+        except Exception as exc:    # out of the reader's callback without being taken for bag damage
+            raise _Abort(exc) from exc
+        finally:
+            timing['sink'] += time.perf_counter() - t
+
+    ok_end = False
     try:
-        for seg in tl.segments:
-            est = Estimator(config, noise)
-            v = seg.values
-            Y = np.column_stack([v[f'sensor.{s}'] for s in config.sensors.names]) if len(seg.stamps) else \
-                np.zeros((0, len(config.sensors.names)))
-            steer, w = v['input.steer'], v['input.w']
-            truth_cols = [v[f'truth.{n}'] for n in truth_names] + [v[f'param.{p}'] for p in param_truth]
-            truth_all = np.column_stack(truth_cols) if truth_cols and len(seg.stamps) else None
-            pending: list[dict[str, dict]] = []
-            pend_stamps: list[int] = []
-            for a in range(0, len(seg.stamps), BLOCK):       # Python lists per block only
-                b = min(a + BLOCK, len(seg.stamps))
-                stamps, steer_l, w_l = seg.stamps[a:b].tolist(), steer[a:b].tolist(), w[a:b].tolist()
-                truth_rows = truth_all[a:b].tolist() if truth_all is not None else None
-                Yb = Y[a:b]
-                for k, stamp in enumerate(stamps):
-                    t0 = time.perf_counter()
-                    e = est.step(Yb[k], steer_l[k], w_l[k])
-                    t1 = time.perf_counter()
-                    try:
-                        msgs = itf.estimate_messages(e, stamp, bounds, gate)
-                    except OverflowError:       # an absurd innovation (NIS beyond float range)
-                        msgs = None
-                        events.append({'segment': seg.index, 'stamp_ns': int(stamp),
-                                       'event': 'output messages not written: innovation overflow'})
-                    t_build += time.perf_counter() - t1
-                    t_filter += t1 - t0
-                    if msgs is not None:
-                        pending.append(msgs)
-                        pend_stamps.append(stamp)
-                    table.add(e, stamp, seg.index, steer_l[k], w_l[k], Yb[k],
-                              tuple(truth_rows[k]) if truth_rows else ())
-                    if e.event:
-                        events.append({'segment': seg.index, 'stamp_ns': int(stamp), 'event': str(e.event)})
-                t2 = time.perf_counter()
-                encoders = _write(outbag, store, encoders, pending, pend_stamps)
-                t_encode += time.perf_counter() - t2
-                pending, pend_stamps = [], []
-                table.flush()
+        t0 = time.perf_counter()
+        try:
+            read = bag.read(plan.needed, sink=sink, batch_messages=batch_messages)
+        except _Abort as a:
+            raise a.exc from None
+        t_read = time.perf_counter() - t0 - timing['sink']
+        t1 = time.perf_counter()
+        blocks = tl.finish()
+        timing['timeline'] += time.perf_counter() - t1
+        run(blocks)
+        warnings = list(bag.notes) + plan.warnings + plan.final_warnings(counts, bad, first_bad, implausible)
+        if read.error is not None:
+            warnings.append(str(read.error))
+        if read.error is None and state['steps'] == 0:
+            _no_steps(bm, tl, counts, decoded, plan)
+        ok_end = True
     finally:
-        t2 = time.perf_counter()
-        outbag.close()
-        t_encode += time.perf_counter() - t2
-        csv_path = table.close()
+        if not ok_end:
+            outbag.abort()
+            table.abort()
+            import shutil
+            shutil.rmtree(out / 'estimates', ignore_errors=True)
+    t2 = time.perf_counter()
+    outbag.close()
+    t_close = time.perf_counter() - t2
+    drop = [f'true_{n}' for n in truth_names if not decoded[chan_topic[f'truth.{n}']]]
+    drop += [f'true_{p}' for p in param_truth if not finite[f'param.{p}']]
+    csv_path = table.close(drop)
+    say(f'read {read.messages} messages ({sum(counts.values())} on mapped topics) in {t_read:.2f} s, decoded in '
+        f'{timing["decode"]:.2f} s, {state["steps"]} steps')
     tab = table.table()
     paths = {'bag': out / 'estimates'}
     if csv_path is not None:
         paths['csv'] = csv_path
-    summary = _summary(bag_path, config, bm, ch, tl, table.count, table.rms(), events)
+    warnings += tl.warnings
+    summary = _summary(bag_path, config, bm, plan, read, tl, counts, bad, table.count, table.rms(), events, warnings)
     t4 = time.perf_counter()
     if plots and len(tab['t']):
         from .plots import plot_all
@@ -298,12 +491,14 @@ def replay(bag_path: str | os.PathLike, config: EstimatorConfig | dict | str | o
     duration = float(summary['steps']['duration_s'])
     total = time.perf_counter() - t_start
     summary['timing'] = {k: round(v, 4) for k, v in {
-        'read_s': ch.seconds_read, 'decode_s': ch.seconds_decode, 'filter_s': t_filter,
-        'build_messages_s': t_build, 'encode_write_s': t_encode, 'csv_s': table.seconds_csv, 'plots_s': t_plots,
+        'read_s': t_read, 'decode_s': timing['decode'], 'timeline_s': timing['timeline'],
+        'filter_s': timing['filter'], 'build_messages_s': writer.seconds_build,
+        'encode_write_s': writer.seconds_write + t_close, 'table_s': timing['table'] - table.seconds_csv,
+        'csv_s': table.seconds_csv, 'plots_s': t_plots,
         'total_s': total}.items()}
     summary['timing']['real_time_factor'] = round(duration / total, 1) if total > 0 else None
     paths['summary'] = _write_yaml(out / 'summary.yaml', summary)
-    return ReplayResult(out, summary, tab, ch.read.error, paths)
+    return ReplayResult(out, summary, tab, read.error, paths)
 
 
 def _prepare_out(out: Path, overwrite: bool) -> None:
@@ -321,46 +516,29 @@ def _prepare_out(out: Path, overwrite: bool) -> None:
     out.mkdir(parents=True, exist_ok=True)
 
 
-def _no_steps(bm: mp.BagMapping, ch, tl: Timeline) -> None:
-    n_step = len(ch.topics[bm.step_on].stamps)
-    if n_step == 0:
+def _no_steps(bm: mp.BagMapping, tl: StreamTimeline, counts: dict[str, int], decoded: dict[str, int],
+              plan: ChannelPlan) -> None:
+    if decoded.get(bm.step_on, 0) == 0:
         raise BagDataError(f'step topic {bm.step_on} has no messages that decode; nothing to replay')
     skipped = sum(s.skipped for s in tl.segments)
-    inputs = {k: len(v[1]) for k, v in ch.channels.items() if k == 'steer' or k.startswith('w.')}
+    inputs = {name: decoded[topic] for topic, chans in plan.by_topic.items() for name in chans
+              if name == 'steer' or name.startswith('w.')}
     raise BagDataError(f'no step had fresh inputs ({skipped} steps skipped): steer and w must be newer than '
                        f'input_timeout at the steps on {bm.step_on}; input messages: {inputs}')
 
 
-def _write(outbag: OutputBag, store: Any, encoders: dict[str, BatchEncoder] | None,
-           pending: list[dict[str, dict]], stamps: list[int]) -> dict[str, BatchEncoder] | None:
-    if not pending:
-        return encoders
-    if encoders is None:
-        encoders = {t: BatchEncoder(store, itf.MESSAGE_TYPES[t], pending[0][t]) for t in OUTPUT_TOPICS}
-    st = np.asarray(stamps, dtype=np.int64)
-    blocks, own = [], {}
-    for t in OUTPUT_TOPICS:
-        rows, o = encoders[t].encode([m[t] for m in pending])
-        blocks.append(rows)
-        own[t] = o
-    if not any(own.values()):
-        outbag.write_rows(OUTPUT_TOPICS, st, blocks)
-        return encoders
-    # some message differs from the template (e.g. a new parameter list): write one by one
-    for k in range(len(pending)):
-        for j, t in enumerate(OUTPUT_TOPICS):
-            outbag.write(t, int(st[k]), own[t].get(k) or blocks[j][k].tobytes())
-    return encoders
-
-
-def _summary(bag_path, config, bm, ch, tl: Timeline, steps: int, errors, events) -> dict[str, Any]:
-    stamps = np.concatenate([s.stamps for s in tl.segments]) if tl.segments else np.zeros(0, np.int64)
-    duration = sum(float(s.stamps[-1] - s.stamps[0]) / 1e9 + config.filter.T for s in tl.segments if len(s.stamps))
+def _summary(bag_path, config, bm, plan: ChannelPlan, read, tl: StreamTimeline, counts, bad, steps: int, errors,
+             events, warnings) -> dict[str, Any]:
+    segs = tl.segments
+    duration = sum(float(s.last - s.first) / 1e9 + config.filter.T for s in segs if s.steps)
+    with_steps = [s for s in segs if s.steps]
     topics = {}
-    for t, n in sorted(ch.messages.items()):
-        st = tl.order_stats.get(t)
-        topics[t] = {'type': ch.types.get(t), 'messages': int(n),
-                     'undecodable': int(ch.undecodable.get(t, 0)), 'time': ch.stamp_source.get(t),
+    order_stats = tl.order_stats
+    info = plan.bag.topics
+    for t, n in sorted(counts.items()):
+        st = order_stats.get(t)
+        topics[t] = {'type': info[t].type, 'messages': int(n),
+                     'undecodable': int(bad.get(t, 0)), 'time': plan.stamp_source.get(t),
                      'duplicates': st.duplicates if st else 0, 'out_of_order': st.out_of_order if st else 0,
                      'backward_jumps': st.jumps if st else 0,
                      'beyond_last_segment': st.beyond_last_segment if st else 0}
@@ -368,16 +546,16 @@ def _summary(bag_path, config, bm, ch, tl: Timeline, steps: int, errors, events)
         'bag': str(bag_path), 'config': config.source, 'mapping': bm.source,
         'sensors': list(config.sensors.names), 'adapted': list(config.adapted_names),
         'step_topic': bm.step_on, 'filter_T': config.filter.T,
-        'read': {'messages': int(ch.read.messages), 'bytes': int(ch.read.bytes_read),
-                 'error': None if ch.read.error is None else str(ch.read.error)},
+        'read': {'messages': int(read.messages), 'bytes': int(read.bytes_read),
+                 'error': None if read.error is None else str(read.error)},
         'topics': topics,
-        'steps': {'estimated': int(steps), 'skipped_no_input': int(sum(s.skipped for s in tl.segments)),
-                  'decimated': int(sum(s.decimated for s in tl.segments)), 'segments': len(tl.segments),
-                  'first_stamp_ns': int(stamps[0]) if steps else None,
-                  'last_stamp_ns': int(stamps[steps - 1]) if steps else None, 'duration_s': round(duration, 6)},
+        'steps': {'estimated': int(steps), 'skipped_no_input': int(sum(s.skipped for s in segs)),
+                  'decimated': int(sum(s.decimated for s in segs)), 'segments': len(segs),
+                  'first_stamp_ns': with_steps[0].first if steps else None,
+                  'last_stamp_ns': with_steps[-1].last if steps else None, 'duration_s': round(duration, 6)},
         'filter_events': events,
         'rms_vs_truth': errors,
-        'warnings': list(dict.fromkeys(tl.warnings)),
+        'warnings': list(dict.fromkeys(warnings)),
     }
 
 

@@ -116,14 +116,16 @@ def decimate(stamps: np.ndarray, T_ns: int) -> np.ndarray:
     return np.asarray(out, dtype=np.int64)
 
 
-def sample_window(stamps: np.ndarray, values: np.ndarray, steps: np.ndarray, T_ns: int) -> np.ndarray:
-    """Newest sample in (previous step, step]; NaN where there is none."""
+def sample_window(stamps: np.ndarray, values: np.ndarray, steps: np.ndarray, T_ns: int,
+                  prev0: int | None = None) -> np.ndarray:
+    """Newest sample in (previous step, step]; NaN where there is none. The step before the
+    first is ``prev0`` (a step released earlier), else one period T before it."""
     out = np.full(len(steps), np.nan)
     if len(stamps) == 0 or len(steps) == 0:
         return out
     j = np.searchsorted(stamps, steps, side='right') - 1
     prev = np.empty_like(steps)
-    prev[0] = steps[0] - T_ns
+    prev[0] = steps[0] - T_ns if prev0 is None else prev0
     prev[1:] = steps[:-1]
     ok = j >= 0
     jj = np.where(ok, j, 0)

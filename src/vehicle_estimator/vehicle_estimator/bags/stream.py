@@ -1,0 +1,347 @@
+"""The timeline rules of :mod:`.timeline`, applied while the bag is read (the replay's streaming).
+
+:func:`.timeline.build` needs every decoded number of the log at once; :class:`StreamTimeline`
+gets the decoded messages batch by batch (file order, as :meth:`Bag.read` hands them over) and
+releases the steps as soon as nothing still to come can change them, with the same numbers as
+``build``. What it carries from batch to batch is small: per topic the latest kept time and the
+piece number (order rule, backward jumps), the newest sample at or before the last released
+step (inputs are held), the samples not yet behind that step, the decimation's last step and
+the not yet released steps of the step topic.
+
+When is a step at time t of segment s final? Per topic, kept times within a piece strictly
+increase, so every later message of a topic that is in piece s with latest kept time c has a
+time > c (or is dropped, or starts piece s + 1). A step with t <= c of every channel topic (or
+whose topics are past piece s, or have been read completely) cannot change any more. A topic
+counts as read completely at the end of the file, or earlier when the bag's index (the MCAP
+summary statistics) says how many messages it has and that many were read; so a topic that ends
+early or is empty does not hold the rest of the log back. What stays pending is bounded by the
+lag between topics (a silent input holds the steps back until it sends again or its count is
+reached), not by the log's length.
+"""
+from __future__ import annotations
+
+from collections.abc import Iterable, Mapping
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from .timeline import STEP_TOLERANCE, OrderStats, front_wheels, sample_hold, sample_window
+
+INF = np.iinfo(np.int64).max
+NEG = np.iinfo(np.int64).min
+
+
+@dataclass
+class StepBlock:
+    """Released steps of one segment that have fresh inputs, with every channel sampled."""
+
+    segment: int
+    stamps: np.ndarray                     # (K,) int64 ns
+    values: dict[str, np.ndarray]          # channel -> (K,), plus input.steer and input.w
+
+
+@dataclass
+class SegmentStats:
+    index: int
+    steps: int = 0                         # with fresh inputs (estimated)
+    skipped: int = 0                       # without fresh inputs
+    decimated: int = 0                     # step-topic messages within 0.75 T of a step
+    first: int | None = None               # first and last step with fresh inputs (ns)
+    last: int | None = None
+    all_steps: int = 0                     # every step, skipped ones included
+    diffs: dict[int, int] = field(default_factory=dict)    # step spacing (ns) -> how often
+
+    def median_period_ns(self) -> float:
+        """``np.median(np.diff(steps))`` from the counted spacings."""
+        n = sum(self.diffs.values())
+        lo, hi = (n - 1) // 2, n // 2
+        a = b = None
+        seen = 0
+        for d in sorted(self.diffs):
+            c = self.diffs[d]
+            if a is None and seen + c > lo:
+                a = d
+            if seen + c > hi:
+                b = d
+                break
+            seen += c
+        return float(a) if a == b else (float(a) + float(b)) / 2
+
+
+class _Piece:
+    """Kept messages of one topic in one piece, not yet behind the last released step."""
+
+    __slots__ = ('parts', 'stamps', 'values')
+
+    def __init__(self) -> None:
+        self.parts: list[tuple[np.ndarray, dict[str, np.ndarray]]] = []
+        self.stamps: np.ndarray | None = None
+        self.values: dict[str, np.ndarray] = {}
+
+    def add(self, stamps: np.ndarray, values: dict[str, np.ndarray]) -> None:
+        self.parts.append((stamps, values))
+
+    def arrays(self) -> tuple[np.ndarray, dict[str, np.ndarray]]:
+        if self.parts:
+            st = [] if self.stamps is None else [self.stamps]
+            st += [p[0] for p in self.parts]
+            names = self.parts[0][1].keys()
+            vals = {k: ([self.values[k]] if self.stamps is not None else []) + [p[1][k] for p in self.parts]
+                    for k in names}
+            self.stamps = np.concatenate(st) if len(st) > 1 else st[0]
+            self.values = {k: (np.concatenate(v) if len(v) > 1 else v[0]) for k, v in vals.items()}
+            self.parts = []
+        assert self.stamps is not None
+        return self.stamps, self.values
+
+    def drop_before(self, t: int) -> None:
+        """Forget the samples older than the newest one at or before ``t``."""
+        st, vals = self.arrays()
+        j = int(np.searchsorted(st, t, side='right')) - 1
+        if j > 0:
+            self.stamps = st[j:]
+            self.values = {k: v[j:] for k, v in vals.items()}
+
+
+class _Topic:
+    def __init__(self, name: str, channels: list[str], expected: int | None) -> None:
+        self.name = name
+        self.channels = channels
+        self.cur: int | None = None        # latest kept time
+        self.piece = 0
+        self.stats = OrderStats()
+        self.kept: dict[int, int] = {}     # piece -> kept messages
+        self.pieces: dict[int, _Piece] = {}
+        self.expected = expected           # messages in the bag (its index), None when unknown
+        self.read = 0
+        self.done = expected == 0
+
+    def frontier(self, s: int) -> int:
+        """Every message of piece ``s`` still to come is later than this."""
+        if self.done or self.piece > s:
+            return INF
+        if self.piece == s and self.cur is not None:
+            return self.cur
+        return NEG
+
+
+class StreamTimeline:
+    """Incremental :func:`.timeline.build`: :meth:`feed` the decoded messages of each batch,
+    :meth:`advance` to get the steps that are final, :meth:`finish` at the end of the file."""
+
+    def __init__(self, channels: Mapping[str, tuple[str, str]], topics: Iterable[str], step_topic: str, T: float,
+                 input_timeout: float, time_jump: float, expected: Mapping[str, int | None] | None = None) -> None:
+        """``channels``: name -> (topic, rule) with rule ``window`` or ``hold`` (see ``build``);
+        ``topics``: every topic read (their order statistics are reported); ``expected``:
+        messages per topic according to the bag's index (None: unknown)."""
+        self.T = T
+        self.T_ns = int(round(T * 1e9))
+        self.jump_ns = int(round(time_jump * 1e9))
+        self.timeout_ns = int(round(input_timeout * 1e9))
+        self.gap = int(round(STEP_TOLERANCE * self.T_ns))
+        self.step_topic = step_topic
+        self.rules = {name: rule for name, (_topic, rule) in channels.items()}
+        expected = expected or {}
+        names = list(dict.fromkeys(list(topics) + [t for t, _ in channels.values()] + [step_topic]))
+        self.topics = {t: _Topic(t, [n for n, (tt, _) in channels.items() if tt == t], expected.get(t))
+                       for t in names}
+        self.channel_topics = [tp for tp in self.topics.values() if tp.channels]
+        # the step topic's steps per piece (decimated on arrival), not yet released
+        self.steps: dict[int, list[np.ndarray]] = {}
+        self.dec_piece = -1
+        self.dec_last: int | None = None
+        self.decimated: dict[int, int] = {}
+        self.seg = 0                       # the segment being released
+        self.last_step: int | None = None  # last released step of it (skipped or not)
+        self.segments: list[SegmentStats] = []
+        self.warnings: list[str] = []
+        self.finished = False
+
+    # -- input ----------------------------------------------------------------------------------
+    def feed(self, topic: str, stamps: np.ndarray, values: Mapping[str, np.ndarray], read: int) -> None:
+        """Decoded messages of one topic in file order (``read``: messages read, undecodable
+        ones included, for the completeness count)."""
+        tp = self.topics[topic]
+        tp.read += read
+        if tp.expected is not None and tp.read >= tp.expected:
+            tp.done = True
+        n = len(stamps)
+        if n == 0:
+            return
+        stamps = np.asarray(stamps, dtype=np.int64)
+        if (tp.cur is None or int(stamps[0]) > tp.cur) and (n == 1 or bool(np.all(np.diff(stamps) > 0))):
+            runs = [(tp.piece, 0, n)]
+            keep = None
+            tp.cur = int(stamps[-1])
+        else:
+            keep = np.zeros(n, bool)
+            piece = np.zeros(n, np.int64)
+            cur, p, st = tp.cur, tp.piece, tp.stats
+            for i, s in enumerate(stamps.tolist()):
+                if cur is None or s > cur:
+                    keep[i] = True
+                    cur = s
+                elif s <= cur - self.jump_ns:
+                    p += 1
+                    st.jumps += 1
+                    keep[i] = True
+                    cur = s
+                elif s == cur:
+                    st.duplicates += 1
+                else:
+                    st.out_of_order += 1
+                piece[i] = p
+            tp.cur, tp.piece = cur, p
+            idx = np.flatnonzero(keep)
+            stamps = stamps[idx]
+            values = {k: np.asarray(v)[idx] for k, v in values.items()}
+            piece = piece[idx]
+            runs = []
+            if len(idx):
+                cuts = np.flatnonzero(np.diff(piece)) + 1
+                bounds = [0, *cuts.tolist(), len(idx)]
+                runs = [(int(piece[a]), a, b) for a, b in zip(bounds[:-1], bounds[1:])]
+        for p, a, b in runs:
+            st_p = stamps[a:b]
+            tp.kept[p] = tp.kept.get(p, 0) + (b - a)
+            if tp.channels:
+                tp.pieces.setdefault(p, _Piece()).add(st_p, {k: np.asarray(values[k])[a:b] for k in tp.channels})
+            if topic == self.step_topic:
+                self._decimate(p, st_p)
+
+    def _decimate(self, p: int, st: np.ndarray) -> None:
+        """``timeline.decimate`` continued across batches (each piece starts with a step)."""
+        if p != self.dec_piece:
+            self.dec_piece, self.dec_last = p, None
+        last = self.dec_last
+        if (last is None or int(st[0]) - last >= self.gap) and bool(np.all(np.diff(st) >= self.gap)):
+            chosen = st
+        else:
+            out = []
+            for s in st.tolist():
+                if last is None or s - last >= self.gap:
+                    out.append(s)
+                    last = s
+            chosen = np.asarray(out, dtype=np.int64)
+        if len(chosen):
+            self.dec_last = int(chosen[-1])
+            self.steps.setdefault(p, []).append(chosen)
+        self.decimated[p] = self.decimated.get(p, 0) + len(st) - len(chosen)
+
+    # -- output ---------------------------------------------------------------------------------
+    def advance(self) -> list[StepBlock]:
+        """The steps that nothing still to come can change."""
+        out: list[StepBlock] = []
+        step = self.topics[self.step_topic]
+        while not self.finished:
+            s = self.seg
+            started = step.kept.get(s, 0) > 0
+            if not started:
+                if step.done:
+                    self.finished = True
+                break
+            complete = step.done or step.piece > s        # every step of segment s is known
+            limit = min((tp.frontier(s) for tp in self.channel_topics), default=INF)
+            parts = self.steps.get(s, [])
+            if parts:
+                st = np.concatenate(parts) if len(parts) > 1 else parts[0]
+                k = len(st) if limit == INF else int(np.searchsorted(st, limit, side='right'))
+                if k:
+                    out += self._release(s, st[:k])
+                self.steps[s] = [st[k:]] if k < len(st) else []
+                if k < len(st):
+                    break
+            if not complete:
+                break
+            self._close(s)
+        return out
+
+    def finish(self) -> list[StepBlock]:
+        """At the end of the file: everything is read, release the rest."""
+        for tp in self.topics.values():
+            tp.done = True
+        out = self.advance()
+        nseg = len(self.segments)
+        for tp in self.topics.values():
+            tp.stats.beyond_last_segment = int(sum(n for p, n in tp.kept.items() if p >= nseg))
+        return out
+
+    def _stats(self, s: int) -> SegmentStats:
+        if not self.segments or self.segments[-1].index != s:
+            self.segments.append(SegmentStats(s))
+        return self.segments[-1]
+
+    def _release(self, s: int, steps: np.ndarray) -> list[StepBlock]:
+        seg = self._stats(s)
+        prev0 = self.last_step if self.last_step is not None else int(steps[0]) - self.T_ns
+        K = len(steps)
+        vals: dict[str, np.ndarray] = {}
+        for tp in self.channel_topics:
+            piece = tp.pieces.get(s)
+            if piece is None:
+                for name in tp.channels:
+                    vals[name] = np.full(K, np.nan)
+                continue
+            cs, cv = piece.arrays()
+            for name in tp.channels:
+                vals[name] = (sample_hold(cs, cv[name], steps, self.timeout_ns) if self.rules[name] == 'hold'
+                              else sample_window(cs, cv[name], steps, self.T_ns, prev0=prev0))
+            piece.drop_before(int(steps[-1]))
+        steer = vals.get('steer', np.full(K, np.nan))
+        if 'w.direct' in vals:
+            w = vals['w.direct']
+        else:
+            w = front_wheels(vals.get('w.front_left', np.full(K, np.nan)), vals.get('w.front_right', np.full(K, np.nan)))
+        if 'w.fallback' in vals:
+            w = np.where(np.isfinite(w), w, vals['w.fallback'])
+        good = np.isfinite(steer) & np.isfinite(w)
+        vals['input.steer'] = steer
+        vals['input.w'] = w
+        d = np.diff(steps) if self.last_step is None else np.diff(steps, prepend=self.last_step)
+        if len(d):
+            u, c = np.unique(d, return_counts=True)
+            for a, b in zip(u.tolist(), c.tolist()):
+                seg.diffs[a] = seg.diffs.get(a, 0) + b
+        seg.all_steps += K
+        self.last_step = int(steps[-1])
+        n_good = int(good.sum())
+        seg.skipped += K - n_good
+        if not n_good:
+            return []
+        if n_good < K:
+            steps = steps[good]
+            vals = {k: v[good] for k, v in vals.items()}
+        if seg.first is None:
+            seg.first = int(steps[0])
+        seg.last = int(steps[-1])
+        seg.steps += n_good
+        return [StepBlock(s, steps, vals)]
+
+    def _close(self, s: int) -> None:
+        seg = self._stats(s)
+        seg.decimated = self.decimated.pop(s, 0)
+        if seg.all_steps > 2:
+            period = seg.median_period_ns() / 1e9
+            if abs(period - self.T) > 0.1 * self.T:
+                self.warnings.append(
+                    f'segment {s}: steps every {period * 1e3:.1f} ms on {self.step_topic}, but the filter '
+                    f'period T is {self.T * 1e3:.1f} ms; set filter.T to the step topic\'s period or step on '
+                    f'a topic at least as fast as 1/T')
+        for tp in self.topics.values():
+            tp.pieces.pop(s, None)
+        self.steps.pop(s, None)
+        self.seg += 1
+        self.last_step = None
+
+    @property
+    def order_stats(self) -> dict[str, OrderStats]:
+        return {t: tp.stats for t, tp in self.topics.items()}
+
+    @property
+    def pending_messages(self) -> int:
+        """Samples held for steps not yet released (what the streaming keeps in memory)."""
+        n = 0
+        for tp in self.topics.values():
+            for p in tp.pieces.values():
+                n += sum(len(x[0]) for x in p.parts) + (0 if p.stamps is None else len(p.stamps))
+        return n
