@@ -42,10 +42,13 @@ from .. import persistence
 from ..errors import ConfigError
 from ..estimator import Estimator
 from .messages import fill, message_class
-from .ros import StartupError, check_overrides, declare, main_of, reliable_qos, say, sensor_qos
+from .ros import StartupError, check_overrides, declare, executor_kind, main_of, reliable_qos, say, sensor_qos
 from .sync import InputHold, StampSynchronizer, sample_inputs
 
 NODE_NAME = 'ekf_node'
+#: rclpy's EventsExecutor: a third less CPU than the SingleThreadedExecutor at 50 Hz (benchmarks/node_bench.py);
+#: VEHICLE_ESTIMATOR_EXECUTOR=single runs the node on the latter
+EXECUTOR = 'events'
 #: parameter name (under ``topics.``) -> default topic
 INPUT_TOPIC_PARAMS = {'accel_front': I.TOPIC_ACCEL_FRONT, 'accel_rear': I.TOPIC_ACCEL_REAR, 'gyro': I.TOPIC_GYRO,
                       'steer': I.TOPIC_STEER, 'wheel_speeds': I.TOPIC_WHEEL_SPEEDS}
@@ -192,13 +195,20 @@ class EkfNode(Node):
 
         in_qos = sensor_qos(p['input_queue_depth'], reliable=p['input_reliability'] == 'reliable')
         self.subscriptions_ = []
+        self.executor_kind = executor_kind(EXECUTOR)
         for topic in self.subscribed_topics:
             cls = message_class(topic_types[topic])
-            self.subscriptions_.append(self.create_subscription(cls, topic, self._callback(topic), in_qos))
+            if topic in self.unused_messages:
+                sub = self.create_subscription(cls, topic, self._count_unused(topic), in_qos, raw=True)
+            else:
+                sub = self.create_subscription(cls, topic, self._callback(topic), in_qos)
+            self.subscriptions_.append(sub)
         out_qos = reliable_qos(p['output_queue_depth'])
         self.out_topics = {I.TOPIC_STATE: p['topics.state'], I.TOPIC_PARAMETERS: p['topics.parameters'],
                            I.TOPIC_TYRE_LOADS: p['topics.tyre_loads'], I.TOPIC_INNOVATIONS: p['topics.innovations']}
         self.out_classes = {k: message_class(I.MESSAGE_TYPES[k]) for k in self.out_topics}
+        # one message object per output topic, filled again for every sample (publish copies it)
+        self.out_messages = {k: cls() for k, cls in self.out_classes.items()}
         self.pubs = {k: self.create_publisher(self.out_classes[k], t, out_qos) for k, t in self.out_topics.items()}
         self.diag_pub = self.create_publisher(DiagnosticArray, p['topics.diagnostics'], reliable_qos(10))
         from estimator_msgs.srv import SetAdaptation
@@ -376,15 +386,24 @@ class EkfNode(Node):
 
     # -- samples ------------------------------------------------------------------------------
     def _callback(self, topic: str):
-        """The subscription callback of ``topic`` (with the message info: its reception time)."""
-        def on_message(msg, info) -> None:
+        """The subscription callback of ``topic``. Under the SingleThreadedExecutor it takes the
+        message info (the DDS reception time, the start of the latency); the EventsExecutor of
+        this rclpy cannot hand it over (SystemError), so there the callback's entry time is used."""
+        if self.executor_kind == 'events':
+            def on_message(msg) -> None:
+                self._on_message(topic, msg, time.time_ns())
+            return on_message
+
+        def on_message_info(msg, info) -> None:
             self._on_message(topic, msg, info['received_timestamp'])
-        return on_message
+        return on_message_info
+
+    def _count_unused(self, topic: str):
+        def on_unused(raw) -> None:           # raw CDR bytes: nothing decoded, only counted
+            self.unused_messages[topic] += 1
+        return on_unused
 
     def _on_message(self, topic: str, msg, received_ns: int | None = None) -> None:
-        if topic in self.unused_messages:
-            self.unused_messages[topic] += 1
-            return
         stamp = msg.header.stamp.sec * 1_000_000_000 + msg.header.stamp.nanosec
         now = time.monotonic()
         self.last_rx[topic] = now
@@ -437,7 +456,7 @@ class EkfNode(Node):
         for key, data in I.estimate_messages(est, sample.stamp, self.bounds, self.gate).items():
             if 'header' in data:
                 data['header']['frame_id'] = frame
-            self.pubs[key].publish(fill(self.out_classes[key](), data))
+            self.pubs[key].publish(fill(self.out_messages[key], data))
         self.published += 1
         self.proc_times.append(time.perf_counter() - t_in)
         if received_ns:                              # released by the arrival of its last message
@@ -532,6 +551,7 @@ class EkfNode(Node):
             'processing_ms_mean': f'{float(np.mean(procs)):.3f}',
             'processing_ms_max': f'{float(np.max(procs)):.3f}',
             'latency_samples': self.latency.n,
+            'latency_from': 'callback entry' if self.executor_kind == 'events' else 'DDS reception',
         }
         for q, v in zip(('p50', 'p90', 'p99', 'max'), self.latency.percentiles_ms((50, 90, 99, 100))):
             values[f'latency_ms_{q}'] = f'{v:.3f}'
@@ -565,7 +585,7 @@ class EkfNode(Node):
 
 
 def main(args: list[str] | None = None) -> int:
-    return main_of(EkfNode, args=args)
+    return main_of(EkfNode, args=args, executor=EXECUTOR)
 
 
 if __name__ == '__main__':

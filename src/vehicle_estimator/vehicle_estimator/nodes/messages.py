@@ -50,16 +50,25 @@ def _fields(cls: type) -> dict[str, type | None]:
 
 
 def fill(msg: Any, data: Mapping[str, Any]) -> Any:
-    """Set the fields of ``msg`` from ``data`` (keys = field names, recursively); returns ``msg``."""
+    """Set the fields of ``msg`` from ``data`` (keys = field names, recursively); returns ``msg``.
+    A message can be filled again (the EKF node reuses its output messages): a sequence of nested
+    messages of the same length is filled element by element, in place."""
     fields = _fields(type(msg))
     for key, value in data.items():
         if key not in fields:
             raise KeyError(f'{type_name(msg)} has no field {key!r}; fields: {", ".join(fields)}')
         elem = fields[key]
-        if elem is not None and isinstance(value, Mapping):
+        if elem is None:
+            setattr(msg, key, value)
+        elif isinstance(value, dict) or isinstance(value, Mapping):
             fill(getattr(msg, key), value)
-        elif elem is not None and not isinstance(value, (str, bytes)):
-            setattr(msg, key, [fill(elem(), v) if isinstance(v, Mapping) else v for v in value])
+        elif not isinstance(value, (str, bytes)):
+            current = getattr(msg, key)
+            if isinstance(current, list) and len(current) == len(value) and all(isinstance(v, Mapping) for v in value):
+                for old, v in zip(current, value):      # a message filled again: its elements reused
+                    fill(old, v)
+            else:
+                setattr(msg, key, [fill(elem(), v) if isinstance(v, Mapping) else v for v in value])
         else:
             setattr(msg, key, value)
     return msg

@@ -2,6 +2,7 @@
 from __future__ import annotations
 
 import math
+import os
 import signal
 import sys
 from collections.abc import Callable, Sequence
@@ -72,12 +73,33 @@ def say(node: Node, text: str, level: str = 'info') -> None:
         print(f'[{level.upper()}] [{node.get_name()}]: {text}', file=sys.stderr, flush=True)
 
 
+#: executors :func:`main_of` can run a node on (environment variable ``VEHICLE_ESTIMATOR_EXECUTOR`` overrides)
+EXECUTORS = ('single', 'events')
+
+
+def executor_kind(default: str = 'single') -> str:
+    """The executor a node runs on: ``VEHICLE_ESTIMATOR_EXECUTOR`` when set, else ``default``."""
+    return os.environ.get('VEHICLE_ESTIMATOR_EXECUTOR') or default
+
+
+def make_executor(kind: str):
+    """``single``: rclpy's SingleThreadedExecutor; ``events``: rclpy's EventsExecutor (C++,
+    ``rclpy.experimental``: no wait set rebuilt in Python per wake-up)."""
+    if kind == 'events':
+        from rclpy.experimental import EventsExecutor
+        return EventsExecutor()
+    return SingleThreadedExecutor()
+
+
 def main_of(make_node: Callable[[], Node], until: Callable[[Node], bool] | None = None,
-            args: list[str] | None = None, timeout: Callable[[Node], float] | None = None) -> int:
+            args: list[str] | None = None, timeout: Callable[[Node], float] | None = None,
+            executor: str = 'single') -> int:
     """Run a node until SIGINT/SIGTERM (or until ``until(node)`` is true), then ``node.close()``
     (while the context is still up, so it can publish a last message) and a clean shutdown.
     ``until`` is evaluated after every executor turn; a turn waits at most ``timeout(node)`` s
-    (0.1 s by default) for work.
+    (0.1 s by default) for work. ``executor``: ``single`` (rclpy's SingleThreadedExecutor) or
+    ``events`` (rclpy's EventsExecutor); the environment variable ``VEHICLE_ESTIMATOR_EXECUTOR``
+    overrides it.
 
     Exit status: 0 on a clean end, 2 when the node cannot start (``StartupError``), else the
     node's ``exit_code``. A second signal during the shutdown interrupts it.
@@ -92,9 +114,12 @@ def main_of(make_node: Callable[[], Node], until: Callable[[Node], bool] | None 
     previous = {sig: signal.signal(sig, on_signal) for sig in (signal.SIGINT, signal.SIGTERM)}
     rclpy.init(args=sys.argv if args is None else args, signal_handler_options=SignalHandlerOptions.NO)
     node = None
-    executor = SingleThreadedExecutor()
     rc = 0
+    kind = executor_kind(executor)
+    executor = make_executor(kind if kind in EXECUTORS else 'single')
     try:
+        if kind not in EXECUTORS:
+            raise StartupError(f'VEHICLE_ESTIMATOR_EXECUTOR={kind!r}: valid executors are {", ".join(EXECUTORS)}')
         node = make_node()
         executor.add_node(node)
         while not stop and rclpy.ok() and not (until is not None and until(node)):
