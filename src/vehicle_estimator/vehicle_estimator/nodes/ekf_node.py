@@ -19,6 +19,7 @@ parameters start from ``parameters_file`` when it exists and are saved there (at
 """
 from __future__ import annotations
 
+import gc
 import math
 import threading
 import time
@@ -247,6 +248,10 @@ class EkfNode(Node):
         self.create_timer(p['diagnostics_period'], self._publish_diagnostics, clock=steady)
         if self.parameters_file is not None and p['save_period'] > 0:
             self.create_timer(p['save_period'], self._save_in_background, clock=steady)
+        # everything allocated so far (numba, scipy, the model: ~10^5 objects) moves out of the
+        # collector's reach: a full collection then no longer walks them (tens of ms in one sample)
+        gc.collect()
+        gc.freeze()
         self.get_logger().info(
             f'{p["config"]}: sensors {", ".join(self.estimator.sensor_names)}; adapting '
             f'{", ".join(self.estimator.system.adapted) or "nothing"}; inputs {", ".join(self.input_topics)}; '
