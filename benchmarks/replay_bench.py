@@ -1,27 +1,37 @@
-"""Offline replay speed: a 10-minute 50 Hz simulator bag (generated on the fly) through
-`vehicle-estimator replay`, stage by stage.
+"""Offline replay speed and memory: 50 Hz simulator bags (generated on the fly) through
+`vehicle-estimator replay`, stage by stage, with the peak memory of the replay process.
 
-    .venv/bin/python benchmarks/replay_bench.py [--minutes 10] [--keep DIR] [--no-csv] [--no-plots]
+    .venv/bin/python benchmarks/replay_bench.py [--minutes 10 60] [--keep DIR] [--outputs bag,csv,all]
+                                                [--bag BAG] [--no-peer]
 
-Stages (each timed inside the replay itself, see ``summary.yaml`` -> ``timing``):
+Each bag length is replayed once per output set (each replay in a fresh process, so that its
+peak RSS is its own and it pays its own start-up: numba's cached kernels, matplotlib):
 
-* read: the MCAP file's records of the mapped topics (chunks decompressed), raw bytes per message;
-* decode: header stamps and mapped fields of every message (batch CDR decoding with numpy);
-* filter: the EKF steps (``Estimator.step``), the part the bag tools do not own;
-* build: the output messages of every step (``interface.estimate_messages``);
-* encode+write: serialising the four output topics and writing the output MCAP;
-* csv, plots: the table and the PNG figures.
+* ``bag``: the estimates bag only (``--no-csv --no-plots``): every input topic read and decoded,
+  ground truth included, the four output topics encoded and written -- the issue's target;
+* ``csv``: plus ``estimates.csv``;
+* ``all``: plus the PNG plots (what ``vehicle-estimator replay`` does by default).
 
-For comparison the same input bag is also read and decoded with rosbags alone (its Reader and
-``deserialize_cdr``), which is what a straightforward replay would do. Messages per second count
-the input messages of the mapped topics (read, decode) or the output messages (build,
-encode+write); the real-time factor is the bag's duration over the stage's time.
+Stages (timed inside the replay, ``summary.yaml`` -> ``timing``): read (MCAP records of the mapped
+topics, chunks decompressed), decode (header stamps and mapped fields, batch CDR), timeline (the
+streamed timing rules), filter (``Estimator.run_block``; its first call loads numba's cached
+kernels, about 0.3 s), build (output messages column-wise), encode + write (the output MCAP),
+table (CSV columns, RMS sums, plotted rows), csv (formatting and writing), plots; "other" is the
+rest of the replay call (configuration, opening the bag, set-up of decoders and encoders,
+summary). End to end is the replay call's wall time (the imports before it are not counted,
+they are reported separately).
+
+Peak RSS is ``ru_maxrss`` of the replay process (equal to /proc/self/status VmHWM on Linux), and
+the RSS after the imports, before the replay. The peer row reads and decodes the same input bag
+with rosbags alone (its Reader and ``deserialize_cdr``).
 """
 from __future__ import annotations
 
 import argparse
+import json
 import resource
 import shutil
+import subprocess
 import sys
 import tempfile
 import time
@@ -30,6 +40,7 @@ from pathlib import Path
 from machine import describe  # benchmarks/machine.py (run as a script from any folder)
 
 ROOT = Path(__file__).resolve().parents[1]
+OUTPUTS = {'bag': (False, False), 'csv': (True, False), 'all': (True, True)}
 
 
 def rosbags_decode(bag: Path, topics: set[str]) -> tuple[float, int]:
@@ -51,18 +62,78 @@ def rosbags_decode(bag: Path, topics: set[str]) -> tuple[float, int]:
     return time.perf_counter() - t0, n
 
 
-def run_child(bag: str, out: str, config: str, csv: bool, plots: bool) -> int:
-    import json
+def _status_mb(key: str) -> float:
+    with open('/proc/self/status') as fh:
+        for line in fh:
+            if line.startswith(key + ':'):
+                return int(line.split()[1]) / 1024
+    return float('nan')
 
+
+def run_child(bag: str, out: str, config: str, csv: bool, plots: bool) -> int:
+    t0 = time.perf_counter()
     from vehicle_estimator import bags
+    t_import = time.perf_counter() - t0
+    rss_imports = _status_mb('VmRSS')
     t0 = time.perf_counter()
     res = bags.replay(bag, config, out, csv=csv, plots=plots, keep_table=False)
     wall = time.perf_counter() - t0
-    print(json.dumps({'wall': wall, 'timing': res.summary['timing'], 'steps': res.steps,
+    print(json.dumps({'wall': wall, 'import_s': t_import, 'timing': res.summary['timing'], 'steps': res.steps,
+                      'duration': res.summary['steps']['duration_s'],
                       'mapped_messages': sum(v['messages'] for v in res.summary['topics'].values()),
                       'topics': sorted(res.summary['topics']), 'error': str(res.read_error or ''),
-                      'rss_mb': resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024}))
+                      'rss_imports_mb': rss_imports,
+                      'maxrss_mb': resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024,
+                      'vmhwm_mb': _status_mb('VmHWM')}))
     return 0
+
+
+def make_bag(scenario: str, minutes: float, bag: Path) -> float:
+    import vehicle_source_sim as vss
+    from vehicle_estimator import bags
+    t0 = time.perf_counter()
+    sim = vss.simulate(scenario, seed=101, duration=minutes * 60.0)
+    t1 = time.perf_counter()
+    bags.write_sim_bag(sim, bag)
+    t2 = time.perf_counter()
+    info = bags.open_bag(bag)
+    n_in = sum(t.count for t in info.topics.values())
+    size = sum(f.stat().st_size for f in info.files)
+    duration = float(sim.t[-1] + sim.T)
+    print(f'bag: {scenario}, {duration:.0f} s at {1 / sim.T:.0f} Hz, {n_in} messages on {len(info.topics)} topics, '
+          f'{size / 1e6:.1f} MB; simulated in {t1 - t0:.1f} s, written (sim-to-bag) in {t2 - t1:.2f} s')
+    return duration
+
+
+def report(child: dict, what: str) -> None:
+    tm, steps, n_mapped, duration = child['timing'], child['steps'], child['mapped_messages'], child['duration']
+    wall = child['wall']
+    n_out = 4 * steps
+    rows = [
+        ('read (MCAP records)', tm['read_s'], n_mapped, 'msg'),
+        ('decode (batch CDR)', tm['decode_s'], n_mapped, 'msg'),
+        ('timeline (streamed rules)', tm.get('timeline_s', 0.0), steps, 'step'),
+        ('filter (Estimator.run_block)', tm['filter_s'], steps, 'step'),
+        ('build (output columns)', tm['build_messages_s'], n_out, 'msg'),
+        ('encode + write output MCAP', tm['encode_write_s'], n_out, 'msg'),
+        ('table (columns, RMS, plot rows)', tm.get('table_s', 0.0), steps, 'step'),
+        ('csv', tm['csv_s'], steps, 'row'),
+        ('plots', tm['plots_s'], steps, 'step'),
+    ]
+    other = wall - sum(r[1] for r in rows)
+    print(f'\n[{what}] replay of {steps} steps, {duration:.0f} s of log ({n_mapped} input messages on the mapped '
+          f'topics, {n_out} output messages):')
+    print(f'  {"stage":34s} {"seconds":>8s} {"per second":>16s} {"x real time":>12s}')
+    for name, sec, n, unit in rows:
+        if sec <= 0:
+            continue
+        print(f'  {name:34s} {sec:8.3f} {n / sec:>11,.0f} {unit + "s":5s} {duration / sec:>11,.0f}')
+    print(f'  {"other (set-up, summary)":34s} {other:8.3f}')
+    print(f'  {"end to end":34s} {wall:8.3f} {"":>16s} {duration / wall:>12,.1f}')
+    print(f'  filter: {tm["filter_s"] / steps * 1e6:.1f} us per step (first call included); imports before the '
+          f'replay {child["import_s"]:.2f} s (not counted)')
+    print(f'  peak RSS {child["maxrss_mb"]:.0f} MB (VmHWM {child["vmhwm_mb"]:.0f} MB); after the imports '
+          f'{child["rss_imports_mb"]:.0f} MB')
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -70,93 +141,58 @@ def main(argv: list[str] | None = None) -> int:
     if argv and argv[0] == '--child':
         return run_child(argv[1], argv[2], argv[3], '--no-csv' not in argv, '--no-plots' not in argv)
     ap = argparse.ArgumentParser(description=__doc__.split('\n\n')[0])
-    ap.add_argument('--minutes', type=float, default=10.0, help='length of the bag (default: 10)')
+    ap.add_argument('--minutes', type=float, nargs='+', default=[10.0], help='bag lengths (default: 10)')
     ap.add_argument('--scenario', default='cog_identification')
     ap.add_argument('--config', default=str(ROOT / 'config' / 'estimator.yaml'))
-    ap.add_argument('--keep', default=None, help='keep the bag and outputs in this folder')
-    ap.add_argument('--no-csv', action='store_true')
-    ap.add_argument('--no-plots', action='store_true')
+    ap.add_argument('--keep', default=None, help='keep the bags and outputs in this folder (and reuse its bags)')
+    ap.add_argument('--outputs', default='bag,csv,all', help='output sets to time: bag, csv, all (default: all three)')
     ap.add_argument('--bag', default=None, help='replay this bag instead of simulating one')
+    ap.add_argument('--no-peer', action='store_true', help='skip the rosbags comparison')
     args = ap.parse_args(argv)
-
-    import vehicle_source_sim as vss
-    from vehicle_estimator import bags
+    sets = [s.strip() for s in args.outputs.split(',') if s.strip()]
+    bad = [s for s in sets if s not in OUTPUTS]
+    if bad:
+        ap.error(f'unknown output set(s) {", ".join(bad)}; choose from {", ".join(OUTPUTS)}')
 
     work = Path(args.keep) if args.keep else Path(tempfile.mkdtemp(prefix='replay_bench_'))
     work.mkdir(parents=True, exist_ok=True)
-    bag = work / 'bag'
-    out = work / 'out'
-    for p in (bag, out):
-        if p.exists():
-            shutil.rmtree(p)
     print(f'machine: {describe()}')
-    if args.bag:
-        bag = Path(args.bag)
-        info = bags.open_bag(bag)
-        n_in = sum(t.count or 0 for t in info.topics.values())
-        st = info.info.get('duration', {}).get('nanoseconds', 0) / 1e9
-        duration = st + 0.02
-        print(f'bag: {bag}, {n_in} messages')
-    else:
-        t0 = time.perf_counter()
-        sim = vss.simulate(args.scenario, seed=101, duration=args.minutes * 60.0)
-        t1 = time.perf_counter()
-        bags.write_sim_bag(sim, bag)
-        t2 = time.perf_counter()
-        info = bags.open_bag(bag)
-        n_in = sum(t.count for t in info.topics.values())
-        size = sum(f.stat().st_size for f in info.files)
-        duration = sim.t[-1] + sim.T
-        print(f'bag: {args.scenario}, {duration:.0f} s at {1 / sim.T:.0f} Hz, {n_in} messages on {len(info.topics)} '
-              f'topics, {size / 1e6:.1f} MB; simulated in {t1 - t0:.1f} s, written (sim-to-bag) in {t2 - t1:.2f} s '
-              f'= {n_in / (t2 - t1):,.0f} msg/s, {duration / (t2 - t1):,.0f}x real time')
-        del sim
-
-    # the replay in a child process, so that its peak memory is its own (not the simulation's)
-    import json
-    import subprocess
-    cmd = [sys.executable, __file__, '--child', str(bag), str(out), args.config]
-    cmd += ['--no-csv'] if args.no_csv else []
-    cmd += ['--no-plots'] if args.no_plots else []
-    child = json.loads(subprocess.run(cmd, check=True, capture_output=True, text=True).stdout.splitlines()[-1])
-    wall, tm, steps, rss = child['wall'], child['timing'], child['steps'], child['rss_mb']
-    n_mapped = child['mapped_messages']
-    n_out = 4 * steps
-    rows = [
-        ('read (MCAP records)', tm['read_s'], n_mapped),
-        ('decode (batch CDR)', tm['decode_s'], n_mapped),
-        ('filter (Estimator.step)', tm['filter_s'], steps),
-        ('build (estimate_messages)', tm['build_messages_s'], n_out),
-        ('encode + write output MCAP', tm['encode_write_s'], n_out),
-        ('csv table', tm['csv_s'], steps),
-        ('plots', tm['plots_s'], steps),
-    ]
-    other = wall - sum(r[1] for r in rows)
-    print(f'\nreplay of {steps} steps ({n_mapped} input messages on the mapped topics, {n_out} output messages):')
-    print(f'  {"stage":30s} {"seconds":>9s} {"items/s":>12s} {"x real time":>12s}')
-    for name, sec, n in rows:
-        if sec <= 0:
-            continue
-        unit = 'steps' if 'filter' in name or name in ('csv table', 'plots') else 'msg'
-        print(f'  {name:30s} {sec:9.3f} {n / sec:>10,.0f}/{unit[0]} {duration / sec:>12,.0f}')
-    print(f'  {"other (set-up, timeline, summary)":30s} {other:9.3f}')
-    print(f'  {"end to end":30s} {wall:9.3f} {"":>12s} {duration / wall:>12,.1f}')
-    io = tm['read_s'] + tm['decode_s'] + tm['encode_write_s']
-    io_all = io + tm['build_messages_s']
-    print(f'\n  bag I/O alone (read + decode + encode/write): {io:.3f} s = {duration / io:,.0f}x real time; '
-          f'with building the output messages: {duration / io_all:,.0f}x')
-    print(f'  the filter: {tm["filter_s"] / steps * 1e6:.0f} us per step = {duration / tm["filter_s"]:,.0f}x real time')
-    print(f'  end to end without the filter: {wall - tm["filter_s"]:.3f} s = '
-          f'{duration / (wall - tm["filter_s"]):,.0f}x real time')
-
-    secs, n = rosbags_decode(bag, set(child['topics']))
-    ours = tm['read_s'] + tm['decode_s']
-    print(f'\n  peer: rosbags Reader + deserialize_cdr of the same {n} messages: {secs:.3f} s = {n / secs:,.0f} msg/s '
-          f'({secs / ours:.1f}x the time of read + decode here, {n_mapped / ours:,.0f} msg/s)')
-    print(f'  peak RSS of the replay process: {rss:.0f} MB')
-    if child['error']:
-        print(f'error: {child["error"]}')
-        return 1
+    summary = []
+    lengths = [None] if args.bag else args.minutes
+    for minutes in lengths:
+        if args.bag:
+            bag = Path(args.bag)
+            print(f'bag: {bag}')
+        else:
+            bag = work / f'bag_{minutes:g}min'
+            if bag.exists() and args.keep:
+                print(f'bag: {bag} (kept from an earlier run)')
+            else:
+                shutil.rmtree(bag, ignore_errors=True)
+                make_bag(args.scenario, minutes, bag)
+        child = None
+        for what in sets:
+            out = work / f'out_{bag.name}_{what}'
+            shutil.rmtree(out, ignore_errors=True)
+            csv, plots = OUTPUTS[what]
+            cmd = [sys.executable, __file__, '--child', str(bag), str(out), args.config]
+            cmd += [] if csv else ['--no-csv']
+            cmd += [] if plots else ['--no-plots']
+            child = json.loads(subprocess.run(cmd, check=True, capture_output=True, text=True).stdout.splitlines()[-1])
+            if child['error']:
+                print(f'error: {child["error"]}')
+                return 1
+            report(child, f'{what}, {bag.name}')
+            summary.append((bag.name, what, child['duration'] / child['wall'], child['maxrss_mb']))
+        if child is not None and not args.no_peer:
+            secs, n = rosbags_decode(bag, set(child['topics']))
+            ours = child['timing']['read_s'] + child['timing']['decode_s']
+            print(f'\n  peer: rosbags Reader + deserialize_cdr of the same {n} messages: {secs:.3f} s = '
+                  f'{n / secs:,.0f} msg/s ({secs / ours:.1f}x the time of read + decode here, '
+                  f'{child["mapped_messages"] / ours:,.0f} msg/s)')
+    print('\nsummary (end-to-end real-time factor, peak RSS of the replay process):')
+    for name, what, rtf, rss in summary:
+        print(f'  {name:14s} {what:4s} {rtf:8.1f}x  {rss:6.0f} MB')
     if not args.keep:
         shutil.rmtree(work)
     return 0

@@ -206,3 +206,55 @@ def test_other_rosbag2_storages(tmp_path, store, storage):
     v, st, ok = cdr.BatchDecoder(bag.typestore, typ, ['angle'], True).decode(got)
     np.testing.assert_array_equal(v[:, 0], np.arange(50) / 4)
     np.testing.assert_array_equal(st, np.arange(50) * 1000)
+
+
+def test_estimator_typestore_defines_what_the_jazzy_store_defines():
+    """The replay's small type store gives the same embedded schemas, type hashes and bytes."""
+    from vehicle_estimator import interface as itf
+    from vehicle_estimator.bags.typestores import estimator_typestore, msgdef_of, writer_typestore
+    small, full = estimator_typestore(), writer_typestore()
+    names = [n for n in small.fielddefs if n.startswith(('estimator_msgs/', 'std_msgs/', 'builtin_interfaces/'))]
+    assert 'std_msgs/msg/Header' in names and len(names) > 8
+    for name in names:
+        assert small.fielddefs[name] == full.fielddefs[name], name
+        assert msgdef_of(name, small) == msgdef_of(name, full), name
+    msg = itf.true_parameters_message(1_500_000_123, {'h': 0.5, 'b': 1.25})
+    from vehicle_estimator.bags.cdr import to_rosbags
+    t = itf.MESSAGE_TYPES[itf.TOPIC_TRUE_PARAMETERS]
+    assert bytes(small.serialize_cdr(to_rosbags(small, t, msg), t)) == bytes(full.serialize_cdr(to_rosbags(full, t, msg), t))
+
+
+def test_compiled_csv_formatting_is_pythons():
+    """The compiled '%.10g' / '%d' rows are Python's bytes: random magnitudes, round-half-even
+    ties at the tenth digit and their neighbours, edge values; out-of-range values decline."""
+    from vehicle_estimator.bags._csv import format_rows, format_values
+    from vehicle_estimator.bags.replay import _csv_lines
+    rng = np.random.default_rng(5)
+    edge = [0.0, -0.0, np.nan, np.inf, -np.inf, 0.5, 123456789.5, 1234567890.5, 1234567891.5, 9999999999.5,
+            9999999999.4, 1e-4, 1e-5, 9.9999999995e-5, 1e-13, 9.999999999e9, 999999999.95, 0.1, 2.5, -7.25e-7]
+    ties = []
+    for _ in range(5000):
+        v = (int(rng.integers(10 ** 9, 10 ** 10)) + 0.5) * 10.0 ** int(rng.integers(-13, 10) - 9)
+        ties += [v, np.nextafter(v, 0), np.nextafter(v, np.inf)]
+    x = np.concatenate([edge, ties, rng.standard_normal(30000) * 10.0 ** rng.integers(-15, 12, 30000),
+                        np.frombuffer(rng.bytes(8 * 5000), np.float64)])
+    got = format_values(x)
+    assert sum(g is None for g in got) < len(x) / 4
+    for v, g in zip(x.tolist(), got):
+        assert g is None or g == '%.10g' % v, v
+        assert g is not None or not (1e-13 <= abs(v) < 1e10)
+    A = rng.standard_normal((500, 12)) * 10.0 ** rng.integers(-6, 6, (500, 12))
+    is_int = np.zeros(12, bool)
+    is_int[[1, 2, 9]] = True
+    A[:, is_int] = np.round(A[:, is_int] * 100)
+    stamps = 1_700_000_000_123_456_789 + np.arange(500, dtype=np.int64) * 20_000_001
+    fmt = ','.join('%d' if i else '%.10g' for i in is_int) + '\n'
+    rows = A.tolist()
+    for r, s in zip(rows, stamps.tolist()):
+        r[1] = s
+    ref = ''.join(fmt % tuple(r) for r in rows).encode()
+    assert format_rows(A, is_int, 1, stamps) == ref
+    A[7, 4] = 3e15                                    # beyond the compiled range: Python formats the block
+    rows[7][4] = 3e15
+    ref = ''.join(fmt % tuple(r) for r in rows).encode()
+    assert format_rows(A, is_int, 1, stamps) is None and _csv_lines(A, is_int, fmt, stamps) == ref

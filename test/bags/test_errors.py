@@ -404,3 +404,31 @@ def test_fuzzed_mapping_files_fail_with_mapping_errors():
             from_dict(d)
         except bags.MappingError:
             pass
+
+
+def test_compiled_record_walk_reads_what_the_record_loop_reads(tmp_path, monkeypatch):
+    """Chunks walked by the compiled walker give the messages, numbers and errors of the
+    record-by-record loop, on intact, cut and damaged files."""
+    import random
+    data = mcap_of(SAMPLE_BAGS / 'cog_identification_seed101').read_bytes()
+    rng = random.Random(11)
+    files = [data, data[:len(data) // 3]] + [_mutate(data, rng) for _ in range(40)]
+
+    def scan(blob, compiled):
+        monkeypatch.setattr(mcapio, '_WALK', None if compiled else False)
+        f = tmp_path / 'x.mcap'
+        f.write_bytes(blob)
+        try:
+            r = mcapio.McapReader(f)
+        except bags.BagError as exc:
+            return type(exc).__name__
+        res = r.scan(wanted_topics={'/vehicle/accel/front', '/vehicle/steer', '/vehicle/ground_truth'})
+        return (res.times, res.datas, res.order, res.messages, res.offset, type(res.error).__name__, str(res.error))
+    errors = set()
+    for blob in files:
+        a, b = scan(blob, True), scan(blob, False)
+        assert a == b
+        errors.add(a[5] if isinstance(a, tuple) else a)
+    assert {'NoneType', 'BagTruncatedError', 'BagCorruptError'} <= errors
+    monkeypatch.setattr(mcapio, '_WALK', None)
+    assert mcapio._walker() is not None          # numba is there: the first scan of each pair was compiled

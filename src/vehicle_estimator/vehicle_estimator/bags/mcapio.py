@@ -14,6 +14,7 @@ writes four estimator topics per filter step), which is what makes writing cheap
 """
 from __future__ import annotations
 
+import functools
 import io
 import os
 import struct
@@ -40,7 +41,9 @@ _U32 = struct.Struct('<I')
 _U64 = struct.Struct('<Q')
 
 
+@functools.lru_cache(maxsize=1)
 def _zstd():
+    """The zstd module (looked up once: a failed import searches sys.path every time)."""
     try:
         from compression import zstd          # Python >= 3.14
     except ImportError:
@@ -266,6 +269,46 @@ class McapReader:
                 times[cid], datas[cid], order[cid] = [], [], []
             kept = 0
 
+        walk = _walker()
+
+        def chunk_records(buf: bytes, base: int, partial: bool = False) -> None:
+            """The records of a decompressed chunk: message records at once (compiled walk,
+            columns per channel); a chunk with other records (schemas, channels) record by
+            record, in order."""
+            nonlocal number, last_time, kept
+            if walk is None:
+                records(buf, base, True, partial)
+                return
+            ops, starts, ends, chans, lts, status, where, length = walk(np.frombuffer(buf, np.uint8), partial)
+            if len(ops) and bool((ops != OP_MESSAGE).any()):
+                records(buf, base, True, partial)
+                return
+            m = len(ops)
+            if m:
+                ids, first = np.unique(chans, return_index=True)
+                for cid in ids[np.argsort(first)].tolist():
+                    keep = wanted_cache.get(cid)
+                    if keep is None:
+                        keep = wanted_cache[cid] = accept(cid)
+                        if keep:
+                            times[cid], datas[cid], order[cid] = [], [], []
+                    if not keep:
+                        continue
+                    sel = np.flatnonzero(chans == cid)
+                    times[cid] += lts[sel].tolist()
+                    datas[cid] += [buf[a:b] for a, b in zip((starts[sel] + 22).tolist(), ends[sel].tolist())]
+                    order[cid] += (number + sel).tolist()
+                    kept += len(sel)
+                number += m
+                res.messages += m
+                last_time = int(lts[m - 1])
+            if status == 1:
+                raise BagCorruptError(f'record header cut at byte {where} of a chunk', offset=base)
+            if status == 2:
+                raise BagCorruptError(f'record of {length} bytes runs past its chunk', offset=base)
+            if status == 3:
+                raise struct.error('unpack_from requires a buffer of at least 22 bytes')
+
         def records(buf: bytes | memoryview, base: int, in_chunk: bool, partial: bool = False) -> None:
             nonlocal number, last_time, kept
             n = len(buf)
@@ -324,7 +367,7 @@ class McapReader:
                         what = 'chunk' if op == OP_CHUNK else f'record (opcode {op:#x})'
                         if op == OP_CHUNK:
                             # a chunk cut off by the end of the file: keep its complete records
-                            records(self._partial_chunk(fh.read()), pos, True, partial=True)
+                            chunk_records(self._partial_chunk(fh.read()), pos, partial=True)
                         start = pos
                         pos = self.size
                         raise BagTruncatedError(f'cut off: the file ends inside a {what} of {9 + ln} bytes that '
@@ -337,7 +380,7 @@ class McapReader:
                             continue
                     body = fh.read(ln)
                     if op == OP_CHUNK:
-                        records(self._chunk_records(body, pos), pos, True)
+                        chunk_records(self._chunk_records(body, pos), pos)
                     elif op in (OP_MESSAGE, OP_SCHEMA, OP_CHANNEL, OP_METADATA):
                         records(head + body, pos, False)
                     pos += 9 + ln
@@ -394,6 +437,21 @@ class McapReader:
         if crc and zlib.crc32(raw) != crc:
             raise BagCorruptError(f'chunk at byte {pos}: CRC mismatch')
         return raw
+
+
+_WALK = None
+
+
+def _walker():
+    """The compiled record walker (:mod:`._walk`, numba, cached on disk), or None without numba."""
+    global _WALK
+    if _WALK is None:
+        try:
+            from ._walk import walk_records
+            _WALK = walk_records
+        except ImportError:          # pragma: no cover - numba is a dependency of the filters
+            _WALK = False
+    return _WALK or None
 
 
 def _u16_u64_map(body: bytes | memoryview, pos: int) -> tuple[dict[int, int], int]:

@@ -40,7 +40,7 @@ from .cdr import BatchEncoder
 from .errors import BagDataError, BagError, BagReadError
 from .extract import ChannelPlan, channel_rule, plan_channels
 from .stream import StreamTimeline
-from .typestores import writer_typestore
+from .typestores import estimator_typestore
 
 OUTPUT_TOPICS = (itf.TOPIC_STATE, itf.TOPIC_PARAMETERS, itf.TOPIC_TYRE_LOADS, itf.TOPIC_INNOVATIONS)
 BLOCK = 2000          # steps run through the filter, serialised and written at a time (at most)
@@ -140,8 +140,9 @@ class _Table:
         self.fh = None
         if csv_path is not None:
             self.csv_tmp = csv_path.with_suffix('.csv.tmp')
-            self.fh = open(self.csv_tmp, 'w')   # noqa: SIM115 - closed in close()
-            self.fh.write(','.join(cols) + '\n')
+            self.fh = open(self.csv_tmp, 'wb')   # noqa: SIM115 - closed in close()
+            self.fh.write((','.join(cols) + '\n').encode())
+        self.is_int = np.array([f == '%d' for f in self.fmts])
         self.seconds_csv = 0.0
         self.dropped: list[str] = []
 
@@ -195,11 +196,7 @@ class _Table:
             self.n[name] += int(ok.sum())
         if self.fh is not None:
             t = time.perf_counter()
-            rows = arr.tolist()
-            for r, s in zip(rows, np.asarray(stamps).tolist()):
-                r[1] = s                      # the stamp exactly (float64 loses nanoseconds of epoch times)
-            fmt = self.fmt
-            self.fh.write(''.join([fmt % tuple(r) for r in rows]))
+            self.fh.write(_csv_lines(arr, self.is_int, self.fmt, stamps))
             self.seconds_csv += time.perf_counter() - t
         idx = np.arange(self.count, self.count + K)
         self.count += K
@@ -251,6 +248,24 @@ class _Table:
         gone = {c[len('true_'):] for c in self.dropped}
         return {c: {'rms': float(np.sqrt(self.sq[c] / self.n[c])), 'samples': int(self.n[c])}
                 for c in self.sq if self.n[c] and c not in gone}
+
+
+def _csv_lines(arr: np.ndarray, is_int: np.ndarray, fmt: str, stamps: np.ndarray) -> bytes:
+    """CSV lines of a block: ``fmt % row`` per row (``%d`` / ``%.10g``; column 1, stamp_ns, printed
+    from the exact int64 stamps, which float64 rounds for epoch times), compiled where it can be
+    (the same bytes, see ``_csv``), else by Python."""
+    try:
+        from ._csv import format_rows
+    except ImportError:           # pragma: no cover - numba is a dependency of the filters
+        format_rows = None
+    if format_rows is not None:
+        out = format_rows(arr, is_int, 1, stamps)
+        if out is not None:
+            return out
+    rows = arr.tolist()
+    for r, s in zip(rows, np.asarray(stamps).tolist()):
+        r[1] = s
+    return ''.join([fmt % tuple(r) for r in rows]).encode()
 
 
 def _drop_columns(path: Path, drop: list[int]) -> None:
@@ -366,7 +381,7 @@ def replay(bag_path: str | os.PathLike, config: EstimatorConfig | dict | str | o
     sensor_chans = [f'sensor.{s}' for s in config.sensors.names]
 
     from .plots import MAX_POINTS
-    store = writer_typestore()
+    store = estimator_typestore()
     bounds = {a.name: (a.lower, a.upper) for a in config.adapted}
     gate = _gate(config, noise)
     table = _Table(config.sensors.names, tuple(adapted), truth_names, param_truth,

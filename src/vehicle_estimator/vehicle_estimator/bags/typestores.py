@@ -47,6 +47,27 @@ def writer_typestore() -> Any:
     return store
 
 
+#: The standard types the estimator's messages refer to (as in ROS 2 Jazzy).
+_STD_MSGS = {
+    'builtin_interfaces/msg/Time': 'int32 sec\nuint32 nanosec\n',
+    'std_msgs/msg/Header': 'builtin_interfaces/Time stamp\nstring frame_id\n',
+}
+
+
+@lru_cache(maxsize=1)
+def estimator_typestore() -> Any:
+    """estimator_msgs and the two standard types they use, without the whole Jazzy store
+    (whose import costs about 0.1 s): what the replay writes. Definitions, and so the embedded
+    schemas and type hashes, equal those of :func:`writer_typestore` (tested)."""
+    from rosbags.typesys import Stores, get_types_from_msg, get_typestore
+    store = get_typestore(Stores.EMPTY)
+    types: dict[str, Any] = {}
+    for name, text in {**_STD_MSGS, **estimator_msg_texts()}.items():
+        types.update(get_types_from_msg(text, name))
+    store.register(types)
+    return store
+
+
 def parse_schema(typename: str, encoding: str, data: str) -> dict[str, Any]:
     """Types of one embedded definition (``ros2msg``: concatenated .msg text; ``ros2idl``)."""
     from rosbags.typesys import get_types_from_idl, get_types_from_msg
@@ -80,9 +101,9 @@ def reader_typestore(schemas: Iterable[tuple[str, str, str]], fallback: bool = T
     if fallback:
         # installed definitions for what the bag references but does not define (and for
         # topics without an embedded definition), with everything those reference in turn
-        std = writer_typestore()
         todo = [t for t, _, data in schemas if not data and t not in merged]
         todo += [r for f in merged.values() for r in _references(f) if r not in merged]
+        std = writer_typestore() if todo else None
         while todo:
             name = todo.pop()
             if name in merged or name not in std.fielddefs:
