@@ -23,7 +23,11 @@ def _band(ax, t, x, s, label, truth=None):
 
 
 def _save(fig, path: Path) -> Path:
-    fig.tight_layout()
+    # fixed margins in inches instead of tight_layout (which draws every figure twice)
+    w, h = fig.get_size_inches()
+    gap = 1.05                                   # between two columns: tick labels and y label
+    fig.subplots_adjust(left=0.85 / w, right=1 - 0.15 / w, bottom=0.5 / h, top=1 - 0.15 / h, hspace=0.12,
+                        wspace=gap / ((w - 1.0 - gap) / 2))
     fig.savefig(path, dpi=90, metadata={'Software': None})
     import matplotlib.pyplot as plt
     plt.close(fig)
