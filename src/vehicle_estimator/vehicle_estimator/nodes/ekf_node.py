@@ -89,7 +89,8 @@ class LatencyHistogram:
                 out.append(self.max_ns / 1e6)
                 continue
             i = bisect_left(cum, max(int(math.ceil(q / 100 * self.n)), 1))
-            out.append(min((i + 1) * self.bin_ns, self.max_ns) / 1e6)
+            # the last bin holds everything beyond: its only known upper bound is the maximum
+            out.append((self.max_ns if i >= self._last else min((i + 1) * self.bin_ns, self.max_ns)) / 1e6)
         return out
 
 
