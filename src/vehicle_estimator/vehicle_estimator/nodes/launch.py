@@ -2,7 +2,7 @@
 
 - :func:`allocate_domain_id`: a ROS_DOMAIN_ID that no other run on this machine holds (an
   exclusive lock on ``/tmp/vehicle_estimator_ros_domains/<id>.lock``, the scheme of the tests'
-  ``test/ros/conftest.py``), never 0 (the default domain) or the caller's.
+  ``test/conftest.py``), never 0 (the default domain) or the caller's.
 - :func:`ros_environment`: the environment for a node: that domain and loopback-only discovery.
 - :class:`NodeProcess`: one node (``python -m <module> --ros-args ...``) with its log file,
   stopped with SIGTERM (then SIGKILL after a timeout).
