@@ -3,13 +3,17 @@
 Outputs in the ``out`` folder:
 
 * ``estimates/``: rosbag2 folder (MCAP) with every estimator output topic of the EKF node,
-  built by ``interface.estimate_messages`` (``/estimator/state``, ``/estimator/parameters``,
+  built by ``interface.estimate_message_columns`` (row k is ``interface.estimate_messages`` of
+  step k: ``/estimator/state``, ``/estimator/parameters``,
   ``/estimator/tyre_loads``, ``/estimator/innovations``), stamped with the step times;
 * ``estimates.csv``: one row per step (states, standard deviations, parameters, tyre loads,
   innovations, inputs, and ground truth where the bag has it);
 * ``summary.yaml``: what was read, the timing rules applied (counts of dropped, skipped,
   decimated messages; segments), RMS errors against ground truth, warnings, timings;
 * ``states.png``, ``parameters.png``, ``tyre_loads.png``, ``innovations.png`` (2-sigma bands).
+
+The bag is streamed (read, decoded, put on the timeline, filtered and written in batches, see
+:mod:`.stream`), so memory does not grow with the length of the log.
 
 Nothing depends on the wall clock, so the same bag, configuration and mapping give
 bit-identical ``estimates/`` and ``estimates.csv`` (``summary.yaml`` records timings, too).
@@ -418,7 +422,8 @@ def replay(bag_path: str | os.PathLike, config: EstimatorConfig | dict | str | o
                 truth = np.column_stack([v[c][a:b] for c in truth_chans]) if truth_chans else None
                 table.add(blk, stamps, sb.segment, steer, w, Y, truth)
                 for k, why in blk.events:
-                    events.append({'segment': sb.segment, 'stamp_ns': int(stamps[k]), 'event': str(why)})
+                    if why:
+                        events.append({'segment': sb.segment, 'stamp_ns': int(stamps[k]), 'event': str(why)})
                 timing['table'] += time.perf_counter() - t0
                 state['steps'] += b - a
 
