@@ -13,7 +13,10 @@ For each case (states / sensors) it times one full sample — sensor correction 
 * ``filterpy``: the same model and sensors driven through ``filterpy.kalman.ExtendedKalmanFilter``
   (its update and predict, the Euler step), a peer a user might pick. It is given our fastest
   Jacobians (``ObserverSystem.linearise``, the same forward mode as ours), so the ratio measures
-  the filter implementation, not the model.
+  the filter implementation, not the model;
+* ``filterpy-cs``: the same peer with complex-step Jacobians through the public batch evaluation
+  (``ObserverSystem.evaluate``), what a user who writes the Jacobians himself would do. The
+  ``peer/ours`` column is always against ``filterpy``.
 
 Where the formulations coincide (no correlation term S, no gating, one Euler step) the estimates
 of ours and filterpy's are compared over the run and must agree to 1e-9 (relative). Medians and
@@ -80,9 +83,10 @@ def make_peer(sysm, nm, chi0, P0):
     return peer
 
 
-def peer_step(peer, sysm, y, u):
+def peer_step(peer, sysm, y, u, forward=True):
     def jac(x):
-        return sysm.linearise(x, u) or complex_step(lambda c: sysm.evaluate(c, u.astype(c.dtype)), x)
+        lin = sysm.linearise(x, u) if forward else None
+        return lin or complex_step(lambda c: sysm.evaluate(c, u.astype(c.dtype)), x)
     (_, _), (_, H) = jac(peer.x)
     peer.update(y, HJacobian=lambda x: H, Hx=lambda x: sysm.evaluate(x, u)[1])
     (_, _), (F, _) = jac(peer.x)
@@ -119,6 +123,8 @@ def run_case(label, adapted, sensors, N):
 
     t_api = timed(step_ours, N)
     t_peer = timed(step_peer, N)
+    peer_cs = make_peer(sysm, nm, chi0, P0)
+    t_peer_cs = timed(lambda k: peer_step(peer_cs, sysm, Y[k], U[k], forward=False), N)
     t_ref = timed(lambda k: ref.step(Y[k], U[k]), min(N, 500))
     t_cs = timed(lambda k: cs.step(Y[k], U[k]), N)
     t0 = time.perf_counter()
@@ -133,7 +139,7 @@ def run_case(label, adapted, sensors, N):
     if err_block > 1e-12:
         raise SystemExit(f'ExtendedKalmanFilter.run differs from step by {err_block:.2e}')
     return label, {'kernel': t_kernel, 'api': t_api, 'block': t_block, 'api-cs': t_cs, 'reference': t_ref,
-                   'filterpy': t_peer}, err
+                   'filterpy': t_peer, 'filterpy-cs': t_peer_cs}, err
 
 
 def main(argv=None):
@@ -142,13 +148,13 @@ def main(argv=None):
     args = ap.parse_args(argv)
     print(f'machine: {describe()}')
     print(f'{args.steps} samples per case, T = {T} s; times per sample in microseconds\n')
-    print(f'{"case":40s} {"path":10s} {"median":>8s} {"p90":>8s} {"peer/ours":>10s} {"x real time":>12s}')
+    print(f'{"case":40s} {"path":12s} {"median":>8s} {"p90":>8s} {"peer/ours":>10s} {"x real time":>12s}')
     for label, adapted, sensors in CASES:
         label, times, err = run_case(label, adapted, sensors, args.steps)
         peer_med = np.median(times['filterpy'])
         for path, t in times.items():
             med, p90 = np.median(t) * 1e6, np.percentile(t, 90) * 1e6
-            print(f'{label:40s} {path:10s} {med:8.1f} {p90:8.1f} {peer_med * 1e6 / med:10.2f} {T / (med * 1e-6):12.0f}')
+            print(f'{label:40s} {path:12s} {med:8.1f} {p90:8.1f} {peer_med * 1e6 / med:10.2f} {T / (med * 1e-6):12.0f}')
         ok = err < 1e-9
         print(f'{"":40s} estimates vs filterpy: max relative difference {err:.2e} ({"agree" if ok else "DIFFER"})\n')
         if not ok:

@@ -198,8 +198,10 @@ def load_statistics(Fz, J, alpha_sae, P):
 
 @njit(cache=True)
 def ekf_step(chi, P, y, steer, w, eta_base, adapted, opt, sens, Q, R, S, T, frozen, plo, phi,
-             lower, upper, corr_mode, gate, max_step_rho, max_sub, p_max, tape):
+             lower, upper, corr_mode, gate, max_step_rho, max_sub, p_max, tape, check_prior=True):
     """Update (19) then propagation (18), as ``ExtendedKalmanFilter.update`` and ``predict``.
+    ``check_prior=False`` skips the health check of (chi, P), for a caller that has just had
+    them from a healthy sample.
 
     Returns (chi_k+1(-), P_k+1(-), chi_k(+), P_k(+), y_pred, innovation, S_all, used, rejected,
     nis, status, index, loads, counts); ``loads`` (3, 4) = Fz, Fz_std, alpha at chi_k(+), P_k(+)
@@ -209,7 +211,7 @@ def ekf_step(chi, P, y, steer, w, eta_base, adapted, opt, sens, Q, R, S, T, froz
     m = y.size
     chi = chi.copy()
     P = P.copy()
-    st, ix = health(chi, P, lower, upper, p_max)
+    st, ix = health(chi, P, lower, upper, p_max) if check_prior else (OK, 0)
     y_pred = np.full(m, np.nan)
     innov = np.full(m, np.nan)
     Sall = np.full((m, m), np.nan)
@@ -225,7 +227,15 @@ def ekf_step(chi, P, y, steer, w, eta_base, adapted, opt, sens, Q, R, S, T, froz
 
     # -- correction (19), Joseph form ---------------------------------------------------------
     f, y_pred, F, H, _, _, _ = linearise(chi, steer, w, eta_base, adapted, opt, sens, tape)
-    Sall = sandwich(H, P) + R
+    HP = matmul(H, P)
+    Sall = np.empty((m, m))
+    for i in range(m):
+        for j in range(i + 1):
+            v = R[i, j]
+            for a in range(n):
+                v += HP[i, a] * H[j, a]
+            Sall[i, j] = v
+            Sall[j, i] = v
     nused = 0
     for j in range(m):
         if np.isfinite(y[j]):
@@ -255,7 +265,7 @@ def ekf_step(chi, P, y, steer, w, eta_base, adapted, opt, sens, Q, R, S, T, froz
         if not ok:
             return (chi, P, chi, P, y_pred, innov, Sall, used, rejected, 0.0, INNOVATION_NOT_PD, 0, loads,
                     (nused, m - nused - n_nonfinite, n_nonfinite))
-        K = cho_solve(Ls, matmul(Hv, P)).T                 # P H^T S^-1
+        K = cho_solve(Ls, gather(HP, idx, all_n)).T        # P H^T S^-1
         for i in range(n):
             if frozen[i]:
                 for a in range(nused):
@@ -343,7 +353,7 @@ def ekf_run(chi, P, Y, steer, w, k0, steps0, good_every, out, eta_base, adapted,
     for k in range(k0, N):
         c, Pn, cp, Pp, yp, e, Sall, u, rj, v, st, _, ld, _ = ekf_step(
             chi, P, Y[k], steer[k], w[k], eta_base, adapted, opt, sens, Q, R, S, T, frozen, plo, phi,
-            lower, upper, corr_mode, gate, max_step_rho, max_sub, p_max, tape)
+            lower, upper, corr_mode, gate, max_step_rho, max_sub, p_max, tape, k == k0)
         if st != OK:
             return k, chi, P, good_chi, good_P, good_set
         chi, P = c, Pn
