@@ -212,9 +212,7 @@ def ekf_step(chi, P, y, steer, w, eta_base, adapted, opt, sens, Q, R, S, T, froz
     chi = chi.copy()
     P = P.copy()
     st, ix = health(chi, P, lower, upper, p_max) if check_prior else (OK, 0)
-    y_pred = np.full(m, np.nan)
     innov = np.full(m, np.nan)
-    Sall = np.full((m, m), np.nan)
     used = np.zeros(m, np.bool_)
     rejected = np.zeros(m, np.bool_)
     loads = np.full((3, 4), np.nan)
@@ -223,7 +221,8 @@ def ekf_step(chi, P, y, steer, w, eta_base, adapted, opt, sens, Q, R, S, T, froz
         if not np.isfinite(y[j]):
             n_nonfinite += 1
     if st != OK:
-        return chi, P, chi, P, y_pred, innov, Sall, used, rejected, 0.0, st, ix, loads, (0, 0, n_nonfinite)
+        return (chi, P, chi, P, np.full(m, np.nan), innov, np.full((m, m), np.nan), used, rejected, 0.0, st, ix,
+                loads, (0, 0, n_nonfinite))
 
     # -- correction (19), Joseph form ---------------------------------------------------------
     f, y_pred, F, H, _, _, _ = linearise(chi, steer, w, eta_base, adapted, opt, sens, tape)
@@ -273,10 +272,12 @@ def ekf_step(chi, P, y, steer, w, eta_base, adapted, opt, sens, Q, R, S, T, froz
         for i in range(n):
             for a in range(nused):
                 chi[i] += K[i, a] * ev[a]
-        IKH = -matmul(K, Hv)
+        IKH = matmul(K, Hv)
         for i in range(n):
-            IKH[i, i] += 1.0
-        P = sandwich(IKH, P) + sandwich(K, Rv)
+            for j in range(n):
+                IKH[i, j] = (1.0 if i == j else 0.0) - IKH[i, j]
+        P = sandwich(IKH, P)
+        P += sandwich(K, Rv)
         sol = cho_solve(Ls, ev.reshape(nused, 1))
         for a in range(nused):
             nis += ev[a] * sol[a, 0]
@@ -306,18 +307,20 @@ def ekf_step(chi, P, y, steer, w, eta_base, adapted, opt, sens, Q, R, S, T, froz
             for i in range(n):
                 for a in range(nused):
                     corr[i] += SRinv[i, a] * (y[idx[a]] - y_post[idx[a]])
-    Qbar = 0.5 * (Qbar + Qbar.T)
     for i in range(n):
         if frozen[i]:
             corr[i] = 0.0
-            for j in range(n):
-                Qbar[i, j] = 0.0
-                Qbar[j, i] = 0.0
     rho = 0.0
     for i in range(n):
         rho = max(rho, 2.0 * abs(G[i, i]))
     nsub = int(min(max_sub, max(1.0, np.ceil(T * rho / max_step_rho))))
     h = T / nsub
+    hQ = np.empty((n, n))                   # h Q-bar, symmetric, without the frozen states
+    for i in range(n):
+        for j in range(i + 1):
+            v = 0.0 if frozen[i] or frozen[j] else h * (0.5 * (Qbar[i, j] + Qbar[j, i]))
+            hQ[i, j] = v
+            hQ[j, i] = v
     for s in range(nsub):
         fi = f if s == 0 else derivative(chi, steer, w, eta_base, adapted, opt, sens)
         for i in range(n):
@@ -325,9 +328,9 @@ def ekf_step(chi, P, y, steer, w, eta_base, adapted, opt, sens, Q, R, S, T, froz
     Phi = h * G
     for i in range(n):
         Phi[i, i] += 1.0
-    hQ = h * Qbar
     for s in range(nsub):
-        P = sandwich(Phi, P) + hQ
+        P = sandwich(Phi, P)
+        P += hQ
     for i in range(5, n):
         chi[i] = min(max(chi[i], plo[i - 5]), phi[i - 5])
     st, ix = health(chi, P, lower, upper, p_max)

@@ -373,5 +373,5 @@ def tape_linearise(code, const, outputs, start, n_rows, chi, steer, w, eta):
         if r >= 0:
             for j in range(n):
                 J[i, j] = D[r, j]
-    return (val[:n].copy(), val[n:n + m].copy(), J[:n].copy(), J[n:n + m].copy(), val[n + m:n + m + 4].copy(),
-            J[n + m:n + m + 4].copy(), val[n + m + 4:].copy(), True)
+    return (val[:n], val[n:n + m], J[:n], J[n:n + m], val[n + m:n + m + 4], J[n + m:n + m + 4], val[n + m + 4:],
+            True)
