@@ -532,18 +532,8 @@ class FilterHistory:
 
 def run_filter(ekf: ExtendedKalmanFilter, measurements: np.ndarray, inputs: np.ndarray,
                sensor_names: Sequence[str] | None = None) -> FilterHistory:
-    """Run ``ekf`` over (N, m) measurements and (N, 2) inputs."""
-    N = len(measurements)
-    n, m = ekf.system.n, ekf.system.m
-    out = FilterHistory(tuple(ekf.system.state_names), tuple(sensor_names or range(m)),
-                        np.empty((N, n)), np.empty((N, n)), np.empty((N, m)), np.empty((N, m)),
-                        np.empty((N, m)), np.empty(N), np.empty(N, dtype=int), [])
-    for k in range(N):
-        r = ekf.step(measurements[k], inputs[k])
-        out.chi[k], out.std[k] = r.chi, r.std
-        out.y_pred[k], out.innovation[k] = r.y_pred, r.innovation
-        out.innovation_std[k] = np.sqrt(np.diag(r.innovation_cov))
-        out.nis[k], out.dof[k] = r.nis, r.dof
-        if r.event:
-            out.events.append((k, r.event))
-    return out
+    """Run ``ekf`` over (N, m) measurements and (N, 2) inputs (``ExtendedKalmanFilter.run``)."""
+    r = ekf.run(measurements, inputs)
+    m = ekf.system.m
+    return FilterHistory(tuple(ekf.system.state_names), tuple(sensor_names or range(m)), r.chi, r.std, r.y_pred,
+                         r.innovation, np.sqrt(r.innovation_var), r.nis, r.dof, r.events)
