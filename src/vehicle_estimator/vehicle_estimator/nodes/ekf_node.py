@@ -47,7 +47,7 @@ from .ros import StartupError, check_overrides, declare, executor_kind, main_of,
 from .sync import InputHold, StampSynchronizer, sample_inputs
 
 NODE_NAME = 'ekf_node'
-#: rclpy's EventsExecutor: a third less CPU than the SingleThreadedExecutor at 50 Hz (benchmarks/node_bench.py);
+#: rclpy's EventsExecutor: ~40 % less CPU than the SingleThreadedExecutor at 50 Hz (benchmarks/node_bench.py);
 #: VEHICLE_ESTIMATOR_EXECUTOR=single runs the node on the latter
 EXECUTOR = 'events'
 #: parameter name (under ``topics.``) -> default topic
