@@ -91,8 +91,13 @@ def run(ros_env, rclpy_context, tmp_path_factory):
         t_kill = time.monotonic()
         obs.spin_until(lambda: time.monotonic() - t_kill >= DOWN, 'simulator down', [ekf])
         down_diags = len(obs.diagnostics)
+        last1 = I.stamp_ns(obs.received[I.TOPIC_STATE][-1]['header'])          # the first run's last estimate
         procs['sim2'] = sim2 = sim_node(ros_env, logs, 'sim_node_2', DURATION2)
-        obs.spin_until(lambda: sim2.poll() is not None, 'the second run', [ekf, sim2], timeout=60)
+        n2 = int(round(DURATION2 / T)) + 1
+        obs.spin_until(lambda: sum(I.stamp_ns(m['header']) > last1 for m in obs.received[I.TOPIC_STATE][n_killed:])
+                       >= n2, 'the second run', [ekf, sim2], timeout=60)
+        run2_diags = len(obs.diagnostics)       # after this the simulator waits for acknowledgements, then exits
+        obs.spin_until(lambda: sim2.poll() is not None, 'the second simulator to exit', [ekf, sim2], timeout=30)
         truth2 = [m for m in obs.received[I.TOPIC_GROUND_TRUTH][n_killed:]]
         obs.spin_until(lambda: obs.received[I.TOPIC_STATE] and truth2
                        and obs.received[I.TOPIC_STATE][-1]['header'] == truth2[-1]['header'], 'the last estimates',
@@ -102,7 +107,7 @@ def run(ros_env, rclpy_context, tmp_path_factory):
         alive = ekf.poll() is None
         rc = ekf.stop(signal.SIGTERM)
         yield SimpleNamespace(received=list(obs.received[I.TOPIC_STATE]), truth=list(obs.received[I.TOPIC_GROUND_TRUTH]),
-                              diags=list(obs.diagnostics), down_diags=down_diags, alive=alive, rc=rc, log=ekf.output(),
+                              diags=list(obs.diagnostics), down_diags=down_diags, run2_diags=run2_diags, alive=alive, rc=rc, log=ekf.output(),
                               rc1=rc1, killed_pid=killed_pid, sim2_rc=sim2.poll(), wall=time.monotonic() - t0,
                               sim1_log=sim1.output())
     finally:
@@ -144,9 +149,12 @@ def test_the_dead_simulator_is_reported_warn_then_error_then_ok_again(run):
     assert 'no sample processed' in error[-1].message
     # WARN before ERROR, and OK again once the new simulator publishes
     assert run.diags.index(warn[0]) < run.diags.index(error[0])
-    after = run.diags[run.down_diags:]
-    assert any(x.level == 0 and x.message == 'running' for x in after), seen
-    assert run.diags[-1].level == 0, seen
+    # OK again with the new simulator's samples, and OK while they flow (after its end the node
+    # rightly reports the silence again)
+    after = run.diags[run.down_diags:run.run2_diags]
+    first_ok = next(i for i, x in enumerate(after) if x.level == 0 and x.message == 'running')
+    assert first_ok < len(after) - 5, seen
+    assert all(x.level == 0 for x in after[first_ok:]), [(x.level, x.message) for x in after[first_ok:]]
 
 
 def test_the_stamp_gap_is_counted_and_every_sample_of_the_new_run_estimated_once(run, reference):
