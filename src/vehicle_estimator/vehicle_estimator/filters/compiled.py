@@ -198,15 +198,17 @@ def load_statistics(Fz, J, alpha_sae, P):
 
 @njit(cache=True)
 def ekf_step(chi, P, y, steer, w, eta_base, adapted, opt, sens, Q, R, S, T, frozen, plo, phi,
-             lower, upper, corr_mode, gate, max_step_rho, max_sub, p_max, tape, check_prior=True):
-    """Update (19) then propagation (18), as ``ExtendedKalmanFilter.update`` and ``predict``.
-    ``check_prior=False`` skips the health check of (chi, P), for a caller that has just had
-    them from a healthy sample.
+             lower, upper, corr_mode, gate, max_step_rho, max_sub, p_max, limits, tape, check_prior=True):
+    """Update (19) then propagation (18), as ``ExtendedKalmanFilter.update`` and ``predict``,
+    with the readings beyond ``limits`` (the sensors' physical range) skipped first, as
+    ``ExtendedKalmanFilter._in_range``. ``check_prior=False`` skips the health check of
+    (chi, P), for a caller that has just had them from a healthy sample.
 
     Returns (chi_k+1(-), P_k+1(-), chi_k(+), P_k(+), y_pred, innovation, S_all, used, rejected,
     nis, status, index, loads, counts); ``loads`` (3, 4) = Fz, Fz_std, alpha at chi_k(+), P_k(+)
     from the propagation's own linearisation (NaN where the correction failed); ``counts`` =
-    (used, rejected, non-finite) measurements."""
+    (used, rejected, non-finite, out of range) measurements (a reading out of range is also
+    non-finite once skipped)."""
     n = chi.size
     m = y.size
     chi = chi.copy()
@@ -216,13 +218,18 @@ def ekf_step(chi, P, y, steer, w, eta_base, adapted, opt, sens, Q, R, S, T, froz
     used = np.zeros(m, np.bool_)
     rejected = np.zeros(m, np.bool_)
     loads = np.full((3, 4), np.nan)
+    y = y.copy()
+    n_out = 0
     n_nonfinite = 0
     for j in range(m):
+        if abs(y[j]) > limits[j]:
+            y[j] = np.nan
+            n_out += 1
         if not np.isfinite(y[j]):
             n_nonfinite += 1
     if st != OK:
         return (chi, P, chi, P, np.full(m, np.nan), innov, np.full((m, m), np.nan), used, rejected, 0.0, st, ix,
-                loads, (0, 0, n_nonfinite))
+                loads, (0, 0, n_nonfinite, n_out))
 
     # -- correction (19), Joseph form ---------------------------------------------------------
     f, y_pred, F, H, _, _, _ = linearise(chi, steer, w, eta_base, adapted, opt, sens, tape)
@@ -263,7 +270,7 @@ def ekf_step(chi, P, y, steer, w, eta_base, adapted, opt, sens, Q, R, S, T, froz
         Ls, ok = cholesky(Sv)
         if not ok:
             return (chi, P, chi, P, y_pred, innov, Sall, used, rejected, 0.0, INNOVATION_NOT_PD, 0, loads,
-                    (nused, m - nused - n_nonfinite, n_nonfinite))
+                    (nused, m - nused - n_nonfinite, n_nonfinite, n_out))
         K = cho_solve(Ls, gather(HP, idx, all_n)).T        # P H^T S^-1
         for i in range(n):
             if frozen[i]:
@@ -283,7 +290,7 @@ def ekf_step(chi, P, y, steer, w, eta_base, adapted, opt, sens, Q, R, S, T, froz
             nis += ev[a] * sol[a, 0]
         for i in range(5, n):
             chi[i] = min(max(chi[i], plo[i - 5]), phi[i - 5])
-    counts = (nused, m - nused - n_nonfinite, n_nonfinite)
+    counts = (nused, m - nused - n_nonfinite, n_nonfinite, n_out)
     st, ix = health(chi, P, lower, upper, p_max)
     if st != OK:
         return chi, P, chi, P, y_pred, innov, Sall, used, rejected, nis, st, ix, loads, counts
@@ -339,7 +346,7 @@ def ekf_step(chi, P, y, steer, w, eta_base, adapted, opt, sens, Q, R, S, T, froz
 
 @njit(cache=True)
 def ekf_run(chi, P, Y, steer, w, k0, steps0, good_every, out, eta_base, adapted, opt, sens, Q, R, S, T, frozen,
-            plo, phi, lower, upper, corr_mode, gate, max_step_rho, max_sub, p_max, tape):
+            plo, phi, lower, upper, corr_mode, gate, max_step_rho, max_sub, p_max, limits, tape):
     """``ekf_step`` over the rows ``k0:`` of ``Y`` while every sample is healthy, writing row k
     of the arrays ``out`` = (chi_post (N, n), P_post (N, n, n), y_pred, innovation, S_diag,
     used, rejected (N, m), nis (N,), Fz, Fz_std, alpha (N, 4)).
@@ -356,7 +363,7 @@ def ekf_run(chi, P, Y, steer, w, k0, steps0, good_every, out, eta_base, adapted,
     for k in range(k0, N):
         c, Pn, cp, Pp, yp, e, Sall, u, rj, v, st, _, ld, _ = ekf_step(
             chi, P, Y[k], steer[k], w[k], eta_base, adapted, opt, sens, Q, R, S, T, frozen, plo, phi,
-            lower, upper, corr_mode, gate, max_step_rho, max_sub, p_max, tape, k == k0)
+            lower, upper, corr_mode, gate, max_step_rho, max_sub, p_max, limits, tape, k == k0)
         if st != OK:
             return k, chi, P, good_chi, good_P, good_set
         chi, P = c, Pn

@@ -361,9 +361,9 @@ class ExtendedKalmanFilter:
 
         A prior, correction or propagation that leaves the filter unusable (see ``_health``)
         restores the last good state, and the result carries the reason in ``event``."""
-        y = self._in_range(y)
         if self._compiled:
-            return self._step_compiled(y, inputs)
+            return self._step_compiled(y, inputs)        # the range check is in the compiled sample
+        y = self._in_range(y)
         # Non-finite intermediate values are caught by the health check, not by warnings.
         with np.errstate(all='ignore'):
             return self._step(y, inputs)
@@ -408,6 +408,12 @@ class ExtendedKalmanFilter:
         compiled.P_NOT_PD: 'covariance lost positive-definiteness',
     }
 
+    def _limits(self) -> np.ndarray:
+        limits = getattr(self.system, 'measurement_limits', None)
+        if limits is None or np.shape(limits) != (self.system.m,):
+            return np.full(self.system.m, np.inf)
+        return np.asarray(limits, dtype=float)
+
     def _compiled_args(self) -> tuple:
         """The constant arguments of the compiled sample (built on first use, after ``freeze``)."""
         if self._args is None:
@@ -415,7 +421,7 @@ class ExtendedKalmanFilter:
             self._args = (sysm.eta, sysm.adapted_index, sysm._opt, sysm._sens, self.Q, self.R, self.S, o.T,
                           self.frozen.copy(), sysm.lower[5:].copy(), sysm.upper[5:].copy(), self._lower, self._upper,
                           self._corr_code, self._gate or 0.0, o.max_step_rho, o.max_substeps, o.p_max,
-                          sysm.tape.args() if o.jacobian == 'forward' else compiled.NO_TAPE)
+                          self._limits(), sysm.tape.args() if o.jacobian == 'forward' else compiled.NO_TAPE)
         return self._args
 
     def _step_compiled(self, y: np.ndarray, inputs: np.ndarray) -> StepResult:
@@ -429,7 +435,8 @@ class ExtendedKalmanFilter:
         sysm = self.system
         self._compiled_args()
         (chi, P, chi_post, P_post, y_pred, innov, Sall, used, rejected, nis, status, index, loads,
-         (n_used, n_rejected, n_nonfinite)) = compiled.ekf_step(self.chi, self.P, y, steer, w, *self._args)
+         (n_used, n_rejected, n_nonfinite, n_out)) = compiled.ekf_step(self.chi, self.P, y, steer, w, *self._args)
+        self.counters.measurements_out_of_range += n_out
         self.counters.measurements_nonfinite += n_nonfinite
         self.counters.measurements_rejected += n_rejected
         self.counters.measurements_used += n_used
