@@ -36,7 +36,7 @@ from vehicle_estimator.estimator import Estimator
 from vehicle_estimator.nodes.launch import NodeProcess
 from vehicle_estimator.nodes.sync import sample_inputs
 
-from .test_nodes_live import STATES, Observer
+from .test_nodes_live import STATES, Observer, distinct_reports
 
 pytestmark = [pytest.mark.ros, pytest.mark.filterwarnings('ignore::DeprecationWarning:lark')]
 
@@ -284,12 +284,7 @@ def test_missing_steer_holds_the_input_then_the_estimate_and_reports_it(run):
 
 def test_events_in_order(run):
     """The sequence of distinct /diagnostics reports (printed with -s: the README table's source)."""
-    seen = []
-    for x in run.diags:
-        if not seen or seen[-1] != (x.level, x.message):
-            seen.append((x.level, x.message))
-    for level, message in seen:
-        print(f'  {level} {message}')
+    seen = distinct_reports(run.diags)
     print({k: run.diags[-1].values[k] for k in (
         'samples_processed', 'samples_incomplete', 'samples_held_no_input', 'inputs_held', 'messages_late_dropped',
         'messages_duplicate', 'messages_out_of_order', 'sync_gap_waits', 'sync_timeouts', 'measurements_rejected',

@@ -28,7 +28,7 @@ import pytest
 from vehicle_estimator import interface as I
 from vehicle_estimator.nodes.launch import NodeProcess
 
-from .test_nodes_live import OUTPUTS, Observer, flat
+from .test_nodes_live import OUTPUTS, Observer, distinct_reports, flat
 
 pytestmark = [pytest.mark.ros, pytest.mark.filterwarnings('ignore::DeprecationWarning:lark')]
 
@@ -157,12 +157,7 @@ def test_reversing_is_estimated_as_reversing(run, segments):
 
 
 def test_diagnostics_stay_sane(run, segments):
-    seen = []
-    for x in run.diags:
-        if not seen or seen[-1] != (x.level, x.message):
-            seen.append((x.level, x.message))
-    for level, message in seen:
-        print(f'  {level} {message}')
+    seen = distinct_reports(run.diags)
     assert all(x.level < 2 for x in run.diags), seen
     assert not any('non-finite' in x.message for x in run.diags), seen
     allowed = ('running', 'waiting for inputs', 'filter reset: time jump back')

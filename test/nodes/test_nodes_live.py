@@ -43,6 +43,17 @@ STATES = ('u', 'v', 'p', 'r', 'roll', 'sideslip')
 CONTRACT_NONFINITE = {'pitch', 'heave', 'gate'}
 
 
+def distinct_reports(diags):
+    """The sequence of distinct (level, message) /diagnostics reports, printed (seen with -s)."""
+    seen = []
+    for x in diags:
+        if not seen or seen[-1] != (x.level, x.message):
+            seen.append((x.level, x.message))
+    for level, message in seen:
+        print(f'  {level} {message}')
+    return seen
+
+
 def stamp_ns(k):
     return int(round(START * 1e9)) + int(round(k * T * 1e9))
 

@@ -28,7 +28,7 @@ from vehicle_estimator.estimator import Estimator
 from vehicle_estimator.nodes.launch import NodeProcess
 from vehicle_estimator.nodes.sync import sample_inputs
 
-from .test_nodes_live import STATES, Observer
+from .test_nodes_live import STATES, Observer, distinct_reports
 
 pytestmark = [pytest.mark.ros, pytest.mark.filterwarnings('ignore::DeprecationWarning:lark')]
 
@@ -133,12 +133,7 @@ def test_the_killed_simulator_was_killed_and_ekf_node_survived(run):
 
 
 def test_the_dead_simulator_is_reported_warn_then_error_then_ok_again(run):
-    seen = []
-    for x in run.diags:
-        if not seen or seen[-1] != (x.level, x.message):
-            seen.append((x.level, x.message))
-    for level, message in seen:
-        print(f'  {level} {message}')
+    seen = distinct_reports(run.diags)
     down = run.diags[:run.down_diags]
     warn = [x for x in down if x.level == 1 and x.message.startswith('no data on')]
     error = [x for x in down if x.level == 2 and x.message.startswith('stale:')]

@@ -25,7 +25,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from .timeline import STEP_TOLERANCE, OrderStats, front_wheels, sample_hold, sample_window
+from .timeline import STEP_TOLERANCE, OrderStats, front_wheels, order_rule, sample_hold, sample_window
 
 INF = np.iinfo(np.int64).max
 NEG = np.iinfo(np.int64).min
@@ -174,24 +174,7 @@ class StreamTimeline:
             keep = None
             tp.cur = int(stamps[-1])
         else:
-            keep = np.zeros(n, bool)
-            piece = np.zeros(n, np.int64)
-            cur, p, st = tp.cur, tp.piece, tp.stats
-            for i, s in enumerate(stamps.tolist()):
-                if cur is None or s > cur:
-                    keep[i] = True
-                    cur = s
-                elif s <= cur - self.jump_ns:
-                    p += 1
-                    st.jumps += 1
-                    keep[i] = True
-                    cur = s
-                elif s == cur:
-                    st.duplicates += 1
-                else:
-                    st.out_of_order += 1
-                piece[i] = p
-            tp.cur, tp.piece = cur, p
+            keep, piece, tp.cur, tp.piece = order_rule(stamps, tp.cur, tp.piece, self.jump_ns, tp.stats)
             idx = np.flatnonzero(keep)
             stamps = stamps[idx]
             values = {k: np.asarray(v)[idx] for k, v in values.items()}

@@ -78,10 +78,19 @@ def pieces(stamps: np.ndarray, jump_ns: int) -> tuple[np.ndarray, np.ndarray, Or
         return np.zeros(0, bool), np.zeros(0, np.int64), st
     if n == 1 or bool(np.all(np.diff(stamps) > 0)):
         return np.ones(n, bool), np.zeros(n, np.int64), st
+    keep, piece, _, _ = order_rule(stamps, None, 0, jump_ns, st)
+    return keep, piece, st
+
+
+def order_rule(stamps: np.ndarray, cur: int | None, p: int, jump_ns: int,
+               st: OrderStats) -> tuple[np.ndarray, np.ndarray, int | None, int]:
+    """The order rule over ``stamps`` after the newest kept stamp ``cur`` of piece ``p``: a newer
+    stamp is kept, one at least ``jump_ns`` older starts the next piece (a time jump), an equal
+    one is a duplicate and an older one out of order (both dropped, counted in ``st``).
+    Returns (kept mask, piece of each message, the newest kept stamp, the last piece)."""
+    n = len(stamps)
     keep = np.zeros(n, bool)
     piece = np.zeros(n, np.int64)
-    cur = None
-    p = 0
     for i, s in enumerate(stamps.tolist()):
         if cur is None or s > cur:
             keep[i] = True
@@ -96,7 +105,7 @@ def pieces(stamps: np.ndarray, jump_ns: int) -> tuple[np.ndarray, np.ndarray, Or
         else:
             st.out_of_order += 1
         piece[i] = p
-    return keep, piece, st
+    return keep, piece, cur, p
 
 
 def decimate(stamps: np.ndarray, T_ns: int) -> np.ndarray:
