@@ -204,7 +204,7 @@ def test_cli_sim_to_bag_then_replay_writes_every_output(tmp_path, noise_file, ca
     from vehicle_estimator.cli import main
     bag = tmp_path / 'run'
     assert main(['sim-to-bag', 'step_steer', '--out', str(bag), '--duration', '1.5', '--seed', '3',
-                 '--perturb', 'h=0.1', '--start-time', '100']) == 0
+                 '--perturb', 'h=0.1', '--start-time', '1765600000']) == 0      # an epoch stamp, as a car logs
     b = bags.open_bag(bag)
     assert itf.TOPIC_TRUE_PARAMETERS in b.topics and bags.read_description(b.custom_data)['perturb'] == {'h': 0.1}
     assert main(['sim-to-bag', 'step_steer', '--out', str(bag)]) == 2          # exists: not overwritten
@@ -221,9 +221,12 @@ def test_cli_sim_to_bag_then_replay_writes_every_output(tmp_path, noise_file, ca
     for c in ('t', 'stamp_ns', 'u', 'sideslip_std', 'h', 'b_std', 'fz_rear_right_std', 'innov_ay_rear',
               'true_u', 'true_h', 'true_fz_front_left'):
         assert c in header, c
+    rows = np.loadtxt(out / 'estimates.csv', delimiter=',', skiprows=1, usecols=(0, 1), dtype=np.float64)
+    # t counts from the first step, so that '%.10g' keeps sub-millisecond steps of epoch stamps
+    assert rows[0, 0] == 0.0 and np.allclose(np.diff(rows[:, 0]), 0.02, rtol=0, atol=1e-9)
     import yaml
     s = yaml.safe_load((out / 'summary.yaml').read_text())
-    assert s['steps']['first_stamp_ns'] == 100_000_000_000 and 'h' in s['rms_vs_truth']
+    assert s['steps']['first_stamp_ns'] == 1_765_600_000_000_000_000 and 'h' in s['rms_vs_truth']
     assert main(['bag-info', str(bag), '--fields']) == 0
     assert 'parameters[i].value' in capsys.readouterr().out
 

@@ -139,6 +139,7 @@ class _Table:
         self.max_points = max(1, max_points)
         self.stride = 1
         self.count = 0
+        self.t0_ns: int | None = None
         self.csv_path = csv_path
         self.csv_tmp = None
         self.fh = None
@@ -157,7 +158,11 @@ class _Table:
             return
         m = len(self.sensors)
         arr = np.empty((K, len(self.columns)))
-        arr[:, 0] = stamps / 1e9
+        if self.t0_ns is None:
+            self.t0_ns = int(stamps[0])
+        # seconds since the first step: '%.10g' keeps microseconds for hours of log, where the
+        # absolute epoch time (stamp_ns holds it exactly) would print to the second
+        arr[:, 0] = (np.asarray(stamps, dtype=np.int64) - self.t0_ns) / 1e9
         arr[:, 1] = stamps
         arr[:, 2] = seg
         arr[:, 3] = steer
