@@ -432,3 +432,16 @@ def test_compiled_record_walk_reads_what_the_record_loop_reads(tmp_path, monkeyp
     assert {'NoneType', 'BagTruncatedError', 'BagCorruptError'} <= errors
     monkeypatch.setattr(mcapio, '_WALK', None)
     assert mcapio._walker() is not None          # numba is there: the first scan of each pair was compiled
+
+
+@pytest.mark.parametrize('batch_messages', [1, 10**9])      # raised inside the walk, and at the final flush
+def test_an_error_of_the_batch_consumer_is_not_reported_as_bag_damage(test_bag, batch_messages):
+    class ConsumerBug(ValueError):
+        pass
+
+    def consumer(batch):
+        raise ConsumerBug('the consumer failed, not the file')
+    reader = mcapio.McapReader(mcap_of(test_bag))
+    with pytest.raises(ConsumerBug):
+        reader.scan(on_batch=consumer, batch_messages=batch_messages)
+    assert reader.scan().error is None                        # the file itself reads cleanly

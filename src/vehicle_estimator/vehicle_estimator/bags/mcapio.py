@@ -87,6 +87,14 @@ def _bytes_field(buf: bytes | memoryview, pos: int) -> tuple[bytes, int]:
     return bytes(buf[pos + 4:pos + 4 + n]), pos + 4 + n
 
 
+class _ConsumerError(Exception):
+    """Carries an exception raised by a batch consumer past the reader's own error handling."""
+
+    def __init__(self, error: Exception) -> None:
+        super().__init__(str(error))
+        self.error = error
+
+
 @dataclass
 class Schema:
     id: int
@@ -264,7 +272,10 @@ class McapReader:
             nonlocal kept
             if on_batch is None or not kept:
                 return
-            on_batch(ScanResult(dict(times), dict(datas), dict(order), kept))
+            try:
+                on_batch(ScanResult(dict(times), dict(datas), dict(order), kept))
+            except Exception as exc:     # the consumer's error, not the file's: passed on unchanged
+                raise _ConsumerError(exc) from exc
             for cid in list(times):
                 times[cid], datas[cid], order[cid] = [], [], []
             kept = 0
@@ -396,8 +407,13 @@ class McapReader:
                                             f'{pos} of {self.size}: {res.messages} messages, the last at log time '
                                             f'{_fmt_ns(last_time)}', path=self.path, offset=pos, size=self.size,
                                             messages=res.messages, last_time_ns=last_time)
+            except _ConsumerError as exc:
+                raise exc.error from None
         res.offset = pos
-        flush()
+        try:
+            flush()
+        except _ConsumerError as exc:
+            raise exc.error from None
         return res
 
     def _partial_chunk(self, body: bytes) -> bytes:

@@ -288,15 +288,6 @@ def _drop_columns(path: Path, drop: list[int]) -> None:
     os.replace(tmp, path)
 
 
-class _Abort(Exception):
-    """Carries an exception of the replay out of the bag reader's callback (which takes
-    ValueErrors for damaged records)."""
-
-    def __init__(self, exc: BaseException) -> None:
-        super().__init__(str(exc))
-        self.exc = exc
-
-
 class _Outputs:
     """Encodes and writes the four output topics of blocks of estimates, column-wise."""
 
@@ -464,19 +455,14 @@ def replay(bag_path: str | os.PathLike, config: EstimatorConfig | dict | str | o
     def sink(batch) -> None:
         t = time.perf_counter()
         try:
-            process(batch)
-        except Exception as exc:    # out of the reader's callback without being taken for bag damage
-            raise _Abort(exc) from exc
+            process(batch)          # an error here passes the reader unchanged (not bag damage)
         finally:
             timing['sink'] += time.perf_counter() - t
 
     ok_end = False
     try:
         t0 = time.perf_counter()
-        try:
-            read = bag.read(plan.needed, sink=sink, batch_messages=batch_messages)
-        except _Abort as a:
-            raise a.exc from None
+        read = bag.read(plan.needed, sink=sink, batch_messages=batch_messages)
         t_read = time.perf_counter() - t0 - timing['sink']
         t1 = time.perf_counter()
         blocks = tl.finish()
