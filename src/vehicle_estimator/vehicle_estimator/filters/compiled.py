@@ -197,11 +197,21 @@ def load_statistics(Fz, J, alpha_sae, P):
 
 
 @njit(cache=True)
+def decorrelation(Q, Rv, Sv):
+    """S R^-1 and Q - S R^-1 S^T of the decorrelated form (18) for the sensors used."""
+    Lr, _ = cholesky(Rv)
+    SRinv = cho_solve(Lr, Sv.T.copy()).T
+    return SRinv, Q - matmul(SRinv, Sv.T.copy())
+
+
+@njit(cache=True)
 def ekf_step(chi, P, y, steer, w, eta_base, adapted, opt, sens, Q, R, S, T, frozen, plo, phi,
-             lower, upper, corr_mode, gate, max_step_rho, max_sub, p_max, limits, tape, check_prior=True):
+             lower, upper, corr_mode, gate, max_step_rho, max_sub, p_max, limits, SRinv_all, Qdec_all, tape,
+             check_prior=True):
     """Update (19) then propagation (18), as ``ExtendedKalmanFilter.update`` and ``predict``,
     with the readings beyond ``limits`` (the sensors' physical range) skipped first, as
-    ``ExtendedKalmanFilter._in_range``. ``check_prior=False`` skips the health check of
+    ``ExtendedKalmanFilter._in_range``. ``SRinv_all``, ``Qdec_all``: ``decorrelation`` for all
+    sensors (the common case, computed once). ``check_prior=False`` skips the health check of
     (chi, P), for a caller that has just had them from a healthy sample.
 
     Returns (chi_k+1(-), P_k+1(-), chi_k(+), P_k(+), y_pred, innovation, S_all, used, rejected,
@@ -304,12 +314,12 @@ def ekf_step(chi, P, y, steer, w, eta_base, adapted, opt, sens, Q, R, S, T, froz
     G = F
     Qbar = T * Q
     if corr_mode != CORR_NONE and nused > 0:
-        Sv = gather(S, all_n, idx)
-        Rv = gather(R, idx, idx)
-        Lr, _ = cholesky(Rv)
-        SRinv = cho_solve(Lr, Sv.T.copy()).T
+        if nused == m:                      # every sensor: S R^-1 and Q - S R^-1 S^T are constants
+            SRinv, Qdec = SRinv_all, Qdec_all
+        else:
+            SRinv, Qdec = decorrelation(Q, gather(R, idx, idx), gather(S, all_n, idx))
         G = F - matmul(SRinv, gather(H, idx, all_n))
-        Qbar = T * (Q - matmul(SRinv, Sv.T.copy()))
+        Qbar = T * Qdec
         if corr_mode == CORR_FULL:
             for i in range(n):
                 for a in range(nused):
@@ -346,7 +356,8 @@ def ekf_step(chi, P, y, steer, w, eta_base, adapted, opt, sens, Q, R, S, T, froz
 
 @njit(cache=True)
 def ekf_run(chi, P, Y, steer, w, k0, steps0, good_every, out, eta_base, adapted, opt, sens, Q, R, S, T, frozen,
-            plo, phi, lower, upper, corr_mode, gate, max_step_rho, max_sub, p_max, limits, tape):
+            plo, phi, lower, upper, corr_mode, gate, max_step_rho, max_sub, p_max, limits, SRinv_all, Qdec_all,
+            tape):
     """``ekf_step`` over the rows ``k0:`` of ``Y`` while every sample is healthy, writing row k
     of the arrays ``out`` = (chi_post (N, n), P_post (N, n, n), y_pred, innovation, S_diag,
     used, rejected (N, m), nis (N,), Fz, Fz_std, alpha (N, 4)).
@@ -363,7 +374,8 @@ def ekf_run(chi, P, Y, steer, w, k0, steps0, good_every, out, eta_base, adapted,
     for k in range(k0, N):
         c, Pn, cp, Pp, yp, e, Sall, u, rj, v, st, _, ld, _ = ekf_step(
             chi, P, Y[k], steer[k], w[k], eta_base, adapted, opt, sens, Q, R, S, T, frozen, plo, phi,
-            lower, upper, corr_mode, gate, max_step_rho, max_sub, p_max, limits, tape, k == k0)
+            lower, upper, corr_mode, gate, max_step_rho, max_sub, p_max, limits, SRinv_all, Qdec_all, tape,
+            k == k0)
         if st != OK:
             return k, chi, P, good_chi, good_P, good_set
         chi, P = c, Pn

@@ -421,7 +421,8 @@ class ExtendedKalmanFilter:
             self._args = (sysm.eta, sysm.adapted_index, sysm._opt, sysm._sens, self.Q, self.R, self.S, o.T,
                           self.frozen.copy(), sysm.lower[5:].copy(), sysm.upper[5:].copy(), self._lower, self._upper,
                           self._corr_code, self._gate or 0.0, o.max_step_rho, o.max_substeps, o.p_max,
-                          self._limits(), sysm.tape.args() if o.jacobian == 'forward' else compiled.NO_TAPE)
+                          self._limits(), *compiled.decorrelation(self.Q, self.R, self.S),
+                          sysm.tape.args() if o.jacobian == 'forward' else compiled.NO_TAPE)
         return self._args
 
     def _step_compiled(self, y: np.ndarray, inputs: np.ndarray) -> StepResult:
