@@ -21,7 +21,8 @@ rest of the replay call (configuration, opening the bag, set-up of decoders and 
 summary). End to end is the replay call's wall time (the imports before it are not counted,
 they are reported separately).
 
-Peak RSS is ``ru_maxrss`` of the replay process (equal to /proc/self/status VmHWM on Linux), and
+Peak RSS is VmHWM of the replay process (/proc/self/status; ``ru_maxrss`` is printed too, but
+on Linux it keeps the RSS of the parent at the fork, the benchmark's own, after execve), and
 the RSS after the imports, before the replay. The peer row reads and decodes the same input bag
 with rosbags alone (its Reader and ``deserialize_cdr``).
 """
@@ -132,7 +133,7 @@ def report(child: dict, what: str) -> None:
     print(f'  {"end to end":34s} {wall:8.3f} {"":>16s} {duration / wall:>12,.1f}')
     print(f'  filter: {tm["filter_s"] / steps * 1e6:.1f} us per step (first call included); imports before the '
           f'replay {child["import_s"]:.2f} s (not counted)')
-    print(f'  peak RSS {child["maxrss_mb"]:.0f} MB (VmHWM {child["vmhwm_mb"]:.0f} MB); after the imports '
+    print(f'  peak RSS {child["vmhwm_mb"]:.0f} MB (VmHWM; ru_maxrss {child["maxrss_mb"]:.0f} MB); after the imports '
           f'{child["rss_imports_mb"]:.0f} MB')
 
 
@@ -183,7 +184,7 @@ def main(argv: list[str] | None = None) -> int:
                 print(f'error: {child["error"]}')
                 return 1
             report(child, f'{what}, {bag.name}')
-            summary.append((bag.name, what, child['duration'] / child['wall'], child['maxrss_mb']))
+            summary.append((bag.name, what, child['duration'] / child['wall'], child['vmhwm_mb']))
         if child is not None and not args.no_peer:
             secs, n = rosbags_decode(bag, set(child['topics']))
             ours = child['timing']['read_s'] + child['timing']['decode_s']
