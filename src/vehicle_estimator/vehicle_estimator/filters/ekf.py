@@ -347,8 +347,8 @@ class ExtendedKalmanFilter:
         """``y`` (m,) or (N, m) with readings beyond the sensors' physical range replaced by NaN
         (counted)."""
         y = np.asarray(y, dtype=float)
-        limits = getattr(self.system, 'measurement_limits', None)
-        if limits is None or y.shape[-1:] != limits.shape:
+        limits = self._limits()
+        if y.shape[-1:] != limits.shape:
             return y
         bad = np.abs(y) > limits
         if bad.any():
@@ -409,6 +409,7 @@ class ExtendedKalmanFilter:
     }
 
     def _limits(self) -> np.ndarray:
+        """The sensors' physical ranges (inf where the system has none)."""
         limits = getattr(self.system, 'measurement_limits', None)
         if limits is None or np.shape(limits) != (self.system.m,):
             return np.full(self.system.m, np.inf)

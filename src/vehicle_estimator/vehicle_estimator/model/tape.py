@@ -143,9 +143,6 @@ class _Node:
         self.rec.emit(OP_GUARD_GE, self.i, other.i, const=1.0 if taken else 0.0)
         return taken
 
-    def __le__(self, o):
-        return self._lift(o).__ge__(self)
-
     def __array_ufunc__(self, ufunc, method, *inputs, **kwargs):
         if method != '__call__' or kwargs:
             return NotImplemented
@@ -153,14 +150,12 @@ class _Node:
             return inputs[0]._unary(ufunc)
         if len(inputs) == 1 and ufunc is np.negative:
             return -inputs[0]
-        binary = {np.add: '__add__', np.subtract: '__sub__', np.multiply: '__mul__',
-                  np.true_divide: '__truediv__', np.greater_equal: '__ge__', np.less_equal: '__le__'}
+        binary = {np.add: 'add', np.subtract: 'sub', np.multiply: 'mul', np.true_divide: 'truediv'}
         if len(inputs) == 2 and ufunc in binary:
             x, y = inputs
             if isinstance(x, _Node):
-                return getattr(x, binary[ufunc])(y)
-            return getattr(y, '__r' + binary[ufunc][2:])(x) if ufunc not in (np.greater_equal, np.less_equal) \
-                else getattr(y._lift(x), binary[ufunc])(y)
+                return getattr(x, f'__{binary[ufunc]}__')(y)
+            return getattr(y, f'__r{binary[ufunc]}__')(x)
         return NotImplemented
 
     def __bool__(self):
@@ -192,21 +187,18 @@ class Tape:
     outputs: np.ndarray   # (n + m + 8, 2): value node and tangent row of chidot, y, Fz, alpha
     start: int
     n_rows: int
-    n: int
-    m: int
 
     def args(self) -> tuple:
         return (self.code, self.const, self.outputs, self.start, self.n_rows)
 
 
-def record(n: int, adapted: np.ndarray, opt: np.ndarray, sens: np.ndarray, eta: np.ndarray,
-           chi: np.ndarray | None = None, steer: float = 0.0, w: float | None = None) -> Tape:
-    """Trace ``kernel.system_eval`` for this structure at a recording point (which only picks
-    the recorded branch of the guards: any point with all loads positive gives the same tape)."""
+def record(n: int, adapted: np.ndarray, opt: np.ndarray, sens: np.ndarray, eta: np.ndarray) -> Tape:
+    """Trace ``kernel.system_eval`` for this structure, recorded at straight running at 15 m/s
+    (the point only picks the recorded branch of the guards: all loads positive)."""
     py = _python_kernel()
     rec = _Recorder()
-    chi = np.r_[15.0, np.zeros(4), eta[adapted]] if chi is None else np.asarray(chi, dtype=float)
-    w = float(chi[0]) if w is None else w
+    chi = np.r_[15.0, np.zeros(4), eta[adapted]]
+    steer, w = 0.0, 15.0
     X = np.empty(n, dtype=object)
     for i in range(n):
         k = rec.emit(OP_CHI, a=i, owns=True)
@@ -224,10 +216,10 @@ def record(n: int, adapted: np.ndarray, opt: np.ndarray, sens: np.ndarray, eta: 
                    chidot, y, t4[0], t4[1], t4[2], t4[3])
     probe = _Node(rec, -1, -1, 0.0)
     outputs = [probe._lift(v) for v in (*chidot, *y, *t4[0], *t4[1])]
-    return _compact(rec, [(o.i, o.t) for o in outputs], n, m)
+    return _compact(rec, [(o.i, o.t) for o in outputs])
 
 
-def _compact(rec: _Recorder, outputs: list[tuple[int, int]], n: int, m: int) -> Tape:
+def _compact(rec: _Recorder, outputs: list[tuple[int, int]]) -> Tape:
     """Keep what an output or a guard needs, constants first; number the tangent rows."""
     K = len(rec.op)
     need_v = np.zeros(K, bool)
@@ -270,7 +262,7 @@ def _compact(rec: _Recorder, outputs: list[tuple[int, int]], n: int, m: int) -> 
         code[j] = (op, a, b, ta, tb, rows[k])
     const = np.array([rec.const[k] for k in keep])
     out = np.array([(new[i], rows[t] if t >= 0 else -1) for i, t in outputs], np.int64)
-    return Tape(code, const, out, start, n_rows, n, m)
+    return Tape(code, const, out, start, n_rows)
 
 
 @njit(cache=True)
