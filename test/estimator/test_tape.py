@@ -102,3 +102,31 @@ def test_recording_refuses_a_transcendental_function_of_a_value_with_a_tangent()
     assert float(np.sin(x.real).v) == pytest.approx(np.sin(0.3))
     with pytest.raises(tp.TapeError):
         bool(x)
+
+
+def test_the_work_space_keeps_zeros_beyond_each_rows_width_across_samples_and_fallbacks():
+    sysm = ObserverSystem(SensorSet.from_names(SENSORS), ('m', 'Ixx', 'Izz', 'b'))
+    tape = sysm.tape
+    rng = np.random.default_rng(3)
+    lifted = sysm.initial_state(20.0)
+    lifted[4] = 0.6
+    oks = [tp.tape_linearise(*tape.args(), chi, steer, w, sysm.eta)[-1]
+           for chi, steer, w in [*random_states(sysm, rng, 5), (lifted, 0.0, 20.0), *random_states(sysm, rng, 5)]]
+    assert not oks[5]                       # the lifted wheel left the replay half-way
+    rows = tape.code[:, 5] >= 0
+    width = np.zeros(tape.D.shape[0], np.int64)
+    width[tape.code[rows, 5]] = tape.code[rows, 6]
+    beyond = np.arange(sysm.n)[None, :] >= width[:, None]
+    assert np.count_nonzero(tape.D[beyond]) == 0
+    assert width.max() == sysm.n and width.mean() < sysm.n       # the order does shorten rows
+    assert sorted(tape.cols) == list(range(sysm.n))
+
+
+def test_recording_reuses_an_equal_instruction_and_drops_exact_identities():
+    rec = tp._Recorder()
+    a, b = (tp._Node(rec, k, k, v) for k, v in ((rec.emit(tp.OP_CHI, a=0, owns=True), 0.3),
+                                                (rec.emit(tp.OP_CHI, a=1, owns=True), 0.7)))
+    assert (a * b).i == (b * a).i == (a * b).i
+    assert (a - b).i != (b - a).i
+    assert (a * 1.0) is a and (a + 0.0) is a and (a / 1.0) is a
+    assert (1.0 / a).i != a.i and (0.0 - a).i != a.i

@@ -44,7 +44,8 @@ def complex_columns(chi, steer, w, eta_base, adapted, opt, sens):
 
 
 #: the ``tape`` argument that selects the complex step (``Tape.args()`` selects forward mode)
-NO_TAPE = (np.empty((0, 6), np.int64), np.empty(0), np.empty((0, 2), np.int64), 0, 0)
+NO_TAPE = (np.empty((0, 7), np.int64), np.empty(0), np.empty((0, 3), np.int64), np.empty(0, np.int64), 0, np.empty(0),
+           np.empty((0, 0)))
 
 
 @njit(cache=True)
@@ -52,9 +53,8 @@ def linearise(chi, steer, w, eta_base, adapted, opt, sens, tape):
     """f, h and their Jacobians F, H (20) at ``chi``, with the vertical loads Fz, dFz/dchi and
     the (SAE) slip angles from the same pass: forward mode on ``tape`` (``model/tape.py``), or
     the complex step where no tape is given or the sample leaves the tape's recorded branch."""
-    code, const, outputs, start, n_rows = tape
-    if code.shape[0] > 0:
-        f, y, F, H, Fz, JFz, alpha, ok = tape_linearise(code, const, outputs, start, n_rows, chi, steer, w, eta_base)
+    if tape[0].shape[0] > 0:
+        f, y, F, H, Fz, JFz, alpha, ok = tape_linearise(*tape, chi, steer, w, eta_base)
         if ok:
             return f, y, F, H, Fz, JFz, alpha
     cols_f, cols_y, cols_t = complex_columns(chi, steer, w, eta_base, adapted, opt, sens)

@@ -431,7 +431,7 @@ class ExtendedKalmanFilter:
         y = np.asarray(y, dtype=float)
         if y.shape != (self.system.m,):
             raise MeasurementError(f'expected {self.system.m} measurements, got shape {y.shape}')
-        steer, w = (float(v) for v in inputs) if len(inputs) == 2 else (np.nan, np.nan)
+        steer, w = (float(inputs[0]), float(inputs[1])) if len(inputs) == 2 else (np.nan, np.nan)
         if not (math.isfinite(steer) and math.isfinite(w)):
             raise MeasurementError(f'inputs must be 2 finite numbers [steer, w], got {inputs}')
         sysm = self.system
@@ -460,9 +460,8 @@ class ExtendedKalmanFilter:
             event = self._restore(reason)
             out_chi, out_P = self.chi.copy(), self.P.copy()
         self.counters.steps += 1
-        res = StepResult(chi=out_chi, P=out_P, y_pred=y_pred, innovation=innov,
-                         innovation_cov=Sall, used=used, rejected=rejected, nis=float(nis),
-                         dof=n_used, event=event, loads=None if event else (loads[0], loads[1], loads[2]))
+        res = StepResult(out_chi, out_P, y_pred, innov, Sall, used, rejected, nis, n_used, event,
+                         None if event else tuple(loads))
         return self._discarded(res) if event else res
 
     def run(self, Y: np.ndarray, inputs: np.ndarray) -> BlockResult:

@@ -35,6 +35,7 @@ from . import kernel
 (OP_CONST, OP_CHI, OP_STEER, OP_W, OP_ETA, OP_ADD, OP_SUB, OP_MUL, OP_DIV, OP_NEG,
  OP_ATAN, OP_SIN, OP_COS, OP_SQRT, OP_GUARD_GE) = range(15)
 _UNARY = {np.arctan: OP_ATAN, np.sin: OP_SIN, np.cos: OP_COS, np.sqrt: OP_SQRT}
+_COMMUTATIVE = (OP_ADD, OP_MUL)
 
 
 class TapeError(ValueError):
@@ -50,8 +51,16 @@ class _Recorder:
         self.tb: list[int] = []
         self.owns: list[bool] = []      # the instruction computes a tangent of its own
         self.const: list[float] = []
+        self._seen: dict[tuple, int] = {}
 
     def emit(self, op, a=-1, b=-1, ta=-1, tb=-1, owns=False, const=0.0) -> int:
+        """Append an instruction, or return the equal one already recorded (the kernel, written
+        for a compiler that eliminates common subexpressions, repeats some)."""
+        if op in _COMMUTATIVE and (a, ta) > (b, tb):
+            a, b, ta, tb = b, a, tb, ta         # exact: IEEE + and * commute
+        key = (op, float(const).hex()) if op == OP_CONST else (op, a, b, ta, tb, owns)
+        if op != OP_GUARD_GE and key in self._seen:
+            return self._seen[key]
         self.op.append(op)
         self.a.append(a)
         self.b.append(b)
@@ -59,6 +68,7 @@ class _Recorder:
         self.tb.append(tb)
         self.owns.append(owns)
         self.const.append(float(const))
+        self._seen[key] = len(self.op) - 1
         return len(self.op) - 1
 
 
@@ -81,8 +91,13 @@ class _Node:
         return _Node(self.rec, self.rec.emit(OP_CONST, const=c), -1, c)
 
     def _bin(self, op, other, value, swap=False):
-        if op == OP_MUL and not isinstance(other, _Node) and float(other) == 0.0:
-            return self._lift(0.0)         # the kernel's typed zeros (0.0 * u): no tangent
+        if not isinstance(other, _Node):
+            c = float(other)
+            if op == OP_MUL and c == 0.0:
+                return self._lift(0.0)     # the kernel's typed zeros (0.0 * u): no tangent
+            if (op == OP_MUL and c == 1.0) or (op == OP_DIV and c == 1.0 and not swap) or \
+                    (op == OP_ADD and c == 0.0) or (op == OP_SUB and c == 0.0 and not swap):
+                return self                # exact identities: x * 1, x / 1, x + 0, x - 0
         a, b = (self._lift(other), self) if swap else (self, self._lift(other))
         if op == OP_SUB and a.i == b.i and a.t >= 0 and b.t < 0:
             # x - x.real, the perturbation of a complex-step form: exactly 0, with x's tangent
@@ -178,18 +193,28 @@ def _python_kernel() -> types.SimpleNamespace:
 class Tape:
     """The recorded operations of ``kernel.system_eval`` for one structure (see module doc).
 
-    ``code`` rows are (op, a, b, ta, tb, row): operand values, the tangent rows of the operands
-    in this operation (-1: none) and the row of the result's own tangent (-1: none or shared).
-    Constants come first; ``start`` is the first instruction to run."""
+    ``code`` rows are (op, a, b, ta, tb, row, width): operand values, the tangent rows of the
+    operands in this operation (-1: none), the row of the result's own tangent (-1: none or
+    shared) and how many of its columns can be non-zero. Constants come first; ``start`` is the
+    first instruction to run.
 
-    code: np.ndarray      # (K, 6) int64
+    Tangent columns are stored in the order ``cols`` (column c holds d/d chi[cols[c]]), the
+    states most values depend on first, so that a tangent that depends on a few states is a
+    short leading stretch of its row (``width``) and the rest of the row is never touched.
+    ``V``, ``D``: the replay's work space (values, tangents), kept between calls: the constants'
+    slots of ``V`` and the structurally zero tail of each row of ``D`` are written once, here. The
+    compiled replay holds the GIL, so calls on one tape never overlap."""
+
+    code: np.ndarray      # (K, 7) int64
     const: np.ndarray     # (K,) constants (their slots are final), guard outcomes
-    outputs: np.ndarray   # (n + m + 8, 2): value node and tangent row of chidot, y, Fz, alpha
+    outputs: np.ndarray   # (n + m + 8, 3): value node, tangent row and its width, of chidot, y, Fz, alpha
+    cols: np.ndarray      # (n,) the state of each tangent column
     start: int
-    n_rows: int
+    V: np.ndarray         # (K,) work space
+    D: np.ndarray         # (rows, n) work space, zeros beyond each row's width
 
     def args(self) -> tuple:
-        return (self.code, self.const, self.outputs, self.start, self.n_rows)
+        return (self.code, self.const, self.outputs, self.cols, self.start, self.V, self.D)
 
 
 def record(n: int, adapted: np.ndarray, opt: np.ndarray, sens: np.ndarray, eta: np.ndarray) -> Tape:
@@ -216,10 +241,10 @@ def record(n: int, adapted: np.ndarray, opt: np.ndarray, sens: np.ndarray, eta: 
                    chidot, y, t4[0], t4[1], t4[2], t4[3])
     probe = _Node(rec, -1, -1, 0.0)
     outputs = [probe._lift(v) for v in (*chidot, *y, *t4[0], *t4[1])]
-    return _compact(rec, [(o.i, o.t) for o in outputs])
+    return _compact(rec, [(o.i, o.t) for o in outputs], n)
 
 
-def _compact(rec: _Recorder, outputs: list[tuple[int, int]]) -> Tape:
+def _compact(rec: _Recorder, outputs: list[tuple[int, int]], n: int) -> Tape:
     """Keep what an output or a guard needs, constants first; number the tangent rows."""
     K = len(rec.op)
     need_v = np.zeros(K, bool)
@@ -252,29 +277,50 @@ def _compact(rec: _Recorder, outputs: list[tuple[int, int]]) -> Tape:
         if rec.owns[k] and need_t[k]:
             rows[k] = n_rows
             n_rows += 1
-    code = np.empty((len(keep), 6), np.int64)
+    code = np.empty((len(keep), 7), np.int64)
     for j, k in enumerate(keep):
         op = rec.op[k]
         a = rec.a[k] if op in leaf or rec.a[k] < 0 else new[rec.a[k]]
         b = new[rec.b[k]] if rec.b[k] >= 0 else -1
         ta = rows[rec.ta[k]] if rec.ta[k] >= 0 and rows[k] >= 0 else -1
         tb = rows[rec.tb[k]] if rec.tb[k] >= 0 and rows[k] >= 0 else -1
-        code[j] = (op, a, b, ta, tb, rows[k])
+        code[j] = (op, a, b, ta, tb, rows[k], 0)
     const = np.array([rec.const[k] for k in keep])
-    out = np.array([(new[i], rows[t] if t >= 0 else -1) for i, t in outputs], np.int64)
-    return Tape(code, const, out, start, n_rows)
+    out = np.array([(new[i], rows[t] if t >= 0 else -1, 0) for i, t in outputs], np.int64)
+    cols = _order_columns(code, out, n, n_rows)
+    return Tape(code, const, out, cols, start, const.copy(), np.zeros((n_rows, n)))
+
+
+def _order_columns(code: np.ndarray, outputs: np.ndarray, n: int, n_rows: int) -> np.ndarray:
+    """Which states each tangent row depends on (structurally); order the columns by how many
+    rows need them and fill in the widths of ``code`` and ``outputs`` for that order."""
+    deps = np.zeros((n_rows, n), bool)
+    for op, a, _, ta, tb, r, _ in code:
+        if r < 0:
+            continue
+        if op == OP_CHI:
+            deps[r, a] = True
+        for t in (ta, tb):
+            if t >= 0:
+                deps[r] |= deps[t]
+    cols = np.argsort(-deps.sum(axis=0), kind='stable')
+    ordered = deps[:, cols]
+    width = np.where(ordered.any(axis=1), n - np.argmax(ordered[:, ::-1], axis=1), 0)
+    for table, r_col, w_col in ((code, 5, 6), (outputs, 1, 2)):
+        has = table[:, r_col] >= 0
+        table[has, w_col] = width[table[has, r_col]]
+    return cols.astype(np.int64)
 
 
 @njit(cache=True)
-def tape_linearise(code, const, outputs, start, n_rows, chi, steer, w, eta):
+def tape_linearise(code, const, outputs, cols, start, V, D, chi, steer, w, eta):
     """Replay the tape with n tangents: (f, y, F, H, Fz, dFz/dchi, alpha, ok) at ``chi``."""
     K = code.shape[0]
     n = chi.size
-    V = const.copy()                 # the constants' slots are final
-    D = np.empty((n_rows, n))        # every row is written before it is read
     for k in range(start, K):
         o = code[k, 0]
         r = code[k, 5]
+        h = code[k, 6]
         if o == OP_MUL:
             x = V[code[k, 1]]
             yv = V[code[k, 2]]
@@ -283,20 +329,20 @@ def tape_linearise(code, const, outputs, start, n_rows, chi, steer, w, eta):
                 ra = code[k, 3]
                 rb = code[k, 4]
                 if ra >= 0 and rb >= 0:
-                    for j in range(n):
+                    for j in range(h):
                         D[r, j] = D[ra, j] * yv + x * D[rb, j]
                 elif ra >= 0:
-                    for j in range(n):
+                    for j in range(h):
                         D[r, j] = D[ra, j] * yv
                 else:
-                    for j in range(n):
+                    for j in range(h):
                         D[r, j] = x * D[rb, j]
         elif o == OP_ADD:
             V[k] = V[code[k, 1]] + V[code[k, 2]]
             if r >= 0:
                 ra = code[k, 3]
                 rb = code[k, 4]
-                for j in range(n):
+                for j in range(h):
                     D[r, j] = D[ra, j] + D[rb, j]
         elif o == OP_SUB:
             V[k] = V[code[k, 1]] - V[code[k, 2]]
@@ -304,10 +350,10 @@ def tape_linearise(code, const, outputs, start, n_rows, chi, steer, w, eta):
                 ra = code[k, 3]
                 rb = code[k, 4]
                 if ra >= 0:
-                    for j in range(n):
+                    for j in range(h):
                         D[r, j] = D[ra, j] - D[rb, j]
                 else:
-                    for j in range(n):
+                    for j in range(h):
                         D[r, j] = -D[rb, j]
         elif o == OP_DIV:                     # (da - q db) / b
             yv = V[code[k, 2]]
@@ -318,13 +364,13 @@ def tape_linearise(code, const, outputs, start, n_rows, chi, steer, w, eta):
                 rb = code[k, 4]
                 inv = 1.0 / yv
                 if ra >= 0 and rb >= 0:
-                    for j in range(n):
+                    for j in range(h):
                         D[r, j] = (D[ra, j] - q * D[rb, j]) * inv
                 elif ra >= 0:
-                    for j in range(n):
+                    for j in range(h):
                         D[r, j] = D[ra, j] * inv
                 else:
-                    for j in range(n):
+                    for j in range(h):
                         D[r, j] = -q * D[rb, j] * inv
         elif o == OP_SQRT:
             V[k] = np.sqrt(V[code[k, 1]])
@@ -338,15 +384,14 @@ def tape_linearise(code, const, outputs, start, n_rows, chi, steer, w, eta):
             V[k] = -V[code[k, 1]]
             if r >= 0:
                 ra = code[k, 3]
-                for j in range(n):
+                for j in range(h):
                     D[r, j] = -D[ra, j]
         elif o == OP_ETA:
             V[k] = eta[code[k, 1]]
         elif o == OP_CHI:
             V[k] = chi[code[k, 1]]
-            for j in range(n):
-                D[r, j] = 0.0
-            D[r, code[k, 1]] = 1.0
+            if r >= 0:
+                D[r, h - 1] = 1.0             # the state's own column, the last of its width
         elif o == OP_STEER:
             V[k] = steer
         elif o == OP_W:
@@ -362,8 +407,7 @@ def tape_linearise(code, const, outputs, start, n_rows, chi, steer, w, eta):
     for i in range(n_out):
         val[i] = V[outputs[i, 0]]
         r = outputs[i, 1]
-        if r >= 0:
-            for j in range(n):
-                J[i, j] = D[r, j]
+        for c in range(outputs[i, 2]):
+            J[i, cols[c]] = D[r, c]
     return (val[:n], val[n:n + m], J[:n], J[n:n + m], val[n + m:n + m + 4], J[n + m:n + m + 4], val[n + m + 4:],
             True)
