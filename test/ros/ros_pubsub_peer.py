@@ -3,10 +3,14 @@
 Publishes `--count` deterministic samples of every estimator_msgs message type, each on
 /peer/<TypeName>, once each publisher has matched a subscription (no fixed sleeps), waits until
 every sample is acknowledged, serves estimator_msgs/srv/SetAdaptation on /peer/set_adaptation, and
-runs until SIGINT/SIGTERM, then exits with status 0. Progress lines go to stdout.
+runs until SIGINT/SIGTERM, then exits with status 0. Progress lines go to stdout. It stops the
+way the suite's nodes do (``nodes/ros.py``): its own signal handler and executor turns of at most
+0.1 s, not rclpy's handler waking a blocked ``spin()`` (which missed a SIGTERM under load once:
+the peer hung in ``spin`` after the test was done).
 ROS_DOMAIN_ID and ROS_AUTOMATIC_DISCOVERY_RANGE come from the environment (set by the test).
 """
 import argparse
+import signal
 import sys
 import time
 
@@ -14,6 +18,7 @@ import rclpy
 from rclpy.duration import Duration
 from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
 from rclpy.qos import HistoryPolicy, QoSProfile, ReliabilityPolicy
+from rclpy.signals import SignalHandlerOptions
 
 import estimator_msgs_samples as samples
 
@@ -25,7 +30,10 @@ def main():
     parser.add_argument('--match-timeout', type=float, default=20.0)
     args = parser.parse_args()
 
-    rclpy.init()
+    stop = []
+    for sig in (signal.SIGINT, signal.SIGTERM):
+        signal.signal(sig, lambda signum, frame: stop.append(signum))
+    rclpy.init(signal_handler_options=SignalHandlerOptions.NO)
     node = rclpy.create_node('estimator_msgs_test_peer')
     executor = SingleThreadedExecutor()
     executor.add_node(node)
@@ -44,6 +52,8 @@ def main():
     try:
         deadline = time.monotonic() + args.match_timeout
         while any(p.get_subscription_count() < 1 for p in publishers.values()):
+            if stop:
+                return 0
             if time.monotonic() > deadline:
                 missing = [n for n, p in publishers.items() if p.get_subscription_count() < 1]
                 print(f'peer: no subscription matched for {missing}', flush=True)
@@ -58,7 +68,8 @@ def main():
                 print(f'peer: {name} samples not acknowledged', flush=True)
                 return 3
         print('peer: published', flush=True)
-        executor.spin()
+        while not stop and rclpy.ok():
+            executor.spin_once(timeout_sec=0.1)
     except (KeyboardInterrupt, ExternalShutdownException):
         pass
     finally:
