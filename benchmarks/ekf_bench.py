@@ -12,11 +12,15 @@ For each case (states / sensors) it times one full sample — sensor correction 
 * ``reference``: the readable Python path of ``ekf.py`` (same numbers, see test_compiled.py),
 * ``filterpy``: the same model and sensors driven through ``filterpy.kalman.ExtendedKalmanFilter``
   (its update and predict, the Euler step), a peer a user might pick. It is given our fastest
-  Jacobians (``ObserverSystem.linearise``, the same forward mode as ours), so the ratio measures
-  the filter implementation, not the model;
+  Jacobians (``ObserverSystem.linearise``, the same forward mode as ours); its h(x) and the Euler
+  step's f(x) come from the public single-state calls ``ObserverSystem.evaluate`` and
+  ``derivatives``;
+* ``filterpy-lean``: the same peer taking h(x) and f(x) from the very linearisation that gave its
+  Jacobians (one model pass per linearisation point, as ours), the leanest use of filterpy here;
 * ``filterpy-cs``: the same peer with complex-step Jacobians through the public batch evaluation
   (``ObserverSystem.evaluate``), what a user who writes the Jacobians himself would do. The
-  ``peer/ours`` column is always against ``filterpy``.
+  ``peer/ours`` column is always against ``filterpy``; the ``lean/ours`` column against
+  ``filterpy-lean``.
 
 Where the formulations coincide (no correlation term S, no gating, one Euler step) the estimates
 of ours and filterpy's are compared over the run and must agree to 1e-9 (relative). Medians and
@@ -74,24 +78,27 @@ def make_peer(sysm, nm, chi0, P0):
 
     class Peer(FilterpyEKF):
         inputs = np.zeros(2)
+        f = None            # f(x) at the current x where the caller has it, else computed
 
         def predict_x(self, u=0):
-            self.x = self.x + T * sysm.derivatives(self.x, self.inputs)
+            f = sysm.derivatives(self.x, self.inputs) if self.f is None else self.f
+            self.x = self.x + T * f
 
     peer = Peer(dim_x=sysm.n, dim_z=sysm.m)
     peer.x, peer.P, peer.R, peer.Q = chi0.copy(), P0.copy(), nm.R.copy(), T * T * nm.Q
     return peer
 
 
-def peer_step(peer, sysm, y, u, forward=True):
+def peer_step(peer, sysm, y, u, forward=True, lean=False):
     def jac(x):
         lin = sysm.linearise(x, u) if forward else None
         return lin or complex_step(lambda c: sysm.evaluate(c, u.astype(c.dtype)), x)
-    (_, _), (_, H) = jac(peer.x)
-    peer.update(y, HJacobian=lambda x: H, Hx=lambda x: sysm.evaluate(x, u)[1])
-    (_, _), (F, _) = jac(peer.x)
+    (_, h), (_, H) = jac(peer.x)
+    peer.update(y, HJacobian=lambda x: H, Hx=(lambda x: h) if lean else (lambda x: sysm.evaluate(x, u)[1]))
+    (f, _), (F, _) = jac(peer.x)
     peer.F = np.eye(sysm.n) + T * F
     peer.inputs = u
+    peer.f = f if lean else None
     peer.predict()
 
 
@@ -123,6 +130,14 @@ def run_case(label, adapted, sensors, N):
 
     t_api = timed(step_ours, N)
     t_peer = timed(step_peer, N)
+    peer_lean = make_peer(sysm, nm, chi0, P0)
+    est_lean = np.empty((N, sysm.n))
+
+    def step_lean(k):
+        peer_step(peer_lean, sysm, Y[k], U[k], lean=True)
+        est_lean[k] = peer_lean.x
+
+    t_lean = timed(step_lean, N)
     peer_cs = make_peer(sysm, nm, chi0, P0)
     t_peer_cs = timed(lambda k: peer_step(peer_cs, sysm, Y[k], U[k], forward=False), N)
     t_ref = timed(lambda k: ref.step(Y[k], U[k]), min(N, 500))
@@ -134,12 +149,12 @@ def run_case(label, adapted, sensors, N):
     chi, P = ours.chi.copy(), ours.P.copy()
     t_kernel = timed(lambda k: compiled.ekf_step(chi, P, Y[k], U[k, 0], U[k, 1], *args), N)
     scale = np.maximum(np.abs(est_peer), 1.0)
-    err = float(np.max(np.abs(est_ours - est_peer) / scale))
+    err = float(max(np.max(np.abs(est_ours - est) / scale) for est in (est_peer, est_lean)))
     err_block = float(np.max(np.abs(block.chi - ours.chi) / np.maximum(np.abs(ours.chi), 1.0)))
     if err_block > 1e-12:
         raise SystemExit(f'ExtendedKalmanFilter.run differs from step by {err_block:.2e}')
     return label, {'kernel': t_kernel, 'api': t_api, 'block': t_block, 'api-cs': t_cs, 'reference': t_ref,
-                   'filterpy': t_peer, 'filterpy-cs': t_peer_cs}, err
+                   'filterpy': t_peer, 'filterpy-lean': t_lean, 'filterpy-cs': t_peer_cs}, err
 
 
 def main(argv=None):
@@ -148,15 +163,18 @@ def main(argv=None):
     args = ap.parse_args(argv)
     print(f'machine: {describe()}')
     print(f'{args.steps} samples per case, T = {T} s; times per sample in microseconds\n')
-    print(f'{"case":40s} {"path":12s} {"median":>8s} {"p90":>8s} {"peer/ours":>10s} {"x real time":>12s}')
+    print(f'{"case":40s} {"path":14s} {"median":>8s} {"p90":>8s} {"peer/ours":>10s} {"lean/ours":>10s} '
+          f'{"x real time":>12s}')
     for label, adapted, sensors in CASES:
         label, times, err = run_case(label, adapted, sensors, args.steps)
-        peer_med = np.median(times['filterpy'])
+        peer_med, lean_med = np.median(times['filterpy']), np.median(times['filterpy-lean'])
         for path, t in times.items():
             med, p90 = np.median(t) * 1e6, np.percentile(t, 90) * 1e6
-            print(f'{label:40s} {path:12s} {med:8.1f} {p90:8.1f} {peer_med * 1e6 / med:10.2f} {T / (med * 1e-6):12.0f}')
+            print(f'{label:40s} {path:14s} {med:8.1f} {p90:8.1f} {peer_med * 1e6 / med:10.2f} '
+                  f'{lean_med * 1e6 / med:10.2f} {T / (med * 1e-6):12.0f}')
         ok = err < 1e-9
-        print(f'{"":40s} estimates vs filterpy: max relative difference {err:.2e} ({"agree" if ok else "DIFFER"})\n')
+        print(f'{"":40s} estimates vs filterpy (both): max relative difference {err:.2e} '
+              f'({"agree" if ok else "DIFFER"})\n')
         if not ok:
             raise SystemExit('estimates differ from the peer where the formulations coincide')
 
