@@ -48,3 +48,6 @@ ekf_node:
     publish_rate: 0.0             # Hz measurement time; 0: outputs for every sample
     diagnostics_period: 1.0       # s steady clock
     frame_id: base_link
+    # Real-time priority (SCHED_FIFO 1-99) of all the node's threads, so that other work on the
+    # machine cannot delay a sample; needs CAP_SYS_NICE or an rtprio limit. 0: default scheduling.
+    sched_priority: 0

@@ -43,7 +43,8 @@ from .. import persistence
 from ..errors import ConfigError
 from ..estimator import Estimator
 from .messages import fill, message_class
-from .ros import StartupError, check_overrides, declare, executor_kind, main_of, reliable_qos, say, sensor_qos
+from .ros import (StartupError, check_overrides, current_scheduling, declare, executor_kind, fifo_scheduling,
+                  main_of, reliable_qos, say, sensor_qos)
 from .sync import InputHold, StampSynchronizer, sample_inputs
 
 NODE_NAME = 'ekf_node'
@@ -249,6 +250,11 @@ class EkfNode(Node):
         self.create_timer(p['diagnostics_period'], self._publish_diagnostics, clock=steady)
         if self.parameters_file is not None and p['save_period'] > 0:
             self.create_timer(p['save_period'], self._save_in_background, clock=steady)
+        try:
+            self.scheduling = fifo_scheduling(p['sched_priority'])
+        except PermissionError as exc:
+            self.scheduling = f'unchanged ({current_scheduling()}): {exc}'
+            self.get_logger().warning(f'parameter sched_priority = {p["sched_priority"]}: {exc}')
         # everything allocated so far (numba, scipy, the model: ~10^5 objects) moves out of the
         # collector's reach: a full collection then no longer walks them (tens of ms in one sample)
         gc.collect()
@@ -256,7 +262,8 @@ class EkfNode(Node):
         self.get_logger().info(
             f'{p["config"]}: sensors {", ".join(self.estimator.sensor_names)}; adapting '
             f'{", ".join(self.estimator.system.adapted) or "nothing"}; inputs {", ".join(self.input_topics)}; '
-            f'T = {self.T} s; use_sim_time = {self.get_parameter("use_sim_time").value}')
+            f'T = {self.T} s; use_sim_time = {self.get_parameter("use_sim_time").value}; '
+            f'scheduling {self.scheduling}')
 
     # -- parameters ---------------------------------------------------------------------------
     def _declare_parameters(self) -> None:
@@ -312,6 +319,10 @@ class EkfNode(Node):
                                     lower=0.01, upper=3600.0, read_only=True)
         p['frame_id'] = d('frame_id', I.BASE_FRAME, 'frame_id of the outputs', read_only=True)
         p['adaptation'] = d('adaptation', True, 'parameter adaptation on/off (also ~/set_adaptation)')
+        p['sched_priority'] = d('sched_priority', 0, 'real-time priority (SCHED_FIFO, 1-99) of all the node\'s '
+                                'threads, so that other work on the machine cannot delay a sample; 0: the default '
+                                'scheduling. Needs CAP_SYS_NICE or an rtprio limit', lower=0, upper=99,
+                                read_only=True)
         self.params = p
 
     def _on_set_parameters(self, params: list[Parameter]) -> SetParametersResult:
@@ -558,6 +569,7 @@ class EkfNode(Node):
             'processing_ms_max': f'{float(np.max(procs)):.3f}',
             'latency_samples': self.latency.n,
             'latency_from': 'callback entry' if self.executor_kind == 'events' else 'DDS reception',
+            'scheduling': self.scheduling,
         }
         for q, v in zip(('p50', 'p90', 'p99', 'max'), self.latency.percentiles_ms((50, 90, 99, 100))):
             values[f'latency_ms_{q}'] = f'{v:.3f}'

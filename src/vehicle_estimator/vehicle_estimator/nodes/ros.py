@@ -73,6 +73,46 @@ def say(node: Node, text: str, level: str = 'info') -> None:
         print(f'[{level.upper()}] [{node.get_name()}]: {text}', file=sys.stderr, flush=True)
 
 
+def fifo_scheduling(priority: int) -> str:
+    """Put every thread of this process (the executor's, the middleware's receive and event
+    threads) under SCHED_FIFO at ``priority`` (1-99), so that a busy machine cannot delay a
+    sample behind other work; threads started later inherit it. ``priority`` 0 leaves the
+    scheduling as it is. Returns what the process now runs under, for the log and diagnostics.
+
+    Raises ``PermissionError`` with the remedy where the process may not use real-time
+    priorities (it needs CAP_SYS_NICE, or an ``rtprio`` limit of at least ``priority``)."""
+    if priority == 0:
+        return f'unchanged ({current_scheduling()})'
+    param = os.sched_param(priority)
+    tids = sorted(int(t) for t in os.listdir('/proc/self/task'))
+    for tid in tids:
+        try:
+            os.sched_setscheduler(tid, os.SCHED_FIFO, param)
+        except ProcessLookupError:          # a thread that has ended since the listing
+            continue
+        except PermissionError:
+            raise PermissionError(
+                f'SCHED_FIFO at priority {priority} not permitted: run with CAP_SYS_NICE, or allow it '
+                f'with "@group - rtprio {priority}" in /etc/security/limits.conf '
+                f'(current RLIMIT_RTPRIO {_rtprio_limit()})') from None
+    return f'SCHED_FIFO {priority} ({len(tids)} threads)'
+
+
+def current_scheduling() -> str:
+    """The calling thread's scheduling policy (and real-time priority), e.g. ``SCHED_OTHER``."""
+    policy = os.sched_getscheduler(0)
+    name = next((n for n in ('SCHED_OTHER', 'SCHED_FIFO', 'SCHED_RR', 'SCHED_BATCH', 'SCHED_IDLE')
+                 if getattr(os, n, None) == policy), f'policy {policy}')
+    priority = os.sched_getparam(0).sched_priority
+    return f'{name} {priority}' if priority else name
+
+
+def _rtprio_limit() -> str:
+    import resource
+    soft, hard = resource.getrlimit(resource.RLIMIT_RTPRIO)
+    return '/'.join('unlimited' if v == resource.RLIM_INFINITY else str(v) for v in (soft, hard))
+
+
 #: executors :func:`main_of` can run a node on (environment variable ``VEHICLE_ESTIMATOR_EXECUTOR`` overrides)
 EXECUTORS = ('single', 'events')
 
