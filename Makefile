@@ -10,7 +10,10 @@
 #   3. .venv/.stamp-msgs  src/estimator_msgs built with CMake and installed into .venv
 #                         (build tree in .venv/build/estimator_msgs)
 #   4. .venv/.stamp       the two ament_python packages, editable
-# `make test` also installs colcon into its own tool venv (.venv/colcon, step 5).
+#   5. .venv/.stamp-compiled  the numerics compiled into numba's cache (`vehicle-estimator compile`,
+#                         ~30 s when the sources changed, else ~2 s), so that the first demo, node
+#                         start or replay does not wait for the compiler
+# `make test` also installs colcon into its own tool venv (.venv/colcon, step 6).
 # Logs of the slow steps are in .venv/log/.
 SHELL := /bin/bash
 PYTHON ?= python3
@@ -81,7 +84,15 @@ $(STAMP): $(BASE_STAMP) src/vehicle_estimator/setup.py src/vehicle_source_sim/se
 $(VENV)/COLCON_IGNORE: | $(BASE_STAMP)
 	@touch $@
 
-setup: $(VENV)/COLCON_IGNORE $(MSGS_STAMP) $(STAMP)
+COMPILED_STAMP := $(VENV)/.stamp-compiled
+NUMERICS := $(shell find src/vehicle_estimator/vehicle_estimator src/vehicle_source_sim/vehicle_source_sim -name '*.py')
+
+$(COMPILED_STAMP): $(STAMP) $(ROS_STAMP) $(NUMERICS)
+	@echo "==> compiling the numerics into numba's cache (vehicle-estimator compile; ~30 s on a fresh machine)"
+	@$(call logged,compile) $(VENV)/bin/vehicle-estimator compile; $(done_in)
+	@touch $@
+
+setup: $(VENV)/COLCON_IGNORE $(MSGS_STAMP) $(STAMP) $(COMPILED_STAMP)
 
 # .venv/bin/colcon: colcon from the tool venv, run by this venv's python (so that the executables
 # it builds get this venv's interpreter) with this venv as the ROS underlay.

@@ -279,3 +279,15 @@ def test_gated_replay_reports_the_gate(test_bag, noise_file, tmp_path):
         conn = [c for c in r.connections if c.topic == itf.TOPIC_INNOVATIONS]
         gates = {s.gate for _, _, d in r.messages(connections=conn) for s in store.deserialize_cdr(d, conn[0].msgtype).sensors}
     assert gates == {float(chi2.ppf(0.9999, 1))}
+
+
+def test_cli_compile_runs_every_compiled_path_and_cleans_up(capsys, tmp_path, monkeypatch):
+    import tempfile
+
+    from vehicle_estimator.cli import main
+    monkeypatch.setattr(tempfile, 'tempdir', str(tmp_path))
+    assert main(['compile']) == 0
+    out = capsys.readouterr().out.strip().splitlines()
+    assert len(out) == 1 and out[0].startswith('compiled paths ready in '), out
+    assert list(tmp_path.iterdir()) == []                # its bag and replay outputs are gone
+    assert main(['compile', '--config', str(tmp_path / 'missing.yaml')]) == 2

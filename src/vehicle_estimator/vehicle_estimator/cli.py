@@ -21,6 +21,36 @@ def _design_noise(args: argparse.Namespace) -> int:
     return 0
 
 
+def _compile(args: argparse.Namespace) -> int:
+    """Run every compiled path once on a short simulator run, so that numba compiles them into
+    its cache now (about 30 s on a fresh install) and not at the first node start or replay."""
+    import contextlib
+    import io
+    import tempfile
+    import time
+
+    import numpy as np
+
+    from . import config as cfg
+    from .estimator import Estimator
+    t0 = time.perf_counter()
+    config = str(cfg.resolve_path(args.config))
+    with tempfile.TemporaryDirectory(prefix='vehicle-estimator-compile-') as tmp:
+        bag, out = f'{tmp}/bag', f'{tmp}/out'
+        for argv in (['sim-to-bag', 'step_steer', '--out', bag, '--duration', '1'],          # the simulator
+                     ['replay', bag, '--config', config, '--out', out, '--no-plots', '--quiet']):  # bags, block path, CSV
+            said = io.StringIO()
+            with contextlib.redirect_stdout(said):
+                rc = main(argv)
+            if rc:
+                print(said.getvalue(), end='')
+                return rc
+    est = Estimator(cfg.load(config))                                   # the nodes' per-sample path
+    est.step(np.zeros(len(est.sensor_names)), 0.0, 15.0)
+    print(f'compiled paths ready in {time.perf_counter() - t0:.1f} s (numba cache)')
+    return 0
+
+
 def build_parser() -> argparse.ArgumentParser:
     p = argparse.ArgumentParser(prog='vehicle-estimator', description=__doc__)
     sub = p.add_subparsers(dest='command', required=True)
@@ -33,6 +63,11 @@ def build_parser() -> argparse.ArgumentParser:
     d.add_argument('--out', default='config/noise', help='output folder (default: config/noise)')
     d.add_argument('--seed', type=int, default=1, help='seed of the identification run (default: 1)')
     d.set_defaults(func=_design_noise)
+    c = sub.add_parser('compile', help='compile the numerics (numba) into their cache now, not at the first '
+                                       'node start or replay (about 30 s on a fresh install, then ~2 s)')
+    c.add_argument('--config', default='config/estimator.yaml', help='configuration to run (default: '
+                                                                      'config/estimator.yaml)')
+    c.set_defaults(func=_compile)
     from .bags.cli import add_commands
     add_commands(sub)
     return p

@@ -177,3 +177,14 @@ def load(path: str | os.PathLike) -> EstimatorConfig:
     path = Path(path)
     data = read_yaml(path, 'configuration file', ConfigError)
     return from_dict(data, str(path), base_dir=path.parent)
+
+
+def resolve_path(text: str | os.PathLike) -> Path:
+    """Absolute as given; relative: to the working directory, else to the source tree's root."""
+    path = Path(text).expanduser()
+    if path.is_absolute() or path.exists():
+        return path
+    for parent in Path(__file__).resolve().parents:
+        if (parent / path).exists() and (parent / 'config').is_dir():
+            return parent / path
+    return path

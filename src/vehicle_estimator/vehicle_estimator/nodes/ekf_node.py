@@ -27,7 +27,6 @@ from bisect import bisect_left
 from collections import deque
 from collections.abc import Sequence
 from itertools import accumulate
-from pathlib import Path
 
 import numpy as np
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
@@ -95,17 +94,6 @@ class LatencyHistogram:
         return out
 
 
-def resolve_config_path(text: str) -> Path:
-    """Absolute as given; relative: to the working directory, else to the source tree's root."""
-    path = Path(text).expanduser()
-    if path.is_absolute() or path.exists():
-        return path
-    for parent in Path(__file__).resolve().parents:
-        if (parent / path).exists() and (parent / 'config').is_dir():
-            return parent / path
-    return path
-
-
 def parse_channel(entry: str) -> tuple[str, I.Channel]:
     """``NAME=TOPIC:FIELD`` (e.g. ``ay_mid=/imu/mid:linear_acceleration.y``)."""
     name, sep, rest = entry.partition('=')
@@ -124,7 +112,7 @@ class EkfNode(Node):
         check_overrides(self)
         p = self.params
         try:
-            self.config = estimator_config.load(resolve_config_path(p['config']))
+            self.config = estimator_config.load(estimator_config.resolve_path(p['config']))
             self.estimator = Estimator(self.config)
             # one throw-away step first: a compiled filter (numba) compiles or loads its kernels
             # on its first call (~0.3 s), which would otherwise delay the first live sample
@@ -137,7 +125,7 @@ class EkfNode(Node):
         self.gate = self.estimator.ekf.gate_threshold
         self.estimator.set_adaptation(p['adaptation'])
         # learned parameters: start from parameters_file when it exists
-        self.parameters_file = resolve_config_path(p['parameters_file']) if p['parameters_file'] else None
+        self.parameters_file = estimator_config.resolve_path(p['parameters_file']) if p['parameters_file'] else None
         self.start_parameters: dict[str, float] = {}
         self.parameters_saved = 0
         self.save_errors = 0
