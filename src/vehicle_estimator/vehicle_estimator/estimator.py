@@ -8,7 +8,7 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 import numpy as np
-from numba import njit
+from ._numba_cache import njit
 
 from .config import EstimatorConfig
 from .filters import ExtendedKalmanFilter, NoiseMatrices, StepResult

@@ -13,7 +13,7 @@ from __future__ import annotations
 import math
 
 import numpy as np
-from numba import njit
+from .._numba_cache import njit
 
 _POW10 = np.array([10.0 ** i for i in range(23)])     # exact doubles (10**22 < 2**53 * 2**22)
 _SPLIT = 134217729.0                                  # 2**27 + 1

@@ -8,7 +8,7 @@ repeated here: both call ``model.kernel``.
 from __future__ import annotations
 
 import numpy as np
-from numba import njit
+from .._numba_cache import njit
 
 from ..model.kernel import system_eval
 from ..model.tape import tape_linearise

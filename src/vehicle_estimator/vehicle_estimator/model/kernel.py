@@ -11,7 +11,7 @@ forms of the same analytic function). Equations and sign conventions: see ``obse
 from __future__ import annotations
 
 import numpy as np
-from numba import njit
+from .._numba_cache import njit
 
 # option vector (ModelOptions.vector())
 OPT_G, OPT_UMIN, OPT_FZEPS, OPT_FZITER, OPT_ROLL_COG, OPT_FXYAW, OPT_RCSLIP, OPT_PAPER_ACC, OPT_HFIXED = range(9)

@@ -26,7 +26,7 @@ import types
 from dataclasses import dataclass
 
 import numpy as np
-from numba import njit
+from .._numba_cache import njit
 from numba.core.registry import CPUDispatcher
 
 from . import kernel
