@@ -64,7 +64,7 @@ def njit(*args, cache: bool = False, **options):
 
     def wrap(func):
         dispatcher = numba.njit(**options)(func)
-        if cache:
+        if cache and hasattr(dispatcher, 'enable_caching'):     # not with NUMBA_DISABLE_JIT=1
             path, before = versioned_cache_dir(), numba.config.CACHE_DIR
             if path is not None:
                 numba.config.CACHE_DIR = str(path)  # read once, when the function's cache is made
