@@ -95,3 +95,7 @@ def test_old_versions_are_dropped_beyond_the_most_recent(tmp_path):
     kept = sorted(p.name for p in root.glob('numerics-*'))
     assert path.name in kept and len(kept) == nc.KEEP
     assert kept == sorted([path.name] + [f'numerics-old{i}' for i in (3, 4, 5)])
+
+
+def test_an_unwritable_cache_root_falls_back_to_numbas_default():
+    assert nc.versioned_cache_dir.__wrapped__(Path('/proc/no-such-folder')) is None

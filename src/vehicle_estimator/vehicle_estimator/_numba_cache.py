@@ -43,16 +43,16 @@ def cache_root() -> Path:
 def versioned_cache_dir(root: Path | None = None) -> Path | None:
     """``<root>/numerics-<digest>``, made and marked as used now; the least recently used versions
     beyond ``KEEP`` are dropped. None where it cannot be made (numba's default place is used)."""
-    root = cache_root() if root is None else root
-    path = root / f'numerics-{sources_digest()}'
     try:
+        root = cache_root() if root is None else root
+        path = root / f'numerics-{sources_digest()}'
         path.mkdir(parents=True, exist_ok=True)
         os.utime(path)
         versions = sorted(root.glob('numerics-*'), key=lambda p: p.stat().st_mtime, reverse=True)
         for old in versions[KEEP:]:
             if time.time() - old.stat().st_mtime > 3600:       # not one another process has just made
                 shutil.rmtree(old, ignore_errors=True)
-    except OSError:
+    except (OSError, RuntimeError):       # no home folder, a read-only one
         return None
     return path
 
