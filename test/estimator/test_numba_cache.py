@@ -36,9 +36,9 @@ def _copy_package(tmp_path, imp):
 
 def _g(tmp_path):
     env = dict(os.environ, PYTHONPATH=str(tmp_path / 'pkg'), NUMBA_CACHE_DIR=str(tmp_path / 'cache'))
-    out = subprocess.run([sys.executable, '-c', 'import vehicle_estimator, vehicle_estimator.filters._probe_caller as m; '
-                          'print(vehicle_estimator.__file__, m.g(1.0))'], env=env, capture_output=True, text=True,
-                         timeout=120)
+    code = ('import vehicle_estimator, vehicle_estimator.filters._probe_caller as m; '
+            'print(vehicle_estimator.__file__, m.g(1.0))')
+    out = subprocess.run([sys.executable, '-c', code], env=env, capture_output=True, text=True, timeout=120)
     assert out.returncode == 0, out.stderr
     where, value = out.stdout.split()
     assert where.startswith(str(tmp_path)), where                 # the copy ran, not the installed package

@@ -23,6 +23,7 @@ KEEP = 4                         # versions kept in the cache root (most recentl
 
 
 def sources_digest(package: Path = PACKAGE) -> str:
+    """16 hex digits of SHA-256 over the paths and contents of ``SOURCES`` below ``package``."""
     h = hashlib.sha256()
     for entry in SOURCES:
         path = package / entry

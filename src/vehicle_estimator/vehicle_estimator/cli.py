@@ -37,8 +37,9 @@ def _compile(args: argparse.Namespace) -> int:
     config = str(cfg.resolve_path(args.config))
     with tempfile.TemporaryDirectory(prefix='vehicle-estimator-compile-') as tmp:
         bag, out = f'{tmp}/bag', f'{tmp}/out'
-        for argv in (['sim-to-bag', 'step_steer', '--out', bag, '--duration', '1'],          # the simulator
-                     ['replay', bag, '--config', config, '--out', out, '--no-plots', '--quiet']):  # bags, block path, CSV
+        # the simulator; then bag reading, the block path and the CSV writer
+        for argv in (['sim-to-bag', 'step_steer', '--out', bag, '--duration', '1'],
+                     ['replay', bag, '--config', config, '--out', out, '--no-plots', '--quiet']):
             said = io.StringIO()
             with contextlib.redirect_stdout(said):
                 rc = main(argv)
