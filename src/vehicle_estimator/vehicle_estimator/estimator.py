@@ -8,8 +8,8 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 import numpy as np
-from ._numba_cache import njit
 
+from ._numba_cache import njit
 from .config import EstimatorConfig
 from .filters import ExtendedKalmanFilter, NoiseMatrices, StepResult
 from .filters.ekf import BlockResult
@@ -202,9 +202,8 @@ class Estimator:
             out = self.system.outputs(chi, inputs)
             return out.Fz, np.full(4, np.nan), out.alpha
         s = self.system
-        tape = s.tape.args() if self.config.filter.jacobian == 'forward' else compiled.NO_TAPE
         return compiled.loads(chi, float(inputs[0]), float(inputs[1]), P, s.eta, s.adapted_index, s._opt, s._sens,
-                              tape)
+                              compiled.tape_argument(s, self.config.filter.jacobian))
 
     def _estimate(self, res: StepResult, y: np.ndarray, inputs: np.ndarray, with_load_std: bool) -> Estimate:
         chi, P = res.chi, res.P

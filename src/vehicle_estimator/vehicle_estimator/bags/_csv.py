@@ -13,6 +13,7 @@ from __future__ import annotations
 import math
 
 import numpy as np
+
 from .._numba_cache import njit
 
 _POW10 = np.array([10.0 ** i for i in range(23)])     # exact doubles (10**22 < 2**53 * 2**22)

@@ -24,6 +24,7 @@ from __future__ import annotations
 
 import math
 import os
+import shutil
 import time
 from collections.abc import Callable
 from dataclasses import dataclass, field
@@ -39,6 +40,7 @@ from ..config import EstimatorConfig
 from ..estimator import Estimator
 from ..filters import NoiseMatrices
 from . import mapping as mp
+from ._csv import format_rows
 from .bagfile import OutputBag, open_bag
 from .cdr import BatchEncoder
 from .errors import BagDataError, BagError, BagReadError
@@ -263,14 +265,9 @@ def _csv_lines(arr: np.ndarray, is_int: np.ndarray, fmt: str, stamps: np.ndarray
     """CSV lines of a block: ``fmt % row`` per row (``%d`` / ``%.10g``; column 1, stamp_ns, printed
     from the exact int64 stamps, which float64 rounds for epoch times), compiled where it can be
     (the same bytes, see ``_csv``), else by Python."""
-    try:
-        from ._csv import format_rows
-    except ImportError:           # pragma: no cover - numba is a dependency of the filters
-        format_rows = None
-    if format_rows is not None:
-        out = format_rows(arr, is_int, 1, stamps)
-        if out is not None:
-            return out
+    out = format_rows(arr, is_int, 1, stamps)
+    if out is not None:
+        return out
     rows = arr.tolist()
     for r, s in zip(rows, np.asarray(stamps).tolist()):
         r[1] = s
@@ -478,7 +475,6 @@ def replay(bag_path: str | os.PathLike, config: EstimatorConfig | dict | str | o
         if not ok_end:
             outbag.abort()
             table.abort()
-            import shutil
             shutil.rmtree(out / 'estimates', ignore_errors=True)
     t2 = time.perf_counter()
     outbag.close()

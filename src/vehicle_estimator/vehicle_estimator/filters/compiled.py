@@ -8,8 +8,8 @@ repeated here: both call ``model.kernel``.
 from __future__ import annotations
 
 import numpy as np
-from .._numba_cache import njit
 
+from .._numba_cache import njit
 from ..model.kernel import system_eval
 from ..model.tape import tape_linearise
 from .jacobian import COMPLEX_STEP
@@ -46,6 +46,11 @@ def complex_columns(chi, steer, w, eta_base, adapted, opt, sens):
 #: the ``tape`` argument that selects the complex step (``Tape.args()`` selects forward mode)
 NO_TAPE = (np.empty((0, 7), np.int64), np.empty(0), np.empty((0, 3), np.int64), np.empty(0, np.int64), 0, np.empty(0),
            np.empty((0, 0)))
+
+
+def tape_argument(system, jacobian: str) -> tuple:
+    """The ``tape`` argument of the compiled functions for ``EKFOptions.jacobian``."""
+    return system.tape.args() if jacobian == 'forward' else NO_TAPE
 
 
 @njit(cache=True)

@@ -423,7 +423,7 @@ class ExtendedKalmanFilter:
                           self.frozen.copy(), sysm.lower[5:].copy(), sysm.upper[5:].copy(), self._lower, self._upper,
                           self._corr_code, self._gate or 0.0, o.max_step_rho, o.max_substeps, o.p_max,
                           self._limits(), *compiled.decorrelation(self.Q, self.R, self.S),
-                          sysm.tape.args() if o.jacobian == 'forward' else compiled.NO_TAPE)
+                          compiled.tape_argument(sysm, o.jacobian))
         return self._args
 
     def _step_compiled(self, y: np.ndarray, inputs: np.ndarray) -> StepResult:

@@ -11,6 +11,7 @@ forms of the same analytic function). Equations and sign conventions: see ``obse
 from __future__ import annotations
 
 import numpy as np
+
 from .._numba_cache import njit
 
 # option vector (ModelOptions.vector())

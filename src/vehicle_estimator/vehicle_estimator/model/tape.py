@@ -26,9 +26,9 @@ import types
 from dataclasses import dataclass
 
 import numpy as np
-from .._numba_cache import njit
 from numba.core.registry import CPUDispatcher
 
+from .._numba_cache import njit
 from . import kernel
 
 # opcodes

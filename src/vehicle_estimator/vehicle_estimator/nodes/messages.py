@@ -60,7 +60,7 @@ def fill(msg: Any, data: Mapping[str, Any]) -> Any:
         elem = fields[key]
         if elem is None:
             setattr(msg, key, value)
-        elif isinstance(value, dict) or isinstance(value, Mapping):
+        elif isinstance(value, dict) or isinstance(value, Mapping):    # dict first: the ABC check is slower
             fill(getattr(msg, key), value)
         elif not isinstance(value, (str, bytes)):
             current = getattr(msg, key)
