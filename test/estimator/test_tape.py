@@ -1,4 +1,7 @@
-"""Forward-mode Jacobians from the recorded kernel (model/tape.py) against the complex step."""
+"""Forward-mode Jacobians from the recorded kernel (model/tape.py) against the complex step.
+
+These test the tape's interpreter (``interpreted``: the tape without its native code); its
+native code is held to the interpreter's bits in test_native.py."""
 import numpy as np
 import pytest
 
@@ -38,6 +41,11 @@ def random_states(sysm, rng, N):
         yield chi, rng.uniform(-0.3, 0.3), chi[0] * rng.uniform(0.9, 1.1)
 
 
+def interpreted(sysm):
+    """The system's tape without native code (``model/native.py``): the interpreter runs."""
+    return tp.record(sysm.n, sysm.adapted_index, sysm._opt, sysm._sens, sysm.eta)
+
+
 def complex_reference(sysm, chi, steer, w):
     return compiled.linearise(chi, steer, w, sysm.eta, sysm.adapted_index, sysm._opt, sysm._sens, compiled.NO_TAPE)
 
@@ -48,8 +56,9 @@ def test_tape_gives_the_complex_step_values_and_jacobians(structure):
     sysm = ObserverSystem(sensor_set(kw), kw['adapted'], options=kw.get('options'))
     rng = np.random.default_rng(structure)
     checked = 0
+    tape = interpreted(sysm)
     for chi, steer, w in random_states(sysm, rng, 40):
-        *fwd, ok = tp.tape_linearise(*sysm.tape.args(), chi, steer, w, sysm.eta)
+        *fwd, ok = tp.tape_linearise(*tape.args(), chi, steer, w, sysm.eta)
         ref = complex_reference(sysm, chi, steer, w)
         if not ok:           # a lifted wheel: the guard sends it to the complex step
             continue
@@ -67,8 +76,9 @@ def test_a_lifted_wheel_leaves_the_recorded_branch_and_falls_back_to_the_complex
     sysm = ObserverSystem(SensorSet.from_names(FOUR_ACCELEROMETERS), ('h', 'b'))
     chi = sysm.initial_state(20.0)
     chi[1:5] = [0.0, 0.0, 0.0, 0.6]            # 0.6 rad of roll unloads one side completely
-    *_, ok = tp.tape_linearise(*sysm.tape.args(), chi, 0.0, 20.0, sysm.eta)
-    assert not ok
+    for tape in (interpreted(sysm), sysm.tape):
+        *_, ok = tp.tape_linearise(*tape.args(), chi, 0.0, 20.0, sysm.eta)
+        assert not ok
     f, y, F, H, Fz, JFz, alpha = compiled.linearise(chi, 0.0, 20.0, sysm.eta, sysm.adapted_index, sysm._opt,
                                                     sysm._sens, sysm.tape.args())
     assert Fz.min() < 0.0
@@ -106,7 +116,7 @@ def test_recording_refuses_a_transcendental_function_of_a_value_with_a_tangent()
 
 def test_the_work_space_keeps_zeros_beyond_each_rows_width_across_samples_and_fallbacks():
     sysm = ObserverSystem(SensorSet.from_names(SENSORS), ('m', 'Ixx', 'Izz', 'b'))
-    tape = sysm.tape
+    tape = interpreted(sysm)
     rng = np.random.default_rng(3)
     lifted = sysm.initial_state(20.0)
     lifted[4] = 0.6

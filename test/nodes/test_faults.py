@@ -21,6 +21,7 @@ A second run (``burst``, default node settings, best-effort inputs) sends 2 s at
 the node is not behind at the end.
 """
 import math
+import shutil
 import signal
 import time
 from pathlib import Path
@@ -241,6 +242,7 @@ def test_the_node_survives_and_processes_every_sample_once(run, scenario):
     used = (I.TOPIC_ACCEL_FRONT, I.TOPIC_ACCEL_REAR, I.TOPIC_STEER, I.TOPIC_WHEEL_SPEEDS)   # the gyro is unused
     assert int(d['messages_duplicate']) == len(DUPLICATES) * len(used)
     assert int(d['messages_late_dropped']) == 0 and int(d['messages_out_of_order']) >= 1
+    assert d['jacobians'] == ('forward mode, native code' if shutil.which('cc') else 'forward mode, tape interpreter')
 
 
 def test_restart_is_a_time_jump_reset_keeping_the_learned_parameters(run, scenario):

@@ -45,7 +45,7 @@ def complex_columns(chi, steer, w, eta_base, adapted, opt, sens):
 
 #: the ``tape`` argument that selects the complex step (``Tape.args()`` selects forward mode)
 NO_TAPE = (np.empty((0, 7), np.int64), np.empty(0), np.empty((0, 3), np.int64), np.empty(0, np.int64), 0, np.empty(0),
-           np.empty((0, 0)))
+           np.empty((0, 0)), 0)
 
 
 def tape_argument(system, jacobian: str) -> tuple:

@@ -49,7 +49,8 @@ class EKFOptions:
     T: float = 0.02
     discretisation: Literal['euler', 'rk4'] = 'euler'
     correlation: Literal['full', 'paper', 'none'] = 'full'
-    #: 'forward': forward mode on the recorded kernel (model/tape.py), one pass for all columns;
+    #: 'forward': forward mode on the recorded kernel (model/tape.py), one pass for all columns,
+    #: as native code where a C compiler is at hand (model/native.py);
     #: 'complex_step': one complex evaluation per column; 'central_difference': the paper's
     jacobian: Literal['forward', 'complex_step', 'central_difference'] = 'forward'
     gate_probability: float | None = None      # per-sensor NIS gate (1 dof); None: no gating
@@ -164,6 +165,13 @@ class ExtendedKalmanFilter:
         if self.chi0.shape != (n,) or self.P0.shape != (n, n):
             raise ValueError(f'chi0 must have shape ({n},) and P0 ({n}, {n})')
         self.reset()
+
+    @property
+    def jacobians(self) -> str:
+        """How the Jacobians (20) are had, in words (for logs and diagnostics)."""
+        if self.options.jacobian != 'forward' or not hasattr(self.system, 'tape'):
+            return self.options.jacobian.replace('_', ' ')
+        return 'forward mode, ' + ('native code' if self.system.tape.native else 'tape interpreter')
 
     # -- state handling -----------------------------------------------------------------
     def reset(self, chi: np.ndarray | None = None, P: np.ndarray | None = None) -> None:

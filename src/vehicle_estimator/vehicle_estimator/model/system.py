@@ -12,7 +12,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from . import kernel
+from . import kernel, native
 from .observer import STATE_NAMES, ModelOptions
 from .parameters import PARAM_NAMES, SPECS, default_parameters, param_index
 from .sensors import SensorSet
@@ -62,9 +62,10 @@ class ObserverSystem:
 
     @property
     def tape(self) -> Tape:
-        """The kernel recorded for this structure (forward-mode Jacobians, ``model/tape.py``)."""
+        """The kernel recorded for this structure (forward-mode Jacobians, ``model/tape.py``), with
+        its native code where a C compiler is at hand (``model/native.py``)."""
         if self._tape is None:
-            self._tape = record(self.n, self.adapted_index, self._opt, self._sens, self.eta)
+            self._tape = native.attach(record(self.n, self.adapted_index, self._opt, self._sens, self.eta))
         return self._tape
 
     def linearise(self, chi: np.ndarray, inputs: np.ndarray):

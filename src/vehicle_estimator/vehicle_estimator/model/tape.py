@@ -30,6 +30,7 @@ from numba.core.registry import CPUDispatcher
 
 from .._numba_cache import njit
 from . import kernel
+from ._ccall import call_linearise
 
 # opcodes
 (OP_CONST, OP_CHI, OP_STEER, OP_W, OP_ETA, OP_ADD, OP_SUB, OP_MUL, OP_DIV, OP_NEG,
@@ -203,7 +204,8 @@ class Tape:
     short leading stretch of its row (``width``) and the rest of the row is never touched.
     ``V``, ``D``: the replay's work space (values, tangents), kept between calls: the constants'
     slots of ``V`` and the structurally zero tail of each row of ``D`` are written once, here. The
-    compiled replay holds the GIL, so calls on one tape never overlap."""
+    compiled replay holds the GIL, so calls on one tape never overlap. ``native``: the address of
+    the tape's generated C code (``model/native.py``), 0 where the interpreter runs."""
 
     code: np.ndarray      # (K, 7) int64
     const: np.ndarray     # (K,) constants (their slots are final), guard outcomes
@@ -212,9 +214,10 @@ class Tape:
     start: int
     V: np.ndarray         # (K,) work space
     D: np.ndarray         # (rows, n) work space, zeros beyond each row's width
+    native: int = 0
 
     def args(self) -> tuple:
-        return (self.code, self.const, self.outputs, self.cols, self.start, self.V, self.D)
+        return (self.code, self.const, self.outputs, self.cols, self.start, self.V, self.D, self.native)
 
 
 def record(n: int, adapted: np.ndarray, opt: np.ndarray, sens: np.ndarray, eta: np.ndarray) -> Tape:
@@ -313,8 +316,29 @@ def _order_columns(code: np.ndarray, outputs: np.ndarray, n: int, n_rows: int) -
 
 
 @njit(cache=True)
-def tape_linearise(code, const, outputs, cols, start, V, D, chi, steer, w, eta):
-    """Replay the tape with n tangents: (f, y, F, H, Fz, dFz/dchi, alpha, ok) at ``chi``."""
+def tape_linearise(code, const, outputs, cols, start, V, D, native, chi, steer, w, eta):
+    """Replay the tape with n tangents: (f, y, F, H, Fz, dFz/dchi, alpha, ok) at ``chi``, by its
+    native code where it has one (``native``), else by interpreting it."""
+    n = chi.size
+    n_out = outputs.shape[0]
+    m = n_out - n - 8
+    if native != 0:
+        val = np.empty(n_out)
+        J = np.empty((n_out, n))
+        ok = call_linearise(native, np.ascontiguousarray(chi), float(steer), float(w), np.ascontiguousarray(eta),
+                            val, J) != 0
+    else:
+        val, J, ok = _interpret(code, const, outputs, cols, start, V, D, chi, steer, w, eta)
+    if not ok:
+        return (np.empty(0), np.empty(0), np.empty((0, 0)), np.empty((0, 0)), np.empty(0), np.empty((0, 0)),
+                np.empty(0), False)
+    return (val[:n], val[n:n + m], J[:n], J[n:n + m], val[n + m:n + m + 4], J[n + m:n + m + 4], val[n + m + 4:],
+            True)
+
+
+@njit(cache=True)
+def _interpret(code, const, outputs, cols, start, V, D, chi, steer, w, eta):
+    """The tape's operations one by one: (values, Jacobian rows of the outputs, ok)."""
     K = code.shape[0]
     n = chi.size
     for k in range(start, K):
@@ -398,10 +422,8 @@ def tape_linearise(code, const, outputs, cols, start, V, D, chi, steer, w, eta):
             V[k] = w
         elif o == OP_GUARD_GE:
             if (V[code[k, 1]] >= V[code[k, 2]]) != (const[k] != 0.0):
-                return (np.empty(0), np.empty(0), np.empty((0, 0)), np.empty((0, 0)), np.empty(0),
-                        np.empty((0, 0)), np.empty(0), False)
+                return np.empty(0), np.empty((0, 0)), False
     n_out = outputs.shape[0]
-    m = n_out - n - 8
     val = np.empty(n_out)
     J = np.zeros((n_out, n))
     for i in range(n_out):
@@ -409,5 +431,4 @@ def tape_linearise(code, const, outputs, cols, start, V, D, chi, steer, w, eta):
         r = outputs[i, 1]
         for c in range(outputs[i, 2]):
             J[i, cols[c]] = D[r, c]
-    return (val[:n], val[n:n + m], J[:n], J[n:n + m], val[n + m:n + m + 4], J[n + m:n + m + 4], val[n + m + 4:],
-            True)
+    return val, J, True

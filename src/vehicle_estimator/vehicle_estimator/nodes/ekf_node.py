@@ -251,7 +251,7 @@ class EkfNode(Node):
             f'{p["config"]}: sensors {", ".join(self.estimator.sensor_names)}; adapting '
             f'{", ".join(self.estimator.system.adapted) or "nothing"}; inputs {", ".join(self.input_topics)}; '
             f'T = {self.T} s; use_sim_time = {self.get_parameter("use_sim_time").value}; '
-            f'scheduling {self.scheduling}')
+            f'scheduling {self.scheduling}; Jacobians by {self.estimator.ekf.jacobians}')
 
     # -- parameters ---------------------------------------------------------------------------
     def _declare_parameters(self) -> None:
@@ -558,6 +558,7 @@ class EkfNode(Node):
             'latency_samples': self.latency.n,
             'latency_from': 'callback entry' if self.executor_kind == 'events' else 'DDS reception',
             'scheduling': self.scheduling,
+            'jacobians': self.estimator.ekf.jacobians,
         }
         for q, v in zip(('p50', 'p90', 'p99', 'max'), self.latency.percentiles_ms((50, 90, 99, 100))):
             values[f'latency_ms_{q}'] = f'{v:.3f}'

@@ -1,0 +1,127 @@
+"""The tape's native code (model/native.py) against the tape's interpreter (model/tape.py)."""
+import dataclasses
+import logging
+import shutil
+
+import numpy as np
+import pytest
+
+from vehicle_estimator.filters import EKFOptions, ExtendedKalmanFilter, NoiseMatrices, run_filter
+from vehicle_estimator.model import FOUR_ACCELEROMETERS, ObserverSystem, SensorSet, native
+from vehicle_estimator.model import tape as tp
+
+from .helpers import self_generated
+from .test_tape import STRUCTURES, interpreted, random_states, sensor_set
+
+pytestmark = pytest.mark.skipif(shutil.which(native.compiler()[0]) is None, reason='no C compiler')
+
+
+@pytest.fixture
+def own_cache(tmp_path, monkeypatch):
+    """An empty cache folder, and the loaded libraries forgotten, for this test only."""
+    monkeypatch.setenv('XDG_CACHE_HOME', str(tmp_path))
+    monkeypatch.setattr(native, '_LOADED', {})
+    monkeypatch.setattr(native, '_warned', set())
+    return tmp_path / 'vehicle_estimator' / 'native'
+
+
+@pytest.mark.parametrize('structure', range(len(STRUCTURES)))
+def test_native_code_gives_the_interpreters_bits(structure):
+    kw = STRUCTURES[structure]
+    sysm = ObserverSystem(sensor_set(kw), kw['adapted'], options=kw.get('options'))
+    assert sysm.tape.native != 0
+    reference = interpreted(sysm)
+    rng = np.random.default_rng(100 + structure)
+    states = list(random_states(sysm, rng, 40))
+    lifted = sysm.initial_state(20.0)
+    lifted[4] = 0.6                          # a lifted wheel: both leave the recorded branch
+    oks = []
+    for chi, steer, w in [*states, (lifted, 0.0, 20.0)]:
+        *a, ok_a = tp.tape_linearise(*sysm.tape.args(), chi, steer, w, sysm.eta)
+        *b, ok_b = tp.tape_linearise(*reference.args(), chi, steer, w, sysm.eta)
+        assert ok_a == ok_b
+        oks.append(ok_a)
+        for x, y in zip(a, b):
+            np.testing.assert_array_equal(x, y)
+    assert not oks[-1] and sum(oks) >= 30
+
+
+def test_the_filter_runs_the_same_with_and_without_native_code():
+    sysm = ObserverSystem(SensorSet.from_names(FOUR_ACCELEROMETERS), ('h', 'b'))
+    nm = NoiseMatrices(sysm.state_names, FOUR_ACCELEROMETERS, np.eye(7) * 1e-3, np.eye(4), np.zeros((7, 4)), 0.02)
+    _, Y, U = self_generated(ObserverSystem(sysm.sensors), NoiseMatrices(
+        sysm.state_names[:5], FOUR_ACCELEROMETERS, np.eye(5) * 0.01, np.eye(4), np.zeros((5, 4)), 0.02), 300, 0.02,
+        seed=7)
+    runs = []
+    for code in (sysm.tape.native, 0):
+        sysm._tape = dataclasses.replace(sysm.tape, native=code)
+        runs.append(run_filter(ExtendedKalmanFilter(sysm, nm, sysm.initial_state(18.0), np.eye(7) * 0.01,
+                                                    EKFOptions()), Y, U))
+    assert runs[0].chi.shape == (300, 7)
+    np.testing.assert_array_equal(runs[0].chi, runs[1].chi)
+    np.testing.assert_array_equal(runs[0].std, runs[1].std)
+
+
+def test_a_structure_is_compiled_once_then_loaded_from_the_cache(own_cache, monkeypatch):
+    sysm = ObserverSystem(SensorSet.from_names(FOUR_ACCELEROMETERS), ('b',))
+    first = native.attach(interpreted(sysm))
+    assert first.native != 0
+    built = list(own_cache.glob('linearise-*.so'))
+    assert len(built) == 1
+
+    def no_compiler(*args, **kwargs):
+        raise AssertionError('compiled again')
+
+    # as a fresh process would: the library not loaded yet, and any compile an error
+    monkeypatch.setattr(native, '_LOADED', {})
+    monkeypatch.setattr(native.subprocess, 'run', no_compiler)
+    again = native.attach(interpreted(sysm))
+    assert again.native != 0
+    assert list(own_cache.glob('linearise-*.so')) == built
+
+
+def test_without_a_compiler_the_interpreter_runs_and_a_warning_says_why(own_cache, monkeypatch, caplog):
+    monkeypatch.setenv('VEHICLE_ESTIMATOR_CC', 'no-such-compiler --flag')
+    sysm = ObserverSystem(SensorSet.from_names(FOUR_ACCELEROMETERS), ('h',))
+    with caplog.at_level(logging.WARNING, logger=native.__name__):
+        tape = sysm.tape
+        ObserverSystem(SensorSet.from_names(FOUR_ACCELEROMETERS), ('h', 'b')).tape
+    assert tape.native == 0
+    warnings = [r.getMessage() for r in caplog.records]
+    assert len(warnings) == 1 and 'no-such-compiler' in warnings[0] and 'interpreter' in warnings[0]
+    assert not list(own_cache.glob('*.so'))
+    chi = sysm.initial_state(20.0)
+    assert sysm.linearise(chi, np.array([0.0, 20.0])) is not None
+
+
+def test_a_failing_compile_falls_back_and_leaves_no_partial_file(own_cache, monkeypatch, caplog):
+    monkeypatch.setattr(native, 'FLAGS', native.FLAGS + ('-Werror=no-such-warning-option',))
+    with caplog.at_level(logging.WARNING, logger=native.__name__):
+        tape = ObserverSystem(SensorSet.from_names(FOUR_ACCELEROMETERS), ('h',)).tape
+    assert tape.native == 0
+    assert 'CalledProcessError' in caplog.records[0].getMessage()
+    assert not [p for p in own_cache.iterdir()]
+
+
+def test_native_code_can_be_turned_off_and_the_filter_says_which_it_runs(own_cache, monkeypatch):
+    def ekf(**options):
+        sysm = ObserverSystem(SensorSet.from_names(FOUR_ACCELEROMETERS))
+        nm = NoiseMatrices(sysm.state_names, FOUR_ACCELEROMETERS, np.eye(5), np.eye(4), np.zeros((5, 4)), 0.02)
+        return ExtendedKalmanFilter(sysm, nm, sysm.initial_state(10.0), np.eye(5), EKFOptions(**options))
+
+    assert ekf().jacobians == 'forward mode, native code'
+    assert ekf(jacobian='complex_step').jacobians == 'complex step'
+    monkeypatch.setenv('VEHICLE_ESTIMATOR_NATIVE', '0')
+    shutil.rmtree(own_cache)
+    assert ekf().jacobians == 'forward mode, tape interpreter'
+    assert not own_cache.exists()
+
+
+def test_the_source_is_deterministic_and_exact():
+    sysm = ObserverSystem(SensorSet.from_names(FOUR_ACCELEROMETERS), ('m', 'b'))
+    src = native.c_source(interpreted(sysm))
+    assert src == native.c_source(interpreted(sysm))
+    # constants are written as hexadecimal floats (exact), never in decimal
+    consts = interpreted(sysm).const[:interpreted(sysm).start]
+    assert all(float(c).hex() in src for c in consts if np.isfinite(c))
+    assert src.count(f'int {native.SYMBOL}(') == 1
