@@ -23,7 +23,8 @@ def _design_noise(args: argparse.Namespace) -> int:
 
 def _compile(args: argparse.Namespace) -> int:
     """Run every compiled path once on a short simulator run, so that numba compiles them into
-    its cache now (about 30 s on a fresh install) and not at the first node start or replay."""
+    its cache now (about 30 s on a fresh install) and not at the first node start or replay; the
+    configuration's linearisation is built as native code too (``model/native.py``, ~1 s)."""
     import contextlib
     import io
     import tempfile
@@ -48,7 +49,8 @@ def _compile(args: argparse.Namespace) -> int:
                 return rc
     est = Estimator(cfg.load(config))                                   # the nodes' per-sample path
     est.step(np.zeros(len(est.sensor_names)), 0.0, 15.0)
-    print(f'compiled paths ready in {time.perf_counter() - t0:.1f} s (numba cache)')
+    print(f'compiled paths ready in {time.perf_counter() - t0:.1f} s (numba cache); Jacobians by '
+          f'{est.ekf.jacobians}')
     return 0
 
 
