@@ -111,15 +111,20 @@ class EkfNode(Node):
         self._declare_parameters()
         check_overrides(self)
         p = self.params
+        t_ready = time.monotonic()
         try:
             self.config = estimator_config.load(estimator_config.resolve_path(p['config']))
             self.estimator = Estimator(self.config)
             # one throw-away step first: a compiled filter (numba) compiles or loads its kernels
-            # on its first call (~0.3 s), which would otherwise delay the first live sample
+            # on its first call (~0.3 s from the cache; ~30 s on a machine's first start, unless
+            # `vehicle-estimator compile` ran), which would otherwise delay the first live sample
+            self.get_logger().info('preparing the compiled filter (a first start on this machine compiles '
+                                   'it, ~30 s; `vehicle-estimator compile` does that ahead)')
             warm = Estimator(self.config)
             warm.step(np.zeros(len(warm.sensor_names)), 0.0, 15.0)
         except (ConfigError, OSError, ValueError) as exc:
             raise StartupError(f'parameter config = {p["config"]!r}: {exc}') from None
+        t_ready = time.monotonic() - t_ready
         self.T = float(self.config.filter.T)
         self.bounds = {a.name: (a.lower, a.upper) for a in self.config.adapted}
         self.gate = self.estimator.ekf.gate_threshold
@@ -251,7 +256,8 @@ class EkfNode(Node):
             f'{p["config"]}: sensors {", ".join(self.estimator.sensor_names)}; adapting '
             f'{", ".join(self.estimator.system.adapted) or "nothing"}; inputs {", ".join(self.input_topics)}; '
             f'T = {self.T} s; use_sim_time = {self.get_parameter("use_sim_time").value}; '
-            f'scheduling {self.scheduling}; Jacobians by {self.estimator.ekf.jacobians}')
+            f'scheduling {self.scheduling}; Jacobians by {self.estimator.ekf.jacobians}; filter ready in '
+            f'{t_ready:.1f} s')
 
     # -- parameters ---------------------------------------------------------------------------
     def _declare_parameters(self) -> None:
