@@ -80,6 +80,21 @@ def test_a_structure_is_compiled_once_then_loaded_from_the_cache(own_cache, monk
     assert list(own_cache.glob('linearise-*.so')) == built
 
 
+def test_a_damaged_cached_object_is_built_again(own_cache):
+    sysm = ObserverSystem(SensorSet.from_names(FOUR_ACCELEROMETERS), ('h', 'b'))
+    tape = interpreted(sysm)
+    path = native.build(native.c_source(tape))
+    path.write_bytes(b'not an ELF object')
+    again = native.attach(tape)
+    assert again.native != 0
+    assert path.read_bytes()[:4] == b'\x7fELF'
+    chi = sysm.initial_state(20.0)
+    chi[1:5] = [0.1, 0.05, 0.1, 0.01]
+    for x, y in zip(tp.tape_linearise(*again.args(), chi, 0.02, 20.0, sysm.eta),
+                    tp.tape_linearise(*tape.args(), chi, 0.02, 20.0, sysm.eta)):
+        np.testing.assert_array_equal(x, y)
+
+
 def test_without_a_compiler_the_interpreter_runs_and_a_warning_says_why(own_cache, monkeypatch, caplog):
     monkeypatch.setenv('VEHICLE_ESTIMATOR_CC', 'no-such-compiler --flag')
     sysm = ObserverSystem(SensorSet.from_names(FOUR_ACCELEROMETERS), ('h',))

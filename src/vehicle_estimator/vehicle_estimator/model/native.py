@@ -4,7 +4,7 @@ structure with the machine's C compiler and cached on disk (the fast path of eq.
 ``tape.tape_linearise`` interprets the tape: every operation pays a dispatch on its opcode and
 every tangent a loop of run-time length. Written out, each operation is a C statement and each
 tangent column a statement of its own, and the compiler keeps values in registers: one
-linearisation of the 9-state model takes ~1.1 us instead of ~4.2 us. The C code does the same
+linearisation of the 9-state model takes ~1.2 us instead of ~4.2 us. The C code does the same
 IEEE operations on the same operands in the same order as the interpreter, and is compiled
 without contraction into fused multiply-adds (``-ffp-contract=off``), so the two give the same
 bits (``test_native.py``). Nothing of the model is written here: the source is generated from
@@ -18,6 +18,7 @@ and a warning says why. ``VEHICLE_ESTIMATOR_NATIVE=0`` turns native code off;
 """
 from __future__ import annotations
 
+import contextlib
 import ctypes
 import dataclasses
 import hashlib
@@ -138,7 +139,8 @@ def build(source: str) -> Path:
     folder = cache_dir()
     path = folder / f'linearise-{key}.so'
     if path.exists():
-        os.utime(path)
+        with contextlib.suppress(OSError):      # marks it used; a read-only cache still serves
+            os.utime(path)
         return path
     folder.mkdir(parents=True, exist_ok=True)
     tmp = folder / f'.{path.name}.{os.getpid()}'
@@ -172,8 +174,14 @@ def attach(tape: Tape) -> Tape:
     cannot be built (the interpreter then runs; a warning, once per reason, says why)."""
     if os.environ.get('VEHICLE_ESTIMATOR_NATIVE', '1') == '0' or tape.code.shape[0] == 0:
         return tape
+    source = c_source(tape)
     try:
-        return dataclasses.replace(tape, native=address(build(c_source(tape))))
+        path = build(source)
+        try:
+            entry = address(path)
+        except OSError:                 # an object that does not load (damaged): built again, once
+            path.unlink(missing_ok=True)
+            entry = address(build(source))
     except (OSError, subprocess.SubprocessError) as exc:
         detail = exc.stderr.decode(errors='replace')[-500:] if getattr(exc, 'stderr', None) else str(exc)
         reason = f'{type(exc).__name__}: {detail}'
@@ -183,4 +191,5 @@ def attach(tape: Tape) -> Tape:
                         'slower per linearisation. It needs a C compiler (cc, or VEHICLE_ESTIMATOR_CC) and a '
                         'writable cache folder (%s; set XDG_CACHE_HOME to move it).', reason, cache_dir())
         return tape
+    return dataclasses.replace(tape, native=entry)
 
