@@ -7,7 +7,9 @@ For each case (states / sensors) it times one full sample — sensor correction 
 
 * ``kernel``: the compiled sample alone (``filters.compiled.ekf_step``, forward-mode Jacobians),
 * ``api``: ``ExtendedKalmanFilter.step`` (the kernel plus its Python wrapper),
-* ``block``: ``ExtendedKalmanFilter.run`` over all samples at once, per sample (the replay's path),
+* ``block``: ``ExtendedKalmanFilter.run`` over all samples at once, per sample (the replay's path;
+  the median and 90th percentile are over ``BLOCK_RUNS`` runs of the whole block, each including
+  the allocation of its output arrays),
 * ``api-cs``: ``ExtendedKalmanFilter.step`` with ``jacobian='complex_step'`` (the previous default),
 * ``reference``: the readable Python path of ``ekf.py`` (same numbers, see test_compiled.py),
 * ``filterpy``: the same model and sensors driven through ``filterpy.kalman.ExtendedKalmanFilter``
@@ -41,6 +43,7 @@ from vehicle_estimator.filters.jacobian import complex_step
 from vehicle_estimator.model import FOUR_ACCELEROMETERS, ObserverSystem, SensorSet
 
 T = 0.02
+BLOCK_RUNS = 5          # the block path is timed per run (N samples): median of these runs
 CASES = [
     ('5 states, 4 sensors', (), FOUR_ACCELEROMETERS),
     ('7 states (h, b), 4 sensors', ('h', 'b'), FOUR_ACCELEROMETERS),
@@ -142,9 +145,13 @@ def run_case(label, adapted, sensors, N):
     t_peer_cs = timed(lambda k: peer_step(peer_cs, sysm, Y[k], U[k], forward=False), N)
     t_ref = timed(lambda k: ref.step(Y[k], U[k]), min(N, 500))
     t_cs = timed(lambda k: cs.step(Y[k], U[k]), N)
-    t0 = time.perf_counter()
-    block.run(Y, U)
-    t_block = np.full(N, (time.perf_counter() - t0) / N)        # one number: the mean per sample
+    runs = []
+    for _ in range(BLOCK_RUNS):
+        block.reset()
+        t0 = time.perf_counter()
+        block.run(Y, U)
+        runs.append((time.perf_counter() - t0) / N)
+    t_block = np.array(runs)            # per run: the mean per sample, output arrays included
     args = ours._args
     chi, P = ours.chi.copy(), ours.P.copy()
     t_kernel = timed(lambda k: compiled.ekf_step(chi, P, Y[k], U[k, 0], U[k, 1], *args), N)

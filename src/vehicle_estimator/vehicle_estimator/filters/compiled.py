@@ -53,13 +53,15 @@ def tape_argument(system, jacobian: str) -> tuple:
     return system.tape.args() if jacobian == 'forward' else NO_TAPE
 
 
-@njit(cache=True)
+@njit(cache=True, inline='always')
 def linearise(chi, steer, w, eta_base, adapted, opt, sens, tape):
     """f, h and their Jacobians F, H (20) at ``chi``, with the vertical loads Fz, dFz/dchi and
     the (SAE) slip angles from the same pass: forward mode on ``tape`` (``model/tape.py``), or
     the complex step where no tape is given or the sample leaves the tape's recorded branch."""
-    if tape[0].shape[0] > 0:
-        f, y, F, H, Fz, JFz, alpha, ok = tape_linearise(*tape, chi, steer, w, eta_base)
+    code, const, outputs, cols, start, V, D, native = tape
+    if code.shape[0] > 0:
+        f, y, F, H, Fz, JFz, alpha, ok = tape_linearise(code, const, outputs, cols, start, V, D, native, chi, steer,
+                                                        w, eta_base)
         if ok:
             return f, y, F, H, Fz, JFz, alpha
     cols_f, cols_y, cols_t = complex_columns(chi, steer, w, eta_base, adapted, opt, sens)
@@ -275,18 +277,20 @@ def ekf_step(chi, P, y, steer, w, eta_base, adapted, opt, sens, Q, R, S, T, froz
     all_n = np.arange(n)
     nis = 0.0
     if nused > 0:
-        Hv = gather(H, idx, all_n)
+        if nused == m:                      # every sensor (the common case): nothing to gather
+            Hv, Rv, Sv, HPv = H, R, Sall, HP
+        else:
+            Hv, HPv = gather(H, idx, all_n), gather(HP, idx, all_n)
+            Rv, Sv = gather(R, idx, idx), gather(Sall, idx, idx)
         ev = np.empty(nused)
         for a in range(nused):
             ev[a] = y[idx[a]] - y_pred[idx[a]]
             innov[idx[a]] = ev[a]
-        Rv = gather(R, idx, idx)
-        Sv = gather(Sall, idx, idx)
         Ls, ok = cholesky(Sv)
         if not ok:
             return (chi, P, chi, P, y_pred, innov, Sall, used, rejected, 0.0, INNOVATION_NOT_PD, 0, loads,
                     (nused, m - nused - n_nonfinite, n_nonfinite, n_out))
-        K = cho_solve(Ls, gather(HP, idx, all_n)).T        # P H^T S^-1
+        K = cho_solve(Ls, HPv).T            # P H^T S^-1
         for i in range(n):
             if frozen[i]:
                 for a in range(nused):
@@ -310,21 +314,21 @@ def ekf_step(chi, P, y, steer, w, eta_base, adapted, opt, sens, Q, R, S, T, froz
     if st != OK:
         return chi, P, chi, P, y_pred, innov, Sall, used, rejected, nis, st, ix, loads, counts
     chi_post = chi.copy()
-    P_post = P.copy()
+    P_post = P                              # the propagation below makes a new P
 
     # -- propagation (18) with the decorrelation of S ------------------------------------------
     f, y_post, F, H, Fz, JFz, alpha = linearise(chi, steer, w, eta_base, adapted, opt, sens, tape)
     loads[0], loads[1], loads[2] = load_statistics(Fz, JFz, alpha, P_post)
     corr = np.zeros(n)
     G = F
-    Qbar = T * Q
+    Qc = Q                                  # Q-bar = T Qc
     if corr_mode != CORR_NONE and nused > 0:
         if nused == m:                      # every sensor: S R^-1 and Q - S R^-1 S^T are constants
-            SRinv, Qdec = SRinv_all, Qdec_all
+            SRinv, Qc = SRinv_all, Qdec_all
+            G = F - matmul(SRinv, H)
         else:
-            SRinv, Qdec = decorrelation(Q, gather(R, idx, idx), gather(S, all_n, idx))
-        G = F - matmul(SRinv, gather(H, idx, all_n))
-        Qbar = T * Qdec
+            SRinv, Qc = decorrelation(Q, gather(R, idx, idx), gather(S, all_n, idx))
+            G = F - matmul(SRinv, gather(H, idx, all_n))
         if corr_mode == CORR_FULL:
             for i in range(n):
                 for a in range(nused):
@@ -340,7 +344,7 @@ def ekf_step(chi, P, y, steer, w, eta_base, adapted, opt, sens, Q, R, S, T, froz
     hQ = np.empty((n, n))                   # h Q-bar, symmetric, without the frozen states
     for i in range(n):
         for j in range(i + 1):
-            v = 0.0 if frozen[i] or frozen[j] else h * (0.5 * (Qbar[i, j] + Qbar[j, i]))
+            v = 0.0 if frozen[i] or frozen[j] else h * (0.5 * (T * Qc[i, j] + T * Qc[j, i]))
             hQ[i, j] = v
             hQ[j, i] = v
     for s in range(nsub):

@@ -315,7 +315,7 @@ def _order_columns(code: np.ndarray, outputs: np.ndarray, n: int, n_rows: int) -
     return cols.astype(np.int64)
 
 
-@njit(cache=True)
+@njit(cache=True, inline='always')
 def tape_linearise(code, const, outputs, cols, start, V, D, native, chi, steer, w, eta):
     """Replay the tape with n tangents: (f, y, F, H, Fz, dFz/dchi, alpha, ok) at ``chi``, by its
     native code where it has one (``native``), else by interpreting it."""
