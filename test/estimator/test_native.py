@@ -10,8 +10,7 @@ from vehicle_estimator.filters import EKFOptions, ExtendedKalmanFilter, NoiseMat
 from vehicle_estimator.model import FOUR_ACCELEROMETERS, ObserverSystem, SensorSet, native
 from vehicle_estimator.model import tape as tp
 
-from .helpers import self_generated
-from .test_tape import STRUCTURES, interpreted, random_states, sensor_set
+from .test_tape import STRUCTURES, filter_problem, interpreted, random_states, sensor_set
 
 pytestmark = pytest.mark.skipif(shutil.which(native.compiler()[0]) is None, reason='no C compiler')
 
@@ -47,11 +46,7 @@ def test_native_code_gives_the_interpreters_bits(structure):
 
 
 def test_the_filter_runs_the_same_with_and_without_native_code():
-    sysm = ObserverSystem(SensorSet.from_names(FOUR_ACCELEROMETERS), ('h', 'b'))
-    nm = NoiseMatrices(sysm.state_names, FOUR_ACCELEROMETERS, np.eye(7) * 1e-3, np.eye(4), np.zeros((7, 4)), 0.02)
-    _, Y, U = self_generated(ObserverSystem(sysm.sensors), NoiseMatrices(
-        sysm.state_names[:5], FOUR_ACCELEROMETERS, np.eye(5) * 0.01, np.eye(4), np.zeros((5, 4)), 0.02), 300, 0.02,
-        seed=7)
+    sysm, nm, Y, U = filter_problem(7)
     runs = []
     for code in (sysm.tape.native, 0):
         sysm._tape = dataclasses.replace(sysm.tape, native=code)

@@ -87,14 +87,21 @@ def test_a_lifted_wheel_leaves_the_recorded_branch_and_falls_back_to_the_complex
         assert np.array_equal(a, b)
 
 
-def test_the_filter_gives_the_same_estimates_with_either_jacobian():
-    from vehicle_estimator.filters import EKFOptions, ExtendedKalmanFilter, NoiseMatrices, run_filter
+def filter_problem(seed):
+    """A 7-state filter (h, b adapted) and 300 samples of the model's own data."""
+    from vehicle_estimator.filters import NoiseMatrices
     from .helpers import self_generated
     sysm = ObserverSystem(SensorSet.from_names(FOUR_ACCELEROMETERS), ('h', 'b'))
     nm = NoiseMatrices(sysm.state_names, FOUR_ACCELEROMETERS, np.eye(7) * 1e-3, np.eye(4), np.zeros((7, 4)), 0.02)
     _, Y, U = self_generated(ObserverSystem(sysm.sensors), NoiseMatrices(
         sysm.state_names[:5], FOUR_ACCELEROMETERS, np.eye(5) * 0.01, np.eye(4), np.zeros((5, 4)), 0.02), 300, 0.02,
-        seed=5)
+        seed=seed)
+    return sysm, nm, Y, U
+
+
+def test_the_filter_gives_the_same_estimates_with_either_jacobian():
+    from vehicle_estimator.filters import EKFOptions, ExtendedKalmanFilter, run_filter
+    sysm, nm, Y, U = filter_problem(5)
     runs = [run_filter(ExtendedKalmanFilter(sysm, nm, sysm.initial_state(18.0), np.eye(7) * 0.01,
                                             EKFOptions(jacobian=j, backend=b)), Y, U)
             for j, b in (('forward', 'auto'), ('complex_step', 'auto'), ('forward', 'reference'))]
