@@ -19,6 +19,10 @@ set are fixed (their values decide loops and branches), while ``chi``, the input
 parameters stay inputs. The kernel's one value-dependent branch (the two forms of the smoothed
 ``max(Fz, 0)``) is recorded as a guard; a sample that takes the other branch makes
 ``tape_linearise`` report ``ok = False`` and the caller falls back to the complex step.
+
+Where a C compiler is at hand the tape is also written out as C and compiled (``native.py``):
+``tape_linearise`` then calls that code, with the same bits, and the interpreter here is the
+fallback.
 """
 from __future__ import annotations
 

@@ -111,7 +111,7 @@ class EkfNode(Node):
         self._declare_parameters()
         check_overrides(self)
         p = self.params
-        t_ready = time.monotonic()
+        t_start = time.monotonic()
         try:
             self.config = estimator_config.load(estimator_config.resolve_path(p['config']))
             self.estimator = Estimator(self.config)
@@ -124,7 +124,7 @@ class EkfNode(Node):
             warm.step(np.zeros(len(warm.sensor_names)), 0.0, 15.0)
         except (ConfigError, OSError, ValueError) as exc:
             raise StartupError(f'parameter config = {p["config"]!r}: {exc}') from None
-        t_ready = time.monotonic() - t_ready
+        ready_s = time.monotonic() - t_start
         self.T = float(self.config.filter.T)
         self.bounds = {a.name: (a.lower, a.upper) for a in self.config.adapted}
         self.gate = self.estimator.ekf.gate_threshold
@@ -257,7 +257,7 @@ class EkfNode(Node):
             f'{", ".join(self.estimator.system.adapted) or "nothing"}; inputs {", ".join(self.input_topics)}; '
             f'T = {self.T} s; use_sim_time = {self.get_parameter("use_sim_time").value}; '
             f'scheduling {self.scheduling}; Jacobians by {self.estimator.ekf.jacobians}; filter ready in '
-            f'{t_ready:.1f} s')
+            f'{ready_s:.1f} s')
 
     # -- parameters ---------------------------------------------------------------------------
     def _declare_parameters(self) -> None:
