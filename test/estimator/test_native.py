@@ -1,7 +1,11 @@
 """The tape's native code (model/native.py) against the tape's interpreter (model/tape.py)."""
 import dataclasses
 import logging
+import os
 import shutil
+import subprocess
+import sys
+import time
 
 import numpy as np
 import pytest
@@ -135,3 +139,33 @@ def test_the_source_is_deterministic_and_exact():
     consts = interpreted(sysm).const[:interpreted(sysm).start]
     assert all(float(c).hex() in src for c in consts if np.isfinite(c))
     assert src.count(f'int {native.SYMBOL}(') == 1
+
+
+def test_two_processes_building_the_same_structure_at_once_both_get_it(tmp_path):
+    """The node and a tool started together on a fresh machine compile the same structure at the
+    same time: each writes its own file and renames it, neither reads a half-written object."""
+    code = ('from vehicle_estimator.model import FOUR_ACCELEROMETERS, ObserverSystem, SensorSet\n'
+            's = ObserverSystem(SensorSet.from_names(FOUR_ACCELEROMETERS), ("h", "b", "m"))\n'
+            'print(s.tape.native != 0)\n')
+    env = dict(os.environ, XDG_CACHE_HOME=str(tmp_path))
+    procs = [subprocess.Popen([sys.executable, '-c', code], env=env, stdout=subprocess.PIPE, stderr=subprocess.PIPE,
+                              text=True) for _ in range(3)]
+    outs = [p.communicate(timeout=120) for p in procs]
+    assert [p.returncode for p in procs] == [0, 0, 0], [e[-500:] for _, e in outs]
+    assert [o.strip() for o, _ in outs] == ['True'] * 3
+    folder = tmp_path / 'vehicle_estimator' / 'native'
+    assert len(list(folder.glob('linearise-*.so'))) == 1
+    assert not [p for p in folder.iterdir() if p.name.startswith('.')]       # no temporary file left
+
+
+def test_the_cache_keeps_the_most_recently_used_objects(own_cache):
+    own_cache.mkdir(parents=True)
+    old = time.time() - 7200
+    for i in range(native.KEEP + 5):
+        p = own_cache / f'linearise-{i:020d}.so'
+        p.write_bytes(b'')
+        os.utime(p, (old + i, old + i))                   # 0 is the least recently used
+    native.attach(interpreted(ObserverSystem(SensorSet.from_names(FOUR_ACCELEROMETERS), ('b',))))
+    left = sorted(p.name for p in own_cache.glob('linearise-*.so'))
+    assert len(left) == native.KEEP
+    assert f'linearise-{0:020d}.so' not in left and f'linearise-{native.KEEP + 4:020d}.so' in left
