@@ -169,7 +169,9 @@ def main(argv=None):
     ap.add_argument('--steps', type=int, default=2000)
     args = ap.parse_args(argv)
     print(f'machine: {describe()}')
-    print(f'{args.steps} samples per case, T = {T} s; times per sample in microseconds\n')
+    probe = ObserverSystem(SensorSet.from_names(FOUR_ACCELEROMETERS))
+    print(f'{args.steps} samples per case, T = {T} s; times per sample in microseconds; our Jacobians: '
+          f'forward mode, {"native code" if probe.tape.native else "tape interpreter"}\n')
     print(f'{"case":40s} {"path":14s} {"median":>8s} {"p90":>8s} {"peer/ours":>10s} {"lean/ours":>10s} '
           f'{"x real time":>12s}')
     for label, adapted, sensors in CASES:
