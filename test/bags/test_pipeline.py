@@ -3,6 +3,7 @@ replays are deterministic; the sample bags are what `make-sample-bags` writes.""
 from __future__ import annotations
 
 import filecmp
+import shutil
 
 import numpy as np
 import pytest
@@ -289,5 +290,7 @@ def test_cli_compile_runs_every_compiled_path_and_cleans_up(capsys, tmp_path, mo
     assert main(['compile']) == 0
     out = capsys.readouterr().out.strip().splitlines()
     assert len(out) == 1 and out[0].startswith('compiled paths ready in '), out
+    expected = 'native code' if shutil.which('cc') else 'tape interpreter'
+    assert out[0].endswith(f'Jacobians by forward mode, {expected}'), out
     assert list(tmp_path.iterdir()) == []                # its bag and replay outputs are gone
     assert main(['compile', '--config', str(tmp_path / 'missing.yaml')]) == 2
