@@ -169,3 +169,26 @@ def test_the_cache_keeps_the_most_recently_used_objects(own_cache):
     left = sorted(p.name for p in own_cache.glob('linearise-*.so'))
     assert len(left) == native.KEEP
     assert f'linearise-{0:020d}.so' not in left and f'linearise-{native.KEEP + 4:020d}.so' in left
+
+
+def test_without_compiled_code_the_tape_is_recorded_and_interpreted_in_python(tmp_path):
+    """NUMBA_DISABLE_JIT=1 (a debugging run): the tape is still recorded, no native code is
+    attached (it is called from compiled code only), and the pure-Python interpreter gives the
+    compiled path's numbers."""
+    code = ('import numpy as np\n'
+            'from vehicle_estimator.model import FOUR_ACCELEROMETERS, ObserverSystem, SensorSet\n'
+            's = ObserverSystem(SensorSet.from_names(FOUR_ACCELEROMETERS), ("h", "b"))\n'
+            'chi = s.initial_state(18.0); chi[1:5] = [0.2, 0.05, 0.1, 0.01]\n'
+            '(f, y), (F, H) = s.linearise(chi, np.array([0.03, 18.0]))\n'
+            f'np.savez({str(tmp_path / "py.npz")!r}, native=s.tape.native, f=f, y=y, F=F, H=H)\n')
+    env = dict(os.environ, NUMBA_DISABLE_JIT='1', XDG_CACHE_HOME=str(tmp_path))
+    done = subprocess.run([sys.executable, '-c', code], env=env, capture_output=True, text=True, timeout=300)
+    assert done.returncode == 0, done.stderr[-2000:]
+    py = np.load(tmp_path / 'py.npz')
+    assert int(py['native']) == 0
+    sysm = ObserverSystem(SensorSet.from_names(FOUR_ACCELEROMETERS), ('h', 'b'))
+    chi = sysm.initial_state(18.0)
+    chi[1:5] = [0.2, 0.05, 0.1, 0.01]
+    (f, y), (F, H) = sysm.linearise(chi, np.array([0.03, 18.0]))
+    for name, compiled_value in (('f', f), ('y', y), ('F', F), ('H', H)):
+        np.testing.assert_allclose(py[name], compiled_value, rtol=1e-13, atol=1e-13 * np.abs(compiled_value).max())

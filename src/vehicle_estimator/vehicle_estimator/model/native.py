@@ -30,6 +30,8 @@ import subprocess
 import time
 from pathlib import Path
 
+import numba
+
 from . import tape as tp
 from .tape import Tape
 
@@ -172,7 +174,8 @@ def address(path: Path) -> int:
 def attach(tape: Tape) -> Tape:
     """``tape`` with its native code (``Tape.native``), or unchanged where native code is off or
     cannot be built (the interpreter then runs; a warning, once per reason, says why)."""
-    if os.environ.get('VEHICLE_ESTIMATOR_NATIVE', '1') == '0' or tape.code.shape[0] == 0:
+    if (os.environ.get('VEHICLE_ESTIMATOR_NATIVE', '1') == '0' or tape.code.shape[0] == 0
+            or numba.config.DISABLE_JIT):       # the call by address needs compiled code
         return tape
     source = c_source(tape)
     try:
