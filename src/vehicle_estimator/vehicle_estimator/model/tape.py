@@ -186,7 +186,8 @@ class _Node:
 
 
 def _python_kernel() -> types.SimpleNamespace:
-    """The kernel's functions as plain Python, calling each other (not the compiled versions)."""
+    """The kernel's functions as plain Python, calling each other (not the compiled versions; under
+    NUMBA_DISABLE_JIT=1 the kernel's functions are plain already)."""
     g = dict(vars(kernel))
     funcs = {k: v.py_func if isinstance(v, CPUDispatcher) else v for k, v in g.items()
              if isinstance(v, CPUDispatcher) or (isinstance(v, types.FunctionType) and v.__module__ == kernel.__name__)}
