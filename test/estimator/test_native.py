@@ -25,7 +25,7 @@ def own_cache(tmp_path, monkeypatch):
     monkeypatch.setenv('XDG_CACHE_HOME', str(tmp_path))
     monkeypatch.setattr(native, '_LOADED', {})
     monkeypatch.setattr(native, '_warned', set())
-    return tmp_path / 'vehicle_estimator' / 'native'
+    return native.cache_dir()
 
 
 @pytest.mark.parametrize('structure', range(len(STRUCTURES)))

@@ -32,12 +32,17 @@ def sources_digest(package: Path = PACKAGE) -> str:
     return h.hexdigest()[:16]
 
 
+def user_cache_dir() -> Path:
+    """The package's folder in the user's cache folder (``$XDG_CACHE_HOME`` or ``~/.cache``)."""
+    return Path(os.environ.get('XDG_CACHE_HOME') or Path.home() / '.cache') / 'vehicle_estimator'
+
+
 def cache_root() -> Path:
-    """``$NUMBA_CACHE_DIR/vehicle_estimator`` where the user sets one, else the user's cache
-    folder (``$XDG_CACHE_HOME`` or ``~/.cache``)."""
+    """``$NUMBA_CACHE_DIR/vehicle_estimator`` where the user sets one, else ``numba/`` in
+    :func:`user_cache_dir`."""
     if os.environ.get('NUMBA_CACHE_DIR'):
         return Path(os.environ['NUMBA_CACHE_DIR']) / 'vehicle_estimator'
-    return Path(os.environ.get('XDG_CACHE_HOME') or Path.home() / '.cache') / 'vehicle_estimator' / 'numba'
+    return user_cache_dir() / 'numba'
 
 
 @functools.lru_cache(maxsize=None)

@@ -32,6 +32,7 @@ from pathlib import Path
 
 import numba
 
+from .._numba_cache import user_cache_dir
 from . import tape as tp
 from .tape import Tape
 
@@ -125,7 +126,7 @@ def _tangent(op: int, k: int, j: int, h: int, x: str, y: str, da: str | None, db
 
 def cache_dir() -> Path:
     """``native/`` in the package's cache folder (``$XDG_CACHE_HOME`` or ``~/.cache``)."""
-    return Path(os.environ.get('XDG_CACHE_HOME') or Path.home() / '.cache') / 'vehicle_estimator' / 'native'
+    return user_cache_dir() / 'native'
 
 
 def compiler() -> list[str]:

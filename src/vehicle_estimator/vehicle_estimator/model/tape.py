@@ -189,8 +189,8 @@ def _python_kernel() -> types.SimpleNamespace:
     """The kernel's functions as plain Python, calling each other (not the compiled versions; under
     NUMBA_DISABLE_JIT=1 the kernel's functions are plain already)."""
     g = dict(vars(kernel))
-    funcs = {k: v.py_func if isinstance(v, CPUDispatcher) else v for k, v in g.items()
-             if isinstance(v, CPUDispatcher) or (isinstance(v, types.FunctionType) and v.__module__ == kernel.__name__)}
+    plain = {k: getattr(v, 'py_func', v) for k, v in g.items() if isinstance(v, (CPUDispatcher, types.FunctionType))}
+    funcs = {k: f for k, f in plain.items() if f.__module__ == kernel.__name__}
     for name, f in funcs.items():
         g[name] = types.FunctionType(f.__code__, g, name, f.__defaults__, f.__closure__)
     return types.SimpleNamespace(**{k: g[k] for k in funcs})
