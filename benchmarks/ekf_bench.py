@@ -161,7 +161,7 @@ def run_case(label, adapted, sensors, N):
     if err_block > 1e-12:
         raise SystemExit(f'ExtendedKalmanFilter.run differs from step by {err_block:.2e}')
     return label, {'kernel': t_kernel, 'api': t_api, 'block': t_block, 'api-cs': t_cs, 'reference': t_ref,
-                   'filterpy': t_peer, 'filterpy-lean': t_lean, 'filterpy-cs': t_peer_cs}, err
+                   'filterpy': t_peer, 'filterpy-lean': t_lean, 'filterpy-cs': t_peer_cs}, err, ours.jacobians
 
 
 def main(argv=None):
@@ -169,13 +169,11 @@ def main(argv=None):
     ap.add_argument('--steps', type=int, default=2000)
     args = ap.parse_args(argv)
     print(f'machine: {describe()}')
-    probe = ObserverSystem(SensorSet.from_names(FOUR_ACCELEROMETERS))
-    print(f'{args.steps} samples per case, T = {T} s; times per sample in microseconds; our Jacobians: '
-          f'forward mode, {"native code" if probe.tape.native else "tape interpreter"}\n')
+    print(f'{args.steps} samples per case, T = {T} s; times per sample in microseconds\n')
     print(f'{"case":40s} {"path":14s} {"median":>8s} {"p90":>8s} {"peer/ours":>10s} {"lean/ours":>10s} '
           f'{"x real time":>12s}')
     for label, adapted, sensors in CASES:
-        label, times, err = run_case(label, adapted, sensors, args.steps)
+        label, times, err, jacobians = run_case(label, adapted, sensors, args.steps)
         peer_med, lean_med = np.median(times['filterpy']), np.median(times['filterpy-lean'])
         for path, t in times.items():
             med, p90 = np.median(t) * 1e6, np.percentile(t, 90) * 1e6
@@ -183,7 +181,7 @@ def main(argv=None):
                   f'{lean_med * 1e6 / med:10.2f} {T / (med * 1e-6):12.0f}')
         ok = err < 1e-9
         print(f'{"":40s} estimates vs filterpy (both): max relative difference {err:.2e} '
-              f'({"agree" if ok else "DIFFER"})\n')
+              f'({"agree" if ok else "DIFFER"}); our Jacobians: {jacobians}\n')
         if not ok:
             raise SystemExit('estimates differ from the peer where the formulations coincide')
 
