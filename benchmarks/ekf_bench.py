@@ -5,7 +5,8 @@
 For each case (states / sensors) it times one full sample — sensor correction (19), propagation
 (18), both Jacobians (20) of the full Pacejka model — through:
 
-* ``kernel``: the compiled sample alone (``filters.compiled.ekf_step``, forward-mode Jacobians),
+* ``kernel``: the compiled sample alone, as ``step`` calls it (``filters.compiled.ekf_step_into``:
+  forward-mode Jacobians, results written into buffers kept between calls),
 * ``api``: ``ExtendedKalmanFilter.step`` (the kernel plus its Python wrapper),
 * ``block``: ``ExtendedKalmanFilter.run`` over all samples at once, per sample (the replay's path;
   the median and 90th percentile are over ``BLOCK_RUNS`` runs of the whole block, each including
@@ -154,7 +155,8 @@ def run_case(label, adapted, sensors, N):
     t_block = np.array(runs)            # per run: the mean per sample, output arrays included
     args = ours._args
     chi, P = ours.chi.copy(), ours.P.copy()
-    t_kernel = timed(lambda k: compiled.ekf_step(chi, P, Y[k], U[k, 0], U[k, 1], *args), N)
+    out = compiled.step_buffers(sysm.n, sysm.m)
+    t_kernel = timed(lambda k: compiled.ekf_step_into(out, chi, P, Y[k], U[k, 0], U[k, 1], *args), N)
     scale = np.maximum(np.abs(est_peer), 1.0)
     err = float(max(np.max(np.abs(est_ours - est) / scale) for est in (est_peer, est_lean)))
     err_block = float(np.max(np.abs(block.chi - ours.chi) / np.maximum(np.abs(ours.chi), 1.0)))

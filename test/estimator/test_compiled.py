@@ -59,3 +59,47 @@ def test_compiled_tyre_load_uncertainty_equals_the_python_complex_step(jacobian)
     assert Fz == pytest.approx(Fz_ref, rel=1e-12)
     assert alpha == pytest.approx(alpha_ref, rel=1e-12)
     assert std == pytest.approx(np.sqrt(np.einsum('ij,jk,ik->i', J, P, J)), rel=1e-9)
+
+
+def test_step_hands_out_arrays_that_later_steps_leave_alone():
+    # the compiled step writes into buffers it keeps between samples: what it hands out (the
+    # result, the filter's chi and P) must be the caller's own
+    sensors = FOUR_ACCELEROMETERS + ('roll_rate', 'yaw_rate')
+    sysm = ObserverSystem(SensorSet.from_names(sensors), adapted=('h', 'b'))
+    m = sysm.m
+    _, Y, U = self_generated(ObserverSystem(sysm.sensors), NoiseMatrices(
+        sysm.state_names[:5], sensors, np.eye(5) * 0.01, np.eye(m), np.zeros((5, m)), T), 20, T, seed=5)
+    nm = NoiseMatrices(sysm.state_names, sensors, np.eye(sysm.n) * 1e-3, np.eye(m), np.zeros((sysm.n, m)), T)
+    ekf = ExtendedKalmanFilter(sysm, nm, sysm.initial_state(18.0), np.eye(sysm.n) * 0.01, EKFOptions(T=T))
+    assert ekf._compiled
+    fields = ('chi', 'P', 'y_pred', 'innovation', 'innovation_cov', 'used', 'rejected')
+    first = ekf.step(Y[0], U[0])
+    kept = {f: getattr(first, f).copy() for f in fields}
+    kept_loads = [a.copy() for a in first.loads]
+    chi, P = ekf.chi, ekf.P
+    chi_kept, P_kept = chi.copy(), P.copy()
+    later = [ekf.step(Y[k], U[k]) for k in range(1, 5)]
+    assert not np.array_equal(later[-1].chi, kept['chi'])           # the buffers did change
+    for f in fields:
+        np.testing.assert_array_equal(getattr(first, f), kept[f], err_msg=f)
+    for a, b in zip(first.loads, kept_loads):
+        np.testing.assert_array_equal(a, b)
+    np.testing.assert_array_equal(chi, chi_kept)
+    np.testing.assert_array_equal(P, P_kept)
+
+
+def test_step_takes_measurements_from_a_strided_view():
+    # a row of a column-major block is not contiguous: the same numbers as from a contiguous copy
+    sysm = ObserverSystem(SensorSet.from_names(FOUR_ACCELEROMETERS))
+    m = sysm.m
+    _, Y, U = self_generated(sysm, NoiseMatrices(sysm.state_names, FOUR_ACCELEROMETERS, np.eye(5) * 0.01, np.eye(m),
+                                                 np.zeros((5, m)), T), 10, T, seed=6)
+    nm = NoiseMatrices(sysm.state_names, FOUR_ACCELEROMETERS, np.eye(5) * 1e-3, np.eye(m), np.zeros((5, m)), T)
+    a, b = (ExtendedKalmanFilter(sysm, nm, sysm.initial_state(18.0), np.eye(5) * 0.01, EKFOptions(T=T))
+            for _ in range(2))
+    Yf = np.asfortranarray(Y)
+    assert not Yf[0].flags.c_contiguous
+    for k in range(len(Y)):
+        ra, rb = a.step(np.ascontiguousarray(Y[k]), U[k]), b.step(Yf[k], U[k])
+        np.testing.assert_array_equal(ra.chi, rb.chi)
+        np.testing.assert_array_equal(ra.P, rb.P)

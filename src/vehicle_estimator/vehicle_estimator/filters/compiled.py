@@ -363,6 +363,30 @@ def ekf_step(chi, P, y, steer, w, eta_base, adapted, opt, sens, Q, R, S, T, froz
     return chi, P, chi_post, P_post, y_pred, innov, Sall, used, rejected, nis, st, ix, loads, counts
 
 
+def step_buffers(n: int, m: int) -> tuple:
+    """The ``out`` argument of ``ekf_step_into`` for n states and m sensors."""
+    return (np.empty((2, n)), np.empty((2, n, n)), np.empty((2, m)), np.empty((m, m)), np.empty((2, m), np.bool_),
+            np.empty((3, 4)))
+
+
+@njit(cache=True)
+def ekf_step_into(out, chi, P, y, steer, w, eta_base, adapted, opt, sens, Q, R, S, T, frozen, plo, phi, lower,
+                  upper, corr_mode, gate, max_step_rho, max_sub, p_max, limits, SRinv_all, Qdec_all, tape):
+    """``ekf_step`` for a caller in Python: its arrays are written into ``out`` (``step_buffers``)
+    = ([chi_k+1(-), chi_k(+)], [P_k+1(-), P_k(+)], [y_pred, innovation], S_all, [used, rejected],
+    loads) and only (nis, status, index, counts) are returned, because numba makes a new Python
+    object for every array it returns (~0.35 us each, 11 of them: a quarter of a sample), while
+    the caller copies the six buffers in less than half that."""
+    X, PP, Yv, Sb, B, L = out
+    c, Pn, cp, Pp, yp, e, Sall, u, rj, nis, st, ix, ld, counts = ekf_step(
+        chi, P, y, steer, w, eta_base, adapted, opt, sens, Q, R, S, T, frozen, plo, phi, lower, upper, corr_mode,
+        gate, max_step_rho, max_sub, p_max, limits, SRinv_all, Qdec_all, tape)
+    X[0], X[1], PP[0], PP[1], Yv[0], Yv[1], B[0], B[1] = c, cp, Pn, Pp, yp, e, u, rj
+    Sb[:] = Sall
+    L[:] = ld
+    return nis, st, ix, counts
+
+
 @njit(cache=True)
 def ekf_run(chi, P, Y, steer, w, k0, steps0, good_every, out, eta_base, adapted, opt, sens, Q, R, S, T, frozen,
             plo, phi, lower, upper, corr_mode, gate, max_step_rho, max_sub, p_max, limits, SRinv_all, Qdec_all,

@@ -154,6 +154,7 @@ class ExtendedKalmanFilter:
         self._upper = np.minimum(system.upper, np.r_[self.options.state_upper, np.full(n - 5, np.inf)])
         self.frozen = np.zeros(n, dtype=bool)
         self._args = None          # constant arguments of the compiled sample, built on first use
+        self._out = compiled.step_buffers(n, system.m)     # what the compiled sample writes
         self.chi0 = np.array(chi0, dtype=float)
         self.P0 = np.array(P0, dtype=float)
         opt = self.options
@@ -436,26 +437,29 @@ class ExtendedKalmanFilter:
 
     def _step_compiled(self, y: np.ndarray, inputs: np.ndarray) -> StepResult:
         """The same sample as the reference path, in one compiled call (filters/compiled.py)."""
-        y = np.asarray(y, dtype=float)
+        y = np.ascontiguousarray(y, dtype=float)      # one compiled variant: C-contiguous rows
         if y.shape != (self.system.m,):
             raise MeasurementError(f'expected {self.system.m} measurements, got shape {y.shape}')
         steer, w = (float(inputs[0]), float(inputs[1])) if len(inputs) == 2 else (np.nan, np.nan)
         if not (math.isfinite(steer) and math.isfinite(w)):
             raise MeasurementError(f'inputs must be 2 finite numbers [steer, w], got {inputs}')
         sysm = self.system
-        self._compiled_args()
-        (chi, P, chi_post, P_post, y_pred, innov, Sall, used, rejected, nis, status, index, loads,
-         (n_used, n_rejected, n_nonfinite, n_out)) = compiled.ekf_step(self.chi, self.P, y, steer, w, *self._args)
-        self.counters.measurements_out_of_range += n_out
-        self.counters.measurements_nonfinite += n_nonfinite
-        self.counters.measurements_rejected += n_rejected
-        self.counters.measurements_used += n_used
+        out = self._out
+        nis, status, index, (n_used, n_rejected, n_nonfinite, n_out) = compiled.ekf_step_into(
+            out, self.chi, self.P, y, steer, w, *(self._args or self._compiled_args()))
+        X, PP, Yv, Sall, B, L = out[0].copy(), out[1].copy(), out[2].copy(), out[3].copy(), out[4].copy(), out[5].copy()
+        chi, P = X[0], PP[0]
+        c = self.counters
+        c.measurements_out_of_range += n_out
+        c.measurements_nonfinite += n_nonfinite
+        c.measurements_rejected += n_rejected
+        c.measurements_used += n_used
         event = None
         if status == compiled.OK:
             self.chi, self.P = chi, P
-            if self.counters.steps % self.options.good_state_interval == 0:
+            if c.steps % self.options.good_state_interval == 0:
                 self._good = (chi.copy(), P.copy())
-            out_chi, out_P = chi_post, P_post
+            out_chi, out_P = X[1], PP[1]
         else:
             if status == compiled.EXPLODED:
                 reason = f'covariance exploded (max variance {np.nanmax(np.diag(P)):.3g})'
@@ -467,9 +471,9 @@ class ExtendedKalmanFilter:
                 reason = self._REASONS[int(status)]
             event = self._restore(reason)
             out_chi, out_P = self.chi.copy(), self.P.copy()
-        self.counters.steps += 1
-        res = StepResult(out_chi, out_P, y_pred, innov, Sall, used, rejected, nis, n_used, event,
-                         None if event else tuple(loads))
+        c.steps += 1
+        res = StepResult(out_chi, out_P, Yv[0], Yv[1], Sall, B[0], B[1], nis, n_used, event,
+                         None if event else (L[0], L[1], L[2]))
         return self._discarded(res) if event else res
 
     def run(self, Y: np.ndarray, inputs: np.ndarray) -> BlockResult:
