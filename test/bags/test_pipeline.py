@@ -286,11 +286,12 @@ def test_cli_compile_runs_every_compiled_path_and_cleans_up(capsys, tmp_path, mo
     import tempfile
 
     from vehicle_estimator.cli import main
+    from vehicle_estimator.model import native
     monkeypatch.setattr(tempfile, 'tempdir', str(tmp_path))
     assert main(['compile']) == 0
     out = capsys.readouterr().out.strip().splitlines()
     assert len(out) == 1 and out[0].startswith('compiled paths ready in '), out
-    expected = 'native code' if shutil.which('cc') else 'tape interpreter'
+    expected = 'native code' if shutil.which(native.compiler()[0]) else 'tape interpreter'
     assert out[0].endswith(f'Jacobians by forward mode, {expected}'), out
     assert list(tmp_path.iterdir()) == []                # its bag and replay outputs are gone
     assert main(['compile', '--config', str(tmp_path / 'missing.yaml')]) == 2
