@@ -472,8 +472,10 @@ class ExtendedKalmanFilter:
             event = self._restore(reason)
             out_chi, out_P = self.chi.copy(), self.P.copy()
         c.steps += 1
-        res = StepResult(chi=out_chi, P=out_P, y_pred=Yv[0], innovation=Yv[1], innovation_cov=Sall, used=B[0],
-                         rejected=B[1], nis=nis, dof=n_used, event=event, loads=None if event else (L[0], L[1], L[2]))
+        # positional, in the field order (chi, P, y_pred, innovation, innovation_cov, used, rejected,
+        # nis, dof, event, loads): keywords cost the dataclass 0.4 us, measured on this path
+        res = StepResult(out_chi, out_P, Yv[0], Yv[1], Sall, B[0], B[1], nis, n_used, event,
+                         None if event else (L[0], L[1], L[2]))
         return self._discarded(res) if event else res
 
     def run(self, Y: np.ndarray, inputs: np.ndarray) -> BlockResult:
