@@ -153,10 +153,10 @@ def run_case(label, adapted, sensors, N):
         block.run(Y, U)
         runs.append((time.perf_counter() - t0) / N)
     t_block = np.array(runs)            # per run: the mean per sample, output arrays included
-    args = ours._args
+    constants = ours._compiled_constants()
     chi, P = ours.chi.copy(), ours.P.copy()
     out = compiled.step_buffers(sysm.n, sysm.m)
-    t_kernel = timed(lambda k: compiled.ekf_step_into(out, chi, P, Y[k], U[k, 0], U[k, 1], *args), N)
+    t_kernel = timed(lambda k: compiled.ekf_step_into(*out, chi, P, Y[k], U[k, 0], U[k, 1], *constants), N)
     scale = np.maximum(np.abs(est_peer), 1.0)
     err = float(max(np.max(np.abs(est_ours - est) / scale) for est in (est_peer, est_lean)))
     err_block = float(np.max(np.abs(block.chi - ours.chi) / np.maximum(np.abs(ours.chi), 1.0)))

@@ -2,7 +2,7 @@
 import numpy as np
 import pytest
 
-from vehicle_estimator.filters import EKFOptions, ExtendedKalmanFilter, NoiseMatrices, run_filter
+from vehicle_estimator.filters import EKFOptions, ExtendedKalmanFilter, NoiseMatrices, compiled, run_filter
 from vehicle_estimator.model import FOUR_ACCELEROMETERS, ObserverSystem, SensorSet
 
 from .helpers import self_generated
@@ -61,17 +61,22 @@ def test_compiled_tyre_load_uncertainty_equals_the_python_complex_step(jacobian)
     assert std == pytest.approx(np.sqrt(np.einsum('ij,jk,ik->i', J, P, J)), rel=1e-9)
 
 
-def test_step_hands_out_arrays_that_later_steps_leave_alone():
-    # the compiled step writes into buffers it keeps between samples: what it hands out (the
-    # result, the filter's chi and P) must be the caller's own
+def _filter_and_samples(N=20):
     sensors = FOUR_ACCELEROMETERS + ('roll_rate', 'yaw_rate')
     sysm = ObserverSystem(SensorSet.from_names(sensors), adapted=('h', 'b'))
     m = sysm.m
     _, Y, U = self_generated(ObserverSystem(sysm.sensors), NoiseMatrices(
-        sysm.state_names[:5], sensors, np.eye(5) * 0.01, np.eye(m), np.zeros((5, m)), T), 20, T, seed=5)
+        sysm.state_names[:5], sensors, np.eye(5) * 0.01, np.eye(m), np.zeros((5, m)), T), N, T, seed=5)
     nm = NoiseMatrices(sysm.state_names, sensors, np.eye(sysm.n) * 1e-3, np.eye(m), np.zeros((sysm.n, m)), T)
     ekf = ExtendedKalmanFilter(sysm, nm, sysm.initial_state(18.0), np.eye(sysm.n) * 0.01, EKFOptions(T=T))
     assert ekf._compiled
+    return ekf, Y, U
+
+
+def test_step_hands_out_arrays_that_later_steps_leave_alone():
+    # the compiled step writes into buffers it keeps between samples: what it hands out (the
+    # result, the filter's chi and P) must be the caller's own
+    ekf, Y, U = _filter_and_samples()
     fields = ('chi', 'P', 'y_pred', 'innovation', 'innovation_cov', 'used', 'rejected')
     first = ekf.step(Y[0], U[0])
     kept = {f: getattr(first, f).copy() for f in fields}
@@ -86,6 +91,50 @@ def test_step_hands_out_arrays_that_later_steps_leave_alone():
         np.testing.assert_array_equal(a, b)
     np.testing.assert_array_equal(chi, chi_kept)
     np.testing.assert_array_equal(P, P_kept)
+
+
+def test_step_leaves_alone_a_view_of_what_it_handed_out():
+    # the buffers are written again once nothing refers to them: a view of a result's array (or
+    # of the filter's chi) refers to it, though the result itself is gone
+    ekf, Y, U = _filter_and_samples()
+    res = ekf.step(Y[0], U[0])
+    P_part, used_part, chi_part = res.P[1:3, :2], res.used[::2], ekf.chi[:3]
+    kept = [a.copy() for a in (P_part, used_part, chi_part)]
+    del res
+    for k in range(1, 6):
+        ekf.step(Y[k], U[k])
+    for a, b in zip((P_part, used_part, chi_part), kept):
+        np.testing.assert_array_equal(a, b)
+
+
+def test_step_writes_in_place_when_its_results_are_dropped():
+    # why the buffers are kept: a loop that drops (or rebinds) each result makes no new ones
+    ekf, Y, U = _filter_and_samples()
+    sets = list(ekf._buffers)
+    for k in range(5):
+        ekf.step(Y[k], U[k])
+    for k in range(5, 10):
+        res = ekf.step(Y[k], U[k])
+    assert all(a is b for a, b in zip(ekf._buffers, sets))
+    assert res.chi.base is sets[ekf._last].out[0]
+
+
+def test_packed_constants_unpack_to_what_was_packed():
+    # the layout of pack_constants (Python) and unpack_constants (compiled) must agree
+    sysm = ObserverSystem(SensorSet.from_names(FOUR_ACCELEROMETERS), adapted=('m', 'b'))
+    nm = NoiseMatrices(sysm.state_names, FOUR_ACCELEROMETERS, np.diag(np.arange(1.0, 8.0)), np.eye(4) * 2.0,
+                       np.full((7, 4), 0.1), T)
+    ekf = ExtendedKalmanFilter(sysm, nm, sysm.initial_state(18.0), np.eye(sysm.n) * 0.01,
+                               EKFOptions(T=T, gate_probability=0.99))
+    ekf.freeze(np.r_[np.zeros(5, bool), True, False])
+    constants = ekf._constant_arguments()
+    C, I = compiled.pack_constants(constants)
+    unpacked = compiled.unpack_constants.py_func(C, I)
+    unpacked = unpacked[:-1] + tuple(unpacked[-1])          # the tape's items, spread out as packed
+    assert len(unpacked) == len(constants)
+    for i, (a, b) in enumerate(zip(constants, unpacked)):
+        np.testing.assert_array_equal(np.asarray(b), a, err_msg=f'constant {i}')
+        assert np.shape(b) == np.shape(a), f'constant {i}'
 
 
 def test_step_takes_measurements_from_a_strided_view():

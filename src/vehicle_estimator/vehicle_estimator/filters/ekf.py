@@ -14,6 +14,7 @@ is what makes P the covariance of the filter that is actually run, so it is the 
 from __future__ import annotations
 
 import math
+import sys
 from collections.abc import Sequence
 from dataclasses import dataclass, field
 from typing import Literal, Protocol
@@ -77,7 +78,7 @@ class EKFOptions:
             raise ValueError(f'gate_probability must be in (0, 1) or None, got {self.gate_probability}')
 
 
-@dataclass
+@dataclass(slots=True)
 class StepResult:
     """What one sample produced; the state is the corrected chi_k(+) (REP-103 axes)."""
 
@@ -132,6 +133,33 @@ class FilterCounters:
     reset_reasons: list[str] = field(default_factory=list)
 
 
+class _StepBuffers:
+    """One set of the buffers the compiled sample writes (``compiled.step_buffers``), and the
+    arrays a StepResult hands out of them: views, made once.
+
+    What ``step`` hands out must not change under a caller who keeps it, yet copying it out of a
+    single set of buffers cost ~2 us a sample (an eighth of it). So the filter keeps two sets and
+    writes into the one its own chi and P are not in, if nothing else refers to that one's arrays
+    or to a view of them (CPython's reference counts say so exactly; a view of a view refers to
+    the array that owns the memory); else it makes a new set. A caller who keeps every result
+    gets new arrays every sample, as a copy would give him."""
+
+    __slots__ = ('out', 'views', '_arrays', '_references')
+
+    def __init__(self, n: int, m: int) -> None:
+        self.out = compiled.step_buffers(n, m)
+        X, PP, Yv, S, B, L = compiled.out_views.py_func(*self.out, n, m)
+        #: chi_k+1(-), P_k+1(-), chi_k(+), P_k(+), y_pred, innovation, S_all, used, rejected, Fz, Fz_std, alpha
+        self.views = (X[0], PP[0], X[1], PP[1], Yv[0], Yv[1], S, B[0], B[1], L[0], L[1], L[2])
+        self._arrays = self.out + self.views
+        del X, PP, Yv, S, B, L
+        self._references = sum(map(sys.getrefcount, self._arrays))
+
+    def free(self) -> bool:
+        """Whether only this set refers to its arrays."""
+        return sum(map(sys.getrefcount, self._arrays)) == self._references
+
+
 class ExtendedKalmanFilter:
     """Adaptive EKF on a :class:`System`; parameter states are part of ``system``."""
 
@@ -153,8 +181,10 @@ class ExtendedKalmanFilter:
         self._lower = np.maximum(system.lower, np.r_[self.options.state_lower, np.full(n - 5, -np.inf)])
         self._upper = np.minimum(system.upper, np.r_[self.options.state_upper, np.full(n - 5, np.inf)])
         self.frozen = np.zeros(n, dtype=bool)
-        self._args = None          # constant arguments of the compiled sample, built on first use
-        self._out = compiled.step_buffers(n, system.m)     # what the compiled sample writes
+        self._constants = None     # of the compiled sample, packed on first use (_compiled_constants)
+        # what the compiled sample writes: two sets, one of them the filter's own chi and P
+        self._buffers = [_StepBuffers(n, system.m), _StepBuffers(n, system.m)]
+        self._last = 0              # the set the last compiled sample wrote
         self.chi0 = np.array(chi0, dtype=float)
         self.P0 = np.array(P0, dtype=float)
         opt = self.options
@@ -193,7 +223,7 @@ class ExtendedKalmanFilter:
         if mask.shape != (self.system.n,):
             raise ValueError(f'freeze mask must have {self.system.n} entries')
         self.frozen = mask.copy()
-        self._args = None
+        self._constants = None
 
     def _health(self) -> str | None:
         """Reason why (chi, P) is unusable, or None."""
@@ -424,16 +454,20 @@ class ExtendedKalmanFilter:
             return np.full(self.system.m, np.inf)
         return np.asarray(limits, dtype=float)
 
-    def _compiled_args(self) -> tuple:
-        """The constant arguments of the compiled sample (built on first use, after ``freeze``)."""
-        if self._args is None:
-            o, sysm = self.options, self.system
-            self._args = (sysm.eta, sysm.adapted_index, sysm._opt, sysm._sens, self.Q, self.R, self.S, o.T,
-                          self.frozen.copy(), sysm.lower[5:].copy(), sysm.upper[5:].copy(), self._lower, self._upper,
-                          self._corr_code, self._gate or 0.0, o.max_step_rho, o.max_substeps, o.p_max,
-                          self._limits(), *compiled.decorrelation(self.Q, self.R, self.S),
-                          compiled.tape_argument(sysm, o.jacobian))
-        return self._args
+    def _constant_arguments(self) -> tuple:
+        """The arguments of ``compiled.ekf_step`` after (chi, P, y, steer, w), the tape's items
+        spread out."""
+        o, sysm = self.options, self.system
+        return (sysm.eta, sysm.adapted_index, sysm._opt, sysm._sens, self.Q, self.R, self.S, o.T, self.frozen,
+                sysm.lower[5:], sysm.upper[5:], self._lower, self._upper, self._corr_code, self._gate or 0.0,
+                o.max_step_rho, o.max_substeps, o.p_max, self._limits(), *compiled.decorrelation(self.Q, self.R, self.S),
+                *compiled.tape_argument(sysm, o.jacobian))
+
+    def _compiled_constants(self) -> tuple[np.ndarray, np.ndarray]:
+        """``_constant_arguments`` packed (``compiled.pack_constants``), on first use after ``freeze``."""
+        if self._constants is None:
+            self._constants = compiled.pack_constants(self._constant_arguments())
+        return self._constants
 
     def _step_compiled(self, y: np.ndarray, inputs: np.ndarray) -> StepResult:
         """The same sample as the reference path, in one compiled call (filters/compiled.py)."""
@@ -444,11 +478,14 @@ class ExtendedKalmanFilter:
         if not (math.isfinite(steer) and math.isfinite(w)):
             raise MeasurementError(f'inputs must be 2 finite numbers [steer, w], got {inputs}')
         sysm = self.system
-        out = self._out
+        j = 1 - self._last          # the set the filter's chi and P are not in
+        buf = self._buffers[j]
+        if not buf.free():          # a result of two samples ago is still held: leave it alone
+            buf = self._buffers[j] = _StepBuffers(sysm.n, sysm.m)
+        self._last = j
         nis, status, index, (n_used, n_rejected, n_nonfinite, n_out) = compiled.ekf_step_into(
-            out, self.chi, self.P, y, steer, w, *(self._args or self._compiled_args()))
-        X, PP, Yv, Sall, B, L = out[0].copy(), out[1].copy(), out[2].copy(), out[3].copy(), out[4].copy(), out[5].copy()
-        chi, P = X[0], PP[0]
+            *buf.out, self.chi, self.P, y, steer, w, *(self._constants or self._compiled_constants()))
+        chi, P, out_chi, out_P, y_pred, innovation, Sall, used, rejected, Fz, Fz_std, alpha = buf.views
         c = self.counters
         c.measurements_out_of_range += n_out
         c.measurements_nonfinite += n_nonfinite
@@ -459,7 +496,6 @@ class ExtendedKalmanFilter:
             self.chi, self.P = chi, P
             if c.steps % self.options.good_state_interval == 0:
                 self._good = (chi.copy(), P.copy())
-            out_chi, out_P = X[1], PP[1]
         else:
             if status == compiled.EXPLODED:
                 reason = f'covariance exploded (max variance {np.nanmax(np.diag(P)):.3g})'
@@ -474,8 +510,8 @@ class ExtendedKalmanFilter:
         c.steps += 1
         # positional, in the field order (chi, P, y_pred, innovation, innovation_cov, used, rejected,
         # nis, dof, event, loads): keywords cost the dataclass 0.4 us, measured on this path
-        res = StepResult(out_chi, out_P, Yv[0], Yv[1], Sall, B[0], B[1], nis, n_used, event,
-                         None if event else (L[0], L[1], L[2]))
+        res = StepResult(out_chi, out_P, y_pred, innovation, Sall, used, rejected, nis, n_used, event,
+                         None if event else (Fz, Fz_std, alpha))
         return self._discarded(res) if event else res
 
     def run(self, Y: np.ndarray, inputs: np.ndarray) -> BlockResult:
@@ -503,7 +539,7 @@ class ExtendedKalmanFilter:
             if self._compiled:
                 stop, chi, P, good_chi, good_P, good_set = compiled.ekf_run(
                     self.chi, self.P, Y, steer, w, k, self.counters.steps, self.options.good_state_interval,
-                    out, *self._compiled_args())
+                    out, *self._compiled_constants())
                 c = self.counters
                 c.measurements_nonfinite += int(np.count_nonzero(~np.isfinite(Y[k:stop])))
                 c.measurements_rejected += int(out[6][k:stop].sum())
