@@ -40,6 +40,7 @@ from machine import describe  # benchmarks/machine.py (run as a script from any 
 
 from vehicle_estimator.filters import EKFOptions, ExtendedKalmanFilter, NoiseMatrices
 from vehicle_estimator.filters import compiled
+from vehicle_estimator.filters._arguments import step_buffers
 from vehicle_estimator.filters.jacobian import complex_step
 from vehicle_estimator.model import FOUR_ACCELEROMETERS, ObserverSystem, SensorSet
 
@@ -155,7 +156,7 @@ def run_case(label, adapted, sensors, N):
     t_block = np.array(runs)            # per run: the mean per sample, output arrays included
     constants = ours._compiled_constants()
     chi, P = ours.chi.copy(), ours.P.copy()
-    out = compiled.step_buffers(sysm.n, sysm.m)
+    out = step_buffers(sysm.n, sysm.m)
     t_kernel = timed(lambda k: compiled.ekf_step_into(*out, chi, P, Y[k], U[k, 0], U[k, 1], *constants), N)
     scale = np.maximum(np.abs(est_peer), 1.0)
     err = float(max(np.max(np.abs(est_ours - est) / scale) for est in (est_peer, est_lean)))

@@ -2,7 +2,8 @@
 import numpy as np
 import pytest
 
-from vehicle_estimator.filters import EKFOptions, ExtendedKalmanFilter, NoiseMatrices, compiled, run_filter
+from vehicle_estimator.filters import EKFOptions, ExtendedKalmanFilter, NoiseMatrices, run_filter
+from vehicle_estimator.filters._arguments import pack_constants, unpack_constants
 from vehicle_estimator.model import FOUR_ACCELEROMETERS, ObserverSystem, SensorSet
 
 from .helpers import self_generated
@@ -128,8 +129,8 @@ def test_packed_constants_unpack_to_what_was_packed():
                                EKFOptions(T=T, gate_probability=0.99))
     ekf.freeze(np.r_[np.zeros(5, bool), True, False])
     constants = ekf._constant_arguments()
-    C, I = compiled.pack_constants(constants)
-    unpacked = compiled.unpack_constants.py_func(C, I)
+    C, I = pack_constants(constants)
+    unpacked = unpack_constants(C, I)
     unpacked = unpacked[:-1] + tuple(unpacked[-1])          # the tape's items, spread out as packed
     assert len(unpacked) == len(constants)
     for i, (a, b) in enumerate(zip(constants, unpacked)):

@@ -7,13 +7,12 @@ repeated here: both call ``model.kernel``.
 """
 from __future__ import annotations
 
-from collections.abc import Sequence
-
 import numpy as np
 
 from .._numba_cache import njit
 from ..model.kernel import system_eval
 from ..model.tape import tape_linearise
+from ._arguments import out_views, unpack_constants
 from .jacobian import COMPLEX_STEP
 
 # status codes of ekf_step / health
@@ -365,78 +364,10 @@ def ekf_step(chi, P, y, steer, w, eta_base, adapted, opt, sens, Q, R, S, T, froz
     return chi, P, chi_post, P_post, y_pred, innov, Sall, used, rejected, nis, st, ix, loads, counts
 
 
-# -- the arguments of a call from Python ---------------------------------------------------------
-# numba wraps every array it is handed in an object of its own, on every call: ~60 ns an array,
-# ~20 ns a number (measured), ~2.7 us for the 36 arguments of a sample against ~8 us for the
-# sample itself. So a call from Python hands the constants of ``ekf_step`` over as one float64
-# and one int64 array, packed once per filter (``pack_constants``) and taken apart inside
-# (``unpack_constants``: views, no copies).
-
-def pack_constants(constants: Sequence) -> tuple[np.ndarray, np.ndarray]:
-    """``ekf_step``'s arguments after (chi, P, y, steer, w) up to ``tape``, the tape's items
-    spread out, as (C, I): the float arrays and numbers in C, the integer and boolean ones in I,
-    which begins with a table of (offset, rows, columns), one row per constant, in its buffer."""
-    table = np.zeros((len(constants), 3), np.int64)
-    floats: list[np.ndarray] = []
-    ints: list[np.ndarray] = [table.ravel()]
-    offsets = [0, table.size]
-    for i, a in enumerate(constants):
-        a = np.atleast_1d(np.asarray(a))
-        rows, cols = (a.shape[0], 1) if a.ndim == 1 else a.shape
-        b = 0 if a.dtype.kind == 'f' else 1
-        table[i] = offsets[b], rows, cols
-        offsets[b] += a.size
-        (floats, ints)[b].append(a.ravel().astype(float if b == 0 else np.int64))
-    return np.concatenate(floats), np.concatenate(ints)
-
-
-@njit(inline='always')
-def _vector(buf, table, i):
-    o = table[3 * i]
-    return buf[o:o + table[3 * i + 1]]
-
-
-@njit(inline='always')
-def _matrix(buf, table, i):
-    o, rows, cols = table[3 * i], table[3 * i + 1], table[3 * i + 2]
-    return buf[o:o + rows * cols].reshape((rows, cols))
-
-
-@njit(inline='always')
-def unpack_constants(C, I):
-    """The arguments of ``ekf_step`` after (chi, P, y, steer, w), out of ``pack_constants``."""
-    tape = (_matrix(I, I, 21), _vector(C, I, 22), _matrix(I, I, 23), _vector(I, I, 24), I[I[3 * 25]],
-            _vector(C, I, 26), _matrix(C, I, 27), I[I[3 * 28]])
-    return (_vector(C, I, 0), _vector(I, I, 1), _vector(C, I, 2), _matrix(C, I, 3), _matrix(C, I, 4),
-            _matrix(C, I, 5), _matrix(C, I, 6), C[I[3 * 7]], _vector(I, I, 8), _vector(C, I, 9),
-            _vector(C, I, 10), _vector(C, I, 11), _vector(C, I, 12), I[I[3 * 13]], C[I[3 * 14]],
-            C[I[3 * 15]], I[I[3 * 16]], C[I[3 * 17]], _vector(C, I, 18), _matrix(C, I, 19),
-            _matrix(C, I, 20), tape)
-
-
-def step_buffers(n: int, m: int) -> tuple[np.ndarray, np.ndarray]:
-    """The buffers ``ekf_step_into`` writes, for n states and m sensors: (floats, booleans), in
-    the parts that ``out_views`` names."""
-    return np.empty(2 * n + 2 * n * n + 2 * m + m * m + 12), np.empty(2 * m, np.bool_)
-
-
-@njit(inline='always')
-def out_views(F, B, n, m):
-    """The parts of ``step_buffers`` (F, B): [chi_k+1(-), chi_k(+)] (2, n), [P_k+1(-), P_k(+)]
-    (2, n, n), [y_pred, innovation] (2, m), S_all (m, m), [used, rejected] (2, m) and the loads
-    (3, 4); views. Run as plain Python (``out_views.py_func``) it gives a caller the same views."""
-    a = 2 * n
-    b = a + 2 * n * n
-    c = b + 2 * m
-    d = c + m * m
-    return (F[:a].reshape((2, n)), F[a:b].reshape((2, n, n)), F[b:c].reshape((2, m)), F[c:d].reshape((m, m)),
-            B.reshape((2, m)), F[d:d + 12].reshape((3, 4)))
-
-
 @njit(cache=True)
 def ekf_step_into(F, B, chi, P, y, steer, w, C, I):
-    """``ekf_step`` for a caller in Python, with its constants packed (``pack_constants``): its
-    arrays are written into the buffers F, B (``step_buffers``, parts as ``out_views``) and only
+    """``ekf_step`` for a caller in Python, with its constants packed (``_arguments.pack_constants``):
+    its arrays are written into the buffers F, B (``step_buffers``, parts as ``out_views``) and only
     (nis, status, index, counts) are returned, because numba makes a new Python object for every
     array it returns (~0.35 us each, 11 of them: a quarter of a sample)."""
     X, PP, Yv, Sb, UR, L = out_views(F, B, chi.size, y.size)
@@ -457,7 +388,7 @@ def ekf_run(chi, P, Y, steer, w, k0, steps0, good_every, out, C, I):
     """``ekf_step`` over the rows ``k0:`` of ``Y`` while every sample is healthy, writing row k
     of the arrays ``out`` = (chi_post (N, n), P_post (N, n, n), y_pred, innovation, S_diag,
     used, rejected (N, m), nis (N,), Fz, Fz_std, alpha (N, 4)); ``C``, ``I``: the constants
-    (``pack_constants``).
+    (``_arguments.pack_constants``).
 
     Stops *before* the first sample whose status is not OK and returns its index (N if none),
     so that the caller replays that sample through the Python path, which handles the reset.

@@ -24,6 +24,7 @@ import scipy.linalg
 from scipy.stats import chi2
 
 from . import compiled
+from ._arguments import out_views, pack_constants, step_buffers
 from .errors import FilterDivergedError, MeasurementError, NoiseMatrixError
 from .jacobian import METHODS
 from .noise import NoiseMatrices
@@ -134,7 +135,7 @@ class FilterCounters:
 
 
 class _StepBuffers:
-    """One set of the buffers the compiled sample writes (``compiled.step_buffers``), and the
+    """One set of the buffers the compiled sample writes (``_arguments.step_buffers``), and the
     arrays a StepResult hands out of them: views, made once.
 
     What ``step`` hands out must not change under a caller who keeps it, yet copying it out of a
@@ -147,8 +148,8 @@ class _StepBuffers:
     __slots__ = ('out', 'views', '_arrays', '_references')
 
     def __init__(self, n: int, m: int) -> None:
-        self.out = compiled.step_buffers(n, m)
-        X, PP, Yv, S, B, L = compiled.out_views.py_func(*self.out, n, m)
+        self.out = step_buffers(n, m)
+        X, PP, Yv, S, B, L = out_views(*self.out, n, m)
         #: chi_k+1(-), P_k+1(-), chi_k(+), P_k(+), y_pred, innovation, S_all, used, rejected, Fz, Fz_std, alpha
         self.views = (X[0], PP[0], X[1], PP[1], Yv[0], Yv[1], S, B[0], B[1], L[0], L[1], L[2])
         self._arrays = self.out + self.views
@@ -464,9 +465,9 @@ class ExtendedKalmanFilter:
                 *compiled.tape_argument(sysm, o.jacobian))
 
     def _compiled_constants(self) -> tuple[np.ndarray, np.ndarray]:
-        """``_constant_arguments`` packed (``compiled.pack_constants``), on first use after ``freeze``."""
+        """``_constant_arguments`` packed (``_arguments.pack_constants``), on first use after ``freeze``."""
         if self._constants is None:
-            self._constants = compiled.pack_constants(self._constant_arguments())
+            self._constants = pack_constants(self._constant_arguments())
         return self._constants
 
     def _step_compiled(self, y: np.ndarray, inputs: np.ndarray) -> StepResult:
