@@ -58,7 +58,7 @@ def _address(typingctx, buf, offset):
     return sig, codegen
 
 
-@overload(_view, inline='always')
+@overload(_view)
 def _view_compiled(buf, offset, shape):
     def impl(buf, offset, shape):
         return carray(_address(buf, offset), shape, buf.dtype)
@@ -66,17 +66,17 @@ def _view_compiled(buf, offset, shape):
     return impl
 
 
-@register_jitable(inline='always')
+@register_jitable
 def _vector(buf, table, i):
     return _view(buf, table[3 * i], (table[3 * i + 1],))
 
 
-@register_jitable(inline='always')
+@register_jitable
 def _matrix(buf, table, i):
     return _view(buf, table[3 * i], (table[3 * i + 1], table[3 * i + 2]))
 
 
-@register_jitable(inline='always')
+@register_jitable
 def unpack_constants(C, I):
     """The arguments of ``ekf_step`` after (chi, P, y, steer, w), out of ``pack_constants``."""
     tape = (_matrix(I, I, 21), _vector(C, I, 22), _matrix(I, I, 23), _vector(I, I, 24), I[I[3 * 25]],
@@ -94,7 +94,7 @@ def step_buffers(n: int, m: int) -> tuple[np.ndarray, np.ndarray]:
     return np.empty(2 * n + 2 * n * n + 2 * m + m * m + 12), np.empty(2 * m, np.bool_)
 
 
-@register_jitable(inline='always')
+@register_jitable
 def out_views(F, B, n, m):
     """The parts of ``step_buffers`` (F, B): [chi_k+1(-), chi_k(+)] (2, n), [P_k+1(-), P_k(+)]
     (2, n, n), [y_pred, innovation] (2, m), S_all (m, m), [used, rejected] (2, m) and the loads
