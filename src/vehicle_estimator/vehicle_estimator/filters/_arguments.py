@@ -10,11 +10,13 @@ the arrays that the call was handed keep the memory alive while it runs, and no 
 returned to Python.
 
 Called from Python, ``unpack_constants`` and ``out_views`` are plain Python with the same
-layout and give numpy views (slices); the caller of ``ekf_step_into`` hands out those.
+layout and give numpy views (slices); ``StepBuffers`` holds the buffers of ``ekf_step_into`` and
+the views of them that ``ExtendedKalmanFilter.step`` hands out.
 """
 from __future__ import annotations
 
 import math
+import sys
 from collections.abc import Sequence
 
 import numpy as np
@@ -105,3 +107,30 @@ def out_views(F, B, n, m):
     d = c + m * m
     return (_view(F, 0, (2, n)), _view(F, a, (2, n, n)), _view(F, b, (2, m)), _view(F, c, (m, m)),
             _view(B, 0, (2, m)), _view(F, d, (3, 4)))
+
+
+class StepBuffers:
+    """One set of the buffers the compiled sample writes (``step_buffers``), and the
+    arrays a StepResult hands out of them: views, made once.
+
+    What ``ExtendedKalmanFilter.step`` hands out must not change under a caller who keeps it, yet copying it out of a
+    single set of buffers cost ~2 us a sample (an eighth of it). So the filter keeps two sets and
+    writes into the one its own chi and P are not in, if nothing else refers to that one's arrays
+    or to a view of them (CPython's reference counts say so exactly; a view of a view refers to
+    the array that owns the memory); else it makes a new set. A caller who keeps every result
+    gets new arrays every sample, as a copy would give him."""
+
+    __slots__ = ('out', 'views', '_arrays', '_references')
+
+    def __init__(self, n: int, m: int) -> None:
+        self.out = step_buffers(n, m)
+        X, PP, Yv, S, B, L = out_views(*self.out, n, m)
+        #: chi_k+1(-), P_k+1(-), chi_k(+), P_k(+), y_pred, innovation, S_all, used, rejected, Fz, Fz_std, alpha
+        self.views = (X[0], PP[0], X[1], PP[1], Yv[0], Yv[1], S, B[0], B[1], L[0], L[1], L[2])
+        self._arrays = self.out + self.views
+        del X, PP, Yv, S, B, L
+        self._references = sum(map(sys.getrefcount, self._arrays))
+
+    def free(self) -> bool:
+        """Whether only this set refers to its arrays."""
+        return sum(map(sys.getrefcount, self._arrays)) == self._references

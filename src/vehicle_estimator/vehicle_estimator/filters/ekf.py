@@ -14,7 +14,6 @@ is what makes P the covariance of the filter that is actually run, so it is the 
 from __future__ import annotations
 
 import math
-import sys
 from collections.abc import Sequence
 from dataclasses import dataclass, field
 from typing import Literal, Protocol
@@ -24,7 +23,7 @@ import scipy.linalg
 from scipy.stats import chi2
 
 from . import compiled
-from ._arguments import out_views, pack_constants, step_buffers
+from ._arguments import StepBuffers, pack_constants
 from .errors import FilterDivergedError, MeasurementError, NoiseMatrixError
 from .jacobian import METHODS
 from .noise import NoiseMatrices
@@ -134,33 +133,6 @@ class FilterCounters:
     reset_reasons: list[str] = field(default_factory=list)
 
 
-class _StepBuffers:
-    """One set of the buffers the compiled sample writes (``_arguments.step_buffers``), and the
-    arrays a StepResult hands out of them: views, made once.
-
-    What ``step`` hands out must not change under a caller who keeps it, yet copying it out of a
-    single set of buffers cost ~2 us a sample (an eighth of it). So the filter keeps two sets and
-    writes into the one its own chi and P are not in, if nothing else refers to that one's arrays
-    or to a view of them (CPython's reference counts say so exactly; a view of a view refers to
-    the array that owns the memory); else it makes a new set. A caller who keeps every result
-    gets new arrays every sample, as a copy would give him."""
-
-    __slots__ = ('out', 'views', '_arrays', '_references')
-
-    def __init__(self, n: int, m: int) -> None:
-        self.out = step_buffers(n, m)
-        X, PP, Yv, S, B, L = out_views(*self.out, n, m)
-        #: chi_k+1(-), P_k+1(-), chi_k(+), P_k(+), y_pred, innovation, S_all, used, rejected, Fz, Fz_std, alpha
-        self.views = (X[0], PP[0], X[1], PP[1], Yv[0], Yv[1], S, B[0], B[1], L[0], L[1], L[2])
-        self._arrays = self.out + self.views
-        del X, PP, Yv, S, B, L
-        self._references = sum(map(sys.getrefcount, self._arrays))
-
-    def free(self) -> bool:
-        """Whether only this set refers to its arrays."""
-        return sum(map(sys.getrefcount, self._arrays)) == self._references
-
-
 class ExtendedKalmanFilter:
     """Adaptive EKF on a :class:`System`; parameter states are part of ``system``."""
 
@@ -184,7 +156,7 @@ class ExtendedKalmanFilter:
         self.frozen = np.zeros(n, dtype=bool)
         self._constants = None     # of the compiled sample, packed on first use (_compiled_constants)
         # what the compiled sample writes: two sets, one of them the filter's own chi and P
-        self._buffers = [_StepBuffers(n, system.m), _StepBuffers(n, system.m)]
+        self._buffers = [StepBuffers(n, system.m), StepBuffers(n, system.m)]
         self._last = 0              # the set the last compiled sample wrote
         self.chi0 = np.array(chi0, dtype=float)
         self.P0 = np.array(P0, dtype=float)
@@ -482,7 +454,7 @@ class ExtendedKalmanFilter:
         j = 1 - self._last          # the set the filter's chi and P are not in
         buf = self._buffers[j]
         if not buf.free():          # a result of two samples ago is still held: leave it alone
-            buf = self._buffers[j] = _StepBuffers(sysm.n, sysm.m)
+            buf = self._buffers[j] = StepBuffers(sysm.n, sysm.m)
         self._last = j
         nis, status, index, (n_used, n_rejected, n_nonfinite, n_out) = compiled.ekf_step_into(
             *buf.out, self.chi, self.P, y, steer, w, *(self._constants or self._compiled_constants()))
