@@ -1,4 +1,6 @@
 """The compiled filter sample (filters/compiled.py) against the Python reference (ekf.py)."""
+import copy
+
 import numpy as np
 import pytest
 
@@ -118,6 +120,20 @@ def test_step_writes_in_place_when_its_results_are_dropped():
         res = ekf.step(Y[k], U[k])
     assert all(a is b for a, b in zip(ekf._buffers, sets))
     assert res.chi.base is sets[ekf._last].out[0]
+
+
+def test_a_deep_copy_of_the_filter_runs_on_as_the_original():
+    # the copy must not hand out arrays that were views of the buffers and are not any more
+    ekf, Y, U = _filter_and_samples()
+    for k in range(5):
+        ekf.step(Y[k], U[k])
+    twin = copy.deepcopy(ekf)
+    for k in range(5, 15):
+        a, b = ekf.step(Y[k], U[k]), twin.step(Y[k], U[k])
+        for f in ('chi', 'P', 'y_pred', 'innovation', 'innovation_cov', 'used', 'rejected'):
+            np.testing.assert_array_equal(getattr(a, f), getattr(b, f), err_msg=f)
+        np.testing.assert_array_equal(a.loads, b.loads)
+    np.testing.assert_array_equal(ekf.chi, twin.chi)
 
 
 def test_packed_constants_unpack_to_what_was_packed():

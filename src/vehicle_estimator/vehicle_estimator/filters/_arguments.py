@@ -120,9 +120,10 @@ class StepBuffers:
     the array that owns the memory); else it makes a new set. A caller who keeps every result
     gets new arrays every sample, as a copy would give him."""
 
-    __slots__ = ('out', 'views', '_arrays', '_references')
+    __slots__ = ('n', 'm', 'out', 'views', '_arrays', '_references')
 
     def __init__(self, n: int, m: int) -> None:
+        self.n, self.m = n, m
         self.out = step_buffers(n, m)
         X, PP, Yv, S, B, L = out_views(*self.out, n, m)
         #: chi_k+1(-), P_k+1(-), chi_k(+), P_k(+), y_pred, innovation, S_all, used, rejected, Fz, Fz_std, alpha
@@ -134,3 +135,7 @@ class StepBuffers:
     def free(self) -> bool:
         """Whether only this set refers to its arrays."""
         return sum(map(sys.getrefcount, self._arrays)) == self._references
+
+    def __reduce__(self):
+        # a copy (copy.deepcopy, pickle) would turn the views into arrays of their own: a new set
+        return StepBuffers, (self.n, self.m)
