@@ -5,7 +5,7 @@ numba wraps every array it is handed in an object of its own, on every call: ~60
 sample itself. So the constants of ``compiled.ekf_step`` travel as one float64 and one int64
 array, packed once per filter (``pack_constants``), and ``ekf_step_into`` writes its results into
 two buffers (``step_buffers``). The compiled code takes both apart into views (``_view``) that
-keep no reference count of their own (numba's slices cost ~20 ns each in reference counting):
+keep no reference count of their own (numba's slices cost ~15 ns each in reference counting):
 the arrays that the call was handed keep the memory alive while it runs, and no such view is
 returned to Python.
 
@@ -50,7 +50,9 @@ def _view(buf, offset, shape):
 
 @intrinsic
 def _address(typingctx, buf, offset):
-    """A pointer to ``buf[offset]``."""
+    """A pointer to ``buf[offset]`` of a C-contiguous array."""
+    if not (isinstance(buf, types.Array) and buf.layout == 'C' and isinstance(offset, types.Integer)):
+        return None
     sig = types.voidptr(buf, offset)
 
     def codegen(context, builder, signature, args):
