@@ -34,6 +34,7 @@ import yaml
 from vehicle_estimator import config as estimator_config
 from vehicle_estimator import interface as I
 from vehicle_estimator.estimator import Estimator
+from vehicle_estimator.model import native
 from vehicle_estimator.nodes.launch import NodeProcess
 from vehicle_estimator.nodes.sync import sample_inputs
 
@@ -242,7 +243,8 @@ def test_the_node_survives_and_processes_every_sample_once(run, scenario):
     used = (I.TOPIC_ACCEL_FRONT, I.TOPIC_ACCEL_REAR, I.TOPIC_STEER, I.TOPIC_WHEEL_SPEEDS)   # the gyro is unused
     assert int(d['messages_duplicate']) == len(DUPLICATES) * len(used)
     assert int(d['messages_late_dropped']) == 0 and int(d['messages_out_of_order']) >= 1
-    assert d['jacobians'] == ('forward mode, native code' if shutil.which('cc') else 'forward mode, tape interpreter')
+    expected = 'native code' if shutil.which(native.compiler()[0]) else 'tape interpreter'
+    assert d['jacobians'] == f'forward mode, {expected}'
 
 
 def test_restart_is_a_time_jump_reset_keeping_the_learned_parameters(run, scenario):

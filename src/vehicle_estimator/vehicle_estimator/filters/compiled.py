@@ -371,12 +371,7 @@ def ekf_step_into(F, B, chi, P, y, steer, w, C, I):
     (nis, status, index, counts) are returned, because numba makes a new Python object for every
     array it returns (~0.35 us each, 11 of them: a quarter of a sample)."""
     X, PP, Yv, Sb, UR, L = out_views(F, B, chi.size, y.size)
-    # named, not *unpack_constants(...): a tuple built for the call costs a reference count per array
-    (eta_base, adapted, opt, sens, Q, R, S, T, frozen, plo, phi, lower, upper, corr_mode, gate, max_step_rho, max_sub,
-     p_max, limits, SRinv_all, Qdec_all, tape) = unpack_constants(C, I)
-    c, Pn, cp, Pp, yp, e, Sall, u, rj, nis, st, ix, ld, counts = ekf_step(
-        chi, P, y, steer, w, eta_base, adapted, opt, sens, Q, R, S, T, frozen, plo, phi, lower, upper, corr_mode,
-        gate, max_step_rho, max_sub, p_max, limits, SRinv_all, Qdec_all, tape)
+    c, Pn, cp, Pp, yp, e, Sall, u, rj, nis, st, ix, ld, counts = ekf_step(chi, P, y, steer, w, *unpack_constants(C, I))
     X[0], X[1], PP[0], PP[1], Yv[0], Yv[1], UR[0], UR[1] = c, cp, Pn, Pp, yp, e, u, rj
     Sb[:] = Sall
     L[:] = ld
@@ -395,6 +390,8 @@ def ekf_run(chi, P, Y, steer, w, k0, steps0, good_every, out, C, I):
     Returns (k_stop, chi, P, good_chi, good_P, good_set); ``good_*``: the last-good state the
     Python path keeps every ``good_every`` steps (``steps0``: steps before row k0)."""
     chi_post, P_post, y_pred, innov, S_diag, used, rejected, nis, Fz, Fz_std, alpha = out
+    # named, not *constants in the call below: that builds the call's tuple in every iteration,
+    # 0.1-0.3 us a sample (measured)
     (eta_base, adapted, opt, sens, Q, R, S, T, frozen, plo, phi, lower, upper, corr_mode, gate, max_step_rho, max_sub,
      p_max, limits, SRinv_all, Qdec_all, tape) = unpack_constants(C, I)
     N, m = Y.shape
