@@ -2,8 +2,9 @@
 
     .venv/bin/python benchmarks/ekf_bench.py [--steps N]
 
-For each case (states / sensors) it times one full sample — sensor correction (19), propagation
-(18), both Jacobians (20) of the full Pacejka model — through:
+For each case (states / sensors) it times one full sample — propagation (18) from the previous
+sample (RK4 with the inputs of the interval, the transition matrix of that step), sensor
+correction (19), both Jacobians (20) of the full Pacejka model — through:
 
 * ``kernel``: the compiled sample alone, as ``step`` calls it (``filters.compiled.ekf_step_into``:
   forward-mode Jacobians, results written into buffers kept between calls),
@@ -14,18 +15,19 @@ For each case (states / sensors) it times one full sample — sensor correction 
 * ``api-cs``: ``ExtendedKalmanFilter.step`` with ``jacobian='complex_step'`` (the previous default),
 * ``reference``: the readable Python path of ``ekf.py`` (same numbers, see test_compiled.py),
 * ``filterpy``: the same model and sensors driven through ``filterpy.kalman.ExtendedKalmanFilter``
-  (its update and predict, the Euler step), a peer a user might pick. It is given our fastest
-  Jacobians (``ObserverSystem.linearise``, the same forward mode as ours); its h(x) and the Euler
-  step's f(x) come from the public single-state calls ``ObserverSystem.evaluate`` and
-  ``derivatives``;
-* ``filterpy-lean``: the same peer taking h(x) and f(x) from the very linearisation that gave its
-  Jacobians (one model pass per linearisation point, as ours), the leanest use of filterpy here;
+  (its predict, with the same RK4 step and transition matrix, then its update), a peer a user might
+  pick. It is given our fastest Jacobians (``ObserverSystem.linearise``, the same forward mode as
+  ours); its h(x) and the RK4 stages' f(x) come from the public single-state calls
+  ``ObserverSystem.evaluate`` and ``derivatives``;
+* ``filterpy-lean``: the same peer taking h(x) and the first stage's f(x) from the very
+  linearisation that gave its Jacobians (one model pass per linearisation point, as ours), the
+  leanest use of filterpy here;
 * ``filterpy-cs``: the same peer with complex-step Jacobians through the public batch evaluation
   (``ObserverSystem.evaluate``), what a user who writes the Jacobians himself would do. The
   ``peer/ours`` column is always against ``filterpy``; the ``lean/ours`` column against
   ``filterpy-lean``.
 
-Where the formulations coincide (no correlation term S, no gating, one Euler step) the estimates
+Where the formulations coincide (no correlation term S, no gating, one RK4 step) the estimates
 of ours and filterpy's are compared over the run and must agree to 1e-9 (relative). Medians and
 90th percentiles of per-sample wall time on one core; the real-time factor is T / median.
 """
@@ -39,7 +41,7 @@ import numpy as np
 from machine import describe  # benchmarks/machine.py (run as a script from any folder)
 
 from vehicle_estimator.filters import EKFOptions, ExtendedKalmanFilter, NoiseMatrices
-from vehicle_estimator.filters import compiled
+from vehicle_estimator.filters import compiled, propagation
 from vehicle_estimator.filters._arguments import step_buffers
 from vehicle_estimator.filters.jacobian import complex_step
 from vehicle_estimator.model import FOUR_ACCELEROMETERS, ObserverSystem, SensorSet
@@ -64,7 +66,7 @@ def problem(adapted, sensors, N, seed=0):
     U = np.column_stack([0.03 * np.sin(2 * np.pi * 0.7 * t), np.full(N, 18.0)])
     # measurements of the model itself (true parameters) plus the paper's sensor noise
     base = ObserverSystem(sysm.sensors)
-    X = base.simulate(base.initial_state(18.0), U, T)
+    X = propagation.simulate(base, base.initial_state(18.0), U, EKFOptions(T=T))
     Y = base.evaluate(X.T, U.T)[1].T + rng.normal(0.0, 1.0, (N, m)) * np.sqrt(np.diag(R))
     return sysm, nm, Y, U
 
@@ -82,29 +84,36 @@ def make_peer(sysm, nm, chi0, P0):
     from filterpy.kalman import ExtendedKalmanFilter as FilterpyEKF
 
     class Peer(FilterpyEKF):
-        inputs = np.zeros(2)
+        inputs = (np.zeros(2), np.zeros(2))     # at the start and the end of the interval
         f = None            # f(x) at the current x where the caller has it, else computed
 
         def predict_x(self, u=0):
-            f = sysm.derivatives(self.x, self.inputs) if self.f is None else self.f
-            self.x = self.x + T * f
+            u0, u1 = self.inputs
+            fun = sysm.derivatives
+            k1 = fun(self.x, u0) if self.f is None else self.f
+            k2 = fun(self.x + 0.5 * T * k1, 0.5 * (u0 + u1))
+            k3 = fun(self.x + 0.5 * T * k2, 0.5 * (u0 + u1))
+            k4 = fun(self.x + T * k3, u1)
+            self.x = self.x + T / 6.0 * (k1 + 2 * k2 + 2 * k3 + k4)
 
     peer = Peer(dim_x=sysm.n, dim_z=sysm.m)
     peer.x, peer.P, peer.R, peer.Q = chi0.copy(), P0.copy(), nm.R.copy(), T * T * nm.Q
     return peer
 
 
-def peer_step(peer, sysm, y, u, forward=True, lean=False):
-    def jac(x):
+def peer_step(peer, sysm, y, u, u_prev, forward=True, lean=False):
+    def jac(x, u):
         lin = sysm.linearise(x, u) if forward else None
         return lin or complex_step(lambda c: sysm.evaluate(c, u.astype(c.dtype)), x)
-    (_, h), (_, H) = jac(peer.x)
+    if u_prev is not None:
+        (f, _), (F, _) = jac(peer.x, u_prev)
+        TF = T * F
+        peer.F = np.eye(sysm.n) + TF @ (np.eye(sysm.n) + TF / 2 @ (np.eye(sysm.n) + TF / 3 @ (np.eye(sysm.n) + TF / 4)))
+        peer.inputs = (u_prev, u)
+        peer.f = f if lean else None
+        peer.predict()
+    (_, h), (_, H) = jac(peer.x, u)
     peer.update(y, HJacobian=lambda x: H, Hx=(lambda x: h) if lean else (lambda x: sysm.evaluate(x, u)[1]))
-    (f, _), (F, _) = jac(peer.x)
-    peer.F = np.eye(sysm.n) + T * F
-    peer.inputs = u
-    peer.f = f if lean else None
-    peer.predict()
 
 
 def run_case(label, adapted, sensors, N):
@@ -130,7 +139,7 @@ def run_case(label, adapted, sensors, N):
         est_ours[k] = ours.chi
 
     def step_peer(k):
-        peer_step(peer, sysm, Y[k], U[k])
+        peer_step(peer, sysm, Y[k], U[k], U[k - 1] if k else None)
         est_peer[k] = peer.x
 
     t_api = timed(step_ours, N)
@@ -139,12 +148,12 @@ def run_case(label, adapted, sensors, N):
     est_lean = np.empty((N, sysm.n))
 
     def step_lean(k):
-        peer_step(peer_lean, sysm, Y[k], U[k], lean=True)
+        peer_step(peer_lean, sysm, Y[k], U[k], U[k - 1] if k else None, lean=True)
         est_lean[k] = peer_lean.x
 
     t_lean = timed(step_lean, N)
     peer_cs = make_peer(sysm, nm, chi0, P0)
-    t_peer_cs = timed(lambda k: peer_step(peer_cs, sysm, Y[k], U[k], forward=False), N)
+    t_peer_cs = timed(lambda k: peer_step(peer_cs, sysm, Y[k], U[k], U[k - 1] if k else None, forward=False), N)
     t_ref = timed(lambda k: ref.step(Y[k], U[k]), min(N, 500))
     t_cs = timed(lambda k: cs.step(Y[k], U[k]), N)
     runs = []
@@ -157,7 +166,9 @@ def run_case(label, adapted, sensors, N):
     constants = ours._compiled_constants()
     chi, P = ours.chi.copy(), ours.P.copy()
     out = step_buffers(sysm.n, sysm.m)
-    t_kernel = timed(lambda k: compiled.ekf_step_into(*out, chi, P, Y[k], U[k, 0], U[k, 1], *constants), N)
+    used = np.ones(sysm.m, bool)
+    t_kernel = timed(lambda k: compiled.ekf_step_into(*out, chi, P, Y[k], U[k, 0], U[k, 1], Y[k - 1], used,
+                                                      U[k - 1, 0], U[k - 1, 1], k > 0, *constants), N)
     scale = np.maximum(np.abs(est_peer), 1.0)
     err = float(max(np.max(np.abs(est_ours - est) / scale) for est in (est_peer, est_lean)))
     err_block = float(np.max(np.abs(block.chi - ours.chi) / np.maximum(np.abs(ours.chi), 1.0)))

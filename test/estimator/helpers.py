@@ -3,7 +3,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from vehicle_estimator.filters import NoiseMatrices
+from vehicle_estimator.filters import EKFOptions, NoiseMatrices, propagation
 from vehicle_estimator.model import ObserverSystem
 
 
@@ -15,10 +15,11 @@ def band_limited(rng: np.random.Generator, N: int, T: float, rms: float, fc: flo
 
 
 def self_generated(system: ObserverSystem, noise: NoiseMatrices, N: int, T: float, seed: int = 1,
-                   u0: float = 18.0, steer_rms: float = 0.02):
-    """Euler trajectory of ``system`` driven by [omega; v] ~ N(0, [[Q, S], [S', R]]).
+                   u0: float = 18.0, steer_rms: float = 0.02, options: EKFOptions | None = None):
+    """Trajectory of ``system`` under the filter's own propagation phi (``options``, default
+    ``EKFOptions(T=T)``) driven by [omega; v] ~ N(0, [[Q, S], [S', R]]).
 
-    This is exactly the model the filter assumes (x_{k+1} = x_k + T (f + omega_k),
+    This is exactly the model the filter assumes (x_{k+1} = phi(x_k) + T omega_k,
     y_k = h(x_k) + v_k), so a correct filter must be statistically consistent on it.
     """
     rng = np.random.default_rng(seed)
@@ -27,12 +28,7 @@ def self_generated(system: ObserverSystem, noise: NoiseMatrices, N: int, T: floa
     L = np.linalg.cholesky(M + 1e-15 * np.eye(n + m))
     steer = band_limited(rng, N, T, steer_rms)
     inputs = np.column_stack([steer, np.full(N, u0)])
-    chi = system.initial_state(u0)
-    X = np.empty((N, n))
-    Y = np.empty((N, m))
-    for k in range(N):
-        e = L @ rng.standard_normal(n + m)
-        f, y = system.evaluate(chi, inputs[k])
-        X[k], Y[k] = chi, y + e[n:]
-        chi = chi + T * (f + e[:n])
+    E = rng.standard_normal((N, n + m)) @ L.T
+    X = propagation.simulate(system, system.initial_state(u0), inputs, options or EKFOptions(T=T), noise=E[:, :n])
+    Y = system.evaluate(X.T, inputs.T)[1].T + E[:, n:]
     return X, Y, inputs

@@ -3,8 +3,7 @@ import numpy as np
 import pytest
 
 from vehicle_estimator.filters import NoiseMatrices, NoiseMatrixError
-from vehicle_estimator.identification import (ReferenceRun, ReferenceRunError, derivative, ekf_residuals,
-                                              identify, nominal)
+from vehicle_estimator.identification import ReferenceRun, ReferenceRunError, ekf_residuals, identify, nominal
 from vehicle_estimator.model import FOUR_ACCELEROMETERS, ObserverSystem, SensorSet
 
 from .helpers import band_limited, self_generated
@@ -42,7 +41,7 @@ def test_parameter_block_is_the_second_moment_of_the_perturbation_rate():
     res = ekf_residuals(run, sysm)
     nm = identify(res)
     rate = np.diff(h_t) / T
-    assert nm.Q[5, 5] == pytest.approx(np.mean(rate[2:-1] ** 2), rel=1e-9)
+    assert nm.Q[5, 5] == pytest.approx(np.mean(rate ** 2), rel=1e-9)
     nom = nominal(res, 0.05)
     assert nom.Q[5, 5] == pytest.approx(nm.Q[5, 5])            # parameter entries are not scaled
     assert nom.Q[1, 1] == pytest.approx(0.05 * nm.Q[1, 1])
@@ -61,16 +60,6 @@ def test_missing_parameter_truth_is_a_clear_error():
         ekf_residuals(ReferenceRun(T=T, states=X, inputs=U, sensors={}), base)
     with pytest.raises(ReferenceRunError, match='too short'):
         ReferenceRun(T=T, states=X[:10], inputs=U[:10], sensors={})
-
-
-def test_central_derivative_is_accurate_on_band_limited_signals():
-    t = np.arange(0, 5, T)
-    x = np.sin(2 * np.pi * 5.0 * t)
-    exact = 2 * np.pi * 5.0 * np.cos(2 * np.pi * 5.0 * t)
-    err = np.abs(derivative(x, T, 'central5')[2:-2] - exact[2:-2]).max() / (2 * np.pi * 5.0)
-    assert err < 0.01
-    with pytest.raises(ValueError, match='forward'):
-        derivative(x, T, 'spline')
 
 
 def test_noise_file_round_trip_and_mismatch_errors(tmp_path):

@@ -98,7 +98,7 @@ def cmd_identify(args: argparse.Namespace) -> int:
     sensors = _names(args.sensors) or ALL_SENSORS
     mapping = load_mapping(args.mapping) if args.mapping else None
     res = identify(args.bags, params, sensors, lambda_mod=args.lambda_mod, reference=args.reference or (),
-                    lam=args.lam, mapping=mapping, center=args.center, T=args.T)
+                    lam=args.lam, mapping=mapping, center=args.center, T=args.T, propagation=args.propagation)
     out = Path(args.out) if args.out else Path('out/noise') / default_name(params, res.lam, args.lambda_mod)
     if out.is_dir() or str(args.out or '').endswith('/'):
         out = out / default_name(params, res.lam, args.lambda_mod)
@@ -164,6 +164,9 @@ def add_commands(sub: argparse._SubParsersAction) -> None:
     i.add_argument('--mapping', default=None, help='mapping file for bags with other topics')
     i.add_argument('--center', action='store_true', help='covariances about the mean instead of second moments')
     i.add_argument('--T', type=float, default=None, help='sample time, s (default: from the bag)')
+    i.add_argument('--propagation', default='rk4/interval',
+                   help="the filter's filter.discretisation/filter.inputs, whose model errors Q and S describe: "
+                        "rk4/interval (default), rk4/held, euler/interval or euler/held (the paper's (21))")
     i.add_argument('--out', '-o', default=None, help='output file or folder (default: out/noise/<name>.yaml)')
     i.set_defaults(func=cmd_identify)
 

@@ -24,7 +24,7 @@ from typing import Any
 import numpy as np
 
 from .. import interface as itf
-from ..filters import NoiseMatrices
+from ..filters import EKFOptions, NoiseMatrices
 from ..identification import ReferenceRun, ReferenceRunError, Residuals, ekf_residuals, identify, nominal
 from ..identification.reference import MIN_SAMPLES
 from ..model import PAPER_SENSORS, STATE_NAMES, ObserverSystem, SensorSet
@@ -190,9 +190,16 @@ def default_name(parameters: Sequence[str], lam: Any, lambda_mod: float | None) 
 def run(bags: Sequence[str | os.PathLike], parameters: Sequence[str] = (), sensors: Sequence[str] = ALL_SENSORS,
         lambda_mod: float | None = None, reference: Sequence[str | os.PathLike] = (), lam: float | None = None,
         mapping: mp.BagMapping | None = None, center: bool = False, T: float | None = None,
-        reference_mapping: mp.BagMapping | None = None) -> Identification:
+        reference_mapping: mp.BagMapping | None = None, propagation: str = 'rk4/interval') -> Identification:
     """Identify (or, with ``lambda_mod``, build nominal) noise matrices from bags. ``mapping``
-    applies to ``bags``, ``reference_mapping`` to ``reference`` (None: the suite's own topics)."""
+    applies to ``bags``, ``reference_mapping`` to ``reference`` (None: the suite's own topics).
+    ``propagation``: the filter's ``discretisation/inputs`` the model errors are formed with (the
+    filter that loads the matrices must propagate so)."""
+    discretisation, _, inputs = propagation.partition('/')
+    try:
+        EKFOptions(discretisation=discretisation, inputs=inputs)
+    except ValueError as exc:
+        raise IdentifyError(f'propagation {propagation!r}: {exc}') from None
     if not bags and not reference:
         raise IdentifyError('no bags given')
     parameters = tuple(parameters)
@@ -224,7 +231,8 @@ def run(bags: Sequence[str | os.PathLike], parameters: Sequence[str] = (), senso
     for b in with_truth:
         for r in b.runs:
             try:
-                res_list.append(ekf_residuals(r, system))
+                res_list.append(ekf_residuals(r, system, EKFOptions(T=r.T, discretisation=discretisation,
+                                                                    inputs=inputs)))
             except ReferenceRunError as exc:
                 raise IdentifyError(f'{b.path}: {exc}') from None
     if not res_list:

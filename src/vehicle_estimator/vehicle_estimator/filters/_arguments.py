@@ -83,31 +83,30 @@ def _matrix(buf, table, i):
 @register_jitable
 def unpack_constants(C, I):
     """The arguments of ``ekf_step`` after (chi, P, y, steer, w), out of ``pack_constants``."""
-    tape = (_matrix(I, I, 21), _vector(C, I, 22), _matrix(I, I, 23), _vector(I, I, 24), I[I[3 * 25]],
-            _vector(C, I, 26), _matrix(C, I, 27), I[I[3 * 28]])
+    tape = (_matrix(I, I, 23), _vector(C, I, 24), _matrix(I, I, 25), _vector(I, I, 26), I[I[3 * 27]],
+            _vector(C, I, 28), _matrix(C, I, 29), I[I[3 * 30]])
     return (_vector(C, I, 0), _vector(I, I, 1), _vector(C, I, 2), _matrix(C, I, 3), _matrix(C, I, 4),
             _matrix(C, I, 5), _matrix(C, I, 6), C[I[3 * 7]], _vector(I, I, 8), _vector(C, I, 9),
             _vector(C, I, 10), _vector(C, I, 11), _vector(C, I, 12), I[I[3 * 13]], C[I[3 * 14]],
             C[I[3 * 15]], I[I[3 * 16]], C[I[3 * 17]], _vector(C, I, 18), _matrix(C, I, 19),
-            _matrix(C, I, 20), tape)
+            _matrix(C, I, 20), I[I[3 * 21]], I[I[3 * 22]], tape)
 
 
 def step_buffers(n: int, m: int) -> tuple[np.ndarray, np.ndarray]:
     """The buffers ``ekf_step_into`` writes, for n states and m sensors: (floats, booleans), in
     the parts that ``out_views`` names."""
-    return np.empty(2 * n + 2 * n * n + 2 * m + m * m + 12), np.empty(2 * m, np.bool_)
+    return np.empty(n + n * n + 2 * m + m * m + 12), np.empty(2 * m, np.bool_)
 
 
 @register_jitable
 def out_views(F, B, n, m):
-    """The parts of ``step_buffers`` (F, B): [chi_k+1(-), chi_k(+)] (2, n), [P_k+1(-), P_k(+)]
-    (2, n, n), [y_pred, innovation] (2, m), S_all (m, m), [used, rejected] (2, m) and the loads
-    (3, 4)."""
-    a = 2 * n
-    b = a + 2 * n * n
+    """The parts of ``step_buffers`` (F, B): chi_k(+) (n,), P_k(+) (n, n), [y_pred, innovation]
+    (2, m), S_all (m, m), [used, rejected] (2, m) and the loads (3, 4)."""
+    a = n
+    b = a + n * n
     c = b + 2 * m
     d = c + m * m
-    return (_view(F, 0, (2, n)), _view(F, a, (2, n, n)), _view(F, b, (2, m)), _view(F, c, (m, m)),
+    return (_view(F, 0, (n,)), _view(F, a, (n, n)), _view(F, b, (2, m)), _view(F, c, (m, m)),
             _view(B, 0, (2, m)), _view(F, d, (3, 4)))
 
 
@@ -128,8 +127,8 @@ class StepBuffers:
         self.n, self.m = n, m
         self.out = step_buffers(n, m)
         X, PP, Yv, S, B, L = out_views(*self.out, n, m)
-        #: chi_k+1(-), P_k+1(-), chi_k(+), P_k(+), y_pred, innovation, S_all, used, rejected, Fz, Fz_std, alpha
-        self.views = (X[0], PP[0], X[1], PP[1], Yv[0], Yv[1], S, B[0], B[1], L[0], L[1], L[2])
+        #: chi_k(+), P_k(+), y_pred, innovation, S_all, used, rejected, Fz, Fz_std, alpha
+        self.views = (X, PP, Yv[0], Yv[1], S, B[0], B[1], L[0], L[1], L[2])
         self._arrays = self.out + self.views
         del X, PP, Yv, S, B, L
         self._references = sum(map(sys.getrefcount, self._arrays))

@@ -1,9 +1,10 @@
 """The EKF sample of ``ekf.py`` as one compiled function (the fast path of issue 8).
 
-``ExtendedKalmanFilter`` runs this when its options allow (Euler propagation, forward-mode or
-complex-step Jacobians); the Python methods ``update``/``predict`` of ``ekf.py`` are the readable reference,
+``ExtendedKalmanFilter`` runs this when its options allow (forward-mode or complex-step
+Jacobians); the Python methods ``predict``/``update`` of ``ekf.py`` are the readable reference,
 and ``test/estimator/test_compiled.py`` holds the two to the same numbers. The model is not
-repeated here: both call ``model.kernel``.
+repeated here: both call ``model.kernel``, and the propagation over a sample is
+``propagation.py``'s, which the identification of the noise matrices uses too.
 """
 from __future__ import annotations
 
@@ -13,6 +14,8 @@ from .._numba_cache import njit
 from ..model.kernel import system_eval
 from ..model.tape import tape_linearise
 from ._arguments import out_views, unpack_constants
+from ._linalg import cho_solve, cholesky, gather, matmul, sandwich
+from .propagation import propagate_state, substeps, transition
 from .jacobian import COMPLEX_STEP
 
 # status codes of ekf_step / health
@@ -72,97 +75,6 @@ def linearise(chi, steer, w, eta_base, adapted, opt, sens, tape):
 
 
 @njit(cache=True)
-def derivative(chi, steer, w, eta_base, adapted, opt, sens):
-    n = chi.size
-    cd = np.empty(n)
-    yc = np.empty(sens.shape[0])
-    t4 = np.empty((4, 4))
-    system_eval(chi, steer, w, eta_base, adapted, opt, sens, cd, yc, t4[0], t4[1], t4[2], t4[3])
-    return cd
-
-
-@njit(cache=True)
-def matmul(A, B):
-    """A @ B for small matrices (plain loops: no BLAS call overhead at these sizes)."""
-    a, b = A.shape
-    c = B.shape[1]
-    C = np.zeros((a, c))
-    for i in range(a):
-        for k in range(b):
-            aik = A[i, k]
-            for j in range(c):
-                C[i, j] += aik * B[k, j]
-    return C
-
-
-@njit(cache=True)
-def sandwich(A, P):
-    """A P A^T, symmetric by construction."""
-    AP = matmul(A, P)
-    a, b = A.shape
-    C = np.empty((a, a))
-    for i in range(a):
-        for j in range(i + 1):
-            v = 0.0
-            for k in range(b):
-                v += AP[i, k] * A[j, k]
-            C[i, j] = v
-            C[j, i] = v
-    return C
-
-
-@njit(cache=True)
-def gather(A, rows, cols):
-    """A[rows][:, cols]."""
-    C = np.empty((rows.size, cols.size))
-    for i in range(rows.size):
-        for j in range(cols.size):
-            C[i, j] = A[rows[i], cols[j]]
-    return C
-
-
-@njit(cache=True)
-def cholesky(A):
-    """Lower Cholesky factor of a small symmetric matrix, and whether it is positive definite
-    (plain loops: no exception machinery, no LAPACK call overhead at these sizes)."""
-    n = A.shape[0]
-    L = np.zeros((n, n))
-    for j in range(n):
-        d = A[j, j]
-        for k in range(j):
-            d -= L[j, k] * L[j, k]
-        if not d > 0.0:
-            return L, False
-        L[j, j] = np.sqrt(d)
-        for i in range(j + 1, n):
-            v = A[i, j]
-            for k in range(j):
-                v -= L[i, k] * L[j, k]
-            L[i, j] = v / L[j, j]
-    return L, True
-
-
-@njit(cache=True)
-def cho_solve(L, B):
-    """Solve (L L^T) X = B for X, B of shape (n, k)."""
-    n = L.shape[0]
-    X = B.copy()
-    k = X.shape[1]
-    for c in range(k):
-        for i in range(n):
-            v = X[i, c]
-            for j in range(i):
-                v -= L[i, j] * X[j, c]
-            X[i, c] = v / L[i, i]
-        for i in range(n - 1, -1, -1):
-            v = X[i, c]
-            for j in range(i + 1, n):
-                v -= L[j, i] * X[j, c]
-            X[i, c] = v / L[i, i]
-    return X
-
-
-@njit(cache=True)
 def health(chi, P, lower, upper, p_max):
     """(status, index) of the checks of ``ExtendedKalmanFilter._health``."""
     n = chi.size
@@ -213,20 +125,71 @@ def decorrelation(Q, Rv, Sv):
 
 
 @njit(cache=True)
-def ekf_step(chi, P, y, steer, w, eta_base, adapted, opt, sens, Q, R, S, T, frozen, plo, phi,
-             lower, upper, corr_mode, gate, max_step_rho, max_sub, p_max, limits, SRinv_all, Qdec_all, tape,
-             check_prior=True):
-    """Update (19) then propagation (18), as ``ExtendedKalmanFilter.update`` and ``predict``,
-    with the readings beyond ``limits`` (the sensors' physical range) skipped first, as
+def _propagation(chi, P, prev_y, prev_used, prev_steer, prev_w, steer, w, eta_base, adapted, opt, sens, Q, R, S, T,
+                 frozen, corr_mode, max_step_rho, max_sub, SRinv_all, Qdec_all, method, input_rule, tape):
+    """(18) from the previous sample to this one (``propagation.propagate_state``) with the
+    decorrelation of S for the previous sample's used sensors (Gelb 1974):
+
+        chi_k(-) = phi(chi_k-1(+)) + T S R^-1 [y_k-1 - h(chi_k-1(+))]           (correlation 'full')
+        P_k(-)   = Phi_d P Phi_d^T + T^2 (Q - S R^-1 S^T),  Phi_d = Phi - T S R^-1 H
+
+    the discrete form of G = F - S R^-1 H; frozen states get no correction and no noise."""
+    n = chi.size
+    m = prev_y.size
+    f, y_post, F, H, _, _, _ = linearise(chi, prev_steer, prev_w, eta_base, adapted, opt, sens, tape)
+    nsub = substeps(F, T, max_step_rho, max_sub)
+    x = propagate_state(chi, f, prev_steer, prev_w, steer, w, T, nsub, method, input_rule, eta_base, adapted, opt,
+                        sens)
+    Phi = transition(F, T, nsub, method)
+    Qc = Q
+    nprev = 0
+    for j in range(m):
+        if prev_used[j]:
+            nprev += 1
+    if corr_mode != CORR_NONE and nprev > 0:
+        all_n = np.arange(n)
+        if nprev == m:                      # every sensor: S R^-1 and Q - S R^-1 S^T are constants
+            SRinv, Qc, Hu, idx = SRinv_all, Qdec_all, H, np.arange(m)
+        else:
+            idx = np.flatnonzero(prev_used)
+            SRinv, Qc = decorrelation(Q, gather(R, idx, idx), gather(S, all_n, idx))
+            for i in range(n):
+                if frozen[i]:
+                    SRinv[i, :] = 0.0
+            Hu = gather(H, idx, all_n)
+        Phi -= T * matmul(SRinv, Hu)
+        if corr_mode == CORR_FULL:
+            for i in range(n):
+                for a in range(nprev):
+                    x[i] += T * SRinv[i, a] * (prev_y[idx[a]] - y_post[idx[a]])
+    P = sandwich(Phi, P)
+    for i in range(n):
+        for j in range(i + 1):
+            if not (frozen[i] or frozen[j]):
+                v = T * T * 0.5 * (Qc[i, j] + Qc[j, i])
+                P[i, j] += v
+                if i != j:
+                    P[j, i] += v
+    return x, P
+
+
+@njit(cache=True)
+def ekf_step(chi, P, y, steer, w, prev_y, prev_used, prev_steer, prev_w, propagate, eta_base, adapted, opt, sens,
+             Q, R, S, T, frozen, plo, phi, lower, upper, corr_mode, gate, max_step_rho, max_sub, p_max, limits,
+             SRinv_all, Qdec_all, method, input_rule, tape, check_prior=True):
+    """One sample k: propagation (18) from the previous sample (chi, P = chi_k-1(+), P_k-1(+) with
+    the readings ``prev_y``, ``prev_used`` and inputs ``prev_steer``, ``prev_w`` of sample k-1;
+    skipped where ``propagate`` is False: the first sample, or after a reset), then the
+    correction (19) with ``y``, as ``ExtendedKalmanFilter.predict`` and ``update``. Readings
+    beyond ``limits`` (the sensors' physical range) are skipped first, as
     ``ExtendedKalmanFilter._in_range``. ``SRinv_all``, ``Qdec_all``: ``decorrelation`` for all
     sensors (the common case, computed once). ``check_prior=False`` skips the health check of
     (chi, P), for a caller that has just had them from a healthy sample.
 
-    Returns (chi_k+1(-), P_k+1(-), chi_k(+), P_k(+), y_pred, innovation, S_all, used, rejected,
-    nis, status, index, loads, counts); ``loads`` (3, 4) = Fz, Fz_std, alpha at chi_k(+), P_k(+)
-    from the propagation's own linearisation (NaN where the correction failed); ``counts`` =
-    (used, rejected, non-finite, out of range) measurements (a reading out of range is also
-    non-finite once skipped)."""
+    Returns (chi_k(+), P_k(+), y_pred, innovation, S_all, used, rejected, nis, status, index,
+    loads, counts); ``loads`` (3, 4) = Fz, Fz_std, alpha at chi_k(+), P_k(+) (NaN where the
+    sample failed); ``counts`` = (used, rejected, non-finite, out of range) measurements (a
+    reading out of range is also non-finite once skipped)."""
     n = chi.size
     m = y.size
     chi = chi.copy()
@@ -245,12 +208,19 @@ def ekf_step(chi, P, y, steer, w, eta_base, adapted, opt, sens, Q, R, S, T, froz
             n_out += 1
         if not np.isfinite(y[j]):
             n_nonfinite += 1
+    counts = (0, 0, n_nonfinite, n_out)
+    if st == OK and propagate:
+        chi, P = _propagation(chi, P, prev_y, prev_used, prev_steer, prev_w, steer, w, eta_base, adapted, opt, sens,
+                              Q, R, S, T, frozen, corr_mode, max_step_rho, max_sub, SRinv_all, Qdec_all, method,
+                              input_rule, tape)
+        for i in range(5, n):
+            chi[i] = min(max(chi[i], plo[i - 5]), phi[i - 5])
+        st, ix = health(chi, P, lower, upper, p_max)
     if st != OK:
-        return (chi, P, chi, P, np.full(m, np.nan), innov, np.full((m, m), np.nan), used, rejected, 0.0, st, ix,
-                loads, (0, 0, n_nonfinite, n_out))
+        return chi, P, np.full(m, np.nan), innov, np.full((m, m), np.nan), used, rejected, 0.0, st, ix, loads, counts
 
     # -- correction (19), Joseph form ---------------------------------------------------------
-    f, y_pred, F, H, _, _, _ = linearise(chi, steer, w, eta_base, adapted, opt, sens, tape)
+    _, y_pred, _, H, _, _, _ = linearise(chi, steer, w, eta_base, adapted, opt, sens, tape)
     HP = matmul(H, P)
     Sall = np.empty((m, m))
     for i in range(m):
@@ -269,18 +239,14 @@ def ekf_step(chi, P, y, steer, w, eta_base, adapted, opt, sens, Q, R, S, T, froz
                 nused += 1
             else:
                 rejected[j] = True
-    idx = np.empty(nused, np.int64)
-    k = 0
-    for j in range(m):
-        if used[j]:
-            idx[k] = j
-            k += 1
-    all_n = np.arange(n)
+    idx = np.flatnonzero(used)
+    counts = (nused, m - nused - n_nonfinite, n_nonfinite, n_out)
     nis = 0.0
     if nused > 0:
         if nused == m:                      # every sensor (the common case): nothing to gather
             Hv, Rv, Sv, HPv = H, R, Sall, HP
         else:
+            all_n = np.arange(n)
             Hv, HPv = gather(H, idx, all_n), gather(HP, idx, all_n)
             Rv, Sv = gather(R, idx, idx), gather(Sall, idx, idx)
         ev = np.empty(nused)
@@ -289,8 +255,7 @@ def ekf_step(chi, P, y, steer, w, eta_base, adapted, opt, sens, Q, R, S, T, froz
             innov[idx[a]] = ev[a]
         Ls, ok = cholesky(Sv)
         if not ok:
-            return (chi, P, chi, P, y_pred, innov, Sall, used, rejected, 0.0, INNOVATION_NOT_PD, 0, loads,
-                    (nused, m - nused - n_nonfinite, n_nonfinite, n_out))
+            return chi, P, y_pred, innov, Sall, used, rejected, 0.0, INNOVATION_NOT_PD, 0, loads, counts
         K = cho_solve(Ls, HPv).T            # P H^T S^-1
         for i in range(n):
             if frozen[i]:
@@ -310,80 +275,37 @@ def ekf_step(chi, P, y, steer, w, eta_base, adapted, opt, sens, Q, R, S, T, froz
             nis += ev[a] * sol[a, 0]
         for i in range(5, n):
             chi[i] = min(max(chi[i], plo[i - 5]), phi[i - 5])
-    counts = (nused, m - nused - n_nonfinite, n_nonfinite, n_out)
     st, ix = health(chi, P, lower, upper, p_max)
-    if st != OK:
-        return chi, P, chi, P, y_pred, innov, Sall, used, rejected, nis, st, ix, loads, counts
-    chi_post = chi.copy()
-    P_post = P                              # the propagation below makes a new P
-
-    # -- propagation (18) with the decorrelation of S ------------------------------------------
-    f, y_post, F, H, Fz, JFz, alpha = linearise(chi, steer, w, eta_base, adapted, opt, sens, tape)
-    loads[0], loads[1], loads[2] = load_statistics(Fz, JFz, alpha, P_post)
-    corr = np.zeros(n)
-    G = F
-    Qc = Q                                  # Q-bar = T Qc
-    if corr_mode != CORR_NONE and nused > 0:
-        if nused == m:                      # every sensor: S R^-1 and Q - S R^-1 S^T are constants
-            SRinv, Qc = SRinv_all, Qdec_all
-            G = F - matmul(SRinv, H)
-        else:
-            SRinv, Qc = decorrelation(Q, gather(R, idx, idx), gather(S, all_n, idx))
-            G = F - matmul(SRinv, gather(H, idx, all_n))
-        if corr_mode == CORR_FULL:
-            for i in range(n):
-                for a in range(nused):
-                    corr[i] += SRinv[i, a] * (y[idx[a]] - y_post[idx[a]])
-    for i in range(n):
-        if frozen[i]:
-            corr[i] = 0.0
-    rho = 0.0
-    for i in range(n):
-        rho = max(rho, 2.0 * abs(G[i, i]))
-    nsub = int(min(max_sub, max(1.0, np.ceil(T * rho / max_step_rho))))
-    h = T / nsub
-    hQ = np.empty((n, n))                   # h Q-bar, symmetric, without the frozen states
-    for i in range(n):
-        for j in range(i + 1):
-            v = 0.0 if frozen[i] or frozen[j] else h * (0.5 * (T * Qc[i, j] + T * Qc[j, i]))
-            hQ[i, j] = v
-            hQ[j, i] = v
-    for s in range(nsub):
-        fi = f if s == 0 else derivative(chi, steer, w, eta_base, adapted, opt, sens)
-        for i in range(n):
-            chi[i] += h * (fi[i] + corr[i])
-    Phi = h * G
-    for i in range(n):
-        Phi[i, i] += 1.0
-    for s in range(nsub):
-        P = sandwich(Phi, P)
-        P += hQ
-    for i in range(5, n):
-        chi[i] = min(max(chi[i], plo[i - 5]), phi[i - 5])
-    st, ix = health(chi, P, lower, upper, p_max)
-    return chi, P, chi_post, P_post, y_pred, innov, Sall, used, rejected, nis, st, ix, loads, counts
+    if st == OK:                            # the tyre loads at chi_k(+), with their std from P_k(+)
+        _, _, _, _, Fz, JFz, alpha = linearise(chi, steer, w, eta_base, adapted, opt, sens, tape)
+        loads[0], loads[1], loads[2] = load_statistics(Fz, JFz, alpha, P)
+    return chi, P, y_pred, innov, Sall, used, rejected, nis, st, ix, loads, counts
 
 
 @njit(cache=True)
-def ekf_step_into(F, B, chi, P, y, steer, w, C, I):
+def ekf_step_into(F, B, chi, P, y, steer, w, prev_y, prev_used, prev_steer, prev_w, propagate, C, I):
     """``ekf_step`` for a caller in Python, with its constants packed (``_arguments.pack_constants``):
     its arrays are written into the buffers F, B (``step_buffers``, parts as ``out_views``) and only
     (nis, status, index, counts) are returned, because numba makes a new Python object for every
-    array it returns (~0.35 us each, 11 of them: a quarter of a sample)."""
+    array it returns (~0.35 us each, 10 of them: a quarter of a sample)."""
     X, PP, Yv, Sb, UR, L = out_views(F, B, chi.size, y.size)
-    c, Pn, cp, Pp, yp, e, Sall, u, rj, nis, st, ix, ld, counts = ekf_step(chi, P, y, steer, w, *unpack_constants(C, I))
-    X[0], X[1], PP[0], PP[1], Yv[0], Yv[1], UR[0], UR[1] = c, cp, Pn, Pp, yp, e, u, rj
+    c, Pn, yp, e, Sall, u, rj, nis, st, ix, ld, counts = ekf_step(chi, P, y, steer, w, prev_y, prev_used, prev_steer,
+                                                                  prev_w, propagate, *unpack_constants(C, I))
+    X[:] = c
+    PP[:] = Pn
+    Yv[0], Yv[1], UR[0], UR[1] = yp, e, u, rj
     Sb[:] = Sall
     L[:] = ld
     return nis, st, ix, counts
 
 
 @njit(cache=True)
-def ekf_run(chi, P, Y, steer, w, k0, steps0, good_every, out, C, I):
+def ekf_run(chi, P, Y, steer, w, k0, steps0, good_every, out, prev_y, prev_used, prev_steer, prev_w, propagate, C, I):
     """``ekf_step`` over the rows ``k0:`` of ``Y`` while every sample is healthy, writing row k
     of the arrays ``out`` = (chi_post (N, n), P_post (N, n, n), y_pred, innovation, S_diag,
     used, rejected (N, m), nis (N,), Fz, Fz_std, alpha (N, 4)); ``C``, ``I``: the constants
-    (``_arguments.pack_constants``).
+    (``_arguments.pack_constants``); ``prev_*``, ``propagate``: the sample before row k0, as
+    for ``ekf_step`` (the rows after take their previous sample from ``Y`` and ``out``).
 
     Stops *before* the first sample whose status is not OK and returns its index (N if none),
     so that the caller replays that sample through the Python path, which handles the reset.
@@ -393,23 +315,25 @@ def ekf_run(chi, P, Y, steer, w, k0, steps0, good_every, out, C, I):
     # named, not *constants in the call below: that builds the call's tuple in every iteration,
     # 0.1-0.3 us a sample (measured)
     (eta_base, adapted, opt, sens, Q, R, S, T, frozen, plo, phi, lower, upper, corr_mode, gate, max_step_rho, max_sub,
-     p_max, limits, SRinv_all, Qdec_all, tape) = unpack_constants(C, I)
+     p_max, limits, SRinv_all, Qdec_all, method, input_rule, tape) = unpack_constants(C, I)
     N, m = Y.shape
     good_chi = chi.copy()
     good_P = P.copy()
     good_set = False
     for k in range(k0, N):
-        c, Pn, cp, Pp, yp, e, Sall, u, rj, v, st, _, ld, _ = ekf_step(
-            chi, P, Y[k], steer[k], w[k], eta_base, adapted, opt, sens, Q, R, S, T, frozen, plo, phi,
-            lower, upper, corr_mode, gate, max_step_rho, max_sub, p_max, limits, SRinv_all, Qdec_all, tape,
-            k == k0)
+        if k > k0:
+            prev_y, prev_used, prev_steer, prev_w, propagate = Y[k - 1], used[k - 1], steer[k - 1], w[k - 1], True
+        c, Pn, yp, e, Sall, u, rj, v, st, _, ld, _ = ekf_step(
+            chi, P, Y[k], steer[k], w[k], prev_y, prev_used, prev_steer, prev_w, propagate, eta_base, adapted, opt,
+            sens, Q, R, S, T, frozen, plo, phi, lower, upper, corr_mode, gate, max_step_rho, max_sub, p_max, limits,
+            SRinv_all, Qdec_all, method, input_rule, tape, k == k0)
         if st != OK:
             return k, chi, P, good_chi, good_P, good_set
         chi, P = c, Pn
         if (steps0 + k - k0) % good_every == 0:
             good_chi, good_P, good_set = chi.copy(), P.copy(), True
-        chi_post[k] = cp
-        P_post[k] = Pp
+        chi_post[k] = c
+        P_post[k] = Pn
         y_pred[k] = yp
         innov[k] = e
         for j in range(m):
@@ -421,6 +345,24 @@ def ekf_run(chi, P, Y, steer, w, k0, steps0, good_every, out, C, I):
         Fz_std[k] = ld[1]
         alpha[k] = ld[2]
     return N, chi, P, good_chi, good_P, good_set
+
+
+@njit(cache=True)
+def model_errors(chi, inputs, T, method, input_rule, max_step_rho, max_sub, eta_base, adapted, opt, sens, tape):
+    """omega_k = (chi_k+1 - phi(chi_k)) / T along a trajectory ``chi`` (N, n) with ``inputs``
+    (N, 2): (N - 1, n), with the propagation ``ekf_step`` runs (``propagation.propagate_state``,
+    its sub-steps by ``substeps`` at each state of the trajectory)."""
+    N, n = chi.shape
+    out = np.empty((N - 1, n))
+    for k in range(N - 1):
+        c = chi[k].copy()
+        f, _, F, _, _, _, _ = linearise(c, inputs[k, 0], inputs[k, 1], eta_base, adapted, opt, sens, tape)
+        nsub = substeps(F, T, max_step_rho, max_sub)
+        x = propagate_state(c, f, inputs[k, 0], inputs[k, 1], inputs[k + 1, 0], inputs[k + 1, 1], T, nsub, method,
+                            input_rule, eta_base, adapted, opt, sens)
+        for i in range(n):
+            out[k, i] = (chi[k + 1, i] - x[i]) / T
+    return out
 
 
 @njit(cache=True)

@@ -1,15 +1,19 @@
 """Continuous-discrete extended Kalman filter with correlated model/sensor noise (Sec. 3.2).
 
-One sample k is ``update`` (sensor correction (19) at the prior chi_k(-)) then ``predict``
-(propagation (18) over T to chi_{k+1}(-)). The correlation S between the model error over the
-coming sample and the sensor error at k is handled by decorrelation (Gelb 1974):
+One sample k is ``predict`` (propagation (18) from the previous sample k-1 to this one, with the
+inputs of the interval between them) then ``update`` (sensor correction (19) at the prior
+chi_k(-)): the model is propagated only once sample k has arrived, so it sees the steer and wheel
+speed at both ends of the interval and adds no latency. The correlation S between the model
+error over the interval and the sensor error at k-1 is handled by decorrelation (Gelb 1974):
 
-    chi_{k+1}(-) = Phi(chi_k(+)) + T S R^-1 [y_k - h(chi_k(+))]         (``correlation='full'``)
-    P_dot        = G P + P G^T + Q-bar,  G = F - S R^-1 H,  Q-bar = T (Q - S R^-1 S^T)   (18)
+    chi_k(-) = phi(chi_k-1(+)) + T S R^-1 [y_k-1 - h(chi_k-1(+))]       (``correlation='full'``)
+    P_k(-)   = Phi_d P Phi_d^T + T^2 (Q - S R^-1 S^T),   Phi_d = Phi - T S R^-1 H
 
-The printed (18) propagates the state with f alone while using G in the covariance; that form
-is available as ``correlation='paper'`` and ``'none'`` ignores S. The decorrelating state term
-is what makes P the covariance of the filter that is actually run, so it is the default.
+with phi the propagation of ``propagation.py`` (RK4 by default, the paper's Euler step (21) as
+an option) and Phi its transition matrix: the discrete form of (18) with G = F - S R^-1 H. The
+printed (18) propagates the state with f alone while using G in the covariance; that form is
+available as ``correlation='paper'`` and ``'none'`` ignores S. The decorrelating state term is
+what makes P the covariance of the filter that is actually run, so it is the default.
 """
 from __future__ import annotations
 
@@ -22,7 +26,7 @@ import numpy as np
 import scipy.linalg
 from scipy.stats import chi2
 
-from . import compiled
+from . import compiled, propagation
 from ._arguments import StepBuffers, pack_constants
 from .errors import FilterDivergedError, MeasurementError, NoiseMatrixError
 from .jacobian import METHODS
@@ -41,14 +45,18 @@ class System(Protocol):
 
 @dataclass(frozen=True)
 class EKFOptions:
-    """Filter choices. ``max_step_rho``: Euler sub-steps are added when T times the stiffness of
-    G exceeds it (low speed makes the tyre lag stiff); the stiffness is estimated as twice the
-    largest diagonal entry of G, which bounds its spectral radius to within ~30 % on this model
-    (an eigenvalue solve would cost as much as the rest of the sample). At the paper's 18 m/s
-    one step is taken, as in (21)."""
+    """Filter choices. ``discretisation``, ``inputs``: the propagation over a sample
+    (``propagation.py``): RK4 with the inputs linear over the interval (the default), or the
+    paper's Euler step (21) with the inputs held from the start of the sample (``'euler'``,
+    ``'held'``: the filter as printed). ``max_step_rho``: sub-steps are added when T times the
+    stiffness of F exceeds it (low speed makes the tyre lag stiff); the stiffness is estimated
+    as twice the largest diagonal entry of F, which bounds its spectral radius to within ~30 %
+    on this model (an eigenvalue solve would cost as much as the rest of the sample). At the
+    paper's 18 m/s one step is taken."""
 
     T: float = 0.02
-    discretisation: Literal['euler', 'rk4'] = 'euler'
+    discretisation: Literal['euler', 'rk4'] = 'rk4'
+    inputs: Literal['interval', 'held'] = 'interval'
     correlation: Literal['full', 'paper', 'none'] = 'full'
     #: 'forward': forward mode on the recorded kernel (model/tape.py), one pass for all columns,
     #: as native code where a C compiler is at hand (model/native.py);
@@ -62,12 +70,14 @@ class EKFOptions:
     state_lower: tuple[float, ...] = (-100.0, -50.0, -20.0, -20.0, -1.5)
     state_upper: tuple[float, ...] = (100.0, 50.0, 20.0, 20.0, 1.5)
     p_max: float = 1e12                         # covariance diagonal beyond which P has exploded
-    #: 'auto': the compiled sample (filters/compiled.py) where it applies (Euler, complex step,
-    #: an ObserverSystem), else the Python reference; 'reference' forces the Python path.
+    #: 'auto': the compiled sample (filters/compiled.py) where it applies (forward mode or the
+    #: complex step on an ObserverSystem), else the Python reference; 'reference' forces the
+    #: Python path.
     backend: Literal['auto', 'reference'] = 'auto'
 
     def __post_init__(self) -> None:
-        choices = {'discretisation': ('euler', 'rk4'), 'correlation': ('full', 'paper', 'none'),
+        choices = {'discretisation': tuple(propagation.METHODS), 'inputs': tuple(propagation.INPUTS),
+                   'correlation': ('full', 'paper', 'none'),
                    'jacobian': ('forward', *METHODS), 'backend': ('auto', 'reference')}
         for key, valid in choices.items():
             if getattr(self, key) not in valid:
@@ -145,6 +155,15 @@ class ExtendedKalmanFilter:
                 f'noise matrices are for states {list(noise.state_names)} and sensors {list(noise.sensor_names)}, '
                 f'the filter has states {list(system.state_names)} and {system.m} sensors; '
                 f'use NoiseMatrices.select() with the configured names')
+        rule = propagation.name(self.options)
+        if noise.propagation is not None and noise.propagation != rule:
+            raise NoiseMatrixError(
+                f'noise matrices were identified for the {noise.propagation} propagation, the filter propagates '
+                f'{rule} (filter.discretisation/inputs): their model errors are not this filter\'s; identify them '
+                f'again with the filter\'s settings')
+        if not math.isclose(noise.T, self.options.T, rel_tol=1e-9):
+            raise NoiseMatrixError(f'noise matrices are for a sample time of {noise.T} s, the filter samples every '
+                                   f'{self.options.T} s')
         self.noise = noise
         self.Q, self.R, self.S = noise.Q, noise.R, noise.S
         self._jac = METHODS['complex_step' if self.options.jacobian == 'forward' else self.options.jacobian]
@@ -161,8 +180,7 @@ class ExtendedKalmanFilter:
         self.chi0 = np.array(chi0, dtype=float)
         self.P0 = np.array(P0, dtype=float)
         opt = self.options
-        self._compiled = (opt.backend == 'auto' and opt.discretisation == 'euler'
-                          and opt.jacobian in ('forward', 'complex_step')
+        self._compiled = (opt.backend == 'auto' and opt.jacobian in ('forward', 'complex_step')
                           and all(hasattr(system, a) for a in ('eta', 'adapted_index', '_opt', '_sens', 'tape')))
         self._corr_code = {'none': compiled.CORR_NONE, 'full': compiled.CORR_FULL,
                            'paper': compiled.CORR_PAPER}[opt.correlation]
@@ -182,6 +200,7 @@ class ExtendedKalmanFilter:
         self.chi = (self.chi0 if chi is None else np.asarray(chi, dtype=float)).copy()
         self.P = (self.P0 if P is None else np.asarray(P, dtype=float)).copy()
         self._good = (self.chi.copy(), self.P.copy())
+        self._prev: tuple[float, float, np.ndarray, np.ndarray] | None = None
         self.counters = FilterCounters()
 
     @property
@@ -218,18 +237,11 @@ class ExtendedKalmanFilter:
             return 'covariance lost positive-definiteness'
         return None
 
-    def _check(self) -> str | None:
-        reason = self._health()
-        if reason is None:
-            if self.counters.steps % self.options.good_state_interval == 0:
-                self._good = (self.chi.copy(), self.P.copy())
-            return None
-        return self._restore(reason)
-
     def _restore(self, reason: str) -> str:
         if not self.options.reset_on_divergence:
             raise FilterDivergedError(reason)
         self.chi, self.P = self._good[0].copy(), self._good[1].copy()
+        self._prev = None               # the restored state is taken as the prior of the next sample
         self.counters.resets += 1
         self.counters.reset_reasons.append(reason)
         return f'reset to last good state: {reason}'
@@ -247,7 +259,8 @@ class ExtendedKalmanFilter:
 
     # -- the two steps ------------------------------------------------------------------
     def update(self, y: np.ndarray, inputs: np.ndarray) -> StepResult:
-        """Sensor correction (19) with the Joseph form of the covariance update."""
+        """Sensor correction (19) with the Joseph form of the covariance update; the sample
+        (readings, inputs, the sensors used) is kept for the next ``predict``."""
         y = np.asarray(y, dtype=float)
         if y.shape != (self.system.m,):
             raise MeasurementError(f'expected {self.system.m} measurements, got shape {y.shape}')
@@ -285,72 +298,59 @@ class ExtendedKalmanFilter:
             nis = float(e @ scipy.linalg.cho_solve(cho, e))
             self._clip_parameters()
         innovation = np.where(used, e_all, np.nan)
-        self._last_used = used
-        self._last_y = y
+        self._prev = (float(inputs[0]), float(inputs[1]), y.copy(), used)
         return StepResult(chi=self.chi.copy(), P=self.P.copy(), y_pred=y_pred, innovation=innovation,
                           innovation_cov=Sall, used=used, rejected=rejected, nis=nis, dof=int(used.sum()))
 
-    def predict(self, inputs: np.ndarray, y: np.ndarray | None = None, used: np.ndarray | None = None) -> None:
-        """Propagation (18) over one sample with inputs held; ``y``, ``used``: the sensors of this
-        sample for the decorrelation term (default: those of the last update)."""
-        opt = self.options
-        T = opt.T
-        inputs = np.asarray(inputs, dtype=float)
-        f, y_post, F, H = self._linearise(self.chi, inputs)
-        if y is None:
-            y = getattr(self, '_last_y', None)
-            used = getattr(self, '_last_used', None)
-        if used is None and y is not None:
-            used = np.isfinite(y)
-        n = self.system.n
-        corr = np.zeros(n)
-        G = F
-        Qbar = T * self.Q
-        if opt.correlation != 'none' and y is not None and used is not None and used.any():
-            Sv, Rv, Hv = self.S[:, used], self.R[np.ix_(used, used)], H[used]
-            SRinv = np.linalg.solve(Rv, Sv.T).T
-            G = F - SRinv @ Hv
-            Qbar = T * (self.Q - SRinv @ Sv.T)
-            if opt.correlation == 'full':
-                corr = SRinv @ (y[used] - y_post[used])
-        Qbar = 0.5 * (Qbar + Qbar.T)
-        if self.frozen.any():
-            corr[self.frozen] = 0.0
-            Qbar[self.frozen, :] = 0.0
-            Qbar[:, self.frozen] = 0.0
-
-        rho = float(2.0 * np.abs(np.diag(G)).max()) if np.all(np.isfinite(G)) else 0.0
-        nsub = int(min(opt.max_substeps, max(1, np.ceil(T * rho / opt.max_step_rho))))
+    def predict(self, inputs: np.ndarray) -> None:
+        """Propagation (18) from the sample of the last ``update`` to the one of ``inputs``
+        (nothing before the first update): the state by ``propagation.propagate_state``'s rule,
+        RK4 or Euler, with the inputs linear over the interval or held; the covariance with the
+        transition matrix of that rule, both decorrelated from the last sample's sensor errors."""
+        if self._prev is None:
+            return
+        opt, T, n = self.options, self.options.T, self.system.n
+        steer0, w0, y0, used0 = self._prev
+        u0 = np.array([steer0, w0])
+        u1 = np.asarray(inputs, dtype=float) if opt.inputs == 'interval' else u0
+        f, y_post, F, H = self._linearise(self.chi, u0)
+        nsub = propagation.substeps(F, T, opt.max_step_rho, opt.max_substeps)
         h = T / nsub
+
+        def fun(chi, a):                  # f with the inputs a fraction a of the way to u1
+            return self.system.evaluate(chi, u0 + a * (u1 - u0))[0]
+
         chi = self.chi
+        hF = h * F
         if opt.discretisation == 'euler':
-            # (21), sub-stepped only where T rho(G) is large. The covariance step is written
-            # Phi P Phi^T + h Q-bar with Phi = I + h G: equal to (21) to first order in h, but
-            # it cannot lose positive-definiteness.
-            for i in range(nsub):
-                fi = f if i == 0 else self.system.evaluate(chi, inputs)[0]
-                chi = chi + h * (fi + corr)
-            Phi = np.eye(n) + h * G
-            P = self.P
-            for _ in range(nsub):
-                P = Phi @ P @ Phi.T + h * Qbar
+            for s in range(nsub):          # (21), at the mean input of the step for interval inputs
+                k = f if s == 0 and opt.inputs == 'held' else fun(chi, (s + 0.5) / nsub)
+                chi = chi + h * k
+            step = np.eye(n) + hF
         else:
-            fun = lambda c: self.system.evaluate(c, inputs)[0] + corr  # noqa: E731
-            for i in range(nsub):
-                k1 = f + corr if i == 0 else fun(chi)
-                k2 = fun(chi + 0.5 * h * k1)
-                k3 = fun(chi + 0.5 * h * k2)
-                k4 = fun(chi + h * k3)
+            for s in range(nsub):
+                a = s / nsub
+                k1 = f if s == 0 else fun(chi, a)
+                k2 = fun(chi + 0.5 * h * k1, a + 0.5 / nsub)
+                k3 = fun(chi + 0.5 * h * k2, a + 0.5 / nsub)
+                k4 = fun(chi + h * k3, a + 1.0 / nsub)
                 chi = chi + h / 6.0 * (k1 + 2 * k2 + 2 * k3 + k4)
-            # Van Loan: exact Phi and discrete noise for G, Q-bar held over the sample.
-            Mvl = np.zeros((2 * n, 2 * n))
-            Mvl[:n, :n] = -G
-            Mvl[:n, n:] = Qbar
-            Mvl[n:, n:] = G.T
-            E = scipy.linalg.expm(Mvl * T)
-            Phi = E[n:, n:].T
-            Qd = Phi @ E[:n, n:]
-            P = Phi @ self.P @ Phi.T + Qd
+            # the Jacobian of the RK4 step for F held: the Taylor series of e^(hF) to fourth order
+            step = sum(np.linalg.matrix_power(hF, j) / math.factorial(j) for j in range(5))
+        Phi = np.linalg.matrix_power(step, nsub)
+        Qbar = self.Q.copy()
+        if opt.correlation != 'none' and used0.any():
+            Sv, Rv = self.S[:, used0], self.R[np.ix_(used0, used0)]
+            SRinv = np.linalg.solve(Rv, Sv.T).T
+            SRinv[self.frozen] = 0.0
+            Phi = Phi - T * SRinv @ H[used0]
+            Qbar = self.Q - SRinv @ Sv.T
+            if opt.correlation == 'full':
+                chi = chi + T * SRinv @ (y0[used0] - y_post[used0])
+        Qbar = 0.5 * (Qbar + Qbar.T)
+        Qbar[self.frozen, :] = 0.0
+        Qbar[:, self.frozen] = 0.0
+        P = Phi @ self.P @ Phi.T + T * T * Qbar
         self.chi = chi
         self.P = 0.5 * (P + P.T)
         self._clip_parameters()
@@ -369,9 +369,10 @@ class ExtendedKalmanFilter:
         return y
 
     def step(self, y: np.ndarray, inputs: np.ndarray) -> StepResult:
-        """One sample: correct with ``y`` then propagate to the next sample.
+        """One sample: propagate from the previous sample to this one, then correct with ``y``;
+        the result (and the filter's chi, P afterwards) is chi_k(+), P_k(+).
 
-        A prior, correction or propagation that leaves the filter unusable (see ``_health``)
+        A prior, propagation or correction that leaves the filter unusable (see ``_health``)
         restores the last good state, and the result carries the reason in ``event``."""
         if self._compiled:
             return self._step_compiled(y, inputs)        # the range check is in the compiled sample
@@ -381,21 +382,30 @@ class ExtendedKalmanFilter:
             return self._step(y, inputs)
 
     def _step(self, y: np.ndarray, inputs: np.ndarray) -> StepResult:
-        event = self._check()
-        try:
-            res = self.update(y, inputs)
-        except FilterDivergedError as exc:
-            event = self._restore(str(exc))
-            res = self._empty_result()
-        else:
-            event = self._check() or event
-            if event is None:
-                self.predict(inputs, y, res.used)
+        """``predict`` then ``update``, with the health check after each: a stage that leaves
+        the filter unusable restores the last good state and discards the sample."""
+        reason = self._health()
+        if reason is None and self._prev is not None:
+            self.predict(inputs)
+            reason = self._health()
+        res = None
+        if reason is None:
+            try:
+                res = self.update(y, inputs)
+            except FilterDivergedError as exc:
+                reason = str(exc)
+            else:
+                reason = self._health()
+        elif np.shape(y) == (self.system.m,):
+            self.counters.measurements_nonfinite += int(np.count_nonzero(~np.isfinite(y)))
+        event = None
+        if reason is not None:
+            event = self._restore(reason)
+            res = self._discarded(res or self._empty_result())
+        elif self.counters.steps % self.options.good_state_interval == 0:
+            self._good = (self.chi.copy(), self.P.copy())
         self.counters.steps += 1
-        event = self._check() or event
         res.event = event
-        if event:
-            res = self._discarded(res)
         return res
 
     def _discarded(self, res: StepResult) -> StepResult:
@@ -428,13 +438,24 @@ class ExtendedKalmanFilter:
         return np.asarray(limits, dtype=float)
 
     def _constant_arguments(self) -> tuple:
-        """The arguments of ``compiled.ekf_step`` after (chi, P, y, steer, w), the tape's items
-        spread out."""
+        """The arguments of ``compiled.ekf_step`` after (chi, P, y, steer, w) and the previous
+        sample, the tape's items spread out."""
         o, sysm = self.options, self.system
+        SRinv, Qdec = compiled.decorrelation(self.Q, self.R, self.S)
+        SRinv[self.frozen] = 0.0
         return (sysm.eta, sysm.adapted_index, sysm._opt, sysm._sens, self.Q, self.R, self.S, o.T, self.frozen,
                 sysm.lower[5:], sysm.upper[5:], self._lower, self._upper, self._corr_code, self._gate or 0.0,
-                o.max_step_rho, o.max_substeps, o.p_max, self._limits(), *compiled.decorrelation(self.Q, self.R, self.S),
+                o.max_step_rho, o.max_substeps, o.p_max, self._limits(), SRinv, Qdec,
+                propagation.METHODS[o.discretisation], propagation.INPUTS[o.inputs],
                 *compiled.tape_argument(sysm, o.jacobian))
+
+    def _previous(self) -> tuple:
+        """The previous sample as ``compiled.ekf_step`` takes it: (y, used, steer, w, propagate)."""
+        if self._prev is None:
+            m = self.system.m
+            return np.zeros(m), np.zeros(m, np.bool_), 0.0, 0.0, False
+        steer, w, y, used = self._prev
+        return y, used, steer, w, True
 
     def _compiled_constants(self) -> tuple[np.ndarray, np.ndarray]:
         """``_constant_arguments`` packed (``_arguments.pack_constants``), on first use after ``freeze``."""
@@ -444,7 +465,7 @@ class ExtendedKalmanFilter:
 
     def _step_compiled(self, y: np.ndarray, inputs: np.ndarray) -> StepResult:
         """The same sample as the reference path, in one compiled call (filters/compiled.py)."""
-        y = np.ascontiguousarray(y, dtype=float)      # one compiled variant: C-contiguous rows
+        y = np.array(y, dtype=float)        # a C-contiguous copy of its own: kept as the previous sample
         if y.shape != (self.system.m,):
             raise MeasurementError(f'expected {self.system.m} measurements, got shape {y.shape}')
         steer, w = (float(inputs[0]), float(inputs[1])) if len(inputs) == 2 else (np.nan, np.nan)
@@ -457,8 +478,8 @@ class ExtendedKalmanFilter:
             buf = self._buffers[j] = StepBuffers(sysm.n, sysm.m)
         self._last = j
         nis, status, index, (n_used, n_rejected, n_nonfinite, n_out) = compiled.ekf_step_into(
-            *buf.out, self.chi, self.P, y, steer, w, *(self._constants or self._compiled_constants()))
-        chi, P, out_chi, out_P, y_pred, innovation, Sall, used, rejected, Fz, Fz_std, alpha = buf.views
+            *buf.out, self.chi, self.P, y, steer, w, *self._previous(), *(self._constants or self._compiled_constants()))
+        chi, P, y_pred, innovation, Sall, used, rejected, Fz, Fz_std, alpha = buf.views
         c = self.counters
         c.measurements_out_of_range += n_out
         c.measurements_nonfinite += n_nonfinite
@@ -467,6 +488,7 @@ class ExtendedKalmanFilter:
         event = None
         if status == compiled.OK:
             self.chi, self.P = chi, P
+            self._prev = (steer, w, y, used.copy())
             if c.steps % self.options.good_state_interval == 0:
                 self._good = (chi.copy(), P.copy())
         else:
@@ -479,11 +501,11 @@ class ExtendedKalmanFilter:
             else:
                 reason = self._REASONS[int(status)]
             event = self._restore(reason)
-            out_chi, out_P = self.chi.copy(), self.P.copy()
+            chi, P = self.chi.copy(), self.P.copy()
         c.steps += 1
         # positional, in the field order (chi, P, y_pred, innovation, innovation_cov, used, rejected,
         # nis, dof, event, loads): keywords cost the dataclass 0.4 us, measured on this path
-        res = StepResult(out_chi, out_P, y_pred, innovation, Sall, used, rejected, nis, n_used, event,
+        res = StepResult(chi, P, y_pred, innovation, Sall, used, rejected, nis, n_used, event,
                          None if event else (Fz, Fz_std, alpha))
         return self._discarded(res) if event else res
 
@@ -512,13 +534,16 @@ class ExtendedKalmanFilter:
             if self._compiled:
                 stop, chi, P, good_chi, good_P, good_set = compiled.ekf_run(
                     self.chi, self.P, Y, steer, w, k, self.counters.steps, self.options.good_state_interval,
-                    out, *self._compiled_constants())
+                    out, *self._previous(), *self._compiled_constants())
                 c = self.counters
                 c.measurements_nonfinite += int(np.count_nonzero(~np.isfinite(Y[k:stop])))
                 c.measurements_rejected += int(out[6][k:stop].sum())
                 c.measurements_used += int(out[5][k:stop].sum())
                 c.steps += stop - k
                 self.chi, self.P = chi, P
+                if stop > k:
+                    self._prev = (float(steer[stop - 1]), float(w[stop - 1]), Y[stop - 1].copy(),
+                                  out[5][stop - 1].copy())
                 if good_set:
                     self._good = (good_chi, good_P)
                 k = stop

@@ -1,10 +1,12 @@
 """Noise matrices Q, R, S of eq. (16) with the state and sensor names they belong to.
 
 Units (see ``docs/observer_model.md``, "From residuals to intensities"): ``Q`` and ``S`` are
-second moments of the *derivative* residuals omega_k (state units per second) and ``R`` of the
-sensor residuals v_k, sampled every ``T``. The continuous-time intensity of the propagation
-(18) is ``Q_c = T Q``: a white process with intensity ``Q_c`` averaged over one sample has
-covariance ``Q_c / T``. ``S`` enters ``G = F - S R^-1 H`` unscaled.
+second moments of the model errors omega_k = (chi_k+1 - phi(chi_k)) / T of one sample of the
+filter's propagation phi (state units per second) and ``R`` of the sensor residuals v_k, sampled
+every ``T``: the discrete process noise of one sample is ``T^2 Q`` (the continuous intensity
+``Q_c = T Q``). ``propagation`` names the rule phi the residuals were formed with
+(``filters.propagation``, e.g. ``'rk4/interval'``); a filter that propagates otherwise refuses
+the matrices.
 """
 from __future__ import annotations
 
@@ -21,6 +23,16 @@ from .errors import NoiseMatrixError
 
 FORMAT = 'vehicle_estimator/noise_matrices'
 VERSION = 1
+#: s: the time over which an adapted parameter's ``drift`` is stated (``random_walk``)
+DRIFT_HORIZON = 60.0
+
+
+def random_walk(drift: float, scale: float, T: float) -> float:
+    """Q_aa of a parameter state that drifts by ``drift * scale`` (one standard deviation) per
+    ``DRIFT_HORIZON``: a random walk of intensity q = (drift scale)^2 / 60 s, i.e. the variance
+    T q per sample, which is T^2 Q_aa in the units of Q. The simulator's ``perturb={name: drift}``
+    moves its parameters by the same rule, so matrices identified on a perturbed run carry it."""
+    return (drift * scale) ** 2 / (DRIFT_HORIZON * T)
 
 
 @dataclass
@@ -33,6 +45,7 @@ class NoiseMatrices:
     T: float = 0.02
     kind: str = 'identified'
     meta: dict[str, Any] = field(default_factory=dict)
+    propagation: str | None = None          # 'rk4/interval', 'euler/held', ...; None: not recorded
 
     def __post_init__(self) -> None:
         self.state_names = tuple(self.state_names)
@@ -91,18 +104,35 @@ class NoiseMatrices:
         ix = [self.state_names.index(s) for s in state_names]
         iy = [self.sensor_names.index(s) for s in sensor_names]
         return NoiseMatrices(tuple(state_names), tuple(sensor_names), self.Q[np.ix_(ix, ix)],
-                             self.R[np.ix_(iy, iy)], self.S[np.ix_(ix, iy)], self.T, self.kind, dict(self.meta))
+                             self.R[np.ix_(iy, iy)], self.S[np.ix_(ix, iy)], self.T, self.kind, dict(self.meta),
+                             self.propagation)
+
+    def with_random_walk(self, name: str, Q_aa: float) -> NoiseMatrices:
+        """These matrices with the parameter state ``name`` a random walk of ``Q_aa`` (see
+        ``random_walk``) that is correlated with no other state and no sensor (f_a = 0, (22));
+        the state is appended where it is not one yet."""
+        names = self.state_names if name in self.state_names else self.state_names + (name,)
+        n, i = len(names), names.index(name)
+        Q = np.zeros((n, n))
+        Q[:self.n, :self.n] = self.Q
+        S = np.zeros((n, self.m))
+        S[:self.n] = self.S
+        Q[i, :] = Q[:, i] = S[i, :] = 0.0
+        Q[i, i] = Q_aa
+        return NoiseMatrices(names, self.sensor_names, Q, self.R, S, self.T, self.kind, dict(self.meta),
+                             self.propagation)
 
     def without_correlation(self) -> NoiseMatrices:
         return NoiseMatrices(self.state_names, self.sensor_names, self.Q, self.R, np.zeros_like(self.S),
-                             self.T, self.kind, dict(self.meta))
+                             self.T, self.kind, dict(self.meta), self.propagation)
 
     # -- files ----------------------------------------------------------------------------
     def to_dict(self) -> dict[str, Any]:
         return {
             'format': FORMAT, 'version': VERSION, 'kind': self.kind, 'T': float(self.T),
-            'units': 'Q, S: second moments of derivative residuals (state units/s); R: of sensor residuals; '
-                     'continuous intensity Q_c = T Q',
+            **({'propagation': self.propagation} if self.propagation else {}),
+            'units': 'Q, S: second moments of the one-sample model errors (state units/s); R: of sensor residuals; '
+                     'process noise of one sample T^2 Q',
             'states': list(self.state_names), 'sensors': list(self.sensor_names),
             'Q': self.Q.tolist(), 'R': self.R.tolist(), 'S': self.S.tolist(),
             'meta': _plain(self.meta),
@@ -124,7 +154,8 @@ class NoiseMatrices:
         try:
             return cls(data['states'], data['sensors'], np.array(data['Q'], dtype=float),
                        np.array(data['R'], dtype=float), np.array(data['S'], dtype=float),
-                       float(data.get('T', 0.02)), str(data.get('kind', 'identified')), dict(data.get('meta') or {}))
+                       float(data.get('T', 0.02)), str(data.get('kind', 'identified')), dict(data.get('meta') or {}),
+                       None if data.get('propagation') is None else str(data['propagation']))
         except NoiseMatrixError as exc:
             raise NoiseMatrixError(f'{source}: {exc}') from None
         except (TypeError, ValueError) as exc:

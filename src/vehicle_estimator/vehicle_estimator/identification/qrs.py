@@ -2,9 +2,12 @@
 
 Residuals, evaluated at the true states and (for parameter states) the true parameters:
 
-* extended filter: omega_k = x_dot_true(t_k) - f(x_k, eta_k, u_k) (derivative residual, eq. (17),
-  the derivative by forward difference by default: see :func:`reference.derivative`),
-  omega_a,k = d/dt eta_a(t_k) (the parameter perturbation of Sec. 4.3), v_k = y_k - h(x_k, eta_k, u_k);
+* extended filter: omega_k = (chi_k+1 - phi(chi_k)) / T, the error over one sample of the very
+  propagation phi the filter runs (``filters.propagation``: RK4 with the inputs of the interval
+  by default, or the Euler step (21), where omega_k = (x_k+1 - x_k) / T - f(x_k, eta_k, u_k)),
+  so that the filter's one-sample prediction error is T omega_k and Q = E(omega omega^T) is what
+  it experiences; for a parameter state omega_a,k = (eta_a,k+1 - eta_a,k) / T, the rate of the
+  perturbation of Sec. 4.3; v_k = y_k - h(x_k, eta_k, u_k);
 * linear filter: omega_k = z_{k+1} - A z_k - B delta_k and v_k = y_k - y0 - C z_k - D delta_k (eq. (12)).
 
 and E(e_k e_k^T) of eq. (16) over the run. The second moment (not the covariance about the mean)
@@ -18,13 +21,14 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from ..filters import propagation
+from ..filters.compiled import model_errors, tape_argument
+from ..filters.ekf import EKFOptions
 from ..filters.linear_kf import LinearModel
 from ..filters.noise import NoiseMatrices
 from ..model.system import ObserverSystem
 from .errors import ReferenceRunError
-from .reference import ReferenceRun, derivative
-
-EDGE = 2   # samples dropped at each end, where a derivative stencil is one-sided
+from .reference import ReferenceRun
 
 
 @dataclass
@@ -34,6 +38,7 @@ class Residuals:
     omega: np.ndarray      # (K, n)
     v: np.ndarray          # (K, m)
     T: float
+    propagation: str | None = None      # the rule omega was formed with (``propagation.name``)
 
     def second_moments(self, center: bool = False) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         e = np.hstack([self.omega, self.v])
@@ -51,10 +56,11 @@ class Residuals:
         """Residuals of several runs as one sample (for identification from several bags)."""
         first = items[0]
         for r in items[1:]:
-            if r.state_names != first.state_names or r.sensor_names != first.sensor_names or r.T != first.T:
-                raise ReferenceRunError('pooled runs must have the same states, sensors and sample time')
+            if (r.state_names, r.sensor_names, r.T, r.propagation) != (first.state_names, first.sensor_names,
+                                                                       first.T, first.propagation):
+                raise ReferenceRunError('pooled runs must have the same states, sensors, sample time and propagation')
         return Residuals(first.state_names, first.sensor_names, np.vstack([r.omega for r in items]),
-                         np.vstack([r.v for r in items]), first.T)
+                         np.vstack([r.v for r in items]), first.T, first.propagation)
 
 
 def _true_extended_state(run: ReferenceRun, system: ObserverSystem) -> np.ndarray:
@@ -67,28 +73,33 @@ def _true_extended_state(run: ReferenceRun, system: ObserverSystem) -> np.ndarra
     return np.hstack(cols)
 
 
-def ekf_residuals(run: ReferenceRun, system: ObserverSystem, derivative_method: str = 'forward') -> Residuals:
-    """omega, omega_a and v of the extended filter's model along ``run`` (see :func:`derivative`)."""
+def ekf_residuals(run: ReferenceRun, system: ObserverSystem, options: EKFOptions | None = None) -> Residuals:
+    """omega, omega_a and v of the extended filter's model along ``run``: omega_k is the error of
+    the propagation the filter runs with ``options`` (``filters.propagation``; default: the
+    default ``EKFOptions`` at the run's sample time) over [t_k, t_k+1], divided by T."""
     if not run.T > 0:
         raise ReferenceRunError(f'sample time must be positive, got {run.T}')
+    options = options or EKFOptions(T=run.T)
+    if abs(options.T - run.T) > 1e-9 * run.T:
+        raise ReferenceRunError(f'the filter samples every {options.T} s, the reference run every {run.T} s')
     chi = _true_extended_state(run, system)                       # (N, n)
     y = run.measurements(system.sensors.names)
-    f, h = system.evaluate(chi.T, run.inputs.T)
-    chidot = derivative(chi, run.T, derivative_method)
-    omega = chidot - f.T                                          # parameter rows: d/dt eta_a - 0
-    v = y - h.T
-    sl = slice(EDGE, run.N - EDGE)
-    omega, v = omega[sl], v[sl]
+    _, h = system.evaluate(chi.T, run.inputs.T)
+    omega = model_errors(np.ascontiguousarray(chi), np.ascontiguousarray(run.inputs), run.T,
+                         propagation.METHODS[options.discretisation], propagation.INPUTS[options.inputs],
+                         options.max_step_rho, options.max_substeps, system.eta, system.adapted_index, system._opt,
+                         system._sens, tape_argument(system, 'forward'))     # (N - 1, n), parameter rows: rates
+    v = (y - h.T)[:-1]                                             # v_k with omega_k over [t_k, t_k+1]
     if not (np.all(np.isfinite(omega)) and np.all(np.isfinite(v))):
         raise ReferenceRunError('non-finite residuals: check the sensor channels of the reference run')
-    return Residuals(system.state_names, system.sensors.names, omega, v, run.T)
+    return Residuals(system.state_names, system.sensors.names, omega, v, run.T, propagation.name(options))
 
 
 def identify(residuals: Residuals, center: bool = False, meta: dict | None = None) -> NoiseMatrices:
     """Q, R, S of eq. (16) (and the parameter blocks of eq. (23)) from residuals."""
     Q, R, S = residuals.second_moments(center)
     return NoiseMatrices(residuals.state_names, residuals.sensor_names, Q, R, S, residuals.T,
-                         kind='identified', meta=dict(meta or {}))
+                         kind='identified', meta=dict(meta or {}), propagation=residuals.propagation)
 
 
 def nominal(residuals: Residuals, lambda_mod: float, n_model_states: int = 5,
@@ -104,7 +115,7 @@ def nominal(residuals: Residuals, lambda_mod: float, n_model_states: int = 5,
     n, m = len(q), len(ms_v)
     return NoiseMatrices(residuals.state_names, residuals.sensor_names, np.diag(q), np.diag(lambda_mod * ms_v),
                          np.zeros((n, m)), residuals.T, kind='nominal',
-                         meta={'lambda_mod': lambda_mod, **(meta or {})})
+                         meta={'lambda_mod': lambda_mod, **(meta or {})}, propagation=residuals.propagation)
 
 
 def linear_residuals(run: ReferenceRun, model: LinearModel, sensor_names: Sequence[str]) -> Residuals:

@@ -66,28 +66,3 @@ class ReferenceRun:
         eta = {k: np.asarray(v, dtype=float) for k, v in getattr(sim, 'eta_true', {}).items()}
         return cls(T=float(sim.T), states=states, inputs=inputs, sensors=sensors, eta=eta,
                    meta={'scenario': getattr(sim, 'scenario', None), 'seed': getattr(sim, 'seed', None)})
-
-
-def derivative(x: np.ndarray, T: float, method: str = 'forward') -> np.ndarray:
-    """Time derivative along axis 0 of samples ``x`` taken every ``T``.
-
-    ``'forward'`` (default): (x_{k+1} - x_k) / T, the last sample repeated. With the Euler step
-    (21) the filter's one-sample prediction error is exactly T times the residual built on this
-    difference, and it covers the same interval [t_k, t_k+1] as the correlation with v_k that S
-    describes, so Q and S from it are those the discrete filter experiences.
-    ``'central5'``: fourth-order central difference (second order at the ends); for a signal
-    band-limited to 5 Hz at 50 Hz its error is below 1 % of the derivative, against about 7 %
-    for the plain central difference. Use it for the derivative itself (e.g. to study the model
-    error), not for white test signals.
-    """
-    x = np.asarray(x, dtype=float)
-    if method == 'forward':
-        d = np.empty_like(x)
-        d[:-1] = (x[1:] - x[:-1]) / T
-        d[-1] = d[-2]
-        return d
-    if method == 'central5':
-        d = np.gradient(x, T, axis=0, edge_order=2)
-        d[2:-2] = (-x[4:] + 8.0 * x[3:-1] - 8.0 * x[1:-3] + x[:-4]) / (12.0 * T)
-        return d
-    raise ValueError(f"derivative method must be 'forward' or 'central5', got {method!r}")

@@ -107,21 +107,3 @@ class ObserverSystem:
         """Derivatives, sensors and tyre quantities at extended state(s) (REP-103)."""
         chidot, y, Fz, alpha, Ftx, Fty = self._batch(chi, inputs)
         return SystemOutputs(xdot=chidot[:5], y=y, Fz=Fz, alpha=-alpha, Fy=-Fty, Fx=Ftx)
-
-    def simulate(self, chi0: np.ndarray, inputs: np.ndarray, T: float, substeps: int = 4) -> np.ndarray:
-        """Open-loop run of the model (no sensor feedback) with RK4, inputs held over each sample;
-        returns (N, n) states at the sample times."""
-        N = len(inputs)
-        out = np.empty((N, self.n))
-        chi = np.array(chi0, dtype=float)
-        h = T / substeps
-        for k in range(N):
-            out[k] = chi
-            u = inputs[k]
-            for _ in range(substeps):
-                k1 = self.derivatives(chi, u)
-                k2 = self.derivatives(chi + 0.5 * h * k1, u)
-                k3 = self.derivatives(chi + 0.5 * h * k2, u)
-                k4 = self.derivatives(chi + h * k3, u)
-                chi = chi + h / 6.0 * (k1 + 2 * k2 + 2 * k3 + k4)
-        return out
