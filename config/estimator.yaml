@@ -41,8 +41,11 @@ sensors:
   ay_rear:  {kind: accel_y, axle: rear,  x: 0.0, y: 0.0, z: 0.5}
 accelerometer_model: specific_force   # or: paper (eq. (10) without gravity)
 
-# Parameters appended to the state (Sec. 3.3), by name: initial value, initial std, optional
-# process_std (overrides the noise file's random-walk intensity), bounds.
+# Parameters appended to the state (Sec. 3.3), by name: initial value, initial std, bounds, and
+# optionally drift: how far the parameter may drift per minute (1 sigma, relative to its vehicle
+# value above; e.g. 0.05 for 5 %/min), which replaces the noise file's random walk for it. Larger
+# drift: faster adaptation, noisier estimate; the noise files of config/noise/ carry the drift of
+# their name (lambda), identified on a run whose parameters drift so.
 adapt:
   h: {initial: 0.7, std: 0.3, lower: 0.0, upper: 1.5}
   b: {initial: 0.2, std: 0.5, lower: 0.05, upper: 2.4}
@@ -53,7 +56,10 @@ noise:
 
 filter:
   T: 0.02                   # s, sample time
-  discretisation: euler     # euler (eq. (21)) or rk4
+  discretisation: rk4       # propagation over a sample: rk4, or euler (eq. (21) as printed)
+  inputs: interval          # steer and wheel speed over the sample: interval (linear between the
+                            # samples: no T/2 lag) or held (from the start of the sample, as printed);
+                            # the noise file must be identified with the same two settings
   correlation: full         # full, paper or none (see docs/observer_model.md)
   jacobian: forward         # forward (one pass on the recorded model), complex_step, or central_difference (the paper's)
   gate_probability: null    # per-sensor innovation gate, e.g. 0.9999; null: no gating

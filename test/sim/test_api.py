@@ -172,12 +172,13 @@ def test_eta_true_and_perturbations():
         assert varies == (k in {'h', 'b', 'c', 'h0', 'hf', 'hr', 'C_alpha'}), k
     np.testing.assert_allclose(eta['b'] + eta['c'], 2.5, rtol=1e-12)
     np.testing.assert_allclose(eta['h'] + eta['h0'] - eta['hf'], 0.197, rtol=1e-9)   # front RC fixed
+    # a random walk from the nominal value that drifts by lambda eta per minute (1 sigma): its
+    # increments over T have the variance (lambda eta)^2 T / 60 s (751 of them: ~5 % sampling error)
     for k in ('b', 'C_alpha'):
-        assert np.std(eta[k]) == pytest.approx(0.2 * eta0[k], rel=0.15), k
-    # band-limited to 5 Hz
-    f = np.fft.rfftfreq(res.N, res.T)
-    P = np.abs(np.fft.rfft(eta['C_alpha'] - eta['C_alpha'].mean())) ** 2
-    assert P[f > 6.0].sum() < 1e-3 * P.sum()
+        assert eta[k][0] == pytest.approx(eta0[k], rel=1e-12), k
+        step = np.diff(eta[k])
+        assert np.sqrt(np.mean(step ** 2)) == pytest.approx(0.2 * eta0[k] * np.sqrt(res.T / 60.0), rel=0.15), k
+        assert abs(np.corrcoef(step[1:], step[:-1])[0, 1]) < 0.15, k            # independent increments
     # the perturbation really acts on the vehicle; reproducible from the seed
     plain = vs.simulate('noise_identification', seed=2)
     assert np.max(np.abs(plain.truth['v'] - res.truth['v'])) > 0.01

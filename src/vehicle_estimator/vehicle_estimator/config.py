@@ -15,6 +15,7 @@ import numpy as np
 
 from .errors import ConfigError
 from .filters import EKFOptions, NoiseMatrices, NoiseMatrixError
+from .filters.noise import random_walk
 from .model import (PAPER_SENSORS, PARAM_NAMES, SPECS, STATE_NAMES, ModelError, ModelOptions, SensorSet,
                     parameter_vector)
 from .yamlio import read_yaml
@@ -22,9 +23,9 @@ from .yamlio import read_yaml
 TOP_KEYS = ('vehicle', 'model', 'sensors', 'accelerometer_model', 'adapt', 'noise', 'filter',
             'initial_state_std', 'input_timeout')
 MODEL_KEYS = ('g', 'u_min', 'fz_eps', 'fz_iterations', 'roll_inertia', 'fx_yaw_moment')
-FILTER_KEYS = ('T', 'discretisation', 'correlation', 'jacobian', 'gate_probability', 'max_step_rho',
+FILTER_KEYS = ('T', 'discretisation', 'inputs', 'correlation', 'jacobian', 'gate_probability', 'max_step_rho',
                'max_substeps', 'reset_on_divergence')
-ADAPT_KEYS = ('initial', 'std', 'process_std', 'lower', 'upper')
+ADAPT_KEYS = ('initial', 'std', 'drift', 'lower', 'upper')
 NOISE_KEYS = ('file',)
 DEFAULT_STATE_STD = {'u': 0.5, 'v': 0.2, 'p': 0.1, 'r': 0.05, 'roll': 0.02}
 
@@ -34,7 +35,9 @@ class AdaptedParameter:
     name: str
     initial: float
     std: float
-    process_std: float | None = None    # overrides the noise file's intensity: Q_aa = process_std^2
+    #: relative drift per minute (1 sigma, of the configured vehicle value); overrides the noise
+    #: file's random walk (``filters.noise.random_walk``)
+    drift: float | None = None
     lower: float = -np.inf
     upper: float = np.inf
 
@@ -69,18 +72,16 @@ class EstimatorConfig:
             nm = NoiseMatrices.load(self.noise_file).select(self.state_names, self.sensors.names)
         except NoiseMatrixError as exc:
             raise ConfigError(f'{self.source}: noise.file: {exc}') from None
-        return self.apply_process_std(nm)
+        return self.apply_drift(nm)
 
-    def apply_process_std(self, nm: NoiseMatrices) -> NoiseMatrices:
-        Q = nm.Q.copy()
-        S = nm.S.copy()
-        for i, a in enumerate(self.adapted, start=5):
-            if a.process_std is not None:
-                Q[i, :] = 0.0
-                Q[:, i] = 0.0
-                S[i, :] = 0.0
-                Q[i, i] = a.process_std ** 2
-        return NoiseMatrices(nm.state_names, nm.sensor_names, Q, nm.R, S, nm.T, nm.kind, nm.meta)
+    def apply_drift(self, nm: NoiseMatrices) -> NoiseMatrices:
+        """``nm`` with the random walk of every adapted parameter that sets ``drift``
+        (``NoiseMatrices.with_random_walk``)."""
+        for a in self.adapted:
+            if a.drift is not None:
+                scale = abs(float(self.eta[PARAM_NAMES.index(a.name)]))
+                nm = nm.with_random_walk(a.name, random_walk(a.drift, scale, nm.T))
+        return nm
 
 
 def _check_keys(section: Any, valid: tuple[str, ...], where: str) -> Mapping:
@@ -146,10 +147,13 @@ def from_dict(data: Any, source: str = '<dict>', base_dir: str | os.PathLike | N
         if not lower <= initial <= upper:
             raise ConfigError(f'{where}.initial = {initial} is outside [{lower}, {upper}]')
         std = _number(entry.get('std', 0.2 * abs(initial) or 1.0), f'{where}.std', positive=True)
-        pstd = entry.get('process_std')
-        adapted.append(AdaptedParameter(name, initial, std,
-                                        None if pstd is None else _number(pstd, f'{where}.process_std', True),
-                                        lower, upper))
+        drift = entry.get('drift')
+        if drift is not None:
+            drift = _number(drift, f'{where}.drift')
+            if drift < 0 or (drift > 0 and eta[PARAM_NAMES.index(name)] == 0):
+                raise ConfigError(f'{where}.drift = {drift}: a relative drift per minute >= 0 of vehicle.{name} '
+                                  f'(= {eta[PARAM_NAMES.index(name)]}), which must not be 0 for a drift > 0')
+        adapted.append(AdaptedParameter(name, initial, std, drift, lower, upper))
 
     filter_sec = _check_keys(top.get('filter'), FILTER_KEYS, f'{source}: filter')
     try:

@@ -35,7 +35,8 @@ def build_parser() -> argparse.ArgumentParser:
     run.add_argument('--duration', type=float, default=None, help='seconds (default: the scenario length)')
     run.add_argument('--T', type=float, default=0.02, help='sample interval (s)')
     run.add_argument('--dt', type=float, default=None, help='internal RK4 step (s)')
-    run.add_argument('--perturb', type=_perturb_arg, default={}, help='e.g. h=0.2,b=0.2 (lambda per parameter)')
+    run.add_argument('--perturb', type=_perturb_arg, default={},
+                     help='parameters that drift, e.g. h=0.2,b=0.2 (lambda: relative drift per minute, 1 sigma)')
     run.add_argument('--config', type=Path, default=None,
                      help='source-vehicle YAML (default: config/source_vehicle.yaml of the source tree)')
     run.add_argument('--no-csv', action='store_true', help='write the NPZ file only')

@@ -195,9 +195,15 @@ class SourceParams:
         """Height above ground of the roll axis (line through both roll centres) at the CoG."""
         return self.h_rc_f + (self.h_rc_r - self.h_rc_f) * self.b / self.wheelbase
 
-    def observer_equivalent(self) -> dict[str, float]:
-        """The 23 observer parameters of Table 1 that this source vehicle corresponds to."""
-        return {k: float(v) for k, v in observer_equivalent_arrays(self.as_dict()).items()}
+    def observer_equivalent(self, h0: float | None = None) -> dict[str, float]:
+        """The 23 observer parameters of Table 1 that this source vehicle corresponds to. With
+        ``h0``: for an observer whose roll-axis height below the CoG is fixed at ``h0`` (as an
+        estimator's configuration fixes it), so that h is the CoG height above ground less
+        ``h0``, the quantity such an observer adapts."""
+        eq = {k: float(v) for k, v in observer_equivalent_arrays(self.as_dict()).items()}
+        if h0 is not None:
+            eq['h'], eq['h0'] = self.h_cg - float(h0), float(h0)
+        return eq
 
     # --- conversion -------------------------------------------------------------------------------
     def as_dict(self) -> dict[str, float]:

@@ -13,13 +13,17 @@ import numpy as np
 from . import model as M
 from .params import (OBSERVER_PARAMETER_NAMES, PERTURBATION_MAP, SENSOR_NAMES, ConfigError, NoiseConfig,
                      SensorLayout, SourceParams, observer_equivalent_arrays)
-from .scenarios import Scenario, band_limited_noise, get_scenario
+from .scenarios import Scenario, get_scenario
 
 #: Grid of the input tables (steer, drive-torque demand, parameter perturbations), s. Inputs are
 #: linear between its points; it does not depend on the integration step, so halving the step
 #: integrates exactly the same input functions.
 INPUT_DT = 0.005
 DEFAULT_DT = 0.001
+#: The time over which a parameter perturbation ``perturb={name: lambda}`` drifts by lambda |eta|
+#: (one standard deviation of a random walk): lambda is a relative drift per minute, the reading
+#: the estimator's ``adapt.<name>.drift`` shares (``vehicle_estimator.filters.noise.random_walk``).
+DRIFT_HORIZON = 60.0
 #: |roll| or |pitch| beyond which a run is reported as a roll-over instead of returned.
 ROLLOVER_ANGLE = math.radians(30.0)
 
@@ -157,7 +161,8 @@ def _seed_sequence(seed: int, scenario: Scenario, *extra: int) -> np.random.Seed
 
 def _perturbations(perturb: Mapping[str, float], params: SourceParams, seed: int, scenario: Scenario,
                    n: int) -> dict[str, np.ndarray]:
-    """eps(t) ~ N(0, (lambda eta)^2), band-limited to 5 Hz, mapped onto source parameters."""
+    """eps(t): a random walk (Wiener process) from 0 whose change over ``DRIFT_HORIZON`` has the
+    standard deviation lambda |eta|, on the input grid; mapped onto source parameters."""
     eta0 = params.observer_equivalent()
     deltas: dict[str, np.ndarray] = {}
     for name in sorted(perturb):
@@ -165,13 +170,14 @@ def _perturbations(perturb: Mapping[str, float], params: SourceParams, seed: int
         if name not in OBSERVER_PARAMETER_NAMES:
             raise ConfigError(f'perturb: unknown parameter {name!r}; valid keys: {", ".join(OBSERVER_PARAMETER_NAMES)}')
         if isinstance(lam, bool) or not isinstance(lam, (int, float)) or not math.isfinite(lam) or lam < 0:
-            raise ConfigError(f'perturb: {name!r} needs a relative standard deviation lambda >= 0, got {lam!r}')
+            raise ConfigError(f'perturb: {name!r} needs a relative drift per minute lambda >= 0, got {lam!r}')
         if lam == 0:
             continue
         rng = np.random.default_rng(_seed_sequence(seed, scenario, 7, zlib.crc32(name.encode())))
         scale = abs(eta0[name])
-        eps = band_limited_noise(rng, n, INPUT_DT, 5.0, rms=lam * scale)
-        eps = np.clip(eps, -0.9 * scale, 0.9 * scale)     # keep every parameter physical
+        steps = rng.standard_normal(n) * (lam * scale * math.sqrt(INPUT_DT / DRIFT_HORIZON))
+        steps[0] = 0.0
+        eps = np.clip(np.cumsum(steps), -0.9 * scale, 0.9 * scale)     # keep every parameter physical
         for src, factor in PERTURBATION_MAP[name]:
             deltas[src] = deltas.get(src, 0.0) + factor * eps
     return deltas
@@ -184,7 +190,8 @@ def simulate(scenario: str | Scenario, *, seed: int = 0, duration: float | None 
     """Run ``scenario`` and return truth, inputs, sensors and true parameters sampled every ``T``.
 
     ``dt`` is the internal RK4 step (``T`` must be a whole multiple of it). ``perturb`` maps
-    observer-parameter names to lambda: that parameter follows eta + eps(t) (see docs).
+    observer-parameter names to lambda: that parameter follows eta + eps(t), a random walk that
+    drifts by lambda |eta| (1 sigma) per minute (see docs).
     """
     sc = get_scenario(scenario)
     params = SourceParams() if params is None else params

@@ -58,7 +58,8 @@ class SimNode(Node):
                             'at which publishing starts', **ro)
         source_config = d('source_config', '', 'source-vehicle YAML; empty: config/source_vehicle.yaml of the '
                           'source tree (or the built-in defaults)', **ro)
-        perturb = d('perturb', '', 'parameter perturbations NAME=LAMBDA,... (e.g. h=0.2,b=0.2); empty: none', **ro)
+        perturb = d('perturb', '', 'parameters that drift, NAME=LAMBDA,... (lambda: relative drift per minute, '
+                                   'e.g. h=0.2,b=0.2); empty: none', **ro)
         self.frame_id = d('frame_id', I.BASE_FRAME, 'frame_id of every message', **ro)
         self.wait = d('wait_for_subscribers', True, 'wait for subscribers before publishing the first sample', **ro)
         self.min_subs = d('min_subscribers', 1, 'subscribers each input topic needs before starting', lower=0, **ro)
