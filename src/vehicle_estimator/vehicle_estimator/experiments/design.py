@@ -3,11 +3,9 @@ from __future__ import annotations
 
 from dataclasses import dataclass, field
 
-import numpy as np
-
-from ..filters import LinearModel, NoiseMatrices
+from ..filters import EKFOptions, LinearModel, NoiseMatrices
 from ..identification import ReferenceRun, Residuals, ekf_residuals, identify, linear_residuals, nominal
-from ..model import FOUR_ACCELEROMETERS, ObserverSystem, SensorSet, default_parameters, param_index
+from ..model import FOUR_ACCELEROMETERS, ObserverSystem, SensorSet
 
 ALL_SENSORS: tuple[str, ...] = FOUR_ACCELEROMETERS + ('roll_rate', 'yaw_rate')
 
@@ -19,24 +17,23 @@ class Design:
     identification_seed: int = 1          # the 15 s noise_identification run
     test_seed: int = 101                  # independent test inputs
     repeat_seeds: tuple[int, ...] = (101, 102, 103, 104, 105)
+    #: relative drift per minute of a parameter state (Sec. 4.3's lambda, read as the random walk
+    #: of ``filters.noise.random_walk``; the identification run is perturbed by the same rule)
     lambdas: tuple[float, ...] = (0.05, 0.1, 0.2, 0.5)
     lambda_default: float = 0.2
     lambda_mods: tuple[float, ...] = (0.5, 0.05)
     linear_u0: float = 18.0
     T: float = 0.02
-    #: How lambda sets the parameter perturbation eps_a ~ N(0, lambda eta_a) of Sec. 4.3:
-    #: 'variance' reads lambda eta_a as the variance, as N(0, [8 rho]^2) of eq. (11) does in the
-    #: same paper; 'std' reads it as the standard deviation.
-    perturbation: str = 'variance'
+    #: the filter's propagation over a sample (``filters.propagation``); ('euler', 'held') is the
+    #: filter as printed, eq. (21) with the inputs held from the start of the sample
+    discretisation: str = 'rk4'
+    inputs: str = 'interval'
+    #: s: the adaptive runs (Secs. 4.4-4.6) last the paper's 10 s and this long as well
+    long_run: float = 60.0
 
-    def perturbation_std(self, name: str, lam: float) -> float:
-        """Relative standard deviation of the perturbation of parameter ``name``."""
-        eta = float(default_parameters()[param_index(name)])
-        if self.perturbation == 'variance':
-            return float(np.sqrt(lam * eta) / eta)
-        if self.perturbation == 'std':
-            return lam
-        raise ValueError(f"perturbation must be 'variance' or 'std', got {self.perturbation!r}")
+    def options(self) -> EKFOptions:
+        """The filter options of every EKF of the design (and of the residuals of its matrices)."""
+        return EKFOptions(T=self.T, discretisation=self.discretisation, inputs=self.inputs)
 
 
 @dataclass
@@ -56,9 +53,10 @@ class NoiseDesign:
         return nominal(self.residuals[(tuple(names), lam)], lambda_mod)
 
 
-def simulate(scenario: str, seed: int, perturb: dict[str, float] | None = None, T: float = 0.02):
+def simulate(scenario: str, seed: int, perturb: dict[str, float] | None = None, T: float = 0.02,
+             duration: float | None = None):
     import vehicle_source_sim as vss
-    return vss.simulate(scenario, seed=seed, perturb=perturb, T=T)
+    return vss.simulate(scenario, seed=seed, perturb=perturb, T=T, duration=duration)
 
 
 def identify_noise(design: Design, parameter_sets: list[tuple[str, ...]]) -> NoiseDesign:
@@ -66,7 +64,7 @@ def identify_noise(design: Design, parameter_sets: list[tuple[str, ...]]) -> Noi
     extended matrices of eq. (23) from the same reference run with those parameters perturbed."""
     ref = ReferenceRun.from_sim(simulate('noise_identification', design.identification_seed, T=design.T))
     base = ObserverSystem(SensorSet.from_names(ALL_SENSORS))
-    res0 = ekf_residuals(ref, base)
+    res0 = ekf_residuals(ref, base, design.options())
     lin_sys = ObserverSystem(SensorSet.from_names(FOUR_ACCELEROMETERS))
     lm = LinearModel.from_system(lin_sys, design.linear_u0, design.T)
     lin = identify(linear_residuals(ref, lm, FOUR_ACCELEROMETERS), meta={'filter': 'linear', 'u0': design.linear_u0})
@@ -78,9 +76,9 @@ def identify_noise(design: Design, parameter_sets: list[tuple[str, ...]]) -> Noi
         lams = design.lambdas if names == ('h', 'b') else (design.lambda_default,)
         for lam in lams:
             run = ReferenceRun.from_sim(simulate('noise_identification', design.identification_seed,
-                                                 {n: design.perturbation_std(n, lam) for n in names}, design.T))
+                                                 {n: lam for n in names}, design.T))
             system = ObserverSystem(SensorSet.from_names(ALL_SENSORS), names)
-            res = ekf_residuals(run, system)
+            res = ekf_residuals(run, system, design.options())
             nd.residuals[(names, lam)] = res
             nd.adaptive[(names, lam)] = identify(res, meta={'filter': 'ekf', 'lambda': lam,
                                                             'seed': design.identification_seed,

@@ -8,7 +8,7 @@ from typing import Any
 import numpy as np
 
 from ..identification import ReferenceRun
-from ..model import FOUR_ACCELEROMETERS
+from ..model import FOUR_ACCELEROMETERS, default_parameters, param_index
 from .design import ALL_SENSORS, NoiseDesign, simulate
 from .runs import EKFRun, run_ekf, run_linear, run_open_loop
 
@@ -42,9 +42,15 @@ class Case:
     run: ReferenceRun
 
     @classmethod
-    def make(cls, scenario: str, seed: int, T: float) -> Case:
-        sim = simulate(scenario, seed, T=T)
+    def make(cls, scenario: str, seed: int, T: float, duration: float | None = None) -> Case:
+        """``duration``: s, None for the scenario's own length (the paper's)."""
+        sim = simulate(scenario, seed, T=T, duration=duration)
         return cls(sim, ReferenceRun.from_sim(sim))
+
+    @property
+    def duration(self) -> float:
+        """s from the first sample to the last (the scenario's duration)."""
+        return round(float(self.sim.t[-1] - self.sim.t[0]), 6)
 
     def truth(self, name: str) -> np.ndarray:
         return np.asarray(self.sim.truth[name])
@@ -53,7 +59,13 @@ class Case:
         return np.asarray(self.sim.sensors_clean[name])
 
     def eta(self, name: str) -> float:
-        return float(np.mean(self.sim.eta_true[name]))
+        """The true value of parameter ``name`` in the observer's parametrisation: the source's
+        observer equivalent, except h, which the observer measures from its own roll-axis
+        height h0 (Table 1's 0.3 m): the CoG height above ground h + h0 is what both share."""
+        value = float(np.mean(self.sim.eta_true[name]))
+        if name == 'h':
+            value += float(np.mean(self.sim.eta_true['h0'])) - float(default_parameters()[param_index('h0')])
+        return value
 
 
 def state_rms(case: Case, est: EKFRun) -> dict[str, float]:
@@ -107,9 +119,9 @@ class NonAdaptive:
 
 def non_adaptive(nd: NoiseDesign, seed: int) -> NonAdaptive:
     case = Case.make('step_steer', seed, nd.design.T)
-    ekf = run_ekf(case.run, nd.ekf, FOUR_ACCELEROMETERS)
+    ekf = run_ekf(case.run, nd.ekf, FOUR_ACCELEROMETERS, options=nd.design.options())
     lin = run_linear(case.run, nd.linear_model, nd.linear, FOUR_ACCELEROMETERS)
-    ol = run_open_loop(case.run, FOUR_ACCELEROMETERS)
+    ol = run_open_loop(case.run, FOUR_ACCELEROMETERS, options=nd.design.options())
     i2 = FOUR_ACCELEROMETERS.index('ay_front')
     s2 = case.sensor_true('ay_front')
     res = NonAdaptive(case, ekf, lin, ol)
@@ -135,7 +147,8 @@ class CAlpha:
 def c_alpha(nd: NoiseDesign, base: NonAdaptive) -> CAlpha:
     lam = nd.design.lambda_default
     start = {'C_alpha': (35000.0, C_ALPHA_REL_STD * 35000.0)}
-    ekf = run_ekf(base.case.run, nd.for_parameters(('C_alpha',), lam), FOUR_ACCELEROMETERS, start)
+    ekf = run_ekf(base.case.run, nd.for_parameters(('C_alpha',), lam), FOUR_ACCELEROMETERS, start,
+                  options=nd.design.options())
     return CAlpha(base, ekf, adapted_summary(base.case, ekf, nd.design.T),
                   rms(ekf.state('v'), base.case.truth('v')), base.rms['ekf']['v'])
 
@@ -152,12 +165,12 @@ class CogResult:
 
 def cog_run(nd: NoiseDesign, case: Case, lam: float, sensors: Sequence[str], noise=None) -> CogResult:
     noise = nd.for_parameters(('h', 'b'), lam) if noise is None else noise
-    ekf = run_ekf(case.run, noise, sensors, start_at(COG_START))
+    ekf = run_ekf(case.run, noise, sensors, start_at(COG_START), options=nd.design.options())
     return CogResult(lam, tuple(sensors), ekf, adapted_summary(case, ekf, nd.design.T), state_rms(case, ekf))
 
 
-def cog_identification(nd: NoiseDesign, seed: int) -> tuple[Case, list[CogResult]]:
-    case = Case.make('cog_identification', seed, nd.design.T)
+def cog_identification(nd: NoiseDesign, seed: int, duration: float | None = None) -> tuple[Case, list[CogResult]]:
+    case = Case.make('cog_identification', seed, nd.design.T, duration)
     out = [cog_run(nd, case, lam, sensors) for sensors in (FOUR_ACCELEROMETERS, WITH_ROLL)
            for lam in nd.design.lambdas]
     return case, out
@@ -182,16 +195,16 @@ class MultiResult:
     events: int
 
 
-def multi_parameter(nd: NoiseDesign, seed: int) -> tuple[Case, list[MultiResult]]:
+def multi_parameter(nd: NoiseDesign, seed: int, duration: float | None = None) -> tuple[Case, list[MultiResult]]:
     names = tuple(MULTI_START)
     lam = nd.design.lambda_default
-    case = Case.make('multi_parameter', seed, nd.design.T)
+    case = Case.make('multi_parameter', seed, nd.design.T, duration)
     start = start_at(MULTI_START)
     runs = [('identified', nd.for_parameters(names, lam))]
     runs += [(f'nominal {lm}', nd.nominal(names, lam, lm)) for lm in nd.design.lambda_mods]
     out = []
     for label, noise in runs:
-        ekf = run_ekf(case.run, noise, ALL_SENSORS, start)
+        ekf = run_ekf(case.run, noise, ALL_SENSORS, start, options=nd.design.options())
         out.append(MultiResult(label, ekf, adapted_summary(case, ekf, nd.design.T), len(ekf.history.events)))
     return case, out
 

@@ -9,8 +9,13 @@ from typing import Any
 
 import numpy as np
 
+from ..filters import EKFOptions
 from . import experiments as ex
 from .design import Design, NoiseDesign, identify_noise
+from .exact_model import parameter_bias
+
+#: the sensor-noise seeds of the exact-model runs (16: the mean of h is known to about 2 %)
+EXACT_SEEDS = tuple(range(100, 116))
 
 PAPER_TABLE2 = {  # Table 2 of the paper: nominal 0.5, nominal 0.05, identified
     'u': (.1252, .1189, .1180), 'v': (.0440, .0333, .0461), 'p': (.0510, .0274, .0447),
@@ -28,34 +33,61 @@ def _plt():
     return plt
 
 
-def run_all(design: Design | None = None, seeds: bool = True) -> dict[str, Any]:
-    """All experiments; ``seeds``: also repeat the adaptive ones over ``design.repeat_seeds``."""
+def lengths(design: Design) -> tuple[float | None, float]:
+    """The run lengths of the adaptive experiments: the paper's (the scenario's own, None) and
+    ``design.long_run``."""
+    return None, design.long_run
+
+
+def run_all(design: Design | None = None, seeds: bool = True, exact: bool = True) -> dict[str, Any]:
+    """All experiments; ``seeds``: also repeat the adaptive ones over ``design.repeat_seeds``;
+    ``exact``: the parameter bias on exact-model data, with this design's propagation and the
+    paper's (``exact_model.parameter_bias``)."""
     design = design or Design()
     t0 = time.process_time()
     nd = identify_noise(design, ex.parameter_sets())
     out: dict[str, Any] = {'design': design, 'noise': nd}
     out['non_adaptive'] = na = ex.non_adaptive(nd, design.test_seed)
     out['c_alpha'] = ex.c_alpha(nd, na)
-    out['cog_case'], out['cog'] = ex.cog_identification(nd, design.test_seed)
-    out['nominal'] = ex.nominal_matrices(nd, out['cog_case'])
-    out['multi_case'], out['multi'] = ex.multi_parameter(nd, design.test_seed)
+    out['cog'], out['nominal'], out['multi'] = {}, {}, {}
+    for length in lengths(design):
+        case, results = ex.cog_identification(nd, design.test_seed, length)
+        out['cog'][case.duration] = (case, results)
+        out['nominal'][case.duration] = ex.nominal_matrices(nd, case)
+        mcase, mres = ex.multi_parameter(nd, design.test_seed, length)
+        out['multi'][mcase.duration] = (mcase, mres)
     if seeds:
-        rep: dict[str, list] = {'cog': [], 'multi': [], 'non_adaptive': [], 'c_alpha': []}
+        rep: dict[str, Any] = {'cog': {}, 'multi': {}, 'non_adaptive': [], 'c_alpha': []}
         for s in design.repeat_seeds:
-            case = ex.Case.make('cog_identification', s, design.T)
-            rep['cog'].append(ex.cog_run(nd, case, design.lambda_default, ex.FOUR_ACCELEROMETERS).summary)
-            rep['multi'].append(ex.multi_parameter(nd, s)[1][0].summary)
+            for length in lengths(design):
+                case = ex.Case.make('cog_identification', s, design.T, length)
+                rep['cog'].setdefault(case.duration, []).append(
+                    ex.cog_run(nd, case, design.lambda_default, ex.FOUR_ACCELEROMETERS).summary)
+                mcase, mres = ex.multi_parameter(nd, s, length)
+                rep['multi'].setdefault(mcase.duration, []).append(mres[0].summary)
             nas = ex.non_adaptive(nd, s)
             rep['non_adaptive'].append(nas.rms)
             ca = ex.c_alpha(nd, nas)
             rep['c_alpha'].append({'rms_v_adapted': ca.rms_v_adapted, 'rms_v_fixed': ca.rms_v_fixed})
         out['repeats'] = rep
+    if exact:
+        printed = EKFOptions(T=design.T, discretisation='euler', inputs='held')
+        out['exact'] = parameter_bias([design.options(), printed], EXACT_SEEDS, design.long_run)
     out['cpu_seconds'] = time.process_time() - t0
     return out
 
 
+def _within(summary: dict[str, dict[str, float]], limits: dict[str, float]) -> bool:
+    return all(abs(summary[k]['rel_error']) <= lim for k, lim in limits.items())
+
+
+def _errors(summary: dict[str, dict[str, float]], names) -> str:
+    return ', '.join(f'{k} {100 * summary[k]["rel_error"]:+.1f} %' for k in names)
+
+
 def claims(res: dict[str, Any]) -> list[tuple[str, bool, str]]:
-    """The paper's claims as measured here: (claim, holds, measured figures)."""
+    """The paper's claims as measured here: (claim, holds, measured figures), the adaptive ones
+    for each run length (the paper's 10 s and the design's long run)."""
     na, ca = res['non_adaptive'], res['c_alpha']
     out = []
     e, lin = na.rms['ekf'], na.rms['linear']
@@ -65,31 +97,39 @@ def claims(res: dict[str, Any]) -> list[tuple[str, bool, str]]:
     red = 1 - ca.rms_v_adapted / ca.rms_v_fixed
     out.append(('§4.3 adapting C_alpha lowers RMS v by >= 30 %', red >= 0.3,
                 f'{ca.rms_v_fixed:.4f} -> {ca.rms_v_adapted:.4f} m/s ({100 * red:.0f} %)'))
-    cog = res['cog']
-    ok = all(abs(r.summary[k]['rel_error']) <= 0.1 for r in cog for k in ('h', 'b'))
-    worst = max(abs(r.summary[k]['rel_error']) for r in cog for k in ('h', 'b'))
-    out.append(('§4.4 h and b within 10 % for every lambda (with and without roll-rate sensor)', ok,
-                f'worst relative error {100 * worst:.1f} % (final: mean of the last second)'))
-    acc = [r for r in cog if r.sensors == ex.FOUR_ACCELEROMETERS]
-    ts = [max(r.summary['h']['settling_time'], r.summary['b']['settling_time']) for r in acc]
-    out.append(('§4.4 larger lambda converges faster (1-s mean of h and b settles within 10 %, 4 accelerometers)',
-                ts[-1] < ts[0] and all(np.diff([t for t in ts if np.isfinite(t)]) <= 0.5),
-                ', '.join(f'λ={r.lam}: {t:.2f} s' for r, t in zip(acc, ts))))
-    nom = res['nominal']
-    ok = all(abs(nom[k].summary[p]['rel_error']) <= 0.1 for k in nom if k.startswith('nominal') for p in ('h', 'b'))
-    out.append(('§4.5 nominal matrices bring h and b within 10 %', ok,
-                '; '.join(f'{k}: h {100 * nom[k].summary["h"]["rel_error"]:+.1f} %, b {100 * nom[k].summary["b"]["rel_error"]:+.1f} %'
-                          for k in nom)))
-    multi = res['multi'][0].summary
-    lim = {'m': 0.1, 'b': 0.1, 'Ixx': 0.2, 'Izz': 0.2}
-    ok = all(abs(multi[k]['rel_error']) <= lim[k] for k in lim)
-    out.append(('§4.6 m, b within 10 %, Ixx, Izz within 20 % from [100, 100, 100, 0.5]', ok,
-                ', '.join(f'{k} {100 * multi[k]["rel_error"]:+.1f} %' for k in lim)))
-    ident = nom['identified'].rms
-    paper = {k: v[2] for k, v in PAPER_TABLE2.items()}
-    ok = all(ident[k] <= paper[k] for k in ex.STATE_KEYS)
-    out.append(("Table 2: identified-matrix RMS state errors no worse than the paper's", ok,
-                ', '.join(f'{k} {ident[k]:.4f} ({paper[k]:.4f})' for k in ex.STATE_KEYS)))
+    for T_run, (case, cog) in res['cog'].items():
+        run = f'{T_run:.0f} s'
+        ok = all(_within(r.summary, {'h': 0.1, 'b': 0.1}) for r in cog)
+        worst = max(cog, key=lambda r: max(abs(r.summary[k]['rel_error']) for k in ('h', 'b')))
+        out.append((f'§4.4 h and b within 10 % for every lambda (with and without roll-rate sensor), {run}', ok,
+                    f'worst: λ = {worst.lam}, {len(worst.sensors)} sensors: {_errors(worst.summary, ("h", "b"))} '
+                    f'(final: mean of the last second; truth h {case.eta("h"):.3f}, b {case.eta("b"):.3f} m)'))
+        acc = [r for r in cog if r.sensors == ex.FOUR_ACCELEROMETERS]
+        err = [max(abs(r.summary[k]['rel_error']) for k in ('h', 'b')) for r in acc]
+        std = [r.summary['h']['final_std'] for r in acc]
+        if T_run < res['design'].long_run:      # the speed shows while adapting; settled, only the noise
+            out.append((f'§4.4 larger lambda adapts faster and noisier (4 accelerometers, {run}: the larger of the '
+                        'h, b errors at the end falls and the std of h rises with lambda)',
+                        bool(np.all(np.diff(err) < 0) and np.all(np.diff(std) > 0)),
+                        ', '.join(f'λ={r.lam}: error {100 * x:.1f} %, σ_h {s:.3f} m' for r, x, s in zip(acc, err, std))))
+        nom = res['nominal'][T_run]
+        ok = all(_within(nom[k].summary, {'h': 0.1, 'b': 0.1}) for k in nom if k.startswith('nominal'))
+        out.append((f'§4.5 nominal matrices bring h and b within 10 %, {run}', ok,
+                    '; '.join(f'{k}: {_errors(nom[k].summary, ("h", "b"))}' for k in nom)))
+        multi = res['multi'][T_run][1][0].summary
+        lim = {'m': 0.1, 'b': 0.1, 'Ixx': 0.2, 'Izz': 0.2}
+        out.append((f'§4.6 m, b within 10 %, Ixx, Izz within 20 % from [100, 100, 100, 0.5], {run}',
+                    _within(multi, lim), _errors(multi, lim)))
+        ident = nom['identified'].rms
+        paper = {k: v[2] for k, v in PAPER_TABLE2.items()}
+        out.append((f"Table 2: identified-matrix RMS state errors no worse than the paper's, {run}",
+                    all(ident[k] <= paper[k] for k in ex.STATE_KEYS),
+                    ', '.join(f'{k} {ident[k]:.4f} ({paper[k]:.4f})' for k in ex.STATE_KEYS)))
+    for b in res.get('exact', ()):
+        out.append((f'Exact-model data, {b.propagation}: h and b within 5 % (mean of {len(b.final["h"])} noise seeds, '
+                    f'{res["design"].long_run:.0f} s)', all(abs(b.mean_error(k)) <= 0.05 for k in b.final),
+                    ', '.join(f'{k} {100 * b.mean_error(k):+.1f} % (spread {100 * np.std(b.final[k]) / b.truth[k]:.1f} %)'
+                              for k in b.final)))
     return out
 
 
@@ -175,7 +215,8 @@ def figures(res: dict[str, Any], out: Path) -> list[Path]:
     axs[0].set_title(f'Fig. 4: C_α adaptation (λ = {res["design"].lambda_default})')
     save(fig, 'fig4_c_alpha.png')
 
-    cog, case = res['cog'], res['cog_case']
+    long = res['design'].long_run
+    case, cog = res['cog'][long]
     fig, axs = plt.subplots(3, 2, figsize=(11, 9))
     colors = dict(zip(res['design'].lambdas, ('tab:blue', 'tab:orange', 'tab:green', 'tab:red')))
     for col, sensors in enumerate((ex.FOUR_ACCELEROMETERS, ex.WITH_ROLL)):
@@ -186,7 +227,8 @@ def figures(res: dict[str, Any], out: Path) -> list[Path]:
                 else:
                     axs[row, col].plot(r.ekf.t, r.ekf.state(k), color=colors[r.lam], lw=0.8, label=f'λ = {r.lam}')
         for row, k in enumerate(('h', 'b')):
-            axs[row, col].axhline(case.eta(k), color='k', ls='--', label='source')
+            axs[row, col].axhline(case.eta(k), color='k', ls='--', label='truth')
+            axs[row, col].axvline(10.0, color='grey', lw=0.8, ls=':')
             axs[row, col].set_ylabel(f'{k} ({UNITS[k]})')
         axs[0, col].set_title('4 accelerometers' + (' + roll-rate gyro' if col else ''))
     axs[0, 0].legend(fontsize=8)
@@ -198,34 +240,35 @@ def figures(res: dict[str, Any], out: Path) -> list[Path]:
         axs[2, col].set_ylabel('p (rad/s)')
         axs[2, col].set_xlabel('time (s)')
     axs[2, 0].legend(fontsize=8)
-    fig.suptitle('Fig. 5: CoG identification, η_a = [h, b] from [0.7, 0.2]')
+    fig.suptitle(f'Fig. 5: CoG identification, η_a = [h, b] from [0.7, 0.2], {long:.0f} s (the paper: 10 s, dotted)')
     save(fig, 'fig5_cog.png')
 
-    nom = res['nominal']
+    nom = res['nominal'][long]
     fig, axs = plt.subplots(2, 1, figsize=(8, 6), sharex=True)
     for (label, r), col in zip(nom.items(), ('tab:orange', 'tab:green', 'tab:blue')):
         for row, k in enumerate(('h', 'b')):
             _band(axs[row], r.ekf.t, r.ekf.state(k), r.ekf.std(k), col, label)
     for row, k in enumerate(('h', 'b')):
-        axs[row].axhline(case.eta(k), color='k', ls='--', label='source')
+        axs[row].axhline(case.eta(k), color='k', ls='--', label='truth')
         axs[row].set_ylabel(f'{k} ({UNITS[k]})')
     axs[1].set_xlabel('time (s)')
     axs[0].legend(fontsize=8)
     axs[0].set_title('Fig. 6: nominal (λ_mod) vs identified Q, R, S; four accelerometers')
     save(fig, 'fig6_nominal.png')
 
-    mcase = res['multi_case']
+    mcase, multi = res['multi'][long]
     fig, axs = plt.subplots(2, 2, figsize=(11, 7), sharex=True)
     for ax, k in zip(axs.flat, ex.MULTI_START):
-        for mr, col in zip(res['multi'], ('tab:blue', 'tab:orange', 'tab:green')):
+        for mr, col in zip(multi, ('tab:blue', 'tab:orange', 'tab:green')):
             _band(ax, mr.ekf.t, mr.ekf.state(k), mr.ekf.std(k), col, mr.label)
-        ax.axhline(mcase.eta(k), color='k', ls='--', label='source')
+        ax.axhline(mcase.eta(k), color='k', ls='--', label='truth')
         ax.set_ylabel(f'{k} ({UNITS[k]})')
         ax.set_ylim(0, 2.5 * mcase.eta(k))
     for ax in axs[-1]:
         ax.set_xlabel('time (s)')
     axs[0, 0].legend(fontsize=8)
-    fig.suptitle('Fig. 7: multi-parameter identification from [100, 100, 100, 0.5]; 4 accelerometers + 2 gyros')
+    fig.suptitle(f'Fig. 7: multi-parameter identification from [100, 100, 100, 0.5], {long:.0f} s; '
+                 '4 accelerometers + 2 gyros')
     save(fig, 'fig7_multi.png')
     return paths
 
@@ -239,18 +282,22 @@ def report(res: dict[str, Any], out: Path, figs: list[Path]) -> Path:
     d = res['design']
     lines = ['# Reproduction of Sec. 4', '',
              f'Generated by `vehicle-estimator reproduce`. Identification seed {d.identification_seed}, test seed '
-             f'{d.test_seed}, repeats over seeds {list(d.repeat_seeds)}, T = {d.T} s. CPU time '
-             f'{res["cpu_seconds"]:.1f} s. Design: `{json.dumps(asdict(d))}`.', '',
-             '## Claims', '', '| claim | holds | measured |', '|---|---|---|']
-    for text, ok, meas in claims(res):
-        lines.append(f'| {text} | {"yes" if ok else "**no**"} | {meas} |')
-    if 'alternative' in res:
-        other, alt = res['alternative']
-        lines += ['', f'The parameter perturbation of Sec. 4.3, eps ~ N(0, λη), is read here with λη as the '
-                  f'**{d.perturbation}** (as N(0, [8ρ]²) of eq. (11) is written). With λη read as the {other} '
-                  'instead (all else equal, no repeats):', '', '| claim | holds | measured |', '|---|---|---|']
-        for text, ok, meas in alt:
-            lines.append(f'| {text} | {"yes" if ok else "**no**"} | {meas} |')
+             f'{d.test_seed}, repeats over seeds {list(d.repeat_seeds)}, T = {d.T} s, propagation '
+             f'{d.discretisation}/{d.inputs}. CPU time {res["cpu_seconds"]:.1f} s. Design: `{json.dumps(asdict(d))}`.',
+             '', '## Claims', '']
+    ours = claims(res)
+    printed = claims(res['as_printed']) if 'as_printed' in res else []
+    if printed:
+        lines += ['"As printed": the same design with the paper\'s propagation, the Euler step (21) with the inputs '
+                  'held from the start of the sample (its matrices identified with that propagation).', '',
+                  '| claim | holds | measured | as printed: holds | as printed: measured |', '|---|---|---|---|---|']
+    else:
+        lines += ['| claim | holds | measured |', '|---|---|---|']
+    yes = lambda ok: 'yes' if ok else '**no**'  # noqa: E731
+    for i, (text, ok, meas) in enumerate(ours):
+        extra = f' {yes(printed[i][1])} | {printed[i][2]} |' if i < len(printed) and printed[i][0] == text else \
+            (' – | – |' if printed else '')
+        lines.append(f'| {text} | {yes(ok)} | {meas} |{extra}')
     na = res['non_adaptive']
     lines += ['', '## §4.2 Non-adaptive observers (RMS errors, step steer)', '',
               '| filter | v (m/s) | r (rad/s) | p (rad/s) | roll (rad) | s2 (m/s²) | Fz (N) |', '|---|---|---|---|---|---|---|']
@@ -264,37 +311,53 @@ def report(res: dict[str, Any], out: Path, figs: list[Path]) -> Path:
               f'at static load is {s["truth"]:.0f} N/rad (the source tyre is load dependent, so the value that best '
               f'explains the turn differs). RMS v: {ca.rms_v_fixed:.4f} m/s fixed, {ca.rms_v_adapted:.4f} m/s adapted.']
     lines += ['', '## §4.4 CoG identification', '',
-              '| sensors | λ | h final ± 2σ (m) | h error | b final ± 2σ (m) | b error | settling h, b (s) |',
-              '|---|---|---|---|---|---|---|']
-    for r in res['cog']:
-        h, b = r.summary['h'], r.summary['b']
-        lines.append(f'| {"4 acc" if len(r.sensors) == 4 else "4 acc + roll"} | {r.lam} | {h["final"]:.3f} ± '
-                     f'{2 * h["final_std"]:.3f} | {100 * h["rel_error"]:+.1f} % | {b["final"]:.3f} ± {2 * b["final_std"]:.3f} | '
-                     f'{100 * b["rel_error"]:+.1f} % | {_fmt(h["settling_time"])}, {_fmt(b["settling_time"])} |')
-    lines.append(f'\nSource values: h = {res["cog_case"].eta("h"):.3f} m, b = {res["cog_case"].eta("b"):.3f} m.')
-    lines += ['', '## §4.5 Table 2: RMS errors during adaptation (ours / paper)', '',
-              '| state/sensor | ' + ' | '.join(res['nominal']) + ' |', '|---|' + '---|' * len(res['nominal'])]
-    for k in PAPER_TABLE2:
-        lines.append(f'| {k} | ' + ' | '.join(f'{r.rms[k]:.4f} / {PAPER_TABLE2[k][i]:.4f}'
-                                              for i, r in enumerate(res['nominal'].values())) + ' |')
-    lines += ['', 'Final parameters: ' + '; '.join(
-        f'{k}: h {r.summary["h"]["final"]:.3f}, b {r.summary["b"]["final"]:.3f}' for k, r in res['nominal'].items())]
+              '| run | sensors | λ | h final ± 2σ (m) | h error | b final ± 2σ (m) | b error | settling h, b (s) |',
+              '|---|---|---|---|---|---|---|---|']
+    for T_run, (case, cog) in res['cog'].items():
+        for r in cog:
+            h, b = r.summary['h'], r.summary['b']
+            lines.append(f'| {T_run:.0f} s | {"4 acc" if len(r.sensors) == 4 else "4 acc + roll"} | {r.lam} | '
+                         f'{h["final"]:.3f} ± {2 * h["final_std"]:.3f} | {100 * h["rel_error"]:+.1f} % | '
+                         f'{b["final"]:.3f} ± {2 * b["final_std"]:.3f} | {100 * b["rel_error"]:+.1f} % | '
+                         f'{_fmt(h["settling_time"])}, {_fmt(b["settling_time"])} |')
+    lines.append(f'\nTruth in the observer\'s parametrisation: h = {case.eta("h"):.3f} m (the source\'s CoG height '
+                 f'above ground less the observer\'s h0 = 0.3 m), b = {case.eta("b"):.3f} m.')
+    for T_run, nom in res['nominal'].items():
+        lines += ['', f'## §4.5 Table 2: RMS errors during adaptation, {T_run:.0f} s (ours / paper)', '',
+                  '| state/sensor | ' + ' | '.join(nom) + ' |', '|---|' + '---|' * len(nom)]
+        for k in PAPER_TABLE2:
+            lines.append(f'| {k} | ' + ' | '.join(f'{r.rms[k]:.4f} / {PAPER_TABLE2[k][i]:.4f}'
+                                                  for i, r in enumerate(nom.values())) + ' |')
+        lines += ['', 'Final parameters: ' + '; '.join(
+            f'{k}: h {r.summary["h"]["final"]:.3f}, b {r.summary["b"]["final"]:.3f}' for k, r in nom.items())]
     lines += ['', '## §4.6 Multi-parameter identification', '',
-              '| matrices | ' + ' | '.join(f'{k} final (error)' for k in ex.MULTI_START) + ' | resets |',
-              '|---|' + '---|' * (len(ex.MULTI_START) + 1)]
-    for mr in res['multi']:
-        lines.append(f'| {mr.label} | ' + ' | '.join(
-            f'{mr.summary[k]["final"]:.4g} ({100 * mr.summary[k]["rel_error"]:+.0f} %)' for k in ex.MULTI_START)
-            + f' | {mr.events} |')
-    lines.append('\nSource values: ' + ', '.join(f'{k} = {res["multi_case"].eta(k):.4g}' for k in ex.MULTI_START))
+              '| run | matrices | ' + ' | '.join(f'{k} final (error)' for k in ex.MULTI_START) + ' | resets |',
+              '|---|---|' + '---|' * (len(ex.MULTI_START) + 1)]
+    for T_run, (mcase, multi) in res['multi'].items():
+        for mr in multi:
+            lines.append(f'| {T_run:.0f} s | {mr.label} | ' + ' | '.join(
+                f'{mr.summary[k]["final"]:.4g} ({100 * mr.summary[k]["rel_error"]:+.0f} %)' for k in ex.MULTI_START)
+                + f' | {mr.events} |')
+    lines.append('\nTruth: ' + ', '.join(f'{k} = {mcase.eta(k):.4g}' for k in ex.MULTI_START))
+    if 'exact' in res:
+        lines += ['', f'## Exact-model data ({d.long_run:.0f} s, 4 accelerometers, drift 0.05 per minute)', '',
+                  'The observer model itself integrated in continuous time (DOP853) with the inputs of the '
+                  'cog_identification run, sensor noise 1.6 m/s²; each filter with matrices identified on exact-model '
+                  'data with its own propagation. Mean over the noise seeds (its spread; the filter\'s own 1σ):', '',
+                  '| propagation | h error | b error |', '|---|---|---|']
+        for b in res['exact']:
+            lines.append(f'| {b.propagation} | ' + ' | '.join(
+                f'{100 * b.mean_error(k):+.1f} % (± {100 * np.std(b.final[k]) / b.truth[k]:.1f} %; '
+                f'σ {100 * np.mean(b.final_std[k]) / b.truth[k]:.1f} %)' for k in ('h', 'b')) + ' |')
     if 'repeats' in res:
         rep = res['repeats']
         lines += ['', '## Repeats over seeds (mean ± standard deviation)', '']
         for key, label, names in (('cog', 'CoG, λ = 0.2, 4 acc', ('h', 'b')), ('multi', 'multi-parameter', tuple(ex.MULTI_START))):
-            for n in names:
-                errs = np.array([r[n]['rel_error'] for r in rep[key]]) * 100
-                lines.append(f'- {label}, {n}: final error {errs.mean():+.1f} ± {errs.std():.1f} % '
-                             f'(worst {errs[np.argmax(np.abs(errs))]:+.1f} %)')
+            for T_run, runs in rep[key].items():
+                for n in names:
+                    errs = np.array([r[n]['rel_error'] for r in runs]) * 100
+                    lines.append(f'- {label}, {T_run:.0f} s, {n}: final error {errs.mean():+.1f} ± {errs.std():.1f} % '
+                                 f'(worst {errs[np.argmax(np.abs(errs))]:+.1f} %)')
         for k in ('v', 'r', 's2'):
             e = np.array([r['ekf'][k] for r in rep['non_adaptive']])
             lin = np.array([r['linear'][k] for r in rep['non_adaptive']])
@@ -320,19 +383,11 @@ def save_noise(res: dict[str, Any], out: str | Path, subdir: str = 'noise') -> l
     return paths
 
 
-def alternative_reading(res: dict[str, Any]) -> tuple[str, list[tuple[str, bool, str]]]:
-    """The claims again with the other reading of the perturbation scale N(0, lambda eta)."""
-    d: Design = res['design']
-    other = 'std' if d.perturbation == 'variance' else 'variance'
-    alt = run_all(Design(**{**asdict(d), 'perturbation': other}), seeds=False)
-    return other, claims(alt)
-
-
 def main(out: str | Path, seeds: bool = True) -> Path:
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)
     res = run_all(seeds=seeds)
-    res['alternative'] = alternative_reading(res)
+    res['as_printed'] = run_all(Design(discretisation='euler', inputs='held'), seeds=False, exact=False)
     save_noise(res, out)
     figs = figures(res, out)
     path = report(res, out, figs)

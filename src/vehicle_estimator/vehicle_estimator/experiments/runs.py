@@ -8,6 +8,7 @@ import numpy as np
 
 from ..filters import (EKFOptions, ExtendedKalmanFilter, FilterHistory, LinearKalmanFilter, LinearModel,
                        NoiseMatrices, run_filter)
+from ..filters import propagation
 from ..identification import ReferenceRun
 from ..model import STATE_NAMES, ModelOptions, ObserverSystem, SensorSet
 
@@ -67,10 +68,11 @@ def run_ekf(run: ReferenceRun, noise: NoiseMatrices, sensors: Sequence[str],
 
 
 def run_open_loop(run: ReferenceRun, sensors: Sequence[str], eta: np.ndarray | None = None,
-                  model_options: ModelOptions | None = None) -> EKFRun:
-    """The EKF's model simulated from the true initial state without sensor feedback."""
+                  model_options: ModelOptions | None = None, options: EKFOptions | None = None) -> EKFRun:
+    """The EKF's model simulated from the true initial state without sensor feedback, with the
+    filter's propagation (``options``; default ``EKFOptions`` at the run's sample time)."""
     system = ObserverSystem(SensorSet.from_names(sensors), (), eta, model_options)
-    chi = system.simulate(run.states[0], run.inputs, run.T)
+    chi = propagation.simulate(system, run.states[0], run.inputs, options or EKFOptions(T=run.T))
     y, Fz = batch_outputs(system, chi, run.inputs)
     N, n = chi.shape
     hist = FilterHistory(STATE_NAMES, tuple(sensors), chi, np.zeros_like(chi), y, np.full_like(y, np.nan),
