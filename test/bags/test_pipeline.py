@@ -2,7 +2,10 @@
 replays are deterministic; the sample bags are what `make-sample-bags` writes."""
 from __future__ import annotations
 
+import dataclasses
 import filecmp
+import itertools
+import math
 import shutil
 
 import numpy as np
@@ -180,25 +183,67 @@ def test_identify_cli_writes_the_file_the_ekf_loads(id_bag, tmp_path, capsys):
     assert nm.state_names == ('u', 'v', 'p', 'r', 'roll', 'h', 'b')
 
 
+def _assert_messages_close(a, b, where, rtol=1e-9, atol=1e-9):
+    """Two decoded messages equal field by field: integers, strings and stamps exactly, floats
+    to ``rtol``/``atol`` (NaN, the contract's "not measured", equals NaN)."""
+    if dataclasses.is_dataclass(a):
+        assert type(a).__name__ == type(b).__name__, where
+        for f in dataclasses.fields(a):
+            _assert_messages_close(getattr(a, f.name), getattr(b, f.name), f'{where}.{f.name}', rtol, atol)
+    elif isinstance(a, np.ndarray) and a.dtype.kind == 'f':
+        np.testing.assert_allclose(a, b, rtol=rtol, atol=atol, err_msg=where)
+    elif isinstance(a, np.ndarray):
+        np.testing.assert_array_equal(a, b, err_msg=where)
+    elif isinstance(a, (list, tuple)):
+        assert len(a) == len(b), where
+        for i, (x, y) in enumerate(zip(a, b)):
+            _assert_messages_close(x, y, f'{where}[{i}]', rtol, atol)
+    elif isinstance(a, float):
+        assert math.isclose(a, b, rel_tol=rtol, abs_tol=atol) or (math.isnan(a) and math.isnan(b)), (where, a, b)
+    else:
+        assert a == b, (where, a, b)
+
+
 def test_sample_bags_are_regenerable(tmp_path):
-    """bags/ holds exactly what `vehicle-estimator make-sample-bags` writes (if this fails after a
-    change of the simulator or the bag writer, run that command with --force and commit bags/)."""
+    """bags/ holds what `vehicle-estimator make-sample-bags` writes (if this fails after a change
+    of the simulator or the bag writer, run that command with --force and commit bags/).
+
+    What is deterministic is compared exactly: the metadata, the topics, types and order of the
+    messages, their log times and header stamps (integers: k T of the sample). The values are
+    the simulator's compiled floating point, which differs in the last bits between CPUs (fused
+    multiply-adds, vector width) and stays within ~1e-12 relative over a run of this stable
+    model, so they are compared to 1e-9: far tighter than any change of the model or the inputs."""
+    import yaml
+    from rosbags.rosbag2 import Reader
+
     from vehicle_estimator.bags.cli import SAMPLE_BAGS as NAMES
     from vehicle_estimator.bags.cli import make_sample_bags
+    from vehicle_estimator.bags.typestores import writer_typestore
     make_sample_bags(tmp_path)
+    store = writer_typestore()
     for name, *_ in NAMES:
-        for f in ('metadata.yaml', f'{name}.mcap'):
-            assert filecmp.cmp(SAMPLE_BAGS / name / f, tmp_path / name / f, shallow=False), f'{name}/{f}'
-        assert (SAMPLE_BAGS / name / f'{name}.mcap').stat().st_size < 500_000
+        committed, fresh = SAMPLE_BAGS / name, tmp_path / name
+        assert (yaml.safe_load((committed / 'metadata.yaml').read_text())
+                == yaml.safe_load((fresh / 'metadata.yaml').read_text())), name
+        with Reader(committed) as ra, Reader(fresh) as rb:
+            n = 0
+            for (ca, ta, da), (cb, tb, db) in itertools.zip_longest(ra.messages(), rb.messages(), fillvalue=(None,) * 3):
+                assert ca is not None and cb is not None, f'{name}: message counts differ'
+                assert (ca.topic, ca.msgtype, ta) == (cb.topic, cb.msgtype, tb), (name, n)
+                _assert_messages_close(store.deserialize_cdr(da, ca.msgtype), store.deserialize_cdr(db, cb.msgtype),
+                                       f'{name}: message {n} on {ca.topic}')
+                n += 1
+        assert (committed / f'{name}.mcap').stat().st_size < 500_000
 
 
 def test_sample_identification_bag_gives_the_design_matrices():
-    """The committed h,b bag identifies to the matrices experiments.design builds in memory."""
+    """The committed h,b bag identifies to the matrices experiments.design builds in memory (to
+    1e-9: the bag's values were written on whatever CPU made it, see the test above)."""
     got = bags.identify([SAMPLE_BAGS / 'noise_identification_seed1_h_b_lambda0.2'], parameters=('h', 'b'))
     sim = vss.simulate('noise_identification', seed=1, perturb={'h': 0.2, 'b': 0.2})
     exp = identify(in_memory_matrices([sim], ('h', 'b')))
-    np.testing.assert_array_equal(got.noise.Q, exp.Q)
-    np.testing.assert_array_equal(got.noise.S, exp.S)
+    for a, b in ((got.noise.Q, exp.Q), (got.noise.S, exp.S)):
+        np.testing.assert_allclose(a, b, rtol=1e-9, atol=1e-12 * np.abs(b).max())
 
 
 def test_cli_sim_to_bag_then_replay_writes_every_output(tmp_path, noise_file, capsys):
@@ -295,3 +340,15 @@ def test_cli_compile_runs_every_compiled_path_and_cleans_up(capsys, tmp_path, mo
     assert out[0].endswith(f'Jacobians by forward mode, {expected}'), out
     assert list(tmp_path.iterdir()) == []                # its bag and replay outputs are gone
     assert main(['compile', '--config', str(tmp_path / 'missing.yaml')]) == 2
+
+
+def test_identify_forms_the_model_errors_of_the_filter_s_propagation(id_bag, identified):
+    """The default is the configuration's rk4/interval; the paper's Euler step gives other
+    (larger) model errors, and a file records which it is."""
+    assert identified.noise.propagation == 'rk4/interval'
+    euler = bags.identify([id_bag], parameters=('h', 'b'), propagation='euler/held')
+    assert euler.noise.propagation == 'euler/held'
+    assert np.all(np.diag(euler.noise.Q)[1:4] > 2 * np.diag(identified.noise.Q)[1:4])     # v, p, r
+    np.testing.assert_array_equal(euler.noise.R, identified.noise.R)                      # the same v_k
+    with pytest.raises(bags.IdentifyError, match="propagation 'rk5/held'.*discretisation must be one of"):
+        bags.identify([id_bag], propagation='rk5/held')
