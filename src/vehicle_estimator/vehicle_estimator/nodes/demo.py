@@ -3,13 +3,15 @@
 1. reserves a free ROS_DOMAIN_ID (loopback-only discovery);
 2. starts ``ekf_node`` (config/ekf_node.yaml) as a process and waits until this process's
    subscriptions have matched its outputs;
-3. starts ``sim_node`` (config/sim_node.yaml: cog_identification, 50 Hz, real time, 10 s), which
-   waits for the EKF node and this process on every input topic;
+3. starts ``sim_node`` (config/sim_node.yaml: cog_identification, 50 Hz, real time; for 60 s, a
+   minute in which h and b settle), which waits for the EKF node and this process on every
+   input topic;
 4. records every topic of the contract into ``bags/demo_<YYYYmmdd_HHMMSS>/`` (rosbag2, MCAP) and
    prints the adapted parameters with 2-sigma as they converge;
 5. stops the EKF node with SIGTERM and prints a summary: final parameters with 2-sigma against
-   the simulator's true values, RMS state errors against the ground truth, samples processed,
-   latency and CPU.
+   the simulator's true values and whether they settled (1-sigma at most 15 % of the value, the
+   truth within 2-sigma), RMS state errors against the ground truth, samples processed, latency
+   and CPU.
 Node logs go to ``<bag>/logs/``.
 """
 from __future__ import annotations
@@ -30,6 +32,13 @@ STATE_FIELDS = ('u', 'v', 'p', 'r', 'roll', 'sideslip')
 UNITS = {'u': 'm/s', 'v': 'm/s', 'p': 'rad/s', 'r': 'rad/s', 'roll': 'rad', 'sideslip': 'rad'}
 
 
+#: s: the demo's run, long enough for the adapted parameters of config/estimator.yaml to settle
+DURATION = 60.0
+#: a parameter has settled when its 1-sigma is at most this share of its value and the truth
+#: lies within 2-sigma
+SETTLED_RSD = 0.15
+
+
 def repo_root() -> Path:
     for parent in Path(__file__).resolve().parents:
         if (parent / 'config' / 'ekf_node.yaml').is_file():
@@ -37,13 +46,18 @@ def repo_root() -> Path:
     return Path.cwd()
 
 
-def true_parameters(source_config: str | None) -> dict[str, float]:
-    """Observer-equivalent parameters of the source vehicle (unperturbed scenarios)."""
+def true_parameters(source_config: str | None, ekf_params: Path) -> dict[str, float]:
+    """Observer-equivalent parameters of the source vehicle (unperturbed scenarios), h from the
+    roll-axis height h0 of the estimator configuration that ``ekf_params`` names."""
+    import yaml
     from vehicle_source_sim import SourceParams, default_config_path, load_config
 
+    from .. import config as C
     cfg = source_config or default_config_path()
     params = load_config(cfg)[0] if cfg else SourceParams()
-    return params.observer_equivalent()
+    node = (yaml.safe_load(ekf_params.read_text()) or {}).get('ekf_node', {}).get('ros__parameters', {})
+    estimator = C.load(C.resolve_path(node.get('config', 'config/estimator.yaml')))
+    return params.observer_equivalent(h0=float(estimator.eta[C.PARAM_NAMES.index('h0')]))
 
 
 class Monitor:
@@ -123,7 +137,7 @@ def build_parser() -> argparse.ArgumentParser:
     ap = argparse.ArgumentParser(prog='demo', description=__doc__.split('\n\n')[0])
     ap.add_argument('--scenario', default=None, help='scenario of sim_node (default: from config/sim_node.yaml)')
     ap.add_argument('--seed', type=int, default=None, help='seed (default: from config/sim_node.yaml)')
-    ap.add_argument('--duration', type=float, default=None, help='s (default: from config/sim_node.yaml)')
+    ap.add_argument('--duration', type=float, default=DURATION, help=f's (default: {DURATION:g})')
     ap.add_argument('--fast', type=float, default=0.0, metavar='SPEEDUP',
                     help='run SPEEDUP x faster than real time with /clock (use_sim_time) instead of live')
     ap.add_argument('--bags', type=Path, default=None, help='folder for the bag (default: bags/ of the repository)')
@@ -175,7 +189,7 @@ def main(argv: list[str] | None = None) -> int:
     logs = bag / 'logs'
     logs.mkdir(parents=True, exist_ok=True)
     procs: dict[str, launch.NodeProcess] = {}
-    truth = true_parameters(None)
+    truth = true_parameters(None, ekf_params)
     rc = 0
     tty = sys.stdout.isatty()
 
@@ -281,10 +295,14 @@ def summary(monitor: Monitor, truth: dict[str, float], procs, wall: float, cpu: 
         print('  filter health during the run (/diagnostics): '
               + ', '.join(f'{k} ({n}x)' for k, n in sorted(health.items())))
     if monitor.parameters is not None:
-        print(f'  {"parameter":10s} {"estimate":>10s} {"2-sigma":>9s} {"true":>8s} {"error/sigma":>12s}')
+        print(f'  {"parameter":10s} {"estimate":>10s} {"2-sigma":>9s} {"true":>8s} {"error/sigma":>12s} '
+              f'{"1-sigma/value":>14s}  settled')
         for n, v, s in monitor.parameters[1]:
             tv = truth.get(n, math.nan)
-            print(f'  {n:10s} {v:10.4f} {2 * s:9.4f} {tv:8.4f} {(v - tv) / s if s > 0 else math.nan:12.2f}')
+            rsd = s / abs(v) if v else math.inf
+            settled = rsd <= SETTLED_RSD and abs(v - tv) <= 2 * s
+            print(f'  {n:10s} {v:10.4f} {2 * s:9.4f} {tv:8.4f} {(v - tv) / s if s > 0 else math.nan:12.2f} '
+                  f'{100 * rsd:13.1f}%  {"yes" if settled else "no"}')
     rms = monitor.rms()
     if rms:
         print('  RMS error vs ground truth: ' + ', '.join(f'{k} {v:.4g} {UNITS[k]}' for k, v in rms.items())
