@@ -49,7 +49,8 @@ vehicle:
   A_front: {value: 1.9, unit: "m^2", description: "frontal area"}
   h_aero: {value: 0.5, unit: "m", description: "height above ground of the line of action of the drag force"}
   # --- Tyres: normalised combined-slip magic formula on a friction ellipse (per tyre, at its static load Fz0)
-  C_alpha: {value: 35000.0, unit: "N/rad", description: "cornering stiffness of each tyre at its static load (slope B*C*D*C_alpha)"}
+  C_alpha: {value: 35000.0, unit: "N/rad", description: "cornering stiffness of each tyre at its static load (slope B*C*D*C_alpha); the rear tyres: C_alpha_rear_ratio times it"}
+  C_alpha_rear_ratio: {value: 1.0, unit: "-", description: "rear tyres' cornering stiffness over the front tyres'"}
   K_x: {value: 35000.0, unit: "N", description: "longitudinal slip stiffness of each tyre at its static load (proportional to Fz)"}
   mu: {value: 1.0, unit: "-", description: "peak lateral friction coefficient at static load and zero camber"}
   B_y: {value: 0.714, unit: "-", description: "lateral magic-formula stiffness factor of the normalised slip"}

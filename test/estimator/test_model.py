@@ -152,3 +152,33 @@ def test_configuration_errors_name_the_problem():
         SensorSet.from_names(['ay_middle'])
     with pytest.raises(ValueError, match='unknown key'):
         SensorSet.from_config({'ay_front': {'kind': 'accel_y', 'height': 0.3}})
+
+
+def test_per_axle_cornering_stiffness():
+    """C_alpha gives both axles; C_alpha_f / C_alpha_r the front / rear tyres; an adapted C_alpha
+    scales both by its ratio to the configured value, so a front/rear difference is kept."""
+    from vehicle_estimator.model import ObserverSystem, SensorSet, parameter_vector, param_index
+    from vehicle_estimator.model.kernel import CA, CAF, CAR
+    both = parameter_vector({'C_alpha': 40000.0})
+    assert both[CAF] == both[CAR] == both[CA] == 40000.0
+    race = parameter_vector({'C_alpha_f': 50000.0, 'C_alpha_r': 85000.0})
+    assert (race[CAF], race[CAR], race[CA]) == (50000.0, 85000.0, 67500.0)
+    mixed = parameter_vector({'C_alpha': 40000.0, 'C_alpha_r': 60000.0})
+    assert (mixed[CAF], mixed[CAR], mixed[CA]) == (40000.0, 60000.0, 40000.0)
+    sensors = SensorSet.from_names(('ay_front',))
+    chi = np.array([18.0, 0.3, 0.0, 0.1, 0.0])
+    u = np.array([0.02, 18.0])
+    same = ObserverSystem(sensors, eta=parameter_vector({'C_alpha': 50000.0})).outputs(chi, u)
+    stiff = ObserverSystem(sensors, eta=race).outputs(chi, u)
+    np.testing.assert_allclose(stiff.Fy[:2], same.Fy[:2], rtol=1e-3)          # front: 50 kN/rad in both
+    assert abs(stiff.Fy[2:]).sum() > 1.5 * abs(same.Fy[2:]).sum()             # rear 85 against 50 kN/rad
+    scaled = ObserverSystem(sensors, ('C_alpha',), race)
+    chi_c = np.r_[chi, 1.2 * race[CA]]                                         # both axles 20 % stiffer
+    e = scaled.parameters_of(chi_c)
+    assert e[CAF] == pytest.approx(1.2 * 50000.0) and e[CAR] == pytest.approx(1.2 * 85000.0)
+    pair = ObserverSystem(sensors, ('C_alpha_f', 'C_alpha_r'), race)
+    e = pair.parameters_of(np.r_[chi, 45000.0, 90000.0])
+    assert (e[CAF], e[CAR]) == (45000.0, 90000.0)
+    with pytest.raises(ValueError, match='adapt either the one or the two'):
+        ObserverSystem(sensors, ('C_alpha', 'C_alpha_r'), race)
+    assert param_index('C_alpha_r') == CAR

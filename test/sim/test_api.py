@@ -21,9 +21,9 @@ CONFIG = REPO / 'config' / 'source_vehicle.yaml'
 SENSOR_KEYS = ['ax_front', 'ay_front', 'ax_rear', 'ay_rear', 'roll_rate', 'yaw_rate', 'steer',
                'wheel_speed_fl', 'wheel_speed_fr', 'wheel_speed_rl', 'wheel_speed_rr']
 ETA_KEYS = ['Ixx', 'Izz', 'Ixz', 'm', 'b', 'c', 'h', 'h0', 'hf', 'hr', 'tf', 'tr', 'Kf', 'Kr', 'Bf', 'Br',
-            'B', 'C', 'D', 'E', 'C_alpha', 'K_x', 'mu']
+            'B', 'C', 'D', 'E', 'C_alpha', 'K_x', 'mu', 'C_alpha_f', 'C_alpha_r']
 TRUTH_KEYS = ['u', 'v', 'p', 'r', 'roll', 'u_cg', 'v_cg', 'w', 'q', 'pitch', 'yaw', 'heave', 'udot', 'vdot',
-              'pdot', 'rdot', 'sideslip'] + [f'{k}_{w}' for w in WHEELS for k in (
+              'pdot', 'rdot', 'sideslip', 'sideslip_cog'] + [f'{k}_{w}' for w in WHEELS for k in (
                   'omega', 'wheel_speed', 'Fz', 'Fx', 'Fy', 'alpha', 'kappa', 'camber')]
 
 
@@ -169,7 +169,7 @@ def test_eta_true_and_perturbations():
         varies = np.ptp(eta[k]) > 0
         # b moves the CoG with the wheelbase fixed, so c, the roll-axis height below the CoG (h0)
         # and h follow; h moves hf and hr with it
-        assert varies == (k in {'h', 'b', 'c', 'h0', 'hf', 'hr', 'C_alpha'}), k
+        assert varies == (k in {'h', 'b', 'c', 'h0', 'hf', 'hr', 'C_alpha', 'C_alpha_f', 'C_alpha_r'}), k
     np.testing.assert_allclose(eta['b'] + eta['c'], 2.5, rtol=1e-12)
     np.testing.assert_allclose(eta['h'] + eta['h0'] - eta['hf'], 0.197, rtol=1e-9)   # front RC fixed
     # a random walk from the nominal value that drifts by lambda eta per minute (1 sigma): its

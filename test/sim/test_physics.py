@@ -110,7 +110,7 @@ def test_lateral_acceleration_agrees_with_path_curvature(turn_left):
     for w in WHEELS:
         d = tr[f'steer_{w}'][k]
         Fy_h += tr[f'Fy_{w}'][k] * math.cos(d) + tr[f'Fx_{w}'][k] * math.sin(d)
-    heading_lat = a_lat[k] * math.cos(tr['sideslip'][k])     # a_lat is normal to the path
+    heading_lat = a_lat[k] * math.cos(tr['sideslip_cog'][k])     # a_lat is normal to the CoG's path
     assert Fy_h == pytest.approx(res.params.m * heading_lat, rel=0.01)
 
 
@@ -327,3 +327,30 @@ def test_random_constant_manoeuvres_stay_finite(speed, steer, throttle):
     for k, v in res.truth.items():
         assert np.all(np.isfinite(v)), k
     assert np.all(res.truth['Fz_fl'] >= 0.0)
+
+
+def test_rear_tyres_take_their_own_cornering_stiffness():
+    p = vs.SourceParams(C_alpha_rear_ratio=1.7)
+    Fz0 = p.static_axle_load('r')
+    a = 1e-4
+    Fy = M.tyre_forces(float(Fz0), math.tan(a), 0.0, 0.0, Fz0, M.param_vector(p), True)[1]
+    assert Fy / a == pytest.approx(p.B_y * p.C_y * p.D_y * 1.7 * p.C_alpha, rel=1e-5)
+    eq = p.observer_equivalent()
+    assert eq['C_alpha_r'] == pytest.approx(1.7 * eq['C_alpha_f']) and eq['C_alpha'] == pytest.approx(1.35 * p.C_alpha)
+
+
+def test_a_source_vehicle_like_an_observer_configuration():
+    """SourceParams.like_observer: the observer equivalent of the vehicle it derives is the one
+    it was given (the parameters both models share), and its springs leave room for a bar."""
+    from vehicle_estimator.model import PARAM_NAMES, parameter_vector
+    eq = dict(zip(PARAM_NAMES, parameter_vector({'m': 1600.0, 'Izz': 2900.0, 'Ixx': 700.0, 'b': 1.2, 'c': 1.5,
+                                                 'h': 0.45, 'h0': 0.1, 'hf': 0.5, 'hr': 0.4, 'Kf': 60000.0,
+                                                 'Kr': 40000.0, 'C_alpha_f': 60000.0, 'C_alpha_r': 95000.0})))
+    src = vs.SourceParams.like_observer(eq)
+    back = src.observer_equivalent(h0=eq['h0'])
+    for k in ('m', 'Ixx', 'Izz', 'Ixz', 'b', 'c', 'h', 'hf', 'hr', 'tf', 'tr', 'Kf', 'Kr', 'Bf', 'Br', 'C_alpha_f',
+              'C_alpha_r', 'K_x', 'mu', 'B', 'C', 'D', 'E'):
+        assert back[k] == pytest.approx(eq[k], rel=1e-12), k
+    for axle in ('f', 'r'):
+        assert src.arb_stiffness(axle) > 0 and 1.0 < src.ride_frequency(axle) < 1.6
+    vs.simulate('step_steer', params=src, duration=1.0)           # it drives

@@ -52,14 +52,14 @@ _PV_ORDER = (
     'sv_slope_f', 'sv_slope_r', 'k_spring_f', 'k_spring_r', 'Kf', 'Kr', 'Bf', 'Br',
     'camber_static_f', 'camber_static_r', 'camber_gain_f', 'camber_gain_r', 'roll_steer_f',
     'roll_steer_r', 'R_f', 'R_r', 'Iw_f', 'Iw_r', 'T_max', 'tau_drive', 'f_rr', 'v_rr',
-    'rho_air', 'Cd', 'A_front', 'h_aero', 'C_alpha', 'K_x', 'mu', 'B_y', 'C_y', 'D_y', 'E_y',
+    'rho_air', 'Cd', 'A_front', 'h_aero', 'C_alpha', 'C_alpha_rear_ratio', 'K_x', 'mu', 'B_y', 'C_y', 'D_y', 'E_y',
     'B_x', 'C_x', 'D_x', 'E_x', 'mu_x_ratio', 'cs_peak_load', 'mu_load_exp', 'camber_thrust',
     'mu_camber', 'g', 'v_reg_long', 'v_reg_lat', 'Fz0_f', 'Fz0_r')
 (P_M, P_IXX, P_IYY, P_IZZ, P_IXZ, P_B, P_C, P_TF, P_TR, P_HCG, P_HRCF, P_HRCR,
  P_SVF, P_SVR, P_KSF, P_KSR, P_KF, P_KR, P_BF, P_BR,
  P_CSTF, P_CSTR, P_CGF, P_CGR, P_RSF,
  P_RSR, P_RF, P_RR, P_IWF, P_IWR, P_TMAX, P_TAU, P_FRR, P_VRR,
- P_RHO, P_CD, P_AF, P_HA, P_CA, P_KX, P_MU, P_BY, P_CY, P_DY, P_EY,
+ P_RHO, P_CD, P_AF, P_HA, P_CA, P_CAR, P_KX, P_MU, P_BY, P_CY, P_DY, P_EY,
  P_BX, P_CX, P_DX, P_EX, P_MUXR, P_CSPK, P_MULE, P_CTH,
  P_MUC, P_G, P_VRL, P_VRLAT, P_FZ0F, P_FZ0R) = range(len(_PV_ORDER))
 PV_NAMES: tuple[str, ...] = _PV_ORDER
@@ -101,11 +101,12 @@ def _mf_ratio(s, B, C, D, E):
 
 
 @njit(cache=True)
-def tyre_forces(Fz, tan_alpha, kappa, lean, Fz0, pv):
+def tyre_forces(Fz, tan_alpha, kappa, lean, Fz0, pv, rear=False):
     """Combined-slip tyre forces (Fx, Fy) in the wheel frame, N.
 
     ``lean``: inclination of the wheel plane toward +y (rad, the camber seen along the wheel's
-    lateral axis); it adds camber thrust and reduces friction quadratically.
+    lateral axis); it adds camber thrust and reduces friction quadratically. ``rear``: a rear
+    tyre (cornering stiffness C_alpha * C_alpha_rear_ratio).
     """
     if Fz <= 0.0:
         return 0.0, 0.0
@@ -114,7 +115,7 @@ def tyre_forces(Fz, tan_alpha, kappa, lean, Fz0, pv):
     # sin(2 atan(z/zp)) / sin(2 atan(1/zp)), with sin(2 atan x) = 2x / (1 + x^2)
     xz = zeta / zp
     x1 = 1.0 / zp
-    Ca = pv[P_CA] * (xz / (1.0 + xz * xz)) * ((1.0 + x1 * x1) / x1)
+    Ca = pv[P_CA] * (pv[P_CAR] if rear else 1.0) * (xz / (1.0 + xz * xz)) * ((1.0 + x1 * x1) / x1)
     Kx = pv[P_KX] * zeta
     zs = zeta if zeta > 1e-6 else 1e-6
     fc = 1.0 - pv[P_MUC] * lean * lean
@@ -131,14 +132,14 @@ def tyre_forces(Fz, tan_alpha, kappa, lean, Fz0, pv):
 
 
 @njit(cache=True)
-def _load(F, S, tan_a, kappa, lean, Fz0, pv, cd, sd, mx, my, mz):
+def _load(F, S, tan_a, kappa, lean, Fz0, pv, cd, sd, mx, my, mz, rear):
     """Residual of the wheel's vertical equilibrium at trial load F, and its tyre forces.
 
     The massless wheel is in equilibrium when the ground force G (horizontal-frame components
     hx, hy, F) does on the linkage direction n the work of the suspension force S:
     G . n = S, i.e. F = (S - mx hx - my hy) / mz with m = n in the horizontal frame.
     """
-    fx, fy = tyre_forces(F, tan_a, kappa, lean, Fz0, pv)
+    fx, fy = tyre_forces(F, tan_a, kappa, lean, Fz0, pv, rear)
     hx = cd * fx - sd * fy
     hy = sd * fx + cd * fy
     target = (S - mx * hx - my * hy) / mz
@@ -299,7 +300,7 @@ def rhs(x, pv, steer, Tdem, xd, aux, wk):
         # steps on the equilibrium residual until it is below 1e-8 Fz0 (smooth, monotonic in F)
         tol = 1e-8 * Fz0
         Fa = S if S > 0.0 else 0.0
-        ga, fx, fy, hx, hy = _load(Fa, S, tan_a, kappa, lean, Fz0, pv, cd, sd, mx, my, mz)
+        ga, fx, fy, hx, hy = _load(Fa, S, tan_a, kappa, lean, Fz0, pv, cd, sd, mx, my, mz, not front)
         Fz = Fa
         if abs(ga) > tol:
             slope = -1.0
@@ -310,7 +311,7 @@ def rhs(x, pv, steer, Tdem, xd, aux, wk):
             Fb = Fa - ga / slope
             if Fb < 0.0:
                 Fb = 0.0
-            gb, fx, fy, hx, hy = _load(Fb, S, tan_a, kappa, lean, Fz0, pv, cd, sd, mx, my, mz)
+            gb, fx, fy, hx, hy = _load(Fb, S, tan_a, kappa, lean, Fz0, pv, cd, sd, mx, my, mz, not front)
             Fz = Fb
             for _ in range(12):
                 den = gb - ga
@@ -319,7 +320,7 @@ def rhs(x, pv, steer, Tdem, xd, aux, wk):
                 Fc = Fb - gb * (Fb - Fa) / den
                 if Fc < 0.0:
                     Fc = 0.0
-                gc, fx, fy, hx, hy = _load(Fc, S, tan_a, kappa, lean, Fz0, pv, cd, sd, mx, my, mz)
+                gc, fx, fy, hx, hy = _load(Fc, S, tan_a, kappa, lean, Fz0, pv, cd, sd, mx, my, mz, not front)
                 Fa = Fb
                 ga = gb
                 Fb = Fc

@@ -105,8 +105,10 @@ class SourceParams:
     A_front: float = _p(1.9, 'm^2', 'frontal area', lower=0.0, group='aero')
     h_aero: float = _p(0.5, 'm', 'height above ground of the line of action of the drag force', group='aero')
     # --- tyres ------------------------------------------------------------------------------
-    C_alpha: float = _p(35000.0, 'N/rad', 'cornering stiffness of each tyre at its static load (slope B*C*D*C_alpha)',
-                        lower=1.0, group='tyre')
+    C_alpha: float = _p(35000.0, 'N/rad', 'cornering stiffness of each tyre at its static load (slope B*C*D*C_alpha); '
+                        'the rear tyres: C_alpha_rear_ratio times it', lower=1.0, group='tyre')
+    C_alpha_rear_ratio: float = _p(1.0, '-', "rear tyres' cornering stiffness over the front tyres'", lower=0.05,
+                                   group='tyre')
     K_x: float = _p(35000.0, 'N', 'longitudinal slip stiffness of each tyre at its static load (proportional to Fz)',
                     lower=1.0, group='tyre')
     mu: float = _p(1.0, '-', 'peak lateral friction coefficient at static load and zero camber', lower=0.01,
@@ -196,7 +198,7 @@ class SourceParams:
         return self.h_rc_f + (self.h_rc_r - self.h_rc_f) * self.b / self.wheelbase
 
     def observer_equivalent(self, h0: float | None = None) -> dict[str, float]:
-        """The 23 observer parameters of Table 1 that this source vehicle corresponds to. With
+        """The observer parameters (Table 1's and the per-axle C_alpha) of this source vehicle. With
         ``h0``: for an observer whose roll-axis height below the CoG is fixed at ``h0`` (as an
         estimator's configuration fixes it), so that h is the CoG height above ground less
         ``h0``, the quantity such an observer adapts."""
@@ -204,6 +206,32 @@ class SourceParams:
         if h0 is not None:
             eq['h'], eq['h0'] = self.h_cg - float(h0), float(h0)
         return eq
+
+    @classmethod
+    def like_observer(cls, eq: Mapping[str, float], ride_frequency: tuple[float, float] = (1.4, 1.5)) -> SourceParams:
+        """A source vehicle whose observer equivalent is ``eq`` (observer parameter name ->
+        value, e.g. an estimator configuration's vehicle): mass, inertias, geometry, roll
+        stiffness and damping, tyres as given; what the observer has no parameter for by rules:
+        the springs from ``ride_frequency`` (Hz, front, rear; lowered where the axle's roll
+        stiffness leaves no room for an anti-roll bar), the pitch inertia 0.85 Izz (the
+        defaults' ratio), the drive torque in proportion to the mass, the rest the defaults
+        (camber, load-sensitive tyres, aerodynamics: the model error a real car has)."""
+        d = cls()
+        m, b, c = float(eq['m']), float(eq['b']), float(eq['c'])
+        h_cg = float(eq['h']) + float(eq['h0'])
+        kw: dict[str, float] = {'m': m, 'Ixx': eq['Ixx'], 'Izz': eq['Izz'], 'Ixz': eq['Ixz'], 'b': b, 'c': c,
+                                'tf': eq['tf'], 'tr': eq['tr'], 'h_cg': h_cg, 'h_rc_f': h_cg - float(eq['hf']),
+                                'h_rc_r': h_cg - float(eq['hr']), 'Kf': eq['Kf'], 'Kr': eq['Kr'], 'Bf': eq['Bf'],
+                                'Br': eq['Br'], 'C_alpha': eq['C_alpha_f'],
+                                'C_alpha_rear_ratio': float(eq['C_alpha_r']) / float(eq['C_alpha_f']),
+                                'K_x': eq['K_x'], 'mu': eq['mu'], 'B_y': eq['B'], 'C_y': eq['C'], 'D_y': eq['D'],
+                                'E_y': eq['E'], 'Iyy': 0.85 * float(eq['Izz']), 'T_max': d.T_max * m / d.m}
+        for axle, f_ride, arm, t, K in (('f', ride_frequency[0], c, eq['tf'], eq['Kf']),
+                                        ('r', ride_frequency[1], b, eq['tr'], eq['Kr'])):
+            corner_mass = m * arm / (2.0 * (b + c))
+            k = corner_mass * (2.0 * math.pi * f_ride) ** 2
+            kw[f'k_spring_{axle}'] = min(k, 0.9 * 2.0 * float(K) / float(t) ** 2)
+        return cls(**{k: float(v) for k, v in kw.items()})
 
     # --- conversion -------------------------------------------------------------------------------
     def as_dict(self) -> dict[str, float]:
@@ -256,7 +284,7 @@ def _entry_value(entry: Any, key: str, unit: str, where: str) -> float:
 # Observer-equivalent parameters (Table 1), as arrays so that they follow perturbed parameters.
 OBSERVER_PARAMETER_NAMES: tuple[str, ...] = (
     'Ixx', 'Izz', 'Ixz', 'm', 'b', 'c', 'h', 'h0', 'hf', 'hr', 'tf', 'tr',
-    'Kf', 'Kr', 'Bf', 'Br', 'B', 'C', 'D', 'E', 'C_alpha', 'K_x', 'mu')
+    'Kf', 'Kr', 'Bf', 'Br', 'B', 'C', 'D', 'E', 'C_alpha', 'K_x', 'mu', 'C_alpha_f', 'C_alpha_r')
 
 
 def observer_equivalent_arrays(p: Mapping[str, Any]) -> dict[str, np.ndarray]:
@@ -275,8 +303,10 @@ def observer_equivalent_arrays(p: Mapping[str, Any]) -> dict[str, np.ndarray]:
         'hf': np.asarray(p['h_cg']) - p['h_rc_f'], 'hr': np.asarray(p['h_cg']) - p['h_rc_r'],
         'tf': p['tf'], 'tr': p['tr'], 'Kf': p['Kf'], 'Kr': p['Kr'], 'Bf': p['Bf'], 'Br': p['Br'],
         'B': p['B_y'], 'C': p['C_y'], 'D': p['D_y'], 'E': p['E_y'],
-        'C_alpha': p['C_alpha'], 'K_x': p['K_x'], 'mu': p['mu'],
+        'K_x': p['K_x'], 'mu': p['mu'],
+        'C_alpha_f': p['C_alpha'], 'C_alpha_r': np.asarray(p['C_alpha']) * p['C_alpha_rear_ratio'],
     }
+    out['C_alpha'] = 0.5 * (out['C_alpha_f'] + out['C_alpha_r'])     # the observer's reference for both
     return {k: np.asarray(out[k], dtype=float) for k in OBSERVER_PARAMETER_NAMES}
 
 

@@ -6,7 +6,7 @@ class ModelError(Exception):
 
 
 class UnknownParameterError(ModelError, KeyError):
-    """A parameter name that is not one of the 23 observer parameters."""
+    """A parameter name that is not one of the observer parameters (``parameters.PARAM_NAMES``)."""
 
     def __init__(self, name: str, valid: tuple[str, ...]) -> None:
         super().__init__(f'unknown parameter {name!r}; valid names: {", ".join(valid)}')

@@ -23,8 +23,8 @@ K_ACCEL_X, K_ACCEL_Y, K_GYRO_X, K_GYRO_Z, K_SPEED = range(5)
 A_FRONT, A_REAR, A_COG = range(3)
 
 (IXX, IZZ, IXZ, M, B, C, H, H0, HF, HR, TF, TR, KF, KR, BF, BR,
- PB, PC, PD, PE, CA, KX, MU) = range(23)
-N_PARAM = 23
+ PB, PC, PD, PE, CA, KX, MU, CAF, CAR) = range(25)
+N_PARAM = 25
 STATE_SIGN = np.array([1.0, -1.0, 1.0, -1.0, 1.0])
 
 
@@ -120,10 +120,10 @@ def model_sae(x, e, delta, w, opt, xdot, Fz, alpha, kappa, Ftx, Fty, Fx, Fy):
         for i in range(4):
             muFz = e[MU] * smooth_positive(Fz[i], eps)
             if i < 2:
-                sy = e[CA] * a_f / muFz                       # (7) normalised slips
+                sy = e[CAF] * a_f / muFz                      # (7) normalised slips
                 sx = e[KX] * kappa_f / muFz
             else:
-                sy = e[CA] * a_r / muFz
+                sy = e[CAR] * a_r / muFz
                 sx = 0.0 * u
             s = _sqrt(sx * sx + sy * sy + 1e-12)               # friction circle
             k = muFz * magic_formula_ratio(s, e[PB], e[PC], e[PD], e[PE])
@@ -213,7 +213,8 @@ def sensors_sae(x, xdot, e, opt, sens, y):
 
 @njit(cache=True)
 def full_parameters(chi, eta_base, adapted, opt):
-    """Parameter vector with the adapted entries from ``chi`` (ModelOptions.h_geometry)."""
+    """Parameter vector with the adapted entries from ``chi`` (ModelOptions.h_geometry; an
+    adapted C_alpha scales both axles' stiffness by its ratio to the configured C_alpha)."""
     eta = eta_base.astype(chi.dtype)
     for i in range(adapted.size):
         eta[adapted[i]] = chi[5 + i]
@@ -221,6 +222,10 @@ def full_parameters(chi, eta_base, adapted, opt):
             dh = chi[5 + i] - eta_base[H]
             eta[HF] = eta_base[HF] + dh
             eta[HR] = eta_base[HR] + dh
+        if adapted[i] == CA:
+            scale = chi[5 + i] / eta_base[CA]
+            eta[CAF] = eta_base[CAF] * scale
+            eta[CAR] = eta_base[CAR] * scale
     return eta
 
 
@@ -278,7 +283,7 @@ def system_eval_batch(chi, inputs, eta_base, adapted, opt, sens):
 
 @njit(cache=True)
 def model_sae_batch(x, eta, delta, w, opt):
-    """``model_sae`` over columns: x (5, N), eta (23, N), delta, w (N,) -> (xdot, Fz, alpha, kappa,
+    """``model_sae`` over columns: x (5, N), eta (N_PARAM, N), delta, w (N,) -> (xdot, Fz, alpha, kappa,
     Ftx, Fty, Fx, Fy)."""
     N = x.shape[1]
     dt = x.dtype

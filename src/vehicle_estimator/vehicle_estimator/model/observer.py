@@ -7,7 +7,7 @@ accelerations and the steer angle change sign and ``u``, ``p`` and the roll angl
 
 The equations themselves are in ``kernel.py`` (compiled with numba, one implementation for
 every caller); this module holds the options and the batch entry point. Batches: a state of
-shape ``(5, N)`` and a parameter vector of shape ``(23, N)`` evaluate ``N`` models at once, and
+shape ``(5, N)`` and a parameter vector of shape ``(N_PARAM, N)`` evaluate ``N`` models at once, and
 complex inputs are propagated analytically, which is what the complex-step Jacobians rely on.
 """
 from __future__ import annotations
@@ -96,7 +96,7 @@ class ModelEvaluation:
 def evaluate_sae(x, eta, delta, w, opt: ModelOptions = ModelOptions()) -> ModelEvaluation:
     """Eqs. (2)-(9) in SAE axes: state derivatives and tyre quantities (``kernel.model_sae``).
 
-    ``x`` = [u, v, p, r, phi] (SAE), shape (5,) or (5, N); ``eta`` (23,) or (23, N);
+    ``x`` = [u, v, p, r, phi] (SAE), shape (5,) or (5, N); ``eta`` (N_PARAM,) or (N_PARAM, N);
     ``delta`` front road-wheel steer (SAE, positive right); ``w`` front wheel speed (m/s).
     """
     x = np.asarray(x)
@@ -105,7 +105,7 @@ def evaluate_sae(x, eta, delta, w, opt: ModelOptions = ModelOptions()) -> ModelE
     N = X.shape[1]
     dt = np.result_type(X, np.asarray(eta), np.asarray(delta), np.asarray(w), np.float64)
     X = X.astype(dt)
-    E = np.broadcast_to(np.asarray(eta, dtype=dt).reshape(23, -1), (23, N)).copy()
+    E = np.broadcast_to(np.asarray(eta, dtype=dt).reshape(kernel.N_PARAM, -1), (kernel.N_PARAM, N)).copy()
     D = np.broadcast_to(np.asarray(delta, dtype=dt), (N,)).copy()
     W = np.broadcast_to(np.asarray(w, dtype=dt), (N,)).copy()
     out = kernel.model_sae_batch(X, E, D, W, opt.vector())

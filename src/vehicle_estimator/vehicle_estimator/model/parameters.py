@@ -1,4 +1,5 @@
-"""The 23 observer parameters of Table 1, their units, defaults and physical bounds.
+"""The observer parameters: the 23 of Table 1 and the per-axle cornering stiffnesses, with their
+units, defaults and physical bounds.
 
 Parameter vectors are plain ``numpy`` arrays in the order of :data:`PARAM_NAMES`, so that the
 model can be evaluated on a batch of perturbed parameter vectors (complex-step Jacobians of the
@@ -47,10 +48,16 @@ PARAMETERS: tuple[ParameterSpec, ...] = (
     ParameterSpec('C', 1.4, '-', 'Pacejka shape factor', 1e-3, 2.0),
     ParameterSpec('D', 1.0, '-', 'Pacejka peak factor (of mu Fz)', 1e-3, 10.0),
     ParameterSpec('E', -0.2, '-', 'Pacejka curvature factor', -10.0, 1.0),
-    ParameterSpec('C_alpha', 35000.0, 'N/rad', 'zero-slip cornering stiffness per tyre', 1.0, 1e7),
+    ParameterSpec('C_alpha', 35000.0, 'N/rad', 'zero-slip cornering stiffness per tyre, both axles (sets '
+                  'C_alpha_f and C_alpha_r; adapted, it scales both)', 1.0, 1e7),
     ParameterSpec('K_x', 35000.0, 'N', 'zero-slip longitudinal slip stiffness per tyre', 1.0, 1e7),
     ParameterSpec('mu', 1.0, '-', 'tyre-road friction coefficient', 0.01, 3.0),
+    # not in Table 1: most cars' axles differ (a race car's rear is often 1.5-2x its front)
+    ParameterSpec('C_alpha_f', 35000.0, 'N/rad', 'zero-slip cornering stiffness per front tyre', 1.0, 1e7),
+    ParameterSpec('C_alpha_r', 35000.0, 'N/rad', 'zero-slip cornering stiffness per rear tyre', 1.0, 1e7),
 )
+#: the parameters that ``C_alpha`` stands for
+AXLE_STIFFNESS = ('C_alpha_f', 'C_alpha_r')
 
 PARAM_NAMES: tuple[str, ...] = tuple(p.name for p in PARAMETERS)
 PARAM_INDEX: dict[str, int] = {name: i for i, name in enumerate(PARAM_NAMES)}
@@ -71,9 +78,17 @@ def default_parameters() -> np.ndarray:
 
 
 def parameter_vector(values: Mapping[str, float] | None = None, base: np.ndarray | None = None) -> np.ndarray:
-    """Parameter vector from Table 1 defaults (or ``base``) with ``values`` overriding by name."""
+    """Parameter vector from Table 1 defaults (or ``base``) with ``values`` overriding by name.
+
+    ``C_alpha`` gives both axles' stiffness where ``C_alpha_f`` / ``C_alpha_r`` are not given;
+    given either of those (and no ``C_alpha``), ``C_alpha`` is their mean, the reference an
+    adapted ``C_alpha`` scales both axles from."""
+    values = dict(values or {})
     eta = default_parameters() if base is None else np.array(base, dtype=float)
-    for name, value in (values or {}).items():
+    if 'C_alpha' in values:
+        for name in AXLE_STIFFNESS:
+            values.setdefault(name, values['C_alpha'])
+    for name, value in values.items():
         i = param_index(name)
         if isinstance(value, bool) or not isinstance(value, (int, float, np.floating, np.integer)):
             raise ParameterValueError(f'parameter {name!r} must be a number, got {value!r}')
@@ -82,6 +97,8 @@ def parameter_vector(values: Mapping[str, float] | None = None, base: np.ndarray
             raise ParameterValueError(
                 f'parameter {name!r} = {value} is outside its physical range [{spec.lower}, {spec.upper}] {spec.unit}')
         eta[i] = float(value)
+    if 'C_alpha' not in values and any(n in values for n in AXLE_STIFFNESS):
+        eta[PARAM_INDEX['C_alpha']] = float(np.mean([eta[PARAM_INDEX[n]] for n in AXLE_STIFFNESS]))
     return eta
 
 

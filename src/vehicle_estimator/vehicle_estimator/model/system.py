@@ -1,7 +1,7 @@
 """The observer as a state-space system for the filter: states, parameter states and sensors.
 
 The extended state of Sec. 3.3 is chi = [u, v, p, r, roll, eta_a] (REP-103 axes), where
-``eta_a`` is any subset of the 23 parameters, chosen by name. Parameter states are random walks
+``eta_a`` is any subset of the parameters (``parameters.PARAM_NAMES``), chosen by name. Parameter states are random walks
 (f_a = 0, eq. (22)). Inputs are ``[steer, w]``: front road-wheel angle (rad, positive left) and
 front wheel speed (m/s).
 """
@@ -55,6 +55,9 @@ class ObserverSystem:
         if ('h' in self.adapted and self.options.h_geometry == 'fixed_roll_centres'
                 and ('hf' in self.adapted or 'hr' in self.adapted)):
             raise ValueError("adapting h with hf or hr needs ModelOptions(h_geometry='paper')")
+        if 'C_alpha' in self.adapted and set(self.adapted) & {'C_alpha_f', 'C_alpha_r'}:
+            raise ValueError('adapting C_alpha (both axles) with C_alpha_f or C_alpha_r: adapt either the one or '
+                             'the two')
         self.measurement_limits = sensors.limits
         self._opt = self.options.vector(sensors.accelerometer_model == 'paper')
         self._sens = sensors.table()

@@ -15,7 +15,7 @@ exactly as they give the imaginary part for the complex step. A transcendental f
 to a value that still carries a tangent is refused at recording time.
 
 The tape holds the operations for one structure: the options, the sensor table and the adapted
-set are fixed (their values decide loops and branches), while ``chi``, the inputs and the 23
+set are fixed (their values decide loops and branches), while ``chi``, the inputs and the
 parameters stay inputs. The kernel's one value-dependent branch (the two forms of the smoothed
 ``max(Fz, 0)``) is recorded as a guard; a sample that takes the other branch makes
 ``tape_linearise`` report ``ok = False`` and the caller falls back to the complex step.
