@@ -2,7 +2,8 @@
 # Axes: ROS REP-103 body axes (x forward, y left, z up); SI units throughout.
 
 # Observer-model parameters (Table 1 of the paper). Omitted ones take their Table 1 defaults;
-# valid names: Ixx Izz Ixz m b c h h0 hf hr tf tr Kf Kr Bf Br B C D E C_alpha K_x mu
+# valid names: Ixx Izz Ixz m b c h h0 hf hr tf tr Kf Kr Bf Br B C D E C_alpha K_x mu C_alpha_f C_alpha_r
+# (C_alpha gives both axles; C_alpha_f / C_alpha_r the front / rear tyres where they differ).
 vehicle:
   m: 830.0          # kg
   Ixx: 600.0        # kg m^2, roll inertia about the CoG (see model.roll_inertia)
@@ -20,7 +21,7 @@ vehicle:
   Kr: 22500.0       # N m/rad
   Bf: 1700.0        # N m s/rad
   Br: 1700.0        # N m s/rad
-  C_alpha: 35000.0  # N/rad per tyre
+  C_alpha: 35000.0  # N/rad per tyre, both axles (or C_alpha_f and C_alpha_r)
   K_x: 35000.0      # N per unit slip, per tyre
   mu: 1.0
 
@@ -66,3 +67,8 @@ filter:
 
 initial_state_std: {u: 0.5, v: 0.2, p: 0.1, r: 0.05, roll: 0.02}
 input_timeout: 0.5          # s, steer / wheel speed older than this holds the estimate
+# Where the estimate's sideslip is taken: reference (the point O on the roll axis below the CoG,
+# atan2(v, u): ISO 8855's vehicle sideslip, what optical sensors and most simulators give) or cog
+# (the CoG, whose lateral velocity has the roll term v - h p). Outputs carry both as sideslip_ref
+# and sideslip_cog.
+sideslip_point: reference

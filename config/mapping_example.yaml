@@ -83,7 +83,11 @@ inputs:
       field: twist.twist.linear.x     # m/s
 
 # Optional: reference measurements for RMS errors (replay) and identification (identify), e.g. from
-# an INS. Quantities: u v p r roll sideslip fz_front_left fz_front_right fz_rear_left fz_rear_right.
+# an INS. Quantities: u v p r roll sideslip sideslip_cog fz_front_left fz_front_right fz_rear_left
+# fz_rear_right. u, v are the body velocity of the reference point on the roll axis below the CoG;
+# sideslip is the sideslip angle there, atan2(v, u) (ISO 8855's vehicle sideslip, what an optical
+# sensor referred to the vehicle's reference point gives); sideslip_cog the CoG's, with the roll
+# term (v - h p). Each is compared with the estimate at the same point.
 # truth:
 #   u:    {topic: /ins/velocity_body, field: twist.linear.x}
 #   v:    {topic: /ins/velocity_body, field: twist.linear.y}

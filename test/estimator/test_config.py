@@ -67,10 +67,39 @@ def test_estimator_facade_names_its_outputs_and_can_stop_adapting(tmp_path):
                        np.eye(4) * 1.6 ** 2, np.zeros((n, 4)))
     est = Estimator(c, nm)
     e = est.step(np.array([0.1, 2.0, 0.1, 2.0]), 0.02, 18.0)
-    assert set(e.states) == {'u', 'v', 'p', 'r', 'roll', 'sideslip'}
+    assert set(e.states) == {'u', 'v', 'p', 'r', 'roll', 'sideslip', 'sideslip_ref', 'sideslip_cog'}
     assert set(e.parameters) == {'h', 'b'} and e.parameters['h'] != 0.7   # adapted by the sample
     assert e.Fz.sum() == pytest.approx(830 * 9.81, rel=1e-6) and np.all(e.Fz_std > 0)
     est.set_adaptation(False)
     before = dict(est.step(np.array([0.1, 2.0, 0.1, 2.0]), 0.02, 18.0).parameters)
     after = est.step(np.array([3.0, -5.0, 3.0, -5.0]), 0.02, 18.0).parameters
     assert after == before
+
+
+@pytest.mark.parametrize('point', ['reference', 'cog'])
+def test_sideslip_is_at_the_configured_point_and_both_are_given(point):
+    # reference: atan2(v, u) of the point O the states refer to; cog: the CoG h above it, whose
+    # lateral velocity has the roll term v - h p
+    raw = base()
+    raw['sideslip_point'] = point
+    c = cfg.from_dict(raw, 'estimator.yaml')
+    n = len(c.state_names)
+    nm = NoiseMatrices(c.state_names, c.sensors.names, np.diag([0.3] * 5 + [1e-3, 1e-3]) ** 2,
+                       np.eye(4) * 1.6 ** 2, np.zeros((n, 4)))
+    est = Estimator(c, nm)
+    for k in range(20):                       # a turn with roll rate
+        e = est.step(np.array([0.1, 4.0 + 0.3 * k, 0.1, 4.0 + 0.3 * k]), 0.05, 18.0)
+    s, h = e.states, e.parameters['h']
+    ureg = np.hypot(s['u'], c.model.u_min)
+    assert s['sideslip_ref'] == pytest.approx(np.arctan2(s['v'], ureg), rel=1e-12)
+    assert s['sideslip_cog'] == pytest.approx(np.arctan2(s['v'] - h * s['p'], ureg), rel=1e-12)
+    assert abs(s['p']) > 1e-3 and s['sideslip_ref'] != s['sideslip_cog']
+    assert s['sideslip'] == s[f'sideslip_{"ref" if point == "reference" else "cog"}']
+    assert e.state_std['sideslip'] == e.state_std[f'sideslip_{"ref" if point == "reference" else "cog"}']
+
+
+def test_sideslip_point_is_validated():
+    raw = base()
+    raw['sideslip_point'] = 'cg'
+    with pytest.raises(ConfigError, match="sideslip_point: 'cg'; valid choices: reference, cog"):
+        cfg.from_dict(raw, 'estimator.yaml')

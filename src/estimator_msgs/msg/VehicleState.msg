@@ -1,5 +1,6 @@
 # Vehicle handling state: estimated (/estimator/state) or true (/vehicle/ground_truth).
-# SI units, REP-103 body axes (x forward, y left, z up), body frame at the centre of gravity.
+# SI units, REP-103 body axes (x forward, y left, z up); u, v are the velocity of the reference
+# point O on the roll axis below the centre of gravity (the CoG's lateral velocity is v - h p).
 # Every quantity is a named scalar field, so plotting tools (PlotJuggler, Foxglove) can plot
 # it directly; the full covariance is carried as well for tools that need it.
 # NaN marks a value that is unknown or not provided by the publisher (note that the ROS
@@ -15,7 +16,7 @@ float64 v         # lateral velocity, along +y (to the left) [m/s]
 float64 p         # roll rate, about +x [rad/s]
 float64 r         # yaw rate, about +z (positive turning left) [rad/s]
 float64 roll      # roll angle, about +x (positive right side down) [rad]
-float64 sideslip  # body sideslip angle at the CoG, atan2(v, u) [rad]
+float64 sideslip  # sideslip angle of the point of u, v: atan2(v, u) [rad] (the estimator: at its sideslip_point)
 
 # --- one standard deviation of each state [same unit as the state] ---
 # From the filter covariance; 0 in ground-truth messages; NaN when not estimated.

@@ -21,7 +21,9 @@ from .model import (PAPER_SENSORS, PARAM_NAMES, SPECS, STATE_NAMES, ModelError, 
 from .yamlio import read_yaml
 
 TOP_KEYS = ('vehicle', 'model', 'sensors', 'accelerometer_model', 'adapt', 'noise', 'filter',
-            'initial_state_std', 'input_timeout')
+            'initial_state_std', 'input_timeout', 'sideslip_point')
+#: where the estimate's ``sideslip`` is taken: the reference point O or the CoG (``estimator.sideslip``)
+SIDESLIP_POINTS = ('reference', 'cog')
 MODEL_KEYS = ('g', 'u_min', 'fz_eps', 'fz_iterations', 'roll_inertia', 'fx_yaw_moment')
 FILTER_KEYS = ('T', 'discretisation', 'inputs', 'correlation', 'jacobian', 'gate_probability', 'max_step_rho',
                'max_substeps', 'reset_on_divergence')
@@ -52,6 +54,7 @@ class EstimatorConfig:
     noise_file: Path | None
     initial_state_std: dict[str, float]
     input_timeout: float = 0.5
+    sideslip_point: str = 'reference'
     source: str = '<dict>'
     raw: dict[str, Any] = field(default_factory=dict)
 
@@ -172,9 +175,12 @@ def from_dict(data: Any, source: str = '<dict>', base_dir: str | os.PathLike | N
     state_std = {k: _number(std_sec.get(k, v), f'{source}: initial_state_std.{k}', positive=True)
                  for k, v in DEFAULT_STATE_STD.items()}
     timeout = _number(top.get('input_timeout', 0.5), f'{source}: input_timeout', positive=True)
+    point = top.get('sideslip_point', 'reference')
+    if point not in SIDESLIP_POINTS:
+        raise ConfigError(f'{source}: sideslip_point: {point!r}; valid choices: {", ".join(SIDESLIP_POINTS)}')
     return EstimatorConfig(eta=eta, model=model, sensors=sensors, adapted=adapted, filter=options,
                            noise_file=noise_file, initial_state_std=state_std, input_timeout=timeout,
-                           source=source, raw=dict(top))
+                           sideslip_point=point, source=source, raw=dict(top))
 
 
 def load(path: str | os.PathLike) -> EstimatorConfig:

@@ -17,13 +17,17 @@ from .filters import compiled
 from .model import ObserverSystem, param_index
 
 STATE_FIELDS = ('u', 'v', 'p', 'r', 'roll')
+#: the sideslip angles of an estimate: at the reference point O on the roll axis below the CoG
+#: (atan2(v, u): ISO 8855's vehicle sideslip, what optical sensors and most simulators give), and
+#: at the CoG, whose lateral velocity has the roll term v - h p; ``sideslip`` is the configured one
+SIDESLIP_FIELDS = ('sideslip_ref', 'sideslip_cog')
 
 
 @dataclass
 class Estimate:
     """Estimates at one sample (REP-103 axes, SI units)."""
 
-    states: dict[str, float]          # u, v, p, r, roll, sideslip
+    states: dict[str, float]          # u, v, p, r, roll, sideslip (configured point), sideslip_ref, sideslip_cog
     state_std: dict[str, float]
     parameters: dict[str, float]
     parameter_std: dict[str, float]
@@ -49,7 +53,7 @@ class Estimate:
 class EstimateBlock:
     """Estimates at N samples (``Estimator.run_block``): row k is what ``step`` gives for sample k."""
 
-    states: dict[str, np.ndarray]         # (N,) each: u, v, p, r, roll, sideslip
+    states: dict[str, np.ndarray]         # (N,) each: u, v, p, r, roll, sideslip, sideslip_ref, sideslip_cog
     state_std: dict[str, np.ndarray]
     parameters: dict[str, np.ndarray]
     parameter_std: dict[str, np.ndarray]
@@ -89,10 +93,10 @@ class EstimateBlock:
 
 @njit(cache=True)
 def sideslip(chi: np.ndarray, P: np.ndarray, h: np.ndarray, u_min: float) -> tuple[np.ndarray, np.ndarray]:
-    """Sideslip of the CoG and its first-order std for states (N, n), covariances (N, n, n).
+    """Sideslip of the point h above the reference point O (h = 0: O itself; h the CoG height
+    above O: the CoG) and its first-order std for states (N, n), covariances (N, n, n).
 
-    The CoG lies h above the reference point, so its lateral velocity is v - h p; the speed is
-    regularised as in (8)."""
+    A point h above O has the lateral velocity v - h p; the speed is regularised as in (8)."""
     N = chi.shape[0]
     beta = np.empty(N)
     std = np.empty(N)
@@ -176,9 +180,9 @@ class Estimator:
         for k in np.flatnonzero(np.isnan(Fz[:, 0])):       # samples reset: loads at the restored state
             Fz[k], Fz_std[k], alpha[k] = self._loads_at(r.chi[k], r.P[k], U[k], True)
         std = r.std
-        beta, beta_std = sideslip(r.chi, r.P, self._h(r.chi), self.system.options.u_min)
-        states = {k: r.chi[:, i] for i, k in enumerate(STATE_FIELDS)} | {'sideslip': beta}
-        state_std = {k: std[:, i] for i, k in enumerate(STATE_FIELDS)} | {'sideslip': beta_std}
+        beta, beta_std = self._sideslips(r.chi, r.P)
+        states = {k: r.chi[:, i] for i, k in enumerate(STATE_FIELDS)} | beta
+        state_std = {k: std[:, i] for i, k in enumerate(STATE_FIELDS)} | beta_std
         return EstimateBlock(
             states=states, state_std=state_std,
             parameters={p: r.chi[:, 5 + i] for i, p in enumerate(self.system.adapted)},
@@ -187,6 +191,16 @@ class Estimator:
             innovation=r.innovation, innovation_std=np.sqrt(r.innovation_var), used=r.used, rejected=r.rejected,
             nis=r.nis, dof=r.dof, covariance=r.P, state_names=names, adapting=np.full(N, self.adapting),
             events=r.events)
+
+    def _sideslips(self, chi: np.ndarray, P: np.ndarray) -> tuple[dict[str, np.ndarray], dict[str, np.ndarray]]:
+        """``sideslip`` (at ``config.sideslip_point``), ``sideslip_ref`` and ``sideslip_cog`` for
+        states (N, n), with their std."""
+        u_min = self.system.options.u_min
+        ref = sideslip(chi, P, np.zeros(len(chi)), u_min)
+        cog = sideslip(chi, P, self._h(chi), u_min)
+        chosen = ref if self.config.sideslip_point == 'reference' else cog
+        return ({'sideslip': chosen[0], 'sideslip_ref': ref[0], 'sideslip_cog': cog[0]},
+                {'sideslip': chosen[1], 'sideslip_ref': ref[1], 'sideslip_cog': cog[1]})
 
     def _h(self, chi: np.ndarray) -> np.ndarray:
         """The CoG height at states (N, n): adapted or configured."""
@@ -212,8 +226,9 @@ class Estimator:
         names = self.system.state_names
         states = dict(zip(STATE_FIELDS, x))
         state_std = dict(zip(STATE_FIELDS, std))
-        beta, beta_std = sideslip(chi[None], P[None], self._h(chi[None]), self.system.options.u_min)
-        states['sideslip'], state_std['sideslip'] = float(beta[0]), float(beta_std[0])
+        beta, beta_std = self._sideslips(chi[None], P[None])
+        states.update((k, float(v[0])) for k, v in beta.items())
+        state_std.update((k, float(v[0])) for k, v in beta_std.items())
         Fz, Fz_std, alpha = self._loads(res, inputs, with_load_std)
         params = dict(zip(self.system.adapted, x[5:]))
         pstd = dict(zip(self.system.adapted, std[5:]))

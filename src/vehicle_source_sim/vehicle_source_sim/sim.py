@@ -104,6 +104,18 @@ class SimResult:
         return path
 
 
+def specific_force_at(res: SimResult, point: tuple[float, float, float]) -> np.ndarray:
+    """The noise-free specific force (N, 3) of an accelerometer fixed to the body at ``point``
+    (x, y, z from the CoG, REP-103 body axes, m), from the run's truth: a virtual sensor anywhere
+    on the body, computed as the run's own accelerometers are."""
+    tr = res.truth
+    fng = np.column_stack([tr['ax_cg'], tr['ay_cg'], tr['az_cg']])
+    omega = np.column_stack([tr['p'], tr['q'], tr['r']])
+    omdot = np.column_stack([tr['pdot'], tr['qdot'], tr['rdot']])
+    r = np.broadcast_to(np.asarray(point, dtype=float), fng.shape)
+    return fng + np.cross(omdot, r) + np.cross(omega, np.cross(omega, r))
+
+
 def load_npz(path: str | Path) -> SimResult:
     return SimResult.load_npz(path)
 
@@ -167,8 +179,8 @@ def _perturbations(perturb: Mapping[str, float], params: SourceParams, seed: int
     deltas: dict[str, np.ndarray] = {}
     for name in sorted(perturb):
         lam = perturb[name]
-        if name not in OBSERVER_PARAMETER_NAMES:
-            raise ConfigError(f'perturb: unknown parameter {name!r}; valid keys: {", ".join(OBSERVER_PARAMETER_NAMES)}')
+        if name not in PERTURBATION_MAP:
+            raise ConfigError(f'perturb: unknown parameter {name!r}; valid keys: {", ".join(PERTURBATION_MAP)}')
         if isinstance(lam, bool) or not isinstance(lam, (int, float)) or not math.isfinite(lam) or lam < 0:
             raise ConfigError(f'perturb: {name!r} needs a relative drift per minute lambda >= 0, got {lam!r}')
         if lam == 0:
@@ -280,7 +292,8 @@ def _build_result(sc, seed, t, T, dt, X, XD, AUX, INP, PV, throttle, params, noi
     truth['heave'] = X[:, 9]
     truth['X'] = X[:, 10]
     truth['Y'] = X[:, 11]
-    truth['sideslip'] = np.arctan2(v, u)
+    truth['sideslip'] = np.arctan2(truth['v'], truth['u'])      # at O (ISO 8855's vehicle sideslip)
+    truth['sideslip_cog'] = np.arctan2(v, u)
     truth['qdot'] = qd
     truth['wdot'] = wd
     m = col['m']
@@ -338,4 +351,5 @@ def _build_result(sc, seed, t, T, dt, X, XD, AUX, INP, PV, throttle, params, noi
                      perturb=perturb, dt=float(dt))
 
 
-__all__ = ['DEFAULT_DT', 'INPUT_DT', 'SimResult', 'SimulationError', 'load_npz', 'simulate', 'trim_straight']
+__all__ = ['DEFAULT_DT', 'INPUT_DT', 'SimResult', 'SimulationError', 'load_npz', 'simulate', 'specific_force_at',
+           'trim_straight']
