@@ -352,3 +352,26 @@ def test_identify_forms_the_model_errors_of_the_filter_s_propagation(id_bag, ide
     np.testing.assert_array_equal(euler.noise.R, identified.noise.R)                      # the same v_k
     with pytest.raises(bags.IdentifyError, match="propagation 'rk5/held'.*discretisation must be one of"):
         bags.identify([id_bag], propagation='rk5/held')
+
+
+def test_linear_baseline_on_the_same_timeline(tmp_path):
+    """replay(baseline='linear'): the speed-scheduled linear KF beside the EKF on the same steps,
+    with its RMS errors; on the CoG scenario (random steer, 15 s) the EKF's sideslip is better."""
+    from .helpers import config_dict
+    sim = vss.simulate('cog_identification', seed=101, duration=15.0)
+    bag = bags.write_sim_bag(sim, tmp_path / 'bag')
+    ref = bags.write_sim_bag(vss.simulate('noise_identification', seed=1), tmp_path / 'ref')
+    raw = config_dict()
+    raw['adapt'] = {}
+    raw.pop('noise')
+    bags.identify([ref], sensors=('ax_front', 'ay_front', 'ax_rear', 'ay_rear')).noise.save(tmp_path / 'n.yaml')
+    res = bags.replay(bag, raw, tmp_path / 'out', noise=str(tmp_path / 'n.yaml'), plots=False, baseline='linear')
+    tab, rms = res.table, res.summary['rms_vs_truth']
+    for k in ('linear_v', 'linear_r', 'linear_sideslip', 'linear_sideslip_cog'):
+        assert k in tab and np.isfinite(tab[k]).all(), k
+    header = (res.out / 'estimates.csv').read_text().splitlines()[0].split(',')
+    assert 'linear_sideslip' in header and 'sideslip_ref' in header and 'sideslip_cog' in header
+    assert rms['sideslip']['samples'] == rms['linear_sideslip']['samples'] == res.steps
+    assert rms['sideslip']['rms'] < rms['linear_sideslip']['rms'], (rms['sideslip'], rms['linear_sideslip'])
+    with pytest.raises(bags.BagError, match="baseline 'kalman'"):
+        bags.replay(bag, raw, tmp_path / 'o2', noise=str(tmp_path / 'n.yaml'), plots=False, baseline='kalman')

@@ -97,8 +97,15 @@ def cmd_identify(args: argparse.Namespace) -> int:
     params = _names(args.parameters)
     sensors = _names(args.sensors) or ALL_SENSORS
     mapping = load_mapping(args.mapping) if args.mapping else None
+    config = None
+    if args.config:
+        from .. import config as cfg
+        config = cfg.load(cfg.resolve_path(args.config))
+        if args.sensors:
+            raise ConfigError('--sensors and --config: the configuration names the sensors')
     res = identify(args.bags, params, sensors, lambda_mod=args.lambda_mod, reference=args.reference or (),
-                    lam=args.lam, mapping=mapping, center=args.center, T=args.T, propagation=args.propagation)
+                    lam=args.lam, mapping=mapping, center=args.center, T=args.T, propagation=args.propagation,
+                    config=config)
     out = Path(args.out) if args.out else Path('out/noise') / default_name(params, res.lam, args.lambda_mod)
     if out.is_dir() or str(args.out or '').endswith('/'):
         out = out / default_name(params, res.lam, args.lambda_mod)
@@ -111,7 +118,7 @@ def cmd_identify(args: argparse.Namespace) -> int:
 def cmd_replay(args: argparse.Namespace) -> int:
     from .replay import replay
     res = replay(args.bag, args.config, args.out, mapping=args.mapping, noise=args.noise, csv=not args.no_csv,
-                 plots=not args.no_plots, overwrite=args.force, keep_table=False,
+                 plots=not args.no_plots, overwrite=args.force, keep_table=False, baseline=args.baseline,
                  progress=None if args.quiet else (lambda m: print(m, file=sys.stderr)))
     s = res.summary
     st = s['steps']
@@ -164,9 +171,14 @@ def add_commands(sub: argparse._SubParsersAction) -> None:
     i.add_argument('--mapping', default=None, help='mapping file for bags with other topics')
     i.add_argument('--center', action='store_true', help='covariances about the mean instead of second moments')
     i.add_argument('--T', type=float, default=None, help='sample time, s (default: from the bag)')
-    i.add_argument('--propagation', default='rk4/interval',
+    i.add_argument('--config', default=None,
+                   help='your estimator configuration: its vehicle, sensors (positions from the mapping where it '
+                        'gives them), model options and filter form every residual; a log without ground truth '
+                        'then gets R from its own noise floors and Q from your vehicle (see docs)')
+    i.add_argument('--propagation', default=None,
                    help="the filter's filter.discretisation/filter.inputs, whose model errors Q and S describe: "
-                        "rk4/interval (default), rk4/held, euler/interval or euler/held (the paper's (21))")
+                        "rk4/interval (default; with --config the configuration's), rk4/held, euler/interval or "
+                        "euler/held (the paper's (21))")
     i.add_argument('--out', '-o', default=None, help='output file or folder (default: out/noise/<name>.yaml)')
     i.set_defaults(func=cmd_identify)
 
@@ -177,6 +189,9 @@ def add_commands(sub: argparse._SubParsersAction) -> None:
     r.add_argument('--mapping', default=None, help='mapping file (default: the suite\'s own topics)')
     r.add_argument('--noise', default=None, help='noise-matrix file (default: the configuration\'s noise.file)')
     r.add_argument('--no-plots', action='store_true')
+    r.add_argument('--baseline', choices=('linear',), default=None,
+                   help='also run the linear speed-scheduled Kalman filter (linear tyres, the EKF\'s noise for its '
+                        'states) on the same timeline: linear_* columns and RMS errors beside the EKF\'s')
     r.add_argument('--no-csv', action='store_true')
     r.add_argument('--force', action='store_true', help='replace outputs in a non-empty --out')
     r.add_argument('--quiet', action='store_true')

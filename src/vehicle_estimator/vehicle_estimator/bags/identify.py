@@ -24,6 +24,7 @@ from typing import Any
 import numpy as np
 
 from .. import interface as itf
+from ..config import EstimatorConfig
 from ..filters import EKFOptions, NoiseMatrices
 from ..identification import ReferenceRun, ReferenceRunError, Residuals, ekf_residuals, identify, nominal
 from ..identification.reference import MIN_SAMPLES
@@ -187,52 +188,94 @@ def default_name(parameters: Sequence[str], lam: Any, lambda_mod: float | None) 
     return name + '.yaml'
 
 
+@dataclass
+class Setting:
+    """What the residuals are formed with: the sensors, the adapted parameters, the observer
+    and the filter's propagation (from a configuration, or the built-in vehicle)."""
+
+    sensors: tuple[str, ...]
+    parameters: tuple[str, ...]
+    config: EstimatorConfig | None
+    propagation: str
+
+    def system(self, used: Sequence[str]) -> ObserverSystem:
+        if self.config is None:
+            return ObserverSystem(SensorSet.from_names(used), self.parameters)
+        c = self.config
+        return ObserverSystem(c.sensors, self.parameters, c.eta, c.model)
+
+    def options(self, T: float) -> EKFOptions:
+        discretisation, _, inputs = self.propagation.partition('/')
+        if self.config is None:
+            return EKFOptions(T=T, discretisation=discretisation, inputs=inputs)
+        if not math.isclose(self.config.filter.T, T, rel_tol=1e-6):
+            raise IdentifyError(f'{self.config.source}: filter.T = {self.config.filter.T} s, but the bags sample every '
+                                f'{T:g} s')
+        return self.config.filter
+
+
+def setting(config: EstimatorConfig | None, sensors: Sequence[str], parameters: Sequence[str],
+            propagation: str | None, mapping: mp.BagMapping | None) -> Setting:
+    """The ``Setting`` of an identification; with ``config`` its sensors (with the mapping's
+    positions), adapted parameters and propagation unless given."""
+    if config is None:
+        propagation = propagation or 'rk4/interval'
+        discretisation, _, inputs = propagation.partition('/')
+        try:
+            EKFOptions(discretisation=discretisation, inputs=inputs)
+        except ValueError as exc:
+            raise IdentifyError(f'propagation {propagation!r}: {exc}') from None
+        return Setting(tuple(sensors), tuple(parameters), None, propagation)
+    from .replay import configure
+    if mapping is not None:
+        config = configure(config, mapping.for_sensors(config.sensors.names,
+                                                      {s.name: s.kind for s in config.sensors.sensors}))
+    own = f'{config.filter.discretisation}/{config.filter.inputs}'
+    if propagation not in (None, own):
+        raise IdentifyError(f'--propagation {propagation} contradicts the configuration\'s filter ({own})')
+    return Setting(config.sensors.names, tuple(parameters) or config.adapted_names, config, own)
+
+
 def run(bags: Sequence[str | os.PathLike], parameters: Sequence[str] = (), sensors: Sequence[str] = ALL_SENSORS,
         lambda_mod: float | None = None, reference: Sequence[str | os.PathLike] = (), lam: float | None = None,
         mapping: mp.BagMapping | None = None, center: bool = False, T: float | None = None,
-        reference_mapping: mp.BagMapping | None = None, propagation: str = 'rk4/interval') -> Identification:
+        reference_mapping: mp.BagMapping | None = None, propagation: str | None = None,
+        config: EstimatorConfig | None = None) -> Identification:
     """Identify (or, with ``lambda_mod``, build nominal) noise matrices from bags. ``mapping``
     applies to ``bags``, ``reference_mapping`` to ``reference`` (None: the suite's own topics).
     ``propagation``: the filter's ``discretisation/inputs`` the model errors are formed with (the
-    filter that loads the matrices must propagate so)."""
-    discretisation, _, inputs = propagation.partition('/')
-    try:
-        EKFOptions(discretisation=discretisation, inputs=inputs)
-    except ValueError as exc:
-        raise IdentifyError(f'propagation {propagation!r}: {exc}') from None
+    filter that loads the matrices must propagate so). ``config``: the user's configuration
+    (vehicle, sensors and positions, model options, propagation), which every residual is formed
+    with; logs without ground truth then get the log-only design (``log_design``)."""
+    st = setting(config, sensors, parameters, propagation, mapping)
     if not bags and not reference:
         raise IdentifyError('no bags given')
-    parameters = tuple(parameters)
-    logs = [bag_runs(b, parameters, sensors, mapping, T) for b in bags]
-    refs = [bag_runs(b, parameters, sensors, reference_mapping, T) for b in reference]
+    logs = [bag_runs(b, st.parameters, st.sensors, mapping, T) for b in bags]
+    refs = [bag_runs(b, st.parameters, st.sensors, reference_mapping, T) for b in reference]
     warnings = [w for b in logs + refs for w in b.warnings]
     with_truth = [b for b in logs + refs if b.has_truth]
     without = [b for b in logs + refs if not b.has_truth]
-    if lambda_mod is None and without:
-        raise IdentifyError(
-            f'no ground truth ({itf.TOPIC_GROUND_TRUTH} or a truth mapping) in {", ".join(b.path for b in without)}; '
-            f'identified matrices need it. For a log without ground truth build nominal matrices from a reference '
-            f'run: --lambda-mod 0.5 --reference bags/noise_identification_seed1')
-    if not with_truth:
-        raise IdentifyError('none of the bags has ground truth; nominal matrices need a reference run with it: give '
-                            '--reference BAG (e.g. bags/noise_identification_seed1)')
-    # the sensor set: present in every bag (the logs without truth decide for nominal matrices)
-    used = tuple(s for s in sensors if all(s in b.sensors for b in logs + refs))
-    if not used:
-        raise IdentifyError('no sensor channel is present in every bag')
-    dropped = [s for s in sensors if s not in used and all(s not in w for w in warnings)]
-    if dropped:
-        warnings.append(f'sensor(s) {", ".join(dropped)} not in every bag: identified without them')
     Ts = sorted({round(b.T, 9) for b in logs + refs})
     if len(Ts) > 1:
         raise IdentifyError(f'bags have different sample times {Ts} s; identify them separately')
-    system = ObserverSystem(SensorSet.from_names(used), parameters)
+    if lambda_mod is None and without and st.config is not None and not with_truth:
+        return _log_only(without, st, mapping, Ts[0], warnings)
+    if lambda_mod is None and without:
+        raise IdentifyError(
+            f'no ground truth ({itf.TOPIC_GROUND_TRUTH} or a truth mapping) in {", ".join(b.path for b in without)}; '
+            f'identified matrices need it. For a log without ground truth give your configuration (--config: R from '
+            f'the log, Q from your vehicle) or build nominal matrices from a reference run: --lambda-mod 0.5 '
+            f'--reference bags/noise_identification_seed1')
+    if not with_truth:
+        raise IdentifyError('none of the bags has ground truth; nominal matrices need a reference run with it: give '
+                            '--reference BAG (e.g. bags/noise_identification_seed1)')
+    used = _used_sensors(st, logs + refs, warnings)
+    system = st.system(used)
     res_list = []
     for b in with_truth:
         for r in b.runs:
             try:
-                res_list.append(ekf_residuals(r, system, EKFOptions(T=r.T, discretisation=discretisation,
-                                                                    inputs=inputs)))
+                res_list.append(ekf_residuals(r, system, st.options(r.T)))
             except ReferenceRunError as exc:
                 raise IdentifyError(f'{b.path}: {exc}') from None
     if not res_list:
@@ -243,21 +286,13 @@ def run(bags: Sequence[str | os.PathLike], parameters: Sequence[str] = (), senso
     if duration < SHORT_RUN_S:
         warnings.append(f'only {duration:.1f} s of data (< {SHORT_RUN_S:.0f} s): the matrices will be noisy; the '
                         f'paper identifies from a 15 s run')
-    lam_found = _lambda_of(with_truth, parameters)
+    lam_found = _lambda_of(with_truth, st.parameters)
     if lam is not None:
         lam_found = float(lam)
-    elif parameters and lam_found is None:
+    elif st.parameters and lam_found is None:
         warnings.append('lambda of the parameter perturbation is unknown (no run description in the bag); '
                         'give --lambda to record it')
-    src = [Path(b.path).name for b in with_truth]
-    seeds = sorted({b.description.get('seed') for b in with_truth if 'seed' in b.description})
-    meta: dict[str, Any] = {'filter': 'ekf', 'source': 'bags', 'bags': src}
-    if seeds:
-        meta['seed'] = seeds[0] if len(seeds) == 1 else seeds
-    if parameters:
-        meta['perturbed'] = list(parameters)
-        if lam_found is not None:
-            meta['lambda'] = lam_found
+    meta = _meta(with_truth, st, lam_found)
     if lambda_mod is None:
         nm = identify(pooled, center=center, meta=meta)
     else:
@@ -267,6 +302,60 @@ def run(bags: Sequence[str | os.PathLike], parameters: Sequence[str] = (), senso
     warnings += _stationarity(pooled)
     report = format_report(nm, pooled, logs + refs, warnings, lambda_mod)
     return Identification(nm, pooled, logs + refs, warnings, report, lam_found, lambda_mod)
+
+
+def _used_sensors(st: Setting, bags: Sequence[BagRuns], warnings: list[str]) -> tuple[str, ...]:
+    """The sensor set: present in every bag (with a configuration, every configured sensor)."""
+    used = tuple(s for s in st.sensors if all(s in b.sensors for b in bags))
+    if st.config is not None and used != st.sensors:
+        missing = [s for s in st.sensors if s not in used]
+        raise IdentifyError(f'configured sensor(s) {", ".join(missing)} not in every bag: map them (--mapping) or '
+                            f'leave them out of the configuration')
+    if not used:
+        raise IdentifyError('no sensor channel is present in every bag')
+    dropped = [s for s in st.sensors if s not in used and all(s not in w for w in warnings)]
+    if dropped:
+        warnings.append(f'sensor(s) {", ".join(dropped)} not in every bag: identified without them')
+    return used
+
+
+def _meta(bags: Sequence[BagRuns], st: Setting, lam: Any) -> dict[str, Any]:
+    meta: dict[str, Any] = {'filter': 'ekf', 'source': 'bags', 'bags': [Path(b.path).name for b in bags]}
+    seeds = sorted({b.description.get('seed') for b in bags if 'seed' in b.description})
+    if seeds:
+        meta['seed'] = seeds[0] if len(seeds) == 1 else seeds
+    if st.config is not None:
+        meta['config'] = st.config.source
+    if st.parameters:
+        meta['perturbed'] = list(st.parameters)
+        if lam is not None:
+            meta['lambda'] = lam
+    return meta
+
+
+def _log_only(logs: Sequence[BagRuns], st: Setting, mapping: mp.BagMapping | None, T: float,
+              warnings: list[str]) -> Identification:
+    """``log_design.design`` for logs without ground truth, with its report."""
+    from . import log_design
+    _used_sensors(st, logs, warnings)
+    seconds = {b.path: len(next(iter(b.sensor_data.values()), ())) * T for b in logs}
+    duration = sum(seconds.values())
+    if duration < SHORT_RUN_S:
+        warnings.append(f'only {duration:.1f} s of log (< {SHORT_RUN_S:.0f} s): the noise floors and the Q scale '
+                        f'will be uncertain')
+    d = log_design.design([b.path for b in logs], st.config, mapping, [b.sensor_data for b in logs], T)
+    warnings += d.warnings
+    nm = d.noise
+    nm.meta.update({'filter': 'ekf', 'source': 'log-only', 'bags': [Path(b.path).name for b in logs],
+                    'config': st.config.source, 'noise_floor': d.floors})
+    lines = [f'Noise matrices: log-only; states {", ".join(nm.state_names)}; sensors {", ".join(nm.sensor_names)}; '
+             f'T = {T:g} s']
+    lines += [f'  {b.path}: {seconds[b.path]:.1f} s with every channel; ground truth: no' for b in logs]
+    lines += d.report()
+    lines.append('Warnings: ' + ('none' if not warnings else ''))
+    lines += [f'  - {w}' for w in warnings]
+    empty = Residuals(nm.state_names, nm.sensor_names, np.zeros((0, nm.n)), np.zeros((0, nm.m)), T, nm.propagation)
+    return Identification(nm, empty, list(logs), warnings, '\n'.join(lines), None, None)
 
 
 def _noise_floor_check(log: BagRuns, ref: Residuals) -> list[str]:

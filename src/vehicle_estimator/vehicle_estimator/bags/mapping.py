@@ -46,7 +46,10 @@ TIME_SOURCES = ('header', 'log')
 SAE_SIGN = {'accel_x': 1.0, 'accel_y': -1.0, 'gyro_x': 1.0, 'gyro_z': -1.0, 'speed': 1.0, 'steer': -1.0,
             'w': 1.0, 'u': 1.0, 'v': -1.0, 'p': 1.0, 'r': -1.0, 'roll': 1.0, 'sideslip': -1.0, 'load': 1.0,
             'parameter': 1.0}
+#: quantity of each truth channel; ``sideslip`` is at the reference point O (atan2(v, u)),
+#: ``sideslip_cog`` at the CoG (the estimate's ``sideslip_ref`` / ``sideslip_cog``)
 TRUTH_QUANTITIES = {'u': 'u', 'v': 'v', 'p': 'p', 'r': 'r', 'roll': 'roll', 'sideslip': 'sideslip',
+                    'sideslip_cog': 'sideslip',
                     'fz_front_left': 'load', 'fz_front_right': 'load', 'fz_rear_left': 'load',
                     'fz_rear_right': 'load'}
 DEFAULT_TIME_JUMP = 1.0
@@ -291,6 +294,7 @@ def default(bag_topics: set[str] | None = None, sensor_names: tuple[str, ...] | 
                    Source(itf.WHEEL_CHANNELS['front_right'].topic, 'front_right', quantity='w'))
     truth = {}
     if bag_topics is None or itf.TOPIC_GROUND_TRUTH in bag_topics:
-        truth = {k: Source(itf.TOPIC_GROUND_TRUTH, k, quantity=q) for k, q in TRUTH_QUANTITIES.items()}
+        truth = {k: Source(itf.TOPIC_GROUND_TRUTH, k, quantity=q) for k, q in TRUTH_QUANTITIES.items()
+                 if k != 'sideslip_cog'}             # the ground truth message has the sideslip at O
     tp = itf.TOPIC_TRUE_PARAMETERS if bag_topics is None or itf.TOPIC_TRUE_PARAMETERS in bag_topics else None
     return BagMapping(sensors, steer, w, {}, truth, tp, None, 'header', DEFAULT_TIME_JUMP, '<default mapping>')

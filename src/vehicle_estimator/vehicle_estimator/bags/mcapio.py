@@ -370,7 +370,9 @@ class McapReader:
                     if not head:
                         break          # no DataEnd/footer: an unfinished file, all records complete
                     if len(head) < 9:
-                        raise BagTruncatedError('file ends inside a record header')
+                        start, pos = pos, self.size
+                        raise BagTruncatedError(f'cut off: the file ends inside the header of a record that starts '
+                                                f'at byte {start}')
                     op, ln = _REC.unpack(head)
                     if op in (OP_DATA_END, OP_FOOTER):
                         break

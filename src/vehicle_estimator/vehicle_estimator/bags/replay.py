@@ -39,6 +39,8 @@ from .. import interface as itf
 from ..config import EstimatorConfig
 from ..estimator import Estimator
 from ..filters import NoiseMatrices
+from ..filters.linear_kf import SpeedScheduledFilter
+from ..model import PARAM_NAMES, STATE_NAMES, ObserverSystem
 from . import mapping as mp
 from ._csv import format_rows
 from .bagfile import OutputBag, open_bag
@@ -50,7 +52,14 @@ from .typestores import estimator_typestore
 
 OUTPUT_TOPICS = (itf.TOPIC_STATE, itf.TOPIC_PARAMETERS, itf.TOPIC_TYRE_LOADS, itf.TOPIC_INNOVATIONS)
 BLOCK = 2000          # steps run through the filter, serialised and written at a time (at most)
-STATE_KEYS = ('u', 'v', 'p', 'r', 'roll', 'sideslip')
+STATE_KEYS = ('u', 'v', 'p', 'r', 'roll', 'sideslip', 'sideslip_ref', 'sideslip_cog')
+#: the estimate column a truth channel is compared with, where the names differ: the truth's
+#: ``sideslip`` is at the reference point (mapping.TRUTH_QUANTITIES)
+TRUTH_ESTIMATE = {'sideslip': 'sideslip_ref'}
+#: the columns of the linear baseline (``replay(baseline='linear')``), ``linear_<name>``; its
+#: ``sideslip`` is at the reference point, as the truth's
+BASELINE_KEYS = ('v', 'p', 'r', 'roll', 'sideslip', 'sideslip_cog')
+BASELINES = ('linear',)
 WHEELS = ('front_left', 'front_right', 'rear_left', 'rear_right')
 
 
@@ -112,7 +121,8 @@ class _Table:
     parameter never given) are dropped then, rewriting the file (rare)."""
 
     def __init__(self, sensors: tuple[str, ...], params: tuple[str, ...], truth_names: list[str],
-                 param_truth: list[str], csv_path: Path | None, keep: bool, max_points: int) -> None:
+                 param_truth: list[str], csv_path: Path | None, keep: bool, max_points: int,
+                 baseline: bool = False) -> None:
         self.sensors = sensors
         self.params = params
         cols = ['t', 'stamp_ns', 'segment', 'steer', 'w']
@@ -122,15 +132,20 @@ class _Table:
         cols += [f'fz_{w}' for w in WHEELS] + [f'fz_{w}_std' for w in WHEELS]
         cols += [f'innov_{s}' for s in sensors] + [f'innov_{s}_std' for s in sensors]
         cols += [f'accepted_{s}' for s in sensors] + ['nis', 'dof', 'reset']
+        self.baseline = [f'linear_{k}' for k in BASELINE_KEYS] if baseline else []
+        cols += self.baseline
         self.n_base = len(cols)
         cols += [f'true_{n}' for n in truth_names] + [f'true_{p}' for p in param_truth]
         self.columns = cols
         index = {c: i for i, c in enumerate(cols)}
         pairs = [k for k in STATE_KEYS if k in truth_names] + [f'fz_{w}' for w in WHEELS if f'fz_{w}' in truth_names]
         pairs += list(param_truth)
-        self.pairs = [(c, index[c], index[f'true_{c}']) for c in pairs]
+        if self.baseline:
+            pairs += [f'linear_{k}' for k in BASELINE_KEYS if k in truth_names]
+        self.pairs = [(c, index[TRUTH_ESTIMATE.get(c, c)], index[f'true_{c.removeprefix("linear_")}']) for c in pairs]
         self.sq = dict.fromkeys(pairs, 0.0)
         self.n = dict.fromkeys(pairs, 0)
+        self.nis_sum, self.dof_sum, self.nis_steps = 0.0, 0, 0     # over the steps with a correction
         ints = {'stamp_ns', 'segment', 'dof', 'reset'} | {c for c in cols if c.startswith('accepted_')}
         self.fmts = ['%d' if c in ints else '%.10g' for c in cols]
         self.fmt = ','.join(self.fmts) + '\n'
@@ -154,7 +169,7 @@ class _Table:
         self.dropped: list[str] = []
 
     def add(self, blk: Any, stamps: np.ndarray, seg: int, steer: np.ndarray, w: np.ndarray, Y: np.ndarray,
-            truth: np.ndarray | None) -> None:
+            truth: np.ndarray | None, base: dict[str, np.ndarray] | None = None) -> None:
         K = len(stamps)
         if not K:
             return
@@ -193,11 +208,17 @@ class _Table:
         c += 3 * m
         arr[:, c] = blk.nis
         arr[:, c + 1] = blk.dof
+        corrected = np.asarray(blk.dof) > 0
+        self.nis_sum += float(np.sum(np.asarray(blk.nis)[corrected]))
+        self.dof_sum += int(np.sum(np.asarray(blk.dof)[corrected]))
+        self.nis_steps += int(corrected.sum())
         reset = np.zeros(K)
         for k, why in blk.events:
             if why:
                 reset[k] = 1
         arr[:, c + 2] = reset
+        for j, k in enumerate(BASELINE_KEYS if self.baseline else ()):
+            arr[:, c + 3 + j] = base[k]
         if truth is not None:
             arr[:, self.n_base:] = truth
         for name, i, j in self.pairs:
@@ -255,10 +276,40 @@ class _Table:
         arr = np.vstack(self.kept) if self.kept else np.zeros((0, len(self.columns)))
         return {c: arr[:, i] for i, c in enumerate(self.columns) if c not in self.dropped}
 
+    def consistency(self) -> dict[str, Any]:
+        """The mean NIS over the corrected steps against its 95 % chi-square band (a filter whose
+        Q, R fit the log has its mean NIS inside)."""
+        n = self.nis_steps
+        if not n:
+            return {'steps': 0}
+        from scipy.stats import chi2
+        lo, hi = (float(chi2.ppf(q, self.dof_sum)) / n for q in (0.025, 0.975))
+        mean = self.nis_sum / n
+        return {'steps': n, 'mean_nis': mean, 'mean_dof': self.dof_sum / n, 'band_95': [lo, hi],
+                'inside_band': bool(lo <= mean <= hi)}
+
     def rms(self) -> dict[str, Any]:
         gone = {c[len('true_'):] for c in self.dropped}
         return {c: {'rms': float(np.sqrt(self.sq[c] / self.n[c])), 'samples': int(self.n[c])}
                 for c in self.sq if self.n[c] and c not in gone}
+
+
+def _baseline(config: EstimatorConfig, noise: NoiseMatrices) -> SpeedScheduledFilter:
+    """The linear baseline for ``config``, with the EKF's noise for its states."""
+    system = ObserverSystem(config.sensors, (), config.eta, config.model)
+    return SpeedScheduledFilter(system, noise.select(STATE_NAMES, config.sensors.names), config.filter.T)
+
+
+def _baseline_block(filt: SpeedScheduledFilter, config: EstimatorConfig, Y: np.ndarray, steer: np.ndarray,
+                    w: np.ndarray) -> dict[str, np.ndarray]:
+    """``filt`` over a block: v, p, r, roll and the sideslip at the reference point and at the
+    CoG (with the configured h, and the wheel speed as the forward speed)."""
+    z = np.array([filt.step(Y[k], float(steer[k]), float(w[k]))[0] for k in range(len(w))]).reshape(-1, 4)
+    r, v, p, roll = z.T
+    ureg = np.hypot(np.asarray(w, dtype=float), config.model.u_min)
+    h = float(config.eta[PARAM_NAMES.index('h')])
+    return {'v': v, 'p': p, 'r': r, 'roll': roll, 'sideslip': np.arctan2(v, ureg),
+            'sideslip_cog': np.arctan2(v - h * p, ureg)}
 
 
 def _csv_lines(arr: np.ndarray, is_int: np.ndarray, fmt: str, stamps: np.ndarray) -> bytes:
@@ -334,7 +385,7 @@ def replay(bag_path: str | os.PathLike, config: EstimatorConfig | dict | str | o
            mapping: mp.BagMapping | str | os.PathLike | None = None, noise: NoiseMatrices | str | None = None,
            csv: bool = True, plots: bool = True, overwrite: bool = False, keep_table: bool = True,
            progress: Callable[[str], None] | None = None, batch_messages: int = 20000,
-           block_steps: int = BLOCK) -> ReplayResult:
+           block_steps: int = BLOCK, baseline: str | None = None) -> ReplayResult:
     """Replay ``bag_path`` through the EKF configured by ``config``; outputs under ``out``.
 
     The bag is streamed: read and decoded in batches of about ``batch_messages`` messages, the
@@ -342,7 +393,11 @@ def replay(bag_path: str | os.PathLike, config: EstimatorConfig | dict | str | o
     written in blocks of at most ``block_steps`` steps, so memory does not grow with the log
     (the outputs do not depend on either size). ``keep_table``: the result's ``table`` holds
     every step (memory grows with the log); False keeps only the rows plotted (at most
-    ``plots.MAX_POINTS``), for long logs."""
+    ``plots.MAX_POINTS``), for long logs. ``baseline='linear'``: the linear speed-scheduled
+    Kalman filter (``filters.linear_kf.SpeedScheduledFilter``) on the same timeline, with the
+    EKF's noise for its states; its estimates and RMS errors beside the EKF's (``linear_*``)."""
+    if baseline not in (None, *BASELINES):
+        raise BagError(f'baseline {baseline!r}: valid choices: {", ".join(BASELINES)}')
     t_start = time.perf_counter()
     say = progress or (lambda _msg: None)
     if isinstance(config, dict):
@@ -382,7 +437,7 @@ def replay(bag_path: str | os.PathLike, config: EstimatorConfig | dict | str | o
     bounds = {a.name: (a.lower, a.upper) for a in config.adapted}
     gate = _gate(config, noise)
     table = _Table(config.sensors.names, tuple(adapted), truth_names, param_truth,
-                   out / 'estimates.csv' if csv else None, keep_table, MAX_POINTS)
+                   out / 'estimates.csv' if csv else None, keep_table, MAX_POINTS, baseline is not None)
     outbag = OutputBag(out / 'estimates', {t: itf.MESSAGE_TYPES[t] for t in OUTPUT_TOPICS}, store,
                        custom_data={'vehicle_estimator': yaml.safe_dump(
                            {'source': 'vehicle-estimator replay', 'bag': str(Path(bag_path)),
@@ -396,12 +451,13 @@ def replay(bag_path: str | os.PathLike, config: EstimatorConfig | dict | str | o
     implausible: dict[str, int] = {}
     finite = dict.fromkeys(truth_chans, False)
     timing = dict.fromkeys(('decode', 'timeline', 'filter', 'table', 'sink'), 0.0)
-    state: dict[str, Any] = {'segment': -1, 'est': None, 'steps': 0}
+    state: dict[str, Any] = {'segment': -1, 'est': None, 'base': None, 'steps': 0}
 
     def run(blocks) -> None:
         for sb in blocks:
             if sb.segment != state['segment']:
                 state['segment'], state['est'] = sb.segment, Estimator(config, noise)
+                state['base'] = _baseline(config, state['est'].noise) if baseline else None
             v = sb.values
             for a in range(0, len(sb.stamps), block_steps):
                 b = min(a + block_steps, len(sb.stamps))
@@ -413,7 +469,8 @@ def replay(bag_path: str | os.PathLike, config: EstimatorConfig | dict | str | o
                 writer.write(blk, stamps)
                 t0 = time.perf_counter()
                 truth = np.column_stack([v[c][a:b] for c in truth_chans]) if truth_chans else None
-                table.add(blk, stamps, sb.segment, steer, w, Y, truth)
+                base = None if state['base'] is None else _baseline_block(state['base'], config, Y, steer, w)
+                table.add(blk, stamps, sb.segment, steer, w, Y, truth, base)
                 for k, why in blk.events:
                     if why:
                         events.append({'segment': sb.segment, 'stamp_ns': int(stamps[k]), 'event': str(why)})
@@ -490,6 +547,7 @@ def replay(bag_path: str | os.PathLike, config: EstimatorConfig | dict | str | o
         paths['csv'] = csv_path
     warnings += tl.warnings
     summary = _summary(bag_path, config, bm, plan, read, tl, counts, bad, table.count, table.rms(), events, warnings)
+    summary['consistency'] = table.consistency()
     t4 = time.perf_counter()
     if plots and len(tab['t']):
         from .plots import plot_all

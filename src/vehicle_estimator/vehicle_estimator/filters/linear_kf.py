@@ -120,3 +120,69 @@ class LinearKalmanFilter:
 
     def sensors(self, z: np.ndarray, delta: np.ndarray) -> np.ndarray:
         return self.model.y0 + z @ self.model.C.T + np.outer(delta, self.model.D)
+
+
+class SpeedScheduledFilter:
+    """The linear baseline a user would write for a log: the model of ``LinearModel`` rebuilt at
+    the current speed (the wheel-speed input w, in steps of ``speed_step``), a Kalman filter with
+    a time-varying gain, readings that are missing skipped, on the EKF's timeline. Its noise is
+    the EKF's for these states (``noise``: 5-state matrices of the one-sample model errors;
+    the discrete process noise T^2 Q, the cross covariance T S), so that the two differ only in
+    the model: linear tyres, no speed state, no load transfer.
+
+    ``step(y, steer, w)`` propagates from the previous sample (predict, with its inputs and the
+    decorrelation of S) and corrects with ``y``; it returns z_k(+) = [r, v, p, roll] and its std."""
+
+    def __init__(self, system: ObserverSystem, noise: NoiseMatrices, T: float, speed_step: float = 0.5,
+                 P0: np.ndarray | None = None) -> None:
+        if system.n != 5:
+            raise FilterError('the linear baseline is built from the observer without parameter states')
+        idx = [noise.state_names.index(s) for s in LINEAR_STATES]
+        self.system, self.T, self.speed_step = system, float(T), float(speed_step)
+        self.Q = T * T * noise.Q[np.ix_(idx, idx)]
+        self.S = T * noise.S[idx]
+        self.R = noise.R
+        self._models: dict[int, LinearModel] = {}
+        self.P0 = np.diag([0.05, 0.2, 0.1, 0.02]) ** 2 if P0 is None else np.asarray(P0, dtype=float)
+        self.reset()
+
+    def reset(self) -> None:
+        self.z = np.zeros(4)
+        self.P = self.P0.copy()
+        self._prev: tuple[LinearModel, float, np.ndarray, np.ndarray] | None = None
+
+    def model(self, w: float) -> LinearModel:
+        """The model at the speed bin of ``w`` (at least 1 m/s: the slips diverge at standstill)."""
+        key = int(round(max(abs(w), 1.0) / self.speed_step))
+        if key not in self._models:
+            self._models[key] = LinearModel.from_system(self.system, key * self.speed_step * np.sign(w or 1.0), self.T)
+        return self._models[key]
+
+    def step(self, y: np.ndarray, steer: float, w: float) -> tuple[np.ndarray, np.ndarray]:
+        if self._prev is not None:
+            mdl, delta, e, used = self._prev
+            A, B = mdl.A, mdl.B
+            Q, G, corr = self.Q, mdl.A, np.zeros(4)
+            if used.any():
+                Su, Ru = self.S[:, used], self.R[np.ix_(used, used)]
+                SRinv = np.linalg.solve(Ru, Su.T).T
+                G = A - SRinv @ mdl.C[used]
+                Q = self.Q - SRinv @ Su.T
+                corr = SRinv @ e
+            self.z = A @ self.z + B * delta + corr
+            self.P = G @ self.P @ G.T + 0.5 * (Q + Q.T)
+        mdl = self.model(w)
+        y = np.asarray(y, dtype=float)
+        used = np.isfinite(y)
+        e = np.zeros(0)
+        if used.any():
+            C = mdl.C[used]
+            e = y[used] - (mdl.y0[used] + C @ self.z + mdl.D[used] * steer)
+            Sm = C @ self.P @ C.T + self.R[np.ix_(used, used)]
+            K = np.linalg.solve(Sm, C @ self.P).T
+            self.z = self.z + K @ e
+            IKC = np.eye(4) - K @ C
+            self.P = IKC @ self.P @ IKC.T + K @ self.R[np.ix_(used, used)] @ K.T
+            e = y[used] - (mdl.y0[used] + C @ self.z + mdl.D[used] * steer)
+        self._prev = (mdl, float(steer), e, used)
+        return self.z.copy(), np.sqrt(np.maximum(np.diag(self.P), 0.0))

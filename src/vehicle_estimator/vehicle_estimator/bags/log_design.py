@@ -1,0 +1,209 @@
+"""Noise matrices for a log without ground truth, from the log and the configured vehicle
+(``vehicle-estimator identify LOG --config CONFIG``): the design a user has when there is no
+reference run of his car.
+
+* **A reference run of a vehicle like the configured one**: the source simulator drives a
+  vehicle derived from the configuration (``SourceParams.like_observer``) through the
+  noise-identification manoeuvre, and every configured sensor is read noise-free at its
+  configured place on the body (``vehicle_source_sim.specific_force_at``). Its residuals along
+  the configured observer, with the filter's own propagation, give Q (the model error), S (its
+  correlation with the sensor-equation error) and R_model (the sensor-equation error: what the
+  observer's sensor equations miss, e.g. pitch in a longitudinal accelerometer).
+* **R from the log itself**: R = R_model + diag(floor^2), each sensor's white-noise floor
+  (``identification.noise_floor``, the spectrum above half the Nyquist frequency: sensor noise
+  and the vibration the model does not describe).
+* **Parameter states**: the random walk of their configured ``drift`` (``DEFAULT_DRIFT`` per
+  minute where none is set).
+* **A consistency check, and one scale**: a trial replay of the logs gives the mean NIS; where
+  it is outside its 95 % band, the model part (Q, S, R_model) is scaled by c, found by
+  bisection on log c within ``SCALE_RANGE``, so that the mean NIS equals its degrees of freedom.
+"""
+from __future__ import annotations
+
+import math
+import tempfile
+from collections.abc import Callable, Sequence
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from ..config import EstimatorConfig
+from ..filters import NoiseMatrices
+from ..filters.noise import random_walk
+from ..identification import ReferenceRun, ekf_residuals
+from ..identification.noise_floor import noise_floor
+from ..model import PARAM_NAMES, ObserverSystem
+from .errors import IdentifyError
+
+DEFAULT_DRIFT = 0.2             # per minute, for parameter states without a configured drift
+SCALE_RANGE = (1e-2, 1e2)       # of the model-error scale c
+FLOOR_RANGE = (0.7, 1.4)        # of the noise floors' variance scale k
+SCALE_STEPS = 10                # bisection steps on log10 c (a factor 10^(4/2^10) at the end)
+REFERENCE_SEED = 1              # of the simulated noise-identification run
+
+
+@dataclass
+class LogDesign:
+    noise: NoiseMatrices
+    floors: dict[str, float]                 # 1-sigma noise floor per sensor
+    scale: float                             # c, the factor of the reference's model error
+    trials: list[tuple[float, float, float]] = field(default_factory=list)   # (c, mean NIS, mean dof)
+    warnings: list[str] = field(default_factory=list)
+    floor_scale: float = 1.0                 # k, the factor of the noise floors' variance
+
+    def report(self) -> list[str]:
+        lines = ['Log-only design (no ground truth): Q, S and the sensor-equation part of R from a simulated vehicle '
+                 'like the configured one (noise-identification manoeuvre, the configured sensors at their places); '
+                 'R adds each sensor\'s noise floor from the logs (spectrum above half the Nyquist frequency)',
+                 '  noise floor (1 sigma) per sensor:']
+        lines += [f'    {s:>12s}  {v:.4g}' for s, v in self.floors.items()]
+        n, d = self.trials[0][1:]
+        scaled_by = (self.scale, self.floor_scale) != (1.0, 1.0)
+        lines.append(f'  trial replay: mean NIS {n:.3f} for {d:.2f} degrees of freedom'
+                     + (f'; outside its 95 % band, so the noise floors were scaled by k = {self.floor_scale:.3g} and the '
+                        f'model part by c = {self.scale:.3g} (NIS {self.trials[-1][1]:.3f})' if scaled_by
+                        else ' (inside its 95 % band)'))
+        return lines
+
+
+def sensor_floors(data: Sequence[dict[str, np.ndarray]], sensors: Sequence[str], T: float) -> dict[str, float]:
+    """The noise floor of each sensor, pooled over logs (mean of the variances, by samples)."""
+    out = {}
+    for s in sensors:
+        var = [(noise_floor(d[s], T) ** 2, len(d[s])) for d in data if s in d and len(d[s])]
+        var = [(v, n) for v, n in var if math.isfinite(v)]
+        out[s] = math.sqrt(sum(v * n for v, n in var) / sum(n for _, n in var)) if var else math.nan
+    return out
+
+
+def reference_run(config: EstimatorConfig, T: float) -> ReferenceRun:
+    """The noise-identification manoeuvre of a source vehicle like the configured one, with
+    every configured sensor read noise-free at its configured place."""
+    import vehicle_source_sim as vss
+    eq = {n: float(config.eta[i]) for i, n in enumerate(PARAM_NAMES)}
+    try:
+        params = vss.SourceParams.like_observer(eq)
+    except vss.ConfigError as exc:
+        raise IdentifyError(f'no source vehicle can be derived from the configuration ({exc})') from None
+    sim = vss.simulate('noise_identification', seed=REFERENCE_SEED, params=params, T=T)
+    run = ReferenceRun.from_sim(sim)
+    axle_x = {'front': params.b, 'rear': -params.c, 'cog': 0.0}
+    axis_z = {'front': params.h_rc_f, 'rear': params.h_rc_r, 'cog': params.roll_axis_height}
+    signals = {'gyro_x': sim.truth['p'], 'gyro_z': sim.truth['r'], 'speed': sim.truth['u']}
+    sensors = {}
+    for s in config.sensors.sensors:
+        if s.kind in signals:
+            sensors[s.name] = np.asarray(signals[s.kind], dtype=float)
+            continue
+        point = (axle_x[s.axle] + s.x, s.y, axis_z[s.axle] + s.z - params.h_cg)
+        sensors[s.name] = vss.specific_force_at(sim, point)[:, 0 if s.kind == 'accel_x' else 1]
+    return ReferenceRun(T, run.states, run.inputs, sensors, meta={'source': 'like the configured vehicle'})
+
+
+def initial_noise(config: EstimatorConfig, floors: dict[str, float], T: float) -> NoiseMatrices:
+    """Q, S, R_model from ``reference_run``, R_model + the floors, parameter states by their drift."""
+    bad = [s for s, v in floors.items() if not (math.isfinite(v) and v > 0)]
+    if bad:
+        raise IdentifyError(f'no noise floor for sensor(s) {", ".join(bad)}: each needs at least 4 s of finite '
+                            f'samples in the logs')
+    system = ObserverSystem(config.sensors, (), config.eta, config.model)
+    Q, R_model, S = ekf_residuals(reference_run(config, T), system, config.filter).second_moments()
+    names = config.sensors.names
+    floor_var = [floors[s] ** 2 for s in names]
+    nm = NoiseMatrices(config.state_names[:5], names, Q, R_model + np.diag(floor_var), S, T, kind='log-only',
+                       meta={'noise_floor_variance': floor_var},
+                       propagation=f'{config.filter.discretisation}/{config.filter.inputs}')
+    eta = dict(zip(PARAM_NAMES, config.eta))
+    for a in config.adapted:
+        drift = DEFAULT_DRIFT if a.drift is None else a.drift
+        nm = nm.with_random_walk(a.name, random_walk(drift, abs(float(eta[a.name])) or abs(a.initial), T))
+    return nm
+
+
+def scaled(nm: NoiseMatrices, c: float = 1.0, k: float = 1.0) -> NoiseMatrices:
+    """``nm`` with its model part times c (Q and S of the model states, R less the noise floors)
+    and the noise floors' variance times k (the parameter states' drift stays)."""
+    Q, S = nm.Q.copy(), nm.S.copy()
+    Q[:5, :5] *= c
+    S[:5] *= c
+    floors = np.diag(nm.meta['noise_floor_variance'])
+    R = c * (nm.R - floors) + k * floors
+    return NoiseMatrices(nm.state_names, nm.sensor_names, Q, R, S, nm.T, nm.kind,
+                         {**nm.meta, 'model_scale': c, 'floor_scale': k}, nm.propagation)
+
+
+def _bisect(f: Callable[[float], float], lo: float, hi: float) -> float | None:
+    """The root of the falling f on [lo, hi] (log10 scales), or None where f does not change sign."""
+    f_lo, f_hi = f(lo), f(hi)
+    if f_lo <= 0.0 or f_hi >= 0.0:
+        return None
+    for _ in range(SCALE_STEPS):
+        mid = 0.5 * (lo + hi)
+        if f(mid) > 0.0:
+            lo = mid
+        else:
+            hi = mid
+    return 0.5 * (lo + hi)
+
+
+def calibrate(nm: NoiseMatrices, nis_of: Callable[[NoiseMatrices], tuple[float, float, bool]]) -> LogDesign:
+    """``nm`` as it is where ``nis_of`` (mean NIS, mean dof, inside the 95 % band) finds it
+    consistent with the logs. Else the noise floors are scaled first, within ``FLOOR_RANGE``
+    (what their estimate and the white-noise reading leave open), then the model part within
+    ``SCALE_RANGE``, to the scale at which the mean NIS equals its degrees of freedom (the NIS
+    falls as either grows: the filter expects larger innovations)."""
+    trials = []
+
+    def nis(c: float, k: float) -> float:
+        n, d, _ = nis_of(scaled(nm, c, k))
+        trials.append((c, n, d))
+        return n / d - 1.0
+
+    n0, d0, inside = nis_of(nm)
+    trials.append((1.0, n0, d0))
+    if inside:
+        return LogDesign(nm, {}, 1.0, trials)
+    logk = _bisect(lambda x: nis(1.0, 10.0 ** x), *(math.log10(v) for v in FLOOR_RANGE))
+    if logk is not None:
+        return LogDesign(scaled(nm, 1.0, 10.0 ** logk), {}, 1.0, trials, floor_scale=10.0 ** logk)
+    k = FLOOR_RANGE[1] if n0 > d0 else FLOOR_RANGE[0]
+    logc = _bisect(lambda x: nis(10.0 ** x, k), *(math.log10(v) for v in SCALE_RANGE))
+    warnings = []
+    if logc is None:
+        logc = math.log10(SCALE_RANGE[1] if n0 > d0 else SCALE_RANGE[0])
+        warnings.append(f'the mean NIS ({n0:.2f} for {d0:.2f} degrees of freedom) cannot be brought to its degrees of '
+                        f'freedom by scaling the model error {SCALE_RANGE[0]:g}-{SCALE_RANGE[1]:g}x: the model or the '
+                        f'sensor noise does not fit this log; check the vehicle parameters and sensor positions')
+    c = 10.0 ** logc
+    if not warnings and not 0.2 <= c <= 5.0:
+        warnings.append(f'the model error of the simulated vehicle had to be scaled by {c:.3g} to fit the log: '
+                        f'check the configured vehicle parameters and sensor positions')
+    return LogDesign(scaled(nm, c, k), {}, c, trials, warnings, floor_scale=k)
+
+
+def design(bags: Sequence[str], config: EstimatorConfig, mapping, data: Sequence[dict[str, np.ndarray]],
+           T: float) -> LogDesign:
+    """The log-only matrices for ``bags`` (their sensor samples ``data``) and ``config``."""
+    from .replay import replay
+    floors = sensor_floors(data, config.sensors.names, T)
+    nm = initial_noise(config, floors, T)
+
+    def nis_of(candidate: NoiseMatrices) -> tuple[float, float, bool]:
+        nis = dof = steps = 0.0
+        with tempfile.TemporaryDirectory(prefix='vehicle-estimator-identify-') as tmp:
+            for i, bag in enumerate(bags):
+                res = replay(bag, config, f'{tmp}/{i}', mapping=mapping, noise=candidate, csv=False, plots=False)
+                c = res.summary['consistency']
+                if c.get('steps'):
+                    nis += c['mean_nis'] * c['steps']
+                    dof += c['mean_dof'] * c['steps']
+                    steps += c['steps']
+        if not steps:
+            raise IdentifyError('no step of the logs had a sensor to correct with: nothing to check the matrices by')
+        from scipy.stats import chi2
+        lo, hi = (chi2.ppf(q, dof) / steps for q in (0.025, 0.975))
+        return nis / steps, dof / steps, bool(lo <= nis / steps <= hi)
+
+    out = calibrate(nm, nis_of)
+    out.floors = floors
+    return out

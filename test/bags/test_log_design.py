@@ -1,0 +1,124 @@
+"""`identify --config`: residuals with the user's vehicle and sensors, and the log-only design
+for a log without ground truth (bags/log_design.py)."""
+from __future__ import annotations
+
+import importlib
+
+import numpy as np
+import pytest
+import yaml
+
+import vehicle_source_sim as vss
+from vehicle_estimator import bags
+from vehicle_estimator import config as C
+from vehicle_estimator import interface as itf
+from vehicle_estimator.bags.mapping import from_dict
+from vehicle_estimator.identification.noise_floor import noise_floor
+
+from .helpers import CONFIG
+
+identify = importlib.import_module('vehicle_estimator.bags.identify')
+SENSORS = ['ax_front', 'ay_front', 'ax_rear', 'ay_rear', 'roll_rate', 'yaw_rate']
+#: a vehicle unlike Table 1's: heavier, longer, stiffer in roll, rear tyres stiffer than the front
+CAR = vss.SourceParams(m=1400.0, Ixx=500.0, Izz=2300.0, b=1.15, c=1.45, Kf=50000.0, Kr=35000.0, C_alpha=55000.0,
+                       C_alpha_rear_ratio=1.3, h_cg=0.55, h_rc_f=0.08, h_rc_r=0.12)
+
+
+def car_config(tmp_path, sensors=SENSORS, noise=None):
+    raw = yaml.safe_load(CONFIG.read_text())
+    eq = CAR.observer_equivalent(h0=0.3)
+    raw['vehicle'] = {k: eq[k] for k in ('m', 'Ixx', 'Izz', 'Ixz', 'b', 'c', 'h', 'h0', 'hf', 'hr', 'tf', 'tr', 'Kf',
+                                         'Kr', 'Bf', 'Br', 'K_x', 'mu', 'C_alpha_f', 'C_alpha_r')}
+    raw['sensors'] = list(sensors)
+    raw['adapt'] = {}
+    raw.pop('noise')
+    if noise is not None:
+        raw['noise'] = {'file': str(noise)}
+    path = tmp_path / 'car.yaml'
+    path.write_text(yaml.safe_dump(raw))
+    return C.load(path), raw
+
+
+def suite_mapping(truth: bool = False, positions: dict | None = None) -> dict:
+    """The suite's own topics as a mapping file (dict), with or without the ground truth, with
+    sensor ``positions`` that override the configuration's."""
+    sensors = {n: {'topic': c.topic, 'field': c.field} for n, c in itf.SENSOR_CHANNELS.items()}
+    for n, pos in (positions or {}).items():
+        sensors[n]['position'] = pos
+    out = {'format': 'vehicle_estimator/bag_mapping', 'version': 1, 'sensors': sensors, 'inputs': {
+        'steer': {'topic': itf.TOPIC_STEER, 'field': 'angle'},
+        'w': {'front_left': {'topic': itf.TOPIC_WHEEL_SPEEDS, 'field': 'front_left'},
+              'front_right': {'topic': itf.TOPIC_WHEEL_SPEEDS, 'field': 'front_right'}}}}
+    if truth:
+        out['truth'] = {k: {'topic': itf.TOPIC_GROUND_TRUTH, 'field': k} for k in ('u', 'v', 'p', 'r', 'roll')}
+    return out
+
+
+def no_truth_mapping():
+    """The log as a car without a reference records it."""
+    return from_dict(suite_mapping())
+
+
+@pytest.fixture(scope='module')
+def car_log(tmp_path_factory):
+    sim = vss.simulate('cog_identification', seed=7, params=CAR, duration=40.0)
+    return sim, bags.write_sim_bag(sim, tmp_path_factory.mktemp('car') / 'log')
+
+
+def test_noise_floor_is_the_white_noise_under_manoeuvres(car_log):
+    sim, _ = car_log
+    for s in SENSORS:
+        e = sim.sensors[s] - sim.sensors_clean[s]
+        assert noise_floor(sim.sensors[s], sim.T) == pytest.approx(np.std(e), rel=0.1), s
+        assert noise_floor(sim.sensors_clean[s], sim.T) < 0.05 * np.std(e), s         # the manoeuvre is not noise
+
+
+def test_log_only_design_is_consistent_and_as_accurate_as_truth(car_log, tmp_path):
+    sim, bag = car_log
+    cfg, raw = car_config(tmp_path)
+    res = identify.run([bag], config=cfg, mapping=no_truth_mapping())
+    nm = res.noise
+    assert nm.kind == 'log-only' and nm.state_names == cfg.state_names and nm.sensor_names == cfg.sensors.names
+    assert nm.propagation == 'rk4/interval' and 'noise floor' in res.report
+    assert np.all(np.diag(nm.R) >= 0.69 * np.square([1.6, 1.6, 1.6, 1.6, 0.1, 0.1]))     # at least the floors
+    nm.save(tmp_path / 'log_only.yaml')
+    raw['noise'] = {'file': str(tmp_path / 'log_only.yaml')}
+    log_only = bags.replay(bag, raw, tmp_path / 'a', plots=False)
+    assert log_only.summary['consistency']['inside_band'], log_only.summary['consistency']
+    # the same vehicle's matrices identified with truth, on its own noise-identification run
+    ref = bags.write_sim_bag(vss.simulate('noise_identification', seed=1, params=CAR), tmp_path / 'ref')
+    identify.run([ref], config=cfg).noise.save(tmp_path / 'truth.yaml')
+    raw['noise'] = {'file': str(tmp_path / 'truth.yaml')}
+    truth = bags.replay(bag, raw, tmp_path / 'b', plots=False)
+    a, b = (r.summary['rms_vs_truth']['sideslip']['rms'] for r in (log_only, truth))
+    assert a <= 1.2 * b, (np.degrees(a), np.degrees(b))
+
+
+def test_identification_uses_the_configured_vehicle_and_sensor_positions(tmp_path):
+    sim = vss.simulate('noise_identification', seed=1, params=CAR, duration=6.0)
+    bag = bags.write_sim_bag(sim, tmp_path / 'ref')
+    cfg, _ = car_config(tmp_path)
+    own = identify.run([bag], config=cfg).noise
+    builtin = identify.run([bag]).noise                          # Table 1's vehicle: a larger model error
+    assert np.trace(own.Q) < 0.8 * np.trace(builtin.Q)
+    high = from_dict(suite_mapping(truth=True, positions={'ay_front': {'axle': 'front', 'z': 1.5}}))
+    j = cfg.sensors.names.index('ay_front')
+    elevated = identify.run([bag], config=cfg, mapping=high).noise
+    assert elevated.R[j, j] > 1.05 * own.R[j, j]                 # the wrong height shows as sensor error
+    with pytest.raises(bags.IdentifyError, match='--propagation euler/held contradicts'):
+        identify.run([bag], config=cfg, propagation='euler/held')
+
+
+def test_identify_cli_with_a_configuration(car_log, tmp_path, capsys):
+    from vehicle_estimator.cli import main
+    _, bag = car_log
+    cfg, raw = car_config(tmp_path)
+    mapping = tmp_path / 'mapping.yaml'
+    mapping.write_text(yaml.safe_dump(suite_mapping()))
+    out = tmp_path / 'noise.yaml'
+    assert main(['identify', str(bag), '--config', str(tmp_path / 'car.yaml'), '--mapping', str(mapping),
+                 '--out', str(out)]) == 0
+    text = capsys.readouterr().out
+    assert 'log-only' in text and 'trial replay: mean NIS' in text and out.is_file()
+    assert main(['identify', str(bag), '--config', str(tmp_path / 'car.yaml'), '--sensors', 'ax_front']) == 2
+    assert '--sensors and --config' in capsys.readouterr().err
