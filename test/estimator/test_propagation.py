@@ -166,3 +166,17 @@ def test_configured_drift_sets_the_random_walk_of_a_parameter(tmp_path):
     raw['adapt']['h']['process_std'] = 0.1
     with pytest.raises(ConfigError, match='unknown key.*process_std.*valid keys: initial, std, drift'):
         cfg.from_dict(raw, 'test', base_dir=tmp_path)
+
+
+def test_a_drifting_parameter_needs_no_block_in_the_noise_file(tmp_path):
+    raw = base()
+    raw['noise'] = {'file': str(tmp_path / 'n5.yaml')}
+    NoiseMatrices(('u', 'v', 'p', 'r', 'roll'), FOUR_ACCELEROMETERS, np.eye(5), np.eye(4), np.zeros((5, 4)), T,
+                  propagation='rk4/interval').save(tmp_path / 'n5.yaml')
+    raw['adapt']['h']['drift'] = 0.1
+    with pytest.raises(ConfigError, match=r"states \['b'\]"):                 # b has neither a block nor a drift
+        cfg.from_dict(raw, 'test', base_dir=tmp_path).load_noise()
+    raw['adapt']['b']['drift'] = 0.05
+    nm = cfg.from_dict(raw, 'test', base_dir=tmp_path).load_noise()
+    assert nm.state_names == ('u', 'v', 'p', 'r', 'roll', 'h', 'b')
+    assert nm.Q[6, 6] == pytest.approx(random_walk(0.05, 1.1, T)) and not nm.S[5:].any()

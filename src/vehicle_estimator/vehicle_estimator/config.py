@@ -67,24 +67,27 @@ class EstimatorConfig:
         return STATE_NAMES + self.adapted_names
 
     def load_noise(self) -> NoiseMatrices:
-        """The noise matrices for exactly the configured states and sensors."""
+        """The noise matrices for exactly the configured states and sensors (``select_noise``)."""
         if self.noise_file is None:
             raise ConfigError(f'{self.source}: noise.file is not set; identify matrices with '
                               f'`vehicle-estimator identify` or give a file')
         try:
-            nm = NoiseMatrices.load(self.noise_file).select(self.state_names, self.sensors.names)
+            return self.select_noise(NoiseMatrices.load(self.noise_file))
         except NoiseMatrixError as exc:
             raise ConfigError(f'{self.source}: noise.file: {exc}') from None
-        return self.apply_drift(nm)
 
-    def apply_drift(self, nm: NoiseMatrices) -> NoiseMatrices:
-        """``nm`` with the random walk of every adapted parameter that sets ``drift``
-        (``NoiseMatrices.with_random_walk``)."""
+    def select_noise(self, nm: NoiseMatrices) -> NoiseMatrices:
+        """``nm`` for the configured states and sensors, with the random walk of every adapted
+        parameter that sets ``drift`` (``NoiseMatrices.with_random_walk``): such a parameter
+        needs no block in the file."""
+        drifting = {a.name for a in self.adapted if a.drift is not None}
+        from_file = tuple(n for n in self.state_names if n not in drifting or n in nm.state_names)
+        nm = nm.select(from_file, self.sensors.names)
         for a in self.adapted:
             if a.drift is not None:
                 scale = abs(float(self.eta[PARAM_NAMES.index(a.name)]))
                 nm = nm.with_random_walk(a.name, random_walk(a.drift, scale, nm.T))
-        return nm
+        return nm.select(self.state_names, self.sensors.names)
 
 
 def _check_keys(section: Any, valid: tuple[str, ...], where: str) -> Mapping:

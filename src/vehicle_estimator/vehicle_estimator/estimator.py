@@ -123,8 +123,7 @@ class Estimator:
         for i, a in enumerate(config.adapted, start=5):
             self.system.lower[i] = a.lower
             self.system.upper[i] = a.upper
-        nm = config.load_noise() if noise is None else config.apply_drift(
-            noise.select(self.system.state_names, config.sensors.names))
+        nm = config.load_noise() if noise is None else config.select_noise(noise)
         self.noise = nm
         std = [config.initial_state_std[k] for k in STATE_FIELDS] + [a.std for a in config.adapted]
         self.P0 = np.diag(np.square(std))

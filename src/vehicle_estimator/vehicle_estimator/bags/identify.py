@@ -248,6 +248,8 @@ def run(bags: Sequence[str | os.PathLike], parameters: Sequence[str] = (), senso
     (vehicle, sensors and positions, model options, propagation), which every residual is formed
     with; logs without ground truth then get the log-only design (``log_design``)."""
     st = setting(config, sensors, parameters, propagation, mapping)
+    if T is None and st.config is not None:
+        T = st.config.filter.T                  # the filter's steps on the step topic, as the replay takes them
     if not bags and not reference:
         raise IdentifyError('no bags given')
     logs = [bag_runs(b, st.parameters, st.sensors, mapping, T) for b in bags]

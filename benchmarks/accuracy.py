@@ -1,0 +1,78 @@
+"""The accuracy suite (vehicle_estimator/experiments/accuracy.py): every vehicle, scenario and
+sensor set through the user's workflow; the table of docs/accuracy.md.
+
+    .venv/bin/python benchmarks/accuracy.py [--vehicles ...] [--scenarios ...] [--sensors imu 4acc]
+                                            [--work DIR] [--markdown docs/accuracy_table.md]
+
+Logs, configurations, mappings, noise files and replays are kept under --work (default: a
+temporary folder); the whole suite takes about 2 minutes on a 2-core machine.
+"""
+from __future__ import annotations
+
+import argparse
+import json
+import tempfile
+import time
+
+import numpy as np
+
+from machine import describe  # benchmarks/machine.py (run as a script from any folder)
+
+from vehicle_estimator.experiments import accuracy as acc
+
+VARIANTS = (('ekf_truth', 'EKF, truth matrices'), ('ekf_log', 'EKF, log-only matrices'), ('linear', 'linear KF'),
+            ('zero', 'sideslip = 0'))
+
+
+def table(rows: list[acc.Row]) -> list[str]:
+    lines = ['| vehicle | scenario | sensors | ' + ' | '.join(f'{label}: sideslip (deg)' for _, label in VARIANTS)
+             + ' | EKF/linear | EKF truth: v (m/s), r (rad/s), roll (rad) | mean NIS/dof (truth, log-only) |',
+             '|---|---|---|' + '---|' * (len(VARIANTS) + 3)]
+    for r in rows:
+        side = [np.degrees(r.rms[v]['sideslip']) if v in r.rms else np.nan for v, _ in VARIANTS]
+        e = r.rms['ekf_truth']
+        lines.append(f'| {r.vehicle} | {r.scenario} | {r.sensors} | ' + ' | '.join(f'{x:.3f}' for x in side)
+                     + f' | {side[0] / side[2]:.2f} | {e["v"]:.4f}, {e["r"]:.4f}, {e["roll"]:.5f} | '
+                     f'{r.nis.get("ekf_truth", np.nan):.2f}, {r.nis.get("ekf_log", np.nan):.2f} |')
+    return lines
+
+
+def stiffness_table(vehicles, sensor_sets, work) -> list[str]:
+    from pathlib import Path
+    lines = ['| vehicle | sensors | C_alpha_f: final ± 1σ (truth) | error | C_alpha_r: final ± 1σ (truth) | error |',
+             '|---|---|---|---|---|---|']
+    for vn in vehicles:
+        for s in sensor_sets:
+            r = acc.adapt_stiffness(acc.VEHICLES[vn], s, Path(work) / vn / f'noise_{s}_truth.yaml', Path(work))
+            lines.append(f'| {vn} | {s} | ' + ' | '.join(
+                f'{v["final"]:.0f} ± {v["std"]:.0f} ({v["truth"]:.0f}) | {100 * (v["final"] / v["truth"] - 1):+.1f} %'
+                for v in r.values()) + ' |')
+    return lines
+
+
+def main(argv=None) -> None:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument('--vehicles', nargs='+', default=list(acc.VEHICLES))
+    ap.add_argument('--scenarios', nargs='+', default=list(acc.SCENARIOS))
+    ap.add_argument('--sensors', nargs='+', default=list(acc.SENSOR_SETS))
+    ap.add_argument('--work', default=None)
+    ap.add_argument('--markdown', default=None, help='write the table here')
+    ap.add_argument('--json', default=None, help='write the rows here')
+    args = ap.parse_args(argv)
+    t0 = time.perf_counter()
+    with tempfile.TemporaryDirectory(prefix='accuracy-') as tmp:
+        work = args.work or tmp
+        rows = acc.suite(args.vehicles, args.scenarios, args.sensors, work)
+        stiff = stiffness_table(args.vehicles, args.sensors, work)
+    lines = [f'machine: {describe()}; {time.perf_counter() - t0:.0f} s', ''] + table(rows) + [''] + stiff
+    print('\n'.join(lines))
+    if args.markdown:
+        with open(args.markdown, 'w') as f:
+            f.write('\n'.join(lines) + '\n')
+    if args.json:
+        with open(args.json, 'w') as f:
+            json.dump([r.__dict__ for r in rows], f, indent=1)
+
+
+if __name__ == '__main__':
+    main()

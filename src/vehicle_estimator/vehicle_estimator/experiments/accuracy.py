@@ -1,0 +1,386 @@
+"""The accuracy suite: vehicles that are not the built-in one, through the user's workflow.
+
+Each vehicle drives each scenario in the source simulator; the run is written as a *foreign*
+log, the way a car records it: one IMU on the body at 100 Hz (``sensor_msgs/Imu``), two more
+accelerometer boxes above the axles (the paper's four accelerometers), a 20 Hz steering report
+in hand-wheel degrees with the SAE sign and 0.1 deg resolution, wheel speeds in rad/s at 50 Hz,
+an odometry speed, and a 100 Hz reference (as an optical sensor and an INS give it) on a vendor
+type. The estimator sees the log only through what a user writes for it -- a configuration
+with the vehicle's parameters, a mapping file -- and the commands ``vehicle-estimator identify``
+and ``replay`` (``run_workflow``), never through internal shortcuts:
+
+* **EKF, truth matrices**: ``identify --config`` on the vehicle's noise-identification run
+  with its reference (the design a user with a reference run has);
+* **EKF, log-only matrices**: ``identify --config`` on the vehicle's random-steer log without
+  its reference (R from the log, Q from a vehicle like the configured one), used for every
+  scenario of that vehicle;
+* **linear KF**: ``replay --baseline linear`` (the EKF's noise for its states);
+* **sideslip = 0**: what a vehicle reference would show without an estimator.
+
+``benchmarks/accuracy.py`` runs the whole suite and writes ``docs/accuracy.md``;
+``test/experiments/test_accuracy.py`` holds claims on a subset.
+"""
+from __future__ import annotations
+
+import math
+import zlib
+from collections.abc import Sequence
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import yaml
+
+DEG = math.pi / 180.0
+LOG_T = 0.01                 # s: the simulator's sample time, the IMU's rate
+FILTER_T = 0.02
+IMU_NOISE = {'accel': 0.1, 'gyro': 0.003}     # 1 sigma, m/s^2 and rad/s: an automotive MEMS IMU
+ODOM_NOISE = 0.05            # m/s
+STEER_RESOLUTION = 0.1       # deg of hand-wheel angle
+SENSOR_SETS = {
+    'imu': ('ax_imu', 'ay_imu', 'roll_rate', 'yaw_rate'),
+    '4acc': ('ax_front', 'ay_front', 'ax_rear', 'ay_rear'),
+}
+VENDOR_MSGS = {
+    'vendor_msgs/msg/SteeringReport': 'std_msgs/Header header\nfloat32 steering_wheel_angle\nuint8 status\n',
+    'vendor_msgs/msg/WheelSpeedReport': ('std_msgs/Header header\nfloat64 front_left\nfloat64 front_right\n'
+                                         'float64 rear_left\nfloat64 rear_right\n'),
+    'vendor_msgs/msg/ReferenceState': ('std_msgs/Header header\nfloat64 u\nfloat64 v\nfloat64 p\nfloat64 r\n'
+                                       'float64 roll\nfloat64 sideslip\nfloat64 sideslip_cog\n'),
+}
+TRUTH_FIELDS = ('u', 'v', 'p', 'r', 'roll', 'sideslip', 'sideslip_cog')
+
+
+@dataclass(frozen=True)
+class Vehicle:
+    """A source vehicle with what its log needs: the steering ratio, the IMU's place on the body
+    (x ahead of the CoG, z above the ground, m) and the speed its manoeuvres are driven at."""
+
+    name: str
+    description: str
+    params: dict[str, float]
+    steering_ratio: float = 15.0
+    imu_x: float = 0.2
+    imu_z: float = 0.45
+    speed: float = 20.0
+
+    def source(self):
+        import vehicle_source_sim as vss
+        return vss.SourceParams(**self.params)
+
+
+VEHICLES: dict[str, Vehicle] = {v.name: v for v in (
+    Vehicle('small_car', 'small hatchback: 1050 kg, short wheelbase, soft roll', dict(
+        m=1050.0, Ixx=380.0, Izz=1500.0, Iyy=1300.0, b=0.98, c=1.47, tf=1.46, tr=1.44, h_cg=0.53, h_rc_f=0.06,
+        h_rc_r=0.10, k_spring_f=20000.0, k_spring_r=17000.0, Kf=26000.0, Kr=18000.0, Bf=1600.0, Br=1400.0,
+        C_alpha=42000.0, C_alpha_rear_ratio=1.1, T_max=500.0), steering_ratio=15.5, imu_z=0.42),
+    Vehicle('suv', 'heavy SUV: 2300 kg, high CoG, soft tyres, mu 0.9', dict(
+        m=2300.0, Ixx=1100.0, Izz=4300.0, Iyy=3800.0, b=1.38, c=1.52, tf=1.65, tr=1.66, h_cg=0.74, h_rc_f=0.12,
+        h_rc_r=0.18, k_spring_f=42000.0, k_spring_r=45000.0, Kf=95000.0, Kr=70000.0, Bf=4000.0, Br=3600.0,
+        C_alpha=70000.0, C_alpha_rear_ratio=1.15, mu=0.9, T_max=1500.0, Cd=0.38, A_front=2.8),
+        steering_ratio=16.5, imu_z=0.62),
+    Vehicle('race_car', 'race car: 760 kg, low CoG, stiff roll, rear tyres 1.7x the front, mu 1.4', dict(
+        m=760.0, Ixx=220.0, Izz=950.0, Iyy=850.0, b=1.55, c=1.25, tf=1.62, tr=1.56, h_cg=0.32, h_rc_f=0.04,
+        h_rc_r=0.08, k_spring_f=60000.0, k_spring_r=65000.0, Kf=110000.0, Kr=90000.0, Bf=2500.0, Br=2300.0,
+        C_alpha=45000.0, C_alpha_rear_ratio=1.7, mu=1.4, T_max=900.0, Cd=0.9, A_front=1.5),
+        steering_ratio=10.0, imu_x=-0.3, imu_z=0.28, speed=25.0),
+    Vehicle('soft_roll', "Table 1's car with half its roll stiffness and damping", dict(
+        Kf=17000.0, Kr=11500.0, k_spring_f=12000.0, k_spring_r=9500.0, Bf=900.0, Br=900.0)),
+    Vehicle('stiff_roll', "Table 1's car with twice its roll stiffness, rear tyres 1.3x", dict(
+        Kf=68000.0, Kr=45000.0, Bf=2500.0, Br=2500.0, C_alpha_rear_ratio=1.3)),
+)}
+
+
+def scenario(name: str, vehicle: Vehicle):
+    """The scenarios of the suite, at the vehicle's speed (``vehicle_source_sim.Scenario``)."""
+    import vehicle_source_sim as vss
+    from vehicle_source_sim.scenarios import band_limited_noise, cruise_torque, fade_in
+
+    U = vehicle.speed
+
+    def step(rng, t, p):
+        return {'steer': 4.0 * DEG * np.clip((t - 1.0) / 0.15, 0.0, 1.0), 'drive_torque': np.full_like(t, cruise_torque(p, U))}
+
+    def sine_dwell(rng, t, p):           # NHTSA FMVSS 126: 0.7 Hz, a 0.5 s dwell at the second peak
+        f, A, t0 = 0.7, 3.0 * DEG, 1.0
+        s = np.where((t >= t0) & (t < t0 + 0.75 / f), A * np.sin(2 * np.pi * f * (t - t0)), 0.0)
+        dwell = (t >= t0 + 0.75 / f) & (t < t0 + 0.75 / f + 0.5)
+        s[dwell] = -A
+        back = (t >= t0 + 0.75 / f + 0.5) & (t < t0 + 1.0 / f + 0.5)
+        s[back] = A * np.sin(2 * np.pi * f * (t[back] - t0 - 0.5))
+        return {'steer': s, 'drive_torque': np.full_like(t, cruise_torque(p, U))}
+
+    def random_steer(rng, t, p, rms=1.6 * DEG, f_max=4.0):
+        dt = t[1] - t[0]
+        s = band_limited_noise(rng, len(t), dt, f_max, rms=rms) * fade_in(t, 0.5, 2.0)
+        return {'steer': s, 'drive_torque': np.full_like(t, cruise_torque(p, U))}
+
+    def brake_in_turn(rng, t, p):
+        s = 2.5 * DEG * fade_in(t, 0.5, 1.5)
+        tq = np.where((t >= 4.0) & (t < 6.5), -1.4 * p.m, cruise_torque(p, U))
+        return {'steer': s, 'drive_torque': tq}
+
+    def low_speed(rng, t, p):
+        dt = t[1] - t[0]
+        return {'steer': band_limited_noise(rng, len(t), dt, 1.5, rms=6.0 * DEG) * fade_in(t, 0.5, 2.0),
+                'drive_torque': np.full_like(t, cruise_torque(p, 7.0))}
+
+    table = {'step_steer': (8.0, U, step), 'sine_dwell': (8.0, U, sine_dwell), 'random_steer': (40.0, U, random_steer),
+             'brake_in_turn': (9.0, U, brake_in_turn), 'low_speed': (30.0, 7.0, low_speed)}
+    duration, speed, fn = table[name]
+    # the scenario's name keys its random inputs: equal seeds still give each scenario its own
+    return vss.Scenario(f'{vehicle.name}_{name}', duration, speed, fn, name, stream=zlib.crc32(name.encode()) & 0x7FFFFFFF)
+
+
+SCENARIOS = ('step_steer', 'sine_dwell', 'random_steer', 'brake_in_turn', 'low_speed')
+
+
+def simulate(vehicle: Vehicle, name: str, seed: int = 11):
+    """The vehicle through scenario ``name`` (or the simulator's own noise_identification), noise
+    free (the log writer adds the sensors' own noise)."""
+    import vehicle_source_sim as vss
+    sc = 'noise_identification' if name == 'noise_identification' else scenario(name, vehicle)
+    return vss.simulate(sc, seed=seed, params=vehicle.source(), T=LOG_T, noise=vss.NoiseConfig.zero())
+
+
+# -- the foreign log -------------------------------------------------------------------------------
+def _store():
+    from rosbags.typesys import Stores, get_types_from_msg, get_typestore
+    store = get_typestore(Stores.ROS2_JAZZY)
+    types: dict[str, Any] = {}
+    for name, text in VENDOR_MSGS.items():
+        types.update(get_types_from_msg(text, name))
+    store.register(types)
+    return store
+
+
+def imu_point(vehicle: Vehicle, params) -> tuple[float, float, float]:
+    """The IMU relative to the CoG (REP-103 body axes)."""
+    return vehicle.imu_x, 0.0, vehicle.imu_z - params.h_cg
+
+
+def write_log(sim, vehicle: Vehicle, path: str | Path, seed: int = 0, truth: bool = True) -> Path:
+    """``sim`` (sampled at ``LOG_T``) as a rosbag2/MCAP log of a car (see the module docstring)."""
+    import vehicle_source_sim as vss
+    from rosbags.rosbag2 import StoragePlugin, Writer
+
+    store = _store()
+    T = store.types
+    Header, Time, V3, Q = (T[n] for n in ('std_msgs/msg/Header', 'builtin_interfaces/msg/Time',
+                                          'geometry_msgs/msg/Vector3', 'geometry_msgs/msg/Quaternion'))
+    Imu, Steer, Wheels, Ref = (T[n] for n in ('sensor_msgs/msg/Imu', 'vendor_msgs/msg/SteeringReport',
+                                              'vendor_msgs/msg/WheelSpeedReport', 'vendor_msgs/msg/ReferenceState'))
+    Odom, PoseC, Pose, Point = (T[n] for n in ('nav_msgs/msg/Odometry', 'geometry_msgs/msg/PoseWithCovariance',
+                                               'geometry_msgs/msg/Pose', 'geometry_msgs/msg/Point'))
+    TwistC, Twist = T['geometry_msgs/msg/TwistWithCovariance'], T['geometry_msgs/msg/Twist']
+    p = sim.params
+    rng = np.random.default_rng(seed)
+    tr = sim.truth
+    n = sim.N
+    acc = {'imu': vss.specific_force_at(sim, imu_point(vehicle, p))}
+    for box, s in (('front', 'ax_front'), ('rear', 'ax_rear')):
+        acc[box] = vss.specific_force_at(sim, sim.sensor_positions[s])
+    acc = {k: a + rng.standard_normal(a.shape) * IMU_NOISE['accel'] for k, a in acc.items()}
+    gyro = np.column_stack([tr['p'], tr['q'], tr['r']]) + rng.standard_normal((n, 3)) * IMU_NOISE['gyro']
+    hand = np.round(-np.degrees(sim.sensors_clean['steer']) * vehicle.steering_ratio / STEER_RESOLUTION) * STEER_RESOLUTION
+    odom = tr['u'] + rng.standard_normal(n) * ODOM_NOISE
+    cov = np.zeros(9)
+    path = Path(path)
+    with Writer(path, version=8, storage_plugin=StoragePlugin.MCAP) as w:
+        conns = {t: w.add_connection(t, ty, typestore=store) for t, ty in (
+            ('/imu/data', 'sensor_msgs/msg/Imu'), ('/imu/front', 'sensor_msgs/msg/Imu'), ('/imu/rear', 'sensor_msgs/msg/Imu'),
+            ('/vehicle/steering_report', 'vendor_msgs/msg/SteeringReport'),
+            ('/vehicle/wheel_speed_report', 'vendor_msgs/msg/WheelSpeedReport'), ('/vehicle/odom', 'nav_msgs/msg/Odometry'))}
+        if truth:
+            conns['/reference/state'] = w.add_connection('/reference/state', 'vendor_msgs/msg/ReferenceState', typestore=store)
+        for k in range(n):
+            st = int(round(k * sim.T * 1e9))
+            h = Header(Time(st // 1_000_000_000, st % 1_000_000_000), 'base_link')
+            lt = st + 3_000_000                              # the recorder 3 ms behind the stamps
+
+            def put(topic, msg, typ):
+                w.write(conns[topic], lt, store.serialize_cdr(msg, typ))
+
+            for topic, box in (('/imu/data', 'imu'), ('/imu/front', 'front'), ('/imu/rear', 'rear')):
+                a = acc[box][k]
+                om = V3(*map(float, gyro[k])) if box == 'imu' else V3(math.nan, math.nan, math.nan)
+                put(topic, Imu(h, Q(0.0, 0.0, 0.0, 1.0), cov.copy(), om, cov.copy(), V3(*map(float, a)), cov.copy()),
+                    'sensor_msgs/msg/Imu')
+            if k % 5 == 0:
+                put('/vehicle/steering_report', Steer(h, np.float32(hand[k]), 1), 'vendor_msgs/msg/SteeringReport')
+            if k % 2 == 0:
+                rad = [float(sim.sensors_clean[f'wheel_speed_{wh}'][k]) / (p.R_f if wh[0] == 'f' else p.R_r)
+                       for wh in ('fl', 'fr', 'rl', 'rr')]
+                put('/vehicle/wheel_speed_report', Wheels(h, *rad), 'vendor_msgs/msg/WheelSpeedReport')
+                put('/vehicle/odom', Odom(h, 'base_link', PoseC(Pose(Point(0.0, 0.0, 0.0), Q(0.0, 0.0, 0.0, 1.0)),
+                                                                  np.zeros(36)),
+                                          TwistC(Twist(V3(float(odom[k]), 0.0, 0.0), V3(0.0, 0.0, 0.0)), np.zeros(36))),
+                    'nav_msgs/msg/Odometry')
+            if truth:
+                put('/reference/state', Ref(h, *(float(tr[f][k]) for f in TRUTH_FIELDS)), 'vendor_msgs/msg/ReferenceState')
+    return path
+
+
+# -- what the user writes --------------------------------------------------------------------------
+def config_dict(vehicle: Vehicle, sensors: str, adapt: dict | None = None) -> dict[str, Any]:
+    """The estimator configuration a user writes for the vehicle: its parameters (the source's
+    observer equivalent, with the source's own roll-axis height), the sensor set at its places."""
+    from ..model import PARAM_NAMES
+    p = vehicle.source()
+    eq = p.observer_equivalent()
+    vehicle_sec = {k: float(eq[k]) for k in PARAM_NAMES if k not in ('C_alpha', 'B', 'C', 'D', 'E')}
+    if sensors == 'imu':
+        x, _, z = imu_point(vehicle, p)
+        z_axis = vehicle.imu_z - p.roll_axis_height
+        sec = {'ax_imu': {'kind': 'accel_x', 'axle': 'cog', 'x': x, 'z': z_axis},
+               'ay_imu': {'kind': 'accel_y', 'axle': 'cog', 'x': x, 'z': z_axis},
+               'roll_rate': {}, 'yaw_rate': {}}
+    else:
+        import vehicle_source_sim as vss
+        lay = vss.SensorLayout()                 # the boxes above the axles (write_log's)
+        sec = {'ax_front': {'kind': 'accel_x', 'axle': 'front', 'z': lay.front_dz},
+               'ay_front': {'kind': 'accel_y', 'axle': 'front', 'z': lay.front_dz},
+               'ax_rear': {'kind': 'accel_x', 'axle': 'rear', 'z': lay.rear_dz},
+               'ay_rear': {'kind': 'accel_y', 'axle': 'rear', 'z': lay.rear_dz}}
+    return {'vehicle': vehicle_sec, 'sensors': sec, 'adapt': dict(adapt or {}),
+            'filter': {'T': FILTER_T}, 'input_timeout': 0.5, 'sideslip_point': 'reference'}
+
+
+def mapping_dict(vehicle: Vehicle, sensors: str, truth: bool) -> dict[str, Any]:
+    """The mapping file a user writes for the log."""
+    p = vehicle.source()
+    imu = {'ax_imu': ('/imu/data', 'linear_acceleration.x'), 'ay_imu': ('/imu/data', 'linear_acceleration.y'),
+           'roll_rate': ('/imu/data', 'angular_velocity.x'), 'yaw_rate': ('/imu/data', 'angular_velocity.z'),
+           'ax_front': ('/imu/front', 'linear_acceleration.x'), 'ay_front': ('/imu/front', 'linear_acceleration.y'),
+           'ax_rear': ('/imu/rear', 'linear_acceleration.x'), 'ay_rear': ('/imu/rear', 'linear_acceleration.y')}
+    out: dict[str, Any] = {
+        'format': 'vehicle_estimator/bag_mapping', 'version': 1, 'description': f'accuracy suite: {vehicle.name}',
+        'time': {'source': 'header', 'step_on': '/imu/data' if sensors == 'imu' else '/imu/front'},
+        'sensors': {s: {'topic': imu[s][0], 'field': imu[s][1]} for s in SENSOR_SETS[sensors]},
+        'inputs': {
+            'steer': {'topic': '/vehicle/steering_report', 'field': 'steering_wheel_angle',
+                      'scale': DEG / vehicle.steering_ratio, 'convention': 'SAE'},
+            'w': {'front_left': {'topic': '/vehicle/wheel_speed_report', 'field': 'front_left', 'scale': p.R_f},
+                  'front_right': {'topic': '/vehicle/wheel_speed_report', 'field': 'front_right', 'scale': p.R_f},
+                  'fallback': {'from': 'vehicle_speed', 'topic': '/vehicle/odom', 'field': 'twist.twist.linear.x'}}},
+    }
+    if truth:
+        out['truth'] = {k: {'topic': '/reference/state', 'field': k} for k in TRUTH_FIELDS}
+    return out
+
+
+# -- the workflow ----------------------------------------------------------------------------------
+@dataclass
+class Row:
+    vehicle: str
+    scenario: str
+    sensors: str
+    rms: dict[str, dict[str, float]] = field(default_factory=dict)    # variant -> quantity -> RMS
+    nis: dict[str, float] = field(default_factory=dict)               # variant -> mean NIS / dof
+
+
+def _cli(argv: Sequence[str]) -> None:
+    import contextlib
+    import io
+    from ..cli import main
+    out = io.StringIO()
+    with contextlib.redirect_stdout(out), contextlib.redirect_stderr(out):
+        rc = main(list(argv))
+    if rc:
+        raise RuntimeError(f'vehicle-estimator {" ".join(argv)} failed ({rc}):\n{out.getvalue()[-2000:]}')
+
+
+def _write(path: Path, data: dict) -> Path:
+    path.parent.mkdir(parents=True, exist_ok=True)
+    path.write_text(yaml.safe_dump(data, sort_keys=False))
+    return path
+
+
+def design_noise(vehicle: Vehicle, sensors: str, work: Path) -> dict[str, Path]:
+    """The two noise designs of a vehicle and sensor set, through ``identify --config``."""
+    d = work / vehicle.name
+    cfg = _write(d / f'config_{sensors}.yaml', config_dict(vehicle, sensors))
+    with_truth = _write(d / f'mapping_{sensors}_truth.yaml', mapping_dict(vehicle, sensors, True))
+    without = _write(d / f'mapping_{sensors}.yaml', mapping_dict(vehicle, sensors, False))
+    ref = d / 'noise_identification'
+    if not ref.exists():
+        write_log(simulate(vehicle, 'noise_identification', seed=1), vehicle, ref, seed=1)
+    log = d / 'random_steer'
+    if not log.exists():
+        write_log(simulate(vehicle, 'random_steer'), vehicle, log, seed=2)
+    out = {'truth': d / f'noise_{sensors}_truth.yaml', 'log': d / f'noise_{sensors}_log.yaml'}
+    _cli(['identify', str(ref), '--config', str(cfg), '--mapping', str(with_truth), '--out', str(out['truth'])])
+    _cli(['identify', str(log), '--config', str(cfg), '--mapping', str(without), '--out', str(out['log'])])
+    return out
+
+
+def evaluate(vehicle: Vehicle, name: str, sensors: str, noise: dict[str, Path], work: Path) -> Row:
+    """One scenario of the vehicle replayed with each design, and the linear baseline."""
+    from ..bags.replay import replay
+    d = work / vehicle.name
+    log = d / name
+    if not log.exists():
+        write_log(simulate(vehicle, name), vehicle, log, seed=3 + SCENARIOS.index(name))
+    mapping = d / f'mapping_{sensors}_truth.yaml'
+    row = Row(vehicle.name, name, sensors)
+    for variant, nf in noise.items():
+        cfg = config_dict(vehicle, sensors)
+        cfg['noise'] = {'file': str(nf)}
+        res = replay(log, cfg, d / f'out_{name}_{sensors}_{variant}', mapping=mapping, csv=False, plots=False,
+                     overwrite=True, baseline='linear' if variant == 'truth' else None)
+        rms = {k: v['rms'] for k, v in res.summary['rms_vs_truth'].items()}
+        row.rms[f'ekf_{variant}'] = {k: rms[k] for k in ('sideslip', 'v', 'r', 'roll')}
+        if variant == 'truth':
+            row.rms['linear'] = {k: rms[f'linear_{k}'] for k in ('sideslip', 'v', 'r', 'roll')}
+        c = res.summary['consistency']
+        row.nis[f'ekf_{variant}'] = c['mean_nis'] / c['mean_dof']
+    truth = _reference(log)
+    row.rms['zero'] = {'sideslip': float(np.sqrt(np.mean(truth ** 2)))}
+    return row
+
+
+def _reference(log: Path) -> np.ndarray:
+    """The reference sideslip of a log, at the filter's steps (every second IMU sample)."""
+    from rosbags.highlevel import AnyReader
+    out = []
+    with AnyReader([Path(log)]) as r:
+        conns = [c for c in r.connections if c.topic == '/reference/state']
+        for conn, _, raw in r.messages(connections=conns):
+            out.append(r.deserialize(raw, conn.msgtype).sideslip)
+    return np.asarray(out[::int(round(FILTER_T / LOG_T))])
+
+
+def suite(vehicles: Sequence[str], scenarios: Sequence[str], sensor_sets: Sequence[str], work: str | Path) -> list[Row]:
+    work = Path(work)
+    rows = []
+    for vn in vehicles:
+        vehicle = VEHICLES[vn]
+        for sensors in sensor_sets:
+            noise = design_noise(vehicle, sensors, work)
+            rows += [evaluate(vehicle, sc, sensors, noise, work) for sc in scenarios]
+    return rows
+
+
+#: the adapted pair of ``adapt_stiffness``: started 20 % low with a 30 % prior, drifting 5 % a minute
+STIFFNESS_START = 0.8
+STIFFNESS_PRIOR = 0.3
+STIFFNESS_DRIFT = 0.05
+
+
+def adapt_stiffness(vehicle: Vehicle, sensors: str, noise: Path, work: Path) -> dict[str, dict[str, float]]:
+    """C_alpha_f and C_alpha_r adapted on the vehicle's random-steer log from 20 % below their
+    value (the configured vehicle keeps the true values elsewhere): final value, 1 sigma and the
+    small-slip truth (the source tyres' cornering stiffness at their static load)."""
+    from ..bags.replay import replay
+    d = work / vehicle.name
+    eq = vehicle.source().observer_equivalent()
+    adapt = {k: {'initial': STIFFNESS_START * eq[k], 'std': STIFFNESS_PRIOR * eq[k], 'drift': STIFFNESS_DRIFT,
+                 'lower': 0.2 * eq[k], 'upper': 5.0 * eq[k]} for k in ('C_alpha_f', 'C_alpha_r')}
+    cfg = config_dict(vehicle, sensors, adapt)
+    cfg['vehicle'].update({k: STIFFNESS_START * eq[k] for k in adapt})       # what the user believes
+    cfg['noise'] = {'file': str(noise)}
+    res = replay(d / 'random_steer', cfg, d / f'out_stiffness_{sensors}', mapping=d / f'mapping_{sensors}.yaml',
+                 csv=False, plots=False, overwrite=True)
+    tab = res.table
+    return {k: {'final': float(tab[k][-1]), 'std': float(tab[f'{k}_std'][-1]), 'truth': float(eq[k])} for k in adapt}
