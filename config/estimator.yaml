@@ -72,3 +72,8 @@ input_timeout: 0.5          # s, steer / wheel speed older than this holds the e
 # (the CoG, whose lateral velocity has the roll term v - h p). Outputs carry both as sideslip_ref
 # and sideslip_cog.
 sideslip_point: reference
+# What cannot be true is caught before the filter sees it (null switches a check off): a steer
+# beyond full lock (rad, road wheel) or a wheel speed changing faster than wheel_accel x mu g is
+# rejected and the last accepted value held; a reading repeated exactly for frozen_after s is
+# taken as missing. Each is counted (/diagnostics, the replay's summary).
+input_limits: {steer: 0.7, wheel_accel: 10.0, frozen_after: 1.0}

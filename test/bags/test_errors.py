@@ -167,8 +167,9 @@ def test_cli_exit_status_2_with_the_message(test_bag, tmp_path, capsys):
 
 
 # -- timestamps going backwards ----------------------------------------------------------------
-def _rewrite(src, dst, edit, chunk_size=1 << 20):
-    """Copy a bag message by message through ``edit(list of (topic, type, t, raw))``."""
+def _rewrite(src, dst, edit, chunk_size=1 << 20, keep_topics=False):
+    """Copy a bag message by message through ``edit(list of (topic, type, t, raw))``; with
+    ``keep_topics`` every topic of ``src`` is declared in ``dst``, with messages or not."""
     from vehicle_estimator.bags.bagfile import OutputBag
     bag = bags.open_bag(src)
     res = bag.read()
@@ -176,8 +177,9 @@ def _rewrite(src, dst, edit, chunk_size=1 << 20):
     for tm in res.topics.values():
         msgs += [(tm.topic, tm.type, int(t), d, int(o)) for t, d, o in zip(tm.log_times, tm.datas, tm.order)]
     msgs.sort(key=lambda m: m[4])
+    declared = {m[0]: m[1] for m in msgs}
     msgs = edit([m[:4] for m in msgs])
-    types = {m[0]: m[1] for m in msgs}
+    types = declared if keep_topics else {m[0]: m[1] for m in msgs}
     with OutputBag(dst, types, chunk_size=chunk_size) as out:
         for topic, _, t, d in msgs:
             out.write(topic, t, d)
@@ -445,3 +447,70 @@ def test_an_error_of_the_batch_consumer_is_not_reported_as_bag_damage(test_bag, 
     with pytest.raises(ConsumerBug):
         reader.scan(on_batch=consumer, batch_messages=batch_messages)
     assert reader.scan().error is None                        # the file itself reads cleanly
+
+
+# -- degraded runs say so (issue 19) -----------------------------------------------------------
+ACCELS = ('ax_front', 'ay_front', 'ax_rear', 'ay_rear')
+
+
+def _no_accelerations(test_sim, tmp_path):
+    import copy
+    sim = copy.copy(test_sim)
+    sim.sensors = {k: (np.full_like(v, np.nan) if k in ACCELS else v) for k, v in test_sim.sensors.items()}
+    return bags.write_sim_bag(sim, tmp_path / 'no_acc')
+
+
+def _header_stamps(test_bag, tmp_path, stamp_of):
+    """Every input message restamped: ``stamp_of(i, n, t)`` of its index among its topic's ``n``."""
+    def edit(msgs):
+        n = {}
+        for m in msgs:
+            n[m[0]] = n.get(m[0], 0) + 1
+        seen, out = {}, []
+        for topic, typ, t, d in msgs:
+            i = seen[topic] = seen.get(topic, -1) + 1
+            out.append((topic, typ, t, _restamp(d, stamp_of(i, n[topic], t)) if topic.startswith('/vehicle/') else d))
+        return out
+    return _rewrite(test_bag, tmp_path / 'stamps', edit)
+
+
+DEGRADED = {
+    'every accelerometer NaN': (lambda sim, bag, tmp: _no_accelerations(sim, tmp), [f'sensor {s}: no finite reading at any step' for s in ACCELS]),
+    'a topic without messages': (
+        lambda sim, bag, tmp: _rewrite(bag, tmp / 'empty', lambda ms: [m for m in ms if m[0] != '/vehicle/accel/rear'],
+                                       keep_topics=True),
+        ['/vehicle/accel/rear: no messages in the bag', 'sensor ax_rear: no finite reading']),
+    'all stamps zero': (lambda sim, bag, tmp: _header_stamps(bag, tmp, lambda i, n, t: 0),
+                        ['/vehicle/accel/front:', 'dropped for their stamps']),
+    'stamps reversed': (lambda sim, bag, tmp: _header_stamps(bag, tmp, lambda i, n, t: (n - 1 - i) * 20_000_000),
+                        ['/vehicle/steer:', 'dropped for their stamps']),
+}
+
+
+@pytest.mark.parametrize('case', list(DEGRADED))
+def test_a_degraded_replay_says_so(case, test_sim, test_bag, config, noise_file, tmp_path):
+    make, words = DEGRADED[case]
+    bag = make(test_sim, test_bag, tmp_path)
+    try:
+        res = bags.replay(bag, config, tmp_path / 'out', noise=noise_file, plots=False)
+    except bags.BagError as exc:        # nothing to replay at all is an error, with its reason
+        pytest.fail(f'{case}: {exc}')
+    text = ' | '.join(res.summary['warnings'])
+    for w in words:
+        assert w in text, (case, res.summary['warnings'])
+    assert all(np.isfinite(res.table[k]).all() for k in ('u', 'v', 'h', 'b'))
+
+
+def test_the_clean_replay_has_no_warnings(replayed):
+    assert replayed.summary['warnings'] == []
+
+
+def test_strict_replay_fails_a_degraded_run_with_status_4(test_sim, test_bag, noise_file, tmp_path, capsys):
+    from vehicle_estimator.cli import main
+    bag = _no_accelerations(test_sim, tmp_path)
+    args = ['replay', str(bag), '--config', 'config/estimator.yaml', '--noise', str(noise_file), '--no-plots']
+    assert main(args + ['--out', str(tmp_path / 'lenient')]) == 0
+    capsys.readouterr()
+    assert main(args + ['--out', str(tmp_path / 'strict'), '--strict']) == 4
+    assert '--strict' in capsys.readouterr().err
+    assert (tmp_path / 'strict' / 'summary.yaml').is_file()       # the outputs are kept to look into

@@ -448,3 +448,62 @@ def test_a_burst_of_10x_the_rate_is_bounded_and_the_node_catches_up(burst):
     # outputs in stamp order, each once; what was not processed is accounted for as stamp gaps
     assert burst.stamps == sorted(set(burst.stamps)), summary
     assert int(d['samples_processed']) + int(d['samples_missed_stamp_gaps']) >= 0.98 * burst.sent, summary
+
+
+LOCKED = range(100, 250)           # the steering report stuck at 10 rad for 3 s (its limit switched off)
+
+
+@pytest.fixture(scope='module')
+def lost(ros_env, rclpy_context, scenario, tmp_path_factory):
+    """The scenario at real time with a steer lock the filter is not protected from: it diverges."""
+    folder = tmp_path_factory.mktemp('lost')
+    data = yaml.safe_load(scenario.cfg_path.read_text())
+    data['input_limits'] = {'steer': None}
+    cfg_path = folder / 'no_steer_limit.yaml'
+    cfg_path.write_text(yaml.safe_dump(data, sort_keys=False))
+    obs = Observer(rclpy_context)
+    ekf = NodeProcess('ekf_node', ros_env, ['--params-file', str(EKF_PARAMS), '-p', f'config:={cfg_path}',
+                                            '-p', 'input_reliability:=reliable', '-p', 'diagnostics_period:=0.2'],
+                      log=folder / 'ekf_node.log', cwd=ROOT)
+    sim = None
+    try:
+        obs.spin_until(lambda: obs.subs[I.TOPIC_STATE].get_publisher_count() > 0, 'waiting for the EKF outputs', [ekf])
+        sim = FakeSimulator(rclpy_context, obs.executor, 'lost_sim')
+        obs.spin_until(sim.matched, 'waiting for the EKF node on every input topic', [ekf])
+        next_t = time.monotonic()
+        for k in range(scenario.N):
+            msgs = I.sim_sample_messages(scenario.sim, k, stamp_ns(k))
+            if k in LOCKED:
+                msgs[I.TOPIC_STEER]['angle'] = 10.0
+            sim.publish(msgs)
+            next_t += 1 / RATE
+            obs.spin_until(lambda: time.monotonic() >= next_t, 'publishing', [ekf])
+        last = stamp_ns(scenario.N - 1)
+        obs.spin_until(lambda: obs.received[I.TOPIC_STATE] and I.stamp_ns(obs.received[I.TOPIC_STATE][-1]['header'])
+                       == last, 'the last estimate', [ekf], timeout=10)
+        n = len(obs.diagnostics)
+        obs.spin_until(lambda: len(obs.diagnostics) > n + 1, 'the diagnostics after the last sample', [ekf], timeout=5)
+        yield SimpleNamespace(received=list(obs.received[I.TOPIC_STATE]), diags=list(obs.diagnostics),
+                              alive=ekf.poll() is None, log=ekf.output())
+    finally:
+        ekf.stop(signal.SIGTERM)
+        if sim is not None:
+            sim.close()
+        obs.close()
+
+
+def test_a_diverged_node_reports_error_then_recovers(lost, scenario):
+    assert lost.alive, lost.log[-3000:]
+    reports = distinct_reports(lost.diags)
+    diverged = [i for i, (level, message) in enumerate(reports) if level == 2 and 'diverged' in message]
+    assert diverged, reports
+    assert reports[-1] == (0, 'running'), reports
+    last = lost.diags[-1].values
+    assert int(last['divergences']) >= 1 and last['consistency'] == 'consistent', last
+    # within 1 m/s of the truth 2 s after the clean steering report is back
+    by_stamp = {I.stamp_ns(m['header']): m for m in lost.received}
+    u = STATES.index('u')
+    after = [k for k in range(LOCKED.stop + int(2.0 / T), scenario.N) if stamp_ns(k) in by_stamp]
+    assert len(after) > 0.9 * (scenario.N - LOCKED.stop - int(2.0 / T))
+    err = [abs(by_stamp[stamp_ns(k)]['u'] - scenario.truth[k, u]) for k in after]
+    assert max(err) < 1.0, max(err)

@@ -16,12 +16,14 @@ import numpy as np
 from .errors import ConfigError
 from .filters import EKFOptions, NoiseMatrices, NoiseMatrixError
 from .filters.noise import random_walk
+from .filters.plausibility import InputLimits
 from .model import (PAPER_SENSORS, PARAM_NAMES, SPECS, STATE_NAMES, ModelError, ModelOptions, SensorSet,
                     parameter_vector)
 from .yamlio import read_yaml
 
 TOP_KEYS = ('vehicle', 'model', 'sensors', 'accelerometer_model', 'adapt', 'noise', 'filter',
-            'initial_state_std', 'input_timeout', 'sideslip_point')
+            'initial_state_std', 'input_timeout', 'sideslip_point', 'input_limits')
+LIMIT_KEYS = ('steer', 'wheel_accel', 'frozen_after')
 #: where the estimate's ``sideslip`` is taken: the reference point O or the CoG (``estimator.sideslip``)
 SIDESLIP_POINTS = ('reference', 'cog')
 MODEL_KEYS = ('g', 'u_min', 'fz_eps', 'fz_iterations', 'roll_inertia', 'fx_yaw_moment')
@@ -55,6 +57,7 @@ class EstimatorConfig:
     initial_state_std: dict[str, float]
     input_timeout: float = 0.5
     sideslip_point: str = 'reference'
+    input_limits: InputLimits = field(default_factory=InputLimits)
     source: str = '<dict>'
     raw: dict[str, Any] = field(default_factory=dict)
 
@@ -178,12 +181,17 @@ def from_dict(data: Any, source: str = '<dict>', base_dir: str | os.PathLike | N
     state_std = {k: _number(std_sec.get(k, v), f'{source}: initial_state_std.{k}', positive=True)
                  for k, v in DEFAULT_STATE_STD.items()}
     timeout = _number(top.get('input_timeout', 0.5), f'{source}: input_timeout', positive=True)
+    limits_sec = _check_keys(top.get('input_limits'), LIMIT_KEYS, f'{source}: input_limits')
+    try:
+        limits = InputLimits(**limits_sec)
+    except ValueError as exc:
+        raise ConfigError(f'{source}: input_limits: {exc}') from None
     point = top.get('sideslip_point', 'reference')
     if point not in SIDESLIP_POINTS:
         raise ConfigError(f'{source}: sideslip_point: {point!r}; valid choices: {", ".join(SIDESLIP_POINTS)}')
     return EstimatorConfig(eta=eta, model=model, sensors=sensors, adapted=adapted, filter=options,
                            noise_file=noise_file, initial_state_std=state_std, input_timeout=timeout,
-                           sideslip_point=point, source=source, raw=dict(top))
+                           sideslip_point=point, input_limits=limits, source=source, raw=dict(top))
 
 
 def load(path: str | os.PathLike) -> EstimatorConfig:

@@ -5,6 +5,7 @@ own beyond assembling the filter from a configuration and naming its results.
 """
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 
 import numpy as np
@@ -14,9 +15,15 @@ from .config import EstimatorConfig
 from .filters import ExtendedKalmanFilter, NoiseMatrices, StepResult
 from .filters.ekf import BlockResult
 from .filters import compiled
+from .filters.consistency import CONSISTENT, VERDICTS, ConsistencyMonitor
+from .filters.plausibility import InputGuard
 from .model import ObserverSystem, param_index
 
 STATE_FIELDS = ('u', 'v', 'p', 'r', 'roll')
+#: a parameter is settled when its 1 sigma is at most this share of its value
+SETTLED_RSD = 0.15
+#: a recovery starts from the initial state covariance times this squared
+RECOVERY_WIDEN = 2.0
 #: the sideslip angles of an estimate: at the reference point O on the roll axis below the CoG
 #: (atan2(v, u): ISO 8855's vehicle sideslip, what optical sensors and most simulators give), and
 #: at the CoG, whose lateral velocity has the roll term v - h p; ``sideslip`` is the configured one
@@ -47,6 +54,7 @@ class Estimate:
     state_names: tuple[str, ...]
     adapting: bool
     event: str | None
+    consistency: str = 'consistent'   # the monitor's verdict (filters/consistency.py)
 
 
 @dataclass
@@ -73,6 +81,7 @@ class EstimateBlock:
     state_names: tuple[str, ...]
     adapting: np.ndarray                  # (N,) bool
     events: list[tuple[int, str]]
+    consistency: np.ndarray               # (N,) the monitor's verdict codes (consistency.VERDICTS)
 
     def __len__(self) -> int:
         return len(self.nis)
@@ -88,7 +97,8 @@ class EstimateBlock:
                         measured=self.measured[k], predicted=self.predicted[k], innovation=self.innovation[k],
                         innovation_std=self.innovation_std[k], used=self.used[k], rejected=self.rejected[k],
                         nis=float(self.nis[k]), dof=int(self.dof[k]), covariance=self.covariance[k],
-                        state_names=self.state_names, adapting=bool(self.adapting[k]), event=ev)
+                        state_names=self.state_names, adapting=bool(self.adapting[k]), event=ev,
+                        consistency=VERDICTS[int(self.consistency[k])])
 
 
 @njit(cache=True)
@@ -129,6 +139,11 @@ class Estimator:
         self.P0 = np.diag(np.square(std))
         chi0 = self.system.initial_state(0.0, [a.initial for a in config.adapted])
         self.ekf = ExtendedKalmanFilter(self.system, nm, chi0, self.P0, config.filter)
+        mu_g = float(config.eta[param_index('mu')]) * config.model.g
+        self.monitor = ConsistencyMonitor(config.filter.T, mu_g)
+        self.guard = InputGuard(config.filter.T, mu_g, self.system.m, config.input_limits)
+        #: per adapted parameter, (value, std) when it last was settled while the filter was consistent
+        self.settled: dict[str, tuple[float, float]] = {}
         self.started = False
         self._start_parameters: dict[str, float] = {}
         self.adapting = True
@@ -150,6 +165,8 @@ class Estimator:
             if name in self.system.adapted:
                 chi0[5 + self.system.adapted.index(name)] = value
         self.ekf.reset(chi0, self.P0)
+        self.monitor.reset()
+        self.guard.reset()
         self.started = u0 is not None
 
     def set_adaptation(self, enabled: bool) -> None:
@@ -162,18 +179,26 @@ class Estimator:
         """One sample: ``measurements`` in the configured sensor order (NaN where missing)."""
         if not self.started:
             self.reset(u0=float(w), parameters=self._start_parameters)
-        inputs = np.array([steer, w], dtype=float)
-        res = self.ekf.step(np.asarray(measurements, dtype=float), inputs)
-        return self._estimate(res, np.asarray(measurements, dtype=float), inputs, with_load_std)
+        Y, S, W = self.guard.apply(np.asarray(measurements, dtype=float)[None], [steer], [w])
+        y, inputs = Y[0], np.array([S[0], W[0]])
+        res = self.ekf.step(y, inputs)
+        chi = res.chi
+        j = self.monitor.judge([res.nis], [res.dof], chi[:1], chi[1:2], chi[3:4], inputs[1:])
+        self._track_settled(chi[None], res.std[None], j.verdict)
+        if j.diverged is not None:
+            res.event = self._recover(y, inputs, j.reason, res.event)
+        est = self._estimate(res, y, inputs, with_load_std)
+        est.consistency = VERDICTS[int(j.verdict[0])]
+        return est
 
     def run_block(self, measurements: np.ndarray, steer: np.ndarray, w: np.ndarray) -> EstimateBlock:
         """``step`` over N samples (rows of ``measurements``), healthy samples in one compiled
         loop: the same numbers as N calls of ``step``, without N Python round trips."""
-        Y = np.asarray(measurements, dtype=float)
-        U = np.column_stack([np.asarray(steer, dtype=float), np.asarray(w, dtype=float)])
-        if len(U) and not self.started:
-            self.reset(u0=float(U[0, 1]), parameters=self._start_parameters)
-        r: BlockResult = self.ekf.run(Y, U)
+        if len(w) and not self.started:
+            self.reset(u0=float(np.asarray(w, dtype=float)[0]), parameters=self._start_parameters)
+        Y, steer, w = self.guard.apply(np.asarray(measurements, dtype=float).reshape(len(w), -1), steer, w)
+        U = np.column_stack([steer, w])
+        r, verdict = self._run_judged(Y, U)
         N, names = len(U), self.system.state_names
         Fz, Fz_std, alpha = (a.copy() for a in r.loads)
         for k in np.flatnonzero(np.isnan(Fz[:, 0])):       # samples reset: loads at the restored state
@@ -189,7 +214,66 @@ class Estimator:
             Fz=Fz, Fz_std=Fz_std, alpha=alpha, sensor_names=self.sensor_names, measured=Y, predicted=r.y_pred,
             innovation=r.innovation, innovation_std=np.sqrt(r.innovation_var), used=r.used, rejected=r.rejected,
             nis=r.nis, dof=r.dof, covariance=r.P, state_names=names, adapting=np.full(N, self.adapting),
-            events=r.events)
+            events=r.events, consistency=verdict)
+
+    def _run_judged(self, Y: np.ndarray, U: np.ndarray) -> tuple[BlockResult, np.ndarray]:
+        """``ekf.run`` over the samples, judged by the monitor: where the filter diverged at sample
+        k it is recovered (``_recover``) and the samples after k are run again from there."""
+        parts, verdicts, a, N = [], [], 0, len(U)
+        while a < N or not parts:
+            r = self.ekf.run(Y[a:], U[a:])
+            j = self.monitor.judge(r.nis, r.dof, r.chi[:, 0], r.chi[:, 1], r.chi[:, 3], U[a:, 1])
+            stop = len(r.nis) if j.diverged is None else j.diverged + 1
+            self._track_settled(r.chi[:stop], r.std[:stop], j.verdict[:stop])
+            events = [(k + a, e) for k, e in r.events if k < stop]
+            if j.diverged is not None:
+                k = j.diverged
+                ev = self._recover(Y[a + k], U[a + k], j.reason, dict(r.events).get(k))
+                events = [(i, e) for i, e in events if i != a + k] + [(a + k, ev)]
+            parts.append(_sliced(r, stop, events))
+            verdicts.append(j.verdict[:stop])
+            a += stop
+            if not N:
+                break
+        return _joined(parts), np.concatenate(verdicts)
+
+    def _track_settled(self, chi: np.ndarray, std: np.ndarray, verdict: np.ndarray) -> None:
+        """Remember each adapted parameter's last value and std at which it was settled (1 sigma at
+        most ``SETTLED_RSD`` of its value) while the filter was consistent."""
+        for i, name in enumerate(self.system.adapted, start=5):
+            ok = (verdict == CONSISTENT) & (std[:, i] <= SETTLED_RSD * np.abs(chi[:, i]))
+            if ok.any():
+                k = int(np.flatnonzero(ok)[-1])
+                self.settled[name] = (float(chi[k, i]), float(std[k, i]))
+
+    def _recover(self, y: np.ndarray, inputs: np.ndarray, reason: str, event: str | None) -> str:
+        """Re-initialise a diverged filter from the measurements of this sample: u from the wheel
+        speed, p and r from the gyros where there are (r from a lateral accelerometer over u
+        where there is no yaw gyro), v and the roll angle 0, with the initial covariance widened
+        by ``RECOVERY_WIDEN``; each adapted parameter back to its last settled value (std as then),
+        else to its configured initial value and std. The next sample is not propagated to."""
+        chi, P = self.ekf.chi.copy(), self.P0.copy()
+        w = float(inputs[1])
+        kinds = {s.kind: j for j, s in reversed(list(enumerate(self.system.sensors.sensors)))}
+
+        def read(kind: str) -> float:
+            j = kinds.get(kind)
+            return float(y[j]) if j is not None and np.isfinite(y[j]) else math.nan
+
+        r = read('gyro_z')
+        if not math.isfinite(r):
+            ay = read('accel_y')
+            r = ay / w if math.isfinite(ay) and abs(w) > 1.0 else 0.0
+        p = read('gyro_x')
+        chi[:5] = [w, 0.0, p if math.isfinite(p) else 0.0, r, 0.0]
+        P[:5, :5] *= RECOVERY_WIDEN ** 2
+        for i, a in enumerate(self.config.adapted, start=5):
+            value, sd = self.settled.get(a.name, (a.initial, a.std))
+            chi[i] = value
+            P[i, i] = sd * sd
+        self.ekf.reinitialise(chi, P)
+        what = f'diverged: {reason}; vehicle states re-initialised from the measurements'
+        return what if event is None else f'{event}; {what}'
 
     def _sideslips(self, chi: np.ndarray, P: np.ndarray) -> tuple[dict[str, np.ndarray], dict[str, np.ndarray]]:
         """``sideslip`` (at ``config.sideslip_point``), ``sideslip_ref`` and ``sideslip_cog`` for
@@ -237,3 +321,19 @@ class Estimator:
                         innovation_std=np.sqrt(res.innovation_cov.diagonal()), used=res.used,
                         rejected=res.rejected, nis=res.nis, dof=res.dof, covariance=P, state_names=names,
                         adapting=self.adapting, event=res.event)
+
+
+_BLOCK_FIELDS = ('chi', 'P', 'y_pred', 'innovation', 'innovation_var', 'used', 'rejected', 'nis', 'dof')
+
+
+def _sliced(r: BlockResult, stop: int, events: list[tuple[int, str]]) -> BlockResult:
+    return BlockResult(**{f: getattr(r, f)[:stop] for f in _BLOCK_FIELDS},
+                       loads=tuple(a[:stop] for a in r.loads), events=events)
+
+
+def _joined(parts: list[BlockResult]) -> BlockResult:
+    if len(parts) == 1:
+        return parts[0]
+    return BlockResult(**{f: np.concatenate([getattr(p, f) for p in parts]) for f in _BLOCK_FIELDS},
+                       loads=tuple(np.concatenate([p.loads[i] for p in parts]) for i in range(3)),
+                       events=[e for p in parts for e in p.events])

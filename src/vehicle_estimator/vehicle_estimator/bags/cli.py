@@ -132,6 +132,9 @@ def cmd_replay(args: argparse.Namespace) -> int:
         print(f'error: {res.read_error}\nthe outputs in {res.out} cover the part read before the damage',
               file=sys.stderr)
         return 3
+    if args.strict and s['warnings']:
+        print(f'error: {len(s["warnings"])} warning(s) and --strict: the run is degraded', file=sys.stderr)
+        return 4
     return 0
 
 
@@ -189,6 +192,9 @@ def add_commands(sub: argparse._SubParsersAction) -> None:
     r.add_argument('--mapping', default=None, help='mapping file (default: the suite\'s own topics)')
     r.add_argument('--noise', default=None, help='noise-matrix file (default: the configuration\'s noise.file)')
     r.add_argument('--no-plots', action='store_true')
+    r.add_argument('--strict', action='store_true',
+                   help='exit with status 4 when the replay warns (a degraded run: channels missing, the filter '
+                        'suspect or diverged, inputs rejected, ...); the outputs are written all the same')
     r.add_argument('--baseline', choices=('linear',), default=None,
                    help='also run the linear speed-scheduled Kalman filter (linear tyres, the EKF\'s noise for its '
                         'states) on the same timeline: linear_* columns and RMS errors beside the EKF\'s')

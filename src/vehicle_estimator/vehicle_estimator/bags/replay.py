@@ -39,7 +39,9 @@ from .. import interface as itf
 from ..config import EstimatorConfig
 from ..estimator import Estimator
 from ..filters import NoiseMatrices
+from ..filters.consistency import VERDICTS
 from ..filters.linear_kf import SpeedScheduledFilter
+from ..filters.plausibility import GuardCounters
 from ..model import PARAM_NAMES, STATE_NAMES, ObserverSystem
 from . import mapping as mp
 from ._csv import format_rows
@@ -146,6 +148,8 @@ class _Table:
         self.sq = dict.fromkeys(pairs, 0.0)
         self.n = dict.fromkeys(pairs, 0)
         self.nis_sum, self.dof_sum, self.nis_steps = 0.0, 0, 0     # over the steps with a correction
+        self.finite = np.zeros(len(sensors), np.int64)               # steps with a finite reading, per sensor
+        self.last_params: dict[str, float] = {}
         ints = {'stamp_ns', 'segment', 'dof', 'reset'} | {c for c in cols if c.startswith('accepted_')}
         self.fmts = ['%d' if c in ints else '%.10g' for c in cols]
         self.fmt = ','.join(self.fmts) + '\n'
@@ -186,6 +190,8 @@ class _Table:
         arr[:, 4] = w
         c = 5
         arr[:, c:c + m] = Y
+        self.finite += np.isfinite(np.asarray(Y, dtype=float).reshape(K, m)).sum(axis=0)
+        self.last_params.update({p: float(blk.parameters[p][-1]) for p in self.params})
         c += m
         for k in STATE_KEYS:
             arr[:, c] = blk.states[k]
@@ -276,6 +282,15 @@ class _Table:
         arr = np.vstack(self.kept) if self.kept else np.zeros((0, len(self.columns)))
         return {c: arr[:, i] for i, c in enumerate(self.columns) if c not in self.dropped}
 
+    def missing(self) -> dict[str, float]:
+        """The share of the steps without a finite reading, per sensor."""
+        return {s: float(1.0 - n / self.count) if self.count else 0.0 for s, n in zip(self.sensors, self.finite)}
+
+    def final_parameters(self, config: EstimatorConfig) -> dict[str, tuple[float, float, float]]:
+        """(value at the last step, lower, upper bound) of each adapted parameter."""
+        bounds = {a.name: (a.lower, a.upper) for a in config.adapted}
+        return {p: (float(v), *bounds[p]) for p, v in self.last_params.items() if p in bounds}
+
     def consistency(self) -> dict[str, Any]:
         """The mean NIS over the corrected steps against its 95 % chi-square band (a filter whose
         Q, R fit the log has its mean NIS inside)."""
@@ -292,6 +307,76 @@ class _Table:
         gone = {c[len('true_'):] for c in self.dropped}
         return {c: {'rms': float(np.sqrt(self.sq[c] / self.n[c])), 'samples': int(self.n[c])}
                 for c in self.sq if self.n[c] and c not in gone}
+
+
+#: the share of the steps the filter may be suspect, and the share of a channel's readings that
+#: may be missing, before a replay warns
+SUSPECT_SHARE = 0.05
+MISSING_SHARE = 0.5
+
+
+def _health(estimators: list[Estimator], table: _Table, config: EstimatorConfig) -> dict[str, Any]:
+    """The filter's health over the replay (every segment's estimator): the consistency
+    monitor's verdicts and recoveries, the inputs rejected and readings frozen, the readings
+    missing per channel, parameters that ended at a bound; ``warnings`` for what is degraded."""
+    warnings: list[str] = []
+    samples = dict.fromkeys(VERDICTS, 0)
+    recoveries, guard, events = 0, GuardCounters(), []
+    for est in estimators:
+        s = est.monitor.summary()
+        for k, n in s['samples'].items():
+            samples[k] += n
+        recoveries += s['recoveries']
+        events += s['events']
+        for k in vars(guard):
+            setattr(guard, k, getattr(guard, k) + getattr(est.guard.counters, k))
+    steps = max(sum(samples.values()), 1)
+    if recoveries:
+        warnings.append(f'the filter diverged {recoveries} time(s) and was re-initialised from the measurements '
+                        f'(summary.yaml filter_events): its estimates before each are not to be trusted')
+    if samples['suspect'] > SUSPECT_SHARE * steps:
+        warnings.append(f'the filter was suspect for {100 * samples["suspect"] / steps:.0f} % of the steps (NIS beyond '
+                        f'its 99.9 % bound over 2 s, or a physically impossible state)')
+    c = table.consistency()
+    if c.get('steps') and not c['inside_band']:
+        warnings.append(f'mean NIS {c["mean_nis"]:.3g} for {c["mean_dof"]:.2f} degrees of freedom is outside its 95 % band '
+                        f'[{c["band_95"][0]:.3g}, {c["band_95"][1]:.3g}]: the noise matrices do not fit this log '
+                        f'({"larger" if c["mean_nis"] > c["band_95"][1] else "smaller"} innovations than expected)')
+    lim = config.input_limits
+    for n, what in ((guard.steer_rejected, f'steer reading(s) beyond {lim.steer} rad rejected'),
+                    (guard.w_rejected, f'wheel-speed reading(s) changing faster than {lim.wheel_accel} mu g rejected'),
+                    (guard.readings_frozen, f'sensor reading(s) repeated for {lim.frozen_after} s or more, taken as '
+                                            f'missing')):
+        if n:
+            warnings.append(f'{n} {what}')
+    missing = table.missing()
+    for s, share in missing.items():
+        if share >= 1.0:
+            warnings.append(f'sensor {s}: no finite reading at any step')
+        elif share > MISSING_SHARE:
+            warnings.append(f'sensor {s}: {100 * share:.0f} % of the steps without a finite reading')
+    for name, (value, lo, hi) in table.final_parameters(config).items():
+        for bound, side in ((lo, 'lower'), (hi, 'upper')):
+            if math.isfinite(bound) and abs(value - bound) <= 1e-3 * max(abs(bound), hi - lo if math.isfinite(hi - lo) else 1.0):
+                warnings.append(f'parameter {name} ended at its {side} bound {bound:g}: the data pushed it beyond')
+    return {'verdicts': samples, 'recoveries': recoveries, 'monitor_events': events[-20:],
+            'inputs_rejected': {'steer': guard.steer_rejected, 'w': guard.w_rejected},
+            'readings_frozen': guard.readings_frozen, 'missing_share': missing, 'warnings': warnings}
+
+
+def _topic_warnings(counts: dict[str, int], tl: StreamTimeline) -> list[str]:
+    """A mapped topic without messages, or most of whose stamps were dropped (equal, out of
+    order, going back)."""
+    out = []
+    for t, n in sorted(counts.items()):
+        st = tl.order_stats.get(t)
+        dropped = (st.duplicates + st.out_of_order) if st else 0
+        if not n:
+            out.append(f'{t}: no messages in the bag')
+        elif dropped > MISSING_SHARE * n:
+            out.append(f'{t}: {dropped} of its {n} messages dropped for their stamps (equal to or before the '
+                       f'previous one): check the stamps (time.source in the mapping)')
+    return out
 
 
 def _baseline(config: EstimatorConfig, noise: NoiseMatrices) -> SpeedScheduledFilter:
@@ -451,12 +536,13 @@ def replay(bag_path: str | os.PathLike, config: EstimatorConfig | dict | str | o
     implausible: dict[str, int] = {}
     finite = dict.fromkeys(truth_chans, False)
     timing = dict.fromkeys(('decode', 'timeline', 'filter', 'table', 'sink'), 0.0)
-    state: dict[str, Any] = {'segment': -1, 'est': None, 'base': None, 'steps': 0}
+    state: dict[str, Any] = {'segment': -1, 'est': None, 'base': None, 'steps': 0, 'estimators': []}
 
     def run(blocks) -> None:
         for sb in blocks:
             if sb.segment != state['segment']:
                 state['segment'], state['est'] = sb.segment, Estimator(config, noise)
+                state['estimators'].append(state['est'])
                 state['base'] = _baseline(config, state['est'].noise) if baseline else None
             v = sb.values
             for a in range(0, len(sb.stamps), block_steps):
@@ -545,9 +631,11 @@ def replay(bag_path: str | os.PathLike, config: EstimatorConfig | dict | str | o
     paths = {'bag': out / 'estimates'}
     if csv_path is not None:
         paths['csv'] = csv_path
-    warnings += tl.warnings
+    warnings += tl.warnings + _topic_warnings(counts, tl)
+    health = _health(state['estimators'], table, config)
+    warnings += health.pop('warnings')
     summary = _summary(bag_path, config, bm, plan, read, tl, counts, bad, table.count, table.rms(), events, warnings)
-    summary['consistency'] = table.consistency()
+    summary['consistency'] = {**table.consistency(), **health}
     t4 = time.perf_counter()
     if plots and len(tab['t']):
         from .plots import plot_all

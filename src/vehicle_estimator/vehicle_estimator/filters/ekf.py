@@ -132,6 +132,10 @@ class BlockResult:
         return np.sqrt(np.maximum(np.diagonal(self.P, axis1=1, axis2=2), 0.0))
 
 
+#: the reset reasons a filter keeps (``FilterCounters.reset_reasons``)
+MAX_REASONS = 20
+
+
 @dataclass
 class FilterCounters:
     steps: int = 0
@@ -203,6 +207,14 @@ class ExtendedKalmanFilter:
         self._prev: tuple[float, float, np.ndarray, np.ndarray] | None = None
         self.counters = FilterCounters()
 
+    def reinitialise(self, chi: np.ndarray, P: np.ndarray) -> None:
+        """Start again from ``chi``, ``P`` (the prior of the next sample, which is not propagated
+        to), keeping the counters: a recovery."""
+        self.chi = np.array(chi, dtype=float)
+        self.P = np.array(P, dtype=float)
+        self._good = (self.chi.copy(), self.P.copy())
+        self._prev = None
+
     @property
     def gate_threshold(self) -> float:
         """The per-sensor NIS threshold (chi-square, 1 dof) of the gate; inf without gating."""
@@ -244,6 +256,7 @@ class ExtendedKalmanFilter:
         self._prev = None               # the restored state is taken as the prior of the next sample
         self.counters.resets += 1
         self.counters.reset_reasons.append(reason)
+        del self.counters.reset_reasons[:-MAX_REASONS]      # the count is complete, the reasons the last ones
         return f'reset to last good state: {reason}'
 
     def _clip_parameters(self) -> None:

@@ -19,6 +19,7 @@ parameters start from ``parameters_file`` when it exists and are saved there (at
 """
 from __future__ import annotations
 
+import dataclasses
 import gc
 import math
 import threading
@@ -237,6 +238,10 @@ class EkfNode(Node):
         self._period_start = time.monotonic()
         self._period_processed = 0
         self._period_resets = 0
+        self._period_suspect = 0       # samples judged suspect (filters/consistency.py) this period
+        self._period_diverged = ''     # the last divergence of this period
+        self.last_divergence = ''
+        self._period_guard = dataclasses.replace(self.estimator.guard.counters)   # the counts at its start
         self._last_processed_wall: float | None = None
         steady = Clock(clock_type=ClockType.STEADY_TIME)
         self.create_timer(min(p['sync_timeout'] / 2, 0.05), self._poll, clock=steady)
@@ -457,6 +462,11 @@ class EkfNode(Node):
         if est.event:
             self._count_reset(est.event)
             self.get_logger().warning(f'filter event at stamp {sample.stamp}: {est.event}')
+        if est.consistency == 'suspect':
+            self._period_suspect += 1
+        elif est.consistency == 'diverged':
+            self._period_diverged = self.last_divergence = est.event or 'diverged'
+            self.get_logger().error(f'filter diverged at stamp {sample.stamp}: {est.event}')
         self.last_estimate = est
         rate = self.params['publish_rate']
         if rate > 0 and self.last_publish_stamp is not None and \
@@ -500,9 +510,20 @@ class EkfNode(Node):
         if est is not None and not (all(map(math.isfinite, est.states.values()))
                                     and all(map(math.isfinite, est.parameters.values()))):
             errors.append('non-finite estimate')
+        if self._period_diverged:
+            errors.append(self._period_diverged)
+        if self._period_suspect:
+            why = self.estimator.monitor.why or 'suspect earlier in the period'
+            warnings.append(f'suspect: {why} ({self._period_suspect} samples this period)')
+        g, g0 = self.estimator.guard.counters, self._period_guard
+        for n, what in ((g.steer_rejected - g0.steer_rejected, 'steer beyond its limit'),
+                        (g.w_rejected - g0.w_rejected, 'wheel-speed jumps'),
+                        (g.readings_frozen - g0.readings_frozen, 'frozen readings')):
+            if n > 0:
+                warnings.append(f'inputs rejected: {n} {what} this period')
         if self.holding:
             warnings.append('estimate held: steer / wheel speed missing')
-        if self._period_resets:
+        if self._period_resets and not self._period_diverged:
             warnings.append(f'filter reset: {self.last_reset_reason}')
         late = [t for t in silent if t not in stale]
         if late:
@@ -519,6 +540,8 @@ class EkfNode(Node):
         span = max(now - self._period_start, 1e-9)
         rate = self._period_processed / span
         self._period_start, self._period_processed, self._period_resets = now, 0, 0
+        self._period_suspect, self._period_diverged = 0, ''
+        self._period_guard = dataclasses.replace(self.estimator.guard.counters)
         sc = self.sync.counters
         est = self.last_estimate
         steps = np.array(self.step_times) * 1e3 if self.step_times else np.array([math.nan])
@@ -545,6 +568,13 @@ class EkfNode(Node):
             'measurements_out_of_range': self.out_of_range,
             'resets': self.reset_count,
             'last_reset_reason': self.last_reset_reason,
+            'consistency': est.consistency if est is not None else '',
+            'samples_suspect': self.estimator.monitor.counts['suspect'],
+            'divergences': self.estimator.monitor.recoveries,
+            'last_divergence': self.last_divergence,
+            'inputs_steer_rejected': self.estimator.guard.counters.steer_rejected,
+            'inputs_wheel_speed_rejected': self.estimator.guard.counters.w_rejected,
+            'readings_frozen': self.estimator.guard.counters.readings_frozen,
             'time_jumps': sc.time_jumps,
             'last_time_jump': self.last_time_jump,
             'samples_dropped_on_jump': sc.dropped_on_jump,
