@@ -324,6 +324,100 @@ def test_out_folder_is_not_overwritten(test_bag, config, noise_file, tmp_path):
     shutil.rmtree(out)
 
 
+def _outputs(out):
+    return {p.name: p.read_bytes() if p.is_file() else sorted(q.name for q in p.iterdir()) for p in out.iterdir()}
+
+
+def test_force_replaces_the_old_outputs_only_after_success(test_bag, config, noise_file, tmp_path):
+    out = tmp_path / 'o'
+    bags.replay(test_bag, config, out, noise=noise_file, plots=False)
+    (out / 'notes.txt').write_text('mine')              # not an output: --force leaves it alone
+    before = _outputs(out)
+    nosteer = _rewrite(test_bag, tmp_path / 'nosteer', lambda ms: [m for m in ms if m[0] != '/vehicle/steer'],
+                       keep_topics=True)
+    with pytest.raises(bags.BagDataError, match='no step had fresh inputs'):
+        bags.replay(nosteer, config, out, noise=noise_file, plots=False, overwrite=True)
+    assert _outputs(out) == before                     # the data error left the old outputs as they were
+    res = bags.replay(test_bag, config, out, noise=noise_file, plots=False, overwrite=True, csv=False)
+    assert sorted(p.name for p in out.iterdir()) == ['estimates', 'notes.txt', 'summary.yaml']
+    assert res.paths['summary'] == out / 'summary.yaml' and res.paths['summary'].is_file()
+
+
+def test_a_write_error_leaves_nothing_half_written(test_bag, config, noise_file, tmp_path, monkeypatch):
+    import errno
+
+    from vehicle_estimator.bags import bagfile
+    out = tmp_path / 'o'
+    bags.replay(test_bag, config, out, noise=noise_file, plots=False)
+    before = _outputs(out)
+
+    def full(*_a, **_k):
+        raise OSError(errno.ENOSPC, 'No space left on device')
+    monkeypatch.setattr(bagfile.OutputBag, 'write_rows', full)
+    with pytest.raises(bags.BagError, match='No space left on device.*nothing written'):
+        bags.replay(test_bag, config, out, noise=noise_file, plots=False, overwrite=True)
+    assert _outputs(out) == before
+
+
+@pytest.mark.parametrize('where', ['a file', 'below a file'])
+def test_an_output_folder_that_cannot_be_made_is_one_line_status_2(test_bag, noise_file, tmp_path, capsys, where):
+    from vehicle_estimator.cli import main
+    f = tmp_path / 'f'
+    f.write_text('')
+    out = f if where == 'a file' else f / 'sub'
+    rc = main(['replay', str(test_bag), '--config', 'config/estimator.yaml', '--noise', str(noise_file), '--out',
+               str(out), '--no-plots'])
+    err = capsys.readouterr().err.strip().splitlines()
+    assert rc == 2 and len(err) == 1 and err[0].startswith('error:') and str(f) in err[0], err
+
+
+def test_a_killed_run_leaves_only_a_staging_folder_that_the_next_run_clears(test_bag, config, noise_file, tmp_path):
+    from vehicle_estimator.bags.replay import STAGE_PREFIX
+    out = tmp_path / 'o'
+    out.mkdir()
+    (out / (STAGE_PREFIX + 'abc')).mkdir()              # what SIGKILL leaves behind
+    (out / (STAGE_PREFIX + 'abc') / 'estimates.csv').write_text('partial')
+    bags.replay(test_bag, config, out, noise=noise_file, plots=False)
+    assert not list(out.glob(STAGE_PREFIX + '*')) and (out / 'summary.yaml').is_file()
+
+
+@pytest.mark.parametrize('signame,how', [('SIGINT', 'raised'), ('SIGTERM', 'raised'), ('SIGINT', 'swallowed'),
+                                         ('SIGINT', 'SystemError')])
+def test_a_signal_ends_the_run_with_128_plus_its_number_and_nothing_written(
+        test_bag, noise_file, tmp_path, capsys, monkeypatch, signame, how):
+    """The signal arrives while the replay writes (the CSV); a library may swallow it (as
+    matplotlib did) or turn it into a SystemError (as compiled code did)."""
+    import os
+    import signal
+    import time
+
+    import importlib
+
+    from vehicle_estimator.cli import main
+    rp = importlib.import_module('vehicle_estimator.bags.replay')
+    sig = getattr(signal, signame)
+    write = rp._Table.add
+
+    def add(self, *a, **k):
+        try:
+            os.kill(os.getpid(), sig)
+            time.sleep(0.01)                  # the handler runs here, in the main thread
+        except KeyboardInterrupt:
+            if how == 'raised':
+                raise
+            if how == 'SystemError':
+                raise SystemError('<built-in function> returned a result with an exception set') from None
+        return write(self, *a, **k)
+    monkeypatch.setattr(rp._Table, 'add', add)
+    out = tmp_path / 'o'
+    rc = main(['replay', str(test_bag), '--config', 'config/estimator.yaml', '--noise', str(noise_file), '--out',
+               str(out), '--no-plots', '--quiet'])
+    assert rc == 128 + sig, capsys.readouterr()
+    assert 'interrupted by ' + signame in capsys.readouterr().err
+    assert not out.exists() or not list(out.iterdir())
+    assert signal.getsignal(signal.SIGINT) is signal.default_int_handler    # handlers restored
+
+
 # -- fuzzing -----------------------------------------------------------------------------------
 def _mutate(data: bytes, rng) -> bytes:
     d = bytearray(data)

@@ -1,12 +1,14 @@
 """Subcommands of ``vehicle-estimator`` for bags: sim-to-bag, make-sample-bags, bag-info, identify,
-replay. Exit status: 0 done; 2 bad input (bag, mapping, configuration), message on stderr;
-3 the bag was damaged or cut off: replayed up to the damage, outputs kept."""
+replay. Exit status: 0 done; 2 bad input (bag, mapping, configuration) or outputs that cannot be
+written, message on stderr; 3 the bag was damaged or cut off: replayed up to the damage, outputs
+kept; 4 a degraded replay under --strict; 130 / 143 SIGINT / SIGTERM, nothing written."""
 from __future__ import annotations
 
 import argparse
 import sys
 from pathlib import Path
 
+from .. import signals
 from ..errors import ConfigError
 from ..filters import NoiseMatrixError
 from .errors import BagError
@@ -205,16 +207,33 @@ def add_commands(sub: argparse._SubParsersAction) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
-    """Run a bag subcommand; expected errors become a message and status 2."""
-    try:
-        return args.func(args)
-    except (BagError, ConfigError, NoiseMatrixError, argparse.ArgumentTypeError) as exc:
-        print(f'error: {exc}', file=sys.stderr)
-        return 2
-    except BrokenPipeError:                  # output piped into head & co.
-        import os
-        os.dup2(os.open(os.devnull, os.O_WRONLY), sys.stdout.fileno())
-        return 0
+    """Run a bag subcommand; expected errors become a message and status 2, SIGINT and SIGTERM
+    status 130 and 143 with nothing written (``signals``)."""
+    with signals.interruptible():
+        try:
+            rc = args.func(args)
+            signals.check()
+            return rc
+        except signals.Interrupted as exc:
+            return _interrupted(exc.signum)
+        except SystemError:                      # a signal inside compiled code surfaces as this
+            if signals.received() is None:
+                raise
+            return _interrupted(signals.received())
+        except (BagError, ConfigError, NoiseMatrixError, argparse.ArgumentTypeError) as exc:
+            print(f'error: {exc}', file=sys.stderr)
+            return 2
+        except BrokenPipeError:                  # output piped into head & co.
+            import os
+            os.dup2(os.open(os.devnull, os.O_WRONLY), sys.stdout.fileno())
+            return 0
+
+
+def _interrupted(signum: int) -> int:
+    import signal
+    print(f'interrupted by {signal.Signals(signum).name}: the outputs of this run were not written '
+          f'(earlier ones are kept)', file=sys.stderr)
+    return 128 + signum
 
 
 BAG_COMMANDS = ('sim-to-bag', 'make-sample-bags', 'bag-info', 'identify', 'replay')

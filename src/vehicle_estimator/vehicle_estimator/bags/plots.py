@@ -8,6 +8,7 @@ from typing import Any
 import numpy as np
 
 MAX_POINTS = 5000      # longer runs are thinned (every k-th step) for plotting only
+PLOT_FILES = ('states.png', 'parameters.png', 'tyre_loads.png', 'innovations.png')    # what plot_all writes
 UNITS = {'u': 'm/s', 'v': 'm/s', 'p': 'rad/s', 'r': 'rad/s', 'roll': 'rad', 'sideslip': 'rad'}
 
 
@@ -54,7 +55,7 @@ def plot_all(tab: dict[str, np.ndarray], table: Any, out: Path) -> dict[str, Pat
     axes[0, 0].legend(fontsize=7, loc='best')
     for ax in axes[-1]:
         ax.set_xlabel('t [s]')
-    paths['plot_states'] = _save(fig, out / 'states.png')
+    paths['plot_states'] = _save(fig, out / PLOT_FILES[0])
 
     params = list(table.params)
     if params:
@@ -65,7 +66,7 @@ def plot_all(tab: dict[str, np.ndarray], table: Any, out: Path) -> dict[str, Pat
             ax.grid(alpha=0.3)
         axes[0, 0].legend(fontsize=7, loc='best')
         axes[-1, 0].set_xlabel('t [s]')
-        paths['plot_parameters'] = _save(fig, out / 'parameters.png')
+        paths['plot_parameters'] = _save(fig, out / PLOT_FILES[1])
 
     fig, axes = plt.subplots(2, 2, figsize=(11, 6), sharex=True)
     for ax, w in zip(axes.ravel(), ('front_left', 'front_right', 'rear_left', 'rear_right')):
@@ -75,7 +76,7 @@ def plot_all(tab: dict[str, np.ndarray], table: Any, out: Path) -> dict[str, Pat
     axes[0, 0].legend(fontsize=7, loc='best')
     for ax in axes[-1]:
         ax.set_xlabel('t [s]')
-    paths['plot_tyre_loads'] = _save(fig, out / 'tyre_loads.png')
+    paths['plot_tyre_loads'] = _save(fig, out / PLOT_FILES[2])
 
     sensors = list(table.sensors)
     fig, axes = plt.subplots(len(sensors), 1, figsize=(9, 2.2 * len(sensors)), sharex=True, squeeze=False)
@@ -87,5 +88,5 @@ def plot_all(tab: dict[str, np.ndarray], table: Any, out: Path) -> dict[str, Pat
         ax.grid(alpha=0.3)
     axes[0, 0].legend(fontsize=7, loc='best')
     axes[-1, 0].set_xlabel('t [s]')
-    paths['plot_innovations'] = _save(fig, out / 'innovations.png')
+    paths['plot_innovations'] = _save(fig, out / PLOT_FILES[3])
     return paths

@@ -19,12 +19,17 @@ Nothing depends on the wall clock, so the same bag, configuration and mapping gi
 bit-identical ``estimates/`` and ``estimates.csv`` (``summary.yaml`` records timings, too).
 A bag that ends early or is damaged is replayed up to the damage: the outputs are complete and
 valid for that part, and the error is reported in ``read_error`` (the CLI exits with status 3).
+
+The outputs are all or nothing: written to a staging folder inside ``out`` and moved into place
+when complete, the old ones (``overwrite``) replaced only then. An error, a signal or a kill
+leaves the previous outputs as they were.
 """
 from __future__ import annotations
 
 import math
 import os
 import shutil
+import tempfile
 import time
 from collections.abc import Callable
 from dataclasses import dataclass, field
@@ -36,6 +41,7 @@ import yaml
 
 from .. import config as cfgmod
 from .. import interface as itf
+from .. import signals
 from ..config import EstimatorConfig
 from ..estimator import Estimator
 from ..filters import NoiseMatrices
@@ -49,6 +55,7 @@ from .bagfile import OutputBag, open_bag
 from .cdr import BatchEncoder
 from .errors import BagDataError, BagError, BagReadError
 from .extract import ChannelPlan, channel_rule, plan_channels
+from .plots import PLOT_FILES, plot_all
 from .stream import StreamTimeline
 from .typestores import estimator_typestore
 
@@ -505,8 +512,40 @@ def replay(bag_path: str | os.PathLike, config: EstimatorConfig | dict | str | o
     adapted = list(config.adapted_names)
     out = Path(out)
     plan = plan_channels(bag, bm, adapted, optional=('truth.', 'param.'))
-    _prepare_out(out, overwrite)
+    stage = _prepare_out(out, overwrite)
+    try:
+        summary, tab, read_error, paths = _replay_into(
+            stage, bag_path, bag, config, bm, plan, noise, _RunOptions(csv, plots, keep_table, batch_messages,
+                                                                      block_steps, baseline), say, t_start)
+        signals.check()             # a signal a library swallowed: not made final
+        _publish(stage, out)
+    except BagError:
+        raise
+    except OSError as exc:                # a full disk, a folder made read-only meanwhile
+        raise BagError(f'replay stopped: {exc.strerror or exc}{f" ({exc.filename})" if exc.filename else ""}; '
+                       f'nothing written to {out}') from exc
+    finally:
+        shutil.rmtree(stage, ignore_errors=True)
+    return ReplayResult(out, summary, tab, read_error, {k: out / p.relative_to(stage) for k, p in paths.items()})
 
+
+@dataclass(frozen=True)
+class _RunOptions:
+    csv: bool
+    plots: bool
+    keep_table: bool
+    batch_messages: int
+    block_steps: int
+    baseline: str | None
+
+
+def _replay_into(stage: Path, bag_path: str | os.PathLike, bag: Any, config: EstimatorConfig, bm: mp.BagMapping,
+                 plan: ChannelPlan, noise: NoiseMatrices | None, opt: _RunOptions, say: Callable[[str], None],
+                 t_start: float) -> tuple[dict[str, Any], dict[str, np.ndarray], BagReadError | None, dict[str, Path]]:
+    """The replay with its outputs written under ``stage``: (summary, table, read error, paths)."""
+    adapted = list(config.adapted_names)
+    csv, plots, keep_table, baseline = opt.csv, opt.plots, opt.keep_table, opt.baseline
+    batch_messages, block_steps = opt.batch_messages, opt.block_steps
     chan_topic = {name: topic for topic, chans in plan.by_topic.items() for name in chans}
     info = bag.topics
     tl = StreamTimeline({name: (topic, channel_rule(name)) for name, topic in chan_topic.items()}, plan.by_topic,
@@ -517,13 +556,13 @@ def replay(bag_path: str | os.PathLike, config: EstimatorConfig | dict | str | o
     truth_chans = [f'truth.{n}' for n in truth_names] + [f'param.{p}' for p in param_truth]
     sensor_chans = [f'sensor.{s}' for s in config.sensors.names]
 
-    from .plots import MAX_POINTS
+    from .plots import MAX_POINTS            # read at the call (tests lower it)
     store = estimator_typestore()
     bounds = {a.name: (a.lower, a.upper) for a in config.adapted}
     gate = _gate(config, noise)
     table = _Table(config.sensors.names, tuple(adapted), truth_names, param_truth,
-                   out / 'estimates.csv' if csv else None, keep_table, MAX_POINTS, baseline is not None)
-    outbag = OutputBag(out / 'estimates', {t: itf.MESSAGE_TYPES[t] for t in OUTPUT_TOPICS}, store,
+                   stage / 'estimates.csv' if csv else None, keep_table, MAX_POINTS, baseline is not None)
+    outbag = OutputBag(stage / 'estimates', {t: itf.MESSAGE_TYPES[t] for t in OUTPUT_TOPICS}, store,
                        custom_data={'vehicle_estimator': yaml.safe_dump(
                            {'source': 'vehicle-estimator replay', 'bag': str(Path(bag_path)),
                             'config': config.source, 'mapping': bm.source}, sort_keys=True)})
@@ -618,7 +657,7 @@ def replay(bag_path: str | os.PathLike, config: EstimatorConfig | dict | str | o
         if not ok_end:
             outbag.abort()
             table.abort()
-            shutil.rmtree(out / 'estimates', ignore_errors=True)
+            shutil.rmtree(stage / 'estimates', ignore_errors=True)
     t2 = time.perf_counter()
     outbag.close()
     t_close = time.perf_counter() - t2
@@ -628,7 +667,7 @@ def replay(bag_path: str | os.PathLike, config: EstimatorConfig | dict | str | o
     say(f'read {read.messages} messages ({sum(counts.values())} on mapped topics) in {t_read:.2f} s, decoded in '
         f'{timing["decode"]:.2f} s, {state["steps"]} steps')
     tab = table.table()
-    paths = {'bag': out / 'estimates'}
+    paths = {'bag': stage / 'estimates'}
     if csv_path is not None:
         paths['csv'] = csv_path
     warnings += tl.warnings + _topic_warnings(counts, tl)
@@ -638,8 +677,7 @@ def replay(bag_path: str | os.PathLike, config: EstimatorConfig | dict | str | o
     summary['consistency'] = {**table.consistency(), **health}
     t4 = time.perf_counter()
     if plots and len(tab['t']):
-        from .plots import plot_all
-        paths.update(plot_all(tab, table, out))
+        paths.update(plot_all(tab, table, stage))
     t_plots = time.perf_counter() - t4
     duration = float(summary['steps']['duration_s'])
     total = time.perf_counter() - t_start
@@ -650,23 +688,42 @@ def replay(bag_path: str | os.PathLike, config: EstimatorConfig | dict | str | o
         'csv_s': table.seconds_csv, 'plots_s': t_plots,
         'total_s': total}.items()}
     summary['timing']['real_time_factor'] = round(duration / total, 1) if total > 0 else None
-    paths['summary'] = _write_yaml(out / 'summary.yaml', summary)
-    return ReplayResult(out, summary, tab, read.error, paths)
+    paths['summary'] = _write_yaml(stage / 'summary.yaml', summary)
+    return summary, tab, read.error, paths
 
 
-def _prepare_out(out: Path, overwrite: bool) -> None:
-    if out.exists() and any(out.iterdir()):
-        if not overwrite:
-            raise BagError(f'output folder {out} is not empty; remove it or pass --force')
-        import shutil
-        for name in ('estimates', 'estimates.csv', 'summary.yaml', 'states.png', 'parameters.png',
-                     'tyre_loads.png', 'innovations.png'):
-            p = out / name
-            if p.is_dir():
-                shutil.rmtree(p)
-            elif p.exists():
-                p.unlink()
-    out.mkdir(parents=True, exist_ok=True)
+STAGE_PREFIX = '.replay-'      # the folders of a run in progress inside --out
+OUTPUT_NAMES = ('estimates', 'estimates.csv', 'summary.yaml', *PLOT_FILES)   # replaced by --force
+
+
+def _prepare_out(out: Path, overwrite: bool) -> Path:
+    """A staging folder inside ``out`` for the new outputs; ``out`` must be empty but for old
+    outputs (with ``overwrite``) and the staging folders of runs that were killed."""
+    if out.exists() and not out.is_dir():
+        raise BagError(f'--out {out} is a file, not a folder')
+    if out.is_dir():
+        for p in out.glob(STAGE_PREFIX + '*'):
+            shutil.rmtree(p, ignore_errors=True)          # left by a killed run
+        if any(out.iterdir()) and not overwrite:
+            raise BagError(f'output folder {out} is not empty; remove it or pass --force (replaces the old outputs '
+                           f'once the new ones are complete)')
+    try:
+        out.mkdir(parents=True, exist_ok=True)
+        return Path(tempfile.mkdtemp(prefix=STAGE_PREFIX, dir=out))
+    except OSError as exc:
+        raise BagError(f'cannot write the outputs to {out}: {exc.strerror or exc}') from None
+
+
+def _publish(stage: Path, out: Path) -> None:
+    """The staged outputs into ``out``, replacing the old ones: these go aside first and are
+    deleted last, so that a failure leaves the old or the new outputs, not a mix."""
+    old = Path(tempfile.mkdtemp(prefix=STAGE_PREFIX + 'old-', dir=out))
+    for name in OUTPUT_NAMES:
+        if (out / name).exists():
+            os.replace(out / name, old / name)
+    for p in list(stage.iterdir()):
+        os.replace(p, out / p.name)
+    shutil.rmtree(old, ignore_errors=True)
 
 
 def _no_steps(bm: mp.BagMapping, tl: StreamTimeline, counts: dict[str, int], decoded: dict[str, int],
