@@ -2,6 +2,12 @@
 
 Every error names the bad key (as a dotted path) and the valid choices. See
 ``config/estimator.yaml`` for a documented example of every key.
+
+Numbers must be finite and within bounds: ``model.fz_iterations`` at most
+``MAX_FZ_ITERATIONS``, ``filter.max_substeps`` from 1 to ``MAX_SUBSTEPS``, ``filter.T`` at most
+``MAX_T`` s, an ``adapt.<name>.drift`` at most ``MAX_DRIFT``, and an initial standard deviation
+(``adapt.<name>.std``, ``initial_state_std``) whose variance stays below the filter's divergence
+limit (``EKFOptions.p_max``), or the filter would reset at every step.
 """
 from __future__ import annotations
 
@@ -19,7 +25,7 @@ from .filters.noise import random_walk
 from .filters.plausibility import InputLimits
 from .model import (PAPER_SENSORS, PARAM_NAMES, SPECS, STATE_NAMES, ModelError, ModelOptions, SensorSet,
                     parameter_vector)
-from .yamlio import read_yaml
+from .yamlio import brief, label, names, read_yaml
 
 TOP_KEYS = ('vehicle', 'model', 'sensors', 'accelerometer_model', 'adapt', 'noise', 'filter',
             'initial_state_std', 'input_timeout', 'sideslip_point', 'input_limits')
@@ -32,6 +38,14 @@ FILTER_KEYS = ('T', 'discretisation', 'inputs', 'correlation', 'jacobian', 'gate
 ADAPT_KEYS = ('initial', 'std', 'drift', 'lower', 'upper')
 NOISE_KEYS = ('file',)
 DEFAULT_STATE_STD = {'u': 0.5, 'v': 0.2, 'p': 0.1, 'r': 0.05, 'roll': 0.02}
+#: bounds of the loop counts and of the sample time (see the module)
+MAX_FZ_ITERATIONS = 100
+MAX_SUBSTEPS = 1024
+MAX_T = 1.0
+#: relative drift per minute (adapt.<name>.drift): 100 = 10 000 % per minute
+MAX_DRIFT = 100.0
+#: the longest text value (a name, a path)
+MAX_TEXT = 4096
 
 
 @dataclass
@@ -100,16 +114,98 @@ def _check_keys(section: Any, valid: tuple[str, ...], where: str) -> Mapping:
         raise ConfigError(f'{where}: expected a mapping with keys {", ".join(valid)}, got {type(section).__name__}')
     bad = [k for k in section if k not in valid]
     if bad:
-        raise ConfigError(f'{where}: unknown key(s) {", ".join(map(str, bad))}; valid keys: {", ".join(valid)}')
+        raise ConfigError(f'{where}: unknown key(s) {names(bad)}; valid keys: {", ".join(valid)}')
     return section
 
 
-def _number(value: Any, where: str, positive: bool = False) -> float:
-    if isinstance(value, bool) or not isinstance(value, (int, float)):
-        raise ConfigError(f'{where}: expected a number, got {value!r}')
-    if not np.isfinite(value) or (positive and value <= 0):
-        raise ConfigError(f'{where}: expected a {"positive " if positive else ""}finite number, got {value!r}')
-    return float(value)
+def _number(value: Any, where: str, positive: bool = False, upper: float | None = None) -> float:
+    """``value`` as a finite float (> 0 with ``positive``, <= ``upper`` where given)."""
+    if isinstance(value, bool) or not isinstance(value, (int, float, np.integer, np.floating)):
+        raise ConfigError(f'{where}: expected a number, got {brief(value)}')
+    try:
+        x = float(value)
+    except OverflowError:                        # an int beyond the float range
+        x = np.inf
+    if not np.isfinite(x) or (positive and x <= 0):
+        raise ConfigError(f'{where}: expected a {"positive " if positive else ""}finite number, got {brief(value)}')
+    if upper is not None and x > upper:
+        raise ConfigError(f'{where}: {brief(value)} is too large; at most {upper:g}')
+    return x
+
+
+def _integer(value: Any, where: str, lower: int, upper: int) -> int:
+    """``value`` as an int in [lower, upper] (an integral float is taken)."""
+    x = _number(value, where)
+    if x != int(x) or not lower <= x <= upper:
+        raise ConfigError(f'{where}: expected an integer from {lower} to {upper}, got {brief(value)}')
+    return int(x)
+
+
+def _scalars(section: Mapping, where: str, integers: Mapping[str, tuple[int, int]] | None = None) -> dict:
+    """``section`` checked to hold only what an options class takes (null, true/false, a finite
+    number, a short text), so that no unbounded value reaches its messages; the keys of
+    ``integers`` as ints within their bounds."""
+    out = {}
+    for key, v in section.items():
+        at = f'{where}.{label(key)}'
+        if key in (integers or {}):
+            v = _integer(v, at, *integers[key])
+        elif isinstance(v, (int, float, np.integer, np.floating)) and not isinstance(v, bool):
+            v = _number(v, at)
+        elif isinstance(v, str):
+            if len(v) > MAX_TEXT:
+                raise ConfigError(f'{at}: longer than {MAX_TEXT} characters: {brief(v)}')
+        elif v is not None and not isinstance(v, bool):
+            raise ConfigError(f'{at}: expected a number, a name, true/false or null, got {type(v).__name__}')
+        out[key] = v
+    return out
+
+
+def _variance_fits(std: float, where: str, p_max: float) -> None:
+    """An initial standard deviation whose variance the filter would take as divergence."""
+    if not std * std < p_max:
+        raise ConfigError(f'{where} = {std:g}: its variance ({std * std:g}) exceeds the limit {p_max:g} '
+                          f'beyond which the filter counts as diverged (at most {np.sqrt(p_max):g})')
+
+
+def _parameter_values(section: Mapping, where: str) -> dict[str, float]:
+    """The vehicle parameters of ``section``, each a finite number (their ranges are checked by
+    ``model.parameter_vector``)."""
+    out = {}
+    for k, v in section.items():
+        if isinstance(v, bool) or not isinstance(v, (int, float, np.integer, np.floating)):
+            raise ConfigError(f'{where}: parameter {label(k)!r} must be a number, got {brief(v)}')
+        out[k] = _number(v, f'{where}.{label(k)}')
+    return out
+
+
+def _sensor_entries(section: Any, where: str) -> Any:
+    """The ``sensors`` section with every entry checked to hold short names and finite numbers
+    only (``_scalars``); its structure is checked by ``SensorSet``."""
+    if isinstance(section, Mapping):
+        items = list(section.items())
+    elif isinstance(section, list):
+        items = list(enumerate(section))
+    else:
+        raise ConfigError(f'{where}: expected a list of sensor names or a mapping of name to kind/axle/x/y/z, '
+                          f'got {type(section).__name__}')
+    out = []
+    for key, entry in items:
+        if isinstance(key, str) and len(key) > 100:
+            raise ConfigError(f'{where}: sensor name {brief(key)} is longer than 100 characters')
+        at = f'{where}.{label(key)}' if isinstance(section, Mapping) else f'{where}[{key}]'
+        if isinstance(entry, str):
+            if len(entry) > 100:
+                raise ConfigError(f'{at}: sensor name {brief(entry)} is longer than 100 characters')
+        elif isinstance(entry, Mapping):
+            entry = _scalars(entry, at)
+            if isinstance(entry.get('name'), str) and len(entry['name']) > 100:
+                raise ConfigError(f'{at}: sensor name {brief(entry["name"])} is longer than 100 characters')
+        elif entry is not None:
+            raise ConfigError(f'{at}: expected a sensor name or a mapping of kind/axle/x/y/z, '
+                              f'got {type(entry).__name__}')
+        out.append((key, entry))
+    return dict(out) if isinstance(section, Mapping) else [e for _, e in out]
 
 
 def from_dict(data: Any, source: str = '<dict>', base_dir: str | os.PathLike | None = None) -> EstimatorConfig:
@@ -117,11 +213,12 @@ def from_dict(data: Any, source: str = '<dict>', base_dir: str | os.PathLike | N
     top = _check_keys(data, TOP_KEYS, source)
     try:
         vehicle = _check_keys(top.get('vehicle'), PARAM_NAMES, f'{source}: vehicle')
-        eta = parameter_vector(dict(vehicle))
+        eta = parameter_vector(_parameter_values(vehicle, f'{source}: vehicle'))
     except ModelError as exc:
         raise ConfigError(f'{source}: vehicle: {exc}') from None
 
     model_sec = _check_keys(top.get('model'), MODEL_KEYS, f'{source}: model')
+    model_sec = _scalars(model_sec, f'{source}: model', {'fz_iterations': (0, MAX_FZ_ITERATIONS)})
     try:
         model = ModelOptions(**model_sec)
     except (TypeError, ValueError) as exc:
@@ -129,6 +226,10 @@ def from_dict(data: Any, source: str = '<dict>', base_dir: str | os.PathLike | N
 
     sensors_sec = top.get('sensors', list(PAPER_SENSORS)[:4])
     acc_model = top.get('accelerometer_model', 'specific_force')
+    sensors_sec = _sensor_entries(sensors_sec, f'{source}: sensors')
+    if not isinstance(acc_model, str) or len(acc_model) > MAX_TEXT:
+        raise ConfigError(f"{source}: accelerometer_model: expected 'specific_force' or 'paper', "
+                          f"got {brief(acc_model)}")
     try:
         if isinstance(sensors_sec, list) and all(isinstance(s, str) for s in sensors_sec):
             sensors = SensorSet.from_names(sensors_sec, accelerometer_model=acc_model)
@@ -143,7 +244,7 @@ def from_dict(data: Any, source: str = '<dict>', base_dir: str | os.PathLike | N
                           f'valid names: {", ".join(PARAM_NAMES)}')
     adapted = []
     for name, entry in adapt_sec.items():
-        where = f'{source}: adapt.{name}'
+        where = f'{source}: adapt.{label(name)}'
         if name not in SPECS:
             raise ConfigError(f'{where}: unknown parameter; valid names: {", ".join(PARAM_NAMES)}')
         entry = _check_keys(entry, ADAPT_KEYS, where)
@@ -158,13 +259,16 @@ def from_dict(data: Any, source: str = '<dict>', base_dir: str | os.PathLike | N
         std = _number(entry.get('std', 0.2 * abs(initial) or 1.0), f'{where}.std', positive=True)
         drift = entry.get('drift')
         if drift is not None:
-            drift = _number(drift, f'{where}.drift')
+            drift = _number(drift, f'{where}.drift', upper=MAX_DRIFT)
             if drift < 0 or (drift > 0 and eta[PARAM_NAMES.index(name)] == 0):
                 raise ConfigError(f'{where}.drift = {drift}: a relative drift per minute >= 0 of vehicle.{name} '
                                   f'(= {eta[PARAM_NAMES.index(name)]}), which must not be 0 for a drift > 0')
         adapted.append(AdaptedParameter(name, initial, std, drift, lower, upper))
 
     filter_sec = _check_keys(top.get('filter'), FILTER_KEYS, f'{source}: filter')
+    filter_sec = _scalars(filter_sec, f'{source}: filter', {'max_substeps': (1, MAX_SUBSTEPS)})
+    if 'T' in filter_sec:
+        _number(filter_sec['T'], f'{source}: filter.T', upper=MAX_T)
     try:
         options = EKFOptions(**filter_sec)
     except (TypeError, ValueError) as exc:
@@ -173,6 +277,8 @@ def from_dict(data: Any, source: str = '<dict>', base_dir: str | os.PathLike | N
     noise_sec = _check_keys(top.get('noise'), NOISE_KEYS, f'{source}: noise')
     noise_file = None
     if noise_sec.get('file'):
+        if not isinstance(noise_sec['file'], str) or len(noise_sec['file']) > MAX_TEXT:
+            raise ConfigError(f'{source}: noise.file: expected a path, got {brief(noise_sec["file"])}')
         noise_file = Path(noise_sec['file'])
         if not noise_file.is_absolute() and base_dir is not None:
             noise_file = Path(base_dir) / noise_file
@@ -180,15 +286,20 @@ def from_dict(data: Any, source: str = '<dict>', base_dir: str | os.PathLike | N
     std_sec = _check_keys(top.get('initial_state_std'), STATE_NAMES, f'{source}: initial_state_std')
     state_std = {k: _number(std_sec.get(k, v), f'{source}: initial_state_std.{k}', positive=True)
                  for k, v in DEFAULT_STATE_STD.items()}
+    for k, v in state_std.items():
+        _variance_fits(v, f'{source}: initial_state_std.{k}', options.p_max)
+    for a in adapted:
+        _variance_fits(a.std, f'{source}: adapt.{a.name}.std', options.p_max)
     timeout = _number(top.get('input_timeout', 0.5), f'{source}: input_timeout', positive=True)
     limits_sec = _check_keys(top.get('input_limits'), LIMIT_KEYS, f'{source}: input_limits')
+    limits_sec = _scalars(limits_sec, f'{source}: input_limits')
     try:
         limits = InputLimits(**limits_sec)
     except ValueError as exc:
         raise ConfigError(f'{source}: input_limits: {exc}') from None
     point = top.get('sideslip_point', 'reference')
     if point not in SIDESLIP_POINTS:
-        raise ConfigError(f'{source}: sideslip_point: {point!r}; valid choices: {", ".join(SIDESLIP_POINTS)}')
+        raise ConfigError(f'{source}: sideslip_point: {brief(point)}; valid choices: {", ".join(SIDESLIP_POINTS)}')
     return EstimatorConfig(eta=eta, model=model, sensors=sensors, adapted=adapted, filter=options,
                            noise_file=noise_file, initial_state_std=state_std, input_timeout=timeout,
                            sideslip_point=point, input_limits=limits, source=source, raw=dict(top))

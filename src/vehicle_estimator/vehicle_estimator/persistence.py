@@ -13,7 +13,7 @@ from pathlib import Path
 
 from .errors import ConfigError
 from .model import PARAM_NAMES
-from .yamlio import read_yaml, write_atomic
+from .yamlio import brief, label, read_yaml, write_atomic
 
 FORMAT = 'vehicle_estimator/learned_parameters'
 
@@ -27,7 +27,8 @@ def save_parameters(path: str | os.PathLike, values: Mapping[str, float],
 
 
 def load_parameters(path: str | os.PathLike) -> dict[str, float]:
-    """Parameter values by name; clear errors for a missing, malformed or foreign file."""
+    """Parameter values by name; clear errors for a missing, malformed or foreign file, and for
+    a value that is not a finite number (the node clips the values to the configured bounds)."""
     data = read_yaml(path, 'learned-parameter file', ConfigError)
     if not isinstance(data, dict) or data.get('format') != FORMAT:
         raise ConfigError(f'{path}: not a learned-parameter file (expected format {FORMAT!r})')
@@ -37,9 +38,13 @@ def load_parameters(path: str | os.PathLike) -> dict[str, float]:
     out = {}
     for name, entry in params.items():
         if name not in PARAM_NAMES:
-            raise ConfigError(f'{path}: unknown parameter {name!r}; valid names: {", ".join(PARAM_NAMES)}')
+            raise ConfigError(f'{path}: unknown parameter {brief(name)}; valid names: {", ".join(PARAM_NAMES)}')
         value = entry.get('value') if isinstance(entry, dict) else None
-        if isinstance(value, bool) or not isinstance(value, (int, float)) or not math.isfinite(value):
-            raise ConfigError(f'{path}: parameters.{name}.value must be a finite number, got {value!r}')
-        out[name] = float(value)
+        try:
+            x = float(value) if isinstance(value, (int, float)) and not isinstance(value, bool) else math.nan
+        except OverflowError:                  # an int beyond the float range
+            x = math.nan
+        if not math.isfinite(x):
+            raise ConfigError(f'{path}: parameters.{label(name)}.value must be a finite number, got {brief(value)}')
+        out[name] = x
     return out

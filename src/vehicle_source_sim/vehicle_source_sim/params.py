@@ -444,15 +444,86 @@ def default_config_path() -> Path | None:
     return None
 
 
+#: the largest source-vehicle file read (bytes); the shipped one is a few KiB
+MAX_FILE_BYTES = 1 << 20
+_LOADER: list[Any] = []
+
+
+def _yaml_loader() -> Any:
+    """A ``yaml.SafeLoader`` that refuses anchors and aliases (a few lines of them expand to
+    billions of nodes, "billion laughs"), nesting deeper than 32, integers beyond int64 and numbers
+    that overflow to infinity, and reads ``1e9``-style literals as numbers (YAML 1.1 makes them
+    strings). The estimator's ``vehicle_estimator.yamlio.Loader`` does the same; this package
+    keeps its own so that its library does not import the estimator."""
+    if _LOADER:
+        return _LOADER[0]
+    import re
+
+    import yaml
+    from yaml.composer import ComposerError
+    from yaml.constructor import ConstructorError
+
+    class Loader(yaml.SafeLoader):
+        depth = 0
+
+        def compose_node(self, parent, index):
+            event = self.peek_event()
+            if isinstance(event, yaml.AliasEvent) or getattr(event, 'anchor', None) is not None:
+                raise ComposerError(None, None, 'anchors and aliases (&name, *name) are not allowed',
+                                    event.start_mark)
+            if self.depth >= 32:
+                raise ComposerError(None, None, 'nested deeper than 32 levels', event.start_mark)
+            self.depth += 1
+            try:
+                return super().compose_node(parent, index)
+            finally:
+                self.depth -= 1
+
+        def construct_yaml_int(self, node):
+            if len(str(node.value)) > 70 or abs(value := super().construct_yaml_int(node)) > 2 ** 63 - 1:
+                raise ConstructorError(None, None, 'integer out of range (beyond int64)', node.start_mark)
+            return value
+
+        def construct_yaml_float(self, node):
+            value = super().construct_yaml_float(node)
+            if math.isinf(value) and str(node.value).lower().lstrip('+-') != '.inf':
+                raise ConstructorError(None, None, 'number overflows to infinity', node.start_mark)
+            return value
+
+    Loader.add_implicit_resolver('tag:yaml.org,2002:float', re.compile(
+        r'^[-+]?(?:[0-9][0-9_]*(?:\.[0-9_]*)?|\.[0-9_]+)[eE][-+]?[0-9]+$'), list('-+0123456789.'))
+    Loader.add_constructor('tag:yaml.org,2002:int', Loader.construct_yaml_int)
+    Loader.add_constructor('tag:yaml.org,2002:float', Loader.construct_yaml_float)
+    _LOADER.append(Loader)
+    return Loader
+
+
+def _read_yaml(path: Path) -> Any:
+    import yaml
+    try:
+        with open(path, 'rb') as fh:
+            raw = fh.read(MAX_FILE_BYTES + 1)
+    except OSError as exc:
+        raise ConfigError(f'{path}: cannot read: {exc.strerror}') from None
+    if len(raw) > MAX_FILE_BYTES:
+        raise ConfigError(f'{path}: larger than {MAX_FILE_BYTES} bytes; not a source-vehicle file')
+    try:
+        return yaml.load(raw.decode('utf-8'), Loader=_yaml_loader())     # noqa: S506 -- a SafeLoader
+    except UnicodeDecodeError:
+        raise ConfigError(f'{path}: not UTF-8 text') from None
+    except yaml.YAMLError as exc:
+        mark = getattr(exc, 'problem_mark', None)
+        what = ': '.join(p for p in (getattr(exc, 'context', None), getattr(exc, 'problem', None)) if p)
+        where = f' (line {mark.line + 1}, column {mark.column + 1})' if mark is not None else ''
+        raise ConfigError(f'{path}: not valid YAML: {" ".join((what or str(exc)).split())[:200]}{where}') from None
+    except RecursionError:
+        raise ConfigError(f'{path}: not valid YAML: nested too deeply') from None
+
+
 def load_config(path: str | Path) -> tuple[SourceParams, SensorLayout, NoiseConfig]:
     """Read a source-vehicle YAML file: sections ``vehicle``, ``sensors``, ``noise``."""
-    import yaml
-
     path = Path(path)
-    try:
-        data = yaml.safe_load(path.read_text()) or {}
-    except yaml.YAMLError as exc:
-        raise ConfigError(f'{path}: not valid YAML: {exc}') from None
+    data = _read_yaml(path) or {}
     if not isinstance(data, Mapping):
         raise ConfigError(f'{path}: top level must be a mapping with sections vehicle, sensors, noise')
     sections = ('vehicle', 'sensors', 'noise')

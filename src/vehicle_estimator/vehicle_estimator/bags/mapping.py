@@ -25,9 +25,8 @@ from dataclasses import dataclass, field, replace
 from pathlib import Path
 from typing import Any
 
-import yaml
-
 from .. import interface as itf
+from ..yamlio import brief, label, names, read_yaml
 from .errors import MappingError
 
 FORMAT = 'vehicle_estimator/bag_mapping'
@@ -53,6 +52,8 @@ TRUTH_QUANTITIES = {'u': 'u', 'v': 'v', 'p': 'p', 'r': 'r', 'roll': 'roll', 'sid
                     'fz_front_left': 'load', 'fz_front_right': 'load', 'fz_rear_left': 'load',
                     'fz_rear_right': 'load'}
 DEFAULT_TIME_JUMP = 1.0
+#: the longest topic, field or sensor name
+MAX_NAME = 1000
 
 
 @dataclass(frozen=True)
@@ -141,26 +142,30 @@ class BagMapping:
 def _keys(section: Any, valid: tuple[str, ...], where: str) -> Mapping[str, Any]:
     if not isinstance(section, Mapping):
         raise MappingError(f'{where}: expected a mapping with keys {", ".join(valid)}, got {_tn(section)}')
-    bad = [str(k) for k in section if k not in valid]
+    bad = [k for k in section if k not in valid]
     if bad:
-        raise MappingError(f'{where}: unknown key(s) {", ".join(bad)}; valid keys: {", ".join(valid)}')
+        raise MappingError(f'{where}: unknown key(s) {names(bad)}; valid keys: {", ".join(valid)}')
     return section
 
 
 def _tn(x: Any) -> str:
-    return f'{type(x).__name__} {x!r}' if not isinstance(x, (dict, list)) else type(x).__name__
+    return f'{type(x).__name__} {brief(x)}' if not isinstance(x, (dict, list)) else type(x).__name__
 
 
 def _num(v: Any, where: str) -> float:
-    if isinstance(v, bool) or not isinstance(v, (int, float)) or not math.isfinite(v):
+    try:
+        x = float(v) if isinstance(v, (int, float)) and not isinstance(v, bool) else math.nan
+    except OverflowError:                      # an int beyond the float range
+        x = math.nan
+    if not math.isfinite(x):
         raise MappingError(f'{where}: expected a finite number, got {_tn(v)}')
-    return float(v)
+    return x
 
 
 def _convention(v: Any, where: str) -> str:
-    key = str(v).upper().replace(' ', '-').replace('_', '-')
+    key = str(v).upper().replace(' ', '-').replace('_', '-') if isinstance(v, str) and len(v) <= 40 else ''
     if key not in CONVENTIONS:
-        raise MappingError(f'{where}: unknown sign convention {v!r}; valid: REP-103 (= ISO-8855: x forward, '
+        raise MappingError(f'{where}: unknown sign convention {brief(v)}; valid: REP-103 (= ISO-8855: x forward, '
                            f'y left, z up) or SAE (J670: x forward, y right, z down)')
     return CONVENTIONS[key]
 
@@ -172,12 +177,14 @@ def _source(entry: Any, where: str, convention: str, quantity: str, valid=SOURCE
             raise MappingError(f'{where}: missing key {k!r} (every entry needs topic and field)')
         if not isinstance(e[k], str) or not e[k].strip():
             raise MappingError(f'{where}.{k}: expected a non-empty string, got {_tn(e[k])}')
+        if len(e[k]) > MAX_NAME:
+            raise MappingError(f'{where}.{k}: longer than {MAX_NAME} characters: {brief(e[k])}')
     topic = e['topic'].strip()
     if not topic.startswith('/'):
         topic = '/' + topic
     stamp = e.get('stamp')
     if stamp is not None and stamp not in TIME_SOURCES:
-        raise MappingError(f'{where}.stamp: expected one of {", ".join(TIME_SOURCES)}, got {stamp!r}')
+        raise MappingError(f'{where}.stamp: expected one of {", ".join(TIME_SOURCES)}, got {brief(stamp)}')
     scale = _num(e.get('scale', 1.0), f'{where}.scale')
     if scale == 0:
         raise MappingError(f'{where}.scale: must not be 0')
@@ -193,7 +200,7 @@ def _wheel(entry: Any, where: str, convention: str) -> WheelInput:
         e = dict(entry)
         what = e.pop('from')
         if what != 'vehicle_speed':
-            raise MappingError(f'{where}.from: unknown derivation {what!r}; valid: vehicle_speed')
+            raise MappingError(f'{where}.from: unknown derivation {brief(what)}; valid: vehicle_speed')
         return WheelInput(fallback=_source(e, where, convention, 'w'))
     if 'topic' in entry:
         return WheelInput(direct=_source(entry, where, convention, 'w'))
@@ -207,7 +214,7 @@ def _wheel(entry: Any, where: str, convention: str) -> WheelInput:
         f = dict(f)
         what = f.pop('from', 'vehicle_speed')
         if what != 'vehicle_speed':
-            raise MappingError(f'{where}.fallback.from: unknown derivation {what!r}; valid: vehicle_speed')
+            raise MappingError(f'{where}.fallback.from: unknown derivation {brief(what)}; valid: vehicle_speed')
         fb = _source(f, f'{where}.fallback', convention, 'w')
     if not parts and fb is None:
         raise MappingError(f'{where}: give topic/field (w itself), front_left and/or front_right, or '
@@ -218,16 +225,16 @@ def _wheel(entry: Any, where: str, convention: str) -> WheelInput:
 def from_dict(data: Any, source: str = '<dict>') -> BagMapping:
     top = _keys(data, TOP_KEYS, source)
     if top.get('format', FORMAT) != FORMAT:
-        raise MappingError(f'{source}: format is {top.get("format")!r}, expected {FORMAT!r}')
+        raise MappingError(f'{source}: format is {brief(top.get("format"))}, expected {FORMAT!r}')
     if top.get('version', VERSION) != VERSION:
-        raise MappingError(f'{source}: version {top.get("version")!r} not supported (expected {VERSION})')
+        raise MappingError(f'{source}: version {brief(top.get("version"))} not supported (expected {VERSION})')
     conv = _convention(top.get('convention', 'REP-103'), f'{source}: convention')
     time = _keys(top.get('time') or {}, TIME_KEYS, f'{source}: time')
     tsrc = time.get('source', 'header')
     if tsrc not in TIME_SOURCES:
-        raise MappingError(f'{source}: time.source: expected one of {", ".join(TIME_SOURCES)}, got {tsrc!r}')
+        raise MappingError(f'{source}: time.source: expected one of {", ".join(TIME_SOURCES)}, got {brief(tsrc)}')
     step_on = time.get('step_on')
-    if step_on is not None and (not isinstance(step_on, str) or not step_on.strip()):
+    if step_on is not None and (not isinstance(step_on, str) or not step_on.strip() or len(step_on) > MAX_NAME):
         raise MappingError(f'{source}: time.step_on: expected a topic name, got {_tn(step_on)}')
     jump = _num(time.get('time_jump', DEFAULT_TIME_JUMP), f'{source}: time.time_jump')
     if jump <= 0:
@@ -239,10 +246,14 @@ def from_dict(data: Any, source: str = '<dict>') -> BagMapping:
                            f'(the names of the estimator configuration, e.g. ay_front)')
     sensors, positions = {}, {}
     for name, entry in sensors_sec.items():
-        where = f'{source}: sensors.{name}'
+        where = f'{source}: sensors.{label(name)}'
+        if not isinstance(name, str) or len(name) > MAX_NAME:
+            raise MappingError(f'{where}: expected a sensor name of at most {MAX_NAME} characters')
         e = _keys(entry, SENSOR_KEYS, where)
         if 'position' in e:
             pos = _keys(e['position'], POSITION_KEYS, f'{where}.position')
+            if 'axle' in pos and (not isinstance(pos['axle'], str) or len(pos['axle']) > MAX_NAME):
+                raise MappingError(f'{where}.position.axle: expected front, rear or cog, got {_tn(pos["axle"])}')
             positions[str(name)] = {k: (v if k == 'axle' else _num(v, f'{where}.position.{k}')) for k, v in pos.items()}
         sensors[str(name)] = _source({k: v for k, v in e.items() if k != 'position'}, where, conv, '')
 
@@ -259,25 +270,23 @@ def from_dict(data: Any, source: str = '<dict>') -> BagMapping:
         raise MappingError(f'{source}: truth: expected a mapping of {", ".join(TRUTH_QUANTITIES)} -> entry')
     for name, entry in truth_sec.items():
         if name not in TRUTH_QUANTITIES:
-            raise MappingError(f'{source}: truth.{name}: unknown quantity; valid: {", ".join(TRUTH_QUANTITIES)}')
+            raise MappingError(f'{source}: truth.{label(name)}: unknown quantity; valid: {", ".join(TRUTH_QUANTITIES)}')
         truth[name] = _source(entry, f'{source}: truth.{name}', conv, TRUTH_QUANTITIES[name])
     tp = top.get('true_parameters')
-    if tp is not None and (not isinstance(tp, str) or not tp.startswith('/')):
+    if tp is not None and (not isinstance(tp, str) or not tp.startswith('/') or len(tp) > MAX_NAME):
         raise MappingError(f'{source}: true_parameters: expected a topic name (estimator_msgs/EstimatedParameters), '
                            f'got {_tn(tp)}')
     return BagMapping(sensors, steer, w, positions, truth, tp, step_on.strip() if step_on else None, tsrc, jump,
-                      source, str(top.get('description', '')))
+                      source, _description(top.get('description', '')))
+
+
+def _description(text: Any) -> str:
+    return text if isinstance(text, str) and len(text) <= 10_000 else brief(text, 10_000)
 
 
 def load(path: str | os.PathLike) -> BagMapping:
     p = Path(path)
-    if not p.is_file():
-        raise MappingError(f'mapping file {str(p)!r} does not exist')
-    try:
-        data = yaml.safe_load(p.read_text())
-    except yaml.YAMLError as exc:
-        raise MappingError(f'{p}: not valid YAML ({exc})') from None
-    return from_dict(data, str(p))
+    return from_dict(read_yaml(p, 'mapping file', MappingError), str(p))
 
 
 def default(bag_topics: set[str] | None = None, sensor_names: tuple[str, ...] | None = None) -> BagMapping:

@@ -10,6 +10,7 @@ the matrices.
 """
 from __future__ import annotations
 
+import math
 import os
 from collections.abc import Sequence
 from dataclasses import dataclass, field
@@ -18,13 +19,18 @@ from typing import Any
 
 import numpy as np
 
-from ..yamlio import read_yaml, write_atomic
+from ..yamlio import brief, read_yaml, write_atomic
 from .errors import NoiseMatrixError
 
 FORMAT = 'vehicle_estimator/noise_matrices'
 VERSION = 1
 #: s: the time over which an adapted parameter's ``drift`` is stated (``random_walk``)
 DRIFT_HORIZON = 60.0
+#: the largest magnitude of an entry of Q, R or S: the product of two stays finite (the checks
+#: below and the filter multiply them); no physical second moment comes near it
+MAX_ENTRY = 1e150
+#: the most states or sensors a file may name, and the longest name
+MAX_NAMES, MAX_NAME_LENGTH = 256, 100
 
 
 def random_walk(drift: float, scale: float, T: float) -> float:
@@ -65,12 +71,21 @@ class NoiseMatrices:
 
     def validate(self) -> None:
         n, m = self.n, self.m
+        try:
+            T = float(self.T)
+        except (TypeError, ValueError, OverflowError):
+            T = math.nan
+        if not (math.isfinite(T) and T > 0):
+            raise NoiseMatrixError(f'sample time T must be a positive finite number, got {brief(self.T)}')
         for name, mat, shape in (('Q', self.Q, (n, n)), ('R', self.R, (m, m)), ('S', self.S, (n, m))):
             if mat.shape != shape:
                 raise NoiseMatrixError(f'{name} has shape {mat.shape}, expected {shape} for states '
                                        f'{list(self.state_names)} and sensors {list(self.sensor_names)}')
             if not np.all(np.isfinite(mat)):
                 raise NoiseMatrixError(f'{name} contains non-finite entries')
+            if mat.size and np.abs(mat).max() > MAX_ENTRY:
+                raise NoiseMatrixError(f'{name} has an entry of magnitude {np.abs(mat).max():.3g}, beyond '
+                                       f'{MAX_ENTRY:.0e}')
         for name, mat in (('Q', self.Q), ('R', self.R)):
             if not np.allclose(mat, mat.T, rtol=1e-9, atol=1e-12 * max(1.0, np.abs(mat).max())):
                 raise NoiseMatrixError(f'{name} is not symmetric')
@@ -80,15 +95,22 @@ class NoiseMatrices:
             raise NoiseMatrixError('R is not positive definite') from None
         # The joint second moment [[Q, S], [S', R]] must be positive semi-definite, i.e.
         # Q - S R^-1 S' >= 0, or the decorrelated intensity Q-bar of (18) is indefinite.
-        Qbar = self.Q - self.S @ np.linalg.solve(self.R, self.S.T)
+        # Every step is checked to be finite first: NaN compares false and would pass.
+        with np.errstate(over='ignore', invalid='ignore'):
+            Qbar = self.Q - self.S @ np.linalg.solve(self.R, self.S.T)
+        if not np.all(np.isfinite(Qbar)):
+            raise NoiseMatrixError('Q - S R^-1 S^T overflows: S is too large for R')
+        if n == 0:
+            return
         lam = np.linalg.eigvalsh(0.5 * (Qbar + Qbar.T))
-        scale = max(1e-300, np.abs(np.linalg.eigvalsh(self.Q)).max())
+        lam_Q = np.linalg.eigvalsh(self.Q)
+        if not (np.all(np.isfinite(lam)) and np.all(np.isfinite(lam_Q))):
+            raise NoiseMatrixError('the eigenvalues of Q or of Q - S R^-1 S^T are not finite')
+        scale = max(1e-300, np.abs(lam_Q).max())
         if lam.min() < -1e-8 * scale:
             raise NoiseMatrixError(
                 f'[[Q, S], [S^T, R]] is not positive semi-definite (min eigenvalue of Q - S R^-1 S^T '
                 f'is {lam.min():.3g})')
-        if self.T <= 0:
-            raise NoiseMatrixError(f'sample time T must be positive, got {self.T}')
 
     def select(self, state_names: Sequence[str], sensor_names: Sequence[str]) -> NoiseMatrices:
         """The sub-blocks for a set of states and sensors (a marginal of the joint moment)."""
@@ -147,19 +169,36 @@ class NoiseMatrices:
         if not isinstance(data, dict):
             raise NoiseMatrixError(f'{source}: expected a mapping, got {type(data).__name__}')
         if data.get('format') != FORMAT:
-            raise NoiseMatrixError(f'{source}: not a noise-matrix file (format {data.get("format")!r}, expected {FORMAT!r})')
+            raise NoiseMatrixError(f'{source}: not a noise-matrix file (format {brief(data.get("format"))}, '
+                                   f'expected {FORMAT!r})')
         missing = [k for k in ('states', 'sensors', 'Q', 'R', 'S') if k not in data]
         if missing:
             raise NoiseMatrixError(f'{source}: missing key(s) {", ".join(missing)}')
+        for key in ('states', 'sensors'):
+            v = data[key]
+            if (not isinstance(v, list) or len(v) > MAX_NAMES
+                    or not all(isinstance(x, str) and 0 < len(x) <= MAX_NAME_LENGTH for x in v)):
+                raise NoiseMatrixError(f'{source}: {key}: expected a list of at most {MAX_NAMES} names, got '
+                                       f'{brief(v)}')
+        T = data.get('T', 0.02)
+        if isinstance(T, bool) or not isinstance(T, (int, float)):
+            raise NoiseMatrixError(f'{source}: T: expected a number, got {brief(T)}')
+        for key in ('kind', 'propagation'):
+            if data.get(key) is not None and (not isinstance(data[key], str) or len(data[key]) > MAX_NAME_LENGTH):
+                raise NoiseMatrixError(f'{source}: {key}: expected a name, got {brief(data[key])}')
+        if data.get('meta') is not None and not isinstance(data['meta'], dict):
+            raise NoiseMatrixError(f'{source}: meta: expected a mapping, got {type(data["meta"]).__name__}')
         try:
             return cls(data['states'], data['sensors'], np.array(data['Q'], dtype=float),
                        np.array(data['R'], dtype=float), np.array(data['S'], dtype=float),
-                       float(data.get('T', 0.02)), str(data.get('kind', 'identified')), dict(data.get('meta') or {}),
+                       float(T), str(data.get('kind', 'identified')), dict(data.get('meta') or {}),
                        None if data.get('propagation') is None else str(data['propagation']))
         except NoiseMatrixError as exc:
             raise NoiseMatrixError(f'{source}: {exc}') from None
+        except OverflowError:
+            raise NoiseMatrixError(f'{source}: malformed matrix (a number beyond the float range)') from None
         except (TypeError, ValueError) as exc:
-            raise NoiseMatrixError(f'{source}: malformed matrix ({exc})') from None
+            raise NoiseMatrixError(f'{source}: malformed matrix ({" ".join(str(exc).split())[:200]})') from None
 
     @classmethod
     def load(cls, path: str | os.PathLike) -> NoiseMatrices:
