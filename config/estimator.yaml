@@ -77,3 +77,9 @@ sideslip_point: reference
 # rejected and the last accepted value held; a reading repeated exactly for frozen_after s is
 # taken as missing. Each is counted (/diagnostics, the replay's summary).
 input_limits: {steer: 0.7, wheel_accel: 10.0, frozen_after: 1.0}
+# When the adapted parameters adapt (false: always). Over windows of `window` s, a parameter's
+# random walk (its drift) runs only while the window's data alone would determine it at least as
+# well as its initial std (times 1/min_information); otherwise the walk is held and its std is
+# not widened by its drift (the data still correct it). A parameter that reaches a bound is set
+# back to its last settled value and held for bound_hold s; this is reported.
+adaptation_gate: {window: 2.0, min_information: 1.0, bound_hold: 10.0}

@@ -22,14 +22,16 @@ import numpy as np
 from .errors import ConfigError
 from .filters import EKFOptions, NoiseMatrices, NoiseMatrixError
 from .filters.noise import random_walk
+from .filters.adaptation import GateOptions
 from .filters.plausibility import InputLimits
 from .model import (PAPER_SENSORS, PARAM_NAMES, SPECS, STATE_NAMES, ModelError, ModelOptions, SensorSet,
                     parameter_vector)
 from .yamlio import brief, label, names, read_yaml
 
 TOP_KEYS = ('vehicle', 'model', 'sensors', 'accelerometer_model', 'adapt', 'noise', 'filter',
-            'initial_state_std', 'input_timeout', 'sideslip_point', 'input_limits')
+            'initial_state_std', 'input_timeout', 'sideslip_point', 'input_limits', 'adaptation_gate')
 LIMIT_KEYS = ('steer', 'wheel_accel', 'frozen_after')
+GATE_KEYS = ('window', 'min_information', 'bound_hold')
 #: where the estimate's ``sideslip`` is taken: the reference point O or the CoG (``estimator.sideslip``)
 SIDESLIP_POINTS = ('reference', 'cog')
 MODEL_KEYS = ('g', 'u_min', 'fz_eps', 'fz_iterations', 'roll_inertia', 'fx_yaw_moment')
@@ -72,6 +74,8 @@ class EstimatorConfig:
     input_timeout: float = 0.5
     sideslip_point: str = 'reference'
     input_limits: InputLimits = field(default_factory=InputLimits)
+    #: when the adapted parameters adapt (filters/adaptation.py); None: always
+    adaptation_gate: GateOptions | None = field(default_factory=GateOptions)
     source: str = '<dict>'
     raw: dict[str, Any] = field(default_factory=dict)
 
@@ -297,12 +301,30 @@ def from_dict(data: Any, source: str = '<dict>', base_dir: str | os.PathLike | N
         limits = InputLimits(**limits_sec)
     except ValueError as exc:
         raise ConfigError(f'{source}: input_limits: {exc}') from None
+    gate = _gate_options(top.get('adaptation_gate'), f'{source}: adaptation_gate', options.T)
     point = top.get('sideslip_point', 'reference')
     if point not in SIDESLIP_POINTS:
         raise ConfigError(f'{source}: sideslip_point: {brief(point)}; valid choices: {", ".join(SIDESLIP_POINTS)}')
     return EstimatorConfig(eta=eta, model=model, sensors=sensors, adapted=adapted, filter=options,
                            noise_file=noise_file, initial_state_std=state_std, input_timeout=timeout,
-                           sideslip_point=point, input_limits=limits, source=source, raw=dict(top))
+                           sideslip_point=point, input_limits=limits, adaptation_gate=gate, source=source,
+                           raw=dict(top))
+
+
+def _gate_options(section: Any, where: str, T: float) -> GateOptions | None:
+    """``adaptation_gate``: absent (the defaults), false (off) or a mapping of ``GATE_KEYS``."""
+    if section is False:
+        return None
+    sec = _check_keys(section, GATE_KEYS, where)
+    d = GateOptions()
+    window = _number(sec.get('window', d.window), f'{where}.window', positive=True, upper=600.0)
+    if window < 2 * T:
+        raise ConfigError(f'{where}.window: {window:g} s is shorter than two samples of {T:g} s')
+    return GateOptions(window=window,
+                       min_information=_number(sec.get('min_information', d.min_information),
+                                               f'{where}.min_information', positive=True, upper=1e6),
+                       bound_hold=_number(sec.get('bound_hold', d.bound_hold), f'{where}.bound_hold', positive=True,
+                                          upper=3600.0))
 
 
 def load(path: str | os.PathLike) -> EstimatorConfig:

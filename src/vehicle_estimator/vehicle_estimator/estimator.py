@@ -15,6 +15,7 @@ from .config import EstimatorConfig
 from .filters import ExtendedKalmanFilter, NoiseMatrices, StepResult
 from .filters.ekf import BlockResult
 from .filters import compiled
+from .filters.adaptation import AdaptationGate, Decision
 from .filters.consistency import CONSISTENT, VERDICTS, ConsistencyMonitor
 from .filters.plausibility import InputGuard
 from .model import ObserverSystem, param_index
@@ -142,6 +143,10 @@ class Estimator:
         mu_g = float(config.eta[param_index('mu')]) * config.model.g
         self.monitor = ConsistencyMonitor(config.filter.T, mu_g)
         self.guard = InputGuard(config.filter.T, mu_g, self.system.m, config.input_limits)
+        T = config.filter.T
+        self.gate = None if config.adaptation_gate is None else AdaptationGate(
+            self.system.adapted, T, T * T * np.diag(nm.Q)[5:], [a.std for a in config.adapted],
+            self.system.lower[5:], self.system.upper[5:], config.adaptation_gate)
         #: per adapted parameter, (value, std) when it last was settled while the filter was consistent
         self.settled: dict[str, tuple[float, float]] = {}
         self.started = False
@@ -167,13 +172,40 @@ class Estimator:
         self.ekf.reset(chi0, self.P0)
         self.monitor.reset()
         self.guard.reset()
+        self._restart_gate()
         self.started = u0 is not None
 
     def set_adaptation(self, enabled: bool) -> None:
         self.adapting = bool(enabled)
+        self._apply_masks()
+
+    def _apply_masks(self) -> None:
+        """The parameters' gains and walks as ``adapting`` and the adaptation gate have them."""
         mask = np.zeros(self.system.n, dtype=bool)
-        mask[5:] = not self.adapting
+        mask[5:] = (not self.adapting) | (self.gate is not None and self.gate.held)
         self.ekf.freeze(mask)
+        if self.gate is not None:
+            self.ekf.hold_walk(~self.gate.walking)
+
+    def _restart_gate(self) -> None:
+        if self.gate is not None:
+            self.gate.reset()
+        self._apply_masks()
+
+    def _gate_observe(self, chi: np.ndarray, std: np.ndarray) -> None:
+        """The gate's decision at the end of a window, applied from the next sample on."""
+        d: Decision | None = None if self.gate is None else self.gate.observe(chi[:, 5:], std[:, 5:])
+        if d is None:
+            return
+        if d.reverts:
+            chi1, P1 = self.ekf.chi.copy(), self.ekf.P.copy()
+            for i in d.reverts:
+                a, j = self.config.adapted[i], 5 + i
+                value, sd = self.settled.get(a.name, (a.initial, a.std))
+                P1[j, :] = P1[:, j] = 0.0
+                chi1[j], P1[j, j] = value, sd * sd
+            self.ekf.chi, self.ekf.P = chi1, P1
+        self._apply_masks()
 
     def step(self, measurements: np.ndarray, steer: float, w: float, with_load_std: bool = True) -> Estimate:
         """One sample: ``measurements`` in the configured sensor order (NaN where missing)."""
@@ -187,6 +219,8 @@ class Estimator:
         self._track_settled(chi[None], res.std[None], j.verdict)
         if j.diverged is not None:
             res.event = self._recover(y, inputs, j.reason, res.event)
+        else:
+            self._gate_observe(chi[None], res.std[None])
         est = self._estimate(res, y, inputs, with_load_std)
         est.consistency = VERDICTS[int(j.verdict[0])]
         return est
@@ -218,11 +252,13 @@ class Estimator:
 
     def _run_judged(self, Y: np.ndarray, U: np.ndarray) -> tuple[BlockResult, np.ndarray]:
         """``ekf.run`` over the samples, judged by the monitor: where the filter diverged at sample
-        k it is recovered (``_recover``) and the samples after k are run again from there."""
+        k it is recovered (``_recover``) and the samples after k are run again from there. The
+        runs end at the adaptation gate's windows, where it decides."""
         parts, verdicts, a, N = [], [], 0, len(U)
         while a < N or not parts:
-            r = self.ekf.run(Y[a:], U[a:])
-            j = self.monitor.judge(r.nis, r.dof, r.chi[:, 0], r.chi[:, 1], r.chi[:, 3], U[a:, 1])
+            b = N if self.gate is None else min(N, a + self.gate.span())
+            r = self.ekf.run(Y[a:b], U[a:b])
+            j = self.monitor.judge(r.nis, r.dof, r.chi[:, 0], r.chi[:, 1], r.chi[:, 3], U[a:b, 1])
             stop = len(r.nis) if j.diverged is None else j.diverged + 1
             self._track_settled(r.chi[:stop], r.std[:stop], j.verdict[:stop])
             events = [(k + a, e) for k, e in r.events if k < stop]
@@ -230,6 +266,8 @@ class Estimator:
                 k = j.diverged
                 ev = self._recover(Y[a + k], U[a + k], j.reason, dict(r.events).get(k))
                 events = [(i, e) for i, e in events if i != a + k] + [(a + k, ev)]
+            else:
+                self._gate_observe(r.chi, r.std)
             parts.append(_sliced(r, stop, events))
             verdicts.append(j.verdict[:stop])
             a += stop
@@ -272,6 +310,7 @@ class Estimator:
             chi[i] = value
             P[i, i] = sd * sd
         self.ekf.reinitialise(chi, P)
+        self._restart_gate()
         what = f'diverged: {reason}; vehicle states re-initialised from the measurements'
         return what if event is None else f'{event}; {what}'
 

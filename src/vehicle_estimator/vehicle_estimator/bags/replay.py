@@ -362,13 +362,30 @@ def _health(estimators: list[Estimator], table: _Table, config: EstimatorConfig)
             warnings.append(f'sensor {s}: no finite reading at any step')
         elif share > MISSING_SHARE:
             warnings.append(f'sensor {s}: {100 * share:.0f} % of the steps without a finite reading')
+    adaptation = _adaptation(estimators)
+    for name, a in adaptation.items():
+        if a['bound_hits']:
+            warnings.append(f'parameter {name} reached a bound {a["bound_hits"]} time(s): set back to its last settled '
+                            f'value and held each time (summary.yaml consistency.adaptation)')
     for name, (value, lo, hi) in table.final_parameters(config).items():
         for bound, side in ((lo, 'lower'), (hi, 'upper')):
             if math.isfinite(bound) and abs(value - bound) <= 1e-3 * max(abs(bound), hi - lo if math.isfinite(hi - lo) else 1.0):
                 warnings.append(f'parameter {name} ended at its {side} bound {bound:g}: the data pushed it beyond')
     return {'verdicts': samples, 'recoveries': recoveries, 'monitor_events': events[-20:],
             'inputs_rejected': {'steer': guard.steer_rejected, 'w': guard.w_rejected},
-            'readings_frozen': guard.readings_frozen, 'missing_share': missing, 'warnings': warnings}
+            'readings_frozen': guard.readings_frozen, 'missing_share': missing, 'adaptation': adaptation,
+            'warnings': warnings}
+
+
+def _adaptation(estimators: list[Estimator]) -> dict[str, dict[str, Any]]:
+    """Per adapted parameter over every segment: the share of the gate's windows with its walk
+    held, its bound hits (filters/adaptation.py)."""
+    gates = [e.gate for e in estimators if e.gate is not None]
+    if not gates:
+        return {}
+    windows = max(sum(g.windows for g in gates), 1)
+    return {n: {'walk_held_share': round(sum(int(g.walk_held_windows[i]) for g in gates) / windows, 4),
+                'bound_hits': sum(int(g.bound_hits[i]) for g in gates)} for i, n in enumerate(gates[0].names)}
 
 
 def _topic_warnings(counts: dict[str, int], tl: StreamTimeline) -> list[str]:

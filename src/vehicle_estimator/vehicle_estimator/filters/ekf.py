@@ -170,6 +170,7 @@ class ExtendedKalmanFilter:
                                    f'{self.options.T} s')
         self.noise = noise
         self.Q, self.R, self.S = noise.Q, noise.R, noise.S
+        self.walk_held = np.zeros(system.n - 5, dtype=bool)
         self._jac = METHODS['complex_step' if self.options.jacobian == 'forward' else self.options.jacobian]
         self._gate = (None if self.options.gate_probability is None
                       else float(chi2.ppf(self.options.gate_probability, 1)))
@@ -226,7 +227,26 @@ class ExtendedKalmanFilter:
         mask = np.asarray(mask, dtype=bool)
         if mask.shape != (self.system.n,):
             raise ValueError(f'freeze mask must have {self.system.n} entries')
+        if np.array_equal(mask, self.frozen):
+            return
         self.frozen = mask.copy()
+        self._constants = None
+
+    def hold_walk(self, mask: np.ndarray) -> None:
+        """Hold the random walks of the adapted parameters where ``mask`` is True: their process
+        noise (and its correlation with the measurement noise) is zero, their gain is not
+        (``filters.adaptation``)."""
+        mask = np.asarray(mask, dtype=bool)
+        if mask.shape != self.walk_held.shape:
+            raise ValueError(f'walk mask must have {len(self.walk_held)} entries')
+        if np.array_equal(mask, self.walk_held):
+            return
+        self.walk_held = mask.copy()
+        idx = 5 + np.flatnonzero(mask)
+        self.Q, self.S = self.noise.Q.copy(), self.noise.S.copy()
+        self.Q[idx, :] = 0.0
+        self.Q[:, idx] = 0.0
+        self.S[idx, :] = 0.0
         self._constants = None
 
     def _health(self) -> str | None:

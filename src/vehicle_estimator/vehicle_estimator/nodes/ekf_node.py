@@ -242,6 +242,7 @@ class EkfNode(Node):
         self._period_diverged = ''     # the last divergence of this period
         self.last_divergence = ''
         self._period_guard = dataclasses.replace(self.estimator.guard.counters)   # the counts at its start
+        self._period_bound_hits = self._bound_hits()
         self._last_processed_wall: float | None = None
         steady = Clock(clock_type=ClockType.STEADY_TIME)
         self.create_timer(min(p['sync_timeout'] / 2, 0.05), self._poll, clock=steady)
@@ -395,6 +396,10 @@ class EkfNode(Node):
         self.parameters_saved += 1
         return True
 
+    def _bound_hits(self) -> int:
+        gate = self.estimator.gate
+        return 0 if gate is None else int(gate.bound_hits.sum())
+
     def _count_reset(self, reason: str) -> None:
         self.reset_count += 1
         self.last_reset_reason = reason
@@ -521,6 +526,9 @@ class EkfNode(Node):
                         (g.readings_frozen - g0.readings_frozen, 'frozen readings')):
             if n > 0:
                 warnings.append(f'inputs rejected: {n} {what} this period')
+        gate = self.estimator.gate
+        if gate is not None and self._bound_hits() > self._period_bound_hits:
+            warnings.append(f'adaptation: {next(e for e in reversed(gate.events) if "bound" in e)}')
         if self.holding:
             warnings.append('estimate held: steer / wheel speed missing')
         if self._period_resets and not self._period_diverged:
@@ -542,6 +550,7 @@ class EkfNode(Node):
         self._period_start, self._period_processed, self._period_resets = now, 0, 0
         self._period_suspect, self._period_diverged = 0, ''
         self._period_guard = dataclasses.replace(self.estimator.guard.counters)
+        self._period_bound_hits = self._bound_hits()
         sc = self.sync.counters
         est = self.last_estimate
         steps = np.array(self.step_times) * 1e3 if self.step_times else np.array([math.nan])
@@ -605,6 +614,12 @@ class EkfNode(Node):
         if est is not None:
             for n, v in est.parameters.items():
                 values[f'parameter {n}'] = f'{v:.6g} +- {est.parameter_std[n]:.3g}'
+        gate = self.estimator.gate
+        if gate is not None:
+            for i, n in enumerate(gate.names):
+                values[f'adaptation {n}'] = ('held after reaching a bound' if gate.held[i] else
+                                             'adapting' if gate.walking[i] else 'walk held: no information')
+                values[f'bound hits {n}'] = int(gate.bound_hits[i])
         status = DiagnosticStatus(level=level, name=f'{self.get_name()}: filter', message=message,
                                   hardware_id='vehicle_estimator',
                                   values=[KeyValue(key=k, value=str(v)) for k, v in values.items()])
