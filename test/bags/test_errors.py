@@ -608,3 +608,23 @@ def test_strict_replay_fails_a_degraded_run_with_status_4(test_sim, test_bag, no
     assert main(args + ['--out', str(tmp_path / 'strict'), '--strict']) == 4
     assert '--strict' in capsys.readouterr().err
     assert (tmp_path / 'strict' / 'summary.yaml').is_file()       # the outputs are kept to look into
+
+
+def test_the_steer_lock_bag_says_diverged_then_recovers(tmp_path, noise_file):
+    """The issue's bag: steer 10 rad for 6 s from 10 s, then +-10 rad alternating for 6 s."""
+    import copy
+    sim = vss.simulate('cog_identification', seed=101, duration=40.0)
+    locked = copy.copy(sim)
+    steer = sim.sensors['steer'].copy()
+    a, b, clean = int(10 / sim.T), int(16 / sim.T), int(22 / sim.T)
+    steer[a:b] = 10.0
+    steer[b:clean] = 10.0 * np.where(np.arange(clean - b) % 2 == 0, 1.0, -1.0)
+    locked.sensors = {**sim.sensors, 'steer': steer}
+    bag = bags.write_sim_bag(locked, tmp_path / 'lock')
+    res = bags.replay(bag, config_dict(), tmp_path / 'out', noise=noise_file, plots=False)
+    c = res.summary['consistency']
+    assert c['recoveries'] >= 1 and c['inputs_rejected']['steer'] == clean - a
+    assert any('diverged' in w for w in res.summary['warnings'])
+    t, u = res.table['t'], res.table['u']
+    after = t >= clean * sim.T + 2.0
+    assert np.abs(u[after] - sim.truth['u'][after]).max() < 1.0

@@ -7,7 +7,9 @@ the same rule live and offline):
 * a reading repeated exactly for ``frozen_after`` seconds (a stuck sensor or a driver repeating
   its last value) is taken as missing until it changes.
 
-Each is counted. ``None`` switches a check off.
+A non-finite steer or wheel speed is rejected in the same way (the node and the replay do not
+step without them; a caller of ``Estimator`` may pass one); before any value was accepted there
+is nothing to hold, and the filter refuses it. Each is counted. ``None`` switches a check off.
 """
 from __future__ import annotations
 
@@ -63,15 +65,17 @@ class InputGuard:
         lim, c = self.limits, self.counters
         max_dw = None if lim.wheel_accel is None else lim.wheel_accel * self.mu_g * self.T
         for k in range(len(w)):
-            if lim.steer is not None and math.isfinite(steer[k]) and abs(steer[k]) > lim.steer:
-                c.steer_rejected += 1
-                steer[k] = self._steer if self._steer is not None else 0.0
-            self._steer = float(steer[k]) if math.isfinite(steer[k]) else self._steer
+            if not math.isfinite(steer[k]) or lim.steer is not None and abs(steer[k]) > lim.steer:
+                if self._steer is not None or math.isfinite(steer[k]):
+                    c.steer_rejected += 1
+                    steer[k] = self._steer if self._steer is not None else 0.0
+            else:
+                self._steer = float(steer[k])
             self._w_age += 1
             # the change allowed grows with the time since the last accepted value: after a gap or a
             # rejection the car may have slowed, and a lasting fault is passed on to the monitor
-            if max_dw is not None and self._w is not None and math.isfinite(w[k]) \
-                    and abs(w[k] - self._w) > max_dw * self._w_age:
+            if self._w is not None and (not math.isfinite(w[k]) or max_dw is not None
+                                        and abs(w[k] - self._w) > max_dw * self._w_age):
                 c.w_rejected += 1
                 w[k] = self._w
             elif math.isfinite(w[k]):

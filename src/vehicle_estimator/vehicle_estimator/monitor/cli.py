@@ -123,7 +123,8 @@ def dashboard_main(argv: list[str] | None = None) -> int:
     p.add_argument('--host', help='address to bind (default: dashboard.host of the settings, 127.0.0.1)')
     p.add_argument('--port', type=int, help='port (default: dashboard.port of the settings, 5006; 0: any free port)')
     p.add_argument('--allow-origin', action='append', default=[], metavar='HOST:PORT',
-                   help='extra websocket origin to accept (e.g. when reached through an SSH tunnel on another port)')
+                   help='extra Host / Origin to accept besides the loopback names (e.g. when reached through an SSH '
+                        'tunnel on another port); any other is refused with 403')
     args = p.parse_args(own)
     try:
         settings, truth = _settings_and_truth(args)
