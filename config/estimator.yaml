@@ -73,10 +73,10 @@ input_timeout: 0.5          # s, steer / wheel speed older than this holds the e
 # and sideslip_cog.
 sideslip_point: reference
 # What cannot be true is caught before the filter sees it (null switches a check off): a steer
-# beyond full lock (rad, road wheel) or a wheel speed changing faster than wheel_accel x mu g is
-# rejected and the last accepted value held; a reading repeated exactly for frozen_after s is
-# taken as missing. Each is counted (/diagnostics, the replay's summary).
-input_limits: {steer: 0.7, wheel_accel: 10.0, frozen_after: 1.0}
+# beyond full lock (rad, road wheel), a wheel speed beyond `speed` (m/s) or changing faster than
+# wheel_accel x mu g is rejected and the last accepted value held; a reading repeated exactly for
+# frozen_after s is taken as missing. Each is counted (/diagnostics, the replay's summary).
+input_limits: {steer: 0.7, wheel_accel: 10.0, frozen_after: 1.0, speed: 100.0}
 # When the adapted parameters adapt (false: always). Over windows of `window` s, a parameter's
 # random walk (its drift) runs only while the window's data alone would determine it at least as
 # well as its initial std (times 1/min_information); otherwise the walk is held and its std is

@@ -36,7 +36,7 @@ def core():
 
 
 faults = st.lists(st.tuples(
-    st.sampled_from(['sensor', 'all_sensors', 'steer', 'w', 'stuck', 'flip']),
+    st.sampled_from(['sensor', 'all_sensors', 'steer', 'w', 'stuck', 'flip', 'sensor', 'steer', 'w']),
     st.integers(0, N - 1), st.integers(1, N),                 # where and how long
     st.integers(0, 5), st.sampled_from(VALUES)), max_size=6)
 
@@ -84,9 +84,12 @@ def _check(core, fs, start):
     est.reset()
     sel = slice(start, start + N)
     Y, steer, w = _apply(Y0[sel], S0[sel], W0[sel], fs)
-    if not (np.isfinite(steer[0]) and np.isfinite(w[0])):    # nothing accepted yet to hold in its place
+    if not (np.isfinite(steer).all() and np.isfinite(w).all()) or not abs(w[0]) <= 100.0:
+        # a missing input (the node and the replay do not step without one), or no plausible
+        # speed to start at: refused before any sample is run
         with pytest.raises(MeasurementError, match='inputs must be finite'):
             est.run_block(Y, steer, w)
+        assert est.ekf.counters.steps == 0
         return
     blk = est.run_block(Y, steer, w)
     for d in (blk.states, blk.state_std, blk.parameters, blk.parameter_std):

@@ -23,14 +23,13 @@ from .errors import ConfigError
 from .filters import EKFOptions, NoiseMatrices, NoiseMatrixError
 from .filters.noise import random_walk
 from .filters.adaptation import GateOptions
-from .filters.plausibility import InputLimits
+from .filters.plausibility import LIMIT_KEYS, InputLimits
 from .model import (PAPER_SENSORS, PARAM_NAMES, SPECS, STATE_NAMES, ModelError, ModelOptions, SensorSet,
                     parameter_vector)
 from .yamlio import brief, label, names, read_yaml
 
 TOP_KEYS = ('vehicle', 'model', 'sensors', 'accelerometer_model', 'adapt', 'noise', 'filter',
             'initial_state_std', 'input_timeout', 'sideslip_point', 'input_limits', 'adaptation_gate')
-LIMIT_KEYS = ('steer', 'wheel_accel', 'frozen_after')
 GATE_KEYS = ('window', 'min_information', 'bound_hold')
 #: where the estimate's ``sideslip`` is taken: the reference point O or the CoG (``estimator.sideslip``)
 SIDESLIP_POINTS = ('reference', 'cog')

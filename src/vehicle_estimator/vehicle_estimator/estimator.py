@@ -12,13 +12,14 @@ import numpy as np
 
 from ._numba_cache import njit
 from .config import EstimatorConfig
-from .filters import ExtendedKalmanFilter, NoiseMatrices, StepResult
+from .filters import ExtendedKalmanFilter, MeasurementError, NoiseMatrices, StepResult
 from .filters.ekf import BlockResult
 from .filters import compiled
 from .filters.adaptation import AdaptationGate, Decision
 from .filters.consistency import CONSISTENT, VERDICTS, ConsistencyMonitor
 from .filters.plausibility import InputGuard
 from .model import ObserverSystem, param_index
+from .yamlio import brief
 
 STATE_FIELDS = ('u', 'v', 'p', 'r', 'roll')
 #: a parameter is settled when its 1 sigma is at most this share of its value
@@ -175,6 +176,13 @@ class Estimator:
         self._restart_gate()
         self.started = u0 is not None
 
+    def _first_speed(self, w: float) -> float:
+        """The speed the filter starts at: the first sample's wheel speed, which has nothing
+        before it to be held in its place (``filters.plausibility``)."""
+        if not self.guard.plausible_speed(float(w)):
+            raise MeasurementError(f'inputs must be finite and plausible at the first sample: wheel speed {brief(w)} m/s')
+        return float(w)
+
     def set_adaptation(self, enabled: bool) -> None:
         self.adapting = bool(enabled)
         self._apply_masks()
@@ -210,7 +218,7 @@ class Estimator:
     def step(self, measurements: np.ndarray, steer: float, w: float, with_load_std: bool = True) -> Estimate:
         """One sample: ``measurements`` in the configured sensor order (NaN where missing)."""
         if not self.started:
-            self.reset(u0=float(w), parameters=self._start_parameters)
+            self.reset(u0=self._first_speed(w), parameters=self._start_parameters)
         Y, S, W = self.guard.apply(np.asarray(measurements, dtype=float)[None], [steer], [w])
         y, inputs = Y[0], np.array([S[0], W[0]])
         res = self.ekf.step(y, inputs)
@@ -229,9 +237,12 @@ class Estimator:
         """``step`` over N samples (rows of ``measurements``), healthy samples in one compiled
         loop: the same numbers as N calls of ``step``, without N Python round trips."""
         if len(w) and not self.started:
-            self.reset(u0=float(np.asarray(w, dtype=float)[0]), parameters=self._start_parameters)
+            self.reset(u0=self._first_speed(np.asarray(w, dtype=float)[0]), parameters=self._start_parameters)
         Y, steer, w = self.guard.apply(np.asarray(measurements, dtype=float).reshape(len(w), -1), steer, w)
         U = np.column_stack([steer, w])
+        bad = np.flatnonzero(~np.isfinite(U).all(axis=1))
+        if bad.size:                       # before any sample is run (the runs end at the gate's windows)
+            raise MeasurementError(f'inputs must be finite [steer, w]; row {int(bad[0])} is {U[bad[0]]}')
         r, verdict = self._run_judged(Y, U)
         N, names = len(U), self.system.state_names
         Fz, Fz_std, alpha = (a.copy() for a in r.loads)

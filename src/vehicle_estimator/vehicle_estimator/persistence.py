@@ -13,7 +13,7 @@ from pathlib import Path
 
 from .errors import ConfigError
 from .model import PARAM_NAMES
-from .yamlio import brief, label, read_yaml, write_atomic
+from .yamlio import as_finite, brief, label, read_yaml, write_atomic
 
 FORMAT = 'vehicle_estimator/learned_parameters'
 
@@ -40,10 +40,7 @@ def load_parameters(path: str | os.PathLike) -> dict[str, float]:
         if name not in PARAM_NAMES:
             raise ConfigError(f'{path}: unknown parameter {brief(name)}; valid names: {", ".join(PARAM_NAMES)}')
         value = entry.get('value') if isinstance(entry, dict) else None
-        try:
-            x = float(value) if isinstance(value, (int, float)) and not isinstance(value, bool) else math.nan
-        except OverflowError:                  # an int beyond the float range
-            x = math.nan
+        x = as_finite(value)
         if not math.isfinite(x):
             raise ConfigError(f'{path}: parameters.{label(name)}.value must be a finite number, got {brief(value)}')
         out[name] = x

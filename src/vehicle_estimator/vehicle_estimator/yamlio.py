@@ -165,6 +165,18 @@ class _Brief(reprlib.Repr):
 _BRIEF = _Brief()
 
 
+def as_finite(value: Any) -> float:
+    """``value`` as a float if it is a finite real number (an int beyond the float range is not),
+    else NaN: the callers raise their own error, naming the key."""
+    if isinstance(value, bool) or not isinstance(value, (int, float)):
+        return math.nan
+    try:
+        x = float(value)
+    except OverflowError:
+        return math.nan
+    return x if math.isfinite(x) else math.nan
+
+
 def _cut(text: str, limit: int) -> str:
     return text if len(text) <= limit else text[:max(limit - 3, 0)] + '...'
 

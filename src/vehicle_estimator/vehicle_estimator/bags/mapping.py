@@ -26,7 +26,7 @@ from pathlib import Path
 from typing import Any
 
 from .. import interface as itf
-from ..yamlio import brief, label, names, read_yaml
+from ..yamlio import as_finite, brief, label, names, read_yaml
 from .errors import MappingError
 
 FORMAT = 'vehicle_estimator/bag_mapping'
@@ -153,10 +153,7 @@ def _tn(x: Any) -> str:
 
 
 def _num(v: Any, where: str) -> float:
-    try:
-        x = float(v) if isinstance(v, (int, float)) and not isinstance(v, bool) else math.nan
-    except OverflowError:                      # an int beyond the float range
-        x = math.nan
+    x = as_finite(v)
     if not math.isfinite(x):
         raise MappingError(f'{where}: expected a finite number, got {_tn(v)}')
     return x

@@ -1,15 +1,15 @@
 """Inputs and readings that cannot be true, caught before the filter sees them (``Estimator``,
 the same rule live and offline):
 
-* a steer angle beyond the mechanical limit (``InputLimits.steer``, road-wheel rad) and a wheel
+* a wheel speed beyond ``InputLimits.speed``, a steer angle beyond the mechanical limit (``InputLimits.steer``, road-wheel rad) and a wheel
   speed that changes faster than traction allows (``wheel_accel`` times mu g, over the time since
   the last accepted value) are rejected: the last accepted value is held in their place;
 * a reading repeated exactly for ``frozen_after`` seconds (a stuck sensor or a driver repeating
   its last value) is taken as missing until it changes.
 
-A non-finite steer or wheel speed is rejected in the same way (the node and the replay do not
-step without them; a caller of ``Estimator`` may pass one); before any value was accepted there
-is nothing to hold, and the filter refuses it. Each is counted. ``None`` switches a check off.
+A non-finite steer or wheel speed is not a reading but a missing input: the node and the replay
+hold it for ``input_timeout`` and then do not step; ``Estimator`` refuses it. Each rejection is
+counted. ``None`` switches a check off.
 """
 from __future__ import annotations
 
@@ -21,15 +21,19 @@ import numpy as np
 from .consistency import _runs
 
 
+LIMIT_KEYS = ('steer', 'wheel_accel', 'frozen_after', 'speed')     # the fields of InputLimits
+
+
 @dataclass(frozen=True)
 class InputLimits:
     steer: float | None = 0.7               # rad: beyond full lock of a road car's front wheels
     wheel_accel: float | None = 10.0        # times mu g: a wheel locks or spins faster than the car
                                             # decelerates, but does not jump by 2 m/s in 20 ms
     frozen_after: float | None = 1.0        # s
+    speed: float | None = 100.0             # m/s: a wheel speed beyond any road vehicle's
 
     def __post_init__(self) -> None:
-        for key in ('steer', 'wheel_accel', 'frozen_after'):
+        for key in LIMIT_KEYS:
             v = getattr(self, key)
             if v is not None and (isinstance(v, bool) or not isinstance(v, (int, float)) or not math.isfinite(v)
                                   or v <= 0):
@@ -65,24 +69,25 @@ class InputGuard:
         lim, c = self.limits, self.counters
         max_dw = None if lim.wheel_accel is None else lim.wheel_accel * self.mu_g * self.T
         for k in range(len(w)):
-            if not math.isfinite(steer[k]) or lim.steer is not None and abs(steer[k]) > lim.steer:
-                if self._steer is not None or math.isfinite(steer[k]):
-                    c.steer_rejected += 1
-                    steer[k] = self._steer if self._steer is not None else 0.0
-            else:
-                self._steer = float(steer[k])
+            if lim.steer is not None and math.isfinite(steer[k]) and abs(steer[k]) > lim.steer:
+                c.steer_rejected += 1
+                steer[k] = self._steer if self._steer is not None else 0.0
+            self._steer = float(steer[k]) if math.isfinite(steer[k]) else self._steer
             self._w_age += 1
             # the change allowed grows with the time since the last accepted value: after a gap or a
             # rejection the car may have slowed, and a lasting fault is passed on to the monitor
-            if self._w is not None and (not math.isfinite(w[k]) or max_dw is not None
-                                        and abs(w[k] - self._w) > max_dw * self._w_age):
+            if self._w is not None and math.isfinite(w[k]) and (
+                    not self.plausible_speed(w[k]) or max_dw is not None and abs(w[k] - self._w) > max_dw * self._w_age):
                 c.w_rejected += 1
                 w[k] = self._w
-            elif math.isfinite(w[k]):
+            elif self.plausible_speed(w[k]):
                 self._w, self._w_age = float(w[k]), 0
         if lim.frozen_after is not None and len(Y):
             self._frozen(Y, int(math.ceil(lim.frozen_after / self.T)))
         return Y, steer, w
+
+    def plausible_speed(self, w: float) -> bool:
+        return math.isfinite(w) and (self.limits.speed is None or abs(w) <= self.limits.speed)
 
     def _frozen(self, Y: np.ndarray, limit: int) -> None:
         for j in range(self.m):

@@ -8,7 +8,7 @@ from dataclasses import dataclass, field, fields
 from pathlib import Path
 from typing import Any
 
-from ..yamlio import brief, label, read_yaml
+from ..yamlio import as_finite, brief, label, read_yaml
 from .rules import RuleSettings
 
 RULE_KEYS = tuple(f.name for f in fields(RuleSettings))
@@ -51,10 +51,7 @@ class MonitorSettings:
 
 def _number(value: Any, where: str, *, positive: bool = True, integer: bool = False,
             upper: float | None = None) -> float:
-    try:
-        x = float(value) if isinstance(value, (int, float)) and not isinstance(value, bool) else math.nan
-    except OverflowError:                  # an int beyond the float range
-        x = math.nan
+    x = as_finite(value)
     if not math.isfinite(x):
         raise MonitorConfigError(f'{where}: expected a number, got {brief(value)}')
     if integer and int(x) != x:
