@@ -2,7 +2,9 @@
 #   ekf_node --ros-args --params-file config/ekf_node.yaml [-p name:=value]
 # Every parameter is listed with its default; unknown names are an error at start-up.
 # The README ("Topics and parameters") is the reference; times in s, rates in Hz.
-ekf_node:
+# "/**": these parameters apply whatever the node's name or namespace (a launch file may set
+# both); a section "ekf_node:" or "/<namespace>/ekf_node:" below it would override them for that node.
+/**:
   ros__parameters:
     # Estimator configuration (model, sensors, adapted parameters, noise-matrix file, T):
     # relative paths are looked up in the working directory, then in the source tree.

@@ -2,7 +2,9 @@
 #   sim_node --ros-args --params-file config/sim_node.yaml [-p name:=value]
 # Every parameter is listed with its default except where noted; unknown names are an error.
 # The README ("Topics and parameters") is the reference.
-sim_node:
+# "/**": these parameters apply whatever the node's name or namespace (a launch file may set
+# both); a section "sim_node:" or "/<namespace>/sim_node:" below it would override them for that node.
+/**:
   ros__parameters:
     scenario: cog_identification  # noise_identification, step_steer, cog_identification, multi_parameter
     seed: 101                     # the experiments' test seed

@@ -55,7 +55,7 @@ def true_parameters(source_config: str | None, ekf_params: Path) -> dict[str, fl
     from .. import config as C
     cfg = source_config or default_config_path()
     params = load_config(cfg)[0] if cfg else SourceParams()
-    node = (yaml.safe_load(ekf_params.read_text()) or {}).get('ekf_node', {}).get('ros__parameters', {})
+    node = launch.node_parameters(yaml.safe_load(ekf_params.read_text()), 'ekf_node')
     estimator = C.load(C.resolve_path(node.get('config', 'config/estimator.yaml')))
     return params.observer_equivalent(h0=float(estimator.eta[C.PARAM_NAMES.index('h0')]))
 

@@ -6,6 +6,8 @@
 - :func:`ros_environment`: the environment for a node: that domain and loopback-only discovery.
 - :class:`NodeProcess`: one node (``python -m <module> --ros-args ...``) with its log file,
   stopped with SIGTERM (then SIGKILL after a timeout).
+- :func:`node_parameters`: a node's ``ros__parameters`` from a loaded parameter file
+  (``/**:``, ``<node>:`` or ``/<node>:`` at the top, as ``--params-file`` accepts them).
 """
 from __future__ import annotations
 
@@ -23,6 +25,20 @@ LOCK_DIR = Path(tempfile.gettempdir()) / 'vehicle_estimator_ros_domains'
 DOMAIN_IDS = range(1, 102)
 MODULES = {'sim_node': 'vehicle_source_sim.nodes.sim_node', 'ekf_node': 'vehicle_estimator.nodes.ekf_node',
            'recorder': 'vehicle_estimator.nodes.recorder', 'player': 'vehicle_estimator.nodes.player'}
+
+
+def node_parameters(data: object, node_name: str) -> dict:
+    """The ``ros__parameters`` that a ROS 2 parameter file (already loaded with YAML) sets for the
+    node ``node_name`` in the root namespace: the sections ``/**``, ``/**/node_name``,
+    ``node_name`` and ``/node_name``, merged in file order (as rcl does: a later section wins)."""
+    if not isinstance(data, Mapping):
+        return {}
+    names = {'/**', '/**/' + node_name, node_name, '/' + node_name}
+    merged: dict = {}
+    for key, section in data.items():
+        if key in names and isinstance(section, Mapping) and isinstance(section.get('ros__parameters'), Mapping):
+            merged.update(section['ros__parameters'])
+    return merged
 
 
 def allocate_domain_id(candidates: Sequence[int] = DOMAIN_IDS) -> tuple[int, IO]:
