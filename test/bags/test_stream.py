@@ -272,3 +272,114 @@ def test_empty_truth_columns_are_dropped_at_the_end(config, noise_file, tmp_path
     assert 'true_h' in header and 'true_b' not in header and 'true_u' not in header
     assert filecmp.cmp(a.out / 'estimates.csv', b.out / 'estimates.csv', shallow=False)
     assert set(a.table) == set(header) and set(a.summary['rms_vs_truth']) == {'h'}
+
+
+# -- the live node's timeline -------------------------------------------------------------------
+def live(msgs, topics, wait, poll_every=0.01):
+    """``LiveTimeline`` fed message by message at the log's receive times, polled as a node's timer."""
+    from vehicle_estimator.bags.stream import LiveTimeline
+
+    tl = LiveTimeline({n: (topic, rule) for n, (topic, _c, rule) in CHANNELS.items()}, topics, 'imu', T, 0.5, 1.0,
+                      wait=wait)
+    blocks, next_poll = [], None
+    for t_ns, topic, stamp, vals in msgs:
+        now = t_ns / 1e9
+        while next_poll is not None and next_poll < now:
+            blocks += tl.poll(next_poll)
+            next_poll += poll_every
+        next_poll = now if next_poll is None else next_poll
+        blocks += tl.add(topic, stamp, {n: vals[col] for n, (tp, col, _r) in CHANNELS.items() if tp == topic}, now)
+    blocks += tl.finish()
+    return tl, blocks
+
+
+def concat(blocks, name=None):
+    if not blocks:
+        return np.zeros(0)
+    return np.concatenate([b.stamps if name is None else b.values[name] for b in blocks])
+
+
+@pytest.mark.parametrize('seed', range(3))
+def test_live_timeline_waiting_long_enough_gives_the_replay_numbers(seed):
+    """Fed as the messages arrive (latency up to 0.2 s, a silent topic, one that ends early, a
+    loop one topic does not make), waiting longer than any topic's lag: the steps and every
+    value the replay's, nothing late."""
+    msgs = messy_log(seed)
+    topics = ['imu', 'steer', 'wheels', 'odom', 'truth', 'silent']
+    ref = batch_reference(msgs, topics)
+    tl, blocks = live(msgs, topics, wait=0.5)
+    for seg in ref.segments:
+        mine = [b for b in blocks if b.segment == seg.index]
+        np.testing.assert_array_equal(concat(mine), seg.stamps)
+        for name, v in seg.values.items():
+            np.testing.assert_array_equal(concat(mine, name), v, err_msg=f'segment {seg.index} {name}')
+    assert tl.live.late == 0 and tl.live.waits > 0            # the silent topic is waited out
+    assert tl.live.waited_for['silent'] >= len(concat(blocks)) - len(ref.segments[0].stamps) // 2
+    st = tl.stats()
+    assert (st.steps, st.skipped, st.decimated) == (sum(len(s.stamps) for s in ref.segments),
+                                                     sum(s.skipped for s in ref.segments),
+                                                     sum(s.decimated for s in ref.segments))
+    assert {k: vars(v) for k, v in tl.order_stats.items() if k != 'silent'} == \
+        {k: vars(v) for k, v in ref.order_stats.items() if k != 'silent'}
+
+
+def multirate(steer_latency=0.001, n=300):
+    """An IMU at 100 Hz (the step topic), steering at 20 Hz (stamps +3 ms) and a wheel speed at
+    50 Hz (+7 ms), as (receive time, topic, stamp, values) in arrival order."""
+    msgs = []
+    for k in range(n):
+        t = k * 10 * MS
+        msgs.append((t, 'imu', t, {'sensor.a': float(k)}))
+        if k % 5 == 0:
+            msgs.append((t + 3 * MS + int(steer_latency * 1e9), 'steer', t + 3 * MS, {'steer': 0.001 * k}))
+        if k % 2 == 0:
+            msgs.append((t + 9 * MS, 'w', t + 7 * MS, {'w.direct': 15.0 + 0.01 * k}))
+    return sorted(msgs, key=lambda m: m[0])
+
+
+def feed_live(msgs, wait):
+    from vehicle_estimator.bags.stream import LiveTimeline
+
+    tl = LiveTimeline({'sensor.a': ('imu', 'window'), 'steer': ('steer', 'hold'), 'w.direct': ('w', 'hold')},
+                      ['imu', 'steer', 'w'], 'imu', T, 0.5, 1.0, wait=wait)
+    out, released = [], {}
+    for t_ns, topic, stamp, vals in msgs:
+        now = t_ns / 1e9
+        for blk in tl.poll(now) + tl.add(topic, stamp, vals, now):
+            out.append(blk)
+            released.update({int(s): now for s in blk.stamps})
+    return tl, out + tl.finish(), released
+
+
+def test_live_timeline_steps_on_a_multirate_stream_at_the_filter_rate():
+    """A 100 Hz step topic drives a 50 Hz filter: every second message a step, spacing T; each
+    step released as soon as the slowest input has a message at or after it."""
+    tl, out, released = feed_live(multirate(), wait=0.1)
+    stamps = concat(out)
+    assert abs(tl.step_period() - T) < 1e-12
+    assert np.all(np.diff(stamps) == 20 * MS) and len(stamps) + tl.stats().skipped == 150
+    assert tl.stats().skipped == 1                          # at 0, before the first steering
+    assert tl.live.waits == 0 and tl.live.late == 0
+    lag = np.array([released[s] - s / 1e9 for s in stamps if s in released])     # not those of finish()
+    assert lag.max() <= 0.05 + 0.003 + 0.001 + 1e-9        # steering's period, its offset and latency
+
+
+def test_live_timeline_waits_at_most_wait_and_counts_what_comes_late():
+    """Steering 0.12 s behind, a wait of 0.05 s: steps go without it (its held value), its
+    messages then come late and are counted; no step waits longer than wait (+ the time to the
+    next poll: here the next message, at most 10 ms and the 3 ms offset later)."""
+    tl, out, released = feed_live(multirate(steer_latency=0.12), wait=0.05)
+    stamps = concat(out)
+    assert len(stamps) + tl.stats().skipped == 150 and tl.stats().skipped == 4    # before the first steering
+    assert tl.live.steps_waited_out > 100
+    assert tl.live.late > 40 and tl.live.waited_for['steer'] == tl.live.steps_waited_out
+    # (not the last 0.1 s: no IMU message comes after them to poll the timeline)
+    lag = np.array([released[s] - s / 1e9 for s in stamps if s in released and s < 2.9e9])
+    assert lag.max() <= 0.05 + 0.013 + 1e-9
+    ref_tl, ref_out, _ = feed_live(multirate(steer_latency=0.12), wait=10.0)   # waits for everything
+    assert ref_tl.live.late == 0
+    mine = dict(zip(concat(out).tolist(), zip(concat(out, 'sensor.a'), concat(out, 'input.steer'))))
+    ref = dict(zip(concat(ref_out).tolist(), zip(concat(ref_out, 'sensor.a'), concat(ref_out, 'input.steer'))))
+    assert set(mine) <= set(ref) and len(ref) - len(mine) == 3     # three more before the first steering
+    assert all(mine[k][0] == ref[k][0] for k in mine)               # the IMU's windows: the same
+    assert sum(mine[k][1] != ref[k][1] for k in mine) > 100          # steering: an older value held

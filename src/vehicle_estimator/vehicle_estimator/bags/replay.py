@@ -56,7 +56,7 @@ from .cdr import BatchEncoder
 from .errors import BagDataError, BagError, BagReadError
 from .extract import ChannelPlan, channel_rule, plan_channels
 from .plots import PLOT_FILES, plot_all
-from .stream import StreamTimeline
+from .stream import StreamTimeline, block_inputs
 from .typestores import estimator_typestore
 
 OUTPUT_TOPICS = (itf.TOPIC_STATE, itf.TOPIC_PARAMETERS, itf.TOPIC_TYRE_LOADS, itf.TOPIC_INNOVATIONS)
@@ -603,8 +603,8 @@ def _replay_into(stage: Path, bag_path: str | os.PathLike, bag: Any, config: Est
             v = sb.values
             for a in range(0, len(sb.stamps), block_steps):
                 b = min(a + block_steps, len(sb.stamps))
-                stamps, steer, w = sb.stamps[a:b], v['input.steer'][a:b], v['input.w'][a:b]
-                Y = np.column_stack([v[c][a:b] for c in sensor_chans]) if sensor_chans else np.zeros((b - a, 0))
+                stamps = sb.stamps[a:b]
+                Y, steer, w = block_inputs(sb, sensor_chans, a, b)
                 t0 = time.perf_counter()
                 blk = state['est'].run_block(Y, steer, w)
                 timing['filter'] += time.perf_counter() - t0

@@ -20,6 +20,7 @@ reached), not by the log's length.
 """
 from __future__ import annotations
 
+from collections import deque
 from collections.abc import Iterable, Mapping
 from dataclasses import dataclass, field
 
@@ -115,14 +116,16 @@ class _Topic:
         self.expected = expected           # messages in the bag (its index), None when unknown
         self.read = 0
         self.done = expected == 0
+        self.waived: tuple[int, int] | None = None     # (segment, time): not waited for up to then (live)
 
     def frontier(self, s: int) -> int:
-        """Every message of piece ``s`` still to come is later than this."""
+        """Every message of piece ``s`` still to come is later than this (or is not waited for)."""
         if self.done or self.piece > s:
             return INF
-        if self.piece == s and self.cur is not None:
-            return self.cur
-        return NEG
+        f = self.cur if self.piece == s and self.cur is not None else NEG
+        if self.waived is not None and self.waived[0] == s:
+            f = max(f, self.waived[1])
+        return f
 
 
 class StreamTimeline:
@@ -244,7 +247,7 @@ class StreamTimeline:
         for tp in self.topics.values():
             tp.done = True
         out = self.advance()
-        nseg = len(self.segments)
+        nseg = self.segments[-1].index + 1 if self.segments else 0
         for tp in self.topics.values():
             tp.stats.beyond_last_segment = int(sum(n for p, n in tp.kept.items() if p >= nseg))
         return out
@@ -328,3 +331,130 @@ class StreamTimeline:
             for p in tp.pieces.values():
                 n += sum(len(x[0]) for x in p.parts) + (0 if p.stamps is None else len(p.stamps))
         return n
+
+
+def block_inputs(block: StepBlock, sensor_channels: list[str], a: int = 0, b: int | None = None
+                 ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """``(Y, steer, w)`` of the steps ``a:b`` of a block for ``Estimator.run_block``: the sensor
+    channels (``sensor.<name>``) as columns in the configured order."""
+    v, b = block.values, len(block.stamps) if b is None else b
+    Y = np.column_stack([v[c][a:b] for c in sensor_channels]) if sensor_channels else np.zeros((b - a, 0))
+    return Y, v['input.steer'][a:b], v['input.w'][a:b]
+
+
+@dataclass
+class LiveCounters:
+    messages: int = 0
+    late: int = 0                  # arrived for a step already released (not waited for)
+    waits: int = 0                 # times the steps stopped waiting for a silent topic
+    steps_waited_out: int = 0      # steps released without every topic's message at or after them
+    overflow: int = 0              # samples forgotten to bound what a stalled step topic keeps
+    waited_for: dict[str, int] = field(default_factory=dict)    # topic -> steps released without it
+
+
+class LiveTimeline(StreamTimeline):
+    """The replay's rules on messages as they arrive (``ekf_node``): :meth:`add` each message
+    at its receive time, :meth:`poll` now and then, :meth:`finish` at the end.
+
+    A step is released once every channel topic has a message at or after it: then nothing still
+    to come can change it, and its numbers are the replay's. A step that has waited ``wait``
+    seconds (receive time) for a silent topic goes without it: that topic's window channels are
+    NaN there and its held inputs what they were; a message that then comes for a released step
+    is counted ``late``. Everything else (per-topic order, backward jumps as segments, the
+    decimation to at most one step per T, windows, holds, the input timeout) is :mod:`.timeline`.
+    Memory is bounded: a topic keeps at most ``max_samples`` samples while no step uses them."""
+
+    def __init__(self, channels: Mapping[str, tuple[str, str]], topics: Iterable[str], step_topic: str, T: float,
+                 input_timeout: float, time_jump: float, wait: float, max_samples: int = 5000) -> None:
+        super().__init__(channels, topics, step_topic, T, input_timeout, time_jump)
+        self.wait = float(wait)
+        self.max_samples = int(max_samples)
+        self.live = LiveCounters(waited_for={t: 0 for t in self.topics})
+        self.released_steps = 0                # every step released, skipped ones included
+        self.closed = SegmentStats(-1)         # totals of the closed segments
+        self.recent: deque[int] = deque(maxlen=250)           # the last steps released (ns)
+        self._arrivals: deque[tuple[int, int, float]] = deque()   # step-topic messages: (piece, time, received)
+
+    def add(self, topic: str, stamp: int, values: Mapping[str, float], now: float) -> list[StepBlock]:
+        """One message of ``topic`` (its channels' values) received at ``now`` (s, monotonic)."""
+        tp = self.topics[topic]
+        self.live.messages += 1
+        last = self.last_step
+        if (last is not None and tp.piece == self.seg and (tp.cur is None or stamp > tp.cur)
+                and last - self.jump_ns < stamp <= last):
+            self.live.late += 1
+        self.feed(topic, np.array([stamp], np.int64), {k: np.array([values[k]], float) for k in tp.channels}, 1)
+        if topic == self.step_topic and tp.cur == stamp:
+            self._arrivals.append((tp.piece, stamp, now))
+        if tp.read % 256 == 0:
+            self._bound(tp)
+        return self.poll(now)
+
+    def poll(self, now: float) -> list[StepBlock]:
+        """The steps that are final, or have waited long enough for a silent topic."""
+        out = self.advance()
+        arr = self._arrivals
+        while arr and (arr[0][0] < self.seg or arr[0][0] == self.seg and self.last_step is not None
+                       and arr[0][1] <= self.last_step):
+            arr.popleft()
+        due = None
+        for piece, stamp, received in arr:
+            if piece != self.seg or now - received < self.wait:
+                break
+            due = stamp
+        if due is not None:
+            silent = [tp for tp in self.channel_topics if tp.frontier(self.seg) < due]
+            for tp in silent:
+                tp.waived = (self.seg, due)
+            n0 = self.released_steps
+            out += self.advance()
+            n = self.released_steps - n0
+            if n and silent:
+                self.live.waits += 1
+                self.live.steps_waited_out += n
+                for tp in silent:
+                    self.live.waited_for[tp.name] += n
+        return out
+
+    def _release(self, s: int, steps: np.ndarray) -> list[StepBlock]:
+        self.released_steps += len(steps)
+        self.recent.extend(steps.tolist())
+        out = super()._release(s, steps)
+        diffs = self.segments[-1].diffs
+        if len(diffs) > 2000:                  # jittered stamps: keep the common spacings only
+            keep = sorted(diffs, key=diffs.get, reverse=True)[:1000]
+            self.segments[-1].diffs = {d: diffs[d] for d in keep}
+        return out
+
+    def _close(self, s: int) -> None:
+        super()._close(s)
+        seg = self.segments[-1]
+        c = self.closed
+        c.steps, c.skipped, c.decimated = c.steps + seg.steps, c.skipped + seg.skipped, c.decimated + seg.decimated
+        del self.segments[:-1]
+        del self.warnings[:-10]
+        for tp in self.topics.values():
+            for p in [p for p in tp.kept if p < s]:
+                del tp.kept[p]
+
+    def _bound(self, tp: _Topic) -> None:
+        for piece in tp.pieces.values():
+            st, vals = piece.arrays()
+            if len(st) > self.max_samples:
+                cut = len(st) - self.max_samples // 2
+                piece.stamps, piece.values = st[cut:], {k: v[cut:] for k, v in vals.items()}
+                self.live.overflow += cut
+
+    def stats(self) -> SegmentStats:
+        """Steps, skipped steps and decimated messages of every segment so far."""
+        c, cur = self.closed, (self.segments[-1] if self.segments and self.segments[-1].index == self.seg else None)
+        if cur is None:
+            return SegmentStats(-1, c.steps, c.skipped, c.decimated + self.decimated.get(self.seg, 0))
+        return SegmentStats(-1, c.steps + cur.steps, c.skipped + cur.skipped,
+                            c.decimated + self.decimated.get(self.seg, 0))
+
+    def step_period(self) -> float:
+        """Median spacing (s) of the last steps released, NaN before two."""
+        if len(self.recent) < 2:
+            return float('nan')
+        return float(np.median(np.diff(np.asarray(self.recent)))) / 1e9
