@@ -1,6 +1,18 @@
+from glob import glob
+import os
+
 from setuptools import find_packages, setup
 
 package_name = 'vehicle_estimator'
+# config/ and launch/ live at the repository root; share/config and share/launch are symlinks to
+# them, so that paths stay inside the package (colcon runs setup.py here, or symlinks these files
+# into its build folder with --symlink-install). Installed as <prefix>/share/vehicle_estimator/...
+HERE = os.path.dirname(os.path.realpath(__file__))
+
+
+def shared(pattern):
+    return sorted(os.path.relpath(f, HERE) for f in glob(os.path.join(HERE, 'share', pattern)))
+
 
 setup(
     name=package_name,
@@ -9,6 +21,9 @@ setup(
     data_files=[
         ('share/ament_index/resource_index/packages', ['resource/' + package_name]),
         ('share/' + package_name, ['package.xml']),
+        ('share/' + package_name + '/config', shared('config/*.yaml')),
+        ('share/' + package_name + '/config/noise', shared('config/noise/*.yaml')),
+        ('share/' + package_name + '/launch', shared('launch/*.launch.py')),
     ],
     install_requires=['setuptools', 'numpy', 'scipy', 'pyyaml', 'numba'],
     zip_safe=True,

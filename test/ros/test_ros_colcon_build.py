@@ -1,7 +1,9 @@
 """The workspace builds with colcon as on a real Jazzy install: `colcon list` finds exactly the
 packages under src/ (COLCON_IGNORE keeps it out of .venv, test/, bags/, ...), and `colcon build`
 of the whole workspace into a temporary build/install base produces the layout `ros2 run` and
-`source install/setup.bash` rely on, with estimator_msgs importable from the install base.
+`source install/setup.bash` rely on, with estimator_msgs importable from the install base,
+config/ and launch/ in share/vehicle_estimator, and `config/...` paths resolved there when the
+installed package runs outside the checkout.
 
 colcon comes from `make test` (.venv/bin/colcon, see README "ROS 2 set-up"). About 30 s on 2 cores.
 """
@@ -111,3 +113,53 @@ def test_ament_python_install_layout(colcon_install, package):
         assert path.is_file() and os.access(path, os.X_OK), f'{path} missing or not executable'
         shebang = path.read_text().splitlines()[0]
         assert shebang == f'#!{sys.executable}' or shebang.startswith(f'#!{sys.prefix}'), shebang
+
+
+def _share_files(folder):
+    return sorted(str(p.relative_to(folder)) for p in folder.rglob('*') if p.is_file())
+
+
+def test_vehicle_estimator_installs_config_and_launch(colcon_install):
+    """config/ (the YAML files and noise/) and launch/ land in share/vehicle_estimator, byte for byte."""
+    share = colcon_install / 'vehicle_estimator' / 'share' / 'vehicle_estimator'
+    installed = _share_files(share / 'config')
+    for name in ('estimator.yaml', 'ekf_node.yaml', 'sim_node.yaml', 'source_vehicle.yaml', 'noise/ekf.yaml'):
+        assert name in installed, f'share/vehicle_estimator/config/{name} not installed: {installed}'
+    expected = sorted(str(p.relative_to(REPO / 'config')) for p in (REPO / 'config').rglob('*.yaml'))
+    assert installed == expected
+    for name in expected:
+        assert (share / 'config' / name).read_bytes() == (REPO / 'config' / name).read_bytes(), name
+    launch_files = sorted(p.name for p in (REPO / 'launch').glob('*.launch.py'))
+    assert {'demo.launch.py', 'ekf_node.launch.py'} <= set(launch_files)
+    assert _share_files(share / 'launch') == launch_files
+    for name in launch_files:
+        assert (share / 'launch' / name).read_bytes() == (REPO / 'launch' / name).read_bytes(), name
+
+
+@pytest.mark.parametrize('ament_index', [True, False], ids=['AMENT_PREFIX_PATH', 'no-ament-index'])
+def test_installed_package_finds_its_config(colcon_install, ros_env, tmp_path, ament_index):
+    """Outside the checkout, `config:=config/estimator.yaml` resolves to the installed share folder
+    (through ament_index_python with AMENT_PREFIX_PATH set, else from the module's install prefix),
+    and the configuration loads from there (its noise file relative to it)."""
+    prefixes = [colcon_install / p for p in AMENT_PYTHON_PACKAGES]
+    env = dict(ros_env)
+    env['PYTHONPATH'] = os.pathsep.join([str(p / PY_SITE) for p in prefixes] + [env.get('PYTHONPATH', '')])
+    env.pop('AMENT_PREFIX_PATH', None)
+    if ament_index:
+        env['AMENT_PREFIX_PATH'] = os.pathsep.join(str(p) for p in prefixes)
+    code = (
+        'import vehicle_estimator, vehicle_estimator.config as C\n'
+        'p = C.resolve_path("config/estimator.yaml")\n'
+        'cfg = C.load(p)\n'
+        'print(vehicle_estimator.__file__); print(p.resolve()); print(C.resolve_path("config/ekf_node.yaml"))\n'
+        'print(C.resolve_path("config/no_such_file.yaml"))\n'
+    )
+    proc = subprocess.run([sys.executable, '-c', code], env=env, capture_output=True, text=True, timeout=120,
+                          cwd=tmp_path)
+    assert proc.returncode == 0, proc.stdout + proc.stderr
+    module, estimator, ekf_params, missing = proc.stdout.split()
+    prefix = colcon_install / 'vehicle_estimator'
+    assert pathlib.Path(module).is_relative_to(prefix), module
+    assert pathlib.Path(estimator) == (prefix / 'share/vehicle_estimator/config/estimator.yaml').resolve()
+    assert pathlib.Path(ekf_params).resolve() == (prefix / 'share/vehicle_estimator/config/ekf_node.yaml').resolve()
+    assert missing == 'config/no_such_file.yaml'

@@ -332,11 +332,43 @@ def load(path: str | os.PathLike) -> EstimatorConfig:
     return from_dict(data, str(path), base_dir=path.parent)
 
 
+#: the ROS package whose share folder holds config/ and launch/ once installed (colcon, setup.py)
+PACKAGE = 'vehicle_estimator'
+
+
+def share_directory() -> Path | None:
+    """``<prefix>/share/vehicle_estimator`` of an installed package: from the ament index
+    (``AMENT_PREFIX_PATH``, as after ``source install/setup.bash``) when ament_index_python is
+    importable and knows the package, else the prefix this module is installed under
+    (``<prefix>/lib/pythonX.Y/site-packages/vehicle_estimator``); None when neither holds one."""
+    try:
+        from ament_index_python.packages import get_package_share_directory
+        return Path(get_package_share_directory(PACKAGE))
+    except Exception:  # not installed, no AMENT_PREFIX_PATH, package unknown: fall back silently
+        pass
+    here = Path(__file__).resolve()
+    if len(here.parents) > 4 and here.parents[1].name == 'site-packages':
+        share = here.parents[4] / 'share' / PACKAGE
+        if (share / 'package.xml').is_file():
+            return share
+    return None
+
+
 def resolve_path(text: str | os.PathLike) -> Path:
-    """Absolute as given; relative: to the working directory, else to the source tree's root."""
+    """Absolute as given; relative: to the working directory, else to the source tree's root,
+    else to the installed package's share folder (``config/estimator.yaml`` is
+    ``<prefix>/share/vehicle_estimator/config/estimator.yaml``). A path found nowhere is returned
+    as given (relative to the working directory)."""
     path = Path(text).expanduser()
     if path.is_absolute() or path.exists():
         return path
+    for parent in Path(__file__).resolve().parents:
+        if (parent / path).exists() and (parent / 'config').is_dir():
+            return parent / path
+    share = share_directory()
+    if share is not None and (share / path).exists():
+        return share / path
+    return path
     for parent in Path(__file__).resolve().parents:
         if (parent / path).exists() and (parent / 'config').is_dir():
             return parent / path
