@@ -7,19 +7,21 @@
   <maintainer email="maintainers@users.noreply.example">vehicle-estimator maintainers</maintainer>
   <license>Apache-2.0</license>
 
+  <!-- Every top-level import of vehicle_source_sim/ has a key here (checked by
+       test/ros/test_package_manifest.py); scipy, rcl_interfaces and std_srvs are used only
+       through vehicle_estimator, which declares them. -->
   <exec_depend>rclpy</exec_depend>
   <exec_depend>std_msgs</exec_depend>
   <exec_depend>sensor_msgs</exec_depend>
   <exec_depend>diagnostic_msgs</exec_depend>
-  <exec_depend>std_srvs</exec_depend>
   <exec_depend>rosgraph_msgs</exec_depend>
-  <exec_depend>rcl_interfaces</exec_depend>
   <exec_depend>estimator_msgs</exec_depend>
   <exec_depend>vehicle_estimator</exec_depend>
   <exec_depend>python3-numpy</exec_depend>
-  <exec_depend>python3-scipy</exec_depend>
   <exec_depend>python3-yaml</exec_depend>
+  <!-- rosdep defines python3-numba for Debian (Ubuntu: bionic and focal only) -->
   <exec_depend>python3-numba</exec_depend>
+  <exec_depend>python3-matplotlib</exec_depend>
 
   <test_depend>python3-pytest</test_depend>
 
