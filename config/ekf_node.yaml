@@ -11,31 +11,43 @@
     config: config/estimator.yaml
     adaptation: true              # parameter adaptation at start (also ~/set_adaptation at run time)
 
-    topics:
-      accel_front: /vehicle/accel/front
-      accel_rear: /vehicle/accel/rear
-      gyro: /vehicle/gyro
-      steer: /vehicle/steer
-      wheel_speeds: /vehicle/wheel_speeds
-      state: /estimator/state
-      parameters: /estimator/parameters
-      tyre_loads: /estimator/tyre_loads
-      innovations: /estimator/innovations
+    # Where the inputs come from. A mapping file (the replay's format, see
+    # config/mapping_example.yaml) names any message type's topic and field for every sensor,
+    # the steering and the wheel speeds, with scale, offset, SAE sign convention, steering ratio,
+    # wheel speeds in rad/s, a vehicle-speed fallback and the timing (time.step_on,
+    # time.time_jump); the same file replays the car's logs. '': the suite's own topics below.
+    mapping: ''
+    topics:                       # relative names resolve in the node's namespace (__ns:=/car1:
+                                  # /car1/vehicle/accel/front ...); a mapping file's are absolute
+      accel_front: vehicle/accel/front
+      accel_rear: vehicle/accel/rear
+      gyro: vehicle/gyro
+      steer: vehicle/steer
+      wheel_speeds: vehicle/wheel_speeds
+      state: estimator/state
+      parameters: estimator/parameters
+      tyre_loads: estimator/tyre_loads
+      innovations: estimator/innovations
+      twist: estimator/twist        # geometry_msgs/TwistWithCovarianceStamped (u, v, p, r of the
+                                    # reference point, body frame) for robot_localization etc.; '': off
       diagnostics: /diagnostics
-    # Sensors of the configuration without a standard topic: NAME=TOPIC:FIELD (message type
-    # channel_type); empty strings are ignored.
+    # Without a mapping file: sensors of the configuration without a standard topic,
+    # NAME=TOPIC:FIELD (message type channel_type); empty strings are ignored.
     channels: ['']
     channel_type: sensor_msgs/msg/Imu
 
-    # Synchronisation of one sample's messages by header stamp
-    sync_tolerance: 0.001         # s: stamps closer than this belong to one sample (< T/2)
-    sync_timeout: 0.1             # s receive time: then the sample goes with NaN for what is missing
-    max_pending_samples: 50       # bound of the synchronisation buffer
-    topic_timeout: 0.5            # s receive time: a silent topic is reported (WARN), no longer awaited
+    # Timing: the replay's rules. Steps on the step topic (the first sensor's, or the mapping's
+    # time.step_on), at most one per filter period T; each channel gives its newest sample since
+    # the previous step, steer and wheel speed their newest (held for input_timeout).
+    sync_timeout: 0.1             # s receive time a step waits for a topic without a message at or
+                                  # after it; then it goes without it (counted in sync_timeouts)
+    max_pending_samples: 500      # samples a topic keeps while no step uses them
+    topic_timeout: 0.5            # s receive time: a silent topic is reported (WARN)
     input_timeout: 0.0            # s measurement time steer / wheel speed are held, then the estimate; 0: config
     stale_timeout: 2.0            # s receive time: a topic silent this long, or no processed sample: ERROR
-    jump_threshold: 1.0           # s measurement time: a stamp this far back is a time jump -> filter reset
-                                  # (learned parameters kept); less far back: late, dropped and counted
+    jump_threshold: 1.0           # s measurement time: a topic's stamp this far back is a time jump ->
+                                  # filter reset (learned parameters kept); less far back, or equal:
+                                  # dropped and counted (out of order, duplicate)
 
     # Learned parameters: loaded at start if the file exists, saved atomically every save_period
     # (steady clock; 0: only at shutdown) and at shutdown. '': no file.

@@ -36,7 +36,7 @@ from vehicle_estimator import interface as I
 from vehicle_estimator.estimator import Estimator
 from vehicle_estimator.model import native
 from vehicle_estimator.nodes.launch import NodeProcess
-from vehicle_estimator.nodes.sync import sample_inputs
+from .reference import sample_inputs
 
 from .test_nodes_live import STATES, Observer, distinct_reports
 
@@ -204,7 +204,7 @@ def run(ros_env, rclpy_context, scenario, tmp_path_factory):
             return (DROP_TOPIC,) if k in DROP else ()
         play(order, skip_at)
         obs.spin_until(lambda: obs.diagnostics and int(obs.diagnostics[-1].values['samples_processed'])
-                       >= PASS1 - held_samples() + scenario.N, 'the last samples processed', [ekf], timeout=10)
+                       >= PASS1 - held_samples() + scenario.N - len(SWAPPED), 'the last samples processed', [ekf], timeout=10)
         received = list(obs.received[I.TOPIC_STATE])
         parameters = list(obs.received[I.TOPIC_PARAMETERS])
         diags = list(obs.diagnostics)
@@ -235,14 +235,16 @@ def test_the_node_survives_and_processes_every_sample_once(run, scenario):
     first, second = second_pass(run.received)
     held = set(range(INPUT_DROP.stop - held_samples(), INPUT_DROP.stop))
     assert [I.stamp_ns(m['header']) for m in first] == [stamp_ns(k) for k in range(PASS1) if k not in held]
-    # in stamp order, once each: duplicates dropped, the swapped pairs reordered
-    assert [I.stamp_ns(m['header']) for m in second] == [stamp_ns(k) for k in range(scenario.N)]
+    # in stamp order, once each: duplicates dropped; of a swapped pair the older sample, which
+    # comes second, is out of order on every topic (the replay's rule): dropped, not stepped
+    assert [I.stamp_ns(m['header']) for m in second] == [stamp_ns(k) for k in range(scenario.N) if k not in SWAPPED]
     for m in run.received:
         assert all(math.isfinite(m[f]) for f in STATES)
     d = run.diags[-1].values
     used = (I.TOPIC_ACCEL_FRONT, I.TOPIC_ACCEL_REAR, I.TOPIC_STEER, I.TOPIC_WHEEL_SPEEDS)   # the gyro is unused
     assert int(d['messages_duplicate']) == len(DUPLICATES) * len(used)
-    assert int(d['messages_late_dropped']) == 0 and int(d['messages_out_of_order']) >= 1
+    assert int(d['messages_late_dropped']) == 0
+    assert int(d['messages_out_of_order']) == len(SWAPPED) * len(used)
     expected = 'native code' if shutil.which(native.compiler()[0]) else 'tape interpreter'
     assert d['jacobians'] == f'forward mode, {expected}'
 
@@ -283,15 +285,14 @@ def test_missing_steer_holds_the_input_then_the_estimate_and_reports_it(run):
     assert all(int(x.values['time_jumps']) == 0 for x in held)             # in pass 1
     d = run.diags[-1].values
     assert int(d['samples_held_no_input']) == held_samples()
-    assert int(d['inputs_held']) >= len(INPUT_DROP) - held_samples() - 1
 
 
 def test_events_in_order(run):
     """The sequence of distinct /diagnostics reports (printed with -s: the README table's source)."""
     seen = distinct_reports(run.diags)
     print({k: run.diags[-1].values[k] for k in (
-        'samples_processed', 'samples_incomplete', 'samples_held_no_input', 'inputs_held', 'messages_late_dropped',
-        'messages_duplicate', 'messages_out_of_order', 'sync_gap_waits', 'sync_timeouts', 'measurements_rejected',
+        'samples_processed', 'samples_incomplete', 'samples_held_no_input', 'messages_late_dropped',
+        'messages_duplicate', 'messages_out_of_order', 'sync_timeouts', 'measurements_rejected',
         'measurements_nonfinite', 'measurements_out_of_range', 'resets', 'time_jumps', 'parameters_saved')})
     print(f'wall time of the run: {run.wall:.1f} s')
     levels = [lv for lv, _ in seen]
@@ -307,7 +308,8 @@ def test_outliers_are_rejected_and_counted(run):
 
 def test_accuracy_recovers_after_the_faults(run, scenario):
     _, second = second_pass(run.received)
-    est = np.array([[second[k][f] for f in STATES] for k in TAIL])
+    at = {I.stamp_ns(m['header']): m for m in second}
+    est = np.array([[at[stamp_ns(k)][f] for f in STATES] for k in TAIL])
     rms = np.sqrt(np.mean((est - scenario.truth[TAIL.start:TAIL.stop]) ** 2, axis=0))
     ref = np.sqrt(np.mean((scenario.clean[TAIL.start:TAIL.stop] - scenario.truth[TAIL.start:TAIL.stop]) ** 2, axis=0))
     floor = {'u': 0.02, 'v': 0.01, 'p': 0.01, 'r': 0.005, 'roll': 0.002, 'sideslip': 0.001}
@@ -355,7 +357,7 @@ def rss_mb(pid):
 
 @pytest.fixture(scope='module')
 def burst(ros_env, rclpy_context, scenario, tmp_path_factory):
-    """Default ekf_node settings (best-effort inputs, max_pending_samples 50): 50 Hz for 2 s, 500 Hz
+    """Default ekf_node settings (best-effort inputs): 50 Hz for 2 s, 500 Hz
     for 3 s (stamps still T apart: 10x real time), 50 Hz for 2 s; best-effort publishers."""
     from diagnostic_msgs.msg import DiagnosticArray
     from rclpy.executors import SingleThreadedExecutor
@@ -439,7 +441,8 @@ def test_a_burst_of_10x_the_rate_is_bounded_and_the_node_catches_up(burst):
     print('burst:', summary)
     assert burst.alive and burst.rc == 0, burst.log[-3000:]
     assert 'Traceback' not in burst.log
-    # bounded: the synchroniser never holds more than max_pending_samples, memory does not grow
+    # bounded: the timeline holds a few samples per topic (the newest before the last step and
+    # what came after it), memory does not grow
     assert burst.pending_max <= 50, summary
     assert burst.rss['end'] - burst.rss['before'] < 30, summary
     # not behind unboundedly: the last sample is out soon after the last message (on an idle machine

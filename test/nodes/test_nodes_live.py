@@ -26,7 +26,7 @@ from vehicle_estimator import config as estimator_config
 from vehicle_estimator import interface as I
 from vehicle_estimator.estimator import Estimator
 from vehicle_estimator.nodes.launch import NodeProcess
-from vehicle_estimator.nodes.sync import sample_inputs
+from .reference import sample_inputs
 
 pytestmark = [pytest.mark.ros, pytest.mark.filterwarnings('ignore::DeprecationWarning:lark')]
 
@@ -427,8 +427,8 @@ def test_sim_node_stops_cleanly_on_sigint_mid_run(system, ros_env):
 
 
 def test_ekf_node_rejects_an_unknown_parameter(ros_env):
-    proc = NodeProcess('ekf_node', ros_env, ['--params-file', str(EKF_PARAMS), '-p', 'sync_tolerence:=0.002'],
+    proc = NodeProcess('ekf_node', ros_env, ['--params-file', str(EKF_PARAMS), '-p', 'sync_timout:=0.2'],
                        cwd=ROOT)
     assert proc.wait(timeout=TIMEOUT) == 2
     out = proc.output()
-    assert 'unknown parameter(s) sync_tolerence' in out and 'sync_tolerance' in out, out
+    assert 'unknown parameter(s) sync_timout' in out and 'sync_timeout' in out, out

@@ -26,7 +26,7 @@ from vehicle_estimator import config as estimator_config
 from vehicle_estimator import interface as I
 from vehicle_estimator.estimator import Estimator
 from vehicle_estimator.nodes.launch import NodeProcess
-from vehicle_estimator.nodes.sync import sample_inputs
+from .reference import sample_inputs
 
 from .test_nodes_live import STATES, Observer, distinct_reports
 

@@ -35,6 +35,9 @@ TOPIC_PARAMETERS = '/estimator/parameters'
 TOPIC_TYRE_LOADS = '/estimator/tyre_loads'
 TOPIC_INNOVATIONS = '/estimator/innovations'
 TOPIC_DIAGNOSTICS = '/diagnostics'
+#: the body velocity and rates with covariance in a standard message, for robot_localization,
+#: Autoware and Nav2 (``twist_message``)
+TOPIC_TWIST = '/estimator/twist'
 
 MESSAGE_TYPES: dict[str, str] = {
     TOPIC_ACCEL_FRONT: 'sensor_msgs/msg/Imu',
@@ -49,6 +52,7 @@ MESSAGE_TYPES: dict[str, str] = {
     TOPIC_TYRE_LOADS: 'estimator_msgs/msg/TyreLoads',
     TOPIC_INNOVATIONS: 'estimator_msgs/msg/Innovations',
     TOPIC_DIAGNOSTICS: 'diagnostic_msgs/msg/DiagnosticArray',
+    TOPIC_TWIST: 'geometry_msgs/msg/TwistWithCovarianceStamped',
 }
 INPUT_TOPICS = (TOPIC_ACCEL_FRONT, TOPIC_ACCEL_REAR, TOPIC_GYRO, TOPIC_STEER, TOPIC_WHEEL_SPEEDS)
 
@@ -191,6 +195,31 @@ def estimate_messages(est: Estimate, stamp: int, bounds: Mapping[str, tuple[floa
                       'nis': z * z, 'gate': float(gate)})    # z * z: inf, not OverflowError, when absurd
     innov = {'header': hdr, 'sensors': chans, 'nis': float(est.nis), 'dof': int(est.dof)}
     return {TOPIC_STATE: state, TOPIC_PARAMETERS: params, TOPIC_TYRE_LOADS: loads, TOPIC_INNOVATIONS: innov}
+
+
+#: the state behind each row of a ROS twist covariance (linear x y z, angular x y z); None: not
+#: estimated (heave velocity, pitch rate), given UNESTIMATED_VARIANCE so that a fusing filter
+#: ignores it
+TWIST_STATES = ('u', 'v', None, 'p', None, 'r')
+UNESTIMATED_VARIANCE = 1e6
+
+
+def twist_message(est: Estimate, stamp: int) -> dict:
+    """geometry_msgs/TwistWithCovarianceStamped of an estimate: the velocity (u, v) and rates
+    (p, r) of the reference point on the roll axis below the CoG, in the body frame, with their
+    covariance taken from the state covariance (``VehicleState.covariance``)."""
+    idx = {n: i for i, n in enumerate(est.state_names)}
+    P = np.asarray(est.covariance, dtype=float)
+    cov = np.zeros((6, 6))
+    for i, a in enumerate(TWIST_STATES):
+        for j, b in enumerate(TWIST_STATES):
+            if a is not None and b is not None:
+                cov[i, j] = P[idx[a], idx[b]]
+        if a is None:
+            cov[i, i] = UNESTIMATED_VARIANCE
+    s = est.states
+    twist = {'linear': {'x': s['u'], 'y': s['v'], 'z': 0.0}, 'angular': {'x': s['p'], 'y': 0.0, 'z': s['r']}}
+    return {'header': header(stamp), 'twist': {'twist': twist, 'covariance': cov.ravel().tolist()}}
 
 
 def header_columns(stamps: np.ndarray, frame_id: str = BASE_FRAME) -> dict[str, Any]:

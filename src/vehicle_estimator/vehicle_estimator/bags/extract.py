@@ -71,7 +71,7 @@ class ChannelPlan:
         col = self.columns(topic)
         out = {}
         for name, s in self.by_topic[topic].items():
-            val = s.sign * (s.scale * values[:, col[s.field]] + s.offset)
+            val = s.value(values[:, col[s.field]])
             wild = np.abs(val) > IMPLAUSIBLE
             if wild.any():
                 implausible[name] = implausible.get(name, 0) + int(wild.sum())

@@ -72,6 +72,10 @@ class Source:
     def sign(self) -> float:
         return SAE_SIGN.get(self.quantity, 1.0) if self.convention == 'SAE' else 1.0
 
+    def value(self, raw: Any) -> Any:
+        """The estimator's quantity of a raw number (or array)."""
+        return self.sign * (self.scale * raw + self.offset)
+
 
 @dataclass(frozen=True)
 class WheelInput:

@@ -2,7 +2,8 @@
 
 The nodes hold no algorithm: the estimator is ``vehicle_estimator.estimator.Estimator``, the
 topic contract and the message contents are ``vehicle_estimator.interface`` (plain dicts), and
-the sample synchronisation rules are ``vehicle_estimator.nodes.sync`` (ROS-free).
+what the node reads and its timing rules are ``vehicle_estimator.nodes.inputs`` and
+``vehicle_estimator.bags.stream.LiveTimeline`` (ROS-free, the replay's rules).
 
 Importing this package does not import rclpy; each node module does.
 """

@@ -1,14 +1,18 @@
 """``ekf_node``: the configured estimator on ROS 2 topics.
 
-Subscribes to the input topics of the contract (``vehicle_estimator.interface``), groups the
-messages of one sample by header stamp (``nodes.sync``), steps ``Estimator`` once per sample and
+Subscribes to the topics of its mapping (the suite's own, ``vehicle_estimator.interface``, or a
+mapping file in the replay's format: any message type, scale, offset, SAE signs, wheel speeds in
+rad/s, a speed fallback), makes filter steps by the replay's timing rules (``nodes.inputs``,
+``bags.stream.LiveTimeline``: steps on one topic at most once per T, the newest sample of each
+channel, inputs held with a timeout, a new segment at a backward jump), steps ``Estimator`` and
 publishes its outputs stamped with the measurement time. Reports on ``/diagnostics``; services
 ``~/reset`` (std_srvs/Trigger) and ``~/set_adaptation`` (estimator_msgs/srv/SetAdaptation).
 All parameters are declared up front (README "Topics and parameters"); unknown ones are an error.
 
-Faults (README "Faults and how the node behaves"): the time rules of ``nodes.sync`` (reorder
-within ``sync_timeout``, duplicates and late messages dropped and counted, a backwards jump of
-more than ``jump_threshold`` resets the filter keeping the learned parameters); a sensor topic
+Faults (README "Faults and how the node behaves"): the timing rules (a step waits at most
+``sync_timeout`` for a silent topic, duplicates and older messages of a topic dropped and counted,
+a backwards jump of more than ``jump_threshold`` resets the filter keeping the learned
+parameters; steps at a rate other than 1/T are a WARN); a sensor topic
 silent longer than ``topic_timeout`` is a WARN naming it, longer than ``stale_timeout`` an ERROR,
 and its elements are NaN meanwhile (predict-only for them); steer or wheel speed missing longer
 than ``input_timeout`` holds the estimate (the filter is not stepped) and is a WARN. Learned
@@ -45,17 +49,21 @@ from ..estimator import Estimator
 from .messages import fill, message_class
 from .ros import (StartupError, check_overrides, current_scheduling, declare, executor_kind, fifo_scheduling,
                   main_of, reliable_qos, say, sensor_qos)
-from .sync import InputHold, StampSynchronizer, sample_inputs
+from ..bags.errors import BagError
+from ..bags.replay import configure
+from ..bags.stream import LiveTimeline, block_inputs
+from . import inputs as inp
 
 NODE_NAME = 'ekf_node'
 #: rclpy's EventsExecutor: ~40 % less CPU than the SingleThreadedExecutor at 50 Hz (benchmarks/node_bench.py);
 #: VEHICLE_ESTIMATOR_EXECUTOR=single runs the node on the latter
 EXECUTOR = 'events'
-#: parameter name (under ``topics.``) -> default topic
+#: parameter name (under ``topics.``) -> the contract's topic; the defaults are these names
+#: relative to the node's namespace (``__ns:=/car1``: /car1/vehicle/accel/front, ...)
 INPUT_TOPIC_PARAMS = {'accel_front': I.TOPIC_ACCEL_FRONT, 'accel_rear': I.TOPIC_ACCEL_REAR, 'gyro': I.TOPIC_GYRO,
                       'steer': I.TOPIC_STEER, 'wheel_speeds': I.TOPIC_WHEEL_SPEEDS}
 OUTPUT_TOPIC_PARAMS = {'state': I.TOPIC_STATE, 'parameters': I.TOPIC_PARAMETERS, 'tyre_loads': I.TOPIC_TYRE_LOADS,
-                       'innovations': I.TOPIC_INNOVATIONS}
+                       'innovations': I.TOPIC_INNOVATIONS, 'twist': I.TOPIC_TWIST}
 LEVEL_NAMES = {DiagnosticStatus.OK: 'OK', DiagnosticStatus.WARN: 'WARN', DiagnosticStatus.ERROR: 'ERROR'}
 #: latency histogram (arrival of a sample's last message -> its outputs published): bin width, bins
 LATENCY_BIN_NS = 10_000
@@ -95,16 +103,6 @@ class LatencyHistogram:
         return out
 
 
-def parse_channel(entry: str) -> tuple[str, I.Channel]:
-    """``NAME=TOPIC:FIELD`` (e.g. ``ay_mid=/imu/mid:linear_acceleration.y``)."""
-    name, sep, rest = entry.partition('=')
-    topic, sep2, fieldpath = rest.rpartition(':')
-    if not (sep and sep2 and name.strip() and topic.strip() and fieldpath.strip()):
-        raise StartupError(f'parameter channels: entry {entry!r} must read NAME=TOPIC:FIELD, '
-                           f'e.g. ay_mid=/vehicle/accel/mid:linear_acceleration.y')
-    return name.strip(), I.Channel(topic.strip(), fieldpath.strip())
-
-
 class EkfNode(Node):
     def __init__(self) -> None:
         super().__init__(NODE_NAME)
@@ -114,7 +112,12 @@ class EkfNode(Node):
         p = self.params
         t_start = time.monotonic()
         try:
-            self.config = estimator_config.load(estimator_config.resolve_path(p['config']))
+            config = estimator_config.load(estimator_config.resolve_path(p['config']))
+        except (ConfigError, OSError, ValueError) as exc:
+            raise StartupError(f'parameter config = {p["config"]!r}: {exc}') from None
+        self.mapping, self.known_types = self._mapping(config)
+        try:
+            self.config = configure(config, self.mapping)      # the mapping's sensor positions
             self.estimator = Estimator(self.config)
             # one throw-away step first: a compiled filter (numba) compiles or loads its kernels
             # on its first call (~0.3 s from the cache; ~30 s on a machine's first start, unless
@@ -158,51 +161,10 @@ class EkfNode(Node):
             self.get_logger().info(f'parameters_file {self.parameters_file} does not exist yet: starting from the '
                                    f'configuration, saving there')
 
-        # inputs: sensor channels of the configured sensors, steer, front wheel speeds
-        remap = {v: p[f'topics.{k}'] for k, v in INPUT_TOPIC_PARAMS.items()}
-        channels = {n: I.Channel(remap.get(c.topic, c.topic), c.field) for n, c in I.SENSOR_CHANNELS.items()}
-        channels.update(dict(parse_channel(e) for e in p['channels']))
-        unknown = [n for n in self.estimator.sensor_names if n not in channels]
-        if unknown:
-            raise StartupError(f'sensor(s) {", ".join(unknown)} of {p["config"]} have no topic: add '
-                               f'NAME=TOPIC:FIELD entries to parameter channels (known: {", ".join(channels)})')
-        self.sensor_channels = [channels[n] for n in self.estimator.sensor_names]
-        self.steer_channel = I.Channel(remap[I.STEER_CHANNEL.topic], I.STEER_CHANNEL.field)
-        self.wheel_channels = [I.Channel(remap[I.WHEEL_CHANNELS[w].topic], I.WHEEL_CHANNELS[w].field)
-                               for w in ('front_left', 'front_right')]
-        topic_types = {remap[t]: I.MESSAGE_TYPES[t] for t in I.INPUT_TOPICS}
-        for n, ch in channels.items():
-            if n in self.estimator.sensor_names and ch.topic not in topic_types:
-                topic_types[ch.topic] = p['channel_type']
-        self.input_topics = list(dict.fromkeys([c.topic for c in self.sensor_channels] + [self.steer_channel.topic]
-                                               + [c.topic for c in self.wheel_channels]))
-        # Every standard input topic is subscribed, used or not, so that a publisher waiting for
-        # its subscribers (sim_node, player) sees this node on all of them; unused ones are counted only.
-        self.subscribed_topics = list(dict.fromkeys(self.input_topics + list(remap.values())))
-        self.unused_messages = {t: 0 for t in self.subscribed_topics if t not in self.input_topics}
-        self.sync = StampSynchronizer(self.input_topics, tolerance_ns=int(round(p['sync_tolerance'] * 1e9)),
-                                      timeout=p['sync_timeout'], max_pending=p['max_pending_samples'],
-                                      topic_timeout=p['topic_timeout'], jump_threshold=p['jump_threshold'],
-                                      period_ns=int(round(self.T * 1e9)))
-        timeout = p['input_timeout'] if p['input_timeout'] > 0 else self.config.input_timeout
-        self.hold = InputHold(int(round(timeout * 1e9)))
-        if p['sync_tolerance'] >= 0.5 * self.T:
-            raise StartupError(f'parameter sync_tolerance = {p["sync_tolerance"]} s must be below half the '
-                               f'sample time T/2 = {0.5 * self.T} s of {p["config"]}')
-
-        in_qos = sensor_qos(p['input_queue_depth'], reliable=p['input_reliability'] == 'reliable')
-        self.subscriptions_ = []
-        self.executor_kind = executor_kind(EXECUTOR)
-        for topic in self.subscribed_topics:
-            cls = message_class(topic_types[topic])
-            if topic in self.unused_messages:
-                sub = self.create_subscription(cls, topic, self._count_unused(topic), in_qos, raw=True)
-            else:
-                sub = self.create_subscription(cls, topic, self._callback(topic), in_qos)
-            self.subscriptions_.append(sub)
+        self._wire_inputs()
         out_qos = reliable_qos(p['output_queue_depth'])
-        self.out_topics = {I.TOPIC_STATE: p['topics.state'], I.TOPIC_PARAMETERS: p['topics.parameters'],
-                           I.TOPIC_TYRE_LOADS: p['topics.tyre_loads'], I.TOPIC_INNOVATIONS: p['topics.innovations']}
+        self.out_topics = {v: self.resolve_topic_name(p[f'topics.{k}']) for k, v in OUTPUT_TOPIC_PARAMS.items()
+                           if p[f'topics.{k}']}
         self.out_classes = {k: message_class(I.MESSAGE_TYPES[k]) for k in self.out_topics}
         # one message object per output topic, filled again for every sample (publish copies it)
         self.out_messages = {k: cls() for k, cls in self.out_classes.items()}
@@ -216,7 +178,6 @@ class EkfNode(Node):
         # counters and health
         self.processed = 0
         self.published = 0
-        self.held_steps = 0           # samples not stepped: steer or wheel speed unavailable
         self.nonfinite = 0
         self.rejected = 0
         self.out_of_range = 0          # beyond the sensors' physical range (skipped by the filter)
@@ -225,7 +186,10 @@ class EkfNode(Node):
         self.reset_count = 0
         self.last_reset_reason = ''
         self.last_time_jump = ''
-        self.holding = False          # the last sample was not stepped (inputs missing)
+        self.holding = False          # the last step was not estimated (inputs missing)
+        self.incomplete = 0           # steps with some sensor missing
+        self.segment: int | None = None           # the timeline's segment being estimated
+        self.time_jumps = 0
         self.last_rx: dict[str, float] = {}     # topic -> steady receive time of its last message
         self.first_rx: dict[str, float] = {}    # topic -> of its first message
         self.last_stamp: int | None = None
@@ -260,10 +224,84 @@ class EkfNode(Node):
         gc.freeze()
         self.get_logger().info(
             f'{p["config"]}: sensors {", ".join(self.estimator.sensor_names)}; adapting '
-            f'{", ".join(self.estimator.system.adapted) or "nothing"}; inputs {", ".join(self.input_topics)}; '
+            f'{", ".join(self.estimator.system.adapted) or "nothing"}; inputs ({self.mapping.source}, steps on '
+            f'{self.mapping.step_on}) {", ".join(self.input_topics)}; outputs {", ".join(self.out_topics.values())}; '
             f'T = {self.T} s; use_sim_time = {self.get_parameter("use_sim_time").value}; '
             f'scheduling {self.scheduling}; Jacobians by {self.estimator.ekf.jacobians}; filter ready in '
             f'{ready_s:.1f} s')
+
+    # -- inputs -------------------------------------------------------------------------------
+    def _mapping(self, config) -> tuple:
+        """The mapping (file, or the suite's topics renamed by topics.*) for the configured sensors."""
+        p = self.params
+        remap = {v: self.resolve_topic_name(p[f'topics.{k}']) for k, v in INPUT_TOPIC_PARAMS.items()}
+        kinds = {s.name: s.kind for s in config.sensors.sensors}
+        where = f'parameter mapping = {p["mapping"]!r}' if p['mapping'] else 'parameter channels'
+        try:
+            path = str(estimator_config.resolve_path(p['mapping'])) if p['mapping'] else ''
+            bm, types = inp.node_mapping(path, remap, p['channels'], p['jump_threshold'], config.sensors.names, kinds)
+        except (BagError, ConfigError, OSError, ValueError) as exc:
+            hint = '' if p['mapping'] else ' (or give a mapping file: parameter mapping, see config/mapping_example.yaml)'
+            raise StartupError(f'{where}: {exc}{hint}') from None
+        return bm, {t: (ty or p['channel_type']) for t, ty in types.items()}
+
+    def _wire_inputs(self) -> None:
+        """Subscriptions for the mapping's topics, the live timeline over them."""
+        p = self.params
+        self.input_timeout = p['input_timeout'] if p['input_timeout'] > 0 else self.config.input_timeout
+        self.use_header: dict[str, bool] = {}
+        self.field_errors: list[str] = []
+        self.inputs = inp.topic_inputs(self.mapping, self.known_types)
+        self.input_topics = [ti.topic for ti in self.inputs]
+        self.sensor_chans = [f'sensor.{n}' for n in self.estimator.sensor_names]
+        self.timeline = LiveTimeline(inp.timeline_channels(self.inputs), self.input_topics, self.mapping.step_on,
+                                     self.T, self.input_timeout, self.mapping.time_jump, wait=p['sync_timeout'],
+                                     max_samples=p['max_pending_samples'])
+        self.in_qos = sensor_qos(p['input_queue_depth'], reliable=p['input_reliability'] == 'reliable')
+        self.executor_kind = executor_kind(EXECUTOR)
+        self.subscriptions_: dict[str, object] = {}
+        self.readers: dict[str, list] = {}
+        # Without a mapping file every standard input topic is subscribed, used or not, so that a
+        # publisher waiting for its subscribers (sim_node, player) sees this node on all of them.
+        unused = [] if p['mapping'] else [t for t in self.known_types if t not in self.input_topics]
+        self.unused_messages = {t: 0 for t in unused}
+        for t in unused:
+            self.subscriptions_[t] = self.create_subscription(message_class(self.known_types[t]), t,
+                                                              self._count_unused(t), self.in_qos, raw=True)
+        for ti in self.inputs:
+            if ti.type:
+                self._subscribe(ti, ti.type, at_start=True)
+        if len(self.subscriptions_) < len(self.input_topics) + len(unused):
+            self.get_logger().info('waiting for the types of ' + ', '.join(
+                t for t in self.input_topics if t not in self.subscriptions_) + ' (from their publishers)')
+            self._discovery = self.create_timer(0.5, self._discover)
+
+    def _subscribe(self, ti, typename: str, at_start: bool = False) -> None:
+        try:
+            cls = message_class(typename)
+            for name, src in ti.channels.items():
+                inp.check_field(cls, src.field)
+        except (BagError, ValueError) as exc:
+            msg = f'{self.mapping.source}: topic {ti.topic} ({typename}): {exc}'
+            if at_start:
+                raise StartupError(msg) from None
+            self.field_errors.append(msg)
+            say(self, msg, 'error')
+            return
+        header = 'header' in cls.get_fields_and_field_types()
+        self.readers[ti.topic] = [(name, src, inp.field_reader(src.field)) for name, src in ti.channels.items()]
+        self.use_header[ti.topic] = header and ti.stamp == 'header'
+        self.subscriptions_[ti.topic] = self.create_subscription(cls, ti.topic, self._callback(ti.topic), self.in_qos)
+
+    def _discover(self) -> None:
+        """Subscribe to the mapped topics whose type the graph now knows."""
+        graph = dict(self.get_topic_names_and_types())
+        for ti in self.inputs:
+            if ti.topic not in self.subscriptions_ and graph.get(ti.topic) \
+                    and not any(ti.topic in e for e in self.field_errors):
+                self._subscribe(ti, graph[ti.topic][0])
+        if all(t in self.subscriptions_ for t in self.input_topics):
+            self._discovery.cancel()
 
     # -- parameters ---------------------------------------------------------------------------
     def _declare_parameters(self) -> None:
@@ -273,36 +311,42 @@ class EkfNode(Node):
                         'estimator configuration YAML (model, sensors, adapted parameters, noise file, T); a '
                         'relative path is looked up in the working directory, then in the source tree', read_only=True)
         for k, v in INPUT_TOPIC_PARAMS.items():
-            p[f'topics.{k}'] = d(f'topics.{k}', v, f'input topic ({I.MESSAGE_TYPES[v]})', read_only=True)
+            p[f'topics.{k}'] = d(f'topics.{k}', v.lstrip('/'), f'input topic ({I.MESSAGE_TYPES[v]}), without a '
+                                 f'mapping file; relative: in the node\'s namespace', read_only=True)
         for k, v in OUTPUT_TOPIC_PARAMS.items():
-            p[f'topics.{k}'] = d(f'topics.{k}', v, f'output topic ({I.MESSAGE_TYPES[v]})', read_only=True)
+            p[f'topics.{k}'] = d(f'topics.{k}', v.lstrip('/'), f'output topic ({I.MESSAGE_TYPES[v]}); relative: in '
+                                 f'the node\'s namespace' + ("; '': not published" if k == 'twist' else ''),
+                                 read_only=True)
         p['topics.diagnostics'] = d('topics.diagnostics', I.TOPIC_DIAGNOSTICS, 'diagnostics topic', read_only=True)
-        p['channels'] = d('channels', [''], 'extra or replacement sensor channels NAME=TOPIC:FIELD for '
-                          'sensors of the configuration without a standard topic', read_only=True)
+        p['mapping'] = d('mapping', '', 'mapping file (the replay\'s format, config/mapping_example.yaml): the topic, '
+                         'field, scale, offset and sign convention of every sensor and input, and the timing '
+                         '(time.step_on, time.time_jump); \'\': the suite\'s own topics (topics.*, channels)',
+                         read_only=True)
+        p['channels'] = d('channels', [''], 'without a mapping file: extra or replacement sensor channels '
+                          'NAME=TOPIC:FIELD for sensors of the configuration without a standard topic', read_only=True)
         p['channels'] = [e for e in p['channels'] if e]
         p['channel_type'] = d('channel_type', 'sensor_msgs/msg/Imu', 'message type of the topics added by channels',
                               read_only=True)
-        p['sync_tolerance'] = d('sync_tolerance', 0.001, 's: stamps closer than this belong to one sample',
-                                lower=0.0, upper=1.0, read_only=True)
-        p['sync_timeout'] = d('sync_timeout', 0.1, 's (receive time): a sample waits this long for the rest of '
-                              'its messages, then goes with NaN for what is missing', lower=0.001, upper=10.0,
-                              read_only=True)
+        p['sync_timeout'] = d('sync_timeout', 0.1, 's (receive time): a step waits this long for a topic without '
+                              'a message at or after it, then goes without it (NaN for its sensors, inputs held)',
+                              lower=0.001, upper=10.0, read_only=True)
         p['topic_timeout'] = d('topic_timeout', 0.5, 's (receive time): a topic silent this long is reported '
                                '(WARN) and no longer awaited', lower=0.001, upper=60.0, read_only=True)
         p['stale_timeout'] = d('stale_timeout', 2.0, 's (receive time): a topic silent this long, or no sample '
                                'processed this long after the first one, is an ERROR',
                                lower=0.01, upper=600.0, read_only=True)
-        p['jump_threshold'] = d('jump_threshold', 1.0, 's (measurement time): a stamp this far before the last '
-                                'processed sample is a backwards time jump (looped bag, restarted simulator): the '
-                                'filter is reset, keeping the learned parameters', lower=0.001, upper=3600.0,
-                                read_only=True)
+        p['jump_threshold'] = d('jump_threshold', 1.0, 's (measurement time): a topic\'s stamp this far before its '
+                                'last one is a backwards time jump (looped bag, restarted simulator): the filter is '
+                                'reset, keeping the learned parameters (with a mapping file: its time.time_jump)',
+                                lower=0.001, upper=3600.0, read_only=True)
         p['parameters_file'] = d('parameters_file', '', 'learned-parameter file (YAML, persistence format): loaded '
                                  'at start if it exists, saved atomically every save_period and at shutdown; '
                                  "'': none", read_only=True)
         p['save_period'] = d('save_period', 60.0, 's (steady clock) between saves of the learned parameters; '
                              '0: only at shutdown', lower=0.0, upper=86400.0, read_only=True)
-        p['max_pending_samples'] = d('max_pending_samples', 50, 'bound of the synchronisation buffer (samples)',
-                                     lower=1, upper=100000, read_only=True)
+        p['max_pending_samples'] = d('max_pending_samples', 500, 'samples a topic keeps while no step uses them '
+                                     '(a silent step topic); then the older half is forgotten and counted',
+                                     lower=10, upper=100000, read_only=True)
         p['input_queue_depth'] = d('input_queue_depth', 200, 'QoS depth of each input subscription',
                                    lower=1, upper=100000, read_only=True)
         p['input_reliability'] = d('input_reliability', 'best_effort', 'QoS reliability of the input subscriptions '
@@ -351,8 +395,6 @@ class EkfNode(Node):
     def _reset(self, reason: str) -> None:
         self.estimator.reset()
         self.start_parameters = {}
-        self.sync.reset()
-        self.hold.reset()
         self.last_stamp = None
         self.last_publish_stamp = None
         self._count_reset(reason)
@@ -363,10 +405,11 @@ class EkfNode(Node):
         return dict(est.parameters) if est is not None else dict(self.start_parameters)
 
     def _on_time_jump(self, old: int, new: int) -> None:
-        """A backwards jump of the stamps (``sync`` rule): a new filter run, learned parameters kept."""
+        """A backwards jump of the stamps (a new segment of the timeline): a new filter run,
+        learned parameters kept."""
         self.start_parameters = self.current_parameters()
         self.estimator.reset(u0=None, parameters=self.start_parameters)
-        self.hold.reset()
+        self.time_jumps += 1
         self.last_stamp = None
         self.last_publish_stamp = None
         self.last_time_jump = f'{old / 1e9:.3f} -> {new / 1e9:.3f}'
@@ -425,35 +468,43 @@ class EkfNode(Node):
         return on_unused
 
     def _on_message(self, topic: str, msg, received_ns: int | None = None) -> None:
-        stamp = msg.header.stamp.sec * 1_000_000_000 + msg.header.stamp.nanosec
+        if self.use_header[topic]:
+            stamp = msg.header.stamp.sec * 1_000_000_000 + msg.header.stamp.nanosec
+        else:                                      # the receive time, as a recorder's log time
+            stamp = self.get_clock().now().nanoseconds
+        values = {}
+        for name, src, read in self.readers[topic]:
+            values[name] = inp.convert(src, read(msg))
         now = time.monotonic()
         self.last_rx[topic] = now
         self.first_rx.setdefault(topic, now)
-        for sample in self.sync.add(topic, stamp, msg, now):
-            self._process(sample, received_ns)
+        self._run(self.timeline.add(topic, stamp, values, now), received_ns)
 
     def _poll(self) -> None:
-        for sample in self.sync.poll(time.monotonic()):
-            self._process(sample)
+        self._run(self.timeline.poll(time.monotonic()))
 
-    def _process(self, sample, received_ns: int | None = None) -> None:
+    def _run(self, blocks, received_ns: int | None = None) -> None:
+        """Step the filter over released steps (the replay's ``block_inputs``), one sample at a time."""
+        for blk in blocks:
+            if blk.segment != self.segment:
+                if self.segment is not None:
+                    self._on_time_jump(self.last_stamp or 0, int(blk.stamps[0]))
+                self.segment = blk.segment
+            Y, steer, w = block_inputs(blk, self.sensor_chans)
+            for k in range(len(blk.stamps)):
+                self._process(int(blk.stamps[k]), Y[k], float(steer[k]), float(w[k]),
+                              received_ns if k == len(blk.stamps) - 1 else None)
+        self.holding = self.timeline.last_step is not None and self.timeline.last_step != self.last_stamp
+
+    def _process(self, stamp: int, y: np.ndarray, steer: float, w: float, received_ns: int | None = None) -> None:
         t_in = time.perf_counter()
-        if sample.time_jump is not None:
-            self._on_time_jump(*sample.time_jump)
-        y, steer, w = sample_inputs(sample.messages, self.sensor_channels, self.steer_channel, *self.wheel_channels)
-        steer = self.hold('steer', sample.stamp, steer)
-        w = self.hold('w', sample.stamp, w)
         if self.last_stamp is not None:
-            gap = (sample.stamp - self.last_stamp) / 1e9
+            gap = (stamp - self.last_stamp) / 1e9
             if gap > 1.5 * self.T:
                 self.stamp_gaps += 1
                 self.missed_samples += max(int(round(gap / self.T)) - 1, 0)
-        self.last_stamp = sample.stamp
-        if not (math.isfinite(steer) and math.isfinite(w)):
-            self.held_steps += 1
-            self.holding = True
-            return
-        self.holding = False
+        self.last_stamp = stamp
+        self.incomplete += int(not np.isfinite(y).all())
         t0 = time.perf_counter()
         range0 = self.estimator.ekf.counters.measurements_out_of_range
         est = self.estimator.step(y, steer, w)
@@ -466,23 +517,26 @@ class EkfNode(Node):
         self.rejected += int(np.count_nonzero(est.rejected))
         if est.event:
             self._count_reset(est.event)
-            self.get_logger().warning(f'filter event at stamp {sample.stamp}: {est.event}')
+            self.get_logger().warning(f'filter event at stamp {stamp}: {est.event}')
         if est.consistency == 'suspect':
             self._period_suspect += 1
         elif est.consistency == 'diverged':
             self._period_diverged = self.last_divergence = est.event or 'diverged'
-            self.get_logger().error(f'filter diverged at stamp {sample.stamp}: {est.event}')
+            self.get_logger().error(f'filter diverged at stamp {stamp}: {est.event}')
         self.last_estimate = est
         rate = self.params['publish_rate']
         if rate > 0 and self.last_publish_stamp is not None and \
-                sample.stamp - self.last_publish_stamp < 1e9 / rate - 0.5 * self.T * 1e9:
+                stamp - self.last_publish_stamp < 1e9 / rate - 0.5 * self.T * 1e9:
             return
-        self.last_publish_stamp = sample.stamp
+        self.last_publish_stamp = stamp
         frame = self.params['frame_id']
-        for key, data in I.estimate_messages(est, sample.stamp, self.bounds, self.gate).items():
-            if 'header' in data:
+        out = I.estimate_messages(est, stamp, self.bounds, self.gate)
+        if I.TOPIC_TWIST in self.pubs:
+            out[I.TOPIC_TWIST] = I.twist_message(est, stamp)
+        for key, data in out.items():
+            if key in self.pubs:
                 data['header']['frame_id'] = frame
-            self.pubs[key].publish(fill(self.out_messages[key], data))
+                self.pubs[key].publish(fill(self.out_messages[key], data))
         self.published += 1
         self.proc_times.append(time.perf_counter() - t_in)
         if received_ns:                              # released by the arrival of its last message
@@ -500,7 +554,7 @@ class EkfNode(Node):
         p = self.params
         silence = self.silence(now)
         silent = [t for t, dt in silence.items() if dt > p['topic_timeout']]
-        if self.processed == 0 and not self.held_steps:
+        if self.processed == 0 and not self.timeline.stats().skipped and not self.field_errors:
             heard = bool(self.last_rx)
             return (DiagnosticStatus.WARN, 'waiting for inputs' if not heard else
                     'inputs arriving, no sample processed yet (steer / wheel speed missing?)', silent)
@@ -517,6 +571,12 @@ class EkfNode(Node):
             errors.append('non-finite estimate')
         if self._period_diverged:
             errors.append(self._period_diverged)
+        errors += self.field_errors
+        period = self.timeline.step_period()
+        if abs(period - self.T) > 0.1 * self.T:
+            warnings.append(f'steps every {period * 1e3:.1f} ms on {self.timeline.step_topic}, but the filter period '
+                            f'T is {self.T * 1e3:.1f} ms: set filter.T to its period or step on a topic at least as '
+                            f'fast as 1/T (mapping time.step_on)')
         if self._period_suspect:
             why = self.estimator.monitor.why or 'suspect earlier in the period'
             warnings.append(f'suspect: {why} ({self._period_suspect} samples this period)')
@@ -551,7 +611,9 @@ class EkfNode(Node):
         self._period_suspect, self._period_diverged = 0, ''
         self._period_guard = dataclasses.replace(self.estimator.guard.counters)
         self._period_bound_hits = self._bound_hits()
-        sc = self.sync.counters
+        tl, live = self.timeline, self.timeline.live
+        order = tl.order_stats
+        st = tl.stats()
         est = self.last_estimate
         steps = np.array(self.step_times) * 1e3 if self.step_times else np.array([math.nan])
         procs = np.array(self.proc_times) * 1e3 if self.proc_times else np.array([math.nan])
@@ -559,19 +621,20 @@ class EkfNode(Node):
             'update_rate_hz': f'{rate:.2f}',
             'samples_processed': self.processed,
             'samples_published': self.published,
-            'samples_dropped': sc.late + self.held_steps,
-            'samples_incomplete': sc.incomplete,
-            'samples_held_no_input': self.held_steps,
+            'samples_dropped': st.skipped,
+            'samples_incomplete': self.incomplete,
+            'samples_held_no_input': st.skipped,
             'samples_missed_stamp_gaps': self.missed_samples,
-            'messages_received': sc.messages,
-            'messages_late_dropped': sc.late,
-            'messages_duplicate': sc.duplicates,
-            'messages_out_of_order': sc.out_of_order,
-            'sync_gap_waits': sc.gap_waits,
-            'sync_timeouts': sc.timeouts,
-            'sync_overflows': sc.overflows,
-            'sync_pending': self.sync.pending,
-            'inputs_held': self.hold.held,
+            'step_topic': tl.step_topic,
+            'step_period_ms': f'{tl.step_period() * 1e3:.2f}',
+            'messages_received': live.messages,
+            'messages_decimated': st.decimated,
+            'messages_late_dropped': live.late,
+            'messages_duplicate': sum(o.duplicates for o in order.values()),
+            'messages_out_of_order': sum(o.out_of_order for o in order.values()),
+            'sync_timeouts': live.steps_waited_out,
+            'sync_overflows': live.overflow,
+            'sync_pending': tl.pending_messages,
             'measurements_rejected': self.rejected,
             'measurements_nonfinite': self.nonfinite,
             'measurements_out_of_range': self.out_of_range,
@@ -584,9 +647,8 @@ class EkfNode(Node):
             'inputs_steer_rejected': self.estimator.guard.counters.steer_rejected,
             'inputs_wheel_speed_rejected': self.estimator.guard.counters.w_rejected,
             'readings_frozen': self.estimator.guard.counters.readings_frozen,
-            'time_jumps': sc.time_jumps,
+            'time_jumps': self.time_jumps,
             'last_time_jump': self.last_time_jump,
-            'samples_dropped_on_jump': sc.dropped_on_jump,
             'estimate_held': self.holding,
             'sensor_timeouts': ', '.join(silent),
             'sensors_stale': ', '.join(t for t, dt in self.silence(now).items() if dt > self.params['stale_timeout']),
@@ -608,7 +670,9 @@ class EkfNode(Node):
         for q, v in zip(('p50', 'p90', 'p99', 'max'), self.latency.percentiles_ms((50, 90, 99, 100))):
             values[f'latency_ms_{q}'] = f'{v:.3f}'
         for t in self.input_topics:
-            values[f'messages {t}'] = sc.per_topic.get(t, 0)
+            values[f'messages {t}'] = tl.topics[t].read
+            if live.waited_for.get(t):
+                values[f'steps without {t}'] = live.waited_for[t]
         for t, n in self.unused_messages.items():
             values[f'messages {t} (not used)'] = n
         if est is not None:
@@ -632,8 +696,7 @@ class EkfNode(Node):
 
     def close(self) -> None:
         try:
-            for sample in self.sync.flush():
-                self._process(sample)
+            self._run(self.timeline.finish())
             self._publish_diagnostics()
         except Exception as exc:   # context already shut down: nothing to publish into  # noqa: BLE001
             say(self, f'final outputs not published: {exc}', 'warning')
