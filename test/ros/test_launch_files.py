@@ -59,9 +59,14 @@ def module_source(package: str, executable: str) -> Path:
 def declared_parameters(package: str, executable: str) -> tuple[set[str], set[str]]:
     """(names, prefixes) of the parameters the node declares: the first argument of every call
     to ``declare(...)``/``d(...)``/``declare_parameter(...)`` in its module; an f-string name
-    (``f'topics.{k}'``) counts as its constant prefix (``topics.``)."""
+    (``f'topics.{k}'``) counts as its constant prefix (``topics.``). A node that declares the
+    table of ``nodes.ekf_parameters``: the names there."""
     names, prefixes = set(), set()
-    tree = ast.parse(module_source(package, executable).read_text())
+    source = module_source(package, executable).read_text()
+    if 'from .ekf_parameters import' in source:        # ekf_node declares the table of that module
+        from vehicle_estimator.nodes.ekf_parameters import PARAMETERS
+        return {prm.name for prm in PARAMETERS} | BUILTIN_PARAMETERS, set()
+    tree = ast.parse(source)
     for node in ast.walk(tree):
         if not (isinstance(node, ast.Call) and node.args):
             continue

@@ -2,6 +2,7 @@
 from __future__ import annotations
 
 import argparse
+import os
 import sys
 
 
@@ -54,6 +55,18 @@ def _compile(args: argparse.Namespace) -> int:
     return 0
 
 
+def _ros_api(args: argparse.Namespace) -> int:
+    from .nodes.ekf_parameters import markdown
+    if args.out == '-':
+        sys.stdout.write(markdown())
+    else:                                   # all or nothing: a temporary file renamed
+        tmp = f'{args.out}.tmp'
+        with open(tmp, 'w') as fh:
+            fh.write(markdown())
+        os.replace(tmp, args.out)
+    return 0
+
+
 def build_parser() -> argparse.ArgumentParser:
     p = argparse.ArgumentParser(prog='vehicle-estimator', description=__doc__)
     sub = p.add_subparsers(dest='command', required=True)
@@ -71,6 +84,10 @@ def build_parser() -> argparse.ArgumentParser:
     c.add_argument('--config', default='config/estimator.yaml', help='configuration to run (default: '
                                                                       'config/estimator.yaml)')
     c.set_defaults(func=_compile)
+    a = sub.add_parser('ros-api', help="write ekf_node's topics, services and parameters as markdown "
+                                       '(docs/ros_api.md), from the declarations')
+    a.add_argument('--out', default='-', help='file to write (default: standard output)')
+    a.set_defaults(func=_ros_api)
     from .bags.cli import add_commands
     add_commands(sub)
     return p

@@ -53,17 +53,12 @@ from ..bags.errors import BagError
 from ..bags.replay import configure
 from ..bags.stream import LiveTimeline, block_inputs
 from . import inputs as inp
+from .ekf_parameters import INPUT_TOPIC_PARAMS, OUTPUT_TOPIC_PARAMS, PARAMETERS
 
 NODE_NAME = 'ekf_node'
 #: rclpy's EventsExecutor: ~40 % less CPU than the SingleThreadedExecutor at 50 Hz (benchmarks/node_bench.py);
 #: VEHICLE_ESTIMATOR_EXECUTOR=single runs the node on the latter
 EXECUTOR = 'events'
-#: parameter name (under ``topics.``) -> the contract's topic; the defaults are these names
-#: relative to the node's namespace (``__ns:=/car1``: /car1/vehicle/accel/front, ...)
-INPUT_TOPIC_PARAMS = {'accel_front': I.TOPIC_ACCEL_FRONT, 'accel_rear': I.TOPIC_ACCEL_REAR, 'gyro': I.TOPIC_GYRO,
-                      'steer': I.TOPIC_STEER, 'wheel_speeds': I.TOPIC_WHEEL_SPEEDS}
-OUTPUT_TOPIC_PARAMS = {'state': I.TOPIC_STATE, 'parameters': I.TOPIC_PARAMETERS, 'tyre_loads': I.TOPIC_TYRE_LOADS,
-                       'innovations': I.TOPIC_INNOVATIONS, 'twist': I.TOPIC_TWIST}
 LEVEL_NAMES = {DiagnosticStatus.OK: 'OK', DiagnosticStatus.WARN: 'WARN', DiagnosticStatus.ERROR: 'ERROR'}
 #: latency histogram (arrival of a sample's last message -> its outputs published): bin width, bins
 LATENCY_BIN_NS = 10_000
@@ -305,68 +300,10 @@ class EkfNode(Node):
 
     # -- parameters ---------------------------------------------------------------------------
     def _declare_parameters(self) -> None:
-        d = lambda *a, **k: declare(self, *a, **k)  # noqa: E731
-        p = {}
-        p['config'] = d('config', 'config/estimator.yaml',
-                        'estimator configuration YAML (model, sensors, adapted parameters, noise file, T); a '
-                        'relative path is looked up in the working directory, then in the source tree', read_only=True)
-        for k, v in INPUT_TOPIC_PARAMS.items():
-            p[f'topics.{k}'] = d(f'topics.{k}', v.lstrip('/'), f'input topic ({I.MESSAGE_TYPES[v]}), without a '
-                                 f'mapping file; relative: in the node\'s namespace', read_only=True)
-        for k, v in OUTPUT_TOPIC_PARAMS.items():
-            p[f'topics.{k}'] = d(f'topics.{k}', v.lstrip('/'), f'output topic ({I.MESSAGE_TYPES[v]}); relative: in '
-                                 f'the node\'s namespace' + ("; '': not published" if k == 'twist' else ''),
-                                 read_only=True)
-        p['topics.diagnostics'] = d('topics.diagnostics', I.TOPIC_DIAGNOSTICS, 'diagnostics topic', read_only=True)
-        p['mapping'] = d('mapping', '', 'mapping file (the replay\'s format, config/mapping_example.yaml): the topic, '
-                         'field, scale, offset and sign convention of every sensor and input, and the timing '
-                         '(time.step_on, time.time_jump); \'\': the suite\'s own topics (topics.*, channels)',
-                         read_only=True)
-        p['channels'] = d('channels', [''], 'without a mapping file: extra or replacement sensor channels '
-                          'NAME=TOPIC:FIELD for sensors of the configuration without a standard topic', read_only=True)
+        """Every parameter of ``nodes.ekf_parameters.PARAMETERS``, validated; ``self.params`` by name."""
+        p = {prm.name: declare(self, prm.name, prm.default, prm.description, lower=prm.lower, upper=prm.upper,
+                               choices=prm.choices, read_only=prm.read_only) for prm in PARAMETERS}
         p['channels'] = [e for e in p['channels'] if e]
-        p['channel_type'] = d('channel_type', 'sensor_msgs/msg/Imu', 'message type of the topics added by channels',
-                              read_only=True)
-        p['sync_timeout'] = d('sync_timeout', 0.1, 's (receive time): a step waits this long for a topic without '
-                              'a message at or after it, then goes without it (NaN for its sensors, inputs held)',
-                              lower=0.001, upper=10.0, read_only=True)
-        p['topic_timeout'] = d('topic_timeout', 0.5, 's (receive time): a topic silent this long is reported '
-                               '(WARN) and no longer awaited', lower=0.001, upper=60.0, read_only=True)
-        p['stale_timeout'] = d('stale_timeout', 2.0, 's (receive time): a topic silent this long, or no sample '
-                               'processed this long after the first one, is an ERROR',
-                               lower=0.01, upper=600.0, read_only=True)
-        p['jump_threshold'] = d('jump_threshold', 1.0, 's (measurement time): a topic\'s stamp this far before its '
-                                'last one is a backwards time jump (looped bag, restarted simulator): the filter is '
-                                'reset, keeping the learned parameters (with a mapping file: its time.time_jump)',
-                                lower=0.001, upper=3600.0, read_only=True)
-        p['parameters_file'] = d('parameters_file', '', 'learned-parameter file (YAML, persistence format): loaded '
-                                 'at start if it exists, saved atomically every save_period and at shutdown; '
-                                 "'': none", read_only=True)
-        p['save_period'] = d('save_period', 60.0, 's (steady clock) between saves of the learned parameters; '
-                             '0: only at shutdown', lower=0.0, upper=86400.0, read_only=True)
-        p['max_pending_samples'] = d('max_pending_samples', 500, 'samples a topic keeps while no step uses them '
-                                     '(a silent step topic); then the older half is forgotten and counted',
-                                     lower=10, upper=100000, read_only=True)
-        p['input_queue_depth'] = d('input_queue_depth', 200, 'QoS depth of each input subscription',
-                                   lower=1, upper=100000, read_only=True)
-        p['input_reliability'] = d('input_reliability', 'best_effort', 'QoS reliability of the input subscriptions '
-                                   '(best_effort: sensor data, matches any publisher)',
-                                   choices=('best_effort', 'reliable'), read_only=True)
-        p['output_queue_depth'] = d('output_queue_depth', 200, 'QoS depth of the output publishers (reliable)',
-                                    lower=1, upper=100000, read_only=True)
-        p['input_timeout'] = d('input_timeout', 0.0, 's (measurement time): steer / wheel speed held this long '
-                               'over gaps, then the estimate is held; 0: input_timeout of the configuration',
-                               lower=0.0, upper=60.0, read_only=True)
-        p['publish_rate'] = d('publish_rate', 0.0, 'Hz (measurement time): output decimation; 0: every sample',
-                              lower=0.0, upper=10000.0, read_only=True)
-        p['diagnostics_period'] = d('diagnostics_period', 1.0, 's (steady clock) between /diagnostics messages',
-                                    lower=0.01, upper=3600.0, read_only=True)
-        p['frame_id'] = d('frame_id', I.BASE_FRAME, 'frame_id of the outputs', read_only=True)
-        p['adaptation'] = d('adaptation', True, 'parameter adaptation on/off (also ~/set_adaptation)')
-        p['sched_priority'] = d('sched_priority', 0, 'real-time priority (SCHED_FIFO, 1-99) of all the node\'s '
-                                'threads, so that other work on the machine cannot delay a sample; 0: the default '
-                                'scheduling. Needs CAP_SYS_NICE or an rtprio limit', lower=0, upper=99,
-                                read_only=True)
         self.params = p
 
     def _on_set_parameters(self, params: list[Parameter]) -> SetParametersResult:
