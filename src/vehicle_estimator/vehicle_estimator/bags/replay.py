@@ -560,66 +560,91 @@ def _replay_into(stage: Path, bag_path: str | os.PathLike, bag: Any, config: Est
                  plan: ChannelPlan, noise: NoiseMatrices | None, opt: _RunOptions, say: Callable[[str], None],
                  t_start: float) -> tuple[dict[str, Any], dict[str, np.ndarray], BagReadError | None, dict[str, Path]]:
     """The replay with its outputs written under ``stage``: (summary, table, read error, paths)."""
-    adapted = list(config.adapted_names)
-    csv, plots, keep_table, baseline = opt.csv, opt.plots, opt.keep_table, opt.baseline
-    batch_messages, block_steps = opt.batch_messages, opt.block_steps
-    chan_topic = {name: topic for topic, chans in plan.by_topic.items() for name in chans}
-    info = bag.topics
-    tl = StreamTimeline({name: (topic, channel_rule(name)) for name, topic in chan_topic.items()}, plan.by_topic,
-                        bm.step_on, config.filter.T, config.input_timeout, bm.time_jump,
-                        expected={t: info[t].count for t in plan.by_topic})
-    truth_names = [k for k in mp.TRUTH_QUANTITIES if f'truth.{k}' in chan_topic]
-    param_truth = [p for p in adapted if f'param.{p}' in chan_topic]
-    truth_chans = [f'truth.{n}' for n in truth_names] + [f'param.{p}' for p in param_truth]
-    sensor_chans = [f'sensor.{s}' for s in config.sensors.names]
+    run = _Replay(stage, bag_path, bag, config, bm, plan, noise, opt)
+    read, warnings = run.read()
+    return run.finish(read, warnings, say, t_start)
 
-    from .plots import MAX_POINTS            # read at the call (tests lower it)
-    store = estimator_typestore()
-    bounds = {a.name: (a.lower, a.upper) for a in config.adapted}
-    gate = _gate(config, noise)
-    table = _Table(config.sensors.names, tuple(adapted), truth_names, param_truth,
-                   stage / 'estimates.csv' if csv else None, keep_table, MAX_POINTS, baseline is not None)
-    outbag = OutputBag(stage / 'estimates', {t: itf.MESSAGE_TYPES[t] for t in OUTPUT_TOPICS}, store,
-                       custom_data={'vehicle_estimator': yaml.safe_dump(
-                           {'source': 'vehicle-estimator replay', 'bag': str(Path(bag_path)),
-                            'config': config.source, 'mapping': bm.source}, sort_keys=True)})
-    writer = _Outputs(outbag, store, bounds, gate)
-    events: list[dict[str, Any]] = []
-    counts = dict.fromkeys(plan.by_topic, 0)
-    bad = dict.fromkeys(plan.by_topic, 0)
-    decoded = dict.fromkeys(plan.by_topic, 0)
-    first_bad: dict[str, str] = {}
-    implausible: dict[str, int] = {}
-    finite = dict.fromkeys(truth_chans, False)
-    timing = dict.fromkeys(('decode', 'timeline', 'filter', 'table', 'sink'), 0.0)
-    state: dict[str, Any] = {'segment': -1, 'est': None, 'base': None, 'steps': 0, 'estimators': []}
 
-    def run(blocks) -> None:
-        for sb in blocks:
-            if sb.segment != state['segment']:
-                state['segment'], state['est'] = sb.segment, Estimator(config, noise)
-                state['estimators'].append(state['est'])
-                state['base'] = _baseline(config, state['est'].noise) if baseline else None
-            v = sb.values
-            for a in range(0, len(sb.stamps), block_steps):
-                b = min(a + block_steps, len(sb.stamps))
-                stamps = sb.stamps[a:b]
-                Y, steer, w = block_inputs(sb, sensor_chans, a, b)
-                t0 = time.perf_counter()
-                blk = state['est'].run_block(Y, steer, w)
-                timing['filter'] += time.perf_counter() - t0
-                writer.write(blk, stamps)
-                t0 = time.perf_counter()
-                truth = np.column_stack([v[c][a:b] for c in truth_chans]) if truth_chans else None
-                base = None if state['base'] is None else _baseline_block(state['base'], config, Y, steer, w)
-                table.add(blk, stamps, sb.segment, steer, w, Y, truth, base)
-                for k, why in blk.events:
-                    if why:
-                        events.append({'segment': sb.segment, 'stamp_ns': int(stamps[k]), 'event': str(why)})
-                timing['table'] += time.perf_counter() - t0
-                state['steps'] += b - a
+class _Replay:
+    """One replay, a pipeline: the bag read in batches (``read``), each batch decoded and fed to
+    the timeline (``decode``), the released steps through the filter into the sinks: output bag,
+    table and CSV (``run``); then the summary and plots (``finish``)."""
 
-    def process(batch) -> None:
+    def __init__(self, stage: Path, bag_path: str | os.PathLike, bag: Any, config: EstimatorConfig,
+                 bm: mp.BagMapping, plan: ChannelPlan, noise: NoiseMatrices | None, opt: _RunOptions) -> None:
+        from .plots import MAX_POINTS            # read at the call (tests lower it)
+        self.stage, self.bag_path, self.bag, self.config, self.bm, self.plan = stage, bag_path, bag, config, bm, plan
+        self.noise, self.opt = noise, opt
+        self.chan_topic = {name: topic for topic, chans in plan.by_topic.items() for name in chans}
+        info = bag.topics
+        self.tl = StreamTimeline({name: (topic, channel_rule(name)) for name, topic in self.chan_topic.items()},
+                                 plan.by_topic, bm.step_on, config.filter.T, config.input_timeout, bm.time_jump,
+                                 expected={t: info[t].count for t in plan.by_topic})
+        adapted = list(config.adapted_names)
+        self.truth_names = [k for k in mp.TRUTH_QUANTITIES if f'truth.{k}' in self.chan_topic]
+        self.param_truth = [p for p in adapted if f'param.{p}' in self.chan_topic]
+        self.truth_chans = [f'truth.{n}' for n in self.truth_names] + [f'param.{p}' for p in self.param_truth]
+        self.sensor_chans = [f'sensor.{s}' for s in config.sensors.names]
+        store = estimator_typestore()
+        bounds = {a.name: (a.lower, a.upper) for a in config.adapted}
+        self.table = _Table(config.sensors.names, tuple(adapted), self.truth_names, self.param_truth,
+                            stage / 'estimates.csv' if opt.csv else None, opt.keep_table, MAX_POINTS,
+                            opt.baseline is not None)
+        self.outbag = OutputBag(stage / 'estimates', {t: itf.MESSAGE_TYPES[t] for t in OUTPUT_TOPICS}, store,
+                                custom_data={'vehicle_estimator': yaml.safe_dump(
+                                    {'source': 'vehicle-estimator replay', 'bag': str(Path(bag_path)),
+                                     'config': config.source, 'mapping': bm.source}, sort_keys=True)})
+        self.writer = _Outputs(self.outbag, store, bounds, _gate(config, noise))
+        self.events: list[dict[str, Any]] = []
+        self.counts = dict.fromkeys(plan.by_topic, 0)
+        self.bad = dict.fromkeys(plan.by_topic, 0)
+        self.decoded = dict.fromkeys(plan.by_topic, 0)
+        self.first_bad: dict[str, str] = {}
+        self.implausible: dict[str, int] = {}
+        self.finite = dict.fromkeys(self.truth_chans, False)
+        self.timing = dict.fromkeys(('decode', 'timeline', 'filter', 'table', 'sink'), 0.0)
+        self.segment, self.est, self.base, self.steps = -1, None, None, 0
+        self.estimators: list[Estimator] = []
+
+    def read(self) -> tuple[Any, list[str]]:
+        """The bag through the pipeline: (read result, warnings); the outputs removed on failure."""
+        plan, tl, ok_end = self.plan, self.tl, False
+        try:
+            t0 = time.perf_counter()
+            read = self.bag.read(plan.needed, sink=self.sink, batch_messages=self.opt.batch_messages)
+            self.t_read = time.perf_counter() - t0 - self.timing['sink']
+            t1 = time.perf_counter()
+            blocks = tl.finish()
+            self.timing['timeline'] += time.perf_counter() - t1
+            self.run(blocks)
+            warnings = list(self.bag.notes) + plan.warnings + plan.final_warnings(self.counts, self.bad,
+                                                                                   self.first_bad, self.implausible)
+            if read.error is not None:
+                warnings.append(str(read.error))
+            if read.error is None and self.steps == 0:
+                _no_steps(self.bm, tl, self.counts, self.decoded, plan)
+            ok_end = True
+        finally:
+            if not ok_end:
+                self.outbag.abort()
+                self.table.abort()
+                shutil.rmtree(self.stage / 'estimates', ignore_errors=True)
+        return read, warnings
+
+    def sink(self, batch) -> None:
+        t = time.perf_counter()
+        try:
+            self.decode(batch)          # an error here passes the reader unchanged (not bag damage)
+            t1 = time.perf_counter()
+            blocks = self.tl.advance()
+            self.timing['timeline'] += time.perf_counter() - t1
+            self.run(blocks)
+        finally:
+            self.timing['sink'] += time.perf_counter() - t
+
+    def decode(self, batch) -> None:
+        """A batch's messages decoded into channel values and fed to the timeline."""
+        plan, timing = self.plan, self.timing
         t = time.perf_counter()
         for topic, tm in batch.items():
             if topic not in plan.decoders or not len(tm):
@@ -627,86 +652,93 @@ def _replay_into(stage: Path, bag_path: str | os.PathLike, bag: Any, config: Est
             dec = plan.decoders[topic]
             before = len(dec.failed)
             values, stamps, ok = dec.decode(tm.datas)
-            counts[topic] += len(tm)
+            self.counts[topic] += len(tm)
             nbad = int((~ok).sum())
             st = stamps if stamps is not None else tm.log_times
             if nbad:
-                bad[topic] += nbad
-                first_bad.setdefault(topic, dec.failed[before][1] if len(dec.failed) > before else '?')
+                self.bad[topic] += nbad
+                self.first_bad.setdefault(topic, dec.failed[before][1] if len(dec.failed) > before else '?')
                 values, st = values[ok], st[ok]
-            decoded[topic] += len(st)
-            chans = plan.channel_values(topic, values, implausible)
+            self.decoded[topic] += len(st)
+            chans = plan.channel_values(topic, values, self.implausible)
             for name, val in chans.items():
-                if name in finite and not finite[name]:
-                    finite[name] = bool(np.isfinite(val).any())
+                if name in self.finite and not self.finite[name]:
+                    self.finite[name] = bool(np.isfinite(val).any())
             t1 = time.perf_counter()
             timing['decode'] += t1 - t
-            tl.feed(topic, st, chans, len(tm))
+            self.tl.feed(topic, st, chans, len(tm))
             t = time.perf_counter()
             timing['timeline'] += t - t1
-        blocks = tl.advance()
-        timing['timeline'] += time.perf_counter() - t
-        run(blocks)
 
-    def sink(batch) -> None:
-        t = time.perf_counter()
-        try:
-            process(batch)          # an error here passes the reader unchanged (not bag damage)
-        finally:
-            timing['sink'] += time.perf_counter() - t
+    def run(self, blocks) -> None:
+        """Released steps through the filter (a fresh one per segment) into the sinks."""
+        config, timing, block_steps = self.config, self.timing, self.opt.block_steps
+        for sb in blocks:
+            if sb.segment != self.segment:
+                self.segment, self.est = sb.segment, Estimator(config, self.noise)
+                self.estimators.append(self.est)
+                self.base = _baseline(config, self.est.noise) if self.opt.baseline else None
+            v = sb.values
+            for a in range(0, len(sb.stamps), block_steps):
+                b = min(a + block_steps, len(sb.stamps))
+                stamps = sb.stamps[a:b]
+                Y, steer, w = block_inputs(sb, self.sensor_chans, a, b)
+                t0 = time.perf_counter()
+                blk = self.est.run_block(Y, steer, w)
+                timing['filter'] += time.perf_counter() - t0
+                self.writer.write(blk, stamps)
+                t0 = time.perf_counter()
+                truth = np.column_stack([v[c][a:b] for c in self.truth_chans]) if self.truth_chans else None
+                base = None if self.base is None else _baseline_block(self.base, config, Y, steer, w)
+                self.table.add(blk, stamps, sb.segment, steer, w, Y, truth, base)
+                for k, why in blk.events:
+                    if why:
+                        self.events.append({'segment': sb.segment, 'stamp_ns': int(stamps[k]), 'event': str(why)})
+                timing['table'] += time.perf_counter() - t0
+                self.steps += b - a
 
-    ok_end = False
-    try:
-        t0 = time.perf_counter()
-        read = bag.read(plan.needed, sink=sink, batch_messages=batch_messages)
-        t_read = time.perf_counter() - t0 - timing['sink']
-        t1 = time.perf_counter()
-        blocks = tl.finish()
-        timing['timeline'] += time.perf_counter() - t1
-        run(blocks)
-        warnings = list(bag.notes) + plan.warnings + plan.final_warnings(counts, bad, first_bad, implausible)
-        if read.error is not None:
-            warnings.append(str(read.error))
-        if read.error is None and state['steps'] == 0:
-            _no_steps(bm, tl, counts, decoded, plan)
-        ok_end = True
-    finally:
-        if not ok_end:
-            outbag.abort()
-            table.abort()
-            shutil.rmtree(stage / 'estimates', ignore_errors=True)
-    t2 = time.perf_counter()
-    outbag.close()
-    t_close = time.perf_counter() - t2
-    drop = [f'true_{n}' for n in truth_names if not decoded[chan_topic[f'truth.{n}']]]
-    drop += [f'true_{p}' for p in param_truth if not finite[f'param.{p}']]
-    csv_path = table.close(drop)
-    say(f'read {read.messages} messages ({sum(counts.values())} on mapped topics) in {t_read:.2f} s, decoded in '
-        f'{timing["decode"]:.2f} s, {state["steps"]} steps')
-    tab = table.table()
-    paths = {'bag': stage / 'estimates'}
-    if csv_path is not None:
-        paths['csv'] = csv_path
-    warnings += tl.warnings + _topic_warnings(counts, tl)
-    health = _health(state['estimators'], table, config)
-    warnings += health.pop('warnings')
-    summary = _summary(bag_path, config, bm, plan, read, tl, counts, bad, table.count, table.rms(), events, warnings)
-    summary['consistency'] = {**table.consistency(), **health}
-    t4 = time.perf_counter()
-    if plots and len(tab['t']):
-        paths.update(plot_all(tab, table, stage))
-    t_plots = time.perf_counter() - t4
-    duration = float(summary['steps']['duration_s'])
-    total = time.perf_counter() - t_start
-    summary['timing'] = {k: round(v, 4) for k, v in {
-        'read_s': t_read, 'decode_s': timing['decode'], 'timeline_s': timing['timeline'],
-        'filter_s': timing['filter'], 'build_messages_s': writer.seconds_build,
-        'encode_write_s': writer.seconds_write + t_close, 'table_s': timing['table'] - table.seconds_csv,
-        'csv_s': table.seconds_csv, 'plots_s': t_plots,
-        'total_s': total}.items()}
-    summary['timing']['real_time_factor'] = round(duration / total, 1) if total > 0 else None
-    paths['summary'] = _write_yaml(stage / 'summary.yaml', summary)
-    return summary, tab, read.error, paths
+    def finish(self, read: Any, warnings: list[str], say: Callable[[str], None], t_start: float
+               ) -> tuple[dict[str, Any], dict[str, np.ndarray], BagReadError | None, dict[str, Path]]:
+        """Close the outputs; the summary (warnings, health, timing) and the plots."""
+        table, tl, timing = self.table, self.tl, self.timing
+        t2 = time.perf_counter()
+        self.outbag.close()
+        t_close = time.perf_counter() - t2
+        drop = [f'true_{n}' for n in self.truth_names if not self.decoded[self.chan_topic[f'truth.{n}']]]
+        drop += [f'true_{p}' for p in self.param_truth if not self.finite[f'param.{p}']]
+        csv_path = table.close(drop)
+        say(f'read {read.messages} messages ({sum(self.counts.values())} on mapped topics) in {self.t_read:.2f} s, '
+            f'decoded in {timing["decode"]:.2f} s, {self.steps} steps')
+        tab = table.table()
+        paths = {'bag': self.stage / 'estimates'}
+        if csv_path is not None:
+            paths['csv'] = csv_path
+        warnings += tl.warnings + _topic_warnings(self.counts, tl)
+        health = _health(self.estimators, table, self.config)
+        warnings += health.pop('warnings')
+        summary = _summary(self.bag_path, self.config, self.bm, self.plan, read, tl, self.counts, self.bad,
+                           table.count, table.rms(), self.events, warnings)
+        summary['consistency'] = {**table.consistency(), **health}
+        t4 = time.perf_counter()
+        if self.opt.plots and len(tab['t']):
+            paths.update(plot_all(tab, table, self.stage))
+        t_plots = time.perf_counter() - t4
+        summary['timing'] = self._timing(summary, t_close, t_plots, t_start)
+        paths['summary'] = _write_yaml(self.stage / 'summary.yaml', summary)
+        return summary, tab, read.error, paths
+
+    def _timing(self, summary: dict[str, Any], t_close: float, t_plots: float, t_start: float) -> dict[str, Any]:
+        timing, writer, table = self.timing, self.writer, self.table
+        duration = float(summary['steps']['duration_s'])
+        total = time.perf_counter() - t_start
+        out = {k: round(v, 4) for k, v in {
+            'read_s': self.t_read, 'decode_s': timing['decode'], 'timeline_s': timing['timeline'],
+            'filter_s': timing['filter'], 'build_messages_s': writer.seconds_build,
+            'encode_write_s': writer.seconds_write + t_close, 'table_s': timing['table'] - table.seconds_csv,
+            'csv_s': table.seconds_csv, 'plots_s': t_plots,
+            'total_s': total}.items()}
+        out['real_time_factor'] = round(duration / total, 1) if total > 0 else None
+        return out
 
 
 STAGE_PREFIX = '.replay-'      # the folders of a run in progress inside --out

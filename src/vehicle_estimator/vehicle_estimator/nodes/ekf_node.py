@@ -104,8 +104,30 @@ class EkfNode(Node):
         self.exit_code = 0
         self._declare_parameters()
         check_overrides(self)
-        p = self.params
         t_start = time.monotonic()
+        self._load_filter()
+        ready_s = time.monotonic() - t_start
+        self._load_learned_parameters()
+        self._wire_inputs()
+        self._wire_outputs()
+        self._init_counters()
+        self._start_timers()
+        # everything allocated so far (numba, scipy, the model: ~10^5 objects) moves out of the
+        # collector's reach: a full collection then no longer walks them (tens of ms in one sample)
+        gc.collect()
+        gc.freeze()
+        p = self.params
+        self.get_logger().info(
+            f'{p["config"]}: sensors {", ".join(self.estimator.sensor_names)}; adapting '
+            f'{", ".join(self.estimator.system.adapted) or "nothing"}; inputs ({self.mapping.source}, steps on '
+            f'{self.mapping.step_on}) {", ".join(self.input_topics)}; outputs {", ".join(self.out_topics.values())}; '
+            f'T = {self.T} s; use_sim_time = {self.get_parameter("use_sim_time").value}; '
+            f'scheduling {self.scheduling}; Jacobians by {self.estimator.ekf.jacobians}; filter ready in '
+            f'{ready_s:.1f} s')
+
+    def _load_filter(self) -> None:
+        """The configuration (with the mapping's sensor positions) and the estimator, warmed up."""
+        p = self.params
         try:
             config = estimator_config.load(estimator_config.resolve_path(p['config']))
         except (ConfigError, OSError, ValueError) as exc:
@@ -123,12 +145,14 @@ class EkfNode(Node):
             warm.step(np.zeros(len(warm.sensor_names)), 0.0, 15.0)
         except (ConfigError, OSError, ValueError) as exc:
             raise StartupError(f'parameter config = {p["config"]!r}: {exc}') from None
-        ready_s = time.monotonic() - t_start
         self.T = float(self.config.filter.T)
         self.bounds = {a.name: (a.lower, a.upper) for a in self.config.adapted}
         self.gate = self.estimator.ekf.gate_threshold
         self.estimator.set_adaptation(p['adaptation'])
-        # learned parameters: start from parameters_file when it exists
+
+    def _load_learned_parameters(self) -> None:
+        """Start from ``parameters_file`` when it exists (values clipped to the bounds)."""
+        p = self.params
         self.parameters_file = estimator_config.resolve_path(p['parameters_file']) if p['parameters_file'] else None
         self.start_parameters: dict[str, float] = {}
         self.parameters_saved = 0
@@ -136,27 +160,30 @@ class EkfNode(Node):
         self._saver: threading.Thread | None = None
         self._save_lock = threading.Lock()
         self.parameters_source = 'configuration'
-        if self.parameters_file is not None and self.parameters_file.exists():
-            try:
-                loaded = persistence.load_parameters(self.parameters_file)
-            except (ConfigError, OSError) as exc:
-                raise StartupError(f'parameter parameters_file = {p["parameters_file"]!r}: {exc}') from None
-            ignored = sorted(set(loaded) - set(self.bounds))
-            self.start_parameters = {n: min(max(v, self.bounds[n][0]), self.bounds[n][1])
-                                     for n, v in loaded.items() if n in self.bounds}
-            clipped = [n for n, v in self.start_parameters.items() if v != loaded[n]]
-            self.estimator.reset(u0=None, parameters=self.start_parameters)
-            self.parameters_source = str(self.parameters_file)
-            self.get_logger().info(
-                f'learned parameters from {self.parameters_file}: '
-                + ', '.join(f'{n} = {v:.6g}' for n, v in self.start_parameters.items())
-                + (f'; not adapted, ignored: {", ".join(ignored)}' if ignored else '')
-                + (f'; clipped to their bounds: {", ".join(clipped)}' if clipped else ''))
-        elif self.parameters_file is not None:
+        if self.parameters_file is None:
+            return
+        if not self.parameters_file.exists():
             self.get_logger().info(f'parameters_file {self.parameters_file} does not exist yet: starting from the '
                                    f'configuration, saving there')
+            return
+        try:
+            loaded = persistence.load_parameters(self.parameters_file)
+        except (ConfigError, OSError) as exc:
+            raise StartupError(f'parameter parameters_file = {p["parameters_file"]!r}: {exc}') from None
+        ignored = sorted(set(loaded) - set(self.bounds))
+        self.start_parameters = {n: min(max(v, self.bounds[n][0]), self.bounds[n][1])
+                                 for n, v in loaded.items() if n in self.bounds}
+        clipped = [n for n, v in self.start_parameters.items() if v != loaded[n]]
+        self.estimator.reset(u0=None, parameters=self.start_parameters)
+        self.parameters_source = str(self.parameters_file)
+        self.get_logger().info(
+            f'learned parameters from {self.parameters_file}: '
+            + ', '.join(f'{n} = {v:.6g}' for n, v in self.start_parameters.items())
+            + (f'; not adapted, ignored: {", ".join(ignored)}' if ignored else '')
+            + (f'; clipped to their bounds: {", ".join(clipped)}' if clipped else ''))
 
-        self._wire_inputs()
+    def _wire_outputs(self) -> None:
+        p = self.params
         out_qos = reliable_qos(p['output_queue_depth'])
         self.out_topics = {v: self.resolve_topic_name(p[f'topics.{k}']) for k, v in OUTPUT_TOPIC_PARAMS.items()
                            if p[f'topics.{k}']}
@@ -170,7 +197,7 @@ class EkfNode(Node):
         self.create_service(SetAdaptation, '~/set_adaptation', self._on_set_adaptation)
         self.add_on_set_parameters_callback(self._on_set_parameters)
 
-        # counters and health
+    def _init_counters(self) -> None:
         self.processed = 0
         self.published = 0
         self.nonfinite = 0
@@ -203,6 +230,9 @@ class EkfNode(Node):
         self._period_guard = dataclasses.replace(self.estimator.guard.counters)   # the counts at its start
         self._period_bound_hits = self._bound_hits()
         self._last_processed_wall: float | None = None
+
+    def _start_timers(self) -> None:
+        p = self.params
         steady = Clock(clock_type=ClockType.STEADY_TIME)
         self.create_timer(min(p['sync_timeout'] / 2, 0.05), self._poll, clock=steady)
         self.create_timer(p['diagnostics_period'], self._publish_diagnostics, clock=steady)
@@ -213,17 +243,6 @@ class EkfNode(Node):
         except PermissionError as exc:
             self.scheduling = f'unchanged ({current_scheduling()}): {exc}'
             self.get_logger().warning(f'parameter sched_priority = {p["sched_priority"]}: {exc}')
-        # everything allocated so far (numba, scipy, the model: ~10^5 objects) moves out of the
-        # collector's reach: a full collection then no longer walks them (tens of ms in one sample)
-        gc.collect()
-        gc.freeze()
-        self.get_logger().info(
-            f'{p["config"]}: sensors {", ".join(self.estimator.sensor_names)}; adapting '
-            f'{", ".join(self.estimator.system.adapted) or "nothing"}; inputs ({self.mapping.source}, steps on '
-            f'{self.mapping.step_on}) {", ".join(self.input_topics)}; outputs {", ".join(self.out_topics.values())}; '
-            f'T = {self.T} s; use_sim_time = {self.get_parameter("use_sim_time").value}; '
-            f'scheduling {self.scheduling}; Jacobians by {self.estimator.ekf.jacobians}; filter ready in '
-            f'{ready_s:.1f} s')
 
     # -- inputs -------------------------------------------------------------------------------
     def _mapping(self, config) -> tuple:
@@ -540,22 +559,29 @@ class EkfNode(Node):
         return DiagnosticStatus.OK, 'running', silent
 
     def diagnostics(self) -> DiagnosticArray:
+        """The ``ekf_node: filter`` status of the period since the last call (which starts the next)."""
         now = time.monotonic()
         level, message, silent = self.health(now)
-        span = max(now - self._period_start, 1e-9)
-        rate = self._period_processed / span
+        rate = self._period_processed / max(now - self._period_start, 1e-9)
         self._period_start, self._period_processed, self._period_resets = now, 0, 0
         self._period_suspect, self._period_diverged = 0, ''
         self._period_guard = dataclasses.replace(self.estimator.guard.counters)
         self._period_bound_hits = self._bound_hits()
+        values = {'update_rate_hz': f'{rate:.2f}', **self._count_values(), **self._state_values(now, silent),
+                  **self._timing_values(), **self._named_values()}
+        status = DiagnosticStatus(level=level, name=f'{self.get_name()}: filter', message=message,
+                                  hardware_id='vehicle_estimator',
+                                  values=[KeyValue(key=k, value=str(v)) for k, v in values.items()])
+        arr = DiagnosticArray(status=[status])
+        arr.header.stamp = self.get_clock().now().to_msg()
+        return arr
+
+    def _count_values(self) -> dict:
+        """Samples, messages, measurements, resets and rejected inputs, counted since the start."""
         tl, live = self.timeline, self.timeline.live
-        order = tl.order_stats
-        st = tl.stats()
+        order, st = tl.order_stats, tl.stats()
         est = self.last_estimate
-        steps = np.array(self.step_times) * 1e3 if self.step_times else np.array([math.nan])
-        procs = np.array(self.proc_times) * 1e3 if self.proc_times else np.array([math.nan])
-        values = {
-            'update_rate_hz': f'{rate:.2f}',
+        return {
             'samples_processed': self.processed,
             'samples_published': self.published,
             'samples_dropped': st.skipped,
@@ -586,6 +612,10 @@ class EkfNode(Node):
             'readings_frozen': self.estimator.guard.counters.readings_frozen,
             'time_jumps': self.time_jumps,
             'last_time_jump': self.last_time_jump,
+        }
+
+    def _state_values(self, now: float, silent: list[str]) -> dict:
+        return {
             'estimate_held': self.holding,
             'sensor_timeouts': ', '.join(silent),
             'sensors_stale': ', '.join(t for t, dt in self.silence(now).items() if dt > self.params['stale_timeout']),
@@ -595,6 +625,12 @@ class EkfNode(Node):
             'parameters_save_errors': self.save_errors,
             'adapting': self.estimator.adapting,
             'last_stamp': '' if self.last_stamp is None else f'{self.last_stamp / 1e9:.3f}',
+        }
+
+    def _timing_values(self) -> dict:
+        steps = np.array(self.step_times) * 1e3 if self.step_times else np.array([math.nan])
+        procs = np.array(self.proc_times) * 1e3 if self.proc_times else np.array([math.nan])
+        values = {
             'step_time_ms_mean': f'{float(np.mean(steps)):.3f}',
             'step_time_ms_max': f'{float(np.max(steps)):.3f}',
             'processing_ms_mean': f'{float(np.mean(procs)):.3f}',
@@ -606,6 +642,11 @@ class EkfNode(Node):
         }
         for q, v in zip(('p50', 'p90', 'p99', 'max'), self.latency.percentiles_ms((50, 90, 99, 100))):
             values[f'latency_ms_{q}'] = f'{v:.3f}'
+        return values
+
+    def _named_values(self) -> dict:
+        """Per input topic, per adapted parameter."""
+        tl, live, est, values = self.timeline, self.timeline.live, self.last_estimate, {}
         for t in self.input_topics:
             values[f'messages {t}'] = tl.topics[t].read
             if live.waited_for.get(t):
@@ -621,12 +662,7 @@ class EkfNode(Node):
                 values[f'adaptation {n}'] = ('held after reaching a bound' if gate.held[i] else
                                              'adapting' if gate.walking[i] else 'walk held: no information')
                 values[f'bound hits {n}'] = int(gate.bound_hits[i])
-        status = DiagnosticStatus(level=level, name=f'{self.get_name()}: filter', message=message,
-                                  hardware_id='vehicle_estimator',
-                                  values=[KeyValue(key=k, value=str(v)) for k, v in values.items()])
-        arr = DiagnosticArray(status=[status])
-        arr.header.stamp = self.get_clock().now().to_msg()
-        return arr
+        return values
 
     def _publish_diagnostics(self) -> None:
         self.diag_pub.publish(self.diagnostics())
