@@ -64,6 +64,7 @@ class ConsistencyMonitor:
         self.counts = dict.fromkeys(VERDICTS, 0)
         self.recoveries = 0
         self.events: deque[str] = deque(maxlen=MAX_EVENTS)
+        self._bounds = np.zeros(1)    # chi2 quantile by whole dof (scipy's ppf costs ~1 ms a call)
         self.reset()
 
     def reset(self) -> None:
@@ -76,6 +77,17 @@ class ConsistencyMonitor:
         self._unproven = False        # re-initialised, the window not yet full enough to judge
         self.verdict = CONSISTENT
         self.why = ''                 # what makes the last sample suspect
+
+    def _bound(self, dof: np.ndarray) -> np.ndarray:
+        """The NIS bound of each window's dof (at least 1): a table of chi2.ppf by whole dof, the
+        dofs being sums of per-sample counts; a fractional one (never from the filter) is computed."""
+        d = np.maximum(dof, 1.0)
+        k = np.rint(d).astype(np.int64)
+        if not np.array_equal(k, d):
+            return chi2.ppf(self.o.probability, d)
+        if k.max() >= len(self._bounds):
+            self._bounds = chi2.ppf(self.o.probability, np.arange(max(2 * int(k.max()), 64), dtype=float))
+        return self._bounds[k]
 
     def implausible(self, u: np.ndarray, v: np.ndarray, r: np.ndarray, w: np.ndarray) -> np.ndarray:
         o = self.o
@@ -91,13 +103,13 @@ class ConsistencyMonitor:
         nis, dof = np.asarray(nis, dtype=float), np.asarray(dof, dtype=float)
         N = len(nis)
         hist_n = len(self._nis)
-        all_nis, all_dof = np.r_[self._nis, nis], np.r_[self._dof, dof]
-        cn, cd = np.cumsum(np.r_[0.0, all_nis]), np.cumsum(np.r_[0.0, all_dof])
+        all_nis, all_dof = np.concatenate((self._nis, nis)), np.concatenate((self._dof, dof))
+        cn, cd = np.cumsum(np.concatenate(([0.0], all_nis))), np.cumsum(np.concatenate(([0.0], all_dof)))
         end = np.arange(hist_n + 1, hist_n + N + 1)
         start = np.maximum(end - self.W, 0)
         s_nis, s_dof = cn[end] - cn[start], cd[end] - cd[start]
         full = (end - start) >= self.W // 2
-        bound = np.where(s_dof > 0, chi2.ppf(self.o.probability, np.maximum(s_dof, 1.0)), np.inf)
+        bound = np.where(s_dof > 0, self._bound(s_dof), np.inf)
         bad = full & (s_nis > bound)
         odd = self.implausible(np.asarray(u, float), np.asarray(v, float), np.asarray(r, float), np.asarray(w, float))
         bad_run = _runs(bad, self._bad_run)
@@ -118,7 +130,7 @@ class ConsistencyMonitor:
                 reason = (f'NIS beyond its {100 * self.o.probability:g} % bound for {bad_run[first] * self.T:.1f} s '
                           f'({s_nis[first]:.3g} over {self.o.window:g} s for {s_dof[first]:.0f} dof)')
         keep = N if first is None else first + 1
-        was = np.r_[self.verdict, verdict[:keep - 1]] if keep else np.zeros(0)
+        was = np.concatenate(([self.verdict], verdict[:keep - 1])) if keep else np.zeros(0)
         onset = np.flatnonzero((verdict[:keep] == SUSPECT) & (was != SUSPECT) & ~unproven[:keep])
         if onset.size:                  # the first onset of the block (the counts have them all)
             self.events.append(f'suspect: {self._why(odd, bad, unproven, int(onset[0]))}')

@@ -92,7 +92,7 @@ class InputGuard:
     def _frozen(self, Y: np.ndarray, limit: int) -> None:
         for j in range(self.m):
             col = Y[:, j]
-            prev = np.r_[self._last[j], col[:-1]]
+            prev = np.concatenate(([self._last[j]], col[:-1]))
             same = np.isfinite(col) & (col == prev)
             run = _runs(same, int(self._run[j]))
             frozen = run >= limit
