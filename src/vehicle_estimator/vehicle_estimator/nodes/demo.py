@@ -149,138 +149,167 @@ def build_parser() -> argparse.ArgumentParser:
 
 def main(argv: list[str] | None = None) -> int:
     args = build_parser().parse_args(sys.argv[1:] if argv is None else argv)
-    root = repo_root()
-    ekf_params = args.ekf_params or root / 'config' / 'ekf_node.yaml'
-    sim_params = args.sim_params or root / 'config' / 'sim_node.yaml'
-    if args.domain_id is None:
-        # from the top of the range: the tests take the lowest free ids, people pick small ones
-        domain, lock = launch.allocate_domain_id(range(launch.DOMAIN_IDS.stop - 1, 0, -1))
-    else:
-        domain, lock = args.domain_id, None
-    import os
-    os.environ['ROS_DOMAIN_ID'] = str(domain)
-    launch.force_loopback(os.environ)
-    env = launch.ros_environment(domain)
-    bag = (args.bags or root / 'bags') / time.strftime('demo_%Y%m%d_%H%M%S')
+    demo = _Demo(args)
+    try:
+        demo.start_ekf()
+        demo.start_sim()
+        demo.watch()
+        return demo.finish()
+    except KeyboardInterrupt:
+        print('\n==> interrupted', flush=True)
+        return 130
+    except RuntimeError as exc:
+        print(f'\n==> demo failed: {exc}', flush=True)
+        return 1
+    finally:
+        demo.close()
 
-    stop: list[int] = []
 
-    def on_signal(signum, frame):
-        if stop:
+class _Demo:
+    """One demo run: ekf_node and sim_node as processes, this process recording and watching."""
+
+    def __init__(self, args: argparse.Namespace) -> None:
+        self.args, self.root = args, repo_root()
+        self.ekf_params = args.ekf_params or self.root / 'config' / 'ekf_node.yaml'
+        self.sim_params = args.sim_params or self.root / 'config' / 'sim_node.yaml'
+        if args.domain_id is None:
+            # from the top of the range: the tests take the lowest free ids, people pick small ones
+            self.domain, self.lock = launch.allocate_domain_id(range(launch.DOMAIN_IDS.stop - 1, 0, -1))
+        else:
+            self.domain, self.lock = args.domain_id, None
+        import os
+        os.environ['ROS_DOMAIN_ID'] = str(self.domain)
+        launch.force_loopback(os.environ)
+        self.env = launch.ros_environment(self.domain)
+        self.bag = (args.bags or self.root / 'bags') / time.strftime('demo_%Y%m%d_%H%M%S')
+        self.stop: list[int] = []
+        signal.signal(signal.SIGINT, self._on_signal)
+        signal.signal(signal.SIGTERM, self._on_signal)
+
+        import rclpy
+        from rclpy.executors import SingleThreadedExecutor
+        from rclpy.signals import SignalHandlerOptions
+
+        from .recorder import BagRecorder
+
+        print(f'==> demo on loopback, ROS_DOMAIN_ID={self.domain} (ROS_AUTOMATIC_DISCOVERY_RANGE=LOCALHOST)',
+              flush=True)
+        rclpy.init(args=[], domain_id=self.domain, signal_handler_options=SignalHandlerOptions.NO)
+        self.node = rclpy.create_node('demo')
+        self.executor = SingleThreadedExecutor()
+        self.executor.add_node(self.node)
+        self.live = args.fast <= 0
+        self.monitor = Monitor(self.live)
+        self.recorder = BagRecorder(self.node, self.bag, dict(I.MESSAGE_TYPES), listener=self.monitor)
+        self.logs = self.bag / 'logs'
+        self.logs.mkdir(parents=True, exist_ok=True)
+        self.procs: dict[str, launch.NodeProcess] = {}
+        self.truth = true_parameters(None, self.ekf_params)
+
+    def _on_signal(self, signum, frame) -> None:
+        if self.stop:
             raise KeyboardInterrupt
-        stop.append(signum)
-    signal.signal(signal.SIGINT, on_signal)
-    signal.signal(signal.SIGTERM, on_signal)
+        self.stop.append(signum)
 
-    import rclpy
-    from rclpy.executors import SingleThreadedExecutor
-    from rclpy.signals import SignalHandlerOptions
+    def _shown(self, path: Path) -> Path:
+        return path.relative_to(self.root) if path.is_relative_to(self.root) else path
 
-    from .recorder import BagRecorder
-
-    print(f'==> demo on loopback, ROS_DOMAIN_ID={domain} (ROS_AUTOMATIC_DISCOVERY_RANGE=LOCALHOST)', flush=True)
-    rclpy.init(args=[], domain_id=domain, signal_handler_options=SignalHandlerOptions.NO)
-    node = rclpy.create_node('demo')
-    executor = SingleThreadedExecutor()
-    executor.add_node(node)
-    live = args.fast <= 0
-    monitor = Monitor(live)
-    recorder = BagRecorder(node, bag, dict(I.MESSAGE_TYPES), listener=monitor)
-    logs = bag / 'logs'
-    logs.mkdir(parents=True, exist_ok=True)
-    procs: dict[str, launch.NodeProcess] = {}
-    truth = true_parameters(None, ekf_params)
-    rc = 0
-    tty = sys.stdout.isatty()
-
-    def spin_until(cond, timeout: float, what: str) -> bool:
+    def spin_until(self, cond, timeout: float, what: str) -> bool:
         deadline = time.monotonic() + timeout
         while not cond():
-            if stop:
+            if self.stop:
                 raise KeyboardInterrupt
-            for name, p in procs.items():
+            for name, p in self.procs.items():
                 if p.poll() is not None and p.poll() != 0:
                     raise RuntimeError(f'{name} exited with status {p.poll()} while {what}; log: {p.log_path}\n'
                                        + p.output()[-2000:])
             if time.monotonic() > deadline:
                 return False
-            executor.spin_once(timeout_sec=0.05)
+            self.executor.spin_once(timeout_sec=0.05)
         return True
 
-    try:
-        ekf_args = ['--params-file', str(ekf_params)] + (['-p', 'use_sim_time:=true'] if not live else [])
-        print(f'==> starting ekf_node ({ekf_params.relative_to(root) if ekf_params.is_relative_to(root) else ekf_params})',
-              flush=True)
-        procs['ekf_node'] = launch.NodeProcess('ekf_node', env, ekf_args, log=logs / 'ekf_node.log', cwd=root)
+    def start_ekf(self) -> None:
+        ekf_args = ['--params-file', str(self.ekf_params)] + (['-p', 'use_sim_time:=true'] if not self.live else [])
+        print(f'==> starting ekf_node ({self._shown(self.ekf_params)})', flush=True)
+        self.procs['ekf_node'] = launch.NodeProcess('ekf_node', self.env, ekf_args, log=self.logs / 'ekf_node.log',
+                                                    cwd=self.root)
         outputs = [I.TOPIC_STATE, I.TOPIC_PARAMETERS, I.TOPIC_TYRE_LOADS, I.TOPIC_INNOVATIONS]
-        if not spin_until(lambda: recorder.matched(outputs), 60.0, 'starting'):
+        if not self.spin_until(lambda: self.recorder.matched(outputs), 60.0, 'starting'):
             raise RuntimeError('ekf_node outputs not matched within 60 s')
-        sim_args = ['--params-file', str(sim_params), '-p', 'min_subscribers:=2',
+
+    def start_sim(self) -> None:
+        args = self.args
+        sim_args = ['--params-file', str(self.sim_params), '-p', 'min_subscribers:=2',
                     '-p', 'min_ground_truth_subscribers:=1']
         for key, value in (('scenario', args.scenario), ('seed', args.seed), ('duration', args.duration)):
             if value is not None:
                 sim_args += ['-p', f'{key}:={value}']
-        if not live:
+        if not self.live:
             sim_args += ['-p', 'real_time:=false', '-p', f'speedup:={args.fast}', '-p', 'publish_clock:=true']
         print('==> starting sim_node (' + ' '.join(a for a in sim_args[2:] if a != '-p') + ')', flush=True)
-        procs['sim_node'] = launch.NodeProcess('sim_node', env, sim_args, log=logs / 'sim_node.log', cwd=root)
-        print(f'==> recording into {bag.relative_to(root) if bag.is_relative_to(root) else bag}; sim_node '
-              f'simulates the scenario, then publishes {"live" if live else f"{args.fast:g}x faster"}', flush=True)
+        self.procs['sim_node'] = launch.NodeProcess('sim_node', self.env, sim_args, log=self.logs / 'sim_node.log',
+                                                    cwd=self.root)
+        print(f'==> recording into {self._shown(self.bag)}; sim_node simulates the scenario, then publishes '
+              f'{"live" if self.live else f"{args.fast:g}x faster"}', flush=True)
+
+    def watch(self) -> None:
+        """Until sim_node ends: the running line; the wall time and ekf_node's CPU at the first estimate."""
+        monitor, tty = self.monitor, sys.stdout.isatty()
         monitor.running = True
         t_start = time.monotonic()
         last_print = 0.0
-        run_start: list[tuple[float, float | None]] = []      # (time, ekf_node CPU) at the first estimate
+        self.run_start: list[tuple[float, float | None]] = []
 
         def sim_done():
             nonlocal last_print
             now = time.monotonic()
-            if not run_start and monitor.state:
-                run_start.append((now, procs['ekf_node'].cpu_seconds()))
+            if not self.run_start and monitor.state:
+                self.run_start.append((now, self.procs['ekf_node'].cpu_seconds()))
             if now - last_print >= (0.25 if tty else 1.0):
                 last_print = now
-                text = monitor.line(truth)
+                text = monitor.line(self.truth)
                 if text:
                     print(('\r' + text + '\033[K') if tty else '  ' + text, end='' if tty else '\n', flush=True)
-            return procs['sim_node'].poll() is not None
-        spin_until(sim_done, 3600.0, 'running')
+            return self.procs['sim_node'].poll() is not None
+        self.spin_until(sim_done, 3600.0, 'running')
         if tty:
             print(flush=True)
-        wall = time.monotonic() - t_start
+        self.wall = time.monotonic() - t_start
         monitor.running = False
+
+    def finish(self) -> int:
+        """Every ground-truth sample estimated, then ekf_node stopped and the summary printed."""
+        procs, monitor, rc = self.procs, self.monitor, 0
         if procs['sim_node'].poll() != 0:
             raise RuntimeError(f'sim_node exited with status {procs["sim_node"].poll()}:\n'
                                + procs['sim_node'].output()[-2000:])
-        # every ground-truth sample estimated, and diagnostics that count all of them
-        spin_until(lambda: len(monitor.state) >= len(monitor.truth), 10.0, 'finishing')
-        spin_until(lambda: int(monitor.diag.get('samples_processed', -1)) >= len(monitor.state), 5.0, 'finishing')
+        self.spin_until(lambda: len(monitor.state) >= len(monitor.truth), 10.0, 'finishing')
+        self.spin_until(lambda: int(monitor.diag.get('samples_processed', -1)) >= len(monitor.state), 5.0, 'finishing')
         cpu = procs['ekf_node'].cpu_seconds()
-        if run_start and cpu is not None and run_start[0][1] is not None:      # CPU share while samples flowed
-            span = max(monitor.last_truth - run_start[0][0], 1e-9)
-            cpu = (cpu, cpu - run_start[0][1] if monitor.last_truth > run_start[0][0] else None, span)
+        start = self.run_start
+        if start and cpu is not None and start[0][1] is not None:      # CPU share while samples flowed
+            span = max(monitor.last_truth - start[0][0], 1e-9)
+            cpu = (cpu, cpu - start[0][1] if monitor.last_truth > start[0][0] else None, span)
         else:
             cpu = (cpu, None, None)
         ekf_rc = procs['ekf_node'].stop(signal.SIGTERM)
         if ekf_rc != 0:
             rc = 1
             print(f'ekf_node exited with status {ekf_rc}; log: {procs["ekf_node"].log_path}')
-        recorder.close()
-        summary(monitor, truth, procs, wall, cpu, recorder, root, live)
-    except KeyboardInterrupt:
-        print('\n==> interrupted', flush=True)
-        rc = 130
-    except RuntimeError as exc:
-        print(f'\n==> demo failed: {exc}', flush=True)
-        rc = 1
-    finally:
-        for p in procs.values():
+        self.recorder.close()
+        summary(monitor, self.truth, procs, self.wall, cpu, self.recorder, self.root, self.live)
+        return rc
+
+    def close(self) -> None:
+        import rclpy
+        for p in self.procs.values():
             p.stop(signal.SIGTERM)
-        recorder.close()
-        executor.shutdown()
-        node.destroy_node()
+        self.recorder.close()
+        self.executor.shutdown()
+        self.node.destroy_node()
         rclpy.try_shutdown()
-        if lock is not None:
-            lock.close()
-    return rc
+        if self.lock is not None:
+            self.lock.close()
 
 
 def summary(monitor: Monitor, truth: dict[str, float], procs, wall: float, cpu: tuple, recorder,
