@@ -45,12 +45,13 @@ class Chromium:
         self.log.flush()
         return (self.user_data_dir.parent / 'chromium.log').read_text(errors='replace')[-3000:]
 
-    def page(self):
+    def page(self, timeout=60.0):
+        """A new tab; ``timeout``: s for each DevTools call (a busy page answers slowly)."""
         import urllib.request
         req = urllib.request.Request(f'http://127.0.0.1:{self.port}/json/new?about:blank', method='PUT')
         with urllib.request.urlopen(req, timeout=10) as r:
             info = json.loads(r.read())
-        return Page(info['webSocketDebuggerUrl'])
+        return Page(info['webSocketDebuggerUrl'], timeout=timeout)
 
     def close(self):
         if self.proc.poll() is None:

@@ -163,7 +163,8 @@ def test_history_points_bound_the_plotted_series():
     assert all(len(b) <= 100 for b in mon.buffers.values())
     assert mon.keys() == ['input:steer', 'input:lateral_accel', 'truth', 'state', 'param', 'verdict', 'load',
                           'innov']      # one table per topic, in the order of the first messages
-    assert mon.buffers['param'].columns == ('t', 'value:h', 'std:h', 'value:b', 'std:b')
+    assert mon.buffers['param'].columns == ('t', 'value:h', 'std:h', 'lower:h', 'upper:h',
+                                            'value:b', 'std:b', 'lower:b', 'upper:b')
     assert mon.buffers['innov'].columns[:5] == ('t', 'nis', 'dof', 'inn:ax_front', 'std:ax_front')
 
 
@@ -177,8 +178,10 @@ def test_a_table_starts_over_when_its_names_change():
     msg['parameters'].append({'name': 'm', 'value': 830.0, 'std': 50.0, 'lower': 0.0, 'upper': math.inf})
     mon.feed(itf.TOPIC_PARAMETERS, msg)
     cols, cursor2, reset = mon.read('param', cursor)
-    assert reset and list(cols) == ['t', 'value:h', 'std:h', 'value:b', 'std:b', 'value:m', 'std:m']
+    assert reset and list(cols) == ['t', 'value:h', 'std:h', 'lower:h', 'upper:h', 'value:b', 'std:b', 'lower:b',
+                                    'upper:b', 'value:m', 'std:m', 'lower:m', 'upper:m']
     assert len(cols['t']) == 1 and isinstance(cursor2, Cursor)
+    assert cols['lower:m'][0] == 0.0 and math.isnan(cols['upper:m'][0])      # +inf: unbounded, stored as NaN
     assert mon.snapshot().parameters[-1].name == 'm'
 
 

@@ -42,7 +42,8 @@ def make_document_factory(monitor: Monitor, update_period: float = 0.5, plot_hei
                           columns: int = 3) -> Callable:
     """The Bokeh application function: builds one session's document and its update callback."""
     def build(doc) -> None:
-        plots = PlotSet(plot_height=plot_height, columns=columns, truth=monitor.truth)
+        plots = PlotSet(plot_height=plot_height, columns=columns, truth=monitor.truth,
+                        rsd_max=lambda name: monitor.settings.rule_for(name).rsd_max)
         cursors: dict[str, Cursor] = {}
         window = monitor.settings.rule.window
 

@@ -4,7 +4,8 @@
 same dicts the nodes, the bag tools and the replay build) through :meth:`Monitor.feed`, and keeps
 
 - bounded plot histories (:class:`~.buffers.DecimatingBuffer`), one table per topic, so that a
-  page gets one update per topic: ``param`` (columns ``t``, ``value:<name>``, ``std:<name>``),
+  page gets one update per topic: ``param`` (columns ``t``, ``value:<name>``, ``std:<name>``,
+  ``lower:<name>``, ``upper:<name>``: the bounds the message carries, NaN where unbounded),
   ``true_param`` (``value:<name>``), ``state`` (``value:<state>``, ``std:<state>``), ``truth``
   (``value:<state>``, ``fz:<wheel>``), ``load`` (``value:<wheel>``, ``std:<wheel>``), ``innov``
   (``nis``, ``dof``, ``inn:<sensor>``, ``std:<sensor>``), ``input:steer`` and
@@ -14,7 +15,11 @@ same dicts the nodes, the bag tools and the replay build) through :meth:`Monitor
 - full-rate windows of the last seconds (parameters, inputs, NIS) for the verdict of
   :mod:`.rules`, evaluated every ``evaluate_every`` seconds of measurement time (so a replay of
   the same messages gives the same verdicts);
-- the latest diagnostics, message counts, receive times (for silent topics) and rates.
+- the latest diagnostics, message counts, receive times (for silent topics) and rates;
+- whether the run ended: every data topic it had heard (all but /diagnostics) silent for longer
+  than ``topic_timeout`` (wall time). Then :class:`Snapshot` says so (``ended``: seconds without
+  data) and keeps the filter health and timeouts as they were while data flowed
+  (``health_running``), since a node whose inputs stopped reports them as ERROR/stale.
 
 Times are header stamps in seconds since the first stamp seen (``t0``). The terminal view, the
 dashboard and the HTML report read from it; the ROS layer (:mod:`.ros`) only converts messages.
@@ -26,7 +31,7 @@ import threading
 import time
 from collections import deque
 from collections.abc import Callable, Iterable, Mapping
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from typing import Any
 
 import numpy as np
@@ -115,6 +120,18 @@ class Snapshot:
     counts: dict[str, int]
     timeouts: list[str]                        # sensors reported timing out by the diagnostics
     health: str                                # OK / WARN / ERROR / STALE / unknown
+    ended: float = math.nan                    # s (wall) since the last data message once the run ended
+    health_running: str = 'unknown'            # health from the diagnostics received while data flowed
+    timeouts_running: list[str] = field(default_factory=list)
+
+    @property
+    def run_ended(self) -> bool:
+        return math.isfinite(self.ended)
+
+    @property
+    def state(self) -> str:
+        """``waiting`` (no estimate yet), ``running`` or ``ended``."""
+        return 'ended' if self.run_ended else ('running' if self.has_data else 'waiting')
 
     @property
     def has_data(self) -> bool:
@@ -153,24 +170,39 @@ class Monitor:
         self.diagnostics: dict[str, DiagnosticEntry] = {}
         self.received: dict[str, float] = {}
         self.counts: dict[str, int] = {}
+        self.last_data: float | None = None             # receive time of the latest data message
+        self.diagnostics_running: dict[str, DiagnosticEntry] = {}   # the latest followed by more data
+        self._diagnostics_pending: dict[str, DiagnosticEntry] | None = None
+        self.evaluations = 0                            # verdict evaluations so far
         self.started = clock()
+        self._listeners: list[Callable[[str, Mapping[str, Any]], None]] = []
+
+    def add_listener(self, listener: Callable[[str, Mapping[str, Any]], None]) -> None:
+        """Call ``listener(topic, msg)`` after each fed message (in the feeding thread, under the
+        monitor's lock: it must be quick; e.g. :class:`~.foxglove.FoxgloveBridge`)."""
+        self._listeners.append(listener)
 
     # -- input ---------------------------------------------------------------------------------
     def feed(self, topic: str, msg: Mapping[str, Any], received: float | None = None) -> None:
         """One message of ``topic`` as a plain dict (``interface`` layout)."""
         with self.lock:
-            self.received[topic] = self.clock() if received is None else received
+            now = self.clock() if received is None else received
+            self.received[topic] = now
             self.counts[topic] = self.counts.get(topic, 0) + 1
             if topic == itf.TOPIC_DIAGNOSTICS:
                 self._diagnostics(msg)
-                return
-            handler = self._handlers.get(topic)
-            if handler is None:
-                return
-            t = self._time(msg)
-            if t is None:
-                return
-            handler(self, t, msg)
+                self._diagnostics_pending = dict(self.diagnostics)
+            else:
+                self.last_data = now
+                if self._diagnostics_pending is not None:     # data still flowed after those diagnostics
+                    self.diagnostics_running, self._diagnostics_pending = self._diagnostics_pending, None
+                handler = self._handlers.get(topic)
+                t = self._time(msg) if handler is not None else None
+                if t is None:
+                    return
+                handler(self, t, msg)
+            for listener in self._listeners:
+                listener(topic, msg)
 
     def feed_many(self, messages: Iterable[tuple[str, Mapping[str, Any]]]) -> None:
         for topic, msg in messages:
@@ -206,16 +238,18 @@ class Monitor:
             if name not in self.param_windows:
                 self.param_windows[name] = TimeWindow(self.settings.rule_for(name).window)
                 self.param_names.append(name)
-            self.bounds[name] = (_f(p.get('lower', -math.inf)), _f(p.get('upper', math.inf)))
+            lo, hi = _f(p.get('lower', -math.inf)), _f(p.get('upper', math.inf))
+            self.bounds[name] = (lo, hi)
             self.param_windows[name].append(t, value, std)
-            cols += [f'value:{name}', f'std:{name}']
-            row += [value, std]
+            cols += [f'value:{name}', f'std:{name}', f'lower:{name}', f'upper:{name}']
+            row += [value, std, lo if math.isfinite(lo) else math.nan, hi if math.isfinite(hi) else math.nan]
         self._buf('param', tuple(cols)).append(row)
         if t >= self._next_eval:
             self._evaluate(t)
             self._next_eval = t + self.settings.evaluate_every
 
     def _evaluate(self, t: float) -> None:
+        self.evaluations += 1
         cols, row = ['t'], [t]
         for name in self.param_names:
             s = self.settings.rule_for(name)
@@ -361,10 +395,19 @@ class Monitor:
                 out[topic] = now - last
         return out
 
-    def _timeouts_and_health(self) -> tuple[list[str], str]:
+    def run_ended(self, now: float | None = None) -> float:
+        """Seconds (wall) since the last data message when every data topic heard (all but
+        /diagnostics) has been silent for longer than ``topic_timeout``; NaN while running or before
+        any data came."""
+        now = self.clock() if now is None else now
+        if self.last_data is None or now - self.last_data <= self.settings.topic_timeout:
+            return math.nan
+        return now - self.last_data
+
+    def _timeouts_and_health(self, diagnostics: Mapping[str, DiagnosticEntry] | None = None) -> tuple[list[str], str]:
         timeouts: list[str] = []
         worst = -1
-        for d in self.diagnostics.values():
+        for d in (self.diagnostics if diagnostics is None else diagnostics).values():
             worst = max(worst, d.level)
             for k, v in d.values.items():
                 key, val = k.lower(), v.strip()
@@ -402,11 +445,13 @@ class Monitor:
                                          le[0] if le else None, le[1] if le else math.nan))
             rate, rate_wall = self._rates()
             timeouts, health = self._timeouts_and_health()
+            timeouts_running, health_running = self._timeouts_and_health(self.diagnostics_running)
             t = self.t_last if math.isfinite(self.t_last) else 0.0
             return Snapshot(t=t, parameters=rows, adapting=self.adapting, rate=rate, rate_wall=rate_wall,
                             nis=self.nis_summary(), excitation=self._excitation(t, self.settings.rule.window),
                             diagnostics=list(self.diagnostics.values()), silent=self.silent_topics(),
-                            counts=dict(self.counts), timeouts=timeouts, health=health)
+                            counts=dict(self.counts), timeouts=timeouts, health=health, ended=self.run_ended(),
+                            health_running=health_running, timeouts_running=timeouts_running)
 
     def read(self, key: str, cursor: Cursor | None) -> tuple[dict[str, np.ndarray], Cursor, bool]:
         """New rows of one plotted series since ``cursor`` (see ``DecimatingBuffer.since``)."""
@@ -442,6 +487,9 @@ def split_tables(tables: Mapping[str, Mapping[str, np.ndarray]]) -> dict[str, An
             group = {'param': 'parameters', 'state': 'states', 'load': 'tyre_loads'}[key]
             for n in names:
                 out[group][n] = {'t': t, 'value': cols[f'value:{n}'], 'std': cols[f'std:{n}']}
+                for b in ('lower', 'upper'):
+                    if f'{b}:{n}' in cols:
+                        out[group][n][b] = cols[f'{b}:{n}']
         elif key == 'true_param':
             for n in names:
                 out['parameters_truth'][n] = {'t': t, 'value': cols[f'value:{n}']}

@@ -10,7 +10,8 @@ where ``pairs`` yields ``(topic, message_dict)`` in stamp order (the dicts of
 present), or directly with plain arrays::
 
     write_html({
-        'parameters': {'b': {'t': t, 'value': b, 'std': b_std}, ...},   # s, SI units
+        'parameters': {'b': {'t': t, 'value': b, 'std': b_std,           # s, SI units
+                             'lower': 0.05, 'upper': 2.4}, ...},          # bounds: optional
         'truth': {'b': 1.1},                                             # true parameter values
         'parameters_truth': {'b': {'t': t, 'value': b_true}},           # ... or their time series
         'states': {'v': {'t': t, 'value': v, 'std': v_std}, ...},        # u v p r roll sideslip
@@ -106,7 +107,8 @@ def write_html(series: Mapping[str, Any], path: str | Path, *, title: str | None
     from bokeh.resources import INLINE
 
     title = title or 'vehicle-estimator report'
-    plots = PlotSet(truth=series.get('truth') or {}, title=escape(title))
+    rule_for = (settings or MonitorSettings()).rule_for
+    plots = PlotSet(truth=series.get('truth') or {}, title=escape(title), rsd_max=lambda name: rule_for(name).rsd_max)
     for key, cols in series_tables(series).items():
         plots.set(key, decimate(cols, max_points))
     plots.update_truth_lines()

@@ -47,10 +47,25 @@ def _silent_text(s: Snapshot) -> str:
     return ', '.join(f'{t} ({"never heard" if math.isinf(a) else f"{a:.1f} s"})' for t, a in sorted(s.silent.items()))
 
 
+def run_state_text(s: Snapshot) -> str:
+    """``run ended (no data for 12.3 s)``, ``running`` or ``waiting for data``."""
+    if s.run_ended:
+        return f'run ended (no data for {s.ended:.1f} s)'
+    return 'running' if s.has_data else 'waiting for data'
+
+
 def status_lines(s: Snapshot, window: float) -> list[str]:
-    """The non-parameter part of the view, as plain text lines."""
+    """The non-parameter part of the view, as plain text lines. Once the run ended (every data
+    topic silent), the first line says so, and health and timeouts are those of the diagnostics
+    received while data flowed (a node whose inputs stopped reports them stale: not news)."""
     rate = f'{s.rate:.1f} Hz' if math.isfinite(s.rate) else '-'
     adapt = {True: 'on', False: 'OFF', None: '?'}[s.adapting]
+    if s.run_ended:
+        return [f'{run_state_text(s)}; filter health while running {s.health_running}; last update rate {rate} '
+                f'(measurement time); adaptation {adapt}',
+                _nis_text(s),
+                f'excitation over the last {window:g} s: {s.excitation.describe()}',
+                f'sensors timing out while running: {", ".join(s.timeouts_running) or "none"}']
     lines = [f'filter health {s.health}; update rate {rate} (measurement time), {s.rate_wall:.1f} msg/s received; '
              f'adaptation {adapt}',
              _nis_text(s),
@@ -100,13 +115,16 @@ def renderable(s: Snapshot, window: float):
                       fmt(row.truth), status, Text(v.reason, style='dim'))
     if not s.parameters:
         table.add_row('-', '-', '-', '-', '-', Text('waiting for /estimator/parameters', style='dim'), '')
-    health = Text('filter health ')
-    health.append(s.health, style=HEALTH_STYLE.get(s.health, ''))
     body = status_lines(s, window)
-    health.append(body[0][len(f'filter health {s.health}'):])
+    if s.run_ended:
+        health = Text(body[0], style='bold')
+    else:
+        health = Text('filter health ')
+        health.append(s.health, style=HEALTH_STYLE.get(s.health, ''))
+        health.append(body[0][len(f'filter health {s.health}'):])
     nis = Text(body[1], style='red' if s.nis.inside is False else '')
     rest = [Text(b, style='yellow' if ('OUTSIDE' in b or 'WARN' in b or 'ERROR' in b) else '') for b in body[2:]]
-    if s.silent or s.timeouts:
+    if (s.silent or s.timeouts) and not s.run_ended:
         rest[1].stylize('yellow')
     return Group(table, Panel(Group(health, nis, *rest), title='filter', title_align='left', expand=False))
 
