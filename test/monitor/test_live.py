@@ -7,13 +7,19 @@ matched its topics (``min_ground_truth_subscribers:=2``). Then
 
 - headless Chromium (Debian's, fresh user-data-dir, DevTools on 127.0.0.1) opens the dashboard:
   every plot exists and is drawn, every series holds points, new points arrive in the browser's
-  data sources without a reload, all requests went to the dashboard on 127.0.0.1; a screenshot
-  goes to out/test-artifacts/monitor/dashboard.png;
+  data sources without a reload, all requests went to the dashboard on 127.0.0.1; each parameter
+  has its 1-sigma plot on a log axis, its bounds drawn (from the message's lower/upper) and its
+  2-sigma band clipped to them; every sensor has its own innovation chart; no legend lies over a
+  plot area; a screenshot goes to the test's tmp dir and out/test-artifacts/monitor/dashboard.png;
 - the terminal monitor's line output shows each adapted parameter with its verdict and the
-  filter status;
+  filter status; its Foxglove server (``--foxglove 0``, when foxglove-sdk is installed) sends
+  the live estimate and the verdict to a client on loopback;
+- once sim_node stops, the monitor says "run ended (no data for N s)" instead of the EKF node's
+  stale ERROR and the list of silent topics;
 - SIGTERM stops everything cleanly and the dashboard writes its report (--report).
 No fixed sleeps: every wait is for a condition, with a deadline.
 """
+import importlib.util
 import json
 import pathlib
 import re
@@ -22,10 +28,12 @@ import sys
 import time
 
 import pytest
+import yaml
 
 from vehicle_estimator.nodes import launch
 
 from . import browser
+from .foxglove_client import Client as FoxgloveClient
 from .procs import LineProcess
 
 pytestmark = [pytest.mark.ros, pytest.mark.filterwarnings('ignore::DeprecationWarning')]
@@ -38,7 +46,7 @@ WHEELS = ('front_left', 'front_right', 'rear_left', 'rear_right')
 SENSORS = ('ax_front', 'ay_front', 'ax_rear', 'ay_rear')          # config/estimator.yaml
 # the dashboard's tables (one per topic) and the plotted columns each must hold
 EXPECTED = {
-    'param': ['value:b', 'lo:b', 'hi:b', 'value:h', 'lo:h', 'hi:h'],
+    'param': [f'{c}:{p}' for p in ('b', 'h') for c in ('value', 'lo', 'hi', 'std', 'rsdlim', 'lower', 'upper')],
     'state': [f'{c}:{s}' for s in STATES for c in ('value', 'lo', 'hi')],
     'truth': [f'value:{s}' for s in STATES] + [f'fz:{w}' for w in WHEELS],
     'load': [f'{c}:{w}' for w in WHEELS for c in ('value', 'lo', 'hi')],
@@ -47,6 +55,9 @@ EXPECTED = {
     'input:lateral_accel': ['value:lateral_accel'],
 }
 START_TIMEOUT = 60.0   # s: node start-up + discovery (~0.1 s or ~2.6 s) + first samples, on a loaded machine
+BOUNDS = {'h': (0.0, 1.5), 'b': (0.05, 2.4)}                      # config/estimator.yaml adapt
+FOXGLOVE = importlib.util.find_spec('foxglove') is not None         # the optional foxglove-sdk
+UPDATE_PERIOD = 1.5    # s between the dashboard's pushes to the page (shipped: 0.5)
 
 
 def _exe(name):
@@ -59,26 +70,39 @@ def _exe(name):
 @pytest.fixture(scope='module')
 def live(ros_env, tmp_path_factory):
     tmp = tmp_path_factory.mktemp('live')
+    # the shipped settings, but pushing new points every 1.5 s instead of 0.5 s: a page redraws all
+    # its figures at each push, and headless Chromium's software rendering on a loaded 2-core machine
+    # then answers DevTools calls in ~10 s instead of ~3 s
+    settings = yaml.safe_load((REPO / 'config' / 'monitor.yaml').read_text())
+    settings['dashboard']['update_period'] = UPDATE_PERIOD
+    (tmp / 'monitor.yaml').write_text(yaml.safe_dump(settings))
     procs = {}
     try:
-        procs['dashboard'] = LineProcess([_exe('dashboard'), '--port', '0', '--source-config',
+        procs['dashboard'] = LineProcess([_exe('dashboard'), '--port', '0', '--config', str(tmp / 'monitor.yaml'),
+                                          '--source-config',
                                           'config/source_vehicle.yaml', '--report', str(tmp / 'report.html')],
                                          ros_env, cwd=REPO)
-        procs['monitor'] = LineProcess([_exe('monitor'), '--lines', '--interval', '1'], ros_env, cwd=REPO)
+        procs['monitor'] = LineProcess([_exe('monitor'), '--lines', '--interval', '1']
+                                       + (['--foxglove', '0'] if FOXGLOVE else []), ros_env, cwd=REPO)
         line = procs['dashboard'].wait_for_line(r'dashboard: serving http://127\.0\.0\.1:\d+/', 30)
         assert line, f'dashboard did not start:\n{procs["dashboard"].output()}'
         url = re.search(r'http://127\.0\.0\.1:\d+/', line).group(0)
+        foxglove_url = None
+        if FOXGLOVE:
+            line = procs['monitor'].wait_for_line(r'^monitor: Foxglove server on ws://127\.0\.0\.1:\d+ ', 30)
+            assert line, f'the Foxglove server did not start:\n{procs["monitor"].output()}'
+            foxglove_url = re.search(r'ws://127\.0\.0\.1:\d+', line).group(0)
         procs['ekf'] = launch.NodeProcess('ekf_node', ros_env, ['--params-file', 'config/ekf_node.yaml'],
                                           log=tmp / 'ekf_node.log', cwd=REPO)
         procs['sim'] = launch.NodeProcess(
-            'sim_node', ros_env, ['--params-file', 'config/sim_node.yaml', '-p', 'duration:=120.0',
+            'sim_node', ros_env, ['--params-file', 'config/sim_node.yaml', '-p', 'duration:=300.0',
                                   '-p', 'min_ground_truth_subscribers:=2', '-p', 'match_timeout:=0.0'],
             log=tmp / 'sim_node.log', cwd=REPO)
         # the run is on once the terminal monitor prints estimates (then the page opens on a running run)
         flowing = procs['monitor'].wait_for_line(r'^t=\s*\d+\.\d+ s  b ', START_TIMEOUT)
         assert flowing, (f'no estimates within {START_TIMEOUT} s:\nmonitor:\n{procs["monitor"].output()}\n'
                          f'sim_node:\n{procs["sim"].output()}\nekf_node:\n{procs["ekf"].output()}')
-        yield {'url': url, 'procs': procs, 'tmp': tmp}
+        yield {'url': url, 'procs': procs, 'tmp': tmp, 'foxglove': foxglove_url}
     finally:
         for name in ('sim', 'ekf', 'dashboard', 'monitor'):
             if name in procs:
@@ -123,9 +147,70 @@ PLOTS_JS = """(() => {
 })()"""
 
 
+def test_foxglove_server_sends_the_live_estimate_and_verdict(live):
+    if not FOXGLOVE:
+        pytest.skip('the optional package foxglove-sdk is not installed: monitor --foxglove not tested')
+    client = FoxgloveClient(live['foxglove'], timeout=START_TIMEOUT)
+    try:
+        client.connect(want_topics=['/estimator/parameters', '/monitor/verdict', '/estimator/state'])
+        client.subscribe(['/estimator/parameters', '/monitor/verdict', '/estimator/state'])
+        got = client.messages(lambda out: {t for t, _, _ in out} >= {'/estimator/parameters', '/monitor/verdict',
+                                                                     '/estimator/state'})
+    except (TimeoutError, ConnectionError) as exc:
+        pytest.fail(f'{exc!r}: {client.describe()}\nmonitor:\n{live["procs"]["monitor"].output()}')
+    finally:
+        client.close()
+    last = {t: (ts, m) for t, ts, m in got}
+    ts, params = last['/estimator/parameters']
+    assert ts == params['header']['stamp']['sec'] * 10**9 + params['header']['stamp']['nanosec']
+    assert {p['name']: (p['lower'], p['upper']) for p in params['parameters']} == BOUNDS
+    assert all(p['std'] > 0 for p in params['parameters'])
+    _, verdict = last['/monitor/verdict']
+    assert verdict['state'] == 'running' and verdict['health'] == 'OK', verdict
+    assert {p['name'] for p in verdict['parameters']} == set(BOUNDS)
+    assert all(p['verdict'] in ('settled', 'settling', 'not-excited') for p in verdict['parameters'])
+    assert 15.0 < last['/estimator/state'][1]['u'] < 20.0
+
+
+FIGURES_JS = """(() => {
+  const d = Bokeh.documents[0], out = {};
+  for (const m of d._all_models.values())
+    if (m.name && m.name.startsWith('figure:')) {
+      const kinds = (side) => m[side].map(a => a.type);
+      out[m.name.slice(7)] = {
+        y_scale: m.y_scale.type, center: kinds('center'), right: kinds('right'),
+        legend: m.right.filter(a => a.type.endsWith('Legend')).flatMap(a => a.items.map(i => i.label.value)),
+        renderers: m.renderers.filter(r => r.name).map(r => [r.name, r.glyph.y.field]),
+        boxes: m.center.filter(a => a.type.endsWith('BoxAnnotation')).map(a => [a.bottom, a.top])};
+    }
+  return out;
+})()"""
+
+BAND_JS = """((names) => {  // every point of each parameter's band against its bounds
+  const d = Bokeh.documents[0];
+  const src = [...d._all_models.values()].find(m => m.name === 'series:param');
+  const out = {};
+  for (const n of names) {
+    const v = src.data['value:' + n], s = src.data['std:' + n], lo = src.data['lo:' + n], hi = src.data['hi:' + n];
+    const lower = src.data['lower:' + n], upper = src.data['upper:' + n];
+    let needs = 0, clipped = 0, below = 0, above = 0, bounds = new Set();
+    for (let i = 0; i < v.length; i++) {
+      if (v[i] - 2 * s[i] < lower[i]) { needs++; clipped += (Math.abs(lo[i] - lower[i]) < 1e-12); }
+      if (lo[i] < lower[i] - 1e-12) below++;
+      if (hi[i] > upper[i] + 1e-12) above++;
+      bounds.add(lower[i] + ':' + upper[i]);
+    }
+    out[n] = {n: v.length, needs: needs, clipped: clipped, below: below, above: above, bounds: [...bounds],
+              t_first: src.data.t[0],
+              sigma_min: Math.min(...s), sigma_max: Math.max(...s)};
+  }
+  return out;
+})"""
+
+
 def test_dashboard_in_headless_chromium(live, chromium):
     dash = live['procs']['dashboard']
-    page = chromium.page()
+    page = chromium.page(timeout=120.0)
     try:
         page.call('Network.enable')
         page.call('Page.enable')
@@ -143,8 +228,8 @@ def test_dashboard_in_headless_chromium(live, chromium):
 
         # the plots exist and are drawn
         plots = page.evaluate(PLOTS_JS)
-        expected_figures = {'param/b', 'param/h', 'nis', 'innov', 'input/steer', 'input/lateral_accel'} | \
-            {f'state/{s}' for s in STATES} | {f'load/{w}' for w in WHEELS}
+        expected_figures = {'param/b', 'param/h', 'sigma/b', 'sigma/h', 'nis', 'input/steer', 'input/lateral_accel'} | \
+            {f'state/{s}' for s in STATES} | {f'load/{w}' for w in WHEELS} | {f'innov/{s}' for s in SENSORS}
         assert set(plots['figures']) == expected_figures, plots['figures']
         drawn = [c for c in plots['canvases'] if c[0] > 100 and c[1] > 100]
         assert len(drawn) >= len(expected_figures), plots['canvases']
@@ -162,14 +247,48 @@ def test_dashboard_in_headless_chromium(live, chromium):
         assert later is not None, f'no new points in the browser:\nbefore {first}\nafter {page.evaluate(SERIES_JS)}'
         assert page.evaluate('window.__same_page === true'), 'the page reloaded'
 
+        # (one evaluation for all that follows: the busy page answers each in seconds on a loaded machine)
+        checks = page.evaluate(f"({{figs: {FIGURES_JS}, band: {BAND_JS}({json.dumps(list(BOUNDS))}), "
+                               "header: Bokeh.documents[0].get_model_by_name('header').text})")
+        # each parameter: its 1-sigma on a log axis, its bounds drawn, its band clipped to them
+        figs = checks['figs']
+        for name, (lower, upper) in BOUNDS.items():
+            est, sig = figs[f'param/{name}'], figs[f'sigma/{name}']
+            assert sig['y_scale'].endswith('LogScale') and est['y_scale'].endswith('LinearScale'), (est, sig)
+            assert [f'sigma:{name}', f'std:{name}'] in sig['renderers'], sig
+            assert {'1-sigma', 'settled below: 15 % of |estimate|'} == set(sig['legend']), sig
+            assert [f'bound:{name}:lower', f'lower:{name}'] in est['renderers'], est
+            assert [f'bound:{name}:upper', f'upper:{name}'] in est['renderers'], est
+            assert {'estimate', 'bounds', 'truth'} == set(est['legend']), est
+        band = checks['band']
+        for name, (lower, upper) in BOUNDS.items():
+            b = band[name]
+            assert b['bounds'] == [f'{lower:g}:{upper:g}'], b          # from /estimator/parameters lower/upper
+            assert b['below'] == 0 and b['above'] == 0, b              # the band never leaves the bounds
+            assert b['sigma_max'] / b['sigma_min'] > 2, b               # sigma shrank: the log plot shows it
+            assert b['clipped'] == b['needs'], b                       # clipped exactly where 2 sigma crosses
+        # b starts at 0.2 with 1-sigma 0.5: its unclipped band reaches -0.8, below its bound 0.05, for the
+        # first ~0.9 s (h's never reaches 0); the page has them unless it missed the run's first second
+        if band['b']['t_first'] < 0.5:
+            assert band['b']['needs'] > 0, band
+        # one innovation chart per sensor, normalised, with its +-2 band; no legend over any plot area
+        for sensor in SENSORS:
+            f = figs[f'innov/{sensor}']
+            assert f['renderers'] == [[f'innovation:{sensor}', f'z:{sensor}']] and f['boxes'] == [[-2, 2]], f
+        for name, f in figs.items():
+            assert not [k for k in f['center'] if k.endswith('Legend')], (name, f['center'])
+            if name.startswith(('param/', 'sigma/', 'state/', 'load/')):
+                assert [k for k in f['right'] if k.endswith('Legend')], (name, f['right'])
+
         # plausible values reached the page: the true speed of the scenario, the bounds of b
         assert 15.0 < later['truth']['last']['value:u'] < 20.0
         assert 0.05 <= later['param']['last']['value:b'] <= 2.4
         assert later['innov']['last']['dof'] == 4
-        header = page.evaluate("Bokeh.documents[0].get_model_by_name('header').text")
+        header = checks['header']
         for name in ('b', 'h'):
             assert re.search(rf'data-param="{name}"[^>]*>(settled|settling|not-excited)', header), header
         assert 'filter health OK' in header and 'update rate' in header, header
+        assert 'class="run-state" data-state="running"' in header, header
 
         # everything came from the dashboard on loopback
         urls = page.requested_urls()
@@ -201,6 +320,24 @@ def test_terminal_monitor_lines(live):
     assert mon.wait_for_line(r'mean NIS \d+\.\d+ \(dof 4\.0; 95 % band', 10), mon.output()
     assert mon.wait_for_line(r'excitation over 10 s: RMS a_y \d', 10), mon.output()
     assert mon.wait_for_line(r'sensors timing out: none; silent topics: none', 10), mon.output()
+
+
+def test_run_ended_instead_of_error(live):
+    """sim_node stops; the EKF node runs on and reports its inputs stale (ERROR after its
+    stale_timeout, 2 s); the monitor says the run ended instead."""
+    procs = live['procs']
+    mon = procs['monitor']
+    start = len(mon.lines)
+    assert procs['sim'].stop() == 0, procs['sim'].output()
+    line = mon.wait_for_line(r'run ended \(no data for ([5-9]|\d\d+)\.\d s\)', 30, start=start)
+    assert line, mon.output()
+    assert re.search(r'run ended \(no data for \d+\.\d s\); filter health while running OK', line), line
+    i = mon.lines.index(line, start)
+    assert mon.wait_for_line('sensors timing out while running: none', 10, start=i), mon.output()
+    block = mon.lines[i - 2:i + 4]          # one update: the two parameters, then the status lines
+    assert {x.split(' s  ', 1)[1].split()[0] for x in block[:2]} == {'b', 'h'}, block
+    assert block[-1].endswith('sensors timing out while running: none'), block
+    assert not [x for x in block if 'ERROR' in x or 'silent topics' in x], block
 
 
 def test_everything_stops_cleanly_and_the_report_is_written(live):

@@ -5,9 +5,10 @@
 - :mod:`.terminal` - rich live table, plain lines when not on a TTY;
 - :mod:`.dashboard` - Bokeh server (127.0.0.1 by default), :mod:`.plots` its figures;
 - :mod:`.report` - the same plots as one self-contained HTML file (``write_html``);
+- :mod:`.foxglove` - opt-in Foxglove live server on loopback (``--foxglove PORT``; foxglove-sdk);
 - :mod:`.ros` - the thin rclpy layer; :mod:`.cli` - console scripts ``monitor`` and ``dashboard``.
 
-Importing this package imports neither rclpy, nor bokeh, nor rich.
+Importing this package imports neither rclpy, nor bokeh, nor rich, nor foxglove.
 """
 from .model import Monitor, series_from_messages
 from .rules import NOT_EXCITED, SETTLED, SETTLING, RuleSettings, Verdict, judge, verdict_history

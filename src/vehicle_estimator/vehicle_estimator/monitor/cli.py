@@ -2,7 +2,9 @@
 
 Both accept ROS arguments after ``--ros-args`` (remapping, ``use_sim_time`` is not needed: the
 monitor works on header stamps). Stop them with Ctrl-C or SIGTERM; ``--report PATH`` then
-writes the run's plots as a self-contained HTML file.
+writes the run's plots as a self-contained HTML file. ``--foxglove PORT`` also serves the
+estimate, the parameters and the verdict to the Foxglove app on ws://127.0.0.1:PORT
+(:mod:`.foxglove`; needs the optional package foxglove-sdk).
 """
 from __future__ import annotations
 
@@ -37,6 +39,9 @@ def _common(p: argparse.ArgumentParser) -> None:
                         "parameters, e.g. config/source_vehicle.yaml)")
     p.add_argument('--duration', type=float, help='stop after this many seconds (wall time)')
     p.add_argument('--report', type=Path, metavar='HTML', help='at exit, write the plots as a self-contained HTML file')
+    p.add_argument('--foxglove', type=int, metavar='PORT',
+                   help='also serve the estimate, parameters and verdict to the Foxglove app on ws://127.0.0.1:PORT '
+                        '(loopback only; 0: any free port; needs the optional package foxglove-sdk; usual port 8765)')
 
 
 def _settings_and_truth(args: argparse.Namespace) -> tuple[MonitorSettings, dict[str, float]]:
@@ -66,6 +71,23 @@ def _stop_on_signals(stop: threading.Event, also=None) -> None:
             also()
     signal.signal(signal.SIGINT, handler)
     signal.signal(signal.SIGTERM, handler)
+
+
+def _start_foxglove(monitor, port: int | None, stop: threading.Event, prog: str):
+    """The Foxglove server of ``--foxglove PORT`` (None without it); raises SystemExit(2) when it
+    cannot start (foxglove-sdk missing, port taken)."""
+    if port is None:
+        return None
+    from .foxglove import FoxgloveBridge, FoxgloveUnavailable
+    try:
+        bridge = FoxgloveBridge(monitor, port)
+    except (FoxgloveUnavailable, ValueError, RuntimeError, OSError) as exc:
+        print(f'{prog}: --foxglove: {exc}', file=sys.stderr)
+        raise SystemExit(2) from None
+    bridge.run(stop)
+    print(f'{prog}: Foxglove server on {bridge.url} (in the Foxglove app: Open connection, Foxglove WebSocket; '
+          'layout: layouts/vehicle_estimator.foxglove.json)', flush=True)
+    return bridge
 
 
 def _write_report(monitor, path: Path | None) -> None:
@@ -98,13 +120,20 @@ def monitor_main(argv: list[str] | None = None) -> int:
     monitor = Monitor(settings, truth)
     stop = threading.Event()
     _stop_on_signals(stop)
+    try:
+        bridge = _start_foxglove(monitor, args.foxglove, stop, 'monitor')
+    except SystemExit as exc:
+        return int(exc.code)
     feeder = RosFeeder(monitor, ros_argv, 'vehicle_monitor').start()
     force = True if args.live else (False if args.lines else None)
     view = TerminalView(monitor, interval=args.interval, force_terminal=force)
     try:
         view.run(stop, args.duration)
     finally:
+        stop.set()
         feeder.close()
+        if bridge is not None:
+            bridge.close()
     if not view.live:
         view.print_lines()
     _write_report(monitor, args.report)
@@ -139,6 +168,10 @@ def dashboard_main(argv: list[str] | None = None) -> int:
     d = settings.dashboard
     monitor = Monitor(settings, truth)
     stop = threading.Event()
+    try:
+        bridge = _start_foxglove(monitor, args.foxglove, stop, 'dashboard')
+    except SystemExit as exc:
+        return int(exc.code)
     server = DashboardServer(monitor, args.host or d.host, d.port if args.port is None else args.port,
                              d.update_period, d.plot_height, d.columns, args.allow_origin)
     _stop_on_signals(stop, server.stop)
@@ -151,8 +184,11 @@ def dashboard_main(argv: list[str] | None = None) -> int:
     try:
         server.run(stop)
     finally:
+        stop.set()
         server.close()
         feeder.close()
+        if bridge is not None:
+            bridge.close()
     _write_report(monitor, args.report)
     print('dashboard: stopped', flush=True)
     return 1 if feeder.error is not None else 0
