@@ -5,6 +5,11 @@ files of the compiled functions it calls: ``filters/compiled.py`` calls ``model/
 ``model/tape.py``, so after an edit of the model (or a ``git pull`` that changes only the model)
 the cached filter would keep running the old model. A cache directory named after a digest of
 every source the compiled code is built from makes any such change recompile what depends on it.
+
+Without numba (not installed: a platform without its wheels, a distribution without
+python3-numba) :func:`njit` returns the function itself: the numerics run as the same functions in
+plain Python, as under ``NUMBA_DISABLE_JIT=1``, with the same results, some hundred times slower
+(a replay about as fast as real time; test/pip_install/test_without_numba.py).
 """
 from __future__ import annotations
 
@@ -63,9 +68,30 @@ def versioned_cache_dir(root: Path | None = None) -> Path | None:
     return path
 
 
+@functools.lru_cache(maxsize=None)
+def have_numba() -> bool:
+    """Whether numba can be imported (else the numerics run as plain Python)."""
+    try:
+        import numba  # noqa: F401
+    except ImportError:
+        return False
+    return True
+
+
+def jit_enabled() -> bool:
+    """Whether the numerics run compiled: numba importable and ``NUMBA_DISABLE_JIT`` not set."""
+    if not have_numba():
+        return False
+    import numba
+    return not numba.config.DISABLE_JIT
+
+
 def njit(*args, cache: bool = False, **options):
     """``numba.njit``; with ``cache=True`` the compiled code is cached in
-    :func:`versioned_cache_dir` (numba's global configuration is left as it is)."""
+    :func:`versioned_cache_dir` (numba's global configuration is left as it is). Without numba,
+    the function itself."""
+    if not have_numba():
+        return args[0] if args and callable(args[0]) else (lambda func: func)
     import numba
 
     def wrap(func):

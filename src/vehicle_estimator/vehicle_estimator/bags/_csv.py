@@ -14,7 +14,7 @@ import math
 
 import numpy as np
 
-from .._numba_cache import njit
+from .._numba_cache import have_numba, njit
 
 _POW10 = np.array([10.0 ** i for i in range(23)])     # exact doubles (10**22 < 2**53 * 2**22)
 _SPLIT = 134217729.0                                  # 2**27 + 1
@@ -184,7 +184,10 @@ def _rows(arr, is_int, exact_col, exact, pow10):
 
 def format_rows(arr: np.ndarray, is_int: np.ndarray, exact_col: int, exact: np.ndarray) -> bytes | None:
     """The CSV lines of ``arr`` (``'%d'`` where ``is_int``, else ``'%.10g'``; column
-    ``exact_col`` printed from the int64 ``exact`` instead), or None where Python must do it."""
+    ``exact_col`` printed from the int64 ``exact`` instead), or None where Python must do it
+    (always without numba: interpreted, this loop is slower than Python's formatting)."""
+    if not have_numba():
+        return None
     out, ok = _rows(np.ascontiguousarray(arr, dtype=np.float64), np.asarray(is_int, dtype=np.bool_), int(exact_col),
                     np.asarray(exact, dtype=np.int64), _POW10)
     return out.tobytes() if ok else None

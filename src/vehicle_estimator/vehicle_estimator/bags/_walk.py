@@ -3,7 +3,10 @@ from __future__ import annotations
 
 import numpy as np
 
-from .._numba_cache import njit
+from .._numba_cache import have_numba, njit
+
+if not have_numba():        # interpreted, this walk is slower than mcapio's own record loop
+    raise ImportError('the compiled record walker needs numba')
 
 
 @njit(cache=True)

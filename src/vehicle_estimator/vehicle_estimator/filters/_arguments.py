@@ -9,9 +9,9 @@ keep no reference count of their own (numba's slices cost ~15 ns each in referen
 the arrays that the call was handed keep the memory alive while it runs, and no such view is
 returned to Python.
 
-Called from Python, ``unpack_constants`` and ``out_views`` are plain Python with the same
-layout and give numpy views (slices); ``StepBuffers`` holds the buffers of ``ekf_step_into`` and
-the views of them that ``ExtendedKalmanFilter.step`` hands out.
+Called from Python (and everywhere without numba), ``unpack_constants`` and ``out_views`` are
+plain Python with the same layout and give numpy views (slices); ``StepBuffers`` holds the
+buffers of ``ekf_step_into`` and the views of them that ``ExtendedKalmanFilter.step`` hands out.
 """
 from __future__ import annotations
 
@@ -20,9 +20,16 @@ import sys
 from collections.abc import Sequence
 
 import numpy as np
-from llvmlite import ir
-from numba import carray, types
-from numba.extending import intrinsic, overload, register_jitable
+
+from .._numba_cache import have_numba
+
+if have_numba():
+    from llvmlite import ir
+    from numba import carray, types
+    from numba.extending import intrinsic, overload, register_jitable
+else:           # plain Python (``_numba_cache``): the numpy views of ``_view`` are all there is
+    def register_jitable(func):
+        return func
 
 
 def pack_constants(constants: Sequence) -> tuple[np.ndarray, np.ndarray]:
@@ -48,26 +55,26 @@ def _view(buf, offset, shape):
     return buf[offset:offset + math.prod(shape)].reshape(shape)
 
 
-@intrinsic
-def _address(typingctx, buf, offset):
-    """A pointer to ``buf[offset]`` of a C-contiguous array."""
-    if not (isinstance(buf, types.Array) and buf.layout == 'C' and isinstance(offset, types.Integer)):
-        return None
-    sig = types.voidptr(buf, offset)
+if have_numba():
+    @intrinsic
+    def _address(typingctx, buf, offset):
+        """A pointer to ``buf[offset]`` of a C-contiguous array."""
+        if not (isinstance(buf, types.Array) and buf.layout == 'C' and isinstance(offset, types.Integer)):
+            return None
+        sig = types.voidptr(buf, offset)
 
-    def codegen(context, builder, signature, args):
-        data = context.make_array(signature.args[0])(context, builder, args[0]).data
-        return builder.bitcast(builder.gep(data, [args[1]]), ir.IntType(8).as_pointer())
+        def codegen(context, builder, signature, args):
+            data = context.make_array(signature.args[0])(context, builder, args[0]).data
+            return builder.bitcast(builder.gep(data, [args[1]]), ir.IntType(8).as_pointer())
 
-    return sig, codegen
+        return sig, codegen
 
+    @overload(_view)
+    def _view_compiled(buf, offset, shape):
+        def impl(buf, offset, shape):
+            return carray(_address(buf, offset), shape, buf.dtype)
 
-@overload(_view)
-def _view_compiled(buf, offset, shape):
-    def impl(buf, offset, shape):
-        return carray(_address(buf, offset), shape, buf.dtype)
-
-    return impl
+        return impl
 
 
 @register_jitable

@@ -30,9 +30,7 @@ import subprocess
 import time
 from pathlib import Path
 
-import numba
-
-from .._numba_cache import user_cache_dir
+from .._numba_cache import jit_enabled, user_cache_dir
 from . import tape as tp
 from .tape import Tape
 
@@ -176,7 +174,7 @@ def attach(tape: Tape) -> Tape:
     """``tape`` with its native code (``Tape.native``), or unchanged where native code is off or
     cannot be built (the interpreter then runs; a warning, once per reason, says why)."""
     if (os.environ.get('VEHICLE_ESTIMATOR_NATIVE', '1') == '0' or tape.code.shape[0] == 0
-            or numba.config.DISABLE_JIT):       # the call by address needs compiled code
+            or not jit_enabled()):       # the call by address needs compiled code (numba)
         return tape
     source = c_source(tape)
     try:

@@ -30,11 +30,14 @@ import types
 from dataclasses import dataclass
 
 import numpy as np
-from numba.core.registry import CPUDispatcher
 
-from .._numba_cache import njit
+from .._numba_cache import have_numba, njit
 from . import kernel
-from ._ccall import call_linearise
+
+if have_numba():
+    from ._ccall import call_linearise
+else:               # no native code without numba (``native.attach``), so never called
+    call_linearise = None
 
 # opcodes
 (OP_CONST, OP_CHI, OP_STEER, OP_W, OP_ETA, OP_ADD, OP_SUB, OP_MUL, OP_DIV, OP_NEG,
@@ -187,9 +190,13 @@ class _Node:
 
 def _python_kernel() -> types.SimpleNamespace:
     """The kernel's functions as plain Python, calling each other (not the compiled versions; under
-    NUMBA_DISABLE_JIT=1 the kernel's functions are plain already)."""
+    NUMBA_DISABLE_JIT=1 or without numba the kernel's functions are plain already)."""
     g = dict(vars(kernel))
-    plain = {k: getattr(v, 'py_func', v) for k, v in g.items() if isinstance(v, (CPUDispatcher, types.FunctionType))}
+    kinds: tuple[type, ...] = (types.FunctionType,)
+    if have_numba():                    # without numba the kernel's functions are plain Python
+        from numba.core.registry import CPUDispatcher
+        kinds += (CPUDispatcher,)
+    plain = {k: getattr(v, 'py_func', v) for k, v in g.items() if isinstance(v, kinds)}
     funcs = {k: f for k, f in plain.items() if f.__module__ == kernel.__name__}
     for name, f in funcs.items():
         g[name] = types.FunctionType(f.__code__, g, name, f.__defaults__, f.__closure__)
