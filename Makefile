@@ -74,7 +74,8 @@ $(MSGS_STAMP): $(ROS_STAMP) $(MSGS_INPUTS)
 		&& run cmake --build $(MSGS_BUILD) -j $(JOBS) && run cmake --install $(MSGS_BUILD); $(done_in)
 	@touch $@
 
-$(STAMP): $(BASE_STAMP) src/vehicle_estimator/setup.py src/vehicle_source_sim/setup.py
+$(STAMP): $(BASE_STAMP) src/vehicle_estimator/setup.py src/vehicle_estimator/pyproject.toml \
+	src/vehicle_source_sim/setup.py src/vehicle_source_sim/pyproject.toml
 	@echo "==> installing vehicle_source_sim and vehicle_estimator (editable)"
 	@$(call logged,pip-editable) $(PIP) install --no-deps --no-build-isolation \
 		-e src/vehicle_source_sim -e src/vehicle_estimator

@@ -44,6 +44,7 @@
 
   <test_depend>python3-pytest</test_depend>
   <test_depend>python3-hypothesis</test_depend>
+  <test_depend>python3-packaging</test_depend>
   <!-- Tests also import, without a rosdep key: mcap (pip install mcap mcap-ros2-support). -->
 
   <export>

@@ -42,6 +42,7 @@ MODULE_KEYS: dict[str, str | None] = {
     'bokeh': 'python3-bokeh-pip',
     'pytest': 'python3-pytest',
     'hypothesis': 'python3-hypothesis',
+    'packaging': 'python3-packaging',     # test/pip_install: requirements and markers as pip reads them
     # no rosdep key
     'rosbags': None,
     'backports': None,                    # backports.zstd, installed with rosbags

@@ -15,13 +15,18 @@ PACKAGE = 'estimator_msgs'
 
 
 def _candidate_dirs() -> list[Path]:
-    out = [Path(sys.prefix) / 'share' / PACKAGE / 'msg']
-    for prefix in os.environ.get('AMENT_PREFIX_PATH', '').split(os.pathsep):
-        if prefix:
-            out.append(Path(prefix) / 'share' / PACKAGE / 'msg')
+    prefixes = [Path(sys.prefix)] + [Path(p) for p in os.environ.get('AMENT_PREFIX_PATH', '').split(os.pathsep) if p]
+    out = [prefix / 'share' / PACKAGE / 'msg' for prefix in prefixes]
+    here = Path(__file__).resolve()
     # the source tree of this repository (editable install): src/estimator_msgs/msg
-    out.append(Path(__file__).resolve().parents[3] / PACKAGE / 'msg')
-    return out
+    out.append(here.parents[3] / PACKAGE / 'msg')
+    # the copy this package installs (setup.py data_files), for where estimator_msgs is not
+    # installed (pip): <prefix>/share/vehicle_estimator/estimator_msgs/msg, the prefix this module
+    # is installed under being <prefix>/lib/pythonX.Y/site-packages/vehicle_estimator/bags
+    if len(here.parents) > 5 and here.parents[2].name == 'site-packages':
+        prefixes.append(here.parents[5])
+    out += [prefix / 'share' / 'vehicle_estimator' / PACKAGE / 'msg' for prefix in prefixes]
+    return list(dict.fromkeys(out))
 
 
 @lru_cache(maxsize=1)
