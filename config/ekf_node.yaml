@@ -1,7 +1,7 @@
 # ROS 2 parameters of ekf_node (package vehicle_estimator):
 #   ekf_node --ros-args --params-file config/ekf_node.yaml [-p name:=value]
 # Every parameter is listed with its default; unknown names are an error at start-up.
-# The README ("Topics and parameters") is the reference; times in s, rates in Hz.
+# docs/ros_api.md and docs/ekf_node.md are the reference; times in s, rates in Hz.
 # "/**": these parameters apply whatever the node's name or namespace (a launch file may set
 # both); a section "ekf_node:" or "/<namespace>/ekf_node:" below it would override them for that node.
 /**:

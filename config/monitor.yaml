@@ -1,9 +1,9 @@
 # Settings of the live monitor (`monitor`), the browser dashboard (`dashboard`) and the HTML
-# report (vehicle_estimator.monitor). Validated at start-up; see README "Watching a live run".
+# report (vehicle_estimator.monitor). Validated at start-up; see docs/monitoring.md.
 # Times are measurement time (header stamps) unless marked wall time.
 
 # The settled / settling / not-excited verdict of each adapted parameter, over the trailing
-# window (documented in vehicle_estimator/monitor/rules.py and the README):
+# window (documented in vehicle_estimator/monitor/rules.py and docs/monitoring.md):
 #   not-excited  excitation index E = max(RMS a_y / min_lateral_accel, RMS steer / min_steer) < 1
 #                over the window, or mean speed < min_speed (wins over the two below)
 #   settled      sigma / |mean| <= rsd_max  and  |trend over the window| <= max(drift_max * sigma, drift_floor * |mean|)

@@ -1,7 +1,7 @@
 # ROS 2 parameters of sim_node (package vehicle_source_sim):
 #   sim_node --ros-args --params-file config/sim_node.yaml [-p name:=value]
 # Every parameter is listed with its default except where noted; unknown names are an error.
-# The README ("Topics and parameters") is the reference.
+# docs/demo.md ("sim_node parameters" in docs/ekf_node.md) is the reference.
 # "/**": these parameters apply whatever the node's name or namespace (a launch file may set
 # both); a section "sim_node:" or "/<namespace>/sim_node:" below it would override them for that node.
 /**:

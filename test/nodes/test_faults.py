@@ -288,7 +288,7 @@ def test_missing_steer_holds_the_input_then_the_estimate_and_reports_it(run):
 
 
 def test_events_in_order(run):
-    """The sequence of distinct /diagnostics reports (printed with -s: the README table's source)."""
+    """The sequence of distinct /diagnostics reports (printed with -s: the source of docs/ekf_node.md's fault table)."""
     seen = distinct_reports(run.diags)
     print({k: run.diags[-1].values[k] for k in (
         'samples_processed', 'samples_incomplete', 'samples_held_no_input', 'messages_late_dropped',

@@ -43,7 +43,7 @@ SEGMENTS = [
     ('standstill, steering at full lock', 3.0, 0.0, dict(steer=STEER_LIMIT, drive_torque=0.0)),
     ('reversing at full lock', 4.0, -3.0, dict(steer=-STEER_LIMIT, drive_torque=0.0)),
 ]
-#: fields that may be non-finite by the contract (README "Interfaces")
+#: fields that may be non-finite by the contract (docs/development.md, "Interfaces")
 MAY_BE_NAN = ('pitch', 'heave')
 MAY_BE_INF = ('gate',)
 

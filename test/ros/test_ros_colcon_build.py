@@ -5,7 +5,7 @@ of the whole workspace into a temporary build/install base produces the layout `
 config/ and launch/ in share/vehicle_estimator, and `config/...` paths resolved there when the
 installed package runs outside the checkout.
 
-colcon comes from `make test` (.venv/bin/colcon, see README "ROS 2 set-up"). About 30 s on 2 cores.
+colcon comes from `make test` (.venv/bin/colcon, see docs/development.md). About 30 s on 2 cores.
 """
 import configparser
 import os

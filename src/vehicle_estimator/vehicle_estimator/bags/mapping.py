@@ -10,8 +10,8 @@ where ``sign`` is +1 for a REP-103 (ISO 8855: x forward, y left, z up) log and, 
 log (x forward, y right, z down), -1 for the quantities whose sign flips with the y and z axes:
 lateral acceleration, yaw rate, steering angle, lateral velocity, sideslip. ``scale`` and
 ``offset`` carry units and calibrations (deg -> rad, hand-wheel -> road-wheel angle, rad/s x
-rolling radius -> m/s). See ``config/mapping_example.yaml`` for every key, and the README
-section "Replaying a real log" for the timing rules.
+rolling radius -> m/s). See ``config/mapping_example.yaml`` for every key, and docs/replay.md
+("Replaying a real log") for the timing rules.
 
 Without a mapping file the suite's own topics are used (``interface.SENSOR_CHANNELS`` etc.),
 which is what the simulator node, ``sim-to-bag`` and the live recorder write.

@@ -1,6 +1,6 @@
 """From decoded channels to filter steps: the timing rules of the replay (and of identification).
 
-Rules (also in the README, "Replaying a real log"):
+Rules (also in docs/replay.md, "Replaying a real log"):
 
 * Time: each message's time is its ``header.stamp`` (``time.source: header``, the default; types
   without a header use the log time) or its log time (``time.source: log``).

@@ -7,9 +7,9 @@ rad/s, a speed fallback), makes filter steps by the replay's timing rules (``nod
 channel, inputs held with a timeout, a new segment at a backward jump), steps ``Estimator`` and
 publishes its outputs stamped with the measurement time. Reports on ``/diagnostics``; services
 ``~/reset`` (std_srvs/Trigger) and ``~/set_adaptation`` (estimator_msgs/srv/SetAdaptation).
-All parameters are declared up front (README "Topics and parameters"); unknown ones are an error.
+All parameters are declared up front (``nodes.ekf_parameters``, docs/ros_api.md); unknown ones are an error.
 
-Faults (README "Faults and how the node behaves"): the timing rules (a step waits at most
+Faults (docs/ekf_node.md, "Faults and how the node behaves"): the timing rules (a step waits at most
 ``sync_timeout`` for a silent topic, duplicates and older messages of a topic dropped and counted,
 a backwards jump of more than ``jump_threshold`` resets the filter keeping the learned
 parameters; steps at a rate other than 1/T are a WARN); a sensor topic
