@@ -42,6 +42,20 @@ class SimNode(Node):
     def __init__(self) -> None:
         super().__init__(NODE_NAME)
         self.exit_code = 0
+        duration, rate, source_config, perturb, input_depth = self._declare_parameters()
+        check_overrides(self)
+        self._simulate(duration, rate, source_config, perturb)
+        self._create_publishers(input_depth)
+        self.state = 'waiting'
+        self.k = 0
+        self.done = False
+        self._t_wait = time.monotonic()
+        self._steady = Clock(clock_type=ClockType.STEADY_TIME)
+        self._wait_timer = self.create_timer(0.02, self._check_matched, clock=self._steady)
+        self._timer = None
+
+    def _declare_parameters(self) -> tuple:
+        """Every parameter; the settings the node keeps as attributes, the rest returned."""
         d = lambda *a, **k: declare(self, *a, **k)  # noqa: E731
         ro = {'read_only': True}
         self.scenario = d('scenario', 'cog_identification', 'scenario of the source simulator',
@@ -74,8 +88,10 @@ class SimNode(Node):
         input_depth = d('input_queue_depth', 50, 'QoS depth of the input publishers', lower=1, **ro)
         self.reliable_inputs = d('reliable_inputs', False, 'inputs with reliable QoS instead of sensor data '
                                  '(best effort)', **ro)
-        check_overrides(self)
+        return duration, rate, source_config, perturb, input_depth
 
+    def _simulate(self, duration: float, rate: float, source_config: str, perturb: str) -> None:
+        """The whole run, simulated before the first sample is published."""
         try:
             self.T = 1.0 / rate
             cfg = source_config or default_config_path()
@@ -98,6 +114,7 @@ class SimNode(Node):
             f'{"real time" if self.real_time else f"{self.speedup:g}x real time"}'
             f'{", /clock" if self.publish_clock else ""}')
 
+    def _create_publishers(self, input_depth: int) -> None:
         in_qos = reliable_qos(input_depth) if self.reliable_inputs else sensor_qos(input_depth)
         self.classes = {t: message_class(I.MESSAGE_TYPES[t]) for t in OUTPUT_TOPICS}
         self.pubs = {t: self.create_publisher(self.classes[t], t, in_qos) for t in I.INPUT_TOPICS}
@@ -115,14 +132,6 @@ class SimNode(Node):
                 ClockMsg, '/clock', QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=10,
                                                reliability=ReliabilityPolicy.RELIABLE,
                                                durability=DurabilityPolicy.VOLATILE))
-
-        self.state = 'waiting'
-        self.k = 0
-        self.done = False
-        self._t_wait = time.monotonic()
-        self._steady = Clock(clock_type=ClockType.STEADY_TIME)
-        self._wait_timer = self.create_timer(0.02, self._check_matched, clock=self._steady)
-        self._timer = None
 
     # -- start --------------------------------------------------------------------------------
     def _matched(self) -> bool:
