@@ -97,8 +97,8 @@ def test_step_hands_out_arrays_that_later_steps_leave_alone():
 
 
 def test_step_leaves_alone_a_view_of_what_it_handed_out():
-    # the buffers are written again once nothing refers to them: a view of a result's array (or
-    # of the filter's chi) refers to it, though the result itself is gone
+    # every sample writes new arrays: a view of a result's array (or of the filter's chi) keeps
+    # what it showed, though the result itself is gone
     ekf, Y, U = _filter_and_samples()
     res = ekf.step(Y[0], U[0])
     P_part, used_part, chi_part = res.P[1:3, :2], res.used[::2], ekf.chi[:3]
@@ -108,18 +108,6 @@ def test_step_leaves_alone_a_view_of_what_it_handed_out():
         ekf.step(Y[k], U[k])
     for a, b in zip((P_part, used_part, chi_part), kept):
         np.testing.assert_array_equal(a, b)
-
-
-def test_step_writes_in_place_when_its_results_are_dropped():
-    # why the buffers are kept: a loop that drops (or rebinds) each result makes no new ones
-    ekf, Y, U = _filter_and_samples()
-    sets = list(ekf._buffers)
-    for k in range(5):
-        ekf.step(Y[k], U[k])
-    for k in range(5, 10):
-        res = ekf.step(Y[k], U[k])
-    assert all(a is b for a, b in zip(ekf._buffers, sets))
-    assert res.chi.base is sets[ekf._last].out[0]
 
 
 def test_a_deep_copy_of_the_filter_runs_on_as_the_original():

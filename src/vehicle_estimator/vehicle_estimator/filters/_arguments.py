@@ -11,12 +11,11 @@ returned to Python.
 
 Called from Python (and everywhere without numba), ``unpack_constants`` and ``out_views`` are
 plain Python with the same layout and give numpy views (slices); ``StepBuffers`` holds the
-buffers of ``ekf_step_into`` and the views of them that ``ExtendedKalmanFilter.step`` hands out.
+buffers of one ``ekf_step_into`` and the views of them that ``ExtendedKalmanFilter.step`` hands out.
 """
 from __future__ import annotations
 
 import math
-import sys
 from collections.abc import Sequence
 
 import numpy as np
@@ -118,32 +117,13 @@ def out_views(F, B, n, m):
 
 
 class StepBuffers:
-    """One set of the buffers the compiled sample writes (``step_buffers``), and the
-    arrays a StepResult hands out of them: views, made once.
+    """The buffers one compiled sample writes (``step_buffers``) and the arrays a StepResult
+    hands out of them: views, made once per sample."""
 
-    What ``ExtendedKalmanFilter.step`` hands out must not change under a caller who keeps it, yet copying it out of a
-    single set of buffers cost ~2 us a sample (an eighth of it). So the filter keeps two sets and
-    writes into the one its own chi and P are not in, if nothing else refers to that one's arrays
-    or to a view of them (CPython's reference counts say so exactly; a view of a view refers to
-    the array that owns the memory); else it makes a new set. A caller who keeps every result
-    gets new arrays every sample, as a copy would give him."""
-
-    __slots__ = ('n', 'm', 'out', 'views', '_arrays', '_references')
+    __slots__ = ('out', 'views')
 
     def __init__(self, n: int, m: int) -> None:
-        self.n, self.m = n, m
         self.out = step_buffers(n, m)
         X, PP, Yv, S, B, L = out_views(*self.out, n, m)
         #: chi_k(+), P_k(+), y_pred, innovation, S_all, used, rejected, Fz, Fz_std, alpha
         self.views = (X, PP, Yv[0], Yv[1], S, B[0], B[1], L[0], L[1], L[2])
-        self._arrays = self.out + self.views
-        del X, PP, Yv, S, B, L
-        self._references = sum(map(sys.getrefcount, self._arrays))
-
-    def free(self) -> bool:
-        """Whether only this set refers to its arrays."""
-        return sum(map(sys.getrefcount, self._arrays)) == self._references
-
-    def __reduce__(self):
-        # a copy (copy.deepcopy, pickle) would turn the views into arrays of their own: a new set
-        return StepBuffers, (self.n, self.m)

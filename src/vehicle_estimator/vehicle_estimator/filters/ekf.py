@@ -179,9 +179,6 @@ class ExtendedKalmanFilter:
         self._upper = np.minimum(system.upper, np.r_[self.options.state_upper, np.full(n - 5, np.inf)])
         self.frozen = np.zeros(n, dtype=bool)
         self._constants = None     # of the compiled sample, packed on first use (_compiled_constants)
-        # what the compiled sample writes: two sets, one of them the filter's own chi and P
-        self._buffers = [StepBuffers(n, system.m), StepBuffers(n, system.m)]
-        self._last = 0              # the set the last compiled sample wrote
         self.chi0 = np.array(chi0, dtype=float)
         self.P0 = np.array(P0, dtype=float)
         opt = self.options
@@ -505,11 +502,7 @@ class ExtendedKalmanFilter:
         if not (math.isfinite(steer) and math.isfinite(w)):
             raise MeasurementError(f'inputs must be 2 finite numbers [steer, w], got {inputs}')
         sysm = self.system
-        j = 1 - self._last          # the set the filter's chi and P are not in
-        buf = self._buffers[j]
-        if not buf.free():          # a result of two samples ago is still held: leave it alone
-            buf = self._buffers[j] = StepBuffers(sysm.n, sysm.m)
-        self._last = j
+        buf = StepBuffers(sysm.n, sysm.m)       # new arrays: a result handed out is never overwritten
         nis, status, index, (n_used, n_rejected, n_nonfinite, n_out) = compiled.ekf_step_into(
             *buf.out, self.chi, self.P, y, steer, w, *self._previous(), *(self._constants or self._compiled_constants()))
         chi, P, y_pred, innovation, Sall, used, rejected, Fz, Fz_std, alpha = buf.views
