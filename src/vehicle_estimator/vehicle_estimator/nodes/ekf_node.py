@@ -47,7 +47,7 @@ from .. import persistence
 from ..errors import ConfigError
 from ..estimator import Estimator
 from .messages import fill, message_class
-from .ros import (StartupError, check_overrides, current_scheduling, declare, executor_kind, fifo_scheduling,
+from .ros import (StartupError, check_overrides, current_scheduling, declare, fifo_scheduling,
                   main_of, reliable_qos, say, sensor_qos)
 from ..bags.errors import BagError
 from ..bags.replay import configure
@@ -56,8 +56,7 @@ from . import inputs as inp
 from .ekf_parameters import INPUT_TOPIC_PARAMS, OUTPUT_TOPIC_PARAMS, PARAMETERS
 
 NODE_NAME = 'ekf_node'
-#: rclpy's EventsExecutor: ~40 % less CPU than the SingleThreadedExecutor at 50 Hz (benchmarks/node_bench.py);
-#: VEHICLE_ESTIMATOR_EXECUTOR=single runs the node on the latter
+#: rclpy's EventsExecutor: less CPU than the SingleThreadedExecutor at 50 Hz (docs/performance.md)
 EXECUTOR = 'events'
 LEVEL_NAMES = {DiagnosticStatus.OK: 'OK', DiagnosticStatus.WARN: 'WARN', DiagnosticStatus.ERROR: 'ERROR'}
 #: latency histogram (arrival of a sample's last message -> its outputs published): bin width, bins
@@ -219,7 +218,7 @@ class EkfNode(Node):
         self.last_estimate = None
         self.step_times: deque[float] = deque(maxlen=500)      # Estimator.step
         self.proc_times: deque[float] = deque(maxlen=500)      # sample released -> outputs published
-        # arrival (DDS reception, system clock) of the message that completed a sample -> outputs published
+        # arrival (callback entry, system clock) of the message that completed a sample -> outputs published
         self.latency = LatencyHistogram()
         self._period_start = time.monotonic()
         self._period_processed = 0
@@ -272,7 +271,6 @@ class EkfNode(Node):
                                      self.T, self.input_timeout, self.mapping.time_jump, wait=p['sync_timeout'],
                                      max_samples=p['max_pending_samples'])
         self.in_qos = sensor_qos(p['input_queue_depth'], reliable=p['input_reliability'] == 'reliable')
-        self.executor_kind = executor_kind(EXECUTOR)
         self.subscriptions_: dict[str, object] = {}
         self.readers: dict[str, list] = {}
         # Without a mapping file every standard input topic is subscribed, used or not, so that a
@@ -406,17 +404,11 @@ class EkfNode(Node):
 
     # -- samples ------------------------------------------------------------------------------
     def _callback(self, topic: str):
-        """The subscription callback of ``topic``. Under the SingleThreadedExecutor it takes the
-        message info (the DDS reception time, the start of the latency); the EventsExecutor of
-        this rclpy cannot hand it over (SystemError), so there the callback's entry time is used."""
-        if self.executor_kind == 'events':
-            def on_message(msg) -> None:
-                self._on_message(topic, msg, time.time_ns())
-            return on_message
-
-        def on_message_info(msg, info) -> None:
-            self._on_message(topic, msg, info['received_timestamp'])
-        return on_message_info
+        """The subscription callback of ``topic``. The EventsExecutor of this rclpy cannot hand
+        over the message info (SystemError), so the latency starts at the callback's entry."""
+        def on_message(msg) -> None:
+            self._on_message(topic, msg, time.time_ns())
+        return on_message
 
     def _count_unused(self, topic: str):
         def on_unused(raw) -> None:           # raw CDR bytes: nothing decoded, only counted
@@ -636,7 +628,7 @@ class EkfNode(Node):
             'processing_ms_mean': f'{float(np.mean(procs)):.3f}',
             'processing_ms_max': f'{float(np.max(procs)):.3f}',
             'latency_samples': self.latency.n,
-            'latency_from': 'callback entry' if self.executor_kind == 'events' else 'DDS reception',
+            'latency_from': 'callback entry',
             'scheduling': self.scheduling,
             'jacobians': self.estimator.ekf.jacobians,
         }

@@ -113,13 +113,8 @@ def _rtprio_limit() -> str:
     return '/'.join('unlimited' if v == resource.RLIM_INFINITY else str(v) for v in (soft, hard))
 
 
-#: executors :func:`main_of` can run a node on (environment variable ``VEHICLE_ESTIMATOR_EXECUTOR`` overrides)
+#: executors :func:`main_of` can run a node on
 EXECUTORS = ('single', 'events')
-
-
-def executor_kind(default: str = 'single') -> str:
-    """The executor a node runs on: ``VEHICLE_ESTIMATOR_EXECUTOR`` when set, else ``default``."""
-    return os.environ.get('VEHICLE_ESTIMATOR_EXECUTOR') or default
 
 
 def make_executor(kind: str):
@@ -138,8 +133,7 @@ def main_of(make_node: Callable[[], Node], until: Callable[[Node], bool] | None 
     (while the context is still up, so it can publish a last message) and a clean shutdown.
     ``until`` is evaluated after every executor turn; a turn waits at most ``timeout(node)`` s
     (0.1 s by default) for work. ``executor``: ``single`` (rclpy's SingleThreadedExecutor) or
-    ``events`` (rclpy's EventsExecutor); the environment variable ``VEHICLE_ESTIMATOR_EXECUTOR``
-    overrides it.
+    ``events`` (rclpy's EventsExecutor).
 
     Exit status: 0 on a clean end, 2 when the node cannot start (``StartupError``), else the
     node's ``exit_code``. A second signal during the shutdown interrupts it.
@@ -155,11 +149,10 @@ def main_of(make_node: Callable[[], Node], until: Callable[[Node], bool] | None 
     rclpy.init(args=sys.argv if args is None else args, signal_handler_options=SignalHandlerOptions.NO)
     node = None
     rc = 0
-    kind = executor_kind(executor)
-    executor = make_executor(kind if kind in EXECUTORS else 'single')
+    if executor not in EXECUTORS:
+        raise ValueError(f'executor {executor!r}: valid executors are {", ".join(EXECUTORS)}')
+    executor = make_executor(executor)
     try:
-        if kind not in EXECUTORS:
-            raise StartupError(f'VEHICLE_ESTIMATOR_EXECUTOR={kind!r}: valid executors are {", ".join(EXECUTORS)}')
         node = make_node()
         executor.add_node(node)
         while not stop and rclpy.ok() and not (until is not None and until(node)):
