@@ -5,7 +5,7 @@ import numpy as np
 import pytest
 
 from vehicle_estimator.filters import EKFOptions, ExtendedKalmanFilter, NoiseMatrices, run_filter
-from vehicle_estimator.filters._arguments import pack_constants, unpack_constants
+from vehicle_estimator.filters._arguments import CONSTANTS, TAPE, pack_constants, unpack_constants
 from vehicle_estimator.model import FOUR_ACCELEROMETERS, ObserverSystem, SensorSet
 
 from .helpers import self_generated
@@ -132,14 +132,32 @@ def test_packed_constants_unpack_to_what_was_packed():
     ekf = ExtendedKalmanFilter(sysm, nm, sysm.initial_state(18.0), np.eye(sysm.n) * 0.01,
                                EKFOptions(T=T, gate_probability=0.99))
     ekf.freeze(np.r_[np.zeros(5, bool), True, False])
-    constants = ekf._constant_arguments()
-    C, I = pack_constants(constants)
+    by_name = ekf._constant_arguments()
+    C, I = pack_constants(by_name)
     unpacked = unpack_constants(C, I)
     unpacked = unpacked[:-1] + tuple(unpacked[-1])          # the tape's items, spread out as packed
-    assert len(unpacked) == len(constants)
+    constants = [by_name[n] for n, _ in CONSTANTS] + list(by_name['tape'])
+    assert len(unpacked) == len(constants) == len(CONSTANTS) + len(TAPE)
     for i, (a, b) in enumerate(zip(constants, unpacked)):
         np.testing.assert_array_equal(np.asarray(b), a, err_msg=f'constant {i}')
         assert np.shape(b) == np.shape(a), f'constant {i}'
+
+
+def test_the_constants_layout_is_the_compiled_signature():
+    # one layout (_arguments.CONSTANTS) for the packer, the unpacker and ekf_step's parameters
+    import inspect
+
+    from vehicle_estimator.filters import compiled
+    params = list(inspect.signature(getattr(compiled.ekf_step, 'py_func', compiled.ekf_step)).parameters)
+    first = params.index('eta_base')
+    assert params[first:] == [n for n, _ in CONSTANTS] + ['tape', 'check_prior']
+    ekf, _, _ = _filter_and_samples()
+    wrong = dict(ekf._constant_arguments())
+    wrong['corr_mode'] = 1.5                                  # a float where the layout says integer
+    with pytest.raises(ValueError, match='corr_mode'):
+        pack_constants(wrong)
+    with pytest.raises(ValueError, match='CONSTANTS'):
+        pack_constants({k: v for k, v in ekf._constant_arguments().items() if k != 'gate'})
 
 
 def test_step_takes_measurements_from_a_strided_view():

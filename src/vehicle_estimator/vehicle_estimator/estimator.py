@@ -20,6 +20,7 @@ from .filters.consistency import CONSISTENT, VERDICTS, ConsistencyMonitor
 from .filters.plausibility import InputGuard
 from .model import ObserverSystem, param_index
 from .yamlio import brief
+from .model.observer import N_BASE_STATES
 
 STATE_FIELDS = ('u', 'v', 'p', 'r', 'roll')
 #: a parameter is settled when its 1 sigma is at most this share of its value
@@ -132,7 +133,7 @@ class Estimator:
     def __init__(self, config: EstimatorConfig, noise: NoiseMatrices | None = None) -> None:
         self.config = config
         self.system = ObserverSystem(config.sensors, config.adapted_names, config.eta, config.model)
-        for i, a in enumerate(config.adapted, start=5):
+        for i, a in enumerate(config.adapted, start=N_BASE_STATES):
             self.system.lower[i] = a.lower
             self.system.upper[i] = a.upper
         nm = config.load_noise() if noise is None else config.select_noise(noise)
@@ -146,8 +147,8 @@ class Estimator:
         self.guard = InputGuard(config.filter.T, mu_g, self.system.m, config.input_limits)
         T = config.filter.T
         self.gate = None if config.adaptation_gate is None else AdaptationGate(
-            self.system.adapted, T, T * T * np.diag(nm.Q)[5:], [a.std for a in config.adapted],
-            self.system.lower[5:], self.system.upper[5:], config.adaptation_gate)
+            self.system.adapted, T, T * T * np.diag(nm.Q)[N_BASE_STATES:], [a.std for a in config.adapted],
+            self.system.lower[N_BASE_STATES:], self.system.upper[N_BASE_STATES:], config.adaptation_gate)
         #: per adapted parameter, (value, std) when it last was settled while the filter was consistent
         self.settled: dict[str, tuple[float, float]] = {}
         self.started = False
@@ -169,7 +170,7 @@ class Estimator:
             chi0[0] = u0
         for name, value in self._start_parameters.items():
             if name in self.system.adapted:
-                chi0[5 + self.system.adapted.index(name)] = value
+                chi0[N_BASE_STATES + self.system.adapted.index(name)] = value
         self.ekf.reset(chi0, self.P0)
         self.monitor.reset()
         self.guard.reset()
@@ -180,7 +181,8 @@ class Estimator:
         """The speed the filter starts at: the first sample's wheel speed, which has nothing
         before it to be held in its place (``filters.plausibility``)."""
         if not self.guard.plausible_speed(float(w)):
-            raise MeasurementError(f'inputs must be finite and plausible at the first sample: wheel speed {brief(w)} m/s')
+            raise MeasurementError(f'inputs must be finite and plausible at the first sample: wheel speed '
+                                   f'{brief(w)} m/s')
         return float(w)
 
     def set_adaptation(self, enabled: bool) -> None:
@@ -190,7 +192,7 @@ class Estimator:
     def _apply_masks(self) -> None:
         """The parameters' gains and walks as ``adapting`` and the adaptation gate have them."""
         mask = np.zeros(self.system.n, dtype=bool)
-        mask[5:] = (not self.adapting) | (self.gate is not None and self.gate.held)
+        mask[N_BASE_STATES:] = (not self.adapting) | (self.gate is not None and self.gate.held)
         self.ekf.freeze(mask)
         if self.gate is not None:
             self.ekf.hold_walk(~self.gate.walking)
@@ -202,13 +204,14 @@ class Estimator:
 
     def _gate_observe(self, chi: np.ndarray, std: np.ndarray) -> None:
         """The gate's decision at the end of a window, applied from the next sample on."""
-        d: Decision | None = None if self.gate is None else self.gate.observe(chi[:, 5:], std[:, 5:])
+        params = slice(N_BASE_STATES, None)          # the adapted parameters
+        d: Decision | None = None if self.gate is None else self.gate.observe(chi[:, params], std[:, params])
         if d is None:
             return
         if d.reverts:
             chi1, P1 = self.ekf.chi.copy(), self.ekf.P.copy()
             for i in d.reverts:
-                a, j = self.config.adapted[i], 5 + i
+                a, j = self.config.adapted[i], N_BASE_STATES + i
                 value, sd = self.settled.get(a.name, (a.initial, a.std))
                 P1[j, :] = P1[:, j] = 0.0
                 chi1[j], P1[j, j] = value, sd * sd
@@ -254,8 +257,8 @@ class Estimator:
         state_std = {k: std[:, i] for i, k in enumerate(STATE_FIELDS)} | beta_std
         return EstimateBlock(
             states=states, state_std=state_std,
-            parameters={p: r.chi[:, 5 + i] for i, p in enumerate(self.system.adapted)},
-            parameter_std={p: std[:, 5 + i] for i, p in enumerate(self.system.adapted)},
+            parameters={p: r.chi[:, N_BASE_STATES + i] for i, p in enumerate(self.system.adapted)},
+            parameter_std={p: std[:, N_BASE_STATES + i] for i, p in enumerate(self.system.adapted)},
             Fz=Fz, Fz_std=Fz_std, alpha=alpha, sensor_names=self.sensor_names, measured=Y, predicted=r.y_pred,
             innovation=r.innovation, innovation_std=np.sqrt(r.innovation_var), used=r.used, rejected=r.rejected,
             nis=r.nis, dof=r.dof, covariance=r.P, state_names=names, adapting=np.full(N, self.adapting),
@@ -289,7 +292,7 @@ class Estimator:
     def _track_settled(self, chi: np.ndarray, std: np.ndarray, verdict: np.ndarray) -> None:
         """Remember each adapted parameter's last value and std at which it was settled (1 sigma at
         most ``SETTLED_RSD`` of its value) while the filter was consistent."""
-        for i, name in enumerate(self.system.adapted, start=5):
+        for i, name in enumerate(self.system.adapted, start=N_BASE_STATES):
             ok = (verdict == CONSISTENT) & (std[:, i] <= SETTLED_RSD * np.abs(chi[:, i]))
             if ok.any():
                 k = int(np.flatnonzero(ok)[-1])
@@ -314,9 +317,9 @@ class Estimator:
             ay = read('accel_y')
             r = ay / w if math.isfinite(ay) and abs(w) > 1.0 else 0.0
         p = read('gyro_x')
-        chi[:5] = [w, 0.0, p if math.isfinite(p) else 0.0, r, 0.0]
-        P[:5, :5] *= RECOVERY_WIDEN ** 2
-        for i, a in enumerate(self.config.adapted, start=5):
+        chi[:N_BASE_STATES] = [w, 0.0, p if math.isfinite(p) else 0.0, r, 0.0]
+        P[:N_BASE_STATES, :N_BASE_STATES] *= RECOVERY_WIDEN ** 2
+        for i, a in enumerate(self.config.adapted, start=N_BASE_STATES):
             value, sd = self.settled.get(a.name, (a.initial, a.std))
             chi[i] = value
             P[i, i] = sd * sd
@@ -338,7 +341,7 @@ class Estimator:
     def _h(self, chi: np.ndarray) -> np.ndarray:
         """The CoG height at states (N, n): adapted or configured."""
         if 'h' in self.system.adapted:
-            return chi[:, 5 + self.system.adapted.index('h')]
+            return chi[:, N_BASE_STATES + self.system.adapted.index('h')]
         return np.full(len(chi), self.system.eta[param_index('h')])
 
     def _loads(self, res: StepResult, inputs: np.ndarray, with_std: bool):
@@ -349,7 +352,7 @@ class Estimator:
             out = self.system.outputs(chi, inputs)
             return out.Fz, np.full(4, np.nan), out.alpha
         s = self.system
-        return compiled.loads(chi, float(inputs[0]), float(inputs[1]), P, s.eta, s.adapted_index, s._opt, s._sens,
+        return compiled.loads(chi, float(inputs[0]), float(inputs[1]), P, s.eta, s.adapted_index, s.opt, s.sens,
                               compiled.tape_argument(s, self.config.filter.jacobian))
 
     def _estimate(self, res: StepResult, y: np.ndarray, inputs: np.ndarray, with_load_std: bool) -> Estimate:
@@ -363,8 +366,8 @@ class Estimator:
         states.update((k, float(v[0])) for k, v in beta.items())
         state_std.update((k, float(v[0])) for k, v in beta_std.items())
         Fz, Fz_std, alpha = self._loads(res, inputs, with_load_std)
-        params = dict(zip(self.system.adapted, x[5:]))
-        pstd = dict(zip(self.system.adapted, std[5:]))
+        params = dict(zip(self.system.adapted, x[N_BASE_STATES:]))
+        pstd = dict(zip(self.system.adapted, std[N_BASE_STATES:]))
         return Estimate(states=states, state_std=state_std, parameters=params, parameter_std=pstd,
                         Fz=Fz, Fz_std=Fz_std, alpha=alpha, sensor_names=self.sensor_names, measured=y,
                         predicted=res.y_pred, innovation=res.innovation,

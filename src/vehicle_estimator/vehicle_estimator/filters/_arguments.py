@@ -16,7 +16,8 @@ buffers of one ``ekf_step_into`` and the views of them that ``ExtendedKalmanFilt
 from __future__ import annotations
 
 import math
-from collections.abc import Sequence
+from collections.abc import Mapping
+from typing import Any
 
 import numpy as np
 
@@ -31,18 +32,39 @@ else:           # plain Python (``_numba_cache``): the numpy views of ``_view`` 
         return func
 
 
-def pack_constants(constants: Sequence) -> tuple[np.ndarray, np.ndarray]:
-    """``ekf_step``'s arguments after (chi, P, y, steer, w), the tape's items spread out, as
+#: The constants of ``compiled.ekf_step`` after the sample's own arguments, in the order of its
+#: signature, with their kind: ``f``/``i`` (in the float or the integer/boolean buffer) and
+#: ``v``/``m``/``s`` (vector, matrix, number). ``pack_constants`` packs by it, ``unpack_constants``
+#: is generated from it, and test_compiled checks the signature against it.
+CONSTANTS = (('eta_base', 'fv'), ('adapted', 'iv'), ('opt', 'fv'), ('sens', 'fm'), ('Q', 'fm'), ('R', 'fm'),
+             ('S', 'fm'), ('T', 'fs'), ('frozen', 'iv'), ('plo', 'fv'), ('phi', 'fv'), ('lower', 'fv'),
+             ('upper', 'fv'), ('corr_mode', 'is'), ('gate', 'fs'), ('max_step_rho', 'fs'), ('max_sub', 'is'),
+             ('p_max', 'fs'), ('limits', 'fv'), ('SRinv_all', 'fm'), ('Qdec_all', 'fm'), ('method', 'is'),
+             ('input_rule', 'is'))
+#: ``ekf_step``'s last constant, the tape (``compiled.tape_argument``), item by item
+TAPE = (('code', 'im'), ('const', 'fv'), ('outputs', 'im'), ('cols', 'iv'), ('start', 'is'), ('V', 'fv'),
+        ('D', 'fm'), ('native', 'is'))
+
+
+def pack_constants(constants: Mapping[str, Any]) -> tuple[np.ndarray, np.ndarray]:
+    """The constants of ``ekf_step`` by name (``CONSTANTS``, then ``tape``: the tape's items), as
     (C, I): the float arrays and numbers in C, the integer and boolean ones in I, which begins
     with a table of (offset, rows, columns), a row per constant, in its buffer."""
-    table = np.zeros((len(constants), 3), np.int64)
+    names = [n for n, _ in CONSTANTS]
+    if list(constants) != names + ['tape']:
+        raise ValueError(f'constants {list(constants)}: expected {names + ["tape"]} (CONSTANTS)')
+    items = [constants[n] for n in names] + list(constants['tape'])
+    kinds = [k for _, k in CONSTANTS + TAPE]
+    table = np.zeros((len(items), 3), np.int64)
     floats: list[np.ndarray] = []
     ints: list[np.ndarray] = [table.ravel()]
     offsets = [0, table.size]
-    for i, a in enumerate(constants):
+    for i, (a, kind) in enumerate(zip(items, kinds)):
         a = np.atleast_1d(np.asarray(a))
-        rows, cols = (a.shape[0], 1) if a.ndim == 1 else a.shape
         b = 0 if a.dtype.kind == 'f' else 1
+        if b != (kind[0] == 'i') or a.ndim != (2 if kind[1] == 'm' else 1):
+            raise ValueError(f'constant {i} ({(CONSTANTS + TAPE)[i][0]}): {a.dtype} {a.shape} is not of kind {kind}')
+        rows, cols = (a.shape[0], 1) if a.ndim == 1 else a.shape
         table[i] = offsets[b], rows, cols
         offsets[b] += a.size
         (floats, ints)[b].append(a.ravel().astype(float if b == 0 else np.int64))
@@ -86,16 +108,26 @@ def _matrix(buf, table, i):
     return _view(buf, table[3 * i], (table[3 * i + 1], table[3 * i + 2]))
 
 
-@register_jitable
-def unpack_constants(C, I):
-    """The arguments of ``ekf_step`` after (chi, P, y, steer, w), out of ``pack_constants``."""
-    tape = (_matrix(I, I, 23), _vector(C, I, 24), _matrix(I, I, 25), _vector(I, I, 26), I[I[3 * 27]],
-            _vector(C, I, 28), _matrix(C, I, 29), I[I[3 * 30]])
-    return (_vector(C, I, 0), _vector(I, I, 1), _vector(C, I, 2), _matrix(C, I, 3), _matrix(C, I, 4),
-            _matrix(C, I, 5), _matrix(C, I, 6), C[I[3 * 7]], _vector(I, I, 8), _vector(C, I, 9),
-            _vector(C, I, 10), _vector(C, I, 11), _vector(C, I, 12), I[I[3 * 13]], C[I[3 * 14]],
-            C[I[3 * 15]], I[I[3 * 16]], C[I[3 * 17]], _vector(C, I, 18), _matrix(C, I, 19),
-            _matrix(C, I, 20), I[I[3 * 21]], I[I[3 * 22]], tape)
+def _unpacker_source() -> str:
+    """``unpack_constants`` as source, one view or number per entry of CONSTANTS and TAPE."""
+    def item(i: int, kind: str) -> str:
+        buf = 'C' if kind[0] == 'f' else 'I'
+        return f'{buf}[I[{3 * i}]]' if kind[1] == 's' else f'_{"vector" if kind[1] == "v" else "matrix"}({buf}, I, {i})'
+    n = len(CONSTANTS)
+    rest = ', '.join(item(i, k) for i, (_, k) in enumerate(CONSTANTS))
+    tape = ', '.join(item(n + j, k) for j, (_, k) in enumerate(TAPE))
+    return (f'def unpack_constants(C, I):\n'
+            f'    """The constants of ``ekf_step`` (CONSTANTS, then the tape), out of ``pack_constants``."""\n'
+            f'    return ({rest}, ({tape}))\n')
+
+
+def _unpacker():
+    namespace = {'_vector': _vector, '_matrix': _matrix}
+    exec(compile(_unpacker_source(), f'{__name__}.unpack_constants', 'exec'), namespace)    # noqa: S102
+    return register_jitable(namespace['unpack_constants'])
+
+
+unpack_constants = _unpacker()
 
 
 def step_buffers(n: int, m: int) -> tuple[np.ndarray, np.ndarray]:

@@ -17,6 +17,7 @@ from ._arguments import out_views, unpack_constants
 from ._linalg import cho_solve, cholesky, gather, matmul, sandwich
 from .propagation import propagate_state, substeps, transition
 from .jacobian import COMPLEX_STEP
+from ..model.observer import N_BASE_STATES
 
 # status codes of ekf_step / health
 OK, INNOVATION_NOT_PD, NON_FINITE, NON_POSITIVE_VARIANCE, EXPLODED, OUT_OF_BOUNDS, P_NOT_PD = range(7)
@@ -213,8 +214,8 @@ def ekf_step(chi, P, y, steer, w, prev_y, prev_used, prev_steer, prev_w, propaga
         chi, P = _propagation(chi, P, prev_y, prev_used, prev_steer, prev_w, steer, w, eta_base, adapted, opt, sens,
                               Q, R, S, T, frozen, corr_mode, max_step_rho, max_sub, SRinv_all, Qdec_all, method,
                               input_rule, tape)
-        for i in range(5, n):
-            chi[i] = min(max(chi[i], plo[i - 5]), phi[i - 5])
+        for i in range(N_BASE_STATES, n):
+            chi[i] = min(max(chi[i], plo[i - N_BASE_STATES]), phi[i - N_BASE_STATES])
         st, ix = health(chi, P, lower, upper, p_max)
     if st != OK:
         return chi, P, np.full(m, np.nan), innov, np.full((m, m), np.nan), used, rejected, 0.0, st, ix, loads, counts
@@ -273,8 +274,8 @@ def ekf_step(chi, P, y, steer, w, prev_y, prev_used, prev_steer, prev_w, propaga
         sol = cho_solve(Ls, ev.reshape(nused, 1))
         for a in range(nused):
             nis += ev[a] * sol[a, 0]
-        for i in range(5, n):
-            chi[i] = min(max(chi[i], plo[i - 5]), phi[i - 5])
+        for i in range(N_BASE_STATES, n):
+            chi[i] = min(max(chi[i], plo[i - N_BASE_STATES]), phi[i - N_BASE_STATES])
     st, ix = health(chi, P, lower, upper, p_max)
     if st == OK:                            # the tyre loads at chi_k(+), with their std from P_k(+)
         _, _, _, _, Fz, JFz, alpha = linearise(chi, steer, w, eta_base, adapted, opt, sens, tape)

@@ -31,6 +31,7 @@ from ._arguments import StepBuffers, pack_constants
 from .errors import FilterDivergedError, MeasurementError, NoiseMatrixError
 from .jacobian import METHODS
 from .noise import NoiseMatrices
+from ..model.observer import N_BASE_STATES
 
 
 class System(Protocol):
@@ -170,20 +171,20 @@ class ExtendedKalmanFilter:
                                    f'{self.options.T} s')
         self.noise = noise
         self.Q, self.R, self.S = noise.Q, noise.R, noise.S
-        self.walk_held = np.zeros(system.n - 5, dtype=bool)
+        self.walk_held = np.zeros(system.n - N_BASE_STATES, dtype=bool)
         self._jac = METHODS['complex_step' if self.options.jacobian == 'forward' else self.options.jacobian]
         self._gate = (None if self.options.gate_probability is None
                       else float(chi2.ppf(self.options.gate_probability, 1)))
         n = system.n
-        self._lower = np.maximum(system.lower, np.r_[self.options.state_lower, np.full(n - 5, -np.inf)])
-        self._upper = np.minimum(system.upper, np.r_[self.options.state_upper, np.full(n - 5, np.inf)])
+        self._lower = np.maximum(system.lower, np.r_[self.options.state_lower, np.full(n - N_BASE_STATES, -np.inf)])
+        self._upper = np.minimum(system.upper, np.r_[self.options.state_upper, np.full(n - N_BASE_STATES, np.inf)])
         self.frozen = np.zeros(n, dtype=bool)
         self._constants = None     # of the compiled sample, packed on first use (_compiled_constants)
         self.chi0 = np.array(chi0, dtype=float)
         self.P0 = np.array(P0, dtype=float)
         opt = self.options
         self._compiled = (opt.backend == 'auto' and opt.jacobian in ('forward', 'complex_step')
-                          and all(hasattr(system, a) for a in ('eta', 'adapted_index', '_opt', '_sens', 'tape')))
+                          and all(hasattr(system, a) for a in ('eta', 'adapted_index', 'opt', 'sens', 'tape')))
         self._corr_code = {'none': compiled.CORR_NONE, 'full': compiled.CORR_FULL,
                            'paper': compiled.CORR_PAPER}[opt.correlation]
         if self.chi0.shape != (n,) or self.P0.shape != (n, n):
@@ -239,7 +240,7 @@ class ExtendedKalmanFilter:
         if np.array_equal(mask, self.walk_held):
             return
         self.walk_held = mask.copy()
-        idx = 5 + np.flatnonzero(mask)
+        idx = N_BASE_STATES + np.flatnonzero(mask)
         self.Q, self.S = self.noise.Q.copy(), self.noise.S.copy()
         self.Q[idx, :] = 0.0
         self.Q[:, idx] = 0.0
@@ -277,8 +278,8 @@ class ExtendedKalmanFilter:
         return f'reset to last good state: {reason}'
 
     def _clip_parameters(self) -> None:
-        lo, hi = self.system.lower[5:], self.system.upper[5:]
-        self.chi[5:] = np.clip(self.chi[5:], lo, hi)
+        lo, hi = self.system.lower[N_BASE_STATES:], self.system.upper[N_BASE_STATES:]
+        self.chi[N_BASE_STATES:] = np.clip(self.chi[N_BASE_STATES:], lo, hi)
 
     def _linearise(self, chi: np.ndarray, inputs: np.ndarray):
         lin = None
@@ -467,17 +468,18 @@ class ExtendedKalmanFilter:
             return np.full(self.system.m, np.inf)
         return np.asarray(limits, dtype=float)
 
-    def _constant_arguments(self) -> tuple:
-        """The arguments of ``compiled.ekf_step`` after (chi, P, y, steer, w) and the previous
-        sample, the tape's items spread out."""
+    def _constant_arguments(self) -> dict:
+        """The constants of ``compiled.ekf_step`` by name (``_arguments.CONSTANTS``, then the tape)."""
         o, sysm = self.options, self.system
         SRinv, Qdec = compiled.decorrelation(self.Q, self.R, self.S)
         SRinv[self.frozen] = 0.0
-        return (sysm.eta, sysm.adapted_index, sysm._opt, sysm._sens, self.Q, self.R, self.S, o.T, self.frozen,
-                sysm.lower[5:], sysm.upper[5:], self._lower, self._upper, self._corr_code, self._gate or 0.0,
-                o.max_step_rho, o.max_substeps, o.p_max, self._limits(), SRinv, Qdec,
-                propagation.METHODS[o.discretisation], propagation.INPUTS[o.inputs],
-                *compiled.tape_argument(sysm, o.jacobian))
+        return dict(eta_base=sysm.eta, adapted=sysm.adapted_index, opt=sysm.opt, sens=sysm.sens, Q=self.Q, R=self.R,
+                    S=self.S, T=o.T, frozen=self.frozen, plo=sysm.lower[N_BASE_STATES:],
+                    phi=sysm.upper[N_BASE_STATES:], lower=self._lower, upper=self._upper, corr_mode=self._corr_code,
+                    gate=self._gate or 0.0, max_step_rho=o.max_step_rho, max_sub=o.max_substeps, p_max=o.p_max,
+                    limits=self._limits(), SRinv_all=SRinv, Qdec_all=Qdec,
+                    method=propagation.METHODS[o.discretisation], input_rule=propagation.INPUTS[o.inputs],
+                    tape=compiled.tape_argument(sysm, o.jacobian))
 
     def _previous(self) -> tuple:
         """The previous sample as ``compiled.ekf_step`` takes it: (y, used, steer, w, propagate)."""

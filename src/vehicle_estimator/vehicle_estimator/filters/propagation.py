@@ -130,7 +130,7 @@ def simulate(system, chi0: np.ndarray, inputs: np.ndarray, options, noise=None) 
     from .compiled import linearise, tape_argument    # compiled imports this module
     rule = (options.T, METHODS[options.discretisation], INPUTS[options.inputs])
     tape = tape_argument(system, 'forward')
-    args = (system.eta, system.adapted_index, system._opt, system._sens)
+    args = (system.eta, system.adapted_index, system.opt, system.sens)
     X = np.empty((len(inputs), system.n))
     chi = np.array(chi0, dtype=float)
     for k in range(len(inputs)):

@@ -87,8 +87,8 @@ def ekf_residuals(run: ReferenceRun, system: ObserverSystem, options: EKFOptions
     _, h = system.evaluate(chi.T, run.inputs.T)
     omega = model_errors(np.ascontiguousarray(chi), np.ascontiguousarray(run.inputs), run.T,
                          propagation.METHODS[options.discretisation], propagation.INPUTS[options.inputs],
-                         options.max_step_rho, options.max_substeps, system.eta, system.adapted_index, system._opt,
-                         system._sens, tape_argument(system, 'forward'))     # (N - 1, n), parameter rows: rates
+                         options.max_step_rho, options.max_substeps, system.eta, system.adapted_index, system.opt,
+                         system.sens, tape_argument(system, 'forward'))     # (N - 1, n), parameter rows: rates
     v = (y - h.T)[:-1]                                             # v_k with omega_k over [t_k, t_k+1]
     if not (np.all(np.isfinite(omega)) and np.all(np.isfinite(v))):
         raise ReferenceRunError('non-finite residuals: check the sensor channels of the reference run')

@@ -21,6 +21,8 @@ from . import kernel
 from .parameters import PARAM_NAMES
 
 STATE_NAMES: tuple[str, ...] = ('u', 'v', 'p', 'r', 'roll')
+#: the vehicle states before the adapted parameters in every state vector (chi[N_BASE_STATES:] = eta_a)
+N_BASE_STATES = len(STATE_NAMES)
 WHEELS: tuple[str, ...] = ('fl', 'fr', 'rl', 'rr')
 #: REP-103 <-> SAE sign of each state (the frames differ by a rotation of pi about x).
 STATE_SIGN = np.array([1.0, -1.0, 1.0, -1.0, 1.0])

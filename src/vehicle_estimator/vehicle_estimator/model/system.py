@@ -17,6 +17,7 @@ from .observer import STATE_NAMES, ModelOptions
 from .parameters import PARAM_NAMES, SPECS, default_parameters, param_index
 from .sensors import SensorSet
 from .tape import Tape, record, tape_linearise
+from .observer import N_BASE_STATES
 
 INPUT_NAMES: tuple[str, ...] = ('steer', 'w')
 
@@ -50,8 +51,8 @@ class ObserverSystem:
         self.state_names: tuple[str, ...] = STATE_NAMES + self.adapted
         self.n = len(self.state_names)
         self.m = len(sensors)
-        self.lower = np.concatenate([np.full(5, -np.inf), [SPECS[n].lower for n in self.adapted]])
-        self.upper = np.concatenate([np.full(5, np.inf), [SPECS[n].upper for n in self.adapted]])
+        self.lower = np.concatenate([np.full(N_BASE_STATES, -np.inf), [SPECS[n].lower for n in self.adapted]])
+        self.upper = np.concatenate([np.full(N_BASE_STATES, np.inf), [SPECS[n].upper for n in self.adapted]])
         if ('h' in self.adapted and self.options.h_geometry == 'fixed_roll_centres'
                 and ('hf' in self.adapted or 'hr' in self.adapted)):
             raise ValueError("adapting h with hf or hr needs ModelOptions(h_geometry='paper')")
@@ -62,6 +63,16 @@ class ObserverSystem:
         self._opt = self.options.vector(sensors.accelerometer_model == 'paper')
         self._sens = sensors.table()
         self._tape: Tape | None = None
+
+    @property
+    def opt(self) -> np.ndarray:
+        """The model options as the compiled kernel takes them (``ModelOptions.vector``)."""
+        return self._opt
+
+    @property
+    def sens(self) -> np.ndarray:
+        """The sensor table as the compiled kernel takes it (``SensorSet.table``)."""
+        return self._sens
 
     @property
     def tape(self) -> Tape:
@@ -81,7 +92,7 @@ class ObserverSystem:
     def initial_state(self, u0: float, eta_a0: Sequence[float] | None = None) -> np.ndarray:
         chi = np.zeros(self.n)
         chi[0] = u0
-        chi[5:] = self.eta[self.adapted_index] if eta_a0 is None else eta_a0
+        chi[N_BASE_STATES:] = self.eta[self.adapted_index] if eta_a0 is None else eta_a0
         return chi
 
     def parameters_of(self, chi: np.ndarray) -> np.ndarray:
@@ -109,4 +120,4 @@ class ObserverSystem:
     def outputs(self, chi: np.ndarray, inputs: np.ndarray) -> SystemOutputs:
         """Derivatives, sensors and tyre quantities at extended state(s) (REP-103)."""
         chidot, y, Fz, alpha, Ftx, Fty = self._batch(chi, inputs)
-        return SystemOutputs(xdot=chidot[:5], y=y, Fz=Fz, alpha=-alpha, Fy=-Fty, Fx=Ftx)
+        return SystemOutputs(xdot=chidot[:N_BASE_STATES], y=y, Fz=Fz, alpha=-alpha, Fy=-Fty, Fx=Ftx)
