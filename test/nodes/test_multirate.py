@@ -13,7 +13,6 @@ from __future__ import annotations
 
 import math
 import signal
-import time
 from pathlib import Path
 from types import SimpleNamespace
 
@@ -24,6 +23,8 @@ import yaml
 from vehicle_estimator import bags
 from vehicle_estimator import interface as I
 from vehicle_estimator.nodes.launch import NodeProcess
+
+from .reference import spin_until
 
 pytestmark = [pytest.mark.ros, pytest.mark.filterwarnings('ignore::DeprecationWarning:lark')]
 
@@ -152,17 +153,9 @@ class Observer:
                                                         values={kv.key: kv.value for kv in st.values}))
 
     def spin_until(self, cond, what, procs, timeout=TIMEOUT):
-        deadline = time.monotonic() + timeout
-        while not cond():
-            for p in procs:
-                if p.poll() not in (None, 0):
-                    pytest.fail(f'{p.name} exited with {p.poll()} while {what}:\n{p.output()[-3000:]}')
-            if time.monotonic() > deadline:
-                logs = '\n'.join(f'--- {p.name}:\n{p.output()[-2500:]}' for p in procs)
-                last = self.diagnostics[-1].values if self.diagnostics else {}
-                pytest.fail(f'timed out after {timeout} s: {what}\nreceived '
-                            f'{ {k: len(v) for k, v in self.received.items()} }\nlast diagnostics {last}\n{logs}')
-            self.executor.spin_once(timeout_sec=0.02)
+        spin_until(self.executor, cond, what, procs, timeout, lambda: (
+            f'received { {t: len(v) for t, v in self.received.items()} }\n'
+            f'last diagnostics {self.diagnostics[-1].values if self.diagnostics else {}}'))
 
     def close(self):
         self.executor.shutdown()

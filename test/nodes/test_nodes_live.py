@@ -26,7 +26,7 @@ from vehicle_estimator import config as estimator_config
 from vehicle_estimator import interface as I
 from vehicle_estimator.estimator import Estimator
 from vehicle_estimator.nodes.launch import NodeProcess
-from .reference import sample_inputs
+from .reference import sample_inputs, spin_until
 
 pytestmark = [pytest.mark.ros, pytest.mark.filterwarnings('ignore::DeprecationWarning:lark')]
 
@@ -122,17 +122,9 @@ class Observer:
         return int(self.diagnostics[-1].values['samples_processed']) if self.diagnostics else -1
 
     def spin_until(self, cond, what, procs=(), timeout=TIMEOUT):
-        deadline = time.monotonic() + timeout
-        while not cond():
-            for p in procs:
-                if p.poll() not in (None, 0):
-                    pytest.fail(f'{p.name} exited with {p.poll()} while {what}:\n{p.output()[-3000:]}')
-            if time.monotonic() > deadline:
-                logs = '\n'.join(f'--- {p.name}:\n{p.output()[-2000:]}' for p in procs)
-                counts = {t: len(v) for t, v in self.received.items()}
-                last = self.diagnostics[-1].values if self.diagnostics else {}
-                pytest.fail(f'timed out after {timeout} s: {what}\nreceived {counts}\nlast diagnostics {last}\n{logs}')
-            self.executor.spin_once(timeout_sec=0.02)
+        spin_until(self.executor, cond, what, procs, timeout, lambda: (
+            f'received { {t: len(v) for t, v in self.received.items()} }\n'
+            f'last diagnostics {self.diagnostics[-1].values if self.diagnostics else {}}'))
 
     def close(self):
         self.executor.shutdown()

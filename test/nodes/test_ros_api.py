@@ -11,17 +11,9 @@ import yaml
 from vehicle_estimator.nodes import ekf_parameters as EP
 from vehicle_estimator.nodes.launch import node_parameters
 
+from ..ros.test_launch_files import flatten
+
 ROOT = Path(__file__).resolve().parents[2]
-
-
-def flatten(d, prefix=''):
-    out = {}
-    for k, v in d.items():
-        if isinstance(v, dict):
-            out.update(flatten(v, f'{prefix}{k}.'))
-        else:
-            out[f'{prefix}{k}'] = v
-    return out
 
 
 def test_the_ros_api_page_is_generated_from_the_declarations():
