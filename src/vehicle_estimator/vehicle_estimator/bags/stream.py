@@ -26,7 +26,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from .timeline import STEP_TOLERANCE, OrderStats, front_wheels, order_rule, sample_hold, sample_window
+from .timeline import STEP_TOLERANCE, OrderStats, front_wheels, hold_index, order_rule, pick, window_index
 
 INF = np.iinfo(np.int64).max
 NEG = np.iinfo(np.int64).min
@@ -269,9 +269,13 @@ class StreamTimeline:
                     vals[name] = np.full(K, np.nan)
                 continue
             cs, cv = piece.arrays()
+            index = {}                     # per rule, once for the topic's channels
             for name in tp.channels:
-                vals[name] = (sample_hold(cs, cv[name], steps, self.timeout_ns) if self.rules[name] == 'hold'
-                              else sample_window(cs, cv[name], steps, self.T_ns, prev0=prev0))
+                rule = self.rules[name]
+                if rule not in index:
+                    index[rule] = (hold_index(cs, steps, self.timeout_ns) if rule == 'hold'
+                                   else window_index(cs, steps, self.T_ns, prev0=prev0))
+                vals[name] = pick(cv[name], index[rule])
             piece.drop_before(int(steps[-1]))
         steer = vals.get('steer', np.full(K, np.nan))
         if 'w.direct' in vals:

@@ -125,13 +125,12 @@ def decimate(stamps: np.ndarray, T_ns: int) -> np.ndarray:
     return np.asarray(out, dtype=np.int64)
 
 
-def sample_window(stamps: np.ndarray, values: np.ndarray, steps: np.ndarray, T_ns: int,
-                  prev0: int | None = None) -> np.ndarray:
-    """Newest sample in (previous step, step]; NaN where there is none. The step before the
-    first is ``prev0`` (a step released earlier), else one period T before it."""
-    out = np.full(len(steps), np.nan)
+def window_index(stamps: np.ndarray, steps: np.ndarray, T_ns: int, prev0: int | None = None
+                 ) -> tuple[np.ndarray, np.ndarray]:
+    """(index, found) of the newest sample in (previous step, step] of each step. The step before
+    the first is ``prev0`` (a step released earlier), else one period T before it."""
     if len(stamps) == 0 or len(steps) == 0:
-        return out
+        return np.zeros(len(steps), np.int64), np.zeros(len(steps), bool)
     j = np.searchsorted(stamps, steps, side='right') - 1
     prev = np.empty_like(steps)
     prev[0] = steps[0] - T_ns if prev0 is None else prev0
@@ -139,21 +138,37 @@ def sample_window(stamps: np.ndarray, values: np.ndarray, steps: np.ndarray, T_n
     ok = j >= 0
     jj = np.where(ok, j, 0)
     ok &= stamps[jj] > prev
-    out[ok] = values[jj[ok]]
-    return out
+    return jj, ok
 
 
-def sample_hold(stamps: np.ndarray, values: np.ndarray, steps: np.ndarray, timeout_ns: int) -> np.ndarray:
-    """Newest sample at or before each step, NaN when none or older than ``timeout_ns``."""
-    out = np.full(len(steps), np.nan)
+def hold_index(stamps: np.ndarray, steps: np.ndarray, timeout_ns: int) -> tuple[np.ndarray, np.ndarray]:
+    """(index, found) of the newest sample at or before each step, not older than ``timeout_ns``."""
     if len(stamps) == 0 or len(steps) == 0:
-        return out
+        return np.zeros(len(steps), np.int64), np.zeros(len(steps), bool)
     j = np.searchsorted(stamps, steps, side='right') - 1
     ok = j >= 0
     jj = np.where(ok, j, 0)
     ok &= (steps - stamps[jj]) <= timeout_ns
+    return jj, ok
+
+
+def pick(values: np.ndarray, index: tuple[np.ndarray, np.ndarray]) -> np.ndarray:
+    """``values`` at the found indices, NaN where none was found."""
+    jj, ok = index
+    out = np.full(len(jj), np.nan)
     out[ok] = values[jj[ok]]
     return out
+
+
+def sample_window(stamps: np.ndarray, values: np.ndarray, steps: np.ndarray, T_ns: int,
+                  prev0: int | None = None) -> np.ndarray:
+    """Newest sample in (previous step, step]; NaN where there is none (``window_index``)."""
+    return pick(values, window_index(stamps, steps, T_ns, prev0))
+
+
+def sample_hold(stamps: np.ndarray, values: np.ndarray, steps: np.ndarray, timeout_ns: int) -> np.ndarray:
+    """Newest sample at or before each step, NaN when none or older than ``timeout_ns``."""
+    return pick(values, hold_index(stamps, steps, timeout_ns))
 
 
 def front_wheels(fl: np.ndarray, fr: np.ndarray) -> np.ndarray:
