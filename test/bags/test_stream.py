@@ -383,3 +383,20 @@ def test_live_timeline_waits_at_most_wait_and_counts_what_comes_late():
     assert set(mine) <= set(ref) and len(ref) - len(mine) == 3     # three more before the first steering
     assert all(mine[k][0] == ref[k][0] for k in mine)               # the IMU's windows: the same
     assert sum(mine[k][1] != ref[k][1] for k in mine) > 100          # steering: an older value held
+
+
+def test_live_timeline_restart_takes_the_stream_from_the_start_again():
+    """After ``restart`` (the node's ~/reset) the same stream from its first stamp makes the same
+    steps as the first time, not a time jump; the counts go on."""
+    msgs = multirate(n=100)
+    tl, first, _ = feed_live(msgs, wait=0.1)
+    n_messages = tl.live.messages
+    tl.restart()
+    again = []
+    for t_ns, topic, stamp, vals in msgs:
+        again += tl.add(topic, stamp, vals, 10.0 + t_ns / 1e9)
+    again += tl.finish()
+    assert [b.segment for b in again] == [0] * len(again)
+    np.testing.assert_array_equal(concat(again), concat(first))
+    np.testing.assert_array_equal(concat(again, 'input.steer'), concat(first, 'input.steer'))
+    assert tl.live.messages == 2 * n_messages and tl.order_stats['imu'].jumps == 0

@@ -7,7 +7,7 @@ in this process is the reference: same stamps and inputs, so the node's estimate
 same numbers.
 
 The inputs go reliably here (``reliable_inputs``, ``input_reliability: reliable``, history for
-the whole run, a sync timeout longer than Fast DDS's 3 s heartbeat that triggers repairs): the
+the whole run on both sides (``input_queue_depth``), a sync timeout longer than Fast DDS's 3 s heartbeat that triggers repairs): the
 default sensor-data QoS is best effort, which on a starved CPU (a busy 2-core CI machine, 5x real
 time) loses samples, and this test checks the nodes, not the transport. ``make demo`` runs the
 default QoS live.
@@ -132,7 +132,7 @@ class Observer:
 
 
 EKF_ARGS = ['--params-file', str(EKF_PARAMS), '-p', 'use_sim_time:=true', '-p', 'input_reliability:=reliable',
-            '-p', 'sync_timeout:=5.0', '-p', 'topic_timeout:=10.0']
+            '-p', 'input_queue_depth:=1000', '-p', 'sync_timeout:=5.0', '-p', 'topic_timeout:=10.0']
 
 
 def sim_args(*extra):

@@ -40,13 +40,12 @@ NODE_KWARGS = {'executable', 'package', 'name', 'namespace', 'exec_name', 'param
 
 # -- what the packages provide (static) ----------------------------------------------------------
 def console_scripts(package: str) -> dict[str, str]:
-    """``name -> module:function`` of the package's setup.py ``console_scripts``."""
-    tree = ast.parse((PACKAGES[package] / 'setup.py').read_text())
-    for node in ast.walk(tree):
-        if isinstance(node, ast.keyword) and node.arg == 'entry_points':
-            entry_points = ast.literal_eval(node.value)
-            return dict(tuple(part.strip() for part in e.split('=', 1)) for e in entry_points['console_scripts'])
-    raise AssertionError(f'{package}/setup.py has no entry_points')
+    """``name -> module:function`` of the package's console scripts (``[project.scripts]`` of its
+    pyproject.toml, which setuptools reads for pip and colcon alike)."""
+    import tomllib
+    scripts = tomllib.loads((PACKAGES[package] / 'pyproject.toml').read_text()).get('project', {}).get('scripts')
+    assert scripts, f'{package}/pyproject.toml has no [project.scripts]'
+    return dict(scripts)
 
 
 def module_source(package: str, executable: str) -> Path:

@@ -371,6 +371,7 @@ class LiveTimeline(StreamTimeline):
     def __init__(self, channels: Mapping[str, tuple[str, str]], topics: Iterable[str], step_topic: str, T: float,
                  input_timeout: float, time_jump: float, wait: float, max_samples: int = 5000) -> None:
         super().__init__(channels, topics, step_topic, T, input_timeout, time_jump)
+        self._args = (channels, tuple(topics), step_topic, T, input_timeout, time_jump)
         self.wait = float(wait)
         self.max_samples = int(max_samples)
         self.live = LiveCounters(waited_for={t: 0 for t in self.topics})
@@ -378,6 +379,18 @@ class LiveTimeline(StreamTimeline):
         self.closed = SegmentStats(-1)         # totals of the closed segments
         self.recent: deque[int] = deque(maxlen=250)           # the last steps released (ns)
         self._arrivals: deque[tuple[int, int, float]] = deque()   # step-topic messages: (piece, time, received)
+
+    def restart(self) -> None:
+        """Forget every sample and step (``~/reset``: what comes next starts afresh, a replay from
+        the start included); the counts are kept."""
+        live, totals, released = self.live, self.stats(), self.released_steps
+        old = self.topics
+        StreamTimeline.__init__(self, *self._args)
+        self.live, self.closed, self.released_steps = live, totals, released
+        for name, tp in self.topics.items():
+            tp.stats, tp.read = old[name].stats, old[name].read
+        self.recent.clear()
+        self._arrivals.clear()
 
     def add(self, topic: str, stamp: int, values: Mapping[str, float], now: float) -> list[StepBlock]:
         """One message of ``topic`` (its channels' values) received at ``now`` (s, monotonic)."""

@@ -349,6 +349,8 @@ class EkfNode(Node):
     def _reset(self, reason: str) -> None:
         self.estimator.reset()
         self.start_parameters = {}
+        self.timeline.restart()
+        self.segment = None
         self.last_stamp = None
         self.last_publish_stamp = None
         self._count_reset(reason)
