@@ -146,56 +146,52 @@ def _load(F, S, tan_a, kappa, lean, Fz0, pv, cd, sd, mx, my, mz, rear):
     return target - F, fx, fy, hx, hy
 
 
-@njit(cache=True)
-def rhs(x, pv, steer, Tdem, xd, aux, wk):
-    """State derivative ``xd`` and auxiliary outputs ``aux`` (``wk``: scratch, >= 40)."""
+# The right-hand side in its subsystems (docs/source_model.md, "Equations"). Helpers that take
+# only numbers are inlined by numba (inline='always'); array arguments are passed only to the
+# stages that loop over the corners once per evaluation and to the wheel-load solution, because
+# every inlined array argument costs a reference-count pair where it is used.
+@njit(cache=True, inline='always')
+def _corner_layout(i, b, c, tf, tr, hrc_f, hrc_r, sv_f, sv_r):
+    """Where corner i (fl, fr, rl, rr) sits and how its linkage moves ("Independent
+    suspension"): (side s_i, x_i, y_i, k_i = 2 h_rc / t, e_i)."""
+    side = 1.0 if (i % 2) == 0 else -1.0
+    if i < 2:
+        xi = b
+        t = tf
+        hrc = hrc_f
+        e = sv_f
+    else:
+        xi = -c
+        t = tr
+        hrc = hrc_r
+        e = -sv_r
+    yi = 0.5 * side * t
+    klat = 2.0 * hrc / t
+    return side, xi, yi, klat, e
+
+
+@njit(cache=True, inline='always')
+def _suspension_kinematics(x, pv, R20, R21, R22, wk):
+    """Pass 1, "Independent suspension": at each corner the compression d_i that keeps the
+    contact patch on the road, its rate d'_i = -(R (v + w x r_i))_z / (R n_i)_z, the patch
+    position r_i and velocity, into ``wk[10 i:10 i + 10]``.
+
+    The contact patch moves relative to the body along n = (e, side*klat, 1) per unit of
+    suspension compression d: klat = 2 h_rc / t (front view, line to the roll centre),
+    e = +sv_slope_f front / -sv_slope_r rear (side view, line to the pitch centre).
+    (R20, R21, R22): the world-vertical row of the body's rotation matrix."""
     u = x[0]
     v = x[1]
     w = x[2]
     p = x[3]
     q = x[4]
     r = x[5]
-    phi = x[6]
-    th = x[7]
-    psi = x[8]
     heave = x[9]
-    Tdr = x[16]
-
-    m = pv[P_M]
-    g = pv[P_G]
-    b = pv[P_B]
-    c = pv[P_C]
-    L = b + c
     hcg = pv[P_HCG]
-    sphi = math.sin(phi)
-    cphi = math.cos(phi)
-    sth = math.sin(th)
-    cth = math.cos(th)
-    spsi = math.sin(psi)
-    cpsi = math.cos(psi)
-    R20 = -sth
-    R21 = cth * sphi
-    R22 = cth * cphi
-
-    # --- pass 1: suspension kinematics at each corner ------------------------------------------
-    # The contact patch moves relative to the body along n = (e, side*klat, 1) per unit of
-    # suspension compression d: klat = 2 h_rc / t (front view, line to the roll centre),
-    # e = +sv_slope_f front / -sv_slope_r rear (side view, line to the pitch centre).
+    b, c, tf, tr = pv[P_B], pv[P_C], pv[P_TF], pv[P_TR]
+    hrc_f, hrc_r, sv_f, sv_r = pv[P_HRCF], pv[P_HRCR], pv[P_SVF], pv[P_SVR]
     for i in range(4):
-        front = i < 2
-        side = 1.0 if (i % 2) == 0 else -1.0
-        if front:
-            xi = b
-            t = pv[P_TF]
-            hrc = pv[P_HRCF]
-            e = pv[P_SVF]
-        else:
-            xi = -c
-            t = pv[P_TR]
-            hrc = pv[P_HRCR]
-            e = -pv[P_SVR]
-        yi = 0.5 * side * t
-        klat = 2.0 * hrc / t
+        side, xi, yi, klat, e = _corner_layout(i, b, c, tf, tr, hrc_f, hrc_r, sv_f, sv_r)
         nz = R20 * e + R21 * side * klat + R22       # world-vertical component of n
         # d keeps the contact patch on the road plane
         d = (hcg * (R22 - 1.0) - heave - R20 * xi - R21 * yi) / nz
@@ -218,121 +214,182 @@ def rhs(x, pv, steer, Tdem, xd, aux, wk):
         wk[k + 8] = klat
         wk[k + 9] = e
 
-    # --- pass 2: suspension forces, tyres, loads, body loads -------------------------------------
-    Fbx = 0.0
-    Fby = 0.0
-    Fbz = 0.0
-    Mx = 0.0
-    My = 0.0
-    Mz = 0.0
-    Hwx = 0.0
-    Hwy = 0.0
+
+@njit(cache=True, inline='always')
+def _axle_constants(pv, front, steer, phi, Tdr, F0):
+    """One axle's data: (track t, static corner load F0, spring rate k_s, damper rate
+    c_d = 2B/t^2, anti-roll bar K_arb = K - k_s t^2/2, road-wheel steer delta with roll steer,
+    wheel radius, spin inertia, tyre reference load, drive torque per wheel T_d/2 front, 0 rear,
+    static camber, camber gain); "Independent suspension", "Tyres", "Wheel spin, driveline,
+    road load"."""
+    if front:
+        t = pv[P_TF]
+        ks = pv[P_KSF]
+        cdmp = 2.0 * pv[P_BF] / (t * t)
+        karb = pv[P_KF] - ks * t * t / 2.0
+        delta = steer + pv[P_RSF] * phi
+        return t, F0, ks, cdmp, karb, delta, pv[P_RF], pv[P_IWF], pv[P_FZ0F], 0.5 * Tdr, pv[P_CSTF], pv[P_CGF]
+    t = pv[P_TR]
+    ks = pv[P_KSR]
+    cdmp = 2.0 * pv[P_BR] / (t * t)
+    karb = pv[P_KR] - ks * t * t / 2.0
+    delta = pv[P_RSR] * phi
+    return t, F0, ks, cdmp, karb, delta, pv[P_RR], pv[P_IWR], pv[P_FZ0R], 0.0, pv[P_CSTR], pv[P_CGR]
+
+
+@njit(cache=True, inline='always')
+def _suspension_force(d, dd, d_other, side, t, F0, ks, cdmp, karb):
+    """S_i = F0_i + k_s d_i + c_d d'_i +- K_arb (d_right - d_left) / t^2 ("Independent
+    suspension"): the anti-roll bar's moment K_arb (d_right - d_left)/t as a force couple at the
+    wheels."""
+    if side > 0.0:
+        Farb = -karb * (d_other - d) / (t * t)
+    else:
+        Farb = karb * (d - d_other) / (t * t)
+    return F0 + ks * d + cdmp * dd + Farb
+
+
+@njit(cache=True, inline='always')
+def _contact_slip(Vx, Vy, Vz, delta, om, R, sphi, cphi, sth, cth, v_reg_long, v_reg_lat):
+    """Slip at the contact patch ("Tyres"): its velocity on the road plane, then in the wheel
+    frame (V_cx, V_cy); kappa = (omega R - V_cx) / a_x(V_cx), tan alpha = -V_cy / a_y(V_cx).
+    Returns (cos delta, sin delta, V_cx, V_cy, kappa, tan alpha)."""
+    Hx = cth * Vx + sth * (sphi * Vy + cphi * Vz)
+    Hy = cphi * Vy - sphi * Vz
+    cd = math.cos(delta)
+    sd = math.sin(delta)
+    Vcx = cd * Hx + sd * Hy
+    Vcy = -sd * Hx + cd * Hy
+    kappa = (om * R - Vcx) / _smooth_abs(Vcx, v_reg_long)
+    tan_a = -Vcy / _smooth_abs(Vcx, v_reg_lat)
+    return cd, sd, Vcx, Vcy, kappa, tan_a
+
+
+@njit(cache=True, inline='always')
+def _linkage_direction(side, klat, e, sphi, cphi, sth, cth):
+    """m_i = R_y(theta) R_x(phi) n_i: the linkage direction in the horizontal frame ("Vertical
+    tyre loads and jacking")."""
+    sk = side * klat
+    n2 = sphi * sk + cphi
+    mx = cth * e + sth * n2
+    my = cphi * sk - sphi
+    mz = -sth * e + cth * n2
+    return mx, my, mz
+
+
+@njit(cache=True, inline='always')
+def _vertical_load(S, tan_a, kappa, lean, Fz0, pv, cd, sd, mx, my, mz, rear):
+    """F_z,i = (S_i - m_x h_x - m_y h_y) / m_z ("Vertical tyre loads and jacking"), solved by a
+    Newton step (tyre forces taken as proportional to load), then secant steps on the
+    equilibrium residual until it is below 1e-8 Fz0 (smooth, monotonic in F); F_z >= 0.
+    Returns (Fz, fx, fy, hx, hy): the load, the tyre forces in the wheel frame and in the
+    horizontal frame."""
+    tol = 1e-8 * Fz0
+    Fa = S if S > 0.0 else 0.0
+    ga, fx, fy, hx, hy = _load(Fa, S, tan_a, kappa, lean, Fz0, pv, cd, sd, mx, my, mz, rear)
+    Fz = Fa
+    if abs(ga) > tol:
+        slope = -1.0
+        if Fa > 0.0:
+            slope -= (mx * hx + my * hy) / (mz * Fa)
+        if slope > -0.2:
+            slope = -0.2
+        Fb = Fa - ga / slope
+        if Fb < 0.0:
+            Fb = 0.0
+        gb, fx, fy, hx, hy = _load(Fb, S, tan_a, kappa, lean, Fz0, pv, cd, sd, mx, my, mz, rear)
+        Fz = Fb
+        for _ in range(12):
+            den = gb - ga
+            if abs(gb) <= tol or abs(den) < 1e-12:
+                break
+            Fc = Fb - gb * (Fb - Fa) / den
+            if Fc < 0.0:
+                Fc = 0.0
+            gc, fx, fy, hx, hy = _load(Fc, S, tan_a, kappa, lean, Fz0, pv, cd, sd, mx, my, mz, rear)
+            Fa = Fb
+            ga = gb
+            Fb = Fc
+            gb = gc
+            Fz = Fc
+    return Fz, fx, fy, hx, hy
+
+
+@njit(cache=True, inline='always')
+def _ground_force_on_body(hx, hy, Fz, sphi, cphi, sth, cth):
+    """G_i in body axes: the force of the (massless) wheel on the body is the ground force
+    ("Rigid body")."""
+    a_ = cth * hx - sth * Fz
+    c_ = sth * hx + cth * Fz
+    gx = a_
+    gy = cphi * hy + sphi * c_
+    gz = -sphi * hy + cphi * c_
+    return gx, gy, gz
+
+
+@njit(cache=True, inline='always')
+def _wheel_spin_torque(fx, Fz, om, R, Tw, f_rr, v_rr):
+    """Rolling resistance M_rr = f_rr F_z R tanh(omega R / v_rr) and the net spin torque
+    W_i = T_i - R_i F_x,i - M_rr,i of the wheel ("Wheel spin, driveline, road load")."""
+    Mrr = f_rr * Fz * R * math.tanh(om * R / v_rr)
+    Wi = Tw - R * fx - Mrr
+    return Mrr, Wi
+
+
+@njit(cache=True, inline='always')
+def _store_wheel_outputs(aux, i, Fz, fx, fy, tan_a, kappa, camber, delta, d, Vcx, S, Vcy, dd, Mrr, rx, ry, rz):
+    """Wheel i's block of the auxiliary outputs (``W_*``)."""
+    ka = A_WHEEL + W_N * i
+    aux[ka + W_FZ] = Fz
+    aux[ka + W_FX] = fx
+    aux[ka + W_FY] = fy
+    aux[ka + W_ALPHA] = math.atan(tan_a)
+    aux[ka + W_KAPPA] = kappa
+    aux[ka + W_CAMBER] = camber
+    aux[ka + W_DELTA] = delta
+    aux[ka + W_DEFL] = d
+    aux[ka + W_VX] = Vcx
+    aux[ka + W_JACK] = Fz - S
+    aux[ka + W_VY] = Vcy
+    aux[ka + W_DDOT] = dd
+    aux[ka + W_MRR] = Mrr
+    aux[ka + W_SUSP] = S
+    aux[ka + W_CPX] = rx
+    aux[ka + W_CPY] = ry
+    aux[ka + W_CPZ] = rz
+
+
+@njit(cache=True, inline='always')
+def _wheel_loads(x, pv, steer, sphi, cphi, sth, cth, wk, aux):
+    """Pass 2 over the corners, from pass 1's ``wk`` blocks: suspension force, slip, vertical
+    load and tyre forces of each wheel (its outputs into ``aux``, its spin equation's W_i / I_w
+    and spin axis y_i = (-sin delta, cos delta) into ``wk[10 i + 7:10 i + 10]``), and the sums the
+    body's equations need ("Rigid body"): the ground forces Sum G_i, their moments
+    Sum r_i x G_i + Sum (R_i F_x,i - T_i) y_i, the wheels' spin momentum Sum I_w omega_i y_i
+    (x, y) and the mass matrix J - Sum I_w y_i y_i^T (entries 11, 12, 22)."""
+    phi = x[6]
+    m, g, b, c = pv[P_M], pv[P_G], pv[P_B], pv[P_C]
+    L = b + c
+    front_axle = _axle_constants(pv, True, steer, phi, x[16], m * g * c / (2.0 * L))
+    rear_axle = _axle_constants(pv, False, steer, phi, x[16], m * g * b / (2.0 * L))
+    v_reg_long, v_reg_lat, f_rr, v_rr = pv[P_VRL], pv[P_VRLAT], pv[P_FRR], pv[P_VRR]
+    Fbx = Fby = Fbz = Mx = My = Mz = Hwx = Hwy = a12 = 0.0
     a11 = pv[P_IXX]
-    a12 = 0.0
     a22 = pv[P_IYY]
-    F0f = m * g * c / (2.0 * L)
-    F0r = m * g * b / (2.0 * L)
     for i in range(4):
         front = i < 2
         side = 1.0 if (i % 2) == 0 else -1.0
+        t, F0, ks, cdmp, karb, delta, R, Iw, Fz0, Tw, camber_static, camber_gain = front_axle if front else rear_axle
+        lean = side * camber_static - camber_gain * phi
         k = 10 * i
-        d = wk[k + 0]
-        dd = wk[k + 1]
-        rx = wk[k + 2]
-        ry = wk[k + 3]
-        rz = wk[k + 4]
-        Vx = wk[k + 5]
-        Vy = wk[k + 6]
-        Vz = wk[k + 7]
-        klat = wk[k + 8]
-        e = wk[k + 9]
-        ko = 10 * (i ^ 1)          # the other wheel of the axle
-        if front:
-            t = pv[P_TF]
-            F0 = F0f
-            ks = pv[P_KSF]
-            cdmp = 2.0 * pv[P_BF] / (t * t)
-            karb = pv[P_KF] - ks * t * t / 2.0
-            delta = steer + pv[P_RSF] * phi
-            lean = side * pv[P_CSTF] - pv[P_CGF] * phi
-            R = pv[P_RF]
-            Iw = pv[P_IWF]
-            Fz0 = pv[P_FZ0F]
-            Tw = 0.5 * Tdr
-        else:
-            t = pv[P_TR]
-            F0 = F0r
-            ks = pv[P_KSR]
-            cdmp = 2.0 * pv[P_BR] / (t * t)
-            karb = pv[P_KR] - ks * t * t / 2.0
-            delta = pv[P_RSR] * phi
-            lean = side * pv[P_CSTR] - pv[P_CGR] * phi
-            R = pv[P_RR]
-            Iw = pv[P_IWR]
-            Fz0 = pv[P_FZ0R]
-            Tw = 0.0
-        # anti-roll bar: moment karb * (d_right - d_left)/t as a force couple at the wheels
-        d_other = wk[ko + 0]
-        if side > 0.0:
-            Farb = -karb * (d_other - d) / (t * t)
-        else:
-            Farb = karb * (d - d_other) / (t * t)
-        S = F0 + ks * d + cdmp * dd + Farb
-
-        # slip at the contact patch (velocity on the road plane, then in the wheel frame)
-        Hx = cth * Vx + sth * (sphi * Vy + cphi * Vz)
-        Hy = cphi * Vy - sphi * Vz
-        cd = math.cos(delta)
-        sd = math.sin(delta)
-        Vcx = cd * Hx + sd * Hy
-        Vcy = -sd * Hx + cd * Hy
+        d, dd, rx, ry, rz, klat, e = wk[k + 0], wk[k + 1], wk[k + 2], wk[k + 3], wk[k + 4], wk[k + 8], wk[k + 9]
+        S = _suspension_force(d, dd, wk[10 * (i ^ 1)], side, t, F0, ks, cdmp, karb)  # i ^ 1: the axle's other wheel
         om = x[12 + i]
-        kappa = (om * R - Vcx) / _smooth_abs(Vcx, pv[P_VRL])
-        tan_a = -Vcy / _smooth_abs(Vcx, pv[P_VRLAT])
-
-        # linkage direction n in the horizontal frame: m = Ry(theta) Rx(phi) n
-        sk = side * klat
-        n2 = sphi * sk + cphi
-        mx = cth * e + sth * n2
-        my = cphi * sk - sphi
-        mz = -sth * e + cth * n2
-        # vertical load: a Newton step (tyre forces taken as proportional to load), then secant
-        # steps on the equilibrium residual until it is below 1e-8 Fz0 (smooth, monotonic in F)
-        tol = 1e-8 * Fz0
-        Fa = S if S > 0.0 else 0.0
-        ga, fx, fy, hx, hy = _load(Fa, S, tan_a, kappa, lean, Fz0, pv, cd, sd, mx, my, mz, not front)
-        Fz = Fa
-        if abs(ga) > tol:
-            slope = -1.0
-            if Fa > 0.0:
-                slope -= (mx * hx + my * hy) / (mz * Fa)
-            if slope > -0.2:
-                slope = -0.2
-            Fb = Fa - ga / slope
-            if Fb < 0.0:
-                Fb = 0.0
-            gb, fx, fy, hx, hy = _load(Fb, S, tan_a, kappa, lean, Fz0, pv, cd, sd, mx, my, mz, not front)
-            Fz = Fb
-            for _ in range(12):
-                den = gb - ga
-                if abs(gb) <= tol or abs(den) < 1e-12:
-                    break
-                Fc = Fb - gb * (Fb - Fa) / den
-                if Fc < 0.0:
-                    Fc = 0.0
-                gc, fx, fy, hx, hy = _load(Fc, S, tan_a, kappa, lean, Fz0, pv, cd, sd, mx, my, mz, not front)
-                Fa = Fb
-                ga = gb
-                Fb = Fc
-                gb = gc
-                Fz = Fc
-
-        # force of the (massless) wheel on the body = ground force, body axes
-        a_ = cth * hx - sth * Fz
-        c_ = sth * hx + cth * Fz
-        gx = a_
-        gy = cphi * hy + sphi * c_
-        gz = -sphi * hy + cphi * c_
+        cd, sd, Vcx, Vcy, kappa, tan_a = _contact_slip(wk[k + 5], wk[k + 6], wk[k + 7], delta, om, R,
+                                                       sphi, cphi, sth, cth, v_reg_long, v_reg_lat)
+        mx, my, mz = _linkage_direction(side, klat, e, sphi, cphi, sth, cth)
+        Fz, fx, fy, hx, hy = _vertical_load(S, tan_a, kappa, lean, Fz0, pv, cd, sd, mx, my, mz, not front)
+        gx, gy, gz = _ground_force_on_body(hx, hy, Fz, sphi, cphi, sth, cth)
         Fbx += gx
         Fby += gy
         Fbz += gz
@@ -342,8 +399,7 @@ def rhs(x, pv, steer, Tdem, xd, aux, wk):
         # spin axis; wheel spin (relative to the body) and its reaction on the body
         ayx = -sd
         ayy = cd
-        Mrr = pv[P_FRR] * Fz * R * math.tanh(om * R / pv[P_VRR])
-        Wi = Tw - R * fx - Mrr
+        Mrr, Wi = _wheel_spin_torque(fx, Fz, om, R, Tw, f_rr, v_rr)
         wk[k + 9] = Wi / Iw
         wk[k + 8] = ayx
         wk[k + 7] = ayy
@@ -354,62 +410,21 @@ def rhs(x, pv, steer, Tdem, xd, aux, wk):
         a11 -= Iw * ayx * ayx
         a12 -= Iw * ayx * ayy
         a22 -= Iw * ayy * ayy
+        _store_wheel_outputs(aux, i, Fz, fx, fy, tan_a, kappa, side * lean, delta, d, Vcx, S, Vcy, dd, Mrr, rx, ry, rz)
+    return Fbx, Fby, Fbz, Mx, My, Mz, Hwx, Hwy, a11, a12, a22
 
-        ka = A_WHEEL + W_N * i
-        aux[ka + W_FZ] = Fz
-        aux[ka + W_FX] = fx
-        aux[ka + W_FY] = fy
-        aux[ka + W_ALPHA] = math.atan(tan_a)
-        aux[ka + W_KAPPA] = kappa
-        aux[ka + W_CAMBER] = side * lean
-        aux[ka + W_DELTA] = delta
-        aux[ka + W_DEFL] = d
-        aux[ka + W_VX] = Vcx
-        aux[ka + W_JACK] = Fz - S
-        aux[ka + W_VY] = Vcy
-        aux[ka + W_DDOT] = dd
-        aux[ka + W_MRR] = Mrr
-        aux[ka + W_SUSP] = S
-        aux[ka + W_CPX] = rx
-        aux[ka + W_CPY] = ry
-        aux[ka + W_CPZ] = rz
 
-    # aerodynamic drag, opposite to the velocity of the CoG through still air, acting at the
-    # point h_aero above the ground below the CoG
-    kd = -0.5 * pv[P_RHO] * pv[P_CD] * pv[P_AF] * math.sqrt(u * u + v * v + w * w)
-    Dx = kd * u
-    Dy = kd * v
-    Dz = kd * w
-    za = pv[P_HA] - hcg
-    Fbx += Dx
-    Fby += Dy
-    Fbz += Dz
-    Mx -= za * Dy
-    My += za * Dx
-    aux[A_FNG + 0] = Fbx
-    aux[A_FNG + 1] = Fby
-    aux[A_FNG + 2] = Fbz
-    aux[A_AERO + 0] = Dx
-    aux[A_AERO + 1] = Dy
-    aux[A_AERO + 2] = Dz
-
-    # --- rigid body: Newton (gravity in body axes) ---------------------------------------------
-    xd[0] = Fbx / m + g * sth - (q * w - r * v)
-    xd[1] = Fby / m - g * cth * sphi - (r * u - p * w)
-    xd[2] = Fbz / m - g * cth * cphi - (p * v - q * u)
-    # --- Euler: H = J w + sum Iw omega_i y_i (J: whole vehicle, wheels as if locked) --------------
-    # (J - sum Iw y_i y_i^T) wdot = M - sum W_i y_i - w x H,  Iw omega_i' = W_i - Iw y_i . wdot
-    Ixx = pv[P_IXX]
-    Iyy = pv[P_IYY]
-    Izz = pv[P_IZZ]
-    Ixz = pv[P_IXZ]
+@njit(cache=True, inline='always')
+def _angular_accelerations(p, q, r, Mx, My, Mz, Hwx, Hwy, a11, a12, a22, Ixx, Iyy, Izz, Ixz):
+    """Euler's equations ("Rigid body"): H = J w + Sum I_w omega_i y_i (J: whole vehicle, wheels
+    as if locked), (J - Sum I_w y_i y_i^T) w' = M - Sum W_i y_i - w x H, with the symmetric
+    matrix [[a11, a12, Ixz], [a12, a22, 0], [Ixz, 0, Izz]] solved by cofactors: (p', q', r')."""
     Hx_ = Ixx * p + Ixz * r + Hwx
     Hy_ = Iyy * q + Hwy
     Hz_ = Ixz * p + Izz * r
     bx = Mx - (q * Hz_ - r * Hy_)
     by = My - (r * Hx_ - p * Hz_)
     bz = Mz - (p * Hy_ - q * Hx_)
-    # symmetric 3x3 [[a11,a12,Ixz],[a12,a22,0],[Ixz,0,Izz]] by cofactors
     a13 = Ixz
     a33 = Izz
     c11 = a22 * a33
@@ -422,21 +437,78 @@ def rhs(x, pv, steer, Tdem, xd, aux, wk):
     pd = (c11 * bx + c12 * by + c13 * bz) / det
     qd = (c12 * bx + c22 * by + c23 * bz) / det
     rd = (c13 * bx + c23 * by + c33 * bz) / det
+    return pd, qd, rd
+
+
+@njit(cache=True, inline='always')
+def _attitude_and_position_rates(u, v, w, p, q, r, psi, sphi, cphi, sth, cth):
+    """Z-Y-X Euler-angle rates, the heave rate and the world velocity of the CoG ("Rigid
+    body"): (roll', pitch', yaw', heave', X', Y')."""
+    spsi = math.sin(psi)
+    cpsi = math.cos(psi)
+    return (p + (q * sphi + r * cphi) * sth / cth,
+            q * cphi - r * sphi,
+            (q * sphi + r * cphi) / cth,
+            -sth * u + cth * sphi * v + cth * cphi * w,
+            cpsi * cth * u + (cpsi * sth * sphi - spsi * cphi) * v + (cpsi * sth * cphi + spsi * sphi) * w,
+            spsi * cth * u + (spsi * sth * sphi + cpsi * cphi) * v + (spsi * sth * cphi - cpsi * sphi) * w)
+
+
+@njit(cache=True)
+def rhs(x, pv, steer, Tdem, xd, aux, wk):
+    """State derivative ``xd`` and auxiliary outputs ``aux`` (``wk``: scratch, >= 40).
+
+    docs/source_model.md, "Equations": pass 1, the suspension kinematics at each corner; pass 2,
+    suspension forces, tyres, vertical loads and the loads on the body; drag; then the rigid
+    body (Newton, Euler, kinematics), wheel spin and the drive-torque lag."""
+    u = x[0]
+    v = x[1]
+    w = x[2]
+    p = x[3]
+    q = x[4]
+    r = x[5]
+    m = pv[P_M]
+    g = pv[P_G]
+    sphi = math.sin(x[6])
+    cphi = math.cos(x[6])
+    sth = math.sin(x[7])
+    cth = math.cos(x[7])
+    _suspension_kinematics(x, pv, -sth, cth * sphi, cth * cphi, wk)
+    Fbx, Fby, Fbz, Mx, My, Mz, Hwx, Hwy, a11, a12, a22 = _wheel_loads(x, pv, steer, sphi, cphi, sth, cth, wk, aux)
+    # aerodynamic drag, opposite to the velocity of the CoG through still air, acting at the
+    # point h_aero above the ground below the CoG ("Wheel spin, driveline, road load")
+    kd = -0.5 * pv[P_RHO] * pv[P_CD] * pv[P_AF] * math.sqrt(u * u + v * v + w * w)
+    Dx = kd * u
+    Dy = kd * v
+    Dz = kd * w
+    za = pv[P_HA] - pv[P_HCG]
+    Fbx += Dx
+    Fby += Dy
+    Fbz += Dz
+    Mx -= za * Dy
+    My += za * Dx
+    aux[A_FNG + 0] = Fbx
+    aux[A_FNG + 1] = Fby
+    aux[A_FNG + 2] = Fbz
+    aux[A_AERO + 0] = Dx
+    aux[A_AERO + 1] = Dy
+    aux[A_AERO + 2] = Dz
+    # Newton, gravity in body axes ("Rigid body")
+    xd[0] = Fbx / m + g * sth - (q * w - r * v)
+    xd[1] = Fby / m - g * cth * sphi - (r * u - p * w)
+    xd[2] = Fbz / m - g * cth * cphi - (p * v - q * u)
+    pd, qd, rd = _angular_accelerations(p, q, r, Mx, My, Mz, Hwx, Hwy, a11, a12, a22,
+                                        pv[P_IXX], pv[P_IYY], pv[P_IZZ], pv[P_IXZ])
     xd[3] = pd
     xd[4] = qd
     xd[5] = rd
+    # wheel spin: Iw omega_i' = W_i - Iw y_i . w'
     for i in range(4):
         k = 10 * i
         xd[12 + i] = wk[k + 9] - (wk[k + 8] * pd + wk[k + 7] * qd)
-    # Z-Y-X Euler-angle kinematics
-    xd[6] = p + (q * sphi + r * cphi) * sth / cth
-    xd[7] = q * cphi - r * sphi
-    xd[8] = (q * sphi + r * cphi) / cth
-    # world velocity of the CoG
-    xd[9] = R20 * u + R21 * v + R22 * w
-    xd[10] = cpsi * cth * u + (cpsi * sth * sphi - spsi * cphi) * v + (cpsi * sth * cphi + spsi * sphi) * w
-    xd[11] = spsi * cth * u + (spsi * sth * sphi + cpsi * cphi) * v + (spsi * sth * cphi - cpsi * sphi) * w
-    xd[16] = (Tdem - Tdr) / pv[P_TAU]
+    xd[6], xd[7], xd[8], xd[9], xd[10], xd[11] = _attitude_and_position_rates(u, v, w, p, q, r, x[8],
+                                                                            sphi, cphi, sth, cth)
+    xd[16] = (Tdem - x[16]) / pv[P_TAU]
 
 
 @njit(cache=True)
