@@ -265,12 +265,33 @@ def simulate(scenario: str | Scenario, *, seed: int = 0, duration: float | None 
 
 
 def _build_result(sc, seed, t, T, dt, X, XD, AUX, INP, PV, throttle, params, noise, layout, perturb) -> SimResult:
+    """The run's outputs (docs/source_model.md, "Outputs"): truth, inputs, clean and noisy
+    sensors, the observer-equivalent parameters."""
     col = {n: PV[:, i] for i, n in enumerate(M.PV_NAMES)}
+    truth = _body_truth(col, X, XD)
+    fng = AUX[:, M.A_FNG:M.A_FNG + 3] / col['m'][:, None]
+    truth['ax_cg'], truth['ay_cg'], truth['az_cg'] = fng[:, 0], fng[:, 1], fng[:, 2]
+    truth['drag_x'], truth['drag_y'], truth['drag_z'] = (AUX[:, M.A_AERO + i] for i in range(3))
+    _wheel_truth(truth, col, X, XD, AUX)
+    inputs = {'steer': INP[:, 0], 'throttle': throttle, 'drive_torque': X[:, 16],
+              'drive_torque_demand': INP[:, 1]}
+    clean = _clean_sensors(col, X, XD, INP, fng, truth, params, layout)
+    noisy = _noisy_sensors(clean, noise, seed, sc, len(t))
+    eta = observer_equivalent_arrays({k: col[k] for k in col})
+    eta = {k: (np.full(len(t), float(v)) if np.ndim(v) == 0 else np.asarray(v, dtype=float)) for k, v in eta.items()}
+    return SimResult(t=t, T=float(T), scenario=sc.name, seed=int(seed), truth=truth, inputs=inputs,
+                     sensors=noisy, sensors_clean=clean, eta_true=eta, params=params,
+                     sensor_positions=layout.positions(params), noise=noise, layout=layout,
+                     perturb=perturb, dt=float(dt))
+
+
+def _body_truth(col: dict[str, np.ndarray], X: np.ndarray, XD: np.ndarray) -> dict[str, np.ndarray]:
+    """The body's motion: at the reference point O (on the roll axis, the line through both
+    roll centres, below the CoG; what the observer estimates) and at the CoG."""
     truth: dict[str, np.ndarray] = {}
     u, v, w = X[:, 0], X[:, 1], X[:, 2]
     p, q, r = X[:, 3], X[:, 4], X[:, 5]
     ud, vd, wd, pd, qd, rd = (XD[:, i] for i in range(6))
-    # reference point O: on the roll axis (line through both roll centres) below the CoG
     L = col['b'] + col['c']
     h_O = col['h_rc_f'] + (col['h_rc_r'] - col['h_rc_f']) * col['b'] / L
     zO = h_O - col['h_cg']
@@ -296,30 +317,38 @@ def _build_result(sc, seed, t, T, dt, X, XD, AUX, INP, PV, throttle, params, noi
     truth['sideslip_cog'] = np.arctan2(v, u)
     truth['qdot'] = qd
     truth['wdot'] = wd
-    m = col['m']
-    fng = AUX[:, M.A_FNG:M.A_FNG + 3] / m[:, None]
-    truth['ax_cg'], truth['ay_cg'], truth['az_cg'] = fng[:, 0], fng[:, 1], fng[:, 2]
-    truth['drag_x'], truth['drag_y'], truth['drag_z'] = (AUX[:, M.A_AERO + i] for i in range(3))
+    return truth
+
+
+_WHEEL_OUTPUTS = (('Fz', M.W_FZ), ('Fx', M.W_FX), ('Fy', M.W_FY), ('alpha', M.W_ALPHA), ('kappa', M.W_KAPPA),
+                  ('camber', M.W_CAMBER), ('steer', M.W_DELTA), ('susp_compression', M.W_DEFL),
+                  ('jacking', M.W_JACK), ('susp_force', M.W_SUSP), ('susp_rate', M.W_DDOT),
+                  ('slip_vx', M.W_VX), ('slip_vy', M.W_VY), ('rolling_resistance', M.W_MRR),
+                  ('cp_x', M.W_CPX), ('cp_y', M.W_CPY), ('cp_z', M.W_CPZ))
+
+
+def _wheel_truth(truth: dict[str, np.ndarray], col: dict[str, np.ndarray], X: np.ndarray, XD: np.ndarray,
+                 AUX: np.ndarray) -> None:
+    """Per wheel: spin speed, wheel speed, the auxiliary outputs (``_WHEEL_OUTPUTS``), then the
+    spin accelerations, into ``truth``."""
     radius = {'fl': col['R_f'], 'fr': col['R_f'], 'rl': col['R_r'], 'rr': col['R_r']}
-    names = (('Fz', M.W_FZ), ('Fx', M.W_FX), ('Fy', M.W_FY), ('alpha', M.W_ALPHA), ('kappa', M.W_KAPPA),
-             ('camber', M.W_CAMBER), ('steer', M.W_DELTA), ('susp_compression', M.W_DEFL),
-             ('jacking', M.W_JACK), ('susp_force', M.W_SUSP), ('susp_rate', M.W_DDOT),
-             ('slip_vx', M.W_VX), ('slip_vy', M.W_VY), ('rolling_resistance', M.W_MRR),
-             ('cp_x', M.W_CPX), ('cp_y', M.W_CPY), ('cp_z', M.W_CPZ))
     for i, wname in enumerate(M.WHEELS):
         om = X[:, 12 + i]
         truth[f'omega_{wname}'] = om
         truth[f'wheel_speed_{wname}'] = om * radius[wname]
         base = M.A_WHEEL + M.W_N * i
-        for nm, j in names:
+        for nm, j in _WHEEL_OUTPUTS:
             truth[f'{nm}_{wname}'] = AUX[:, base + j]
     for i, wname in enumerate(M.WHEELS):
         truth[f'omegadot_{wname}'] = XD[:, 12 + i]
 
-    inputs = {'steer': INP[:, 0], 'throttle': throttle, 'drive_torque': X[:, 16],
-              'drive_torque_demand': INP[:, 1]}
 
-    # sensors: specific force (non-gravitational force / mass) at body-fixed points
+def _clean_sensors(col: dict[str, np.ndarray], X: np.ndarray, XD: np.ndarray, INP: np.ndarray, fng: np.ndarray,
+                   truth: dict[str, np.ndarray], params: SourceParams, layout: SensorLayout) -> dict[str, np.ndarray]:
+    """Noise-free sensor values ("Sensor model"): specific force (non-gravitational force / mass)
+    at body-fixed points, gyros, steer, wheel speeds; in ``SENSOR_NAMES`` order."""
+    p, q, r = X[:, 3], X[:, 4], X[:, 5]
+    pd, qd, rd = XD[:, 3], XD[:, 4], XD[:, 5]
     omega = np.stack([p, q, r], axis=1)
     omdot = np.stack([pd, qd, rd], axis=1)
     clean: dict[str, np.ndarray] = {}
@@ -335,20 +364,20 @@ def _build_result(sc, seed, t, T, dt, X, XD, AUX, INP, PV, throttle, params, noi
     clean['steer'] = INP[:, 0].copy()
     for wname in M.WHEELS:
         clean[f'wheel_speed_{wname}'] = truth[f'wheel_speed_{wname}'].copy()
-    clean = {k: clean[k] for k in SENSOR_NAMES}
+    return {k: clean[k] for k in SENSOR_NAMES}
+
+
+def _noisy_sensors(clean: dict[str, np.ndarray], noise: NoiseConfig, seed: int, sc: Scenario,
+                   n: int) -> dict[str, np.ndarray]:
+    """The sensors with white Gaussian noise (paper eq. (11)) of ``noise``'s standard deviations;
+    every channel draws its samples, so the streams stay aligned."""
     rng_noise = np.random.default_rng(_seed_sequence(seed, sc, 2))
     std = noise.std()
     noisy = {}
-    for k in SENSOR_NAMES:          # every channel draws its samples, so the streams stay aligned
-        e = rng_noise.standard_normal(len(t))
+    for k in SENSOR_NAMES:
+        e = rng_noise.standard_normal(n)
         noisy[k] = clean[k] + std[k] * e
-
-    eta = observer_equivalent_arrays({k: col[k] for k in col})
-    eta = {k: (np.full(len(t), float(v)) if np.ndim(v) == 0 else np.asarray(v, dtype=float)) for k, v in eta.items()}
-    return SimResult(t=t, T=float(T), scenario=sc.name, seed=int(seed), truth=truth, inputs=inputs,
-                     sensors=noisy, sensors_clean=clean, eta_true=eta, params=params,
-                     sensor_positions=layout.positions(params), noise=noise, layout=layout,
-                     perturb=perturb, dt=float(dt))
+    return noisy
 
 
 __all__ = ['DEFAULT_DT', 'INPUT_DT', 'SimResult', 'SimulationError', 'load_npz', 'simulate', 'specific_force_at',
