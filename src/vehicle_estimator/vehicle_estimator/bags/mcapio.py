@@ -249,174 +249,76 @@ class McapReader:
         With ``on_batch`` the kept messages are handed over in batches of about
         ``batch_messages`` (at chunk boundaries) instead of being collected, so memory stays
         bounded; the returned result then holds no messages, only the counts and the error."""
-        want_ids = None if wanted is None else set(wanted)
-        want_topics = None if wanted_topics is None else set(wanted_topics)
-        everything = want_ids is None and want_topics is None
-        res = ScanResult({}, {}, {})
-        number = first_number
-        last_time: int | None = None
+        state = _Scan(self, wanted, wanted_topics, first_number, on_batch)
+        self._scan_file(state, batch_messages)
+        res = state.res
+        res.offset = state.pos
+        try:
+            state.flush()
+        except _ConsumerError as exc:
+            raise exc.error from None
+        return res
 
-        def accept(cid: int) -> bool:
-            if everything:
-                return cid in self.channels
-            if want_ids is not None and cid in want_ids:
-                return True
-            ch = self.channels.get(cid)
-            return want_topics is not None and ch is not None and ch.topic in want_topics
-
-        wanted_cache: dict[int, bool] = {}
-        times, datas, order = res.times, res.datas, res.order
-        kept = 0
-
-        def flush() -> None:
-            nonlocal kept
-            if on_batch is None or not kept:
-                return
-            try:
-                on_batch(ScanResult(dict(times), dict(datas), dict(order), kept))
-            except Exception as exc:     # the consumer's error, not the file's: passed on unchanged
-                raise _ConsumerError(exc) from exc
-            for cid in list(times):
-                times[cid], datas[cid], order[cid] = [], [], []
-            kept = 0
-
-        walk = _walker()
-
-        def chunk_records(buf: bytes, base: int, partial: bool = False) -> None:
-            """The records of a decompressed chunk: message records at once (compiled walk,
-            columns per channel); a chunk with other records (schemas, channels) record by
-            record, in order."""
-            nonlocal number, last_time, kept
-            if walk is None:
-                records(buf, base, True, partial)
-                return
-            ops, starts, ends, chans, lts, status, where, length = walk(np.frombuffer(buf, np.uint8), partial)
-            if len(ops) and bool((ops != OP_MESSAGE).any()):
-                records(buf, base, True, partial)
-                return
-            m = len(ops)
-            if m:
-                ids, first = np.unique(chans, return_index=True)
-                for cid in ids[np.argsort(first)].tolist():
-                    keep = wanted_cache.get(cid)
-                    if keep is None:
-                        keep = wanted_cache[cid] = accept(cid)
-                        if keep:
-                            times[cid], datas[cid], order[cid] = [], [], []
-                    if not keep:
-                        continue
-                    sel = np.flatnonzero(chans == cid)
-                    times[cid] += lts[sel].tolist()
-                    datas[cid] += [buf[a:b] for a, b in zip((starts[sel] + 22).tolist(), ends[sel].tolist())]
-                    order[cid] += (number + sel).tolist()
-                    kept += len(sel)
-                number += m
-                res.messages += m
-                last_time = int(lts[m - 1])
-            if status == 1:
-                raise BagCorruptError(f'record header cut at byte {where} of a chunk', offset=base)
-            if status == 2:
-                raise BagCorruptError(f'record of {length} bytes runs past its chunk', offset=base)
-            if status == 3:
-                raise struct.error('unpack_from requires a buffer of at least 22 bytes')
-
-        def records(buf: bytes | memoryview, base: int, in_chunk: bool, partial: bool = False) -> None:
-            nonlocal number, last_time, kept
-            n = len(buf)
-            p = 0
-            unpack_rec, unpack_msg = _REC.unpack_from, _MSG.unpack_from
-            while p < n:
-                if p + 9 > n:
-                    if partial:
-                        return
-                    raise BagCorruptError(f'record header cut at byte {p} of a chunk', offset=base)
-                op, ln = unpack_rec(buf, p)
-                b = p + 9
-                e = b + ln
-                if e > n:
-                    if partial:
-                        return
-                    raise BagCorruptError(f'record of {ln} bytes runs past its chunk', offset=base)
-                if op == OP_MESSAGE:
-                    cid, _seq, lt = unpack_msg(buf, b)
-                    keep = wanted_cache.get(cid)
-                    if keep is None:
-                        keep = wanted_cache[cid] = accept(cid)
-                        if keep:
-                            times[cid], datas[cid], order[cid] = [], [], []
-                    if keep:
-                        times[cid].append(lt)
-                        datas[cid].append(bytes(buf[b + 22:e]))
-                        order[cid].append(number)
-                        kept += 1
-                    number += 1
-                    res.messages += 1
-                    last_time = lt
-                elif op == OP_SCHEMA:
-                    self._schema(buf[b:e])
-                elif op == OP_CHANNEL:
-                    self._channel(buf[b:e])
-                    wanted_cache.pop(_U16.unpack_from(buf, b)[0], None)
-                elif op == OP_METADATA and not in_chunk:
-                    self._metadata(buf[b:e])
-                p = e
-
+    def _scan_file(self, state: _Scan, batch_messages: int) -> None:
+        """The records of the data section into ``state``; damage ends the read with the error in
+        ``state.res.error`` (a consumer's error is raised as it is)."""
+        res = state.res
         with self._open() as fh:
             fh.seek(self.data_start)
-            pos = self.data_start
+            state.pos = self.data_start
             try:
-                while True:
-                    head = fh.read(9)
-                    if not head:
-                        break          # no DataEnd/footer: an unfinished file, all records complete
-                    if len(head) < 9:
-                        start, pos = pos, self.size
-                        raise BagTruncatedError(f'cut off: the file ends inside the header of a record that starts '
-                                                f'at byte {start}')
-                    op, ln = _REC.unpack(head)
-                    if op in (OP_DATA_END, OP_FOOTER):
-                        break
-                    if pos + 9 + ln > self.size:
-                        what = 'chunk' if op == OP_CHUNK else f'record (opcode {op:#x})'
-                        if op == OP_CHUNK:
-                            # a chunk cut off by the end of the file: keep its complete records
-                            chunk_records(self._partial_chunk(fh.read()), pos, partial=True)
-                        start = pos
-                        pos = self.size
-                        raise BagTruncatedError(f'cut off: the file ends inside a {what} of {9 + ln} bytes that '
-                                                f'starts at byte {start}')
-                    if op == OP_CHUNK and not everything and pos in self.chunk_channels:
-                        ids = self.chunk_channels[pos]
-                        if not any(accept(c) for c in ids):
-                            fh.seek(ln, io.SEEK_CUR)
-                            pos += 9 + ln
-                            continue
-                    body = fh.read(ln)
-                    if op == OP_CHUNK:
-                        chunk_records(self._chunk_records(body, pos), pos)
-                    elif op in (OP_MESSAGE, OP_SCHEMA, OP_CHANNEL, OP_METADATA):
-                        records(head + body, pos, False)
-                    pos += 9 + ln
-                    if kept >= batch_messages:
-                        flush()
+                self._scan_records(fh, state, batch_messages)
             except (BagTruncatedError, BagCorruptError) as exc:
-                cls = type(exc)
-                res.error = cls(f'{self.path}: {exc}; read up to byte {pos} of {self.size}: {res.messages} '
-                                f'messages, the last at log time {_fmt_ns(last_time)}', path=self.path,
-                                offset=pos, size=self.size, messages=res.messages, last_time_ns=last_time)
+                pos, last_time = state.pos, state.last_time
+                res.error = type(exc)(f'{self.path}: {exc}; read up to byte {pos} of {self.size}: {res.messages} '
+                                      f'messages, the last at log time {_fmt_ns(last_time)}', path=self.path,
+                                      offset=pos, size=self.size, messages=res.messages, last_time_ns=last_time)
             except (struct.error, ValueError, UnicodeDecodeError) as exc:
+                pos, last_time = state.pos, state.last_time
                 res.error = BagCorruptError(f'{self.path}: malformed record at byte {pos} ({exc}); read up to byte '
                                             f'{pos} of {self.size}: {res.messages} messages, the last at log time '
                                             f'{_fmt_ns(last_time)}', path=self.path, offset=pos, size=self.size,
                                             messages=res.messages, last_time_ns=last_time)
             except _ConsumerError as exc:
                 raise exc.error from None
-        res.offset = pos
-        try:
-            flush()
-        except _ConsumerError as exc:
-            raise exc.error from None
-        return res
+
+    def _scan_records(self, fh: BinaryIO, state: _Scan, batch_messages: int) -> None:
+        """The top-level records from ``state.pos`` to the end of the data section: chunks (skipped
+        where the summary says they hold no wanted channel), messages, schemas, channels,
+        metadata. Raises at damage, with ``state.pos`` at the start of the damaged record."""
+        while True:
+            head = fh.read(9)
+            if not head:
+                break          # no DataEnd/footer: an unfinished file, all records complete
+            if len(head) < 9:
+                start, state.pos = state.pos, self.size
+                raise BagTruncatedError(f'cut off: the file ends inside the header of a record that starts '
+                                        f'at byte {start}')
+            op, ln = _REC.unpack(head)
+            if op in (OP_DATA_END, OP_FOOTER):
+                break
+            pos = state.pos
+            if pos + 9 + ln > self.size:
+                what = 'chunk' if op == OP_CHUNK else f'record (opcode {op:#x})'
+                if op == OP_CHUNK:
+                    # a chunk cut off by the end of the file: keep its complete records
+                    state.chunk_records(self._partial_chunk(fh.read()), pos, partial=True)
+                state.pos = self.size
+                raise BagTruncatedError(f'cut off: the file ends inside a {what} of {9 + ln} bytes that '
+                                        f'starts at byte {pos}')
+            if op == OP_CHUNK and not state.everything and pos in self.chunk_channels:
+                if not any(state.accept(c) for c in self.chunk_channels[pos]):
+                    fh.seek(ln, io.SEEK_CUR)
+                    state.pos = pos + 9 + ln
+                    continue
+            body = fh.read(ln)
+            if op == OP_CHUNK:
+                state.chunk_records(self._chunk_records(body, pos), pos)
+            elif op in (OP_MESSAGE, OP_SCHEMA, OP_CHANNEL, OP_METADATA):
+                state.records(head + body, pos, False)
+            state.pos = pos + 9 + ln
+            if state.kept >= batch_messages:
+                state.flush()
 
     def _partial_chunk(self, body: bytes) -> bytes:
         """As much of a cut-off chunk's records as its compressed prefix decompresses to."""
@@ -455,6 +357,141 @@ class McapReader:
         if crc and zlib.crc32(raw) != crc:
             raise BagCorruptError(f'chunk at byte {pos}: CRC mismatch')
         return raw
+
+
+class _Scan:
+    """The state of one :meth:`McapReader.scan`: which channels are kept, the messages kept so
+    far (per channel, in ``res``), the global message number, the position in the file and the
+    last log time read (for the error message)."""
+
+    def __init__(self, reader: McapReader, wanted: Iterable[int] | None, wanted_topics: Iterable[str] | None,
+                 first_number: int, on_batch: Callable[[ScanResult], None] | None) -> None:
+        self.reader = reader
+        self.want_ids = None if wanted is None else set(wanted)
+        self.want_topics = None if wanted_topics is None else set(wanted_topics)
+        self.everything = self.want_ids is None and self.want_topics is None
+        self.on_batch = on_batch
+        self.res = ScanResult({}, {}, {})
+        self.times, self.datas, self.order = self.res.times, self.res.datas, self.res.order
+        self.number = first_number
+        self.last_time: int | None = None
+        self.kept = 0                      # messages kept since the last batch
+        self.pos = reader.data_start
+        self.wanted_cache: dict[int, bool] = {}
+        self.walk = _walker()
+
+    def accept(self, cid: int) -> bool:
+        """Whether channel ``cid`` is wanted (as far as the channels known now tell)."""
+        if self.everything:
+            return cid in self.reader.channels
+        if self.want_ids is not None and cid in self.want_ids:
+            return True
+        ch = self.reader.channels.get(cid)
+        return self.want_topics is not None and ch is not None and ch.topic in self.want_topics
+
+    def first_sight(self, cid: int) -> bool:
+        """``accept`` for a channel not in the cache: remembered, with empty lists if kept."""
+        keep = self.wanted_cache[cid] = self.accept(cid)
+        if keep:
+            self.times[cid], self.datas[cid], self.order[cid] = [], [], []
+        return keep
+
+    def flush(self) -> None:
+        """Hand the kept messages to ``on_batch`` (if any) and start a new batch."""
+        if self.on_batch is None or not self.kept:
+            return
+        times, datas, order = self.times, self.datas, self.order
+        try:
+            self.on_batch(ScanResult(dict(times), dict(datas), dict(order), self.kept))
+        except Exception as exc:     # the consumer's error, not the file's: passed on unchanged
+            raise _ConsumerError(exc) from exc
+        for cid in list(times):
+            times[cid], datas[cid], order[cid] = [], [], []
+        self.kept = 0
+
+    def chunk_records(self, buf: bytes, base: int, partial: bool = False) -> None:
+        """The records of a decompressed chunk: message records at once (compiled walk,
+        columns per channel); a chunk with other records (schemas, channels) record by
+        record, in order."""
+        if self.walk is None:
+            self.records(buf, base, True, partial)
+            return
+        ops, starts, ends, chans, lts, status, where, length = self.walk(np.frombuffer(buf, np.uint8), partial)
+        if len(ops) and bool((ops != OP_MESSAGE).any()):
+            self.records(buf, base, True, partial)
+            return
+        m = len(ops)
+        if m:
+            times, datas, order, number = self.times, self.datas, self.order, self.number
+            ids, first = np.unique(chans, return_index=True)
+            for cid in ids[np.argsort(first)].tolist():
+                keep = self.wanted_cache.get(cid)
+                if keep is None:
+                    keep = self.first_sight(cid)
+                if not keep:
+                    continue
+                sel = np.flatnonzero(chans == cid)
+                times[cid] += lts[sel].tolist()
+                datas[cid] += [buf[a:b] for a, b in zip((starts[sel] + 22).tolist(), ends[sel].tolist())]
+                order[cid] += (number + sel).tolist()
+                self.kept += len(sel)
+            self.number += m
+            self.res.messages += m
+            self.last_time = int(lts[m - 1])
+        if status == 1:
+            raise BagCorruptError(f'record header cut at byte {where} of a chunk', offset=base)
+        if status == 2:
+            raise BagCorruptError(f'record of {length} bytes runs past its chunk', offset=base)
+        if status == 3:
+            raise struct.error('unpack_from requires a buffer of at least 22 bytes')
+
+    def records(self, buf: bytes | memoryview, base: int, in_chunk: bool, partial: bool = False) -> None:
+        """Records one by one: messages kept or counted, schemas and channels (and, outside
+        chunks, metadata) added to the reader. ``partial``: a cut-off last record ends the
+        buffer instead of being an error."""
+        reader, cache = self.reader, self.wanted_cache
+        times, datas, order = self.times, self.datas, self.order
+        number, kept, messages, last_time = self.number, self.kept, 0, self.last_time
+        n = len(buf)
+        p = 0
+        unpack_rec, unpack_msg = _REC.unpack_from, _MSG.unpack_from
+        try:
+            while p < n:
+                if p + 9 > n:
+                    if partial:
+                        return
+                    raise BagCorruptError(f'record header cut at byte {p} of a chunk', offset=base)
+                op, ln = unpack_rec(buf, p)
+                b = p + 9
+                e = b + ln
+                if e > n:
+                    if partial:
+                        return
+                    raise BagCorruptError(f'record of {ln} bytes runs past its chunk', offset=base)
+                if op == OP_MESSAGE:
+                    cid, _seq, lt = unpack_msg(buf, b)
+                    keep = cache.get(cid)
+                    if keep is None:
+                        keep = self.first_sight(cid)
+                    if keep:
+                        times[cid].append(lt)
+                        datas[cid].append(bytes(buf[b + 22:e]))
+                        order[cid].append(number)
+                        kept += 1
+                    number += 1
+                    messages += 1
+                    last_time = lt
+                elif op == OP_SCHEMA:
+                    reader._schema(buf[b:e])
+                elif op == OP_CHANNEL:
+                    reader._channel(buf[b:e])
+                    cache.pop(_U16.unpack_from(buf, b)[0], None)
+                elif op == OP_METADATA and not in_chunk:
+                    reader._metadata(buf[b:e])
+                p = e
+        finally:
+            self.number, self.kept, self.last_time = number, kept, last_time
+            self.res.messages += messages
 
 
 _WALK = None
