@@ -194,92 +194,107 @@ def walk(store: Any, typename: str, data: bytes | memoryview) -> Layout:
     if buf[0] != 0 or buf[1] not in (0, 1):
         raise CdrError(f'unsupported CDR encapsulation {bytes(buf[:2]).hex()} (plain CDR expected)')
     endian = '<' if buf[1] == 1 else '>'
-    leaves: dict[str, tuple[str, int, int | None]] = {}
-    lengths: list[tuple[int, int]] = []
-    firststr: dict[str, str] = {}
-    n = len(buf)
-    u32 = np.dtype(endian + 'u4')
+    walker = _Walker(store, buf, endian)
+    size = walker.message(typename, 4, '', 0)
+    return Layout(walker.leaves, walker.lengths, size, endian, walker.firststr)
 
+
+class _Walker:
+    """The state of one :func:`walk`: the message's bytes and the layout found so far. Positions
+    count from the start of the bytes; alignment counts from the end of the 4-byte header."""
+
+    def __init__(self, store: Any, buf: memoryview, endian: str) -> None:
+        self.store = store
+        self.buf = buf
+        self.n = len(buf)
+        self.u32 = np.dtype(endian + 'u4')
+        self.leaves: dict[str, tuple[str, int, int | None]] = {}
+        self.lengths: list[tuple[int, int]] = []
+        self.firststr: dict[str, str] = {}
+
+    @staticmethod
     def align(pos: int, a: int) -> int:
         return pos + (-(pos - 4)) % a
 
-    def read_len(pos: int) -> tuple[int, int]:
-        pos = align(pos, 4)
-        if pos + 4 > n:
-            raise CdrError(f'message ends at byte {n}, a length field needs {pos + 4}')
-        value = int(np.frombuffer(buf[pos:pos + 4], u32)[0])
-        lengths.append((pos, value))
+    def read_len(self, pos: int) -> tuple[int, int]:
+        """A uint32 length field at ``pos`` (aligned): (position after it, its value)."""
+        pos = self.align(pos, 4)
+        if pos + 4 > self.n:
+            raise CdrError(f'message ends at byte {self.n}, a length field needs {pos + 4}')
+        value = int(np.frombuffer(self.buf[pos:pos + 4], self.u32)[0])
+        self.lengths.append((pos, value))
         return pos + 4, value
 
-    def string(pos: int, path: str) -> int:
-        pos, ln = read_len(pos)
-        if ln < 1 or pos + ln > n:
-            raise CdrError(f'string {path} of {ln} bytes at {pos} does not fit the {n}-byte message')
-        leaves[path] = ('string', pos, ln - 1)
+    def string(self, pos: int, path: str) -> int:
+        pos, ln = self.read_len(pos)
+        if ln < 1 or pos + ln > self.n:
+            raise CdrError(f'string {path} of {ln} bytes at {pos} does not fit the {self.n}-byte message')
+        self.leaves[path] = ('string', pos, ln - 1)
         return pos + ln
 
-    def elements(sub: tuple, count: int, pos: int, path: str, depth: int) -> int:
+    def primitive(self, prim: str, pos: int, path: str) -> int:
+        """A scalar field of a primitive type (or a string) at ``pos``: the position after it."""
+        if prim == 'string':
+            return self.string(pos, path)
+        if prim not in PRIMITIVES:
+            raise CdrError(f'unsupported type {prim} at {path}')
+        _, size = PRIMITIVES[prim]
+        pos = self.align(pos, size)
+        if pos + size > self.n:
+            raise CdrError(f'field {path} needs bytes up to {pos + size}, message has {self.n}')
+        self.leaves[path] = (prim, pos, None)
+        return pos + size
+
+    def elements(self, sub: tuple, count: int, pos: int, path: str, depth: int) -> int:
+        """``count`` elements of type ``sub`` (an array, or a sequence after its length)."""
         node, detail = sub
         if node == BASE:
             prim = detail[0]
             if prim == 'string':
                 for i in range(count):
-                    pos = string(pos, f'{path}.{i}')
+                    pos = self.string(pos, f'{path}.{i}')
                 return pos
             if prim not in PRIMITIVES:
                 raise CdrError(f'unsupported type {prim} at {path}')
             _, size = PRIMITIVES[prim]
             if count:
-                pos = align(pos, size)
+                pos = self.align(pos, size)
             end = pos + size * count
-            if end > n:
-                raise CdrError(f'array {path} needs bytes up to {end}, message has {n}')
-            leaves[path] = (prim, pos, count)
+            if end > self.n:
+                raise CdrError(f'array {path} needs bytes up to {end}, message has {self.n}')
+            self.leaves[path] = (prim, pos, count)
             return end
         if node == NAME:
-            for name, d in _fields(store, detail):
+            for name, d in _fields(self.store, detail):
                 if d[0] == BASE and d[1][0] == 'string':
-                    firststr[path] = name
+                    self.firststr[path] = name
                     break
             for i in range(count):
-                pos = message(detail, pos, f'{path}.{i}.', depth + 1)
+                pos = self.message(detail, pos, f'{path}.{i}.', depth + 1)
             return pos
         raise CdrError(f'nested arrays are not supported ({path})')
 
-    def message(tname: str, pos: int, prefix: str, depth: int) -> int:
+    def message(self, tname: str, pos: int, prefix: str, depth: int) -> int:
+        """The fields of a message of type ``tname`` from ``pos``: the position after them."""
         if depth > 32:
             raise CdrError('message definitions nest too deeply')
-        for name, desc in _fields(store, tname):
+        for name, desc in _fields(self.store, tname):
             path = prefix + name
             node, detail = desc
             if node == BASE:
-                prim = detail[0]
-                if prim == 'string':
-                    pos = string(pos, path)
-                elif prim in PRIMITIVES:
-                    _, size = PRIMITIVES[prim]
-                    pos = align(pos, size)
-                    if pos + size > n:
-                        raise CdrError(f'field {path} needs bytes up to {pos + size}, message has {n}')
-                    leaves[path] = (prim, pos, None)
-                    pos += size
-                else:
-                    raise CdrError(f'unsupported type {prim} at {path}')
+                pos = self.primitive(detail[0], pos, path)
             elif node == NAME:
-                pos = message(detail, pos, path + '.', depth)
+                pos = self.message(detail, pos, path + '.', depth)
             elif node == ARRAY:
                 sub, count = detail
-                pos = elements(sub, count, pos, path, depth)
+                pos = self.elements(sub, count, pos, path, depth)
             else:
                 sub, _bound = detail
-                pos, count = read_len(pos)
-                if count > n:
-                    raise CdrError(f'sequence {path} claims {count} elements in a {n}-byte message')
-                pos = elements(sub, count, pos, path, depth)
+                pos, count = self.read_len(pos)
+                if count > self.n:
+                    raise CdrError(f'sequence {path} claims {count} elements in a {self.n}-byte message')
+                pos = self.elements(sub, count, pos, path, depth)
         return pos
-
-    size = message(typename, 4, '', 0)
-    return Layout(leaves, lengths, size, endian, firststr)
 
 
 def locate(layout: Layout, resolved: Resolved, raw: bytes | memoryview) -> tuple[str | None, int, list[tuple[int, bytes]]]:
