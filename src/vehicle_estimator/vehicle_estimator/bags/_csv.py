@@ -58,26 +58,118 @@ def _int(buf, pos, v):
     return pos + n
 
 
+@njit(cache=True, inline='always')
+def _special(buf, pos, x):
+    """'%.10g' % x of x nan, +-inf or +-0 into buf at pos; returns the new pos."""
+    if x != x:
+        return _put(buf, pos, 'nan')
+    if x == np.inf:
+        return _put(buf, pos, 'inf')
+    if x == -np.inf:
+        return _put(buf, pos, '-inf')
+    if np.signbit(x):
+        return _put(buf, pos, '-0')
+    buf[pos] = 48
+    return pos + 1
+
+
+@njit(cache=True, inline='always')
+def _exponent_estimate(a):
+    """The decimal exponent of a (1e-13 <= a < 1e10), or one below, from its binary exponent."""
+    e = int(np.floor((math.frexp(a)[1] - 1) * 0.30102999566398120))
+    if e == -14:
+        e = -13                                # the estimate's one below; 10**23 is not exact
+    return e
+
+
+@njit(cache=True, inline='always')
+def _round_half_even(hi, lo, e):
+    """The 10-digit integer D nearest to hi + lo (the exact scaled value, 1e9 <= hi <= 1e10),
+    ties to even, and the exponent e (one up where D rounds to 10**10): (D, e)."""
+    r = np.floor(hi)
+    s = ((hi - r) - 0.5) + lo
+    D = np.int64(r)
+    if s > 0.0 or (s == 0.0 and D % 2 == 1):
+        D += 1
+    if D >= 10000000000:
+        D = 1000000000
+        e += 1
+    return D, e
+
+
+@njit(cache=True, inline='always')
+def _ten_digits(D, digits):
+    """The ten decimal digits of D (ASCII) into ``digits``; returns the index of the last one
+    kept (trailing zeros dropped)."""
+    u = np.uint32(D % 100000)               # two 5-digit halves: 32-bit unsigned divisions
+    w = np.uint32(D // 100000)
+    for i in range(9, 4, -1):
+        digits[i] = 48 + u % np.uint32(10)
+        u //= np.uint32(10)
+        digits[i - 5] = 48 + w % np.uint32(10)
+        w //= np.uint32(10)
+    last = 9
+    while last > 0 and digits[last] == 48:
+        last -= 1
+    return last
+
+
+@njit(cache=True, inline='always')
+def _fixed_notation(buf, pos, digits, last, e):
+    """digits[:last + 1] with decimal exponent e (-4 <= e < 10) in fixed notation; the new pos."""
+    if e >= 0:
+        for i in range(e + 1):
+            buf[pos] = digits[i]
+            pos += 1
+        if last > e:
+            buf[pos] = 46                  # '.'
+            pos += 1
+            for i in range(e + 1, last + 1):
+                buf[pos] = digits[i]
+                pos += 1
+        return pos
+    buf[pos] = 48
+    buf[pos + 1] = 46
+    pos += 2
+    for _ in range(-e - 1):
+        buf[pos] = 48
+        pos += 1
+    for i in range(last + 1):
+        buf[pos] = digits[i]
+        pos += 1
+    return pos
+
+
+@njit(cache=True, inline='always')
+def _exponent_notation(buf, pos, digits, last, e):
+    """digits[:last + 1] with decimal exponent e as d.ddde+XX; the new pos."""
+    buf[pos] = digits[0]
+    pos += 1
+    if last > 0:
+        buf[pos] = 46
+        pos += 1
+        for i in range(1, last + 1):
+            buf[pos] = digits[i]
+            pos += 1
+    buf[pos] = 101                         # 'e'
+    buf[pos + 1] = 45 if e < 0 else 43
+    pos += 2
+    ee = -e if e < 0 else e
+    if ee < 10:
+        buf[pos] = 48
+        pos += 1
+    return _int(buf, pos, ee)
+
+
 @njit(cache=True)
 def _g10(buf, pos, x, pow10, digits):
     """'%.10g' % x into buf at pos; returns (new pos, ok)."""
-    if x != x:
-        return _put(buf, pos, 'nan'), True
-    if x == np.inf:
-        return _put(buf, pos, 'inf'), True
-    if x == -np.inf:
-        return _put(buf, pos, '-inf'), True
-    if x == 0.0:
-        if np.signbit(x):
-            return _put(buf, pos, '-0'), True
-        buf[pos] = 48
-        return pos + 1, True
+    if x != x or x == np.inf or x == -np.inf or x == 0.0:
+        return _special(buf, pos, x), True
     a = abs(x)
     if a < 1e-13 or a >= 1e10:
         return pos, False
-    e = int(np.floor((math.frexp(a)[1] - 1) * 0.30102999566398120))   # the exponent, or one below
-    if e == -14:
-        e = -13                                # the estimate's one below; 10**23 is not exact
+    e = _exponent_estimate(a)
     hi = 0.0
     lo = 0.0
     for _ in range(3):
@@ -93,66 +185,14 @@ def _g10(buf, pos, x, pow10, digits):
             break
     if hi < 1e9 or hi > 1e10:
         return pos, False
-    r = np.floor(hi)
-    s = ((hi - r) - 0.5) + lo
-    D = np.int64(r)
-    if s > 0.0 or (s == 0.0 and D % 2 == 1):
-        D += 1
-    if D >= 10000000000:
-        D = 1000000000
-        e += 1
-    u = np.uint32(D % 100000)               # two 5-digit halves: 32-bit unsigned divisions
-    w = np.uint32(D // 100000)
-    for i in range(9, 4, -1):
-        digits[i] = 48 + u % np.uint32(10)
-        u //= np.uint32(10)
-        digits[i - 5] = 48 + w % np.uint32(10)
-        w //= np.uint32(10)
-    last = 9                                   # the last digit kept (trailing zeros dropped)
-    while last > 0 and digits[last] == 48:
-        last -= 1
+    D, e = _round_half_even(hi, lo, e)
+    last = _ten_digits(D, digits)
     if x < 0:
         buf[pos] = 45
         pos += 1
     if -4 <= e < 10:
-        if e >= 0:
-            for i in range(e + 1):
-                buf[pos] = digits[i]
-                pos += 1
-            if last > e:
-                buf[pos] = 46                  # '.'
-                pos += 1
-                for i in range(e + 1, last + 1):
-                    buf[pos] = digits[i]
-                    pos += 1
-        else:
-            buf[pos] = 48
-            buf[pos + 1] = 46
-            pos += 2
-            for _ in range(-e - 1):
-                buf[pos] = 48
-                pos += 1
-            for i in range(last + 1):
-                buf[pos] = digits[i]
-                pos += 1
-    else:
-        buf[pos] = digits[0]
-        pos += 1
-        if last > 0:
-            buf[pos] = 46
-            pos += 1
-            for i in range(1, last + 1):
-                buf[pos] = digits[i]
-                pos += 1
-        buf[pos] = 101                         # 'e'
-        buf[pos + 1] = 45 if e < 0 else 43
-        pos += 2
-        ee = -e if e < 0 else e
-        if ee < 10:
-            buf[pos] = 48
-            pos += 1
-        pos = _int(buf, pos, ee)
-    return pos, True
+        return _fixed_notation(buf, pos, digits, last, e), True
+    return _exponent_notation(buf, pos, digits, last, e), True
 
 
 @njit(cache=True)
