@@ -84,6 +84,43 @@ def bag_runs(path: str | os.PathLike, parameters: Sequence[str] = (), sensors: S
     bag = open_bag(path)
     topics = set(bag.topics)
     warnings: list[str] = []
+    present, mapping = _sensor_mapping(bag, topics, sensors, mapping, warnings)
+    truth_names = [f'truth.{k}' for k in STATE_NAMES]
+    has_truth = all(n[6:] in mapping.truth and mapping.truth[n[6:]].topic in topics for n in truth_names)
+    ch = load_channels(bag, mapping, parameters if has_truth else (), optional=('truth.',))
+    warnings += ch.warnings
+    desc = read_description(bag.custom_data)
+    step_stamps = ch.topics[mapping.step_on].stamps
+    if T is None:
+        T = float(desc['T']) if 'T' in desc else _sample_time(step_stamps)
+    tl = ch.timeline(mapping.step_on, T, input_timeout, mapping.time_jump)
+    warnings += [w for w in tl.warnings if w not in warnings]
+    runs: list[ReferenceRun] = []
+    sensor_data: dict[str, list[np.ndarray]] = {s: [] for s in present}
+    if parameters and has_truth and not mapping.true_parameters:
+        raise IdentifyError(f'{bag.path}: no true parameter topic ({itf.TOPIC_TRUE_PARAMETERS}) for the parameter '
+                            f'blocks of {", ".join(parameters)}; write the identification run with these '
+                            f'parameters perturbed (vehicle-estimator sim-to-bag noise_identification '
+                            f'--perturb {",".join(f"{p}=0.2" for p in parameters)})')
+    for seg in tl.segments:
+        ok = _segment_complete(bag, seg, present, truth_names if has_truth else None, parameters, mapping, desc)
+        for a, b in _complete_stretches(ok, seg.stamps, int(round(T * 1e9))):
+            if b - a < MIN_SAMPLES:
+                warnings.append(f'{bag.path}: segment {seg.index}: a stretch of {b - a} samples (< {MIN_SAMPLES}) '
+                                f'with every channel present was left out')
+                continue
+            run = _stretch(bag, seg, slice(a, b), T, present, truth_names if has_truth else None, parameters,
+                           sensor_data, warnings)
+            if run is not None:
+                runs.append(run)
+    return BagRuns(str(bag.path), runs, present, has_truth, desc, T, tl.steps, warnings,
+                   {s: np.concatenate(x) if x else np.zeros(0) for s, x in sensor_data.items()})
+
+
+def _sensor_mapping(bag: Any, topics: set[str], sensors: Sequence[str], mapping: mp.BagMapping | None,
+                    warnings: list[str]) -> tuple[tuple[str, ...], mp.BagMapping]:
+    """The sensors of ``sensors`` the bag has (a warning names the others; none is an error) and
+    the mapping reduced to them (the default mapping of the bag's topics where none is given)."""
     if mapping is None:
         present = [s for s in sensors if s in itf.SENSOR_CHANNELS and itf.SENSOR_CHANNELS[s].topic in topics]
         mapping = mp.default(topics, tuple(present) or tuple(sensors[:1]))
@@ -98,67 +135,58 @@ def bag_runs(path: str | os.PathLike, parameters: Sequence[str] = (), sensors: S
     mapping = mp.BagMapping({s: mapping.sensors[s] for s in present}, mapping.steer, mapping.w, mapping.positions,
                             mapping.truth, mapping.true_parameters, mapping.step_on, mapping.time_source,
                             mapping.time_jump, mapping.source).for_sensors(present, kinds)
-    truth_names = [f'truth.{k}' for k in STATE_NAMES]
-    has_truth = all(n[6:] in mapping.truth and mapping.truth[n[6:]].topic in topics for n in truth_names)
-    ch = load_channels(bag, mapping, parameters if has_truth else (), optional=('truth.',))
-    warnings += ch.warnings
-    desc = read_description(bag.custom_data)
-    step_stamps = ch.topics[mapping.step_on].stamps
-    if T is None:
-        T = float(desc['T']) if 'T' in desc else _sample_time(step_stamps)
-    tl = ch.timeline(mapping.step_on, T, input_timeout, mapping.time_jump)
-    warnings += [w for w in tl.warnings if w not in warnings]
-    runs: list[ReferenceRun] = []
-    sensor_data: dict[str, list[np.ndarray]] = {s: [] for s in present}
-    T_ns = int(round(T * 1e9))
-    if parameters and has_truth:
-        if not mapping.true_parameters:
-            raise IdentifyError(f'{bag.path}: no true parameter topic ({itf.TOPIC_TRUE_PARAMETERS}) for the parameter '
-                                f'blocks of {", ".join(parameters)}; write the identification run with these '
-                                f'parameters perturbed (vehicle-estimator sim-to-bag noise_identification '
-                                f'--perturb {",".join(f"{p}=0.2" for p in parameters)})')
-    for seg in tl.segments:
-        v = seg.values
-        cols = [v[f'sensor.{s}'] for s in present]
-        need = [v['input.steer'], v['input.w']] + cols
-        if has_truth:
-            need += [v[n] for n in truth_names]
-            for p in parameters:
-                arr = v.get(f'param.{p}')
-                if arr is None or not np.isfinite(arr).any():
-                    raise IdentifyError(
-                        f'{bag.path}: no true values of parameter {p!r} on {mapping.true_parameters} '
-                        f'(it carries: {", ".join(desc.get("true_parameters", [])) or "unknown"}); write the '
-                        f'identification run with {p} perturbed (sim-to-bag --perturb {p}=0.2)')
-                need.append(arr)
-        ok = np.all(np.isfinite(np.vstack(need)), axis=0) if need else np.ones(len(seg.stamps), bool)
-        gaps = np.diff(seg.stamps) > int(1.5 * T_ns)
-        # contiguous stretches: all present and no gap in time
-        brk = np.flatnonzero(~ok)
-        starts = np.concatenate([[0], np.flatnonzero(gaps) + 1])
-        cuts = sorted(set(starts.tolist()) | set(brk.tolist()) | set((brk + 1).tolist()) | {len(ok)})
-        for a, b in zip(cuts[:-1], cuts[1:]):
-            if b <= a or not ok[a:b].all():
-                continue
-            if b - a < MIN_SAMPLES:
-                warnings.append(f'{bag.path}: segment {seg.index}: a stretch of {b - a} samples (< {MIN_SAMPLES}) '
-                                f'with every channel present was left out')
-                continue
-            sl = slice(a, b)
-            for s in present:
-                sensor_data[s].append(v[f'sensor.{s}'][sl])
-            if not has_truth:
-                continue
-            states = np.column_stack([v[n][sl] for n in truth_names])
-            inputs = np.column_stack([v['input.steer'][sl], v['input.w'][sl]])
-            sens = {s: v[f'sensor.{s}'][sl] for s in present}
-            eta = {p: v[f'param.{p}'][sl] for p in parameters}
-            try:
-                runs.append(ReferenceRun(T, states, inputs, sens, eta, meta={'bag': str(bag.path), 'segment': seg.index}))
-            except ReferenceRunError as exc:
-                warnings.append(f'{bag.path}: segment {seg.index}: {exc}')
-    return BagRuns(str(bag.path), runs, present, has_truth, desc, T, tl.steps, warnings,
-                   {s: np.concatenate(x) if x else np.zeros(0) for s, x in sensor_data.items()})
+    return present, mapping
+
+
+def _segment_complete(bag: Any, seg: Any, present: Sequence[str], truth_names: Sequence[str] | None,
+                      parameters: Sequence[str], mapping: mp.BagMapping, desc: dict[str, Any]) -> np.ndarray:
+    """Per step of a timeline segment: inputs, sensors and (``truth_names``, unless None) truth and
+    true parameters all finite. A parameter without any true value is an error."""
+    v = seg.values
+    cols = [v[f'sensor.{s}'] for s in present]
+    need = [v['input.steer'], v['input.w']] + cols
+    if truth_names is not None:
+        need += [v[n] for n in truth_names]
+        for p in parameters:
+            arr = v.get(f'param.{p}')
+            if arr is None or not np.isfinite(arr).any():
+                raise IdentifyError(
+                    f'{bag.path}: no true values of parameter {p!r} on {mapping.true_parameters} '
+                    f'(it carries: {", ".join(desc.get("true_parameters", [])) or "unknown"}); write the '
+                    f'identification run with {p} perturbed (sim-to-bag --perturb {p}=0.2)')
+            need.append(arr)
+    return np.all(np.isfinite(np.vstack(need)), axis=0) if need else np.ones(len(seg.stamps), bool)
+
+
+def _complete_stretches(ok: np.ndarray, stamps: np.ndarray, T_ns: int) -> list[tuple[int, int]]:
+    """(start, end) of the contiguous stretches of a segment: all present (``ok``) and no gap in
+    time over 1.5 samples."""
+    gaps = np.diff(stamps) > int(1.5 * T_ns)
+    brk = np.flatnonzero(~ok)
+    starts = np.concatenate([[0], np.flatnonzero(gaps) + 1])
+    cuts = sorted(set(starts.tolist()) | set(brk.tolist()) | set((brk + 1).tolist()) | {len(ok)})
+    return [(a, b) for a, b in zip(cuts[:-1], cuts[1:]) if b > a and ok[a:b].all()]
+
+
+def _stretch(bag: Any, seg: Any, sl: slice, T: float, present: Sequence[str], truth_names: Sequence[str] | None,
+             parameters: Sequence[str], sensor_data: dict[str, list[np.ndarray]],
+             warnings: list[str]) -> ReferenceRun | None:
+    """One complete stretch: its sensor samples into ``sensor_data`` and, with truth, its
+    reference run (None without truth, or where the run is refused: a warning says why)."""
+    v = seg.values
+    for s in present:
+        sensor_data[s].append(v[f'sensor.{s}'][sl])
+    if truth_names is None:
+        return None
+    states = np.column_stack([v[n][sl] for n in truth_names])
+    inputs = np.column_stack([v['input.steer'][sl], v['input.w'][sl]])
+    sens = {s: v[f'sensor.{s}'][sl] for s in present}
+    eta = {p: v[f'param.{p}'][sl] for p in parameters}
+    try:
+        return ReferenceRun(T, states, inputs, sens, eta, meta={'bag': str(bag.path), 'segment': seg.index})
+    except ReferenceRunError as exc:
+        warnings.append(f'{bag.path}: segment {seg.index}: {exc}')
+        return None
 
 
 def _lambda_of(bags: Sequence[BagRuns], parameters: Sequence[str]) -> float | dict[str, float] | None:
