@@ -214,92 +214,17 @@ def _sensor_entries(section: Any, where: str) -> Any:
 def from_dict(data: Any, source: str = '<dict>', base_dir: str | os.PathLike | None = None) -> EstimatorConfig:
     """Validate a configuration mapping (see ``config/estimator.yaml``)."""
     top = _check_keys(data, TOP_KEYS, source)
-    try:
-        vehicle = _check_keys(top.get('vehicle'), PARAM_NAMES, f'{source}: vehicle')
-        eta = parameter_vector(_parameter_values(vehicle, f'{source}: vehicle'))
-    except ModelError as exc:
-        raise ConfigError(f'{source}: vehicle: {exc}') from None
-
-    model_sec = _check_keys(top.get('model'), MODEL_KEYS, f'{source}: model')
-    model_sec = _scalars(model_sec, f'{source}: model', {'fz_iterations': (0, MAX_FZ_ITERATIONS)})
-    try:
-        model = ModelOptions(**model_sec)
-    except (TypeError, ValueError) as exc:
-        raise ConfigError(f'{source}: model: {exc}') from None
-
-    sensors_sec = top.get('sensors', list(PAPER_SENSORS)[:4])
-    acc_model = top.get('accelerometer_model', 'specific_force')
-    sensors_sec = _sensor_entries(sensors_sec, f'{source}: sensors')
-    if not isinstance(acc_model, str) or len(acc_model) > MAX_TEXT:
-        raise ConfigError(f"{source}: accelerometer_model: expected 'specific_force' or 'paper', "
-                          f"got {brief(acc_model)}")
-    try:
-        if isinstance(sensors_sec, list) and all(isinstance(s, str) for s in sensors_sec):
-            sensors = SensorSet.from_names(sensors_sec, accelerometer_model=acc_model)
-        else:
-            sensors = SensorSet.from_config(sensors_sec, accelerometer_model=acc_model)
-    except (ModelError, AttributeError, TypeError) as exc:
-        raise ConfigError(f'{source}: sensors: {exc}') from None
-
-    adapt_sec = top.get('adapt') or {}
-    if not isinstance(adapt_sec, Mapping):
-        raise ConfigError(f'{source}: adapt: expected a mapping of parameter name to settings; '
-                          f'valid names: {", ".join(PARAM_NAMES)}')
-    adapted = []
-    for name, entry in adapt_sec.items():
-        where = f'{source}: adapt.{label(name)}'
-        if name not in SPECS:
-            raise ConfigError(f'{where}: unknown parameter; valid names: {", ".join(PARAM_NAMES)}')
-        entry = _check_keys(entry, ADAPT_KEYS, where)
-        spec = SPECS[name]
-        lower = _number(entry.get('lower', spec.lower), f'{where}.lower')
-        upper = _number(entry.get('upper', spec.upper), f'{where}.upper')
-        if not lower < upper:
-            raise ConfigError(f'{where}: lower ({lower}) must be below upper ({upper})')
-        initial = _number(entry.get('initial', float(eta[PARAM_NAMES.index(name)])), f'{where}.initial')
-        if not lower <= initial <= upper:
-            raise ConfigError(f'{where}.initial = {initial} is outside [{lower}, {upper}]')
-        std = _number(entry.get('std', 0.2 * abs(initial) or 1.0), f'{where}.std', positive=True)
-        drift = entry.get('drift')
-        if drift is not None:
-            drift = _number(drift, f'{where}.drift', upper=MAX_DRIFT)
-            if drift < 0 or (drift > 0 and eta[PARAM_NAMES.index(name)] == 0):
-                raise ConfigError(f'{where}.drift = {drift}: a relative drift per minute >= 0 of vehicle.{name} '
-                                  f'(= {eta[PARAM_NAMES.index(name)]}), which must not be 0 for a drift > 0')
-        adapted.append(AdaptedParameter(name, initial, std, drift, lower, upper))
-
-    filter_sec = _check_keys(top.get('filter'), FILTER_KEYS, f'{source}: filter')
-    filter_sec = _scalars(filter_sec, f'{source}: filter', {'max_substeps': (1, MAX_SUBSTEPS)})
-    if 'T' in filter_sec:
-        _number(filter_sec['T'], f'{source}: filter.T', upper=MAX_T)
-    try:
-        options = EKFOptions(**filter_sec)
-    except (TypeError, ValueError) as exc:
-        raise ConfigError(f'{source}: filter: {exc}') from None
-
-    noise_sec = _check_keys(top.get('noise'), NOISE_KEYS, f'{source}: noise')
-    noise_file = None
-    if noise_sec.get('file'):
-        if not isinstance(noise_sec['file'], str) or len(noise_sec['file']) > MAX_TEXT:
-            raise ConfigError(f'{source}: noise.file: expected a path, got {brief(noise_sec["file"])}')
-        noise_file = Path(noise_sec['file'])
-        if not noise_file.is_absolute() and base_dir is not None:
-            noise_file = Path(base_dir) / noise_file
-
-    std_sec = _check_keys(top.get('initial_state_std'), STATE_NAMES, f'{source}: initial_state_std')
-    state_std = {k: _number(std_sec.get(k, v), f'{source}: initial_state_std.{k}', positive=True)
-                 for k, v in DEFAULT_STATE_STD.items()}
-    for k, v in state_std.items():
-        _variance_fits(v, f'{source}: initial_state_std.{k}', options.p_max)
+    eta = _vehicle(top.get('vehicle'), source)
+    model = _model_options(top.get('model'), source)
+    sensors = _sensor_set(top, source)
+    adapted = _adapted_parameters(top.get('adapt') or {}, source, eta)
+    options = _filter_options(top.get('filter'), source)
+    noise_file = _noise_file(top.get('noise'), source, base_dir)
+    state_std = _initial_state_std(top.get('initial_state_std'), source, options.p_max)
     for a in adapted:
         _variance_fits(a.std, f'{source}: adapt.{a.name}.std', options.p_max)
     timeout = _number(top.get('input_timeout', 0.5), f'{source}: input_timeout', positive=True)
-    limits_sec = _check_keys(top.get('input_limits'), LIMIT_KEYS, f'{source}: input_limits')
-    limits_sec = _scalars(limits_sec, f'{source}: input_limits')
-    try:
-        limits = InputLimits(**limits_sec)
-    except ValueError as exc:
-        raise ConfigError(f'{source}: input_limits: {exc}') from None
+    limits = _input_limits(top.get('input_limits'), source)
     gate = _gate_options(top.get('adaptation_gate'), f'{source}: adaptation_gate', options.T)
     point = top.get('sideslip_point', 'reference')
     if point not in SIDESLIP_POINTS:
@@ -308,6 +233,120 @@ def from_dict(data: Any, source: str = '<dict>', base_dir: str | os.PathLike | N
                            noise_file=noise_file, initial_state_std=state_std, input_timeout=timeout,
                            sideslip_point=point, input_limits=limits, adaptation_gate=gate, source=source,
                            raw=dict(top))
+
+
+def _vehicle(section: Any, source: str) -> np.ndarray:
+    """``vehicle``: the parameter vector eta (defaults for the parameters not given)."""
+    try:
+        vehicle = _check_keys(section, PARAM_NAMES, f'{source}: vehicle')
+        return parameter_vector(_parameter_values(vehicle, f'{source}: vehicle'))
+    except ModelError as exc:
+        raise ConfigError(f'{source}: vehicle: {exc}') from None
+
+
+def _model_options(section: Any, source: str) -> ModelOptions:
+    """``model``: the options of the observer model."""
+    model_sec = _check_keys(section, MODEL_KEYS, f'{source}: model')
+    model_sec = _scalars(model_sec, f'{source}: model', {'fz_iterations': (0, MAX_FZ_ITERATIONS)})
+    try:
+        return ModelOptions(**model_sec)
+    except (TypeError, ValueError) as exc:
+        raise ConfigError(f'{source}: model: {exc}') from None
+
+
+def _sensor_set(top: Mapping, source: str) -> SensorSet:
+    """``sensors`` (names or a mapping of name to kind/axle/x/y/z; the paper's four
+    accelerometers by default) with ``accelerometer_model``."""
+    sensors_sec = top.get('sensors', list(PAPER_SENSORS)[:4])
+    acc_model = top.get('accelerometer_model', 'specific_force')
+    sensors_sec = _sensor_entries(sensors_sec, f'{source}: sensors')
+    if not isinstance(acc_model, str) or len(acc_model) > MAX_TEXT:
+        raise ConfigError(f"{source}: accelerometer_model: expected 'specific_force' or 'paper', "
+                          f"got {brief(acc_model)}")
+    try:
+        if isinstance(sensors_sec, list) and all(isinstance(s, str) for s in sensors_sec):
+            return SensorSet.from_names(sensors_sec, accelerometer_model=acc_model)
+        return SensorSet.from_config(sensors_sec, accelerometer_model=acc_model)
+    except (ModelError, AttributeError, TypeError) as exc:
+        raise ConfigError(f'{source}: sensors: {exc}') from None
+
+
+def _adapted_parameters(section: Any, source: str, eta: np.ndarray) -> list[AdaptedParameter]:
+    """``adapt``: the adapted parameters, in the order given."""
+    if not isinstance(section, Mapping):
+        raise ConfigError(f'{source}: adapt: expected a mapping of parameter name to settings; '
+                          f'valid names: {", ".join(PARAM_NAMES)}')
+    return [_adapted_parameter(name, entry, f'{source}: adapt.{label(name)}', eta) for name, entry in section.items()]
+
+
+def _adapted_parameter(name: Any, entry: Any, where: str, eta: np.ndarray) -> AdaptedParameter:
+    """One entry of ``adapt``: bounds, initial value, standard deviation and drift, each with
+    its default (the parameter's range, vehicle value, 20 % of it, none)."""
+    if name not in SPECS:
+        raise ConfigError(f'{where}: unknown parameter; valid names: {", ".join(PARAM_NAMES)}')
+    entry = _check_keys(entry, ADAPT_KEYS, where)
+    spec = SPECS[name]
+    lower = _number(entry.get('lower', spec.lower), f'{where}.lower')
+    upper = _number(entry.get('upper', spec.upper), f'{where}.upper')
+    if not lower < upper:
+        raise ConfigError(f'{where}: lower ({lower}) must be below upper ({upper})')
+    initial = _number(entry.get('initial', float(eta[PARAM_NAMES.index(name)])), f'{where}.initial')
+    if not lower <= initial <= upper:
+        raise ConfigError(f'{where}.initial = {initial} is outside [{lower}, {upper}]')
+    std = _number(entry.get('std', 0.2 * abs(initial) or 1.0), f'{where}.std', positive=True)
+    drift = entry.get('drift')
+    if drift is not None:
+        drift = _number(drift, f'{where}.drift', upper=MAX_DRIFT)
+        if drift < 0 or (drift > 0 and eta[PARAM_NAMES.index(name)] == 0):
+            raise ConfigError(f'{where}.drift = {drift}: a relative drift per minute >= 0 of vehicle.{name} '
+                              f'(= {eta[PARAM_NAMES.index(name)]}), which must not be 0 for a drift > 0')
+    return AdaptedParameter(name, initial, std, drift, lower, upper)
+
+
+def _filter_options(section: Any, source: str) -> EKFOptions:
+    """``filter``: the EKF's options."""
+    filter_sec = _check_keys(section, FILTER_KEYS, f'{source}: filter')
+    filter_sec = _scalars(filter_sec, f'{source}: filter', {'max_substeps': (1, MAX_SUBSTEPS)})
+    if 'T' in filter_sec:
+        _number(filter_sec['T'], f'{source}: filter.T', upper=MAX_T)
+    try:
+        return EKFOptions(**filter_sec)
+    except (TypeError, ValueError) as exc:
+        raise ConfigError(f'{source}: filter: {exc}') from None
+
+
+def _noise_file(section: Any, source: str, base_dir: str | os.PathLike | None) -> Path | None:
+    """``noise.file``: the noise matrices' file (relative to ``base_dir``), or None."""
+    noise_sec = _check_keys(section, NOISE_KEYS, f'{source}: noise')
+    if not noise_sec.get('file'):
+        return None
+    if not isinstance(noise_sec['file'], str) or len(noise_sec['file']) > MAX_TEXT:
+        raise ConfigError(f'{source}: noise.file: expected a path, got {brief(noise_sec["file"])}')
+    noise_file = Path(noise_sec['file'])
+    if not noise_file.is_absolute() and base_dir is not None:
+        noise_file = Path(base_dir) / noise_file
+    return noise_file
+
+
+def _initial_state_std(section: Any, source: str, p_max: float) -> dict[str, float]:
+    """``initial_state_std``: each base state's initial standard deviation (defaults
+    ``DEFAULT_STATE_STD``), each with a variance below the divergence limit ``p_max``."""
+    std_sec = _check_keys(section, STATE_NAMES, f'{source}: initial_state_std')
+    state_std = {k: _number(std_sec.get(k, v), f'{source}: initial_state_std.{k}', positive=True)
+                 for k, v in DEFAULT_STATE_STD.items()}
+    for k, v in state_std.items():
+        _variance_fits(v, f'{source}: initial_state_std.{k}', p_max)
+    return state_std
+
+
+def _input_limits(section: Any, source: str) -> InputLimits:
+    """``input_limits``: the plausibility limits of the inputs."""
+    limits_sec = _check_keys(section, LIMIT_KEYS, f'{source}: input_limits')
+    limits_sec = _scalars(limits_sec, f'{source}: input_limits')
+    try:
+        return InputLimits(**limits_sec)
+    except ValueError as exc:
+        raise ConfigError(f'{source}: input_limits: {exc}') from None
 
 
 def _gate_options(section: Any, where: str, T: float) -> GateOptions | None:
