@@ -140,16 +140,24 @@ def _band(ax, t, x, s, color, label):
 
 
 def figures(res: dict[str, Any], out: Path) -> list[Path]:
+    """Figs. 2-7 of the paper, as measured here, as PNG files in ``out``."""
     plt = _plt()
     paths = []
-
-    def save(fig, name):
+    for name, draw in (('fig2_noise_identification_inputs.png', _fig2_inputs),
+                       ('fig3_non_adaptive.png', _fig3_non_adaptive), ('fig4_c_alpha.png', _fig4_c_alpha),
+                       ('fig5_cog.png', _fig5_cog), ('fig6_nominal.png', _fig6_nominal),
+                       ('fig7_multi.png', _fig7_multi)):
+        fig = draw(plt, res)
         p = out / name
         fig.tight_layout()
         fig.savefig(p, dpi=110)
         plt.close(fig)
         paths.append(p)
+    return paths
 
+
+def _fig2_inputs(plt, res: dict[str, Any]):
+    """Fig. 2: the inputs of the noise-identification run."""
     ref = res['noise'].reference
     t = np.arange(ref.N) * ref.T
     fig, axs = plt.subplots(3, 1, figsize=(8, 6), sharex=True)
@@ -162,8 +170,12 @@ def figures(res: dict[str, Any], out: Path) -> list[Path]:
     axs[2].set_ylabel('front wheel speed w (m/s)')
     axs[2].set_xlabel('time (s)')
     axs[0].set_title('Fig. 2: inputs of the noise-identification run')
-    save(fig, 'fig2_noise_identification_inputs.png')
+    return fig
 
+
+def _fig3_non_adaptive(plt, res: dict[str, Any]):
+    """Fig. 3: the non-adaptive observers (EKF, linear KF, the EKF's model in open loop) on the
+    step steer: states, s2, tyre loads."""
     na = res['non_adaptive']
     c = na.case
     tt = na.ekf.t
@@ -198,8 +210,14 @@ def figures(res: dict[str, Any], out: Path) -> list[Path]:
         ax.set_xlabel('time (s)')
     axs[0, 0].legend(fontsize=8)
     fig.suptitle('Fig. 3: non-adaptive observers, 4° step steer at 18 m/s')
-    save(fig, 'fig3_non_adaptive.png')
+    return fig
 
+
+def _fig4_c_alpha(plt, res: dict[str, Any]):
+    """Fig. 4: C_alpha adapted on the step steer, and v with C_alpha fixed and adapted."""
+    na = res['non_adaptive']
+    c = na.case
+    tt = na.ekf.t
     ca = res['c_alpha']
     fig, axs = plt.subplots(2, 1, figsize=(8, 6), sharex=True)
     _band(axs[0], tt, ca.ekf.state('C_alpha') / 1000, ca.ekf.std('C_alpha') / 1000, 'tab:blue', 'EKF ±2σ')
@@ -213,8 +231,12 @@ def figures(res: dict[str, Any], out: Path) -> list[Path]:
     axs[1].set_xlabel('time (s)')
     axs[1].legend(fontsize=8)
     axs[0].set_title(f'Fig. 4: C_α adaptation (λ = {res["design"].lambda_default})')
-    save(fig, 'fig4_c_alpha.png')
+    return fig
 
+
+def _fig5_cog(plt, res: dict[str, Any]):
+    """Fig. 5: h and b identified over the design's long run for every lambda, with and
+    without the roll-rate gyro; p at the start and the end of the run."""
     long = res['design'].long_run
     case, cog = res['cog'][long]
     fig, axs = plt.subplots(3, 2, figsize=(11, 9))
@@ -241,8 +263,13 @@ def figures(res: dict[str, Any], out: Path) -> list[Path]:
         axs[2, col].set_xlabel('time (s)')
     axs[2, 0].legend(fontsize=8)
     fig.suptitle(f'Fig. 5: CoG identification, η_a = [h, b] from [0.7, 0.2], {long:.0f} s (the paper: 10 s, dotted)')
-    save(fig, 'fig5_cog.png')
+    return fig
 
+
+def _fig6_nominal(plt, res: dict[str, Any]):
+    """Fig. 6: h and b with the nominal (lambda_mod) and the identified matrices."""
+    long = res['design'].long_run
+    case, _ = res['cog'][long]
     nom = res['nominal'][long]
     fig, axs = plt.subplots(2, 1, figsize=(8, 6), sharex=True)
     for (label, r), col in zip(nom.items(), ('tab:orange', 'tab:green', 'tab:blue')):
@@ -254,8 +281,12 @@ def figures(res: dict[str, Any], out: Path) -> list[Path]:
     axs[1].set_xlabel('time (s)')
     axs[0].legend(fontsize=8)
     axs[0].set_title('Fig. 6: nominal (λ_mod) vs identified Q, R, S; four accelerometers')
-    save(fig, 'fig6_nominal.png')
+    return fig
 
+
+def _fig7_multi(plt, res: dict[str, Any]):
+    """Fig. 7: m, Ixx, Izz and b identified together (Sec. 4.6)."""
+    long = res['design'].long_run
     mcase, multi = res['multi'][long]
     fig, axs = plt.subplots(2, 2, figsize=(11, 7), sharex=True)
     for ax, k in zip(axs.flat, ex.MULTI_START):
@@ -269,8 +300,7 @@ def figures(res: dict[str, Any], out: Path) -> list[Path]:
     axs[0, 0].legend(fontsize=8)
     fig.suptitle(f'Fig. 7: multi-parameter identification from [100, 100, 100, 0.5], {long:.0f} s; '
                  '4 accelerometers + 2 gyros')
-    save(fig, 'fig7_multi.png')
-    return paths
+    return fig
 
 
 # -- report ---------------------------------------------------------------------------------
@@ -279,6 +309,19 @@ def _fmt(x: float) -> str:
 
 
 def report(res: dict[str, Any], out: Path, figs: list[Path]) -> Path:
+    """``report.md`` in ``out``: the claims, the tables of Sec. 4 and the figures ``figs``."""
+    lines = (_report_claims(res) + _report_non_adaptive(res) + _report_c_alpha(res) + _report_cog(res)
+             + _report_nominal(res) + _report_multi(res) + _report_exact(res) + _report_repeats(res))
+    lines += ['', '## Figures', ''] + [f'![{p.stem}]({p.name})' for p in figs]
+    lines += ['', '## Identified matrices', '', 'Written to `noise/` beside this report (YAML with state and sensor names).']
+    path = out / 'report.md'
+    path.write_text('\n'.join(lines) + '\n')
+    return path
+
+
+def _report_claims(res: dict[str, Any]) -> list[str]:
+    """The report's head (the design) and the claims, with those of the filter as printed where
+    ``res`` has them."""
     d = res['design']
     lines = ['# Reproduction of Sec. 4', '',
              f'Generated by `vehicle-estimator reproduce`. Identification seed {d.identification_seed}, test seed '
@@ -298,21 +341,35 @@ def report(res: dict[str, Any], out: Path, figs: list[Path]) -> Path:
         extra = f' {yes(printed[i][1])} | {printed[i][2]} |' if i < len(printed) and printed[i][0] == text else \
             (' – | – |' if printed else '')
         lines.append(f'| {text} | {yes(ok)} | {meas} |{extra}')
+    return lines
+
+
+def _report_non_adaptive(res: dict[str, Any]) -> list[str]:
+    """Sec. 4.2: RMS errors of the non-adaptive observers on the step steer."""
     na = res['non_adaptive']
-    lines += ['', '## §4.2 Non-adaptive observers (RMS errors, step steer)', '',
-              '| filter | v (m/s) | r (rad/s) | p (rad/s) | roll (rad) | s2 (m/s²) | Fz (N) |', '|---|---|---|---|---|---|---|']
+    lines = ['', '## §4.2 Non-adaptive observers (RMS errors, step steer)', '',
+             '| filter | v (m/s) | r (rad/s) | p (rad/s) | roll (rad) | s2 (m/s²) | Fz (N) |', '|---|---|---|---|---|---|---|']
     for k, r in na.rms.items():
         lines.append(f'| {k} | ' + ' | '.join(_fmt(r.get(c, np.nan)) if c in r else '–'
                                               for c in ('v', 'r', 'p', 'roll', 's2', 'Fz')) + ' |')
+    return lines
+
+
+def _report_c_alpha(res: dict[str, Any]) -> list[str]:
+    """Sec. 4.3: the adapted C_alpha and RMS v with C_alpha fixed and adapted."""
     ca = res['c_alpha']
     s = ca.summary['C_alpha']
-    lines += ['', '## §4.3 C_alpha adaptation', '',
-              f'C_α ends at {s["final"]:.0f} ± {2 * s["final_std"]:.0f} N/rad (2σ); the source tyre\'s cornering stiffness '
-              f'at static load is {s["truth"]:.0f} N/rad (the source tyre is load dependent, so the value that best '
-              f'explains the turn differs). RMS v: {ca.rms_v_fixed:.4f} m/s fixed, {ca.rms_v_adapted:.4f} m/s adapted.']
-    lines += ['', '## §4.4 CoG identification', '',
-              '| run | sensors | λ | h final ± 2σ (m) | h error | b final ± 2σ (m) | b error | settling h, b (s) |',
-              '|---|---|---|---|---|---|---|---|']
+    return ['', '## §4.3 C_alpha adaptation', '',
+            f'C_α ends at {s["final"]:.0f} ± {2 * s["final_std"]:.0f} N/rad (2σ); the source tyre\'s cornering stiffness '
+            f'at static load is {s["truth"]:.0f} N/rad (the source tyre is load dependent, so the value that best '
+            f'explains the turn differs). RMS v: {ca.rms_v_fixed:.4f} m/s fixed, {ca.rms_v_adapted:.4f} m/s adapted.']
+
+
+def _report_cog(res: dict[str, Any]) -> list[str]:
+    """Sec. 4.4: h and b at the end of each CoG run (run length, sensors, lambda)."""
+    lines = ['', '## §4.4 CoG identification', '',
+             '| run | sensors | λ | h final ± 2σ (m) | h error | b final ± 2σ (m) | b error | settling h, b (s) |',
+             '|---|---|---|---|---|---|---|---|']
     for T_run, (case, cog) in res['cog'].items():
         for r in cog:
             h, b = r.summary['h'], r.summary['b']
@@ -322,6 +379,13 @@ def report(res: dict[str, Any], out: Path, figs: list[Path]) -> Path:
                          f'{_fmt(h["settling_time"])}, {_fmt(b["settling_time"])} |')
     lines.append(f'\nTruth in the observer\'s parametrisation: h = {case.eta("h"):.3f} m (the source\'s CoG height '
                  f'above ground less the observer\'s h0 = 0.3 m), b = {case.eta("b"):.3f} m.')
+    return lines
+
+
+def _report_nominal(res: dict[str, Any]) -> list[str]:
+    """Sec. 4.5, Table 2: RMS errors with the nominal and the identified matrices, per run
+    length, beside the paper's; the final h and b."""
+    lines = []
     for T_run, nom in res['nominal'].items():
         lines += ['', f'## §4.5 Table 2: RMS errors during adaptation, {T_run:.0f} s (ours / paper)', '',
                   '| state/sensor | ' + ' | '.join(nom) + ' |', '|---|' + '---|' * len(nom)]
@@ -330,45 +394,58 @@ def report(res: dict[str, Any], out: Path, figs: list[Path]) -> Path:
                                                   for i, r in enumerate(nom.values())) + ' |')
         lines += ['', 'Final parameters: ' + '; '.join(
             f'{k}: h {r.summary["h"]["final"]:.3f}, b {r.summary["b"]["final"]:.3f}' for k, r in nom.items())]
-    lines += ['', '## §4.6 Multi-parameter identification', '',
-              '| run | matrices | ' + ' | '.join(f'{k} final (error)' for k in ex.MULTI_START) + ' | resets |',
-              '|---|---|' + '---|' * (len(ex.MULTI_START) + 1)]
+    return lines
+
+
+def _report_multi(res: dict[str, Any]) -> list[str]:
+    """Sec. 4.6: the final m, Ixx, Izz, b of each multi-parameter run, and the resets."""
+    lines = ['', '## §4.6 Multi-parameter identification', '',
+             '| run | matrices | ' + ' | '.join(f'{k} final (error)' for k in ex.MULTI_START) + ' | resets |',
+             '|---|---|' + '---|' * (len(ex.MULTI_START) + 1)]
     for T_run, (mcase, multi) in res['multi'].items():
         for mr in multi:
             lines.append(f'| {T_run:.0f} s | {mr.label} | ' + ' | '.join(
                 f'{mr.summary[k]["final"]:.4g} ({100 * mr.summary[k]["rel_error"]:+.0f} %)' for k in ex.MULTI_START)
                 + f' | {mr.events} |')
     lines.append('\nTruth: ' + ', '.join(f'{k} = {mcase.eta(k):.4g}' for k in ex.MULTI_START))
-    if 'exact' in res:
-        lines += ['', f'## Exact-model data ({d.long_run:.0f} s, 4 accelerometers, drift 0.05 per minute)', '',
-                  'The observer model itself integrated in continuous time (DOP853) with the inputs of the '
-                  'cog_identification run, sensor noise 1.6 m/s²; each filter with matrices identified on exact-model '
-                  'data with its own propagation. Mean over the noise seeds (its spread; the filter\'s own 1σ):', '',
-                  '| propagation | h error | b error |', '|---|---|---|']
-        for b in res['exact']:
-            lines.append(f'| {b.propagation} | ' + ' | '.join(
-                f'{100 * b.mean_error(k):+.1f} % (± {100 * np.std(b.final[k]) / b.truth[k]:.1f} %; '
-                f'σ {100 * np.mean(b.final_std[k]) / b.truth[k]:.1f} %)' for k in ('h', 'b')) + ' |')
-    if 'repeats' in res:
-        rep = res['repeats']
-        lines += ['', '## Repeats over seeds (mean ± standard deviation)', '']
-        for key, label, names in (('cog', 'CoG, λ = 0.2, 4 acc', ('h', 'b')), ('multi', 'multi-parameter', tuple(ex.MULTI_START))):
-            for T_run, runs in rep[key].items():
-                for n in names:
-                    errs = np.array([r[n]['rel_error'] for r in runs]) * 100
-                    lines.append(f'- {label}, {T_run:.0f} s, {n}: final error {errs.mean():+.1f} ± {errs.std():.1f} % '
-                                 f'(worst {errs[np.argmax(np.abs(errs))]:+.1f} %)')
-        for k in ('v', 'r', 's2'):
-            e = np.array([r['ekf'][k] for r in rep['non_adaptive']])
-            lin = np.array([r['linear'][k] for r in rep['non_adaptive']])
-            lines.append(f'- step steer RMS {k}: EKF {e.mean():.4f} ± {e.std():.4f}, linear {lin.mean():.4f} ± {lin.std():.4f}')
-        red = np.array([1 - r['rms_v_adapted'] / r['rms_v_fixed'] for r in rep['c_alpha']]) * 100
-        lines.append(f'- C_α adaptation: RMS v reduction {red.mean():.0f} ± {red.std():.0f} %')
-    lines += ['', '## Figures', ''] + [f'![{p.stem}]({p.name})' for p in figs]
-    lines += ['', '## Identified matrices', '', 'Written to `noise/` beside this report (YAML with state and sensor names).']
-    path = out / 'report.md'
-    path.write_text('\n'.join(lines) + '\n')
-    return path
+    return lines
+
+
+def _report_exact(res: dict[str, Any]) -> list[str]:
+    """The parameter bias on exact-model data, per propagation (where ``res`` has it)."""
+    if 'exact' not in res:
+        return []
+    lines = ['', f'## Exact-model data ({res["design"].long_run:.0f} s, 4 accelerometers, drift 0.05 per minute)', '',
+             'The observer model itself integrated in continuous time (DOP853) with the inputs of the '
+             'cog_identification run, sensor noise 1.6 m/s²; each filter with matrices identified on exact-model '
+             'data with its own propagation. Mean over the noise seeds (its spread; the filter\'s own 1σ):', '',
+             '| propagation | h error | b error |', '|---|---|---|']
+    for b in res['exact']:
+        lines.append(f'| {b.propagation} | ' + ' | '.join(
+            f'{100 * b.mean_error(k):+.1f} % (± {100 * np.std(b.final[k]) / b.truth[k]:.1f} %; '
+            f'σ {100 * np.mean(b.final_std[k]) / b.truth[k]:.1f} %)' for k in ('h', 'b')) + ' |')
+    return lines
+
+
+def _report_repeats(res: dict[str, Any]) -> list[str]:
+    """Means and spreads over the repeat seeds (where ``res`` has them)."""
+    if 'repeats' not in res:
+        return []
+    rep = res['repeats']
+    lines = ['', '## Repeats over seeds (mean ± standard deviation)', '']
+    for key, label, names in (('cog', 'CoG, λ = 0.2, 4 acc', ('h', 'b')), ('multi', 'multi-parameter', tuple(ex.MULTI_START))):
+        for T_run, runs in rep[key].items():
+            for n in names:
+                errs = np.array([r[n]['rel_error'] for r in runs]) * 100
+                lines.append(f'- {label}, {T_run:.0f} s, {n}: final error {errs.mean():+.1f} ± {errs.std():.1f} % '
+                             f'(worst {errs[np.argmax(np.abs(errs))]:+.1f} %)')
+    for k in ('v', 'r', 's2'):
+        e = np.array([r['ekf'][k] for r in rep['non_adaptive']])
+        lin = np.array([r['linear'][k] for r in rep['non_adaptive']])
+        lines.append(f'- step steer RMS {k}: EKF {e.mean():.4f} ± {e.std():.4f}, linear {lin.mean():.4f} ± {lin.std():.4f}')
+    red = np.array([1 - r['rms_v_adapted'] / r['rms_v_fixed'] for r in rep['c_alpha']]) * 100
+    lines.append(f'- C_α adaptation: RMS v reduction {red.mean():.0f} ± {red.std():.0f} %')
+    return lines
 
 
 def save_noise(res: dict[str, Any], out: str | Path, subdir: str = 'noise') -> list[Path]:
