@@ -74,6 +74,74 @@ def smooth_positive(F, eps):
     return 0.5 * eps * eps / (root - F)
 
 
+# The stages of model_sae take and return numbers only and are inlined by numba
+# (inline='always'): an array passed to an inlined function costs a reference-count pair.
+@njit(cache=True, inline='always')
+def _slips(u, v, p, r, delta, w, b, c, h, hf, hr, umin2, rc_slip):
+    """(8) as tan(alpha) = lateral / longitudinal tyre velocity, regularised at standstill:
+    (alpha_f, alpha_r, kappa_f); ``rc_slip``: the tyre velocities at the roll centres."""
+    ureg = _sqrt(u * u + umin2)
+    vt_f = v + b * r
+    vt_r = v - c * r
+    if rc_slip:
+        vt_f = vt_f - (hf - h) * p
+        vt_r = vt_r - (hr - h) * p
+    a_f = (u * delta - vt_f) / ureg
+    a_r = -vt_r / ureg
+    ux_f = u / _sqrt(1.0 + a_f * a_f)
+    kappa_f = (w - ux_f) / _sqrt(ux_f * ux_f + umin2)
+    return a_f, a_r, kappa_f
+
+
+@njit(cache=True, inline='always')
+def _load_transfer_terms(m, b, c, h, g, phi, p, h0, hf, hr, Kf, Kr, Bf, Br):
+    """(9): the static axle loads per wheel (Fzf0, Fzr0), the CoG's height above each roll
+    centre (h_rf, h_rr) and the suspension roll moments (Msf, Msr)."""
+    L = b + c
+    Fzf0 = c * m * g / (2.0 * L)
+    Fzr0 = b * m * g / (2.0 * L)
+    h_rf = h0 + h - hf
+    h_rr = h0 + h - hr
+    Msf = -Kf * phi - Bf * p
+    Msr = -Kr * phi - Br * p
+    return Fzf0, Fzr0, h_rf, h_rr, Msf, Msr
+
+
+@njit(cache=True, inline='always')
+def _friction_circle(sx, sy, muFz, Bp, Cp, Dp, Ep):
+    """(7): the tyre forces (longitudinal, lateral) of the normalised slips (sx, sy), their
+    resultant through the magic formula."""
+    s = _sqrt(sx * sx + sy * sy + 1e-12)
+    k = muFz * magic_formula_ratio(s, Bp, Cp, Dp, Ep)
+    return k * sx, k * sy
+
+
+@njit(cache=True, inline='always')
+def _yaw_moment(b, c, Fy_f, Fy_r, fx_yaw, tf, tr, Fx0, Fx1, Fx2, Fx3):
+    """(4): the yaw moment of the lateral forces, with ``fx_yaw`` that of the longitudinal ones."""
+    Mz = b * Fy_f - c * Fy_r
+    if fx_yaw:
+        Mz = Mz + 0.5 * tf * (Fx0 - Fx1) + 0.5 * tr * (Fx2 - Fx3)
+    return Mz
+
+
+@njit(cache=True, inline='always')
+def _body_accelerations(u, v, p, r, phi, m, g, h, hf, hr, Kf, Kr, Bf, Br, Ixx, Izz, Ixz, roll_about_cog,
+                        sum_Fx, sum_Fy, Fy_f, Fy_r, Mz):
+    """(2)-(5): the right-hand side of the roll equation (5) and the mass-matrix system (2),
+    (4), (5) in closed form (see docs/observer_model.md), then (3): (udot, vdot, pdot, rdot)."""
+    M_roll = (-m * h * u * r - (Bf + Br) * p                     # (5), right-hand side
+              + (m * g * h - Kf - Kr) * phi
+              + (h - hf) * Fy_f + (h - hr) * Fy_r)
+    Ixx_cg = Ixx if roll_about_cog else Ixx - m * h * h
+    F1 = sum_Fy - m * u * r
+    R3 = M_roll - h * F1
+    det = Ixx_cg * Izz - Ixz * Ixz
+    pdot = (Izz * R3 + Ixz * Mz) / det
+    rdot = (Ixz * R3 + Ixx_cg * Mz) / det
+    return sum_Fx / m + r * v + h * r * p, F1 / m - h * pdot, pdot, rdot          # (3)
+
+
 @njit(cache=True)
 def model_sae(x, e, delta, w, opt, xdot, Fz, alpha, kappa, Ftx, Fty, Fx, Fy):
     """Eqs. (2)-(9): writes the state derivatives and the tyre quantities (wheels fl, fr, rl, rr)."""
@@ -81,27 +149,10 @@ def model_sae(x, e, delta, w, opt, xdot, Fz, alpha, kappa, Ftx, Fty, Fx, Fy):
     m, b, c, h = e[M], e[B], e[C], e[H]
     g = opt[OPT_G]
     umin2 = opt[OPT_UMIN] * opt[OPT_UMIN]
-
-    # (8) as tan(alpha) = lateral / longitudinal tyre velocity, regularised at standstill
-    ureg = _sqrt(u * u + umin2)
-    vt_f = v + b * r
-    vt_r = v - c * r
-    if opt[OPT_RCSLIP] != 0.0:
-        vt_f = vt_f - (e[HF] - h) * p
-        vt_r = vt_r - (e[HR] - h) * p
-    a_f = (u * delta - vt_f) / ureg
-    a_r = -vt_r / ureg
-    ux_f = u / _sqrt(1.0 + a_f * a_f)
-    kappa_f = (w - ux_f) / _sqrt(ux_f * ux_f + umin2)
-
+    a_f, a_r, kappa_f = _slips(u, v, p, r, delta, w, b, c, h, e[HF], e[HR], umin2, opt[OPT_RCSLIP] != 0.0)
     # (9) static, geometric (roll-centre) and suspension load transfer; fixed-point passes
-    L = b + c
-    Fzf0 = c * m * g / (2.0 * L)
-    Fzr0 = b * m * g / (2.0 * L)
-    h_rf = e[H0] + h - e[HF]
-    h_rr = e[H0] + h - e[HR]
-    Msf = -e[KF] * phi - e[BF] * p
-    Msr = -e[KR] * phi - e[BR] * p
+    Fzf0, Fzr0, h_rf, h_rr, Msf, Msr = _load_transfer_terms(m, b, c, h, g, phi, p, e[H0], e[HF], e[HR],
+                                                            e[KF], e[KR], e[BF], e[BR])
     cd = _cos(delta)
     sd = _sin(delta)
     eps = opt[OPT_FZEPS]
@@ -125,10 +176,7 @@ def model_sae(x, e, delta, w, opt, xdot, Fz, alpha, kappa, Ftx, Fty, Fx, Fy):
             else:
                 sy = e[CAR] * a_r / muFz
                 sx = 0.0 * u
-            s = _sqrt(sx * sx + sy * sy + 1e-12)               # friction circle
-            k = muFz * magic_formula_ratio(s, e[PB], e[PC], e[PD], e[PE])
-            Ftx[i] = k * sx
-            Fty[i] = k * sy
+            Ftx[i], Fty[i] = _friction_circle(sx, sy, muFz, e[PB], e[PC], e[PD], e[PE])
             if i < 2:
                 # (6), with the rotation of the steered tyre forces (printed sign corrected)
                 Fx[i] = Ftx[i] * cd - Fty[i] * sd
@@ -146,28 +194,12 @@ def model_sae(x, e, delta, w, opt, xdot, Fz, alpha, kappa, Ftx, Fty, Fx, Fy):
     kappa[1] = kappa_f
     kappa[2] = 0.0 * u
     kappa[3] = 0.0 * u
-
     sum_Fx = Fx[0] + Fx[1] + Fx[2] + Fx[3]
     sum_Fy = Fy_f + Fy_r
-    Mz = b * Fy_f - c * Fy_r                                    # (4)
-    if opt[OPT_FXYAW] != 0.0:
-        Mz = Mz + 0.5 * e[TF] * (Fx[0] - Fx[1]) + 0.5 * e[TR] * (Fx[2] - Fx[3])
-    M_roll = (-m * h * u * r - (e[BF] + e[BR]) * p                # (5), right-hand side
-              + (m * g * h - e[KF] - e[KR]) * phi
-              + (h - e[HF]) * Fy_f + (h - e[HR]) * Fy_r)
-    # mass-matrix system (2), (4), (5) in closed form (see docs/observer_model.md)
-    Ixz = e[IXZ]
-    Izz = e[IZZ]
-    Ixx_cg = e[IXX] if opt[OPT_ROLL_COG] != 0.0 else e[IXX] - m * h * h
-    F1 = sum_Fy - m * u * r
-    R3 = M_roll - h * F1
-    det = Ixx_cg * Izz - Ixz * Ixz
-    pdot = (Izz * R3 + Ixz * Mz) / det
-    rdot = (Ixz * R3 + Ixx_cg * Mz) / det
-    xdot[0] = sum_Fx / m + r * v + h * r * p                  # (3)
-    xdot[1] = F1 / m - h * pdot
-    xdot[2] = pdot
-    xdot[3] = rdot
+    Mz = _yaw_moment(b, c, Fy_f, Fy_r, opt[OPT_FXYAW] != 0.0, e[TF], e[TR], Fx[0], Fx[1], Fx[2], Fx[3])
+    xdot[0], xdot[1], xdot[2], xdot[3] = _body_accelerations(
+        u, v, p, r, phi, m, g, h, e[HF], e[HR], e[KF], e[KR], e[BF], e[BR], e[IXX], e[IZZ], e[IXZ],
+        opt[OPT_ROLL_COG] != 0.0, sum_Fx, sum_Fy, Fy_f, Fy_r, Mz)
     xdot[4] = p
 
 
