@@ -349,11 +349,26 @@ def tape_linearise(code, const, outputs, cols, start, V, D, native, chi, steer, 
             True)
 
 
+@njit(cache=True, inline='always')
+def _gather_outputs(outputs, cols, V, D, n):
+    """The outputs' values and Jacobian rows (tangent columns back in state order)."""
+    n_out = outputs.shape[0]
+    val = np.empty(n_out)
+    J = np.zeros((n_out, n))
+    for i in range(n_out):
+        val[i] = V[outputs[i, 0]]
+        r = outputs[i, 1]
+        for c in range(outputs[i, 2]):
+            J[i, cols[c]] = D[r, c]
+    return val, J
+
+
 @njit(cache=True)
 def _interpret(code, const, outputs, cols, start, V, D, chi, steer, w, eta):
-    """The tape's operations one by one: (values, Jacobian rows of the outputs, ok)."""
+    """The tape's operations one by one: (values, Jacobian rows of the outputs, ok). Values go
+    into V and tangents into D, instruction by instruction from ``start`` (the constants before
+    it are in V already); a failed guard (the sample left the recorded branch) stops the replay."""
     K = code.shape[0]
-    n = chi.size
     for k in range(start, K):
         o = code[k, 0]
         r = code[k, 5]
@@ -363,17 +378,7 @@ def _interpret(code, const, outputs, cols, start, V, D, chi, steer, w, eta):
             yv = V[code[k, 2]]
             V[k] = x * yv
             if r >= 0:
-                ra = code[k, 3]
-                rb = code[k, 4]
-                if ra >= 0 and rb >= 0:
-                    for j in range(h):
-                        D[r, j] = D[ra, j] * yv + x * D[rb, j]
-                elif ra >= 0:
-                    for j in range(h):
-                        D[r, j] = D[ra, j] * yv
-                else:
-                    for j in range(h):
-                        D[r, j] = x * D[rb, j]
+                _tangent_mul(D, r, code[k, 3], code[k, 4], h, x, yv)
         elif o == OP_ADD:
             V[k] = V[code[k, 1]] + V[code[k, 2]]
             if r >= 0:
@@ -384,31 +389,13 @@ def _interpret(code, const, outputs, cols, start, V, D, chi, steer, w, eta):
         elif o == OP_SUB:
             V[k] = V[code[k, 1]] - V[code[k, 2]]
             if r >= 0:
-                ra = code[k, 3]
-                rb = code[k, 4]
-                if ra >= 0:
-                    for j in range(h):
-                        D[r, j] = D[ra, j] - D[rb, j]
-                else:
-                    for j in range(h):
-                        D[r, j] = -D[rb, j]
-        elif o == OP_DIV:                     # (da - q db) / b
+                _tangent_sub(D, r, code[k, 3], code[k, 4], h)
+        elif o == OP_DIV:
             yv = V[code[k, 2]]
             q = V[code[k, 1]] / yv
             V[k] = q
             if r >= 0:
-                ra = code[k, 3]
-                rb = code[k, 4]
-                inv = 1.0 / yv
-                if ra >= 0 and rb >= 0:
-                    for j in range(h):
-                        D[r, j] = (D[ra, j] - q * D[rb, j]) * inv
-                elif ra >= 0:
-                    for j in range(h):
-                        D[r, j] = D[ra, j] * inv
-                else:
-                    for j in range(h):
-                        D[r, j] = -q * D[rb, j] * inv
+                _tangent_div(D, r, code[k, 3], code[k, 4], h, q, yv)
         elif o == OP_SQRT:
             V[k] = np.sqrt(V[code[k, 1]])
         elif o == OP_ATAN:
@@ -436,12 +423,45 @@ def _interpret(code, const, outputs, cols, start, V, D, chi, steer, w, eta):
         elif o == OP_GUARD_GE:
             if (V[code[k, 1]] >= V[code[k, 2]]) != (const[k] != 0.0):
                 return np.empty(0), np.empty((0, 0)), False
-    n_out = outputs.shape[0]
-    val = np.empty(n_out)
-    J = np.zeros((n_out, n))
-    for i in range(n_out):
-        val[i] = V[outputs[i, 0]]
-        r = outputs[i, 1]
-        for c in range(outputs[i, 2]):
-            J[i, cols[c]] = D[r, c]
+    val, J = _gather_outputs(outputs, cols, V, D, chi.size)
     return val, J, True
+
+
+@njit(cache=True, inline='always')
+def _tangent_mul(D, r, ra, rb, h, x, yv):
+    """d(x y) = dx y + x dy into row r (ra, rb: the operands' rows, -1 for none)."""
+    if ra >= 0 and rb >= 0:
+        for j in range(h):
+            D[r, j] = D[ra, j] * yv + x * D[rb, j]
+    elif ra >= 0:
+        for j in range(h):
+            D[r, j] = D[ra, j] * yv
+    else:
+        for j in range(h):
+            D[r, j] = x * D[rb, j]
+
+
+@njit(cache=True, inline='always')
+def _tangent_sub(D, r, ra, rb, h):
+    """d(a - b) = da - db into row r (ra -1: a without tangent)."""
+    if ra >= 0:
+        for j in range(h):
+            D[r, j] = D[ra, j] - D[rb, j]
+    else:
+        for j in range(h):
+            D[r, j] = -D[rb, j]
+
+
+@njit(cache=True, inline='always')
+def _tangent_div(D, r, ra, rb, h, q, yv):
+    """d(a / b) = (da - q db) / b into row r, q = a / b (ra, rb: -1 for none)."""
+    inv = 1.0 / yv
+    if ra >= 0 and rb >= 0:
+        for j in range(h):
+            D[r, j] = (D[ra, j] - q * D[rb, j]) * inv
+    elif ra >= 0:
+        for j in range(h):
+            D[r, j] = D[ra, j] * inv
+    else:
+        for j in range(h):
+            D[r, j] = -q * D[rb, j] * inv
