@@ -154,8 +154,11 @@ def test_foxglove_server_sends_the_live_estimate_and_verdict(live):
     try:
         client.connect(want_topics=['/estimator/parameters', '/monitor/verdict', '/estimator/state'])
         client.subscribe(['/estimator/parameters', '/monitor/verdict', '/estimator/state'])
+        # the node's health is WARN until its first samples are through ('waiting for inputs'): wait
+        # for a verdict that says OK, as a user watching the run would
         got = client.messages(lambda out: {t for t, _, _ in out} >= {'/estimator/parameters', '/monitor/verdict',
-                                                                     '/estimator/state'})
+                                                                     '/estimator/state'}
+                              and out[-1][0] == '/monitor/verdict' and out[-1][2].get('health') == 'OK')
     except (TimeoutError, ConnectionError) as exc:
         pytest.fail(f'{exc!r}: {client.describe()}\nmonitor:\n{live["procs"]["monitor"].output()}')
     finally:
