@@ -77,3 +77,22 @@ def messages(k, start_ns=START_NS, diagnostics_every=50, excited=True):
             'level': 0, 'name': 'ekf_node: filter', 'message': 'ok', 'hardware_id': 'fake_run',
             'values': [{'key': 'update_rate', 'value': '50.0'}, {'key': 'sensor_timeouts', 'value': 'none'}]}]}
     return out
+
+
+class FakeClock:
+    """A monitor's clock the test advances by hand."""
+
+    def __init__(self):
+        self.now = 100.0
+
+    def __call__(self):
+        return self.now
+
+
+def feed(mon, k0, k1, clock=None):
+    """Samples k0..k1 of the fake run into ``mon``, ``clock`` advanced by T per sample."""
+    for k in range(k0, k1):
+        if clock is not None:
+            clock.now += T
+        for topic, msg in messages(k).items():
+            mon.feed(topic, msg)

@@ -13,23 +13,8 @@ from vehicle_estimator.monitor import Monitor
 from vehicle_estimator.monitor import foxglove as fx
 
 from . import fake_run
+from .fake_run import FakeClock, feed as _feed
 from .foxglove_client import SUBPROTOCOL, Client
-
-
-class FakeClock:
-    def __init__(self):
-        self.now = 100.0
-
-    def __call__(self):
-        return self.now
-
-
-def _feed(mon, k0, k1, clock=None):
-    for k in range(k0, k1):
-        if clock is not None:
-            clock.now += fake_run.T
-        for topic, msg in fake_run.messages(k).items():
-            mon.feed(topic, msg)
 
 
 @pytest.mark.parametrize('host', ['0.0.0.0', '::', '192.168.1.20', '10.0.0.1', 'example.com', ''])

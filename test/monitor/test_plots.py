@@ -13,22 +13,7 @@ from vehicle_estimator.monitor.plots import PlotSet, header_html, source_columns
 from vehicle_estimator.monitor.terminal import lines
 
 from . import fake_run
-
-
-class FakeClock:
-    def __init__(self):
-        self.now = 100.0
-
-    def __call__(self):
-        return self.now
-
-
-def _feed(mon, k0, k1, clock=None):
-    for k in range(k0, k1):
-        if clock is not None:
-            clock.now += fake_run.T
-        for topic, msg in fake_run.messages(k).items():
-            mon.feed(topic, msg)
+from .fake_run import FakeClock, feed as _feed
 
 
 @pytest.fixture(scope='module')

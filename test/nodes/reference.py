@@ -37,3 +37,9 @@ def spin_until(executor, cond, what: str, procs=(), timeout: float = 60.0, state
             logs = '\n'.join(f'--- {p.name}:\n{p.output()[-2500:]}' for p in procs)
             pytest.fail(f'timed out after {timeout} s: {what}\n{state()}\n{logs}')
         executor.spin_once(timeout_sec=0.02)
+
+
+def observed(obs) -> str:
+    """What an observer node of the tests has received (its ``received`` and ``diagnostics``)."""
+    last = obs.diagnostics[-1].values if obs.diagnostics else {}
+    return f'received { {t: len(v) for t, v in obs.received.items()} }\nlast diagnostics {last}'

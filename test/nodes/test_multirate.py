@@ -24,7 +24,7 @@ from vehicle_estimator import bags
 from vehicle_estimator import interface as I
 from vehicle_estimator.nodes.launch import NodeProcess
 
-from .reference import spin_until
+from .reference import observed, spin_until
 
 pytestmark = [pytest.mark.ros, pytest.mark.filterwarnings('ignore::DeprecationWarning:lark')]
 
@@ -153,9 +153,7 @@ class Observer:
                                                         values={kv.key: kv.value for kv in st.values}))
 
     def spin_until(self, cond, what, procs, timeout=TIMEOUT):
-        spin_until(self.executor, cond, what, procs, timeout, lambda: (
-            f'received { {t: len(v) for t, v in self.received.items()} }\n'
-            f'last diagnostics {self.diagnostics[-1].values if self.diagnostics else {}}'))
+        spin_until(self.executor, cond, what, procs, timeout, lambda: observed(self))
 
     def close(self):
         self.executor.shutdown()

@@ -26,7 +26,7 @@ from vehicle_estimator import config as estimator_config
 from vehicle_estimator import interface as I
 from vehicle_estimator.estimator import Estimator
 from vehicle_estimator.nodes.launch import NodeProcess
-from .reference import sample_inputs, spin_until
+from .reference import observed, sample_inputs, spin_until
 
 pytestmark = [pytest.mark.ros, pytest.mark.filterwarnings('ignore::DeprecationWarning:lark')]
 
@@ -122,9 +122,7 @@ class Observer:
         return int(self.diagnostics[-1].values['samples_processed']) if self.diagnostics else -1
 
     def spin_until(self, cond, what, procs=(), timeout=TIMEOUT):
-        spin_until(self.executor, cond, what, procs, timeout, lambda: (
-            f'received { {t: len(v) for t, v in self.received.items()} }\n'
-            f'last diagnostics {self.diagnostics[-1].values if self.diagnostics else {}}'))
+        spin_until(self.executor, cond, what, procs, timeout, lambda: observed(self))
 
     def close(self):
         self.executor.shutdown()
