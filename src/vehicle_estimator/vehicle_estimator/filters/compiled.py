@@ -174,55 +174,35 @@ def _propagation(chi, P, prev_y, prev_used, prev_steer, prev_w, steer, w, eta_ba
     return x, P
 
 
-@njit(cache=True)
-def ekf_step(chi, P, y, steer, w, prev_y, prev_used, prev_steer, prev_w, propagate, eta_base, adapted, opt, sens,
-             Q, R, S, T, frozen, plo, phi, lower, upper, corr_mode, gate, max_step_rho, max_sub, p_max, limits,
-             SRinv_all, Qdec_all, method, input_rule, tape, check_prior=True):
-    """One sample k: propagation (18) from the previous sample (chi, P = chi_k-1(+), P_k-1(+) with
-    the readings ``prev_y``, ``prev_used`` and inputs ``prev_steer``, ``prev_w`` of sample k-1;
-    skipped where ``propagate`` is False: the first sample, or after a reset), then the
-    correction (19) with ``y``, as ``ExtendedKalmanFilter.predict`` and ``update``. Readings
-    beyond ``limits`` (the sensors' physical range) are skipped first, as
-    ``ExtendedKalmanFilter._in_range``. ``SRinv_all``, ``Qdec_all``: ``decorrelation`` for all
-    sensors (the common case, computed once). ``check_prior=False`` skips the health check of
-    (chi, P), for a caller that has just had them from a healthy sample.
+@njit(cache=True, inline='always')
+def clip_parameters(chi, plo, phi):
+    """The parameter states held inside their bounds (in place)."""
+    for i in range(N_BASE_STATES, chi.size):
+        chi[i] = min(max(chi[i], plo[i - N_BASE_STATES]), phi[i - N_BASE_STATES])
 
-    Returns (chi_k(+), P_k(+), y_pred, innovation, S_all, used, rejected, nis, status, index,
-    loads, counts); ``loads`` (3, 4) = Fz, Fz_std, alpha at chi_k(+), P_k(+) (NaN where the
-    sample failed); ``counts`` = (used, rejected, non-finite, out of range) measurements (a
-    reading out of range is also non-finite once skipped)."""
-    n = chi.size
-    m = y.size
-    chi = chi.copy()
-    P = P.copy()
-    st, ix = health(chi, P, lower, upper, p_max) if check_prior else (OK, 0)
-    innov = np.full(m, np.nan)
-    used = np.zeros(m, np.bool_)
-    rejected = np.zeros(m, np.bool_)
-    loads = np.full((3, 4), np.nan)
+
+@njit(cache=True)
+def screen_readings(y, limits):
+    """The readings with those beyond ``limits`` (the sensors' physical range) set to NaN, as
+    ``ExtendedKalmanFilter._in_range``; and the counts (non-finite, out of range), a reading out of
+    range counting as non-finite once skipped."""
     y = y.copy()
     n_out = 0
     n_nonfinite = 0
-    for j in range(m):
+    for j in range(y.size):
         if abs(y[j]) > limits[j]:
             y[j] = np.nan
             n_out += 1
         if not np.isfinite(y[j]):
             n_nonfinite += 1
-    counts = (0, 0, n_nonfinite, n_out)
-    if st == OK and propagate:
-        chi, P = _propagation(chi, P, prev_y, prev_used, prev_steer, prev_w, steer, w, eta_base, adapted, opt, sens,
-                              Q, R, S, T, frozen, corr_mode, max_step_rho, max_sub, SRinv_all, Qdec_all, method,
-                              input_rule, tape)
-        for i in range(N_BASE_STATES, n):
-            chi[i] = min(max(chi[i], plo[i - N_BASE_STATES]), phi[i - N_BASE_STATES])
-        st, ix = health(chi, P, lower, upper, p_max)
-    if st != OK:
-        return chi, P, np.full(m, np.nan), innov, np.full((m, m), np.nan), used, rejected, 0.0, st, ix, loads, counts
+    return y, n_nonfinite, n_out
 
-    # -- correction (19), Joseph form ---------------------------------------------------------
-    _, y_pred, _, H, _, _, _ = linearise(chi, steer, w, eta_base, adapted, opt, sens, tape)
+
+@njit(cache=True)
+def innovation_covariance(H, P, R):
+    """H P and the innovation covariance H P H^T + R of every sensor (19)."""
     HP = matmul(H, P)
+    m, n = H.shape
     Sall = np.empty((m, m))
     for i in range(m):
         for j in range(i + 1):
@@ -231,51 +211,109 @@ def ekf_step(chi, P, y, steer, w, prev_y, prev_used, prev_steer, prev_w, propaga
                 v += HP[i, a] * H[j, a]
             Sall[i, j] = v
             Sall[j, i] = v
-    nused = 0
+    return HP, Sall
+
+
+@njit(cache=True)
+def gate_readings(y, y_pred, Sall, gate):
+    """(used, rejected): a finite reading is used where its own NIS is within ``gate`` (<= 0: no gate)."""
+    m = y.size
+    used = np.zeros(m, np.bool_)
+    rejected = np.zeros(m, np.bool_)
     for j in range(m):
         if np.isfinite(y[j]):
             e = y[j] - y_pred[j]
             if gate <= 0.0 or e * e / Sall[j, j] <= gate:
                 used[j] = True
-                nused += 1
             else:
                 rejected[j] = True
+    return used, rejected
+
+
+@njit(cache=True)
+def correction(chi, P, y, y_pred, H, HP, R, Sall, used, frozen):
+    """The correction (19) with the used readings, Joseph form: chi + K e, (I - K H) P (I - K H)^T
+    + K R K^T with K = P H^T S^-1; frozen states get no gain. Returns (chi, P, innovation, nis, ok);
+    ok is False where S is not positive definite (chi and P then unchanged)."""
+    n, m = chi.size, y.size
+    innov = np.full(m, np.nan)
     idx = np.flatnonzero(used)
-    counts = (nused, m - nused - n_nonfinite, n_nonfinite, n_out)
-    nis = 0.0
-    if nused > 0:
-        if nused == m:                      # every sensor (the common case): nothing to gather
-            Hv, Rv, Sv, HPv = H, R, Sall, HP
-        else:
-            all_n = np.arange(n)
-            Hv, HPv = gather(H, idx, all_n), gather(HP, idx, all_n)
-            Rv, Sv = gather(R, idx, idx), gather(Sall, idx, idx)
-        ev = np.empty(nused)
+    nused = idx.size
+    if nused == m:                          # every sensor (the common case): nothing to gather
+        Hv, Rv, Sv, HPv = H, R, Sall, HP
+    else:
+        all_n = np.arange(n)
+        Hv, HPv = gather(H, idx, all_n), gather(HP, idx, all_n)
+        Rv, Sv = gather(R, idx, idx), gather(Sall, idx, idx)
+    ev = np.empty(nused)
+    for a in range(nused):
+        ev[a] = y[idx[a]] - y_pred[idx[a]]
+        innov[idx[a]] = ev[a]
+    Ls, ok = cholesky(Sv)
+    if not ok:
+        return chi, P, innov, 0.0, False
+    K = cho_solve(Ls, HPv).T                # P H^T S^-1
+    for i in range(n):
         for a in range(nused):
-            ev[a] = y[idx[a]] - y_pred[idx[a]]
-            innov[idx[a]] = ev[a]
-        Ls, ok = cholesky(Sv)
+            if frozen[i]:
+                K[i, a] = 0.0
+            chi[i] += K[i, a] * ev[a]
+    IKH = matmul(K, Hv)
+    for i in range(n):
+        for j in range(n):
+            IKH[i, j] = (1.0 if i == j else 0.0) - IKH[i, j]
+    P = sandwich(IKH, P) + sandwich(K, Rv)
+    sol = cho_solve(Ls, ev.reshape(nused, 1))
+    nis = 0.0
+    for a in range(nused):
+        nis += ev[a] * sol[a, 0]
+    return chi, P, innov, nis, True
+
+
+@njit(cache=True)
+def ekf_step(chi, P, y, steer, w, prev_y, prev_used, prev_steer, prev_w, propagate, eta_base, adapted, opt, sens,
+             Q, R, S, T, frozen, plo, phi, lower, upper, corr_mode, gate, max_step_rho, max_sub, p_max, limits,
+             SRinv_all, Qdec_all, method, input_rule, tape, check_prior=True):
+    """One sample k: propagation (18) from the previous sample (chi, P = chi_k-1(+), P_k-1(+) with
+    the readings ``prev_y``, ``prev_used`` and inputs ``prev_steer``, ``prev_w`` of sample k-1;
+    skipped where ``propagate`` is False: the first sample, or after a reset), then the
+    correction (19) with ``y``, as ``ExtendedKalmanFilter.predict`` and ``update``. Readings
+    beyond ``limits`` are skipped first. ``SRinv_all``, ``Qdec_all``: ``decorrelation`` for all
+    sensors (the common case, computed once). ``check_prior=False`` skips the health check of
+    (chi, P), for a caller that has just had them from a healthy sample.
+
+    Returns (chi_k(+), P_k(+), y_pred, innovation, S_all, used, rejected, nis, status, index,
+    loads, counts); ``loads`` (3, 4) = Fz, Fz_std, alpha at chi_k(+), P_k(+) (NaN where the
+    sample failed); ``counts`` = (used, rejected, non-finite, out of range) measurements."""
+    m = y.size
+    chi = chi.copy()
+    P = P.copy()
+    st, ix = health(chi, P, lower, upper, p_max) if check_prior else (OK, 0)
+    loads = np.full((3, 4), np.nan)
+    y, n_nonfinite, n_out = screen_readings(y, limits)
+    counts = (0, 0, n_nonfinite, n_out)
+    if st == OK and propagate:
+        chi, P = _propagation(chi, P, prev_y, prev_used, prev_steer, prev_w, steer, w, eta_base, adapted, opt, sens,
+                              Q, R, S, T, frozen, corr_mode, max_step_rho, max_sub, SRinv_all, Qdec_all, method,
+                              input_rule, tape)
+        clip_parameters(chi, plo, phi)
+        st, ix = health(chi, P, lower, upper, p_max)
+    used = np.zeros(m, np.bool_)
+    if st != OK:
+        nan = np.full(m, np.nan)
+        return chi, P, nan, nan.copy(), np.full((m, m), np.nan), used, used.copy(), 0.0, st, ix, loads, counts
+
+    _, y_pred, _, H, _, _, _ = linearise(chi, steer, w, eta_base, adapted, opt, sens, tape)
+    HP, Sall = innovation_covariance(H, P, R)
+    used, rejected = gate_readings(y, y_pred, Sall, gate)
+    nused = int(used.sum())
+    counts = (nused, m - nused - n_nonfinite, n_nonfinite, n_out)
+    innov, nis = np.full(m, np.nan), 0.0
+    if nused > 0:
+        chi, P, innov, nis, ok = correction(chi, P, y, y_pred, H, HP, R, Sall, used, frozen)
         if not ok:
             return chi, P, y_pred, innov, Sall, used, rejected, 0.0, INNOVATION_NOT_PD, 0, loads, counts
-        K = cho_solve(Ls, HPv).T            # P H^T S^-1
-        for i in range(n):
-            if frozen[i]:
-                for a in range(nused):
-                    K[i, a] = 0.0
-        for i in range(n):
-            for a in range(nused):
-                chi[i] += K[i, a] * ev[a]
-        IKH = matmul(K, Hv)
-        for i in range(n):
-            for j in range(n):
-                IKH[i, j] = (1.0 if i == j else 0.0) - IKH[i, j]
-        P = sandwich(IKH, P)
-        P += sandwich(K, Rv)
-        sol = cho_solve(Ls, ev.reshape(nused, 1))
-        for a in range(nused):
-            nis += ev[a] * sol[a, 0]
-        for i in range(N_BASE_STATES, n):
-            chi[i] = min(max(chi[i], plo[i - N_BASE_STATES]), phi[i - N_BASE_STATES])
+        clip_parameters(chi, plo, phi)
     st, ix = health(chi, P, lower, upper, p_max)
     if st == OK:                            # the tyre loads at chi_k(+), with their std from P_k(+)
         _, _, _, _, Fz, JFz, alpha = linearise(chi, steer, w, eta_base, adapted, opt, sens, tape)
