@@ -63,6 +63,8 @@ filter:
                             # the noise file must be identified with the same two settings
   correlation: full         # full, paper or none (see docs/observer_model.md)
   jacobian: forward         # forward (one pass on the recorded model), complex_step, or central_difference (the paper's)
+  native: auto              # forward mode as C compiled on this machine (auto, where a C compiler is at
+                            # hand; about half the step time) or off (the tape's interpreter, no compiler)
   gate_probability: null    # per-sensor innovation gate, e.g. 0.9999; null: no gating
 
 initial_state_std: {u: 0.5, v: 0.2, p: 0.1, r: 0.05, roll: 0.02}

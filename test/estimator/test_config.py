@@ -103,3 +103,13 @@ def test_sideslip_point_is_validated():
     raw['sideslip_point'] = 'cg'
     with pytest.raises(ConfigError, match="sideslip_point: 'cg'; valid choices: reference, cog"):
         cfg.from_dict(raw, 'estimator.yaml')
+
+
+def test_native_code_is_a_configuration_option():
+    d = base()
+    assert cfg.from_dict(d, 'estimator.yaml').filter.native == 'auto'
+    d['filter']['native'] = 'off'
+    assert cfg.from_dict(d, 'estimator.yaml').filter.native == 'off'
+    d['filter']['native'] = 'on'
+    with pytest.raises(ConfigError, match='native'):
+        cfg.from_dict(d, 'estimator.yaml')

@@ -1,5 +1,4 @@
 """The tape's native code (model/native.py) against the tape's interpreter (model/tape.py)."""
-import dataclasses
 import logging
 import os
 import shutil
@@ -52,10 +51,10 @@ def test_native_code_gives_the_interpreters_bits(structure):
 def test_the_filter_runs_the_same_with_and_without_native_code():
     sysm, nm, Y, U = filter_problem(7)
     runs = []
-    for code in (sysm.tape.native, 0):
-        sysm._tape = dataclasses.replace(sysm.tape, native=code)
+    assert sysm.tape.native != 0
+    for native in ('auto', 'off'):
         runs.append(run_filter(ExtendedKalmanFilter(sysm, nm, sysm.initial_state(18.0), np.eye(7) * 0.01,
-                                                    EKFOptions()), Y, U))
+                                                    EKFOptions(native=native)), Y, U))
     assert runs[0].chi.shape == (300, 7)
     np.testing.assert_array_equal(runs[0].chi, runs[1].chi)
     np.testing.assert_array_equal(runs[0].std, runs[1].std)
@@ -117,18 +116,23 @@ def test_a_failing_compile_falls_back_and_leaves_no_partial_file(own_cache, monk
     assert not [p for p in own_cache.iterdir()]
 
 
-def test_native_code_can_be_turned_off_and_the_filter_says_which_it_runs(own_cache, monkeypatch):
-    def ekf(**options):
+def test_native_code_can_be_turned_off_and_the_filter_says_which_it_runs(own_cache):
+    def ekf(backend='auto', **options):
         sysm = ObserverSystem(SensorSet.from_names(FOUR_ACCELEROMETERS))
         nm = NoiseMatrices(sysm.state_names, FOUR_ACCELEROMETERS, np.eye(5), np.eye(4), np.zeros((5, 4)), 0.02)
-        return ExtendedKalmanFilter(sysm, nm, sysm.initial_state(10.0), np.eye(5), EKFOptions(**options))
+        return ExtendedKalmanFilter(sysm, nm, sysm.initial_state(10.0), np.eye(5),
+                                    EKFOptions(backend=backend, **options))
 
     assert ekf().jacobians == 'forward mode, native code'
     assert ekf(jacobian='complex_step').jacobians == 'complex step'
-    monkeypatch.setenv('VEHICLE_ESTIMATOR_NATIVE', '0')
     shutil.rmtree(own_cache)
-    assert ekf().jacobians == 'forward mode, tape interpreter'
-    assert not own_cache.exists()
+    for backend in ('auto', 'reference'):        # the compiled sample and the Python path
+        f = ekf(backend, native='off')
+        assert f.jacobians == 'forward mode, tape interpreter'
+        f.step(np.zeros(4), np.array([0.01, 10.0]))
+        f.step(np.zeros(4), np.array([0.01, 10.0]))
+    assert not own_cache.exists()               # no compiler called, nothing built
+
 
 
 def test_the_source_is_deterministic_and_exact():

@@ -34,8 +34,8 @@ GATE_KEYS = ('window', 'min_information', 'bound_hold')
 #: where the estimate's ``sideslip`` is taken: the reference point O or the CoG (``estimator.sideslip``)
 SIDESLIP_POINTS = ('reference', 'cog')
 MODEL_KEYS = ('g', 'u_min', 'fz_eps', 'fz_iterations', 'roll_inertia', 'fx_yaw_moment')
-FILTER_KEYS = ('T', 'discretisation', 'inputs', 'correlation', 'jacobian', 'gate_probability', 'max_step_rho',
-               'max_substeps', 'reset_on_divergence')
+FILTER_KEYS = ('T', 'discretisation', 'inputs', 'correlation', 'jacobian', 'native', 'gate_probability',
+               'max_step_rho', 'max_substeps', 'reset_on_divergence')
 ADAPT_KEYS = ('initial', 'std', 'drift', 'lower', 'upper')
 NOISE_KEYS = ('file',)
 DEFAULT_STATE_STD = {'u': 0.5, 'v': 0.2, 'p': 0.1, 'r': 0.05, 'roll': 0.02}

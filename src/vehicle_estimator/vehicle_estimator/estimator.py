@@ -351,9 +351,9 @@ class Estimator:
         if not with_std:
             out = self.system.outputs(chi, inputs)
             return out.Fz, np.full(4, np.nan), out.alpha
-        s = self.system
+        s, o = self.system, self.config.filter
         return compiled.loads(chi, float(inputs[0]), float(inputs[1]), P, s.eta, s.adapted_index, s.opt, s.sens,
-                              compiled.tape_argument(s, self.config.filter.jacobian))
+                              compiled.tape_argument(s, o.jacobian, o.native))
 
     def _estimate(self, res: StepResult, y: np.ndarray, inputs: np.ndarray, with_load_std: bool) -> Estimate:
         chi, P = res.chi, res.P

@@ -53,9 +53,11 @@ NO_TAPE = (np.empty((0, 7), np.int64), np.empty(0), np.empty((0, 3), np.int64), 
            np.empty((0, 0)), 0)
 
 
-def tape_argument(system, jacobian: str) -> tuple:
-    """The ``tape`` argument of the compiled functions for ``EKFOptions.jacobian``."""
-    return system.tape.args() if jacobian == 'forward' else NO_TAPE
+def tape_argument(system, jacobian: str = 'forward', native: str = 'auto') -> tuple:
+    """The ``tape`` argument of the compiled functions for ``EKFOptions.jacobian`` and ``.native``."""
+    if jacobian != 'forward':
+        return NO_TAPE
+    return (system.tape if native == 'auto' else system.recorded_tape).args()
 
 
 @njit(cache=True, inline='always')

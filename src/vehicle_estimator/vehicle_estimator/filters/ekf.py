@@ -59,10 +59,12 @@ class EKFOptions:
     discretisation: Literal['euler', 'rk4'] = 'rk4'
     inputs: Literal['interval', 'held'] = 'interval'
     correlation: Literal['full', 'paper', 'none'] = 'full'
-    #: 'forward': forward mode on the recorded kernel (model/tape.py), one pass for all columns,
-    #: as native code where a C compiler is at hand (model/native.py);
+    #: 'forward': forward mode on the recorded kernel (model/tape.py), one pass for all columns;
     #: 'complex_step': one complex evaluation per column; 'central_difference': the paper's
     jacobian: Literal['forward', 'complex_step', 'central_difference'] = 'forward'
+    #: forward mode as native code (model/native.py): 'auto' where a C compiler is at hand (else
+    #: the tape's interpreter, with a warning), 'off' always the interpreter (no compiler called)
+    native: Literal['auto', 'off'] = 'auto'
     gate_probability: float | None = None      # per-sensor NIS gate (1 dof); None: no gating
     max_step_rho: float = 0.5
     max_substeps: int = 64
@@ -79,7 +81,7 @@ class EKFOptions:
     def __post_init__(self) -> None:
         choices = {'discretisation': tuple(propagation.METHODS), 'inputs': tuple(propagation.INPUTS),
                    'correlation': ('full', 'paper', 'none'),
-                   'jacobian': ('forward', *METHODS), 'backend': ('auto', 'reference')}
+                   'jacobian': ('forward', *METHODS), 'native': ('auto', 'off'), 'backend': ('auto', 'reference')}
         for key, valid in choices.items():
             if getattr(self, key) not in valid:
                 raise ValueError(f'{key} must be one of {", ".join(valid)}, got {getattr(self, key)!r}')
@@ -184,7 +186,7 @@ class ExtendedKalmanFilter:
         self.P0 = np.array(P0, dtype=float)
         opt = self.options
         self._compiled = (opt.backend == 'auto' and opt.jacobian in ('forward', 'complex_step')
-                          and all(hasattr(system, a) for a in ('eta', 'adapted_index', 'opt', 'sens', 'tape')))
+                          and all(hasattr(system, a) for a in ('eta', 'adapted_index', 'opt', 'sens', 'recorded_tape')))
         self._corr_code = {'none': compiled.CORR_NONE, 'full': compiled.CORR_FULL,
                            'paper': compiled.CORR_PAPER}[opt.correlation]
         if self.chi0.shape != (n,) or self.P0.shape != (n, n):
@@ -194,9 +196,10 @@ class ExtendedKalmanFilter:
     @property
     def jacobians(self) -> str:
         """How the Jacobians (20) are had, in words (for logs and diagnostics)."""
-        if self.options.jacobian != 'forward' or not hasattr(self.system, 'tape'):
+        if self.options.jacobian != 'forward' or not hasattr(self.system, 'recorded_tape'):
             return self.options.jacobian.replace('_', ' ')
-        return 'forward mode, ' + ('native code' if self.system.tape.native else 'tape interpreter')
+        native = self.options.native == 'auto' and self.system.tape.native
+        return 'forward mode, ' + ('native code' if native else 'tape interpreter')
 
     # -- state handling -----------------------------------------------------------------
     def reset(self, chi: np.ndarray | None = None, P: np.ndarray | None = None) -> None:
@@ -284,7 +287,7 @@ class ExtendedKalmanFilter:
     def _linearise(self, chi: np.ndarray, inputs: np.ndarray):
         lin = None
         if self.options.jacobian == 'forward' and hasattr(self.system, 'linearise'):
-            lin = self.system.linearise(chi, inputs)
+            lin = self.system.linearise(chi, inputs, native=self.options.native == 'auto')
         (f, y), (F, H) = lin or self._jac(lambda c: self.system.evaluate(c, inputs), chi)
         return f, y, F, H
 
@@ -479,7 +482,7 @@ class ExtendedKalmanFilter:
                     gate=self._gate or 0.0, max_step_rho=o.max_step_rho, max_sub=o.max_substeps, p_max=o.p_max,
                     limits=self._limits(), SRinv_all=SRinv, Qdec_all=Qdec,
                     method=propagation.METHODS[o.discretisation], input_rule=propagation.INPUTS[o.inputs],
-                    tape=compiled.tape_argument(sysm, o.jacobian))
+                    tape=compiled.tape_argument(sysm, o.jacobian, o.native))
 
     def _previous(self) -> tuple:
         """The previous sample as ``compiled.ekf_step`` takes it: (y, used, steer, w, propagate)."""

@@ -13,8 +13,8 @@ the tape, which is recorded from ``kernel.py``.
 The shared object is kept under the user's cache folder (``native/``), named after a digest of
 its source, flags and machine, so a structure is compiled once per machine (~1 s) and loaded in
 milliseconds afterwards. Where no compiler is found, or the build fails, the interpreter is used
-and a warning says why. ``VEHICLE_ESTIMATOR_NATIVE=0`` turns native code off;
-``VEHICLE_ESTIMATOR_CC`` (else ``CC``, else ``cc``) names the compiler.
+and a warning says why. The filter's option ``native: off`` (``EKFOptions.native``) never calls
+this; ``VEHICLE_ESTIMATOR_CC`` (else ``CC``, else ``cc``) names the compiler.
 """
 from __future__ import annotations
 
@@ -173,8 +173,7 @@ def address(path: Path) -> int:
 def attach(tape: Tape) -> Tape:
     """``tape`` with its native code (``Tape.native``), or unchanged where native code is off or
     cannot be built (the interpreter then runs; a warning, once per reason, says why)."""
-    if (os.environ.get('VEHICLE_ESTIMATOR_NATIVE', '1') == '0' or tape.code.shape[0] == 0
-            or not jit_enabled()):       # the call by address needs compiled code (numba)
+    if tape.code.shape[0] == 0 or not jit_enabled():       # the call by address needs compiled code (numba)
         return tape
     source = c_source(tape)
     try:

@@ -62,6 +62,7 @@ class ObserverSystem:
         self.measurement_limits = sensors.limits
         self._opt = self.options.vector(sensors.accelerometer_model == 'paper')
         self._sens = sensors.table()
+        self._recorded: Tape | None = None
         self._tape: Tape | None = None
 
     @property
@@ -75,17 +76,26 @@ class ObserverSystem:
         return self._sens
 
     @property
+    def recorded_tape(self) -> Tape:
+        """The kernel recorded for this structure (forward-mode Jacobians, ``model/tape.py``), run
+        by the tape's interpreter."""
+        if self._recorded is None:
+            self._recorded = record(self.n, self.adapted_index, self._opt, self._sens, self.eta)
+        return self._recorded
+
+    @property
     def tape(self) -> Tape:
-        """The kernel recorded for this structure (forward-mode Jacobians, ``model/tape.py``), with
-        its native code where a C compiler is at hand (``model/native.py``)."""
+        """``recorded_tape`` with its native code where a C compiler is at hand (``model/native.py``)."""
         if self._tape is None:
-            self._tape = native.attach(record(self.n, self.adapted_index, self._opt, self._sens, self.eta))
+            self._tape = native.attach(self.recorded_tape)
         return self._tape
 
-    def linearise(self, chi: np.ndarray, inputs: np.ndarray):
-        """``(f, y), (F, H)`` at ``chi`` by forward mode on the tape (None where the sample
-        leaves the tape's recorded branch; the caller then uses the complex step)."""
-        f, y, F, H, _, _, _, ok = tape_linearise(*self.tape.args(), np.asarray(chi, dtype=float),
+    def linearise(self, chi: np.ndarray, inputs: np.ndarray, native: bool = True):
+        """``(f, y), (F, H)`` at ``chi`` by forward mode on the tape, as native code where
+        ``native`` and a compiler allow (None where the sample leaves the tape's recorded branch;
+        the caller then uses the complex step)."""
+        tape = self.tape if native else self.recorded_tape
+        f, y, F, H, _, _, _, ok = tape_linearise(*tape.args(), np.asarray(chi, dtype=float),
                                                  float(inputs[0]), float(inputs[1]), self.eta)
         return ((f, y), (F, H)) if ok else None
 
