@@ -3,6 +3,7 @@ surgery (duplicates, loops)."""
 from __future__ import annotations
 
 import math
+import re
 from pathlib import Path
 
 import numpy as np
@@ -184,3 +185,61 @@ def vendor_expectation(sim, mapping, raw, cfg, T_filter=0.02, input_timeout=0.5)
     used_fallback = ~np.isfinite(w)
     w = np.where(np.isfinite(w), w, fb)
     return stamps, Y, steer, w, used_fallback
+
+
+def _concrete_paths(fields, seq_items=3):
+    """``cdr.list_fields`` paths made concrete: ``a[0..n-1]`` as n paths, ``a[i]`` as the first
+    ``seq_items`` elements (NaN where a message has fewer)."""
+    import re
+    out = []
+    for f in fields:
+        m = re.search(r'\[(0\.\.(\d+)|i)\]', f)
+        if not m:
+            out.append(f)
+            continue
+        count = int(m.group(2)) + 1 if m.group(2) else seq_items
+        out += _concrete_paths([f[:m.start()] + f'[{k}]' + f[m.end():] for k in range(count)], seq_items)
+    return out
+
+
+def _field_value(msg, path):
+    """The value at ``path`` (``a.b[2].c``) of a rosbags message, NaN past a sequence's end."""
+    value = msg
+    for name, index in re.findall(r'([A-Za-z_]\w*)(?:\[(\d+)\])?', path):
+        value = getattr(value, name)
+        if index:
+            if int(index) >= len(value):
+                return math.nan
+            value = value[int(index)]
+    return float(value)
+
+
+def assert_reader_matches_rosbags(path):
+    """Every topic of the bag at ``path`` read by our MCAP reader (``Bag.read``) and by rosbags'
+    Reader: the same message bytes and log times; and every numeric field of every message decoded
+    by our batch CDR decoder and by rosbags' ``deserialize_cdr``, compared field by field. Both
+    decode the same bytes into IEEE doubles, so equality is exact on any machine. Returns the
+    message types seen."""
+    from rosbags.rosbag2 import Reader
+
+    from vehicle_estimator.bags import cdr
+    from vehicle_estimator.bags.bagfile import open_bag
+
+    bag = open_bag(path)
+    ours = bag.read().topics
+    store = bag.typestore
+    theirs: dict[str, list] = {}
+    with Reader(path) as reader:
+        for conn, t, raw in reader.messages():
+            theirs.setdefault(conn.topic, []).append((t, bytes(raw)))
+    assert sorted(ours) == sorted(theirs)
+    for topic, msgs in ours.items():
+        assert [bytes(d) for d in msgs.datas] == [raw for _, raw in theirs[topic]], topic
+        np.testing.assert_array_equal(msgs.log_times, [t for t, _ in theirs[topic]])
+        paths = _concrete_paths(cdr.list_fields(store, msgs.type))
+        values, _, ok = cdr.BatchDecoder(store, msgs.type, paths).decode(msgs.datas)
+        assert ok.all(), topic
+        decoded = [store.deserialize_cdr(raw, msgs.type) for _, raw in theirs[topic]]
+        expected = [[_field_value(m, p) for p in paths] for m in decoded]
+        np.testing.assert_array_equal(values, np.array(expected).reshape(values.shape), err_msg=topic)
+    return {m.type for m in ours.values()}

@@ -2,6 +2,7 @@
 from __future__ import annotations
 
 import math
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -10,6 +11,8 @@ from vehicle_estimator import interface as itf
 from vehicle_estimator.bags import cdr, mcapio
 from vehicle_estimator.bags.bagfile import OutputBag, open_bag
 from vehicle_estimator.bags.typestores import estimator_msg_texts, reader_typestore, writer_typestore
+
+from .helpers import assert_reader_matches_rosbags
 
 
 @pytest.fixture(scope='module')
@@ -258,3 +261,18 @@ def test_compiled_csv_formatting_is_pythons():
     rows[7][4] = 3e15
     ref = ''.join(fmt % tuple(r) for r in rows).encode()
     assert format_rows(A, is_int, 1, stamps) is None and _csv_lines(A, is_int, fmt, stamps) == ref
+
+
+SAMPLE_BAGS = sorted(p for p in (Path(__file__).resolve().parents[2] / 'bags').iterdir() if p.is_dir())
+
+
+@pytest.mark.parametrize('path', SAMPLE_BAGS, ids=lambda p: p.name)
+def test_sample_bags_read_and_decode_as_rosbags_does(path):
+    types = assert_reader_matches_rosbags(path)
+    assert 'estimator_msgs/msg/WheelSpeeds' in types
+
+
+def test_test_and_output_bags_read_and_decode_as_rosbags_does(test_bag, replayed):
+    types = assert_reader_matches_rosbags(test_bag) | assert_reader_matches_rosbags(replayed.out / 'estimates')
+    assert {'estimator_msgs/msg/VehicleState', 'estimator_msgs/msg/Innovations', 'estimator_msgs/msg/TyreLoads',
+            'estimator_msgs/msg/EstimatedParameters', 'sensor_msgs/msg/Imu'} <= types

@@ -13,8 +13,8 @@ import vehicle_source_sim as vss
 from vehicle_estimator import bags
 from vehicle_estimator.filters import NoiseMatrices
 
-from .helpers import (MAPPING_EXAMPLE, assert_same_estimates, load_config, run_in_memory, vendor_expectation,
-                      write_vendor_bag)
+from .helpers import (MAPPING_EXAMPLE, assert_reader_matches_rosbags, assert_same_estimates, load_config, run_in_memory,
+                      vendor_expectation, write_vendor_bag)
 
 SENSORS = ('ax_front', 'ay_front', 'roll_rate', 'yaw_rate')
 
@@ -120,3 +120,9 @@ def test_nominal_matrices_for_a_log_without_ground_truth(vendor, id_bag):
 def test_identified_matrices_need_ground_truth(vendor):
     with pytest.raises(bags.IdentifyError, match='lambda-mod'):
         bags.identify([vendor[1]], sensors=SENSORS, mapping=bags.load_mapping(MAPPING_EXAMPLE))
+
+
+def test_foreign_types_read_and_decode_as_rosbags_does(vendor):
+    """Types known only from the bag's embedded definitions, decoded field by field as rosbags does."""
+    types = assert_reader_matches_rosbags(vendor[1])
+    assert {'sensor_msgs/msg/Imu', 'vendor_msgs/msg/SteeringReport'} <= types
