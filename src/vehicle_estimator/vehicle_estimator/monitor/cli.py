@@ -37,6 +37,9 @@ def _common(p: argparse.ArgumentParser) -> None:
     p.add_argument('--source-config', type=Path, metavar='YAML',
                    help="true parameter values from a source-simulator configuration (its observer-equivalent "
                         "parameters, e.g. config/source_vehicle.yaml)")
+    p.add_argument('--estimator-config', default='config/estimator.yaml', metavar='YAML',
+                   help="with --source-config: the estimator's configuration, whose roll-axis height h0 the true "
+                        "h is taken with (h = CoG height - h0; default: %(default)s, the node's default)")
     p.add_argument('--duration', type=float, help='stop after this many seconds (wall time)')
     p.add_argument('--report', type=Path, metavar='HTML', help='at exit, write the plots as a self-contained HTML file')
     p.add_argument('--foxglove', type=int, metavar='PORT',
@@ -53,9 +56,19 @@ def _settings_and_truth(args: argparse.Namespace) -> tuple[MonitorSettings, dict
         except ImportError:
             raise MonitorConfigError('--source-config needs the vehicle_source_sim package') from None
         params = load_config(args.source_config)[0]
-        truth.update({k: float(v) for k, v in params.observer_equivalent().items()})
+        truth.update({k: float(v) for k, v in params.observer_equivalent(h0=_estimator_h0(args)).items()})
     truth.update(dict(args.truth))
     return settings, truth
+
+
+def _estimator_h0(args: argparse.Namespace) -> float:
+    """The roll-axis height h0 of ``--estimator-config``: the estimator adapts h above it."""
+    from .. import config as C
+    try:
+        estimator = C.load(C.resolve_path(args.estimator_config))
+    except C.ConfigError as exc:
+        raise MonitorConfigError(f'--estimator-config: {exc}') from None
+    return float(estimator.eta[C.PARAM_NAMES.index('h0')])
 
 
 def _ros_split(argv: list[str] | None) -> tuple[list[str], list[str]]:

@@ -301,6 +301,8 @@ class EkfNode(Node):
             say(self, msg, 'error')
             return
         header = 'header' in cls.get_fields_and_field_types()
+        if ti.stamp == 'header' and not header:         # as the replay says it for a bag
+            say(self, f'{ti.topic}: type {typename} has no header; its receive times are used', 'warn')
         self.readers[ti.topic] = [(name, src, inp.field_reader(src.field)) for name, src in ti.channels.items()]
         self.use_header[ti.topic] = header and ti.stamp == 'header'
         self.subscriptions_[ti.topic] = self.create_subscription(cls, ti.topic, self._callback(ti.topic), self.in_qos)
