@@ -408,7 +408,3 @@ def resolve_path(text: str | os.PathLike) -> Path:
     if share is not None and (share / path).exists():
         return share / path
     return path
-    for parent in Path(__file__).resolve().parents:
-        if (parent / path).exists() and (parent / 'config').is_dir():
-            return parent / path
-    return path

@@ -151,10 +151,8 @@ def _host(value: Any, where: str) -> str:
 
 
 def default_config_path() -> Path | None:
-    """``config/monitor.yaml`` of the source tree, when the package runs from it."""
-    here = Path(__file__).resolve()
-    for parent in here.parents:
-        cand = parent / 'config' / 'monitor.yaml'
-        if cand.is_file():
-            return cand
-    return None
+    """``config/monitor.yaml`` of the source tree when the package runs from it, else of the
+    installed package's share folder (colcon); None where neither has one."""
+    from ..config import resolve_path
+    path = resolve_path('config/monitor.yaml')
+    return path.resolve() if path.is_file() else None
