@@ -33,13 +33,15 @@
   <exec_depend>python3-matplotlib</exec_depend>
   <exec_depend>python3-tornado</exec_depend>
   <exec_depend>python3-bokeh-pip</exec_depend>
-  <!-- Imported without a rosdep key (pip install rosbags rich lz4 foxglove-sdk):
+  <!-- Imported without a rosdep key (pip install rosbags rich lz4 foxglove-sdk
+       commonroad-vehicle-models):
        rosbags: bag files (reading, writing, type stores);
        backports: backports.zstd, zstd-compressed MCAP chunks, installed with rosbags
          (compression: compression.zstd, the same in the standard library of Python 3.14);
        lz4: lz4-compressed MCAP chunks only;
        rich: the terminal monitor only;
-       foxglove: foxglove-sdk, the opt-in Foxglove live server only.
+       foxglove: foxglove-sdk, the opt-in Foxglove live server only;
+       vehiclemodels: commonroad-vehicle-models, the accuracy suite's CommonRoad source only.
        Not declared: vehicle_source_sim (demo, experiments, `vehicle-estimator bags simulate`),
        which depends on this package; build it from this workspace. -->
 

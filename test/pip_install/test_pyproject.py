@@ -28,6 +28,8 @@ EXTRA_PATHS: dict[str, dict[str, tuple[str, ...]]] = {
         'foxglove': ('monitor/foxglove.py',),
         # the simulator: simulator runs to bags, the experiments, the demo, the monitor's true values
         'sim': ('bags/cli.py', 'bags/log_design.py', 'experiments/', 'monitor/cli.py', 'nodes/demo.py'),
+        # an independent vehicle model for the accuracy suite
+        'validate': ('experiments/commonroad.py',),
     },
     'vehicle_source_sim': {
         'plots': ('plotting.py',),

@@ -51,6 +51,7 @@ MODULE_KEYS: dict[str, str | None] = {
     'rich': None,
     'foxglove': None,                     # foxglove-sdk (pip), the opt-in Foxglove live server
     'mcap': None,
+    'vehiclemodels': None,                # commonroad-vehicle-models (pip), the accuracy suite's CommonRoad source
 }
 #: declared keys that no import shows, and why
 USED_WITHOUT_IMPORT = {

@@ -138,10 +138,25 @@ SCENARIOS = ('step_steer', 'sine_dwell', 'random_steer', 'brake_in_turn', 'low_s
 
 def simulate(vehicle: Vehicle, name: str, seed: int = 11):
     """The vehicle through scenario ``name`` (or the simulator's own noise_identification), noise
-    free (the log writer adds the sensors' own noise)."""
+    free (the log writer adds the sensors' own noise); a vehicle of another source (``vehicle``)
+    simulates itself."""
+    if not isinstance(vehicle, Vehicle):
+        return vehicle.simulate(name, seed)
     import vehicle_source_sim as vss
     sc = 'noise_identification' if name == 'noise_identification' else scenario(name, vehicle)
     return vss.simulate(sc, seed=seed, params=vehicle.source(), T=LOG_T, noise=vss.NoiseConfig.zero())
+
+
+def find_vehicle(name: str):
+    """A vehicle of the suite by name: the source simulator's (``VEHICLES``) or CommonRoad's
+    multi-body model's (``commonroad.VEHICLES``, needs the ``[validate]`` extra)."""
+    if name in VEHICLES:
+        return VEHICLES[name]
+    from . import commonroad
+    try:
+        return commonroad.VEHICLES[name]
+    except KeyError:
+        raise KeyError(f'unknown vehicle {name!r}; valid: {", ".join([*VEHICLES, *commonroad.VEHICLES])}') from None
 
 
 # -- the foreign log -------------------------------------------------------------------------------
@@ -229,7 +244,7 @@ def config_dict(vehicle: Vehicle, sensors: str, adapt: dict | None = None) -> di
     from ..model import PARAM_NAMES
     p = vehicle.source()
     eq = p.observer_equivalent()
-    vehicle_sec = {k: float(eq[k]) for k in PARAM_NAMES if k not in ('C_alpha', 'B', 'C', 'D', 'E')}
+    vehicle_sec = {k: float(eq[k]) for k in PARAM_NAMES if k != 'C_alpha'}
     if sensors == 'imu':
         x, _, z = imu_point(vehicle, p)
         z_axis = vehicle.imu_z - p.roll_axis_height
@@ -297,8 +312,9 @@ def _write(path: Path, data: dict) -> Path:
     return path
 
 
-def design_noise(vehicle: Vehicle, sensors: str, work: Path) -> dict[str, Path]:
-    """The two noise designs of a vehicle and sensor set, through ``identify --config``."""
+def design_noise(vehicle: Vehicle, sensors: str, work: Path, log_only: bool = True) -> dict[str, Path]:
+    """The two noise designs of a vehicle and sensor set (without ``log_only`` only the one from
+    the reference run), through ``identify --config``."""
     d = work / vehicle.name
     cfg = _write(d / f'config_{sensors}.yaml', config_dict(vehicle, sensors))
     with_truth = _write(d / f'mapping_{sensors}_truth.yaml', mapping_dict(vehicle, sensors, True))
@@ -306,12 +322,14 @@ def design_noise(vehicle: Vehicle, sensors: str, work: Path) -> dict[str, Path]:
     ref = d / 'noise_identification'
     if not ref.exists():
         write_log(simulate(vehicle, 'noise_identification', seed=1), vehicle, ref, seed=1)
-    log = d / 'random_steer'
-    if not log.exists():
-        write_log(simulate(vehicle, 'random_steer'), vehicle, log, seed=2)
-    out = {'truth': d / f'noise_{sensors}_truth.yaml', 'log': d / f'noise_{sensors}_log.yaml'}
+    out = {'truth': d / f'noise_{sensors}_truth.yaml'}
     _cli(['identify', str(ref), '--config', str(cfg), '--mapping', str(with_truth), '--out', str(out['truth'])])
-    _cli(['identify', str(log), '--config', str(cfg), '--mapping', str(without), '--out', str(out['log'])])
+    if log_only:
+        log = d / 'random_steer'
+        if not log.exists():
+            write_log(simulate(vehicle, 'random_steer'), vehicle, log, seed=2)
+        out['log'] = d / f'noise_{sensors}_log.yaml'
+        _cli(['identify', str(log), '--config', str(cfg), '--mapping', str(without), '--out', str(out['log'])])
     return out
 
 
@@ -355,10 +373,10 @@ def suite(vehicles: Sequence[str], scenarios: Sequence[str], sensor_sets: Sequen
     work = Path(work)
     rows = []
     for vn in vehicles:
-        vehicle = VEHICLES[vn]
+        car = find_vehicle(vn)
         for sensors in sensor_sets:
-            noise = design_noise(vehicle, sensors, work)
-            rows += [evaluate(vehicle, sc, sensors, noise, work) for sc in scenarios]
+            noise = design_noise(car, sensors, work)
+            rows += [evaluate(car, sc, sensors, noise, work) for sc in scenarios]
     return rows
 
 
