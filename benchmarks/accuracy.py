@@ -1,5 +1,6 @@
 """The accuracy suite (vehicle_estimator/experiments/accuracy.py): every vehicle, scenario and
-sensor set through the user's workflow; the table of docs/accuracy.md.
+sensor set through the user's workflow; the tables of docs/accuracy.md (the CommonRoad
+multi-body model's cars, experiments/commonroad.py, with --vehicles cr_bmw_320i ...).
 
     .venv/bin/python benchmarks/accuracy.py [--vehicles ...] [--scenarios ...] [--sensors imu 4acc]
                                             [--work DIR] [--markdown docs/accuracy_table.md]
@@ -37,13 +38,30 @@ def table(rows: list[acc.Row]) -> list[str]:
     return lines
 
 
+def nis_band_table(rows: list[acc.Row], work) -> list[str]:
+    """Per replay of the log-only design: its mean NIS against the 95 % chi-square band, as
+    the replay's summary.yaml gives them (done-when item 'NIS in band')."""
+    from pathlib import Path
+
+    import yaml
+    lines = ['| vehicle | scenario | sensors | log-only: mean NIS | 95 % band | inside |', '|---|---|---|---|---|---|']
+    for r in rows:
+        summary = Path(work) / r.vehicle / f'out_{r.scenario}_{r.sensors}_log' / 'summary.yaml'
+        c = yaml.safe_load(summary.read_text())['consistency']
+        lo, hi = c['band_95']
+        lines.append(f'| {r.vehicle} | {r.scenario} | {r.sensors} | {c["mean_nis"]:.3f} | {lo:.3f}-{hi:.3f} | '
+                     f'{"yes" if c["inside_band"] else "no"} |')
+    inside = sum(line.endswith('| yes |') for line in lines)
+    return lines + ['', f'inside the band: {inside} of {len(rows)}']
+
+
 def stiffness_table(vehicles, sensor_sets, work) -> list[str]:
     from pathlib import Path
     lines = ['| vehicle | sensors | C_alpha_f: final ± 1σ (truth) | error | C_alpha_r: final ± 1σ (truth) | error |',
              '|---|---|---|---|---|---|']
     for vn in vehicles:
         for s in sensor_sets:
-            r = acc.adapt_stiffness(acc.VEHICLES[vn], s, Path(work) / vn / f'noise_{s}_truth.yaml', Path(work))
+            r = acc.adapt_stiffness(acc.find_vehicle(vn), s, Path(work) / vn / f'noise_{s}_truth.yaml', Path(work))
             lines.append(f'| {vn} | {s} | ' + ' | '.join(
                 f'{v["final"]:.0f} ± {v["std"]:.0f} ({v["truth"]:.0f}) | {100 * (v["final"] / v["truth"] - 1):+.1f} %'
                 for v in r.values()) + ' |')
@@ -52,7 +70,8 @@ def stiffness_table(vehicles, sensor_sets, work) -> list[str]:
 
 def main(argv=None) -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    ap.add_argument('--vehicles', nargs='+', default=list(acc.VEHICLES))
+    ap.add_argument('--vehicles', nargs='+', default=list(acc.VEHICLES),
+                    help='source-simulator vehicles and/or CommonRoad ones (cr_*: the [validate] extra)')
     ap.add_argument('--scenarios', nargs='+', default=list(acc.SCENARIOS))
     ap.add_argument('--sensors', nargs='+', default=list(acc.SENSOR_SETS))
     ap.add_argument('--work', default=None)
@@ -64,7 +83,13 @@ def main(argv=None) -> None:
         work = args.work or tmp
         rows = acc.suite(args.vehicles, args.scenarios, args.sensors, work)
         stiff = stiffness_table(args.vehicles, args.sensors, work)
-    lines = [f'machine: {describe()}; {time.perf_counter() - t0:.0f} s', ''] + table(rows) + [''] + stiff
+        nis = nis_band_table(rows, work)
+    own = [r for r in rows if r.vehicle in acc.VEHICLES]
+    other = [r for r in rows if r.vehicle not in acc.VEHICLES]      # CommonRoad's: a table of their own
+    lines = [f'machine: {describe()}; {time.perf_counter() - t0:.0f} s', '']
+    for part in (own, other):
+        lines += (table(part) + ['']) if part else []
+    lines += stiff + [''] + nis
     print('\n'.join(lines))
     if args.markdown:
         with open(args.markdown, 'w') as f:

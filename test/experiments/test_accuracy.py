@@ -87,3 +87,71 @@ def test_suite_adapted_cornering_stiffnesses_with_the_imu(suite, suite_work):
         res = acc.adapt_stiffness(vehicle, 'imu', suite_work / name / 'noise_imu_truth.yaml', suite_work)
         for k, v in res.items():
             assert abs(v['final'] / v['truth'] - 1.0) <= 0.15, (name, k, v)
+
+
+# -- CommonRoad's multi-body model (experiments/commonroad.py): an independent source ------------
+@pytest.fixture(scope='module')
+def commonroad():
+    pytest.importorskip('vehiclemodels', reason='the [validate] extra: commonroad-vehicle-models')
+    from vehicle_estimator.experiments import commonroad
+    return commonroad
+
+
+@pytest.fixture(scope='module')
+def bmw_turn(commonroad):
+    """The BMW 320i in 3 s of a steady 2 deg left turn (REP-103: steer positive left) at 15 m/s."""
+    vehicle = commonroad.VEHICLES['cr_bmw_320i']
+    n = int(round(3.0 / commonroad.DT)) + 1
+    steer = 2.0 * acc.DEG * np.clip(np.arange(n) * commonroad.DT / 0.5, 0.0, 1.0)
+    X, F = commonroad.integrate(vehicle.parameters(), 15.0, steer, np.zeros(n))
+    return vehicle, commonroad.to_run(vehicle, vehicle.parameters(), X, F)
+
+
+def test_commonroad_truth_is_in_rep103_axes(bmw_turn):
+    """A left turn is positive yaw rate, lateral acceleration and roll (right side down) in
+    REP-103, whatever the multi-body model's own SAE axes say; at rest the accelerometer reads +g."""
+    _, run = bmw_turn
+    tr = run.truth
+    end = slice(-50, None)                                        # the last 0.5 s: steady
+    assert np.all(tr['r'][end] > 0.1) and np.all(tr['ay_cg'][end] > 2.0) and np.all(tr['roll'][end] > 0.0)
+    assert np.all(run.sensors_clean['steer'][end] > 0.0)
+    # up, not down; within 2 %: 1 s after init_mb's state its heave still settles (by 0.9 %)
+    np.testing.assert_allclose(tr['az_cg'][:20], 9.81, rtol=0.02)
+    # the specific force is the centripetal one: u r, and the rolled body sees g sin(roll) of gravity
+    np.testing.assert_allclose(tr['ay_cg'][end], tr['u'][end] * tr['r'][end] + 9.81 * np.sin(tr['roll'][end]),
+                               rtol=0.02)
+
+
+def test_commonroad_configuration_roll_gradient(bmw_turn):
+    """The configuration derived from the published parameters (``derive``) predicts the
+    multi-body model's quasi-static roll, m h a_y / (Kf + Kr), within 15 %: what it leaves out
+    are the lateral compliances of the joints and tyres and the unsprung masses' roll."""
+    vehicle, run = bmw_turn
+    eq = vehicle.source().eq
+    end = slice(-50, None)
+    predicted = eq['m'] * eq['h'] * np.mean(run.truth['ay_cg'][end]) / (eq['Kf'] + eq['Kr'])
+    assert predicted == pytest.approx(np.mean(run.truth['roll'][end]), rel=0.15)
+
+
+@pytest.fixture(scope='module')
+def bmw_step(commonroad, work):
+    """The BMW 320i's step steer through the user's workflow, matrices from its reference run."""
+    vehicle = commonroad.VEHICLES['cr_bmw_320i']
+    noise = acc.design_noise(vehicle, 'imu', work, log_only=False)
+    return acc.evaluate(vehicle, 'step_steer', 'imu', noise, work)
+
+
+def test_commonroad_linear_kf_with_the_derived_configuration(bmw_step):
+    """At small slip the derived configuration is right: the linear KF's sideslip within 0.3 deg."""
+    assert np.degrees(bmw_step.rms['linear']['sideslip']) <= 0.3, bmw_step.rms
+
+
+@pytest.mark.xfail(strict=True, reason=(
+    'cr_bmw_320i step_steer (0.6 g): EKF 0.66 deg, linear KF 0.23 deg, sideslip = 0 0.69 deg. The multi-body '
+    "model's PAC2002 tyre has a cornering stiffness proportional to the load (K_y = p_ky1 F_z), so load transfer "
+    "leaves its axle force unchanged; the estimator's tyre has a fixed C_alpha per tyre and saturates on the "
+    'unloaded inner wheels (3.6 kN of 5.9 kN moved at the front), so its rear slip grows and its sideslip goes '
+    'negative in the steady turn (docs/accuracy.md)'))
+def test_commonroad_with_a_yaw_gyro_the_ekf_beats_the_linear_kf(bmw_step):
+    ekf, lin = (bmw_step.rms[k]['sideslip'] for k in ('ekf_truth', 'linear'))
+    assert ekf <= lin, np.degrees([ekf, lin, bmw_step.rms['zero']['sideslip']])
