@@ -52,8 +52,16 @@ adapt:
   b: {initial: 0.2, std: 0.5, lower: 0.05, upper: 2.4}
 
 # Noise matrices Q, R, S (file written by `vehicle-estimator identify`); path relative to this file.
+# adaptive: false, true (the defaults below) or a mapping of them: R (per sensor) and the vehicle
+# states' part of Q estimated on-line from the innovations (covariance matching, Sage-Husa with
+# forgetting; docs/observer_model.md, "Adaptive noise"), started from the file's matrices. memory
+# (s): forgetting time constant; prior (s): the weight of the file's R at the start (the file's Q
+# keeps the weight of a full memory); floor, ceiling: each variance within these times the file's;
+# interval (s): how often the filter's matrices are updated. Frozen while the filter is reset,
+# diverged or physically impossible.
 noise:
   file: noise/ekf_h_b_lambda0.2.yaml
+  adaptive: false   # or e.g. {R: true, Q: true, memory: 20.0, prior: 2.0, floor: 1.0e-4, ceiling: 100.0, interval: 1.0}
 
 filter:
   T: 0.02                   # s, sample time

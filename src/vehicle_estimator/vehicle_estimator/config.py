@@ -23,6 +23,7 @@ from .errors import ConfigError
 from .filters import EKFOptions, NoiseMatrices, NoiseMatrixError
 from .filters.noise import random_walk
 from .filters.adaptation import GateOptions
+from .filters.adaptive_noise import AdaptiveOptions
 from .filters.plausibility import LIMIT_KEYS, InputLimits
 from .model import (PAPER_SENSORS, PARAM_NAMES, SPECS, STATE_NAMES, ModelError, ModelOptions, SensorSet,
                     parameter_vector)
@@ -37,7 +38,8 @@ MODEL_KEYS = ('g', 'u_min', 'fz_eps', 'fz_iterations', 'roll_inertia', 'fx_yaw_m
 FILTER_KEYS = ('T', 'discretisation', 'inputs', 'correlation', 'jacobian', 'native', 'gate_probability',
                'max_step_rho', 'max_substeps', 'reset_on_divergence')
 ADAPT_KEYS = ('initial', 'std', 'drift', 'lower', 'upper')
-NOISE_KEYS = ('file',)
+NOISE_KEYS = ('file', 'adaptive')
+ADAPTIVE_KEYS = ('R', 'Q', 'memory', 'prior', 'floor', 'ceiling', 'interval')
 DEFAULT_STATE_STD = {'u': 0.5, 'v': 0.2, 'p': 0.1, 'r': 0.05, 'roll': 0.02}
 #: bounds of the loop counts and of the sample time (see the module)
 MAX_FZ_ITERATIONS = 100
@@ -45,6 +47,8 @@ MAX_SUBSTEPS = 1024
 MAX_T = 1.0
 #: relative drift per minute (adapt.<name>.drift): 100 = 10 000 % per minute
 MAX_DRIFT = 100.0
+#: the largest noise.adaptive time (s) and ceiling, and 1 / the smallest floor
+MAX_ADAPTIVE = 1e5
 #: the longest text value (a name, a path)
 MAX_TEXT = 4096
 
@@ -75,6 +79,8 @@ class EstimatorConfig:
     input_limits: InputLimits = field(default_factory=InputLimits)
     #: when the adapted parameters adapt (filters/adaptation.py); None: always
     adaptation_gate: GateOptions | None = field(default_factory=GateOptions)
+    #: on-line estimation of R and of Q's vehicle states (filters/adaptive_noise.py); None: off
+    adaptive_noise: AdaptiveOptions | None = None
     source: str = '<dict>'
     raw: dict[str, Any] = field(default_factory=dict)
 
@@ -220,6 +226,7 @@ def from_dict(data: Any, source: str = '<dict>', base_dir: str | os.PathLike | N
     adapted = _adapted_parameters(top.get('adapt') or {}, source, eta)
     options = _filter_options(top.get('filter'), source)
     noise_file = _noise_file(top.get('noise'), source, base_dir)
+    adaptive = _adaptive_options(top.get('noise'), f'{source}: noise.adaptive', options.T)
     state_std = _initial_state_std(top.get('initial_state_std'), source, options.p_max)
     for a in adapted:
         _variance_fits(a.std, f'{source}: adapt.{a.name}.std', options.p_max)
@@ -231,7 +238,8 @@ def from_dict(data: Any, source: str = '<dict>', base_dir: str | os.PathLike | N
         raise ConfigError(f'{source}: sideslip_point: {brief(point)}; valid choices: {", ".join(SIDESLIP_POINTS)}')
     return EstimatorConfig(eta=eta, model=model, sensors=sensors, adapted=adapted, filter=options,
                            noise_file=noise_file, initial_state_std=state_std, input_timeout=timeout,
-                           sideslip_point=point, input_limits=limits, adaptation_gate=gate, source=source,
+                           sideslip_point=point, input_limits=limits, adaptation_gate=gate,
+                           adaptive_noise=adaptive, source=source,
                            raw=dict(top))
 
 
@@ -326,6 +334,31 @@ def _noise_file(section: Any, source: str, base_dir: str | os.PathLike | None) -
     if not noise_file.is_absolute() and base_dir is not None:
         noise_file = Path(base_dir) / noise_file
     return noise_file
+
+
+def _adaptive_options(section: Any, where: str, T: float) -> AdaptiveOptions | None:
+    """``noise.adaptive``: absent or false (off), true (the defaults) or a mapping of ``ADAPTIVE_KEYS``."""
+    value = section.get('adaptive', False) if isinstance(section, Mapping) else False
+    if value is False or value is None:
+        return None
+    if value is True:
+        value = {}
+    sec = _scalars(_check_keys(value, ADAPTIVE_KEYS, where), where)
+    for key in ('R', 'Q'):
+        if not isinstance(sec.get(key, True), bool):
+            raise ConfigError(f'{where}.{key}: expected true or false, got {brief(sec[key])}')
+    for key in ('memory', 'prior', 'interval', 'ceiling'):
+        if key in sec:
+            _number(sec[key], f'{where}.{key}', positive=True, upper=MAX_ADAPTIVE)
+    if 'floor' in sec and not _number(sec['floor'], f'{where}.floor', positive=True) >= 1.0 / MAX_ADAPTIVE:
+        raise ConfigError(f'{where}.floor: {brief(sec["floor"])} is too small; at least {1.0 / MAX_ADAPTIVE:g}')
+    try:
+        o = AdaptiveOptions(**sec)
+    except (TypeError, ValueError) as exc:
+        raise ConfigError(f'{where}: {exc}') from None
+    if o.interval < T:
+        raise ConfigError(f'{where}.interval: {o.interval:g} s is shorter than one sample of {T:g} s')
+    return o
 
 
 def _initial_state_std(section: Any, source: str, p_max: float) -> dict[str, float]:

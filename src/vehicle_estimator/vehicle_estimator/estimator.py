@@ -16,7 +16,8 @@ from .filters import ExtendedKalmanFilter, MeasurementError, NoiseMatrices, Step
 from .filters.ekf import BlockResult
 from .filters import compiled
 from .filters.adaptation import AdaptationGate, Decision
-from .filters.consistency import CONSISTENT, VERDICTS, ConsistencyMonitor
+from .filters.adaptive_noise import BlockStatistics, NoiseAdapter
+from .filters.consistency import CONSISTENT, DIVERGED, VERDICTS, ConsistencyMonitor
 from .filters.plausibility import InputGuard
 from .model import ObserverSystem, param_index
 from .yamlio import brief
@@ -149,6 +150,8 @@ class Estimator:
         self.gate = None if config.adaptation_gate is None else AdaptationGate(
             self.system.adapted, T, T * T * np.diag(nm.Q)[N_BASE_STATES:], [a.std for a in config.adapted],
             self.system.lower[N_BASE_STATES:], self.system.upper[N_BASE_STATES:], config.adaptation_gate)
+        #: on-line estimates of R and Q (``noise.adaptive``), started from ``noise``; None: off
+        self.adapter = None if config.adaptive_noise is None else NoiseAdapter(nm, config.adaptive_noise)
         #: per adapted parameter, (value, std) when it last was settled while the filter was consistent
         self.settled: dict[str, tuple[float, float]] = {}
         self.started = False
@@ -174,6 +177,9 @@ class Estimator:
         self.ekf.reset(chi0, self.P0)
         self.monitor.reset()
         self.guard.reset()
+        if self.adapter is not None:
+            self.adapter.reset()
+            self.ekf.set_noise(self.noise)
         self._restart_gate()
         self.started = u0 is not None
 
@@ -224,14 +230,22 @@ class Estimator:
             self.reset(u0=self._first_speed(w), parameters=self._start_parameters)
         Y, S, W = self.guard.apply(np.asarray(measurements, dtype=float)[None], [steer], [w])
         y, inputs = Y[0], np.array([S[0], W[0]])
+        fresh = self.ekf.propagates
         res = self.ekf.step(y, inputs)
         chi = res.chi
         j = self.monitor.judge([res.nis], [res.dof], chi[:1], chi[1:2], chi[3:4], inputs[1:])
         self._track_settled(chi[None], res.std[None], j.verdict)
+        noise = self._noise_observe(lambda: BlockStatistics(
+            chi[None], res.P[None], y[None], res.used[None], res.innovation[None], np.diag(res.innovation_cov)[None],
+            np.array([res.nis]), np.array([res.dof]), inputs[None], self._held(
+                chi[None], inputs[None], j.verdict, (S[0], W[0]) != (steer, w), [(0, res.event)] if res.event else []),
+            np.array([fresh])))
         if j.diverged is not None:
             res.event = self._recover(y, inputs, j.reason, res.event)
         else:
             self._gate_observe(chi[None], res.std[None])
+        if noise is not None:
+            self.ekf.set_noise(noise)
         est = self._estimate(res, y, inputs, with_load_std)
         est.consistency = VERDICTS[int(j.verdict[0])]
         return est
@@ -241,12 +255,13 @@ class Estimator:
         loop: the same numbers as N calls of ``step``, without N Python round trips."""
         if len(w) and not self.started:
             self.reset(u0=self._first_speed(np.asarray(w, dtype=float)[0]), parameters=self._start_parameters)
+        raw = np.column_stack([np.asarray(steer, dtype=float), np.asarray(w, dtype=float)])
         Y, steer, w = self.guard.apply(np.asarray(measurements, dtype=float).reshape(len(w), -1), steer, w)
         U = np.column_stack([steer, w])
         bad = np.flatnonzero(~np.isfinite(U).all(axis=1))
         if bad.size:                       # before any sample is run (the runs end at the gate's windows)
             raise MeasurementError(f'inputs must be finite [steer, w]; row {int(bad[0])} is {U[bad[0]]}')
-        r, verdict = self._run_judged(Y, U)
+        r, verdict = self._run_judged(Y, U, (U != raw).any(axis=1))
         N, names = len(U), self.system.state_names
         Fz, Fz_std, alpha = (a.copy() for a in r.loads)
         for k in np.flatnonzero(np.isnan(Fz[:, 0])):       # samples reset: loads at the restored state
@@ -264,17 +279,22 @@ class Estimator:
             nis=r.nis, dof=r.dof, covariance=r.P, state_names=names, adapting=np.full(N, self.adapting),
             events=r.events, consistency=verdict)
 
-    def _run_judged(self, Y: np.ndarray, U: np.ndarray) -> tuple[BlockResult, np.ndarray]:
+    def _run_judged(self, Y: np.ndarray, U: np.ndarray, replaced: np.ndarray) -> tuple[BlockResult, np.ndarray]:
         """``ekf.run`` over the samples, judged by the monitor: where the filter diverged at sample
         k it is recovered (``_recover``) and the samples after k are run again from there. The
-        runs end at the adaptation gate's windows, where it decides."""
+        runs end at the adaptation gate's windows, where it decides, and at the noise adapter's
+        intervals (``replaced``: the samples whose inputs the guard replaced)."""
         parts, verdicts, a, N = [], [], 0, len(U)
         while a < N or not parts:
-            b = N if self.gate is None else min(N, a + self.gate.span())
+            b = min(N, a + (N if self.gate is None else self.gate.span()),
+                    a + (N if self.adapter is None else self.adapter.span()))
+            fresh = self.ekf.propagates
             r = self.ekf.run(Y[a:b], U[a:b])
             j = self.monitor.judge(r.nis, r.dof, r.chi[:, 0], r.chi[:, 1], r.chi[:, 3], U[a:b, 1])
             stop = len(r.nis) if j.diverged is None else j.diverged + 1
             self._track_settled(r.chi[:stop], r.std[:stop], j.verdict[:stop])
+            noise = self._noise_observe(lambda: _statistics(r, stop, Y[a:a + stop], U[a:a + stop], fresh, self._held(
+                r.chi[:stop], U[a:a + stop], j.verdict[:stop], replaced[a:a + stop], r.events)))
             events = [(k + a, e) for k, e in r.events if k < stop]
             if j.diverged is not None:
                 k = j.diverged
@@ -282,12 +302,31 @@ class Estimator:
                 events = [(i, e) for i, e in events if i != a + k] + [(a + k, ev)]
             else:
                 self._gate_observe(r.chi, r.std)
+            if noise is not None:
+                self.ekf.set_noise(noise)
             parts.append(_sliced(r, stop, events))
             verdicts.append(j.verdict[:stop])
             a += stop
             if not N:
                 break
         return _joined(parts), np.concatenate(verdicts)
+
+    def _held(self, chi: np.ndarray, U: np.ndarray, verdict: np.ndarray, replaced, events) -> np.ndarray:
+        """The samples the noise adaptation skips: a divergence, a physically impossible state, an
+        input the guard replaced, a reset of the filter."""
+        held = (verdict == DIVERGED) | self.monitor.implausible(chi[:, 0], chi[:, 1], chi[:, 3], U[:, 1])
+        held |= np.asarray(replaced, dtype=bool)
+        for k, _ in events:
+            if k < len(held):
+                held[k] = True
+        return held
+
+    def _noise_observe(self, statistics) -> NoiseMatrices | None:
+        """The noise adapter's update from ``statistics()`` (a ``BlockStatistics``), before the
+        filter's masks change; None without adaptation or inside an interval."""
+        if self.adapter is None:
+            return None
+        return self.adapter.observe(statistics(), *self.ekf.packed_constants())
 
     def _track_settled(self, chi: np.ndarray, std: np.ndarray, verdict: np.ndarray) -> None:
         """Remember each adapted parameter's last value and std at which it was settled (1 sigma at
@@ -325,6 +364,8 @@ class Estimator:
             P[i, i] = sd * sd
         self.ekf.reinitialise(chi, P)
         self._restart_gate()
+        if self.adapter is not None:
+            self.adapter.recovered(self.monitor.W)
         what = f'diverged: {reason}; vehicle states re-initialised from the measurements'
         return what if event is None else f'{event}; {what}'
 
@@ -377,6 +418,19 @@ class Estimator:
 
 
 _BLOCK_FIELDS = ('chi', 'P', 'y_pred', 'innovation', 'innovation_var', 'used', 'rejected', 'nis', 'dof')
+
+
+def _statistics(r: BlockResult, stop: int, Y: np.ndarray, U: np.ndarray, fresh: bool,
+                held: np.ndarray) -> BlockStatistics:
+    """The first ``stop`` samples of ``r`` as the noise adapter reads them."""
+    after_event = np.zeros(stop, dtype=bool)
+    for k, _ in r.events:
+        if k + 1 < stop:
+            after_event[k + 1] = True
+    fresh_k = ~after_event
+    fresh_k[0] = fresh
+    return BlockStatistics(r.chi[:stop], r.P[:stop], Y, r.used[:stop], r.innovation[:stop], r.innovation_var[:stop],
+                           r.nis[:stop], r.dof[:stop], U, held, fresh_k)
 
 
 def _sliced(r: BlockResult, stop: int, events: list[tuple[int, str]]) -> BlockResult:

@@ -371,10 +371,21 @@ def _health(estimators: list[Estimator], table: _Table, config: EstimatorConfig)
         for bound, side in ((lo, 'lower'), (hi, 'upper')):
             if math.isfinite(bound) and abs(value - bound) <= 1e-3 * max(abs(bound), hi - lo if math.isfinite(hi - lo) else 1.0):
                 warnings.append(f'parameter {name} ended at its {side} bound {bound:g}: the data pushed it beyond')
+    noise = _adaptive_noise(estimators)
+    for name in noise.get('at_bound_share', {}):
+        warnings.append(f'the adapted noise of {name} reached its floor or ceiling (summary.yaml consistency.'
+                        f'adaptive_noise): the configured matrix is far off for it, or the sensor is faulty')
     return {'verdicts': samples, 'recoveries': recoveries, 'monitor_events': events[-20:],
+            **({'adaptive_noise': noise} if noise else {}),
             'inputs_rejected': {'steer': guard.steer_rejected, 'w': guard.w_rejected},
             'readings_frozen': guard.readings_frozen, 'missing_share': missing, 'adaptation': adaptation,
             'warnings': warnings}
+
+
+def _adaptive_noise(estimators: list[Estimator]) -> dict[str, Any]:
+    """The last segment's adapted noise (``noise.adaptive``; filters/adaptive_noise.py), {} without."""
+    adapters = [e.adapter for e in estimators if e.adapter is not None]
+    return adapters[-1].summary() if adapters else {}
 
 
 def _adaptation(estimators: list[Estimator]) -> dict[str, dict[str, Any]]:

@@ -218,6 +218,11 @@ class ExtendedKalmanFilter:
         self._prev = None
 
     @property
+    def propagates(self) -> bool:
+        """Whether the next sample is propagated from the last one (not after a start or a reset)."""
+        return self._prev is not None
+
+    @property
     def gate_threshold(self) -> float:
         """The per-sensor NIS threshold (chi-square, 1 dof) of the gate; inf without gating."""
         return float('inf') if self._gate is None else self._gate
@@ -243,7 +248,21 @@ class ExtendedKalmanFilter:
         if np.array_equal(mask, self.walk_held):
             return
         self.walk_held = mask.copy()
-        idx = N_BASE_STATES + np.flatnonzero(mask)
+        self._held_noise()
+
+    def set_noise(self, noise: NoiseMatrices) -> None:
+        """Use ``noise`` (the same states, sensors and sample time) from the next sample on: the
+        matrices of an on-line estimate (``filters.adaptive_noise``), the walks held as they are."""
+        if (noise.state_names, noise.sensor_names) != (self.noise.state_names, self.noise.sensor_names) or not \
+                math.isclose(noise.T, self.noise.T, rel_tol=1e-12):
+            raise NoiseMatrixError('set_noise: the matrices must be for the filter\'s states, sensors and T')
+        self.noise = noise
+        self.R = noise.R
+        self._held_noise()
+
+    def _held_noise(self) -> None:
+        """Q and S of ``noise`` without the held walks (``hold_walk``)."""
+        idx = N_BASE_STATES + np.flatnonzero(self.walk_held)
         self.Q, self.S = self.noise.Q.copy(), self.noise.S.copy()
         self.Q[idx, :] = 0.0
         self.Q[:, idx] = 0.0
@@ -491,6 +510,10 @@ class ExtendedKalmanFilter:
             return np.zeros(m), np.zeros(m, np.bool_), 0.0, 0.0, False
         steer, w, y, used = self._prev
         return y, used, steer, w, True
+
+    def packed_constants(self) -> tuple[np.ndarray, np.ndarray]:
+        """The constants of the compiled sample as they are now (``_arguments.pack_constants``)."""
+        return self._compiled_constants()
 
     def _compiled_constants(self) -> tuple[np.ndarray, np.ndarray]:
         """``_constant_arguments`` packed (``_arguments.pack_constants``), on first use after ``freeze``."""
