@@ -20,20 +20,21 @@ from machine import describe  # benchmarks/machine.py (run as a script from any 
 
 from vehicle_estimator.experiments import accuracy as acc
 
-VARIANTS = (('ekf_truth', 'EKF, truth matrices'), ('ekf_log', 'EKF, log-only matrices'), ('linear', 'linear KF'),
-            ('zero', 'sideslip = 0'))
+VARIANTS = (('ekf_truth', 'EKF, truth matrices'), ('ekf_log', 'EKF, log-only matrices'),
+            ('ekf_adaptive', 'EKF adaptive noise'), ('linear', 'linear KF'), ('zero', 'sideslip = 0'))
+LINEAR = [v for v, _ in VARIANTS].index('linear')
 
 
 def table(rows: list[acc.Row]) -> list[str]:
     lines = ['| vehicle | scenario | sensors | ' + ' | '.join(f'{label}: sideslip (deg)' for _, label in VARIANTS)
-             + ' | EKF/linear | EKF truth: v (m/s), r (rad/s), roll (rad) | mean NIS/dof (truth, log-only) |',
+             + ' | EKF/linear | EKF truth: v (m/s), r (rad/s), roll (rad) | mean NIS/dof (truth, log-only, adaptive) |',
              '|---|---|---|' + '---|' * (len(VARIANTS) + 3)]
     for r in rows:
         side = [np.degrees(r.rms[v]['sideslip']) if v in r.rms else np.nan for v, _ in VARIANTS]
         e = r.rms['ekf_truth']
         lines.append(f'| {r.vehicle} | {r.scenario} | {r.sensors} | ' + ' | '.join(f'{x:.3f}' for x in side)
-                     + f' | {side[0] / side[2]:.2f} | {e["v"]:.4f}, {e["r"]:.4f}, {e["roll"]:.5f} | '
-                     f'{r.nis.get("ekf_truth", np.nan):.2f}, {r.nis.get("ekf_log", np.nan):.2f} |')
+                     + f' | {side[0] / side[LINEAR]:.2f} | {e["v"]:.4f}, {e["r"]:.4f}, {e["roll"]:.5f} | '
+                     + ', '.join(f'{r.nis.get(v, np.nan):.2f}' for v in ('ekf_truth', 'ekf_log', 'ekf_adaptive')) + ' |')
     return lines
 
 

@@ -14,6 +14,8 @@ and ``replay`` (``run_workflow``), never through internal shortcuts:
 * **EKF, log-only matrices**: ``identify --config`` on the vehicle's random-steer log without
   its reference (R from the log, Q from a vehicle like the configured one), used for every
   scenario of that vehicle;
+* **EKF, adaptive noise**: the log-only matrices as the start, ``noise.adaptive: true``
+  (R and the vehicle states' Q estimated on-line from the innovations; no reference run);
 * **linear KF**: ``replay --baseline linear`` (the EKF's noise for its states);
 * **sideslip = 0**: what a vehicle reference would show without an estimator.
 
@@ -324,9 +326,9 @@ def evaluate(vehicle: Vehicle, name: str, sensors: str, noise: dict[str, Path], 
         write_log(simulate(vehicle, name), vehicle, log, seed=3 + SCENARIOS.index(name))
     mapping = d / f'mapping_{sensors}_truth.yaml'
     row = Row(vehicle.name, name, sensors)
-    for variant, nf in noise.items():
+    for variant, nf in [*noise.items(), ('adaptive', noise['log'])]:
         cfg = config_dict(vehicle, sensors)
-        cfg['noise'] = {'file': str(nf)}
+        cfg['noise'] = {'file': str(nf), 'adaptive': variant == 'adaptive'}
         res = replay(log, cfg, d / f'out_{name}_{sensors}_{variant}', mapping=mapping, csv=False, plots=False,
                      overwrite=True, baseline='linear' if variant == 'truth' else None)
         rms = {k: v['rms'] for k, v in res.summary['rms_vs_truth'].items()}
