@@ -78,11 +78,12 @@ def main(argv=None) -> None:
     ap.add_argument('--work', default=None)
     ap.add_argument('--markdown', default=None, help='write the table here')
     ap.add_argument('--json', default=None, help='write the rows here')
+    ap.add_argument('--no-adaptive', action='store_true', help='skip the "EKF adaptive noise" replays')
     args = ap.parse_args(argv)
     t0 = time.perf_counter()
     with tempfile.TemporaryDirectory(prefix='accuracy-') as tmp:
         work = args.work or tmp
-        rows = acc.suite(args.vehicles, args.scenarios, args.sensors, work)
+        rows = acc.suite(args.vehicles, args.scenarios, args.sensors, work, adaptive=not args.no_adaptive)
         stiff = stiffness_table(args.vehicles, args.sensors, work)
         nis = nis_band_table(rows, work)
     own = [r for r in rows if r.vehicle in acc.VEHICLES]

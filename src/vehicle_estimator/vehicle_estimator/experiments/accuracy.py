@@ -335,8 +335,10 @@ def design_noise(vehicle: Vehicle, sensors: str, work: Path, log_only: bool = Tr
     return out
 
 
-def evaluate(vehicle: Vehicle, name: str, sensors: str, noise: dict[str, Path], work: Path) -> Row:
-    """One scenario of the vehicle replayed with each design, and the linear baseline."""
+def evaluate(vehicle: Vehicle, name: str, sensors: str, noise: dict[str, Path], work: Path,
+             adaptive: bool = False) -> Row:
+    """One scenario of the vehicle replayed with each design, and the linear baseline; with
+    ``adaptive`` also with the log-only design and ``noise.adaptive`` on."""
     from ..bags.replay import replay
     d = work / vehicle.name
     log = d / name
@@ -344,7 +346,8 @@ def evaluate(vehicle: Vehicle, name: str, sensors: str, noise: dict[str, Path], 
         write_log(simulate(vehicle, name), vehicle, log, seed=3 + SCENARIOS.index(name))
     mapping = d / f'mapping_{sensors}_truth.yaml'
     row = Row(vehicle.name, name, sensors)
-    for variant, nf in [*noise.items(), ('adaptive', noise['log'])]:
+    variants = [*noise.items()] + ([('adaptive', noise['log'])] if adaptive and 'log' in noise else [])
+    for variant, nf in variants:
         cfg = config_dict(vehicle, sensors)
         cfg['noise'] = {'file': str(nf), 'adaptive': variant == 'adaptive'}
         res = replay(log, cfg, d / f'out_{name}_{sensors}_{variant}', mapping=mapping, csv=False, plots=False,
@@ -371,14 +374,15 @@ def _reference(log: Path) -> np.ndarray:
     return np.asarray(out[::int(round(FILTER_T / LOG_T))])
 
 
-def suite(vehicles: Sequence[str], scenarios: Sequence[str], sensor_sets: Sequence[str], work: str | Path) -> list[Row]:
+def suite(vehicles: Sequence[str], scenarios: Sequence[str], sensor_sets: Sequence[str], work: str | Path,
+          adaptive: bool = False) -> list[Row]:
     work = Path(work)
     rows = []
     for vn in vehicles:
         car = find_vehicle(vn)
         for sensors in sensor_sets:
             noise = design_noise(car, sensors, work)
-            rows += [evaluate(car, sc, sensors, noise, work) for sc in scenarios]
+            rows += [evaluate(car, sc, sensors, noise, work, adaptive) for sc in scenarios]
     return rows
 
 
