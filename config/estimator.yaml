@@ -3,7 +3,9 @@
 
 # Observer-model parameters (Table 1 of the paper). Omitted ones take their Table 1 defaults;
 # valid names: Ixx Izz Ixz m b c h h0 hf hr tf tr Kf Kr Bf Br B C D E C_alpha K_x mu C_alpha_f C_alpha_r
-# (C_alpha gives both axles; C_alpha_f / C_alpha_r the front / rear tyres where they differ).
+# C_alpha_load (C_alpha gives both axles; C_alpha_f / C_alpha_r the front / rear tyres where they
+# differ; C_alpha_load in [0, 1] how the cornering stiffness grows with the tyre's load: 0 not at
+# all, the paper's tyre, 1 in proportion; see docs/observer_model.md).
 vehicle:
   m: 830.0          # kg
   Ixx: 600.0        # kg m^2, roll inertia about the CoG (see model.roll_inertia)

@@ -88,7 +88,7 @@ def derive(p: Any) -> dict[str, float]:
       stiffness (K_ts, negative when it stiffens), in series with the tyres' vertical springs
       (K_zt T^2/2): the body's roll against the road. Bf, Br: the dampers at the track, K_sd T^2/2;
     * tyres at small slip, static load F_z (init_mb's): C_alpha = |p_ky1| F_z per tyre (the
-      model's K_y = p_ky1 F_z), K_x = p_kx1 F_z at the front; mu = p_dy1 (lateral peak, no
+      model's K_y = p_ky1 F_z, so proportional to the load: C_alpha_load = 1), K_x = p_kx1 F_z at the front; mu = p_dy1 (lateral peak, no
       camber); in normalised slip the model's magic formula is the estimator's with C = p_cy1,
       B = 1/C, D = 1, E = p_ey1.
     """
@@ -105,7 +105,7 @@ def derive(p: Any) -> dict[str, float]:
         eq[f'B{axle}'] = 0.5 * K_sd * track ** 2
     tyre = p.tire
     eq.update(C_alpha_f=abs(tyre.p_ky1) * Fz_f, C_alpha_r=abs(tyre.p_ky1) * Fz_r, K_x=tyre.p_kx1 * Fz_f,
-              mu=tyre.p_dy1, B=1.0 / tyre.p_cy1, C=tyre.p_cy1, D=1.0, E=tyre.p_ey1)
+              mu=tyre.p_dy1, B=1.0 / tyre.p_cy1, C=tyre.p_cy1, D=1.0, E=tyre.p_ey1, C_alpha_load=1.0)
     eq['C_alpha'] = 0.5 * (eq['C_alpha_f'] + eq['C_alpha_r'])
     return {k: float(v) for k, v in eq.items()}
 

@@ -23,8 +23,8 @@ K_ACCEL_X, K_ACCEL_Y, K_GYRO_X, K_GYRO_Z, K_SPEED = range(5)
 A_FRONT, A_REAR, A_COG = range(3)
 
 (IXX, IZZ, IXZ, M, B, C, H, H0, HF, HR, TF, TR, KF, KR, BF, BR,
- PB, PC, PD, PE, CA, KX, MU, CAF, CAR) = range(25)
-N_PARAM = 25
+ PB, PC, PD, PE, CA, KX, MU, CAF, CAR, CALS) = range(26)
+N_PARAM = 26
 STATE_SIGN = np.array([1.0, -1.0, 1.0, -1.0, 1.0])
 
 
@@ -108,6 +108,14 @@ def _load_transfer_terms(m, b, c, h, g, phi, p, h0, hf, hr, Kf, Kr, Bf, Br):
 
 
 @njit(cache=True, inline='always')
+def _load_factor(fz, fz0, sensitivity):
+    """The cornering stiffness at load ``fz`` over the one at the static load ``fz0``, linear in
+    the load (``C_alpha_load``): 1 for a stiffness that does not depend on load (the paper's
+    tyre), fz / fz0 for one proportional to it."""
+    return 1.0 + sensitivity * (fz / fz0 - 1.0)
+
+
+@njit(cache=True, inline='always')
 def _friction_circle(sx, sy, muFz, Bp, Cp, Dp, Ep):
     """(7): the tyre forces (longitudinal, lateral) of the normalised slips (sx, sy), their
     resultant through the magic formula."""
@@ -169,12 +177,13 @@ def model_sae(x, e, delta, w, opt, xdot, Fz, alpha, kappa, Ftx, Fty, Fx, Fy):
         Fy_f = 0.0 * u
         Fy_r = 0.0 * u
         for i in range(4):
-            muFz = e[MU] * smooth_positive(Fz[i], eps)
-            if i < 2:
-                sy = e[CAF] * a_f / muFz                      # (7) normalised slips
+            fz = smooth_positive(Fz[i], eps)
+            muFz = e[MU] * fz
+            if i < 2:                                         # (7) normalised slips, the cornering
+                sy = e[CAF] * _load_factor(fz, Fzf0, e[CALS]) * a_f / muFz      # stiffness at this load
                 sx = e[KX] * kappa_f / muFz
             else:
-                sy = e[CAR] * a_r / muFz
+                sy = e[CAR] * _load_factor(fz, Fzr0, e[CALS]) * a_r / muFz
                 sx = 0.0 * u
             Ftx[i], Fty[i] = _friction_circle(sx, sy, muFz, e[PB], e[PC], e[PD], e[PE])
             if i < 2:

@@ -1,5 +1,5 @@
-"""The observer parameters: the 23 of Table 1 and the per-axle cornering stiffnesses, with their
-units, defaults and physical bounds.
+"""The observer parameters: the 23 of Table 1, the per-axle cornering stiffnesses and their load
+sensitivity, with their units, defaults and physical bounds.
 
 Parameter vectors are plain ``numpy`` arrays in the order of :data:`PARAM_NAMES`, so that the
 model can be evaluated on a batch of perturbed parameter vectors (complex-step Jacobians of the
@@ -55,6 +55,11 @@ PARAMETERS: tuple[ParameterSpec, ...] = (
     # not in Table 1: most cars' axles differ (a race car's rear is often 1.5-2x its front)
     ParameterSpec('C_alpha_f', 35000.0, 'N/rad', 'zero-slip cornering stiffness per front tyre', 1.0, 1e7),
     ParameterSpec('C_alpha_r', 35000.0, 'N/rad', 'zero-slip cornering stiffness per rear tyre', 1.0, 1e7),
+    # not in Table 1: a real tyre's cornering stiffness grows with its load (degressively), so
+    # load transfer costs an axle less grip at small slip than a fixed stiffness says
+    ParameterSpec('C_alpha_load', 0.0, '-', 'load sensitivity of the cornering stiffness: C_alpha * (1 + '
+                  'C_alpha_load * (Fz / Fz_static - 1)); 0: independent of load (the paper), 1: proportional',
+                  0.0, 1.0),
 )
 #: the parameters that ``C_alpha`` stands for
 AXLE_STIFFNESS = ('C_alpha_f', 'C_alpha_r')
