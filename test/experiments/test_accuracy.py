@@ -147,11 +147,11 @@ def test_commonroad_linear_kf_with_the_derived_configuration(bmw_step):
 
 
 @pytest.mark.xfail(strict=True, reason=(
-    'cr_bmw_320i step_steer (0.6 g): EKF 0.66 deg, linear KF 0.23 deg, sideslip = 0 0.69 deg. The multi-body '
-    "model's PAC2002 tyre has a cornering stiffness proportional to the load (K_y = p_ky1 F_z), so load transfer "
-    "leaves its axle force unchanged; the estimator's tyre has a fixed C_alpha per tyre and saturates on the "
-    'unloaded inner wheels (3.6 kN of 5.9 kN moved at the front), so its rear slip grows and its sideslip goes '
-    'negative in the steady turn (docs/accuracy.md)'))
+    'cr_bmw_320i step_steer (0.6 g): EKF 0.37 deg, linear KF 0.23 deg, sideslip = 0 0.69 deg. With the tyre '
+    "stiffness proportional to the load as the model's PAC2002 code has it (K_y = p_ky1 F_z: C_alpha_load = 1) "
+    'the EKF came from 0.66 deg (a fixed C_alpha saturated the unloaded inner wheels) to 0.37 deg; the rest is '
+    'not explained yet (candidates: its camber terms and their 1.6 Hz limit cycle, the unsprung axles\' own '
+    'roll; docs/accuracy.md)'))
 def test_commonroad_with_a_yaw_gyro_the_ekf_beats_the_linear_kf(bmw_step):
     ekf, lin = (bmw_step.rms[k]['sideslip'] for k in ('ekf_truth', 'linear'))
     assert ekf <= lin, np.degrees([ekf, lin, bmw_step.rms['zero']['sideslip']])
