@@ -119,7 +119,8 @@ def cmd_identify(args: argparse.Namespace) -> int:
 
 def cmd_replay(args: argparse.Namespace) -> int:
     from .replay import replay
-    res = replay(args.bag, args.config, args.out, mapping=args.mapping, noise=args.noise, csv=not args.no_csv,
+    res = replay(args.bag, args.config, args.out, mapping=args.mapping, noise=args.noise,
+                 csv=args.format == 'csv' and not args.no_csv, parquet=args.format == 'parquet',
                  plots=not args.no_plots, overwrite=args.force, keep_table=False, baseline=args.baseline,
                  progress=None if args.quiet else (lambda m: print(m, file=sys.stderr)))
     s = res.summary
@@ -201,6 +202,9 @@ def add_commands(sub: argparse._SubParsersAction) -> None:
                    help='also run the linear speed-scheduled Kalman filter (linear tyres, the EKF\'s noise for its '
                         'states) on the same timeline: linear_* columns and RMS errors beside the EKF\'s')
     r.add_argument('--no-csv', action='store_true')
+    r.add_argument('--format', choices=('csv', 'parquet'), default='csv',
+                   help='the per-step table as estimates.csv (default) or estimates.parquet (typed columns; needs '
+                        'the [fleet] extra, pyarrow)')
     r.add_argument('--force', action='store_true', help='replace outputs in a non-empty --out')
     r.add_argument('--quiet', action='store_true')
     r.set_defaults(func=cmd_replay)

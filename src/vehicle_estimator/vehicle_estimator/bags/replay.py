@@ -8,6 +8,8 @@ Outputs in the ``out`` folder:
   ``/estimator/tyre_loads``, ``/estimator/innovations``), stamped with the step times;
 * ``estimates.csv``: one row per step (states, standard deviations, parameters, tyre loads,
   innovations, inputs, and ground truth where the bag has it);
+* ``estimates.parquet`` (``parquet=True``, ``replay --format parquet``): the same rows, typed
+  (:mod:`.parquet`);
 * ``summary.yaml``: what was read, the timing rules applied (counts of dropped, skipped,
   decimated messages; segments), RMS errors against ground truth, warnings, timings;
 * ``states.png``, ``parameters.png``, ``tyre_loads.png``, ``innovations.png`` (2-sigma bands).
@@ -131,7 +133,7 @@ class _Table:
 
     def __init__(self, sensors: tuple[str, ...], params: tuple[str, ...], truth_names: list[str],
                  param_truth: list[str], csv_path: Path | None, keep: bool, max_points: int,
-                 baseline: bool = False) -> None:
+                 baseline: bool = False, parquet_path: Path | None = None) -> None:
         self.sensors = sensors
         self.params = params
         cols = ['t', 'stamp_ns', 'segment', 'steer', 'w']
@@ -176,6 +178,10 @@ class _Table:
             self.fh = open(self.csv_tmp, 'wb')   # noqa: SIM115 - closed in close()
             self.fh.write((','.join(cols) + '\n').encode())
         self.is_int = np.array([f == '%d' for f in self.fmts])
+        self.parquet = None
+        if parquet_path is not None:
+            from .parquet import ParquetTable
+            self.parquet = ParquetTable(parquet_path, cols)
         self.seconds_csv = 0.0
         self.dropped: list[str] = []
 
@@ -243,6 +249,10 @@ class _Table:
             t = time.perf_counter()
             self.fh.write(_csv_lines(arr, self.is_int, self.fmt, stamps))
             self.seconds_csv += time.perf_counter() - t
+        if self.parquet is not None:
+            t = time.perf_counter()
+            self.parquet.write(arr, stamps)
+            self.seconds_csv += time.perf_counter() - t
         idx = np.arange(self.count, self.count + K)
         self.count += K
         if self.keep:
@@ -263,8 +273,12 @@ class _Table:
         self.n_kept = int(sel.sum())
 
     def close(self, drop: list[str]) -> Path | None:
-        """Finish the CSV without the (all-NaN) columns ``drop``."""
+        """Finish the CSV (and the Parquet file) without the (all-NaN) columns ``drop``."""
         self.dropped = list(drop)
+        if self.parquet is not None:
+            t = time.perf_counter()
+            self.parquet.close(drop)
+            self.seconds_csv += time.perf_counter() - t
         if self.fh is not None:
             self.fh.close()
             self.fh = None
@@ -277,6 +291,8 @@ class _Table:
         return None
 
     def abort(self) -> None:
+        if self.parquet is not None:
+            self.parquet.abort()
         if self.fh is not None:
             self.fh.close()
             self.fh = None
@@ -494,7 +510,7 @@ def replay(bag_path: str | os.PathLike, config: EstimatorConfig | dict | str | o
            mapping: mp.BagMapping | str | os.PathLike | None = None, noise: NoiseMatrices | str | None = None,
            csv: bool = True, plots: bool = True, overwrite: bool = False, keep_table: bool = True,
            progress: Callable[[str], None] | None = None, batch_messages: int = 20000,
-           block_steps: int = BLOCK, baseline: str | None = None) -> ReplayResult:
+           block_steps: int = BLOCK, baseline: str | None = None, parquet: bool = False) -> ReplayResult:
     """Replay ``bag_path`` through the EKF configured by ``config``; outputs under ``out``.
 
     The bag is streamed: read and decoded in batches of about ``batch_messages`` messages, the
@@ -504,7 +520,8 @@ def replay(bag_path: str | os.PathLike, config: EstimatorConfig | dict | str | o
     every step (memory grows with the log); False keeps only the rows plotted (at most
     ``plots.MAX_POINTS``), for long logs. ``baseline='linear'``: the linear speed-scheduled
     Kalman filter (``filters.linear_kf.SpeedScheduledFilter``) on the same timeline, with the
-    EKF's noise for its states; its estimates and RMS errors beside the EKF's (``linear_*``)."""
+    EKF's noise for its states; its estimates and RMS errors beside the EKF's (``linear_*``).
+    ``parquet``: the per-step table also as ``estimates.parquet``, typed (:mod:`.parquet`)."""
     if baseline not in (None, *BASELINES):
         raise BagError(f'baseline {baseline!r}: valid choices: {", ".join(BASELINES)}')
     t_start = time.perf_counter()
@@ -533,7 +550,7 @@ def replay(bag_path: str | os.PathLike, config: EstimatorConfig | dict | str | o
     try:
         summary, tab, read_error, paths = _replay_into(
             stage, bag_path, bag, config, bm, plan, noise, _RunOptions(csv, plots, keep_table, batch_messages,
-                                                                      block_steps, baseline), say, t_start)
+                                                                      block_steps, baseline, parquet), say, t_start)
         signals.check()             # a signal a library swallowed: not made final
         _publish(stage, out)
     except BagError:
@@ -554,6 +571,7 @@ class _RunOptions:
     batch_messages: int
     block_steps: int
     baseline: str | None
+    parquet: bool = False
 
 
 def _replay_into(stage: Path, bag_path: str | os.PathLike, bag: Any, config: EstimatorConfig, bm: mp.BagMapping,
@@ -589,7 +607,7 @@ class _Replay:
         bounds = {a.name: (a.lower, a.upper) for a in config.adapted}
         self.table = _Table(config.sensors.names, tuple(adapted), self.truth_names, self.param_truth,
                             stage / 'estimates.csv' if opt.csv else None, opt.keep_table, MAX_POINTS,
-                            opt.baseline is not None)
+                            opt.baseline is not None, stage / PARQUET_NAME if opt.parquet else None)
         self.outbag = OutputBag(stage / 'estimates', {t: itf.MESSAGE_TYPES[t] for t in OUTPUT_TOPICS}, store,
                                 custom_data={'vehicle_estimator': yaml.safe_dump(
                                     {'source': 'vehicle-estimator replay', 'bag': str(Path(bag_path)),
@@ -713,6 +731,8 @@ class _Replay:
         paths = {'bag': self.stage / 'estimates'}
         if csv_path is not None:
             paths['csv'] = csv_path
+        if self.opt.parquet:
+            paths['parquet'] = self.stage / PARQUET_NAME
         warnings += tl.warnings + _topic_warnings(self.counts, tl)
         health = _health(self.estimators, table, self.config)
         warnings += health.pop('warnings')
@@ -742,7 +762,8 @@ class _Replay:
 
 
 STAGE_PREFIX = '.replay-'      # the folders of a run in progress inside --out
-OUTPUT_NAMES = ('estimates', 'estimates.csv', 'summary.yaml', *PLOT_FILES)   # replaced by --force
+PARQUET_NAME = 'estimates.parquet'    # the per-step table with parquet=True (bags/parquet.py)
+OUTPUT_NAMES = ('estimates', 'estimates.csv', PARQUET_NAME, 'summary.yaml', *PLOT_FILES)   # replaced by --force
 
 
 def _prepare_out(out: Path, overwrite: bool) -> Path:
