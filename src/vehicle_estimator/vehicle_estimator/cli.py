@@ -90,13 +90,15 @@ def build_parser() -> argparse.ArgumentParser:
     a.set_defaults(func=_ros_api)
     from .bags.cli import add_commands
     add_commands(sub)
+    from .fleet.cli import add_commands as add_fleet
+    add_fleet(sub)
     return p
 
 
 def main(argv: list[str] | None = None) -> int:
     args = build_parser().parse_args(argv)
     from .bags.cli import BAG_COMMANDS, run
-    if args.command in BAG_COMMANDS:
+    if args.command in (*BAG_COMMANDS, 'fleet'):
         return run(args)
     return args.func(args)
 
