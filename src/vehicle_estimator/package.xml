@@ -34,14 +34,16 @@
   <exec_depend>python3-tornado</exec_depend>
   <exec_depend>python3-bokeh-pip</exec_depend>
   <!-- Imported without a rosdep key (pip install rosbags rich lz4 foxglove-sdk
-       commonroad-vehicle-models):
+       commonroad-vehicle-models dask[distributed] pyarrow):
        rosbags: bag files (reading, writing, type stores);
        backports: backports.zstd, zstd-compressed MCAP chunks, installed with rosbags
          (compression: compression.zstd, the same in the standard library of Python 3.14);
        lz4: lz4-compressed MCAP chunks only;
        rich: the terminal monitor only;
        foxglove: foxglove-sdk, the opt-in Foxglove live server only;
-       vehiclemodels: commonroad-vehicle-models, the accuracy suite's CommonRoad source only.
+       vehiclemodels: commonroad-vehicle-models, the accuracy suite's CommonRoad source only;
+       dask: dask[distributed], the fleet tools only (vehicle-estimator fleet);
+       pyarrow: Parquet output, the fleet tools and replay format parquet only.
        Not declared: vehicle_source_sim (demo, experiments, `vehicle-estimator bags simulate`),
        which depends on this package; build it from this workspace. -->
 

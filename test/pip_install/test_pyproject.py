@@ -26,6 +26,7 @@ EXTRA_PATHS: dict[str, dict[str, tuple[str, ...]]] = {
         'bags': ('bags/', 'experiments/', 'nodes/'),
         'monitor': ('monitor/',),
         'foxglove': ('monitor/foxglove.py',),
+        'fleet': ('fleet/', 'bags/parquet.py'),
         # the simulator: simulator runs to bags, the experiments, the demo, the monitor's true values
         'sim': ('bags/cli.py', 'bags/log_design.py', 'experiments/', 'monitor/cli.py', 'nodes/demo.py'),
         # an independent vehicle model for the accuracy suite

@@ -52,6 +52,8 @@ MODULE_KEYS: dict[str, str | None] = {
     'foxglove': None,                     # foxglove-sdk (pip), the opt-in Foxglove live server
     'mcap': None,
     'vehiclemodels': None,                # commonroad-vehicle-models (pip), the accuracy suite's CommonRoad source
+    'dask': None,                         # dask[distributed] (pip), the fleet tools only
+    'pyarrow': None,                      # pyarrow (pip), Parquet output: the fleet tools, replay --format parquet
 }
 #: declared keys that no import shows, and why
 USED_WITHOUT_IMPORT = {

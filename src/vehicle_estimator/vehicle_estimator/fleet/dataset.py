@@ -3,16 +3,18 @@
 Under the run's folder::
 
     steps/vehicle=<id>/log=<id>/part-0.parquet     per-step estimates (bags/parquet.py: the replay CSV's columns, typed)
-    summary/vehicle=<id>/log=<id>/part-0.parquet   one row per log (SUMMARY_FIELDS), written last: a log's commit point
-    parameters/vehicle=<id>/part-0.parquet         per-vehicle parameter histories across logs (PARAMETER_FIELDS)
+    summary/vehicle=<id>/log=<id>/part-0.parquet   one row per log (summary_schema), written last: a log's commit point
+    parameters/vehicle=<id>/part-0.parquet         per-vehicle parameter histories across logs (parameter_schema)
     replays/vehicle=<id>/log=<id>/                 the rest of the single-log replay: estimates/ (MCAP), summary.yaml
     report.png, report.html                        the overview (fleet/report.py)
 
 Hive partitioning (``vehicle=``, ``log=``): ``pyarrow.dataset.dataset(folder, partitioning='hive')``
-and other Parquet readers (DuckDB, Spark, pandas) read each table with its partition columns.
+and other Parquet readers (DuckDB, Spark, pandas) read each table with its partition columns,
+which the files themselves do not hold (the folder names do).
 """
 from __future__ import annotations
 
+import os
 from pathlib import Path
 from typing import Any
 
@@ -52,6 +54,17 @@ def parameter_schema() -> Any:
                       ('verdict', pa.string())])
 
 
+def write_rows(path: Path, rows: list[dict[str, Any]], schema: Any, keys: tuple[str, ...]) -> Path:
+    """``rows`` as the Parquet file ``path`` (a temporary file renamed), without the partition
+    columns ``keys``: the folder names hold them (two places would conflict for readers)."""
+    import pyarrow as pa
+    import pyarrow.parquet as pq
+    tmp = path.with_name(path.name + '.tmp')
+    pq.write_table(pa.Table.from_pylist(rows, schema=schema).drop_columns(list(keys)), tmp)
+    os.replace(tmp, path)
+    return path
+
+
 def read_table(root: str | Path, table: str) -> Any:
     """A table of the dataset (partition columns included), its files' schemas unified (logs
     without ground truth lack the ``true_*`` columns)."""
@@ -62,14 +75,11 @@ def read_table(root: str | Path, table: str) -> Any:
     if not files:
         return None
     schema = pa.unify_schemas([pq.read_schema(f) for f in files])
-    part = ds.partitioning(pa.schema([('vehicle', pa.string()), ('log', pa.string())]), flavor='hive')
-    if table == PARAMETERS:
-        part = ds.partitioning(pa.schema([('vehicle', pa.string())]), flavor='hive')
-    names = [n for n in part.schema.names if n not in schema.names]
-    full = pa.unify_schemas([schema, pa.schema([part.schema.field(n) for n in names])])
+    keys = [k for k in ('vehicle', 'log') if f'{k}=' in str(files[0].relative_to(Path(root) / table))]
+    part = ds.partitioning(pa.schema([(k, pa.string()) for k in keys]), flavor='hive')
+    full = pa.unify_schemas([pa.schema([(k, pa.string()) for k in keys]), schema])
     return ds.dataset([str(f) for f in files], schema=full, partitioning=part,
                       partition_base_dir=str(Path(root) / table)).to_table()
-
 
 MAP_FIELDS = ('rms', 'parameters', 'parameters_std')
 

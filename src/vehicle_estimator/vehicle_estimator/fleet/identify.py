@@ -19,6 +19,7 @@ from typing import Any
 
 import numpy as np
 
+from . import dataset as dsl
 from .engine import cluster, run_tasks
 from .manifest import LogSpec
 from .tasks import INPUT_ERRORS
@@ -55,11 +56,11 @@ class VehicleNoise:
 def identify_log(spec: LogSpec, parameters: tuple[str, ...]) -> dict[str, Any]:
     """One log through ``bags.identify.run``: its matrices and, with ground truth, residuals."""
     from .. import config as cfgmod
-    from ..bags import identify as bid
+    from ..bags.identify import run as identify_bags
     from ..bags import mapping as mp
     row: dict[str, Any] = {'vehicle': spec.vehicle, 'log': spec.log, 'path': spec.path, 'status': 'done'}
     try:
-        res = bid.run([spec.path], parameters, config=cfgmod.load(spec.config),
+        res = identify_bags([spec.path], parameters, config=cfgmod.load(spec.config),
                       mapping=mp.load(spec.mapping) if spec.mapping else None)
     except INPUT_ERRORS as exc:
         return {**row, 'status': 'failed', 'error': f'{type(exc).__name__}: {" ".join(str(exc).split())}'}
@@ -71,10 +72,10 @@ def identify_log(spec: LogSpec, parameters: tuple[str, ...]) -> dict[str, Any]:
 def identify_vehicle_logs(specs: list[LogSpec], parameters: tuple[str, ...]) -> Any:
     """The log-only design over all ``specs`` of one vehicle (logs without ground truth)."""
     from .. import config as cfgmod
-    from ..bags import identify as bid
+    from ..bags.identify import run as identify_bags
     from ..bags import mapping as mp
     s = specs[0]
-    return bid.run([x.path for x in specs], parameters, config=cfgmod.load(s.config),
+    return identify_bags([x.path for x in specs], parameters, config=cfgmod.load(s.config),
                    mapping=mp.load(s.mapping) if s.mapping else None).noise
 
 
@@ -115,7 +116,6 @@ def _pool(client: Any, vehicle: str, logs: list[dict[str, Any]], specs: list[Log
 
 def _write(out: Path, v: VehicleNoise) -> None:
     import pyarrow as pa
-    import pyarrow.parquet as pq
     if v.noise is not None:
         (out / NOISE_DIR).mkdir(parents=True, exist_ok=True)
         v.noise.save(out / NOISE_DIR / f'{v.vehicle}.yaml')
@@ -128,13 +128,11 @@ def _write(out: Path, v: VehicleNoise) -> None:
         if n is None:
             rows.append({'vehicle': v.vehicle, 'log': r['log'], 'matrix': None, 'name': None, 'value': None,
                          'error': r.get('error')})
-    d = out / SPREAD / f'vehicle={v.vehicle}'
+    d = dsl.vehicle_dir(out, SPREAD, v.vehicle)
     d.mkdir(parents=True, exist_ok=True)
-    tmp = d / 'part-0.parquet.tmp'
-    pq.write_table(pa.Table.from_pylist(rows, schema=pa.schema([
+    dsl.write_rows(d / dsl.PART, rows, pa.schema([
         ('vehicle', pa.string()), ('log', pa.string()), ('matrix', pa.string()), ('name', pa.string()),
-        ('value', pa.float64()), ('error', pa.string())])), tmp)
-    os.replace(tmp, d / 'part-0.parquet')
+        ('value', pa.float64()), ('error', pa.string())]), ('vehicle',))
 
 
 def format_report(results: list[VehicleNoise]) -> str:

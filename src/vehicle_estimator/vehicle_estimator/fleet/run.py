@@ -63,8 +63,6 @@ def parameter_rows(rows: list[dict[str, Any]]) -> list[dict[str, Any]]:
 def write_parameters(out: Path, rows: list[dict[str, Any]]) -> Path:
     """``parameters/vehicle=<id>/part-0.parquet`` of every vehicle of ``rows``, from the summary
     table (so the logs of earlier runs in the dataset count too)."""
-    import pyarrow as pa
-    import pyarrow.parquet as pq
     summary = dsl.read_table(out, dsl.SUMMARY)
     known = dsl.summary_rows(summary.select(['vehicle', 'log', 'start_ns', 'parameters', 'parameters_std',
                                                    'verdict']))
@@ -72,7 +70,5 @@ def write_parameters(out: Path, rows: list[dict[str, Any]]) -> Path:
         hist = parameter_rows([r for r in known if r['vehicle'] == vehicle])
         d = dsl.vehicle_dir(out, dsl.PARAMETERS, vehicle)
         d.mkdir(parents=True, exist_ok=True)
-        tmp = d / (dsl.PART + '.tmp')
-        pq.write_table(pa.Table.from_pylist(hist, schema=dsl.parameter_schema()), tmp)
-        os.replace(tmp, d / dsl.PART)
+        dsl.write_rows(d / dsl.PART, hist, dsl.parameter_schema(), ('vehicle',))
     return out / dsl.PARAMETERS

@@ -71,8 +71,6 @@ def _replay_into(spec: LogSpec, key: str, stage: Path) -> dict[str, Any]:
 def _publish(root: Path, spec: LogSpec, stage: Path, row: dict[str, Any]) -> None:
     """The log's partitions into the dataset: steps and replay first, the summary row last (a log
     is complete when its summary row carries the current key)."""
-    import pyarrow as pa
-    import pyarrow.parquet as pq
     rep = stage / 'replay'
     parts = []
     if (rep / 'estimates.parquet').exists():
@@ -82,7 +80,7 @@ def _publish(root: Path, spec: LogSpec, stage: Path, row: dict[str, Any]) -> Non
     if rep.exists():
         parts.append((dsl.REPLAYS, rep))
     (stage / dsl.SUMMARY).mkdir()
-    pq.write_table(pa.Table.from_pylist([row], schema=dsl.summary_schema()), stage / dsl.SUMMARY / dsl.PART)
+    dsl.write_rows(stage / dsl.SUMMARY / dsl.PART, [row], dsl.summary_schema(), ('vehicle', 'log'))
     parts.append((dsl.SUMMARY, stage / dsl.SUMMARY))
     for table in (dsl.SUMMARY, dsl.STEPS, dsl.REPLAYS):     # an old summary goes first: no stale commit point
         _remove(dsl.log_dir(root, table, spec.vehicle, spec.log), stage)
@@ -106,11 +104,12 @@ def completed(root: Path, spec: LogSpec, key: str) -> dict[str, Any] | None:
     if not f.exists():
         return None
     try:
-        rows = dsl.summary_rows(pq.read_table(f, schema=dsl.summary_schema()))
+        rows = dsl.summary_rows(pq.read_table(f))
     except Exception:               # noqa: BLE001 - unreadable: replayed again
         return None
     if len(rows) != 1 or not key or rows[0]['input_key'] != key:
         return None
+    rows[0] = full_row({**rows[0], 'vehicle': spec.vehicle, 'log': spec.log})
     has_steps = (dsl.log_dir(root, dsl.STEPS, spec.vehicle, spec.log) / dsl.PART).exists()
     return rows[0] if has_steps or rows[0]['verdict'] == 'failed' else None
 
