@@ -20,6 +20,10 @@ from .tasks import failed_row, full_row
 
 #: seconds to wait for a remote scheduler
 CONNECT_TIMEOUT = 30
+#: the local workers' Dask settings: no statistical profiler (it samples the task thread's stack
+#: every 10 ms, under the GIL, which the replay's Python stages feel); set the same in the
+#: workers' configuration of a cluster (docs/fleet.md)
+WORKER_CONFIG = {'distributed.worker.profile.enabled': False}
 
 
 def _dask() -> Any:
@@ -35,6 +39,7 @@ def cluster(scheduler: str | None, workers: int, warm_configs: tuple[str, ...] =
     """A Dask client: on a local cluster of ``workers`` processes, or on the scheduler at
     ``scheduler``; every worker warmed up with ``warm_configs`` (see :func:`warm_up`)."""
     dd = _dask()
+    import dask
     with contextlib.ExitStack() as stack:
         if scheduler:
             try:
@@ -44,6 +49,7 @@ def cluster(scheduler: str | None, workers: int, warm_configs: tuple[str, ...] =
         else:
             if workers < 1:
                 raise EngineError(f'--workers {workers}: at least 1')
+            stack.enter_context(dask.config.set(WORKER_CONFIG))
             local = stack.enter_context(dd.LocalCluster(
                 n_workers=workers, threads_per_worker=1, processes=True, host='127.0.0.1',
                 dashboard_address=None, worker_dashboard_address=None, silence_logs=logging.ERROR,
