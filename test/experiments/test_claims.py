@@ -118,8 +118,10 @@ def test_b_is_identified_within_10_percent(noise_design, cog_case):
 def test_table2_identified_state_errors_no_worse_than_paper(request, noise_design, cog_case):
     xfail_if(request, short(cog_case), (
         'roll angle RMS 0.0060 rad in the first 10 s vs the paper\'s 0.0044 (u, v, p, r are all below the paper\'s: '
-        '0.055, 0.025, 0.035, 0.008): h is still converging from 0.7 m and the filter is confident in its roll '
-        'model; over 60 s roll is 0.0010 rad'))
+        '0.055, 0.025, 0.035, 0.008): h is still converging from 0.7 m and the filter is overconfident while it '
+        'does (h 0.685 +- 0.061 m at 2 s, truth 0.347; roll errors of 7 sigma); started at the truth with the '
+        'same prior roll is 0.0042, with the parameters fixed 0.0010; an iterated update (3 passes) gives 0.0058, '
+        'so the overconfidence is in the propagation, not the correction; over 60 s roll is 0.0010 rad'))
     r = ex.cog_run(noise_design, cog_case, DESIGN.lambda_default, ex.FOUR_ACCELEROMETERS)
     worse = {k: (r.rms[k], PAPER_TABLE2[k][2]) for k in ex.STATE_KEYS if r.rms[k] > PAPER_TABLE2[k][2]}
     assert not worse, worse
