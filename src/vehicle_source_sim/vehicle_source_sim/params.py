@@ -284,7 +284,7 @@ def _entry_value(entry: Any, key: str, unit: str, where: str) -> float:
 # Observer-equivalent parameters (Table 1), as arrays so that they follow perturbed parameters.
 OBSERVER_PARAMETER_NAMES: tuple[str, ...] = (
     'Ixx', 'Izz', 'Ixz', 'm', 'b', 'c', 'h', 'h0', 'hf', 'hr', 'tf', 'tr',
-    'Kf', 'Kr', 'Bf', 'Br', 'B', 'C', 'D', 'E', 'C_alpha', 'K_x', 'mu', 'C_alpha_f', 'C_alpha_r', 'C_alpha_load')
+    'Kf', 'Kr', 'Bf', 'Br', 'B', 'C', 'D', 'E', 'C_alpha', 'K_x', 'mu', 'C_alpha_f', 'C_alpha_r')
 
 
 def observer_equivalent_arrays(p: Mapping[str, Any]) -> dict[str, np.ndarray]:
@@ -307,10 +307,9 @@ def observer_equivalent_arrays(p: Mapping[str, Any]) -> dict[str, np.ndarray]:
         'C_alpha_f': p['C_alpha'], 'C_alpha_r': np.asarray(p['C_alpha']) * p['C_alpha_rear_ratio'],
     }
     out['C_alpha'] = 0.5 * (out['C_alpha_f'] + out['C_alpha_r'])     # the observer's reference for both
-    # the slope of the cornering stiffness over load at the static load, relative: with
-    # C(z) ~ sin(2 atan(z / zp)), d ln C / d ln z at z = 1 is (1 - x^2) / (1 + x^2), x = 1 / zp
-    x1 = 1.0 / np.asarray(p['cs_peak_load'], dtype=float)
-    out['C_alpha_load'] = np.clip((1.0 - x1 * x1) / (1.0 + x1 * x1), 0.0, 1.0)
+    # no C_alpha_load: this tyre's stiffness (sin(2 atan(z / zp))) and friction (z^-mu_load_exp)
+    # both vary with load, and the observer's linear law with the slope at the static load
+    # (0.6) helped some vehicles and hurt others (docs/accuracy.md)
     return {k: np.asarray(out[k], dtype=float) for k in OBSERVER_PARAMETER_NAMES}
 
 

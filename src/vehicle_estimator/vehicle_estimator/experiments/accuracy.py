@@ -246,7 +246,7 @@ def config_dict(vehicle: Vehicle, sensors: str, adapt: dict | None = None) -> di
     from ..model import PARAM_NAMES
     p = vehicle.source()
     eq = p.observer_equivalent()
-    vehicle_sec = {k: float(eq[k]) for k in PARAM_NAMES if k != 'C_alpha'}
+    vehicle_sec = {k: float(eq[k]) for k in PARAM_NAMES if k in eq and k != 'C_alpha'}
     if sensors == 'imu':
         x, _, z = imu_point(vehicle, p)
         z_axis = vehicle.imu_z - p.roll_axis_height
