@@ -13,7 +13,7 @@ import numpy as np
 from ._numba_cache import njit
 from .config import EstimatorConfig
 from .filters import ExtendedKalmanFilter, MeasurementError, NoiseMatrices, StepResult
-from .filters.ekf import BlockResult
+from .filters.ekf import BlockResult, Priors
 from .filters import compiled
 from .filters.adaptation import AdaptationGate, Decision
 from .filters.adaptive_noise import BlockStatistics, NoiseAdapter
@@ -86,6 +86,9 @@ class EstimateBlock:
     adapting: np.ndarray                  # (N,) bool
     events: list[tuple[int, str]]
     consistency: np.ndarray               # (N,) the monitor's verdict codes (consistency.VERDICTS)
+    logdet: np.ndarray | None = None      # (N,) log det of the used sensors' innovation covariance
+    prior: Priors | None = None           # each sample's propagation, with ``run_block(..., keep_prior=True)``
+    chi: np.ndarray | None = None         # (N, n) the filter's state chi_k(+)
 
     def __len__(self) -> int:
         return len(self.nis)
@@ -154,6 +157,7 @@ class Estimator:
         self.adapter = None if config.adaptive_noise is None else NoiseAdapter(nm, config.adaptive_noise)
         #: per adapted parameter, (value, std) when it last was settled while the filter was consistent
         self.settled: dict[str, tuple[float, float]] = {}
+        self._edited = False        # the gate set the filter's state back since its last sample
         self.started = False
         self._start_parameters: dict[str, float] = {}
         self.adapting = True
@@ -222,6 +226,7 @@ class Estimator:
                 P1[j, :] = P1[:, j] = 0.0
                 chi1[j], P1[j, j] = value, sd * sd
             self.ekf.chi, self.ekf.P = chi1, P1
+            self._edited = True
         self._apply_masks()
 
     def step(self, measurements: np.ndarray, steer: float, w: float, with_load_std: bool = True) -> Estimate:
@@ -250,9 +255,11 @@ class Estimator:
         est.consistency = VERDICTS[int(j.verdict[0])]
         return est
 
-    def run_block(self, measurements: np.ndarray, steer: np.ndarray, w: np.ndarray) -> EstimateBlock:
+    def run_block(self, measurements: np.ndarray, steer: np.ndarray, w: np.ndarray,
+                  keep_prior: bool = False) -> EstimateBlock:
         """``step`` over N samples (rows of ``measurements``), healthy samples in one compiled
-        loop: the same numbers as N calls of ``step``, without N Python round trips."""
+        loop: the same numbers as N calls of ``step``, without N Python round trips.
+        ``keep_prior``: with each sample's propagation (``filters.ekf.Priors``, for the smoother)."""
         if len(w) and not self.started:
             self.reset(u0=self._first_speed(np.asarray(w, dtype=float)[0]), parameters=self._start_parameters)
         raw = np.column_stack([np.asarray(steer, dtype=float), np.asarray(w, dtype=float)])
@@ -261,7 +268,7 @@ class Estimator:
         bad = np.flatnonzero(~np.isfinite(U).all(axis=1))
         if bad.size:                       # before any sample is run (the runs end at the gate's windows)
             raise MeasurementError(f'inputs must be finite [steer, w]; row {int(bad[0])} is {U[bad[0]]}')
-        r, verdict = self._run_judged(Y, U, (U != raw).any(axis=1))
+        r, verdict = self._run_judged(Y, U, (U != raw).any(axis=1), keep_prior)
         N, names = len(U), self.system.state_names
         Fz, Fz_std, alpha = (a.copy() for a in r.loads)
         for k in np.flatnonzero(np.isnan(Fz[:, 0])):       # samples reset: loads at the restored state
@@ -277,9 +284,10 @@ class Estimator:
             Fz=Fz, Fz_std=Fz_std, alpha=alpha, sensor_names=self.sensor_names, measured=Y, predicted=r.y_pred,
             innovation=r.innovation, innovation_std=np.sqrt(r.innovation_var), used=r.used, rejected=r.rejected,
             nis=r.nis, dof=r.dof, covariance=r.P, state_names=names, adapting=np.full(N, self.adapting),
-            events=r.events, consistency=verdict)
+            events=r.events, consistency=verdict, logdet=r.logdet, prior=r.prior, chi=r.chi)
 
-    def _run_judged(self, Y: np.ndarray, U: np.ndarray, replaced: np.ndarray) -> tuple[BlockResult, np.ndarray]:
+    def _run_judged(self, Y: np.ndarray, U: np.ndarray, replaced: np.ndarray,
+                    keep_prior: bool = False) -> tuple[BlockResult, np.ndarray]:
         """``ekf.run`` over the samples, judged by the monitor: where the filter diverged at sample
         k it is recovered (``_recover``) and the samples after k are run again from there. The
         runs end at the adaptation gate's windows, where it decides, and at the noise adapter's
@@ -289,7 +297,10 @@ class Estimator:
             b = min(N, a + (N if self.gate is None else self.gate.span()),
                     a + (N if self.adapter is None else self.adapter.span()))
             fresh = self.ekf.propagates
-            r = self.ekf.run(Y[a:b], U[a:b])
+            r = self.ekf.run(Y[a:b], U[a:b], keep_prior)
+            if keep_prior and self._edited and len(r.nis):
+                r.prior.Phi[0] = np.nan         # propagated from a state the gate set back: the chain breaks
+            self._edited = False
             j = self.monitor.judge(r.nis, r.dof, r.chi[:, 0], r.chi[:, 1], r.chi[:, 3], U[a:b, 1])
             stop = len(r.nis) if j.diverged is None else j.diverged + 1
             self._track_settled(r.chi[:stop], r.std[:stop], j.verdict[:stop])
@@ -417,7 +428,7 @@ class Estimator:
                         adapting=self.adapting, event=res.event)
 
 
-_BLOCK_FIELDS = ('chi', 'P', 'y_pred', 'innovation', 'innovation_var', 'used', 'rejected', 'nis', 'dof')
+_BLOCK_FIELDS = ('chi', 'P', 'y_pred', 'innovation', 'innovation_var', 'used', 'rejected', 'nis', 'dof', 'logdet')
 
 
 def _statistics(r: BlockResult, stop: int, Y: np.ndarray, U: np.ndarray, fresh: bool,
@@ -435,7 +446,8 @@ def _statistics(r: BlockResult, stop: int, Y: np.ndarray, U: np.ndarray, fresh: 
 
 def _sliced(r: BlockResult, stop: int, events: list[tuple[int, str]]) -> BlockResult:
     return BlockResult(**{f: getattr(r, f)[:stop] for f in _BLOCK_FIELDS},
-                       loads=tuple(a[:stop] for a in r.loads), events=events)
+                       loads=tuple(a[:stop] for a in r.loads), events=events,
+                       prior=None if r.prior is None else r.prior[:stop])
 
 
 def _joined(parts: list[BlockResult]) -> BlockResult:
@@ -443,4 +455,5 @@ def _joined(parts: list[BlockResult]) -> BlockResult:
         return parts[0]
     return BlockResult(**{f: np.concatenate([getattr(p, f) for p in parts]) for f in _BLOCK_FIELDS},
                        loads=tuple(np.concatenate([p.loads[i] for p in parts]) for i in range(3)),
-                       events=[e for p in parts for e in p.events])
+                       events=[e for p in parts for e in p.events],
+                       prior=None if parts[0].prior is None else Priors.joined([p.prior for p in parts]))

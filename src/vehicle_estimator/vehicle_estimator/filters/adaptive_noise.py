@@ -214,7 +214,7 @@ def _accumulate(chi, P, Y, used, innov, S_diag, nis, dof, steer, w, hold, fresh,
                 _fold(num, den, keep_num, keep_den, j, x, b, lo, hi, at_bound)
         if not ok_prev:
             continue
-        x_prior, P_prior = _propagation(prev_chi, prev_P, prev_y, prev_used, prev_steer, prev_w, steer[k], w[k],
+        x_prior, P_prior, _ = _propagation(prev_chi, prev_P, prev_y, prev_used, prev_steer, prev_w, steer[k], w[k],
                                         eta_base, adapted, opt, sens, Q, R, S, T, frozen, corr_mode, max_step_rho,
                                         max_sub, SRinv_all, Qdec_all, method, input_rule, tape)
         wk = min(1.0, c_nis[dof[k]] / nis[k]) if nis[k] > 0.0 else 1.0

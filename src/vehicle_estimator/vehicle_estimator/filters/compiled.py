@@ -136,7 +136,8 @@ def _propagation(chi, P, prev_y, prev_used, prev_steer, prev_w, steer, w, eta_ba
         chi_k(-) = phi(chi_k-1(+)) + T S R^-1 [y_k-1 - h(chi_k-1(+))]           (correlation 'full')
         P_k(-)   = Phi_d P Phi_d^T + T^2 (Q - S R^-1 S^T),  Phi_d = Phi - T S R^-1 H
 
-    the discrete form of G = F - S R^-1 H; frozen states get no correction and no noise."""
+    the discrete form of G = F - S R^-1 H; frozen states get no correction and no noise.
+    Returns (chi_k(-), P_k(-), Phi_d): the smoother (``smoother.py``) needs the transition of P."""
     n = chi.size
     m = prev_y.size
     f, y_post, F, H, _, _, _ = linearise(chi, prev_steer, prev_w, eta_base, adapted, opt, sens, tape)
@@ -173,7 +174,7 @@ def _propagation(chi, P, prev_y, prev_used, prev_steer, prev_w, steer, w, eta_ba
                 P[i, j] += v
                 if i != j:
                     P[j, i] += v
-    return x, P
+    return x, P, Phi
 
 
 @njit(cache=True, inline='always')
@@ -235,8 +236,9 @@ def gate_readings(y, y_pred, Sall, gate):
 @njit(cache=True)
 def correction(chi, P, y, y_pred, H, HP, R, Sall, used, frozen):
     """The correction (19) with the used readings, Joseph form: chi + K e, (I - K H) P (I - K H)^T
-    + K R K^T with K = P H^T S^-1; frozen states get no gain. Returns (chi, P, innovation, nis, ok);
-    ok is False where S is not positive definite (chi and P then unchanged)."""
+    + K R K^T with K = P H^T S^-1; frozen states get no gain. Returns (chi, P, innovation, nis,
+    logdet, ok): logdet = log det S of the used readings (the innovation likelihood's); ok is False
+    where S is not positive definite (chi and P then unchanged)."""
     n, m = chi.size, y.size
     innov = np.full(m, np.nan)
     idx = np.flatnonzero(used)
@@ -253,7 +255,10 @@ def correction(chi, P, y, y_pred, H, HP, R, Sall, used, frozen):
         innov[idx[a]] = ev[a]
     Ls, ok = cholesky(Sv)
     if not ok:
-        return chi, P, innov, 0.0, False
+        return chi, P, innov, 0.0, 0.0, False
+    logdet = 0.0
+    for a in range(nused):
+        logdet += 2.0 * np.log(Ls[a, a])
     K = cho_solve(Ls, HPv).T                # P H^T S^-1
     for i in range(n):
         for a in range(nused):
@@ -269,7 +274,7 @@ def correction(chi, P, y, y_pred, H, HP, R, Sall, used, frozen):
     nis = 0.0
     for a in range(nused):
         nis += ev[a] * sol[a, 0]
-    return chi, P, innov, nis, True
+    return chi, P, innov, nis, logdet, True
 
 
 @njit(cache=True)
@@ -285,8 +290,11 @@ def ekf_step(chi, P, y, steer, w, prev_y, prev_used, prev_steer, prev_w, propaga
     (chi, P), for a caller that has just had them from a healthy sample.
 
     Returns (chi_k(+), P_k(+), y_pred, innovation, S_all, used, rejected, nis, status, index,
-    loads, counts); ``loads`` (3, 4) = Fz, Fz_std, alpha at chi_k(+), P_k(+) (NaN where the
-    sample failed); ``counts`` = (used, rejected, non-finite, out of range) measurements."""
+    loads, counts, prior, logdet); ``loads`` (3, 4) = Fz, Fz_std, alpha at chi_k(+), P_k(+) (NaN
+    where the sample failed); ``counts`` = (used, rejected, non-finite, out of range)
+    measurements; ``prior`` = (chi_k(-), P_k(-), Phi_d) of the propagation (Phi_d NaN where none
+    was run), for the smoother; ``logdet``: log det of the used readings' innovation covariance
+    (0 where none), for the innovation likelihood."""
     m = y.size
     chi = chi.copy()
     P = P.copy()
@@ -294,33 +302,36 @@ def ekf_step(chi, P, y, steer, w, prev_y, prev_used, prev_steer, prev_w, propaga
     loads = np.full((3, 4), np.nan)
     y, n_nonfinite, n_out = screen_readings(y, limits)
     counts = (0, 0, n_nonfinite, n_out)
+    Phi = np.full((chi.size, chi.size), np.nan)
     if st == OK and propagate:
-        chi, P = _propagation(chi, P, prev_y, prev_used, prev_steer, prev_w, steer, w, eta_base, adapted, opt, sens,
-                              Q, R, S, T, frozen, corr_mode, max_step_rho, max_sub, SRinv_all, Qdec_all, method,
-                              input_rule, tape)
+        chi, P, Phi = _propagation(chi, P, prev_y, prev_used, prev_steer, prev_w, steer, w, eta_base, adapted, opt,
+                                   sens, Q, R, S, T, frozen, corr_mode, max_step_rho, max_sub, SRinv_all, Qdec_all,
+                                   method, input_rule, tape)
         clip_parameters(chi, plo, phi)
         st, ix = health(chi, P, lower, upper, p_max)
     used = np.zeros(m, np.bool_)
+    prior = (chi.copy(), P, Phi)
     if st != OK:
         nan = np.full(m, np.nan)
-        return chi, P, nan, nan.copy(), np.full((m, m), np.nan), used, used.copy(), 0.0, st, ix, loads, counts
+        return (chi, P, nan, nan.copy(), np.full((m, m), np.nan), used, used.copy(), 0.0, st, ix, loads, counts,
+                prior, 0.0)
 
     _, y_pred, _, H, _, _, _ = linearise(chi, steer, w, eta_base, adapted, opt, sens, tape)
     HP, Sall = innovation_covariance(H, P, R)
     used, rejected = gate_readings(y, y_pred, Sall, gate)
     nused = int(used.sum())
     counts = (nused, m - nused - n_nonfinite, n_nonfinite, n_out)
-    innov, nis = np.full(m, np.nan), 0.0
+    innov, nis, logdet = np.full(m, np.nan), 0.0, 0.0
     if nused > 0:
-        chi, P, innov, nis, ok = correction(chi, P, y, y_pred, H, HP, R, Sall, used, frozen)
+        chi, P, innov, nis, logdet, ok = correction(chi, P, y, y_pred, H, HP, R, Sall, used, frozen)
         if not ok:
-            return chi, P, y_pred, innov, Sall, used, rejected, 0.0, INNOVATION_NOT_PD, 0, loads, counts
+            return chi, P, y_pred, innov, Sall, used, rejected, 0.0, INNOVATION_NOT_PD, 0, loads, counts, prior, 0.0
         clip_parameters(chi, plo, phi)
     st, ix = health(chi, P, lower, upper, p_max)
     if st == OK:                            # the tyre loads at chi_k(+), with their std from P_k(+)
         _, _, _, _, Fz, JFz, alpha = linearise(chi, steer, w, eta_base, adapted, opt, sens, tape)
         loads[0], loads[1], loads[2] = load_statistics(Fz, JFz, alpha, P)
-    return chi, P, y_pred, innov, Sall, used, rejected, nis, st, ix, loads, counts
+    return chi, P, y_pred, innov, Sall, used, rejected, nis, st, ix, loads, counts, prior, logdet
 
 
 @njit(cache=True)
@@ -330,8 +341,9 @@ def ekf_step_into(F, B, chi, P, y, steer, w, prev_y, prev_used, prev_steer, prev
     (nis, status, index, counts) are returned, because numba makes a new Python object for every
     array it returns (~0.35 us each, 10 of them: a quarter of a sample)."""
     X, PP, Yv, Sb, UR, L = out_views(F, B, chi.size, y.size)
-    c, Pn, yp, e, Sall, u, rj, nis, st, ix, ld, counts = ekf_step(chi, P, y, steer, w, prev_y, prev_used, prev_steer,
-                                                                  prev_w, propagate, *unpack_constants(C, I))
+    c, Pn, yp, e, Sall, u, rj, nis, st, ix, ld, counts, _, _ = ekf_step(chi, P, y, steer, w, prev_y, prev_used,
+                                                                        prev_steer, prev_w, propagate,
+                                                                        *unpack_constants(C, I))
     X[:] = c
     PP[:] = Pn
     Yv[0], Yv[1], UR[0], UR[1] = yp, e, u, rj
@@ -344,7 +356,9 @@ def ekf_step_into(F, B, chi, P, y, steer, w, prev_y, prev_used, prev_steer, prev
 def ekf_run(chi, P, Y, steer, w, k0, steps0, good_every, out, prev_y, prev_used, prev_steer, prev_w, propagate, C, I):
     """``ekf_step`` over the rows ``k0:`` of ``Y`` while every sample is healthy, writing row k
     of the arrays ``out`` = (chi_post (N, n), P_post (N, n, n), y_pred, innovation, S_diag,
-    used, rejected (N, m), nis (N,), Fz, Fz_std, alpha (N, 4)); ``C``, ``I``: the constants
+    used, rejected (N, m), nis (N,), Fz, Fz_std, alpha (N, 4), logdet (N,), chi_prior (N, n),
+    P_prior, Phi_d (N, n, n)); the last three only where they have N rows (else 0: not kept,
+    ``ekf.Priors``); ``C``, ``I``: the constants
     (``_arguments.pack_constants``); ``prev_*``, ``propagate``: the sample before row k0, as
     for ``ekf_step`` (the rows after take their previous sample from ``Y`` and ``out``).
 
@@ -352,7 +366,8 @@ def ekf_run(chi, P, Y, steer, w, k0, steps0, good_every, out, prev_y, prev_used,
     so that the caller replays that sample through the Python path, which handles the reset.
     Returns (k_stop, chi, P, good_chi, good_P, good_set); ``good_*``: the last-good state the
     Python path keeps every ``good_every`` steps (``steps0``: steps before row k0)."""
-    chi_post, P_post, y_pred, innov, S_diag, used, rejected, nis, Fz, Fz_std, alpha = out
+    chi_post, P_post, y_pred, innov, S_diag, used, rejected, nis, Fz, Fz_std, alpha, logdet, chi_pr, P_pr, Phi_d = out
+    keep_prior = chi_pr.shape[0] == Y.shape[0]
     # named, not *constants in the call below: that builds the call's tuple in every iteration,
     # 0.1-0.3 us a sample (measured)
     (eta_base, adapted, opt, sens, Q, R, S, T, frozen, plo, phi, lower, upper, corr_mode, gate, max_step_rho, max_sub,
@@ -364,7 +379,7 @@ def ekf_run(chi, P, Y, steer, w, k0, steps0, good_every, out, prev_y, prev_used,
     for k in range(k0, N):
         if k > k0:
             prev_y, prev_used, prev_steer, prev_w, propagate = Y[k - 1], used[k - 1], steer[k - 1], w[k - 1], True
-        c, Pn, yp, e, Sall, u, rj, v, st, _, ld, _ = ekf_step(
+        c, Pn, yp, e, Sall, u, rj, v, st, _, ld, _, prior, ld_S = ekf_step(
             chi, P, Y[k], steer[k], w[k], prev_y, prev_used, prev_steer, prev_w, propagate, eta_base, adapted, opt,
             sens, Q, R, S, T, frozen, plo, phi, lower, upper, corr_mode, gate, max_step_rho, max_sub, p_max, limits,
             SRinv_all, Qdec_all, method, input_rule, tape, k == k0)
@@ -385,6 +400,9 @@ def ekf_run(chi, P, Y, steer, w, k0, steps0, good_every, out, prev_y, prev_used,
         Fz[k] = ld[0]
         Fz_std[k] = ld[1]
         alpha[k] = ld[2]
+        logdet[k] = ld_S
+        if keep_prior:
+            chi_pr[k], P_pr[k], Phi_d[k] = prior
     return N, chi, P, good_chi, good_P, good_set
 
 

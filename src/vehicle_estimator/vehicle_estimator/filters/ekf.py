@@ -108,10 +108,36 @@ class StepResult:
     #: (Fz, Fz_std, alpha) at chi, P where the compiled sample had them from its propagation
     #: linearisation (see ``compiled.load_statistics``); None otherwise
     loads: tuple[np.ndarray, np.ndarray, np.ndarray] | None = None
+    #: (chi_k(-), P_k(-), Phi_d) of the reference path's propagation, None where none was run
+    prior: tuple[np.ndarray, np.ndarray, np.ndarray] | None = None
+    logdet: float = 0.0           # log det of the used sensors' innovation covariance
 
     @property
     def std(self) -> np.ndarray:
         return np.sqrt(np.maximum(self.P.diagonal(), 0.0))
+
+
+@dataclass
+class Priors:
+    """What the smoother (``smoother.py``) needs of the forward pass besides chi_k(+), P_k(+):
+    row k is the propagation into sample k, chi_k(-), P_k(-) = Phi_d P_k-1(+) Phi_d^T + Q_d, with
+    Phi_d = Phi - T S R^-1 H (18). Phi_d is NaN where sample k was not propagated to (the first
+    sample, a reset, a re-initialisation): there the chain of the smoother breaks."""
+
+    chi: np.ndarray               # (N, n)
+    P: np.ndarray                 # (N, n, n)
+    Phi: np.ndarray               # (N, n, n)
+
+    @staticmethod
+    def empty(N: int, n: int) -> Priors:
+        return Priors(np.empty((N, n)), np.empty((N, n, n)), np.empty((N, n, n)))
+
+    def __getitem__(self, sl: slice) -> Priors:
+        return Priors(self.chi[sl], self.P[sl], self.Phi[sl])
+
+    @staticmethod
+    def joined(parts: Sequence[Priors]) -> Priors:
+        return Priors(*(np.concatenate([getattr(p, f) for p in parts]) for f in ('chi', 'P', 'Phi')))
 
 
 @dataclass
@@ -129,6 +155,8 @@ class BlockResult:
     dof: np.ndarray               # (N,) int
     loads: tuple[np.ndarray, np.ndarray, np.ndarray]   # Fz, Fz_std, alpha (N, 4); NaN where not at hand
     events: list[tuple[int, str]]
+    logdet: np.ndarray | None = None    # (N,) log det of the used sensors' innovation covariance
+    prior: Priors | None = None         # with ``run(..., keep_prior=True)``
 
     @property
     def std(self) -> np.ndarray:
@@ -207,6 +235,7 @@ class ExtendedKalmanFilter:
         self.P = (self.P0 if P is None else np.asarray(P, dtype=float)).copy()
         self._good = (self.chi.copy(), self.P.copy())
         self._prev: tuple[float, float, np.ndarray, np.ndarray] | None = None
+        self.last_prior: tuple[np.ndarray, np.ndarray, np.ndarray] | None = None    # of the last ``predict``
         self.counters = FilterCounters()
 
     def reinitialise(self, chi: np.ndarray, P: np.ndarray) -> None:
@@ -236,6 +265,11 @@ class ExtendedKalmanFilter:
         if np.array_equal(mask, self.frozen):
             return
         self.frozen = mask.copy()
+        self._constants = None
+
+    def parameters_changed(self) -> None:
+        """The system's parameters (``system.eta``) were changed in place: the compiled sample
+        takes them from its packed constants, which are packed again at the next sample."""
         self._constants = None
 
     def hold_walk(self, mask: np.ndarray) -> None:
@@ -333,7 +367,7 @@ class ExtendedKalmanFilter:
         self.counters.measurements_nonfinite += int((~finite).sum())
         self.counters.measurements_rejected += int(rejected.sum())
         self.counters.measurements_used += int(used.sum())
-        nis = 0.0
+        nis = logdet = 0.0
         if used.any():
             Hv, e = H[used], e_all[used]
             Rv = self.R[np.ix_(used, used)]
@@ -349,11 +383,13 @@ class ExtendedKalmanFilter:
             self.P = IKH @ P @ IKH.T + K @ Rv @ K.T
             self.P = 0.5 * (self.P + self.P.T)
             nis = float(e @ scipy.linalg.cho_solve(cho, e))
+            logdet = 2.0 * float(np.sum(np.log(np.diag(cho[0]))))
             self._clip_parameters()
         innovation = np.where(used, e_all, np.nan)
         self._prev = (float(inputs[0]), float(inputs[1]), y.copy(), used)
         return StepResult(chi=self.chi.copy(), P=self.P.copy(), y_pred=y_pred, innovation=innovation,
-                          innovation_cov=Sall, used=used, rejected=rejected, nis=nis, dof=int(used.sum()))
+                          innovation_cov=Sall, used=used, rejected=rejected, nis=nis, dof=int(used.sum()),
+                          logdet=logdet)
 
     def predict(self, inputs: np.ndarray) -> None:
         """Propagation (18) from the sample of the last ``update`` to the one of ``inputs``
@@ -407,6 +443,7 @@ class ExtendedKalmanFilter:
         self.chi = chi
         self.P = 0.5 * (P + P.T)
         self._clip_parameters()
+        self.last_prior = (self.chi.copy(), self.P.copy(), Phi)
 
     def _in_range(self, y: np.ndarray) -> np.ndarray:
         """``y`` (m,) or (N, m) with readings beyond the sensors' physical range replaced by NaN
@@ -438,6 +475,7 @@ class ExtendedKalmanFilter:
         """``predict`` then ``update``, with the health check after each: a stage that leaves
         the filter unusable restores the last good state and discards the sample."""
         reason = self._health()
+        self.last_prior = None
         if reason is None and self._prev is not None:
             self.predict(inputs)
             reason = self._health()
@@ -449,6 +487,7 @@ class ExtendedKalmanFilter:
                 reason = str(exc)
             else:
                 reason = self._health()
+                res.prior = self.last_prior
         elif np.shape(y) == (self.system.m,):
             self.counters.measurements_nonfinite += int(np.count_nonzero(~np.isfinite(y)))
         event = None
@@ -563,10 +602,11 @@ class ExtendedKalmanFilter:
                          None if event else (Fz, Fz_std, alpha))
         return self._discarded(res) if event else res
 
-    def run(self, Y: np.ndarray, inputs: np.ndarray) -> BlockResult:
+    def run(self, Y: np.ndarray, inputs: np.ndarray, keep_prior: bool = False) -> BlockResult:
         """``step`` over the rows of ``Y`` (N, m) with ``inputs`` (N, 2): the same numbers, the
         same counters and events, but the healthy samples run in one compiled loop
         (``compiled.ekf_run``); a sample that needs a reset goes through ``step``.
+        ``keep_prior``: the result carries each sample's propagation (``Priors``, for the smoother).
 
         All inputs are checked first: a non-finite one raises before any sample is run."""
         Y = np.asarray(Y, dtype=float)
@@ -577,45 +617,60 @@ class ExtendedKalmanFilter:
         bad = np.flatnonzero(~np.isfinite(U).all(axis=1))
         if bad.size:
             raise MeasurementError(f'inputs must be finite [steer, w]; row {int(bad[0])} is {U[bad[0]]}')
+        prior = Priors.empty(N if keep_prior else 0, n)
         out = (np.empty((N, n)), np.empty((N, n, n)), np.empty((N, m)), np.empty((N, m)), np.empty((N, m)),
                np.zeros((N, m), bool), np.zeros((N, m), bool), np.empty(N), np.full((N, 4), np.nan),
-               np.full((N, 4), np.nan), np.full((N, 4), np.nan))
+               np.full((N, 4), np.nan), np.full((N, 4), np.nan), np.zeros(N), prior.chi, prior.P, prior.Phi)
         events: list[tuple[int, str]] = []
         Y = self._in_range(Y)
         steer, w = np.ascontiguousarray(U[:, 0]), np.ascontiguousarray(U[:, 1])
         k = 0
         while k < N:
             if self._compiled:
-                stop, chi, P, good_chi, good_P, good_set = compiled.ekf_run(
-                    self.chi, self.P, Y, steer, w, k, self.counters.steps, self.options.good_state_interval,
-                    out, *self._previous(), *self._compiled_constants())
-                c = self.counters
-                c.measurements_nonfinite += int(np.count_nonzero(~np.isfinite(Y[k:stop])))
-                c.measurements_rejected += int(out[6][k:stop].sum())
-                c.measurements_used += int(out[5][k:stop].sum())
-                c.steps += stop - k
-                self.chi, self.P = chi, P
-                if stop > k:
-                    self._prev = (float(steer[stop - 1]), float(w[stop - 1]), Y[stop - 1].copy(),
-                                  out[5][stop - 1].copy())
-                if good_set:
-                    self._good = (good_chi, good_P)
-                k = stop
+                k = self._run_compiled(Y, steer, w, k, out)
                 if k == N:
                     break
             r = self.step(Y[k], U[k])
-            for arr, val in zip(out[:8], (r.chi, r.P, r.y_pred, r.innovation, np.diag(r.innovation_cov),
-                                          r.used, r.rejected, r.nis)):
-                arr[k] = val
-            if r.loads is not None:
-                for arr, val in zip(out[8:], r.loads):
-                    arr[k] = val
+            self._store_step(out, k, r, keep_prior)
             if r.event:
                 events.append((k, r.event))
             k += 1
         return BlockResult(chi=out[0], P=out[1], y_pred=out[2], innovation=out[3], innovation_var=out[4],
-                           used=out[5], rejected=out[6], nis=out[7], dof=out[5].sum(axis=1), loads=out[8:],
-                           events=events)
+                           used=out[5], rejected=out[6], nis=out[7], dof=out[5].sum(axis=1), loads=out[8:11],
+                           events=events, logdet=out[11], prior=prior if keep_prior else None)
+
+    def _run_compiled(self, Y: np.ndarray, steer: np.ndarray, w: np.ndarray, k: int, out: tuple) -> int:
+        """``compiled.ekf_run`` from row k while the samples are healthy; the filter and its
+        counters brought up to the row it stopped before, which it returns."""
+        stop, chi, P, good_chi, good_P, good_set = compiled.ekf_run(
+            self.chi, self.P, Y, steer, w, k, self.counters.steps, self.options.good_state_interval,
+            out, *self._previous(), *self._compiled_constants())
+        c = self.counters
+        c.measurements_nonfinite += int(np.count_nonzero(~np.isfinite(Y[k:stop])))
+        c.measurements_rejected += int(out[6][k:stop].sum())
+        c.measurements_used += int(out[5][k:stop].sum())
+        c.steps += stop - k
+        self.chi, self.P = chi, P
+        if stop > k:
+            self._prev = (float(steer[stop - 1]), float(w[stop - 1]), Y[stop - 1].copy(), out[5][stop - 1].copy())
+        if good_set:
+            self._good = (good_chi, good_P)
+        return stop
+
+    @staticmethod
+    def _store_step(out: tuple, k: int, r: StepResult, keep_prior: bool) -> None:
+        """Row k of ``run``'s arrays from a sample of the Python path."""
+        for arr, val in zip(out[:8], (r.chi, r.P, r.y_pred, r.innovation, np.diag(r.innovation_cov),
+                                      r.used, r.rejected, r.nis)):
+            arr[k] = val
+        if r.loads is not None:
+            for arr, val in zip(out[8:11], r.loads):
+                arr[k] = val
+        out[11][k] = r.logdet
+        if keep_prior:          # a discarded sample (a reset) or one not propagated to breaks the chain
+            prior = r.prior if r.prior is not None and not r.event else (r.chi, r.P, np.full_like(r.P, np.nan))
+            for arr, val in zip(out[12:], prior):
+                arr[k] = val
 
 
 @dataclass
