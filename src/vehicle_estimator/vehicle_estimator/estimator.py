@@ -273,18 +273,22 @@ class Estimator:
         Fz, Fz_std, alpha = (a.copy() for a in r.loads)
         for k in np.flatnonzero(np.isnan(Fz[:, 0])):       # samples reset: loads at the restored state
             Fz[k], Fz_std[k], alpha[k] = self._loads_at(r.chi[k], r.P[k], U[k], True)
-        std = r.std
-        beta, beta_std = self._sideslips(r.chi, r.P)
-        states = {k: r.chi[:, i] for i, k in enumerate(STATE_FIELDS)} | beta
-        state_std = {k: std[:, i] for i, k in enumerate(STATE_FIELDS)} | beta_std
+        states, state_std, parameters, parameter_std = self.named(r.chi, r.P)
         return EstimateBlock(
-            states=states, state_std=state_std,
-            parameters={p: r.chi[:, N_BASE_STATES + i] for i, p in enumerate(self.system.adapted)},
-            parameter_std={p: std[:, N_BASE_STATES + i] for i, p in enumerate(self.system.adapted)},
-            Fz=Fz, Fz_std=Fz_std, alpha=alpha, sensor_names=self.sensor_names, measured=Y, predicted=r.y_pred,
+            states=states, state_std=state_std, parameters=parameters, parameter_std=parameter_std, Fz=Fz, Fz_std=Fz_std, alpha=alpha, sensor_names=self.sensor_names, measured=Y, predicted=r.y_pred,
             innovation=r.innovation, innovation_std=np.sqrt(r.innovation_var), used=r.used, rejected=r.rejected,
             nis=r.nis, dof=r.dof, covariance=r.P, state_names=names, adapting=np.full(N, self.adapting),
             events=r.events, consistency=verdict, logdet=r.logdet, prior=r.prior, chi=r.chi)
+
+    def named(self, chi: np.ndarray, P: np.ndarray) -> tuple[dict[str, np.ndarray], ...]:
+        """(states with the sideslips, their std, adapted parameters, their std) by name, for
+        states (N, n) and covariances (N, n, n): the filter's or the smoother's."""
+        std = np.sqrt(np.maximum(np.diagonal(P, axis1=1, axis2=2), 0.0))
+        beta, beta_std = self._sideslips(chi, P)
+        adapted = list(enumerate(self.system.adapted, start=N_BASE_STATES))
+        return ({k: chi[:, i] for i, k in enumerate(STATE_FIELDS)} | beta,
+                {k: std[:, i] for i, k in enumerate(STATE_FIELDS)} | beta_std,
+                {p: chi[:, i] for i, p in adapted}, {p: std[:, i] for i, p in adapted})
 
     def _run_judged(self, Y: np.ndarray, U: np.ndarray, replaced: np.ndarray,
                     keep_prior: bool = False) -> tuple[BlockResult, np.ndarray]:

@@ -12,6 +12,7 @@ from .. import signals
 from ..errors import ConfigError
 from ..filters import NoiseMatrixError
 from .errors import BagError
+from .smooth import LAG_S
 
 SAMPLE_BAGS = (
     # (folder name, scenario, seed, perturbation): seeds of experiments.design.Design
@@ -122,6 +123,7 @@ def cmd_replay(args: argparse.Namespace) -> int:
     res = replay(args.bag, args.config, args.out, mapping=args.mapping, noise=args.noise,
                  csv=args.format == 'csv' and not args.no_csv, parquet=args.format == 'parquet',
                  plots=not args.no_plots, overwrite=args.force, keep_table=False, baseline=args.baseline,
+                 smooth=args.smooth_lag if args.smooth else None,
                  progress=None if args.quiet else (lambda m: print(m, file=sys.stderr)))
     s = res.summary
     st = s['steps']
@@ -139,6 +141,26 @@ def cmd_replay(args: argparse.Namespace) -> int:
         print(f'error: {len(s["warnings"])} warning(s) and --strict: the run is degraded', file=sys.stderr)
         return 4
     return 0
+
+
+def cmd_fit(args: argparse.Namespace) -> int:
+    from .fit import run as fit
+    from .. import config as cfg
+    result, paths = fit(args.log, cfg.resolve_path(args.config), _names(args.parameters), args.out,
+                        mapping=args.mapping, overwrite=args.force)
+    for name, v, s, s0 in zip(result.names, result.values, result.std, result.start):
+        print(f'{name:>10s} = {v:.6g} ± {s:.3g} (1σ, {100 * s / abs(v):.1f} %; started at {s0:.6g})')
+    ident = result.identifiability
+    print(f'negative log-likelihood {result.nll_start:.6g} -> {result.nll:.6g} over {result.steps} steps, '
+          f'{result.evaluations} evaluations; {ident["verdict"]} (condition number {ident["condition_number"]:.3g})')
+    for f in ident['flat_directions']:
+        print(f'  flat direction (1σ {100 * f["relative_std"]:.0f} %): {f["direction"]}')
+    for c in ident['strong_correlations']:
+        print(f'  correlated: {c["parameters"][0]}, {c["parameters"][1]}: {c["correlation"]:+.3f}')
+    if not result.converged:
+        print(f'warning: the optimizer did not converge: {result.message}', file=sys.stderr)
+    print(f'wrote {", ".join(str(p) for p in paths.values())}')
+    return 0 if result.converged else 4
 
 
 def add_commands(sub: argparse._SubParsersAction) -> None:
@@ -201,6 +223,12 @@ def add_commands(sub: argparse._SubParsersAction) -> None:
     r.add_argument('--baseline', choices=('linear',), default=None,
                    help='also run the linear speed-scheduled Kalman filter (linear tyres, the EKF\'s noise for its '
                         'states) on the same timeline: linear_* columns and RMS errors beside the EKF\'s')
+    r.add_argument('--smooth', action='store_true',
+                   help='also run the RTS smoother over the filter\'s pass: *_smooth, *_smooth_std columns and RMS '
+                        'errors beside the filter\'s (docs/replay.md)')
+    r.add_argument('--smooth-lag', type=float, default=LAG_S, metavar='SECONDS',
+                   help=f'with --smooth: each smoothed step sees at least this much of the log after it (default: '
+                        f'{LAG_S:g}; memory grows with it)')
     r.add_argument('--no-csv', action='store_true')
     r.add_argument('--format', choices=('csv', 'parquet'), default='csv',
                    help='the per-step table as estimates.csv (default) or estimates.parquet (typed columns; needs '
@@ -208,6 +236,16 @@ def add_commands(sub: argparse._SubParsersAction) -> None:
     r.add_argument('--force', action='store_true', help='replace outputs in a non-empty --out')
     r.add_argument('--quiet', action='store_true')
     r.set_defaults(func=cmd_replay)
+
+    f = sub.add_parser('fit', help='maximum-likelihood fit of vehicle parameters over a whole log (the non-adaptive '
+                                   'filter\'s innovations); writes fit.yaml, fitted_config.yaml, profiles.png')
+    f.add_argument('log')
+    f.add_argument('--config', required=True, help='estimator configuration; its vehicle values are the start')
+    f.add_argument('--mapping', default=None, help='mapping file (default: the suite\'s own topics)')
+    f.add_argument('--parameters', required=True, help='parameters to fit, e.g. C_alpha_f,C_alpha_r,h,b')
+    f.add_argument('--out', default='out/fit', help='output folder (default: out/fit)')
+    f.add_argument('--force', action='store_true', help='replace outputs in a non-empty --out')
+    f.set_defaults(func=cmd_fit)
 
 
 def run(args: argparse.Namespace) -> int:
@@ -240,4 +278,4 @@ def _interrupted(signum: int) -> int:
     return 128 + signum
 
 
-BAG_COMMANDS = ('sim-to-bag', 'make-sample-bags', 'bag-info', 'identify', 'replay')
+BAG_COMMANDS = ('sim-to-bag', 'make-sample-bags', 'bag-info', 'identify', 'replay', 'fit')

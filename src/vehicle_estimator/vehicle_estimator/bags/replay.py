@@ -58,6 +58,8 @@ from .cdr import BatchEncoder
 from .errors import BagDataError, BagError, BagReadError
 from .extract import ChannelPlan, channel_rule, plan_channels
 from .plots import PLOT_FILES, plot_all
+from .smooth import SUFFIX as SMOOTH
+from .smooth import SmoothStage
 from .stream import StreamTimeline, block_inputs
 from .typestores import estimator_typestore
 
@@ -133,7 +135,7 @@ class _Table:
 
     def __init__(self, sensors: tuple[str, ...], params: tuple[str, ...], truth_names: list[str],
                  param_truth: list[str], csv_path: Path | None, keep: bool, max_points: int,
-                 baseline: bool = False, parquet_path: Path | None = None) -> None:
+                 baseline: bool = False, parquet_path: Path | None = None, smooth: bool = False) -> None:
         self.sensors = sensors
         self.params = params
         cols = ['t', 'stamp_ns', 'segment', 'steer', 'w']
@@ -145,6 +147,9 @@ class _Table:
         cols += [f'accepted_{s}' for s in sensors] + ['nis', 'dof', 'reset']
         self.baseline = [f'linear_{k}' for k in BASELINE_KEYS] if baseline else []
         cols += self.baseline
+        smoothed = [f'{k}{SMOOTH}' for k in (*STATE_KEYS, *params)] if smooth else []
+        self.smooth = smoothed + [f'{k}_std' for k in smoothed]
+        cols += self.smooth
         self.n_base = len(cols)
         cols += [f'true_{n}' for n in truth_names] + [f'true_{p}' for p in param_truth]
         self.columns = cols
@@ -154,6 +159,9 @@ class _Table:
         if self.baseline:
             pairs += [f'linear_{k}' for k in BASELINE_KEYS if k in truth_names]
         self.pairs = [(c, index[TRUTH_ESTIMATE.get(c, c)], index[f'true_{c.removeprefix("linear_")}']) for c in pairs]
+        for c in [k for k in (*STATE_KEYS, *param_truth) if smooth and (k in truth_names or k in param_truth)]:
+            self.pairs.append((f'{c}{SMOOTH}', index[f'{TRUTH_ESTIMATE.get(c, c)}{SMOOTH}'], index[f'true_{c}']))
+        pairs += [p[0] for p in self.pairs[len(pairs):]]
         self.sq = dict.fromkeys(pairs, 0.0)
         self.n = dict.fromkeys(pairs, 0)
         self.nis_sum, self.dof_sum, self.nis_steps = 0.0, 0, 0     # over the steps with a correction
@@ -186,7 +194,8 @@ class _Table:
         self.dropped: list[str] = []
 
     def add(self, blk: Any, stamps: np.ndarray, seg: int, steer: np.ndarray, w: np.ndarray, Y: np.ndarray,
-            truth: np.ndarray | None, base: dict[str, np.ndarray] | None = None) -> None:
+            truth: np.ndarray | None, base: dict[str, np.ndarray] | None = None,
+            smooth: dict[str, np.ndarray] | None = None) -> None:
         K = len(stamps)
         if not K:
             return
@@ -238,6 +247,8 @@ class _Table:
         arr[:, c + 2] = reset
         for j, k in enumerate(BASELINE_KEYS if self.baseline else ()):
             arr[:, c + 3 + j] = base[k]
+        for j, k in enumerate(self.smooth, start=c + 3 + len(self.baseline)):
+            arr[:, j] = smooth[k]
         if truth is not None:
             arr[:, self.n_base:] = truth
         for name, i, j in self.pairs:
@@ -521,7 +532,8 @@ def replay(bag_path: str | os.PathLike, config: EstimatorConfig | dict | str | o
            mapping: mp.BagMapping | str | os.PathLike | None = None, noise: NoiseMatrices | str | None = None,
            csv: bool = True, plots: bool = True, overwrite: bool = False, keep_table: bool = True,
            progress: Callable[[str], None] | None = None, batch_messages: int = 20000,
-           block_steps: int = BLOCK, baseline: str | None = None, parquet: bool = False) -> ReplayResult:
+           block_steps: int = BLOCK, baseline: str | None = None, parquet: bool = False,
+           smooth: float | None = None) -> ReplayResult:
     """Replay ``bag_path`` through the EKF configured by ``config``; outputs under ``out``.
 
     The bag is streamed: read and decoded in batches of about ``batch_messages`` messages, the
@@ -532,9 +544,13 @@ def replay(bag_path: str | os.PathLike, config: EstimatorConfig | dict | str | o
     ``plots.MAX_POINTS``), for long logs. ``baseline='linear'``: the linear speed-scheduled
     Kalman filter (``filters.linear_kf.SpeedScheduledFilter``) on the same timeline, with the
     EKF's noise for its states; its estimates and RMS errors beside the EKF's (``linear_*``).
-    ``parquet``: the per-step table also as ``estimates.parquet``, typed (:mod:`.parquet`)."""
+    ``parquet``: the per-step table also as ``estimates.parquet``, typed (:mod:`.parquet`).
+    ``smooth`` (a lag, s): the RTS smoother over the filter's pass (``bags/smooth.py``), its
+    estimates and RMS errors beside the filter's (``*_smooth``, ``*_smooth_std``)."""
     if baseline not in (None, *BASELINES):
         raise BagError(f'baseline {baseline!r}: valid choices: {", ".join(BASELINES)}')
+    if smooth is not None and not (math.isfinite(smooth) and smooth > 0):
+        raise BagError(f'smoother lag {smooth!r} s: must be a positive number of seconds')
     t_start = time.perf_counter()
     say = progress or (lambda _msg: None)
     if isinstance(config, dict):
@@ -559,9 +575,8 @@ def replay(bag_path: str | os.PathLike, config: EstimatorConfig | dict | str | o
     plan = plan_channels(bag, bm, adapted, optional=('truth.', 'param.'))
     stage = _prepare_out(out, overwrite)
     try:
-        summary, tab, read_error, paths = _replay_into(
-            stage, bag_path, bag, config, bm, plan, noise, _RunOptions(csv, plots, keep_table, batch_messages,
-                                                                      block_steps, baseline, parquet), say, t_start)
+        opt = _RunOptions(csv, plots, keep_table, batch_messages, block_steps, baseline, parquet, smooth)
+        summary, tab, read_error, paths = _replay_into(stage, bag_path, bag, config, bm, plan, noise, opt, say, t_start)
         signals.check()             # a signal a library swallowed: not made final
         _publish(stage, out)
     except BagError:
@@ -583,6 +598,7 @@ class _RunOptions:
     block_steps: int
     baseline: str | None
     parquet: bool = False
+    smooth: float | None = None
 
 
 def _replay_into(stage: Path, bag_path: str | os.PathLike, bag: Any, config: EstimatorConfig, bm: mp.BagMapping,
@@ -618,7 +634,9 @@ class _Replay:
         bounds = {a.name: (a.lower, a.upper) for a in config.adapted}
         self.table = _Table(config.sensors.names, tuple(adapted), self.truth_names, self.param_truth,
                             stage / 'estimates.csv' if opt.csv else None, opt.keep_table, MAX_POINTS,
-                            opt.baseline is not None, stage / PARQUET_NAME if opt.parquet else None)
+                            opt.baseline is not None, stage / PARQUET_NAME if opt.parquet else None,
+                            opt.smooth is not None)
+        self.smoother = None if opt.smooth is None else SmoothStage(opt.smooth, config.filter.T)
         self.outbag = OutputBag(stage / 'estimates', {t: itf.MESSAGE_TYPES[t] for t in OUTPUT_TOPICS}, store,
                                 custom_data={'vehicle_estimator': yaml.safe_dump(
                                     {'source': 'vehicle-estimator replay', 'bag': str(Path(bag_path)),
@@ -646,6 +664,7 @@ class _Replay:
             blocks = tl.finish()
             self.timing['timeline'] += time.perf_counter() - t1
             self.run(blocks)
+            self.tabulate(self.smoother.finish() if self.smoother else [])
             warnings = list(self.bag.notes) + plan.warnings + plan.final_warnings(self.counts, self.bad,
                                                                                    self.first_bad, self.implausible)
             if read.error is not None:
@@ -713,18 +732,27 @@ class _Replay:
                 stamps = sb.stamps[a:b]
                 Y, steer, w = block_inputs(sb, self.sensor_chans, a, b)
                 t0 = time.perf_counter()
-                blk = self.est.run_block(Y, steer, w)
+                blk = self.est.run_block(Y, steer, w, keep_prior=self.smoother is not None)
                 timing['filter'] += time.perf_counter() - t0
                 self.writer.write(blk, stamps)
                 t0 = time.perf_counter()
                 truth = np.column_stack([v[c][a:b] for c in self.truth_chans]) if self.truth_chans else None
                 base = None if self.base is None else _baseline_block(self.base, config, Y, steer, w)
-                self.table.add(blk, stamps, sb.segment, steer, w, Y, truth, base)
                 for k, why in blk.events:
                     if why:
                         self.events.append({'segment': sb.segment, 'stamp_ns': int(stamps[k]), 'event': str(why)})
                 timing['table'] += time.perf_counter() - t0
+                rest = (stamps, sb.segment, steer, w, Y, truth, base)
+                self.tabulate([(blk, rest, None)] if self.smoother is None else
+                              self.smoother.push(self.est, sb.segment, blk, rest))
                 self.steps += b - a
+
+    def tabulate(self, items: list[tuple[Any, tuple, dict[str, np.ndarray] | None]]) -> None:
+        """Blocks (with their smoothed columns, ``--smooth``) into the table and CSV."""
+        for blk, rest, smooth in items:
+            t0 = time.perf_counter()
+            self.table.add(blk, *rest, smooth)
+            self.timing['table'] += time.perf_counter() - t0
 
     def finish(self, read: Any, warnings: list[str], say: Callable[[str], None], t_start: float
                ) -> tuple[dict[str, Any], dict[str, np.ndarray], BagReadError | None, dict[str, Path]]:
@@ -764,7 +792,7 @@ class _Replay:
         total = time.perf_counter() - t_start
         out = {k: round(v, 4) for k, v in {
             'read_s': self.t_read, 'decode_s': timing['decode'], 'timeline_s': timing['timeline'],
-            'filter_s': timing['filter'], 'build_messages_s': writer.seconds_build,
+            'filter_s': timing['filter'], 'smooth_s': self.smoother.seconds if self.smoother else 0.0, 'build_messages_s': writer.seconds_build,
             'encode_write_s': writer.seconds_write + t_close, 'table_s': timing['table'] - table.seconds_csv,
             'csv_s': table.seconds_csv, 'plots_s': t_plots,
             'total_s': total}.items()}

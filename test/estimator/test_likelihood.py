@@ -1,0 +1,92 @@
+"""The maximum-likelihood (prediction-error) parameter fit (identification/likelihood.py, issue 23)."""
+import dataclasses
+
+import numpy as np
+import pytest
+
+from vehicle_estimator import config as cfgmod
+from vehicle_estimator.experiments.exact_model import design, noisy_run, trajectory
+from vehicle_estimator.experiments.experiments import Case
+from vehicle_estimator.experiments.reproduce import EXACT_SEEDS
+from vehicle_estimator.filters import EKFOptions
+from vehicle_estimator.identification.errors import FitError
+from vehicle_estimator.identification.likelihood import Likelihood, Segment, fit
+from vehicle_estimator.model import FOUR_ACCELEROMETERS
+
+TRUTH = {'C_alpha_f': 35000.0, 'C_alpha_r': 35000.0, 'h': 0.347, 'b': 1.1}      # Table 1
+OFF = {'C_alpha_f': 0.8, 'C_alpha_r': 1.2, 'h': 0.8, 'b': 1.2}                     # where the fit starts
+
+
+def _data(duration, seeds):
+    """Exact-model runs of the CoG scenario (the paper's accelerometer noise) and Q, R, S
+    identified on exact-model data of the noise-identification run."""
+    opt, sensors = EKFOptions(), FOUR_ACCELEROMETERS
+    ident = Case.make('noise_identification', 1, opt.T, 15.0)
+    test = Case.make('cog_identification', 101, opt.T, duration)
+    (Xi, Yi), (Xt, Yt) = trajectory(ident.run, sensors, 1e-8), trajectory(test.run, sensors, 1e-8)
+    nm = design(noisy_run(ident.run, Xi, Yi, sensors, 1), sensors, opt, {})
+    runs = [noisy_run(test.run, Xt, Yt, sensors, s) for s in seeds]
+    return nm, [Segment(r.measurements(sensors), r.inputs[:, 0], r.inputs[:, 1]) for r in runs]
+
+
+def _config(names):
+    return cfgmod.from_dict({'vehicle': {n: TRUTH[n] * OFF[n] for n in names},
+                             'sensors': {s: {} for s in FOUR_ACCELEROMETERS}, 'filter': {'T': 0.02}})
+
+
+@pytest.fixture(scope='module')
+def short():
+    return _data(20.0, [3])
+
+
+def test_the_fit_moves_h_and_b_from_20_percent_off_to_within_its_sigma_of_the_truth(short):
+    nm, segs = short
+    names = ('h', 'b')
+    like = Likelihood(_config(names), nm, segs, names)
+    r = fit(like, slice_points=3)
+    truth = np.array([TRUTH[n] for n in names])
+    assert r.nll < r.nll_start
+    assert np.all(np.abs(r.values - truth) < 2.5 * r.std), (r.values, r.std)
+    assert np.all(np.abs(r.values - truth) < np.abs(like.start - truth)), (r.values, like.start)
+    assert r.identifiability['verdict'] in ('identifiable', 'weakly identifiable')
+    # the slices are minimal at the optimum (0 there, and positive around it)
+    for n in names:
+        grid, dj = r.slices[n]
+        assert dj[1] == pytest.approx(0.0, abs=1e-6) and dj[0] > 0 and dj[2] > 0
+
+
+def test_a_parameter_the_log_cannot_see_is_reported_flat(short):
+    # the yaw inertia barely enters 20 s of mild steering at 4 accelerometers... but the roll
+    # axis heights at the axles' roll centres Kf vs Kr split is what 4 accelerometers do see;
+    # the longitudinal slip stiffness at constant speed is not seen at all
+    nm, segs = short
+    cfg = cfgmod.from_dict({'sensors': {s: {} for s in FOUR_ACCELEROMETERS}, 'filter': {'T': 0.02}})
+    r = fit(Likelihood(cfg, nm, segs, ('h', 'K_x')), slice_points=3)
+    ident = r.identifiability
+    assert ident['verdict'] != 'identifiable'
+    assert any('K_x' in f['direction'] for f in ident['flat_directions']), ident
+
+
+def test_bad_parameter_names_are_refused(short):
+    nm, segs = short
+    with pytest.raises(FitError, match='valid names'):
+        Likelihood(_config(('h',)), nm, segs, ('h', 'wheelbase'))
+    with pytest.raises(FitError, match='twice'):
+        Likelihood(_config(('h',)), nm, segs, ('h', 'h'))
+
+
+@pytest.mark.slow
+def test_ml_fit_recovers_h_b_and_cornering_stiffnesses_within_5_percent_from_60_s():
+    # the counterpart of test_exact_model's adaptive-EKF figure: 60 s, the same 16 noise seeds,
+    # the mean of the fits within 5 % of the truth, here with C_alpha_f and C_alpha_r fitted too
+    names = tuple(TRUTH)
+    nm, segs = _data(60.0, EXACT_SEEDS)
+    fits = [fit(Likelihood(_config(names), nm, [s], names), slice_points=0) for s in segs]
+    values = np.array([f.values for f in fits])
+    std = np.array([f.std for f in fits])
+    err = values.mean(axis=0) / np.array([TRUTH[n] for n in names]) - 1.0
+    print(dict(zip(names, err)), dict(zip(names, values.std(axis=0))), dict(zip(names, std.mean(axis=0))))
+    assert np.all(np.abs(err) <= 0.05), dict(zip(names, err))
+    # the Hessian's sigma describes the spread over the seeds (within a factor 1.5)
+    ratio = values.std(axis=0) / std.mean(axis=0)
+    assert np.all((ratio > 1 / 1.5) & (ratio < 1.5)), dict(zip(names, ratio))
