@@ -14,6 +14,7 @@ import argparse
 import json
 import tempfile
 import time
+from pathlib import Path
 
 import numpy as np
 
@@ -69,6 +70,39 @@ def stiffness_table(vehicles, sensor_sets, work) -> list[str]:
     return lines
 
 
+def smoother_table(vehicles, sensor_sets, work) -> list[str]:
+    """Issue 23 on the random-steer logs: forward EKF vs RTS smoother (sideslip RMS), adapted
+    EKF (``adapt_stiffness``) vs maximum-likelihood fit (cornering stiffnesses)."""
+    lines = ['| vehicle | sensors | sideslip RMS (deg): EKF | smoother | ratio | C_alpha_f error: adapted EKF | ML fit '
+             '(± 1σ) | C_alpha_r error: adapted EKF | ML fit (± 1σ) | fit verdict |',
+             '|---|---|---|---|---|---|---|---|---|---|']
+    for vn in vehicles:
+        for s in sensor_sets:
+            v, noise = acc.VEHICLES[vn], Path(work) / vn / f'noise_{s}_truth.yaml'
+            adapted = acc.adapt_stiffness(v, s, noise, Path(work))
+            r = acc.smoother_and_fit(v, s, noise, Path(work))
+            cells = []
+            for k in ('C_alpha_f', 'C_alpha_r'):
+                f, a = r['fit'][k], adapted[k]
+                cells += [f'{100 * (a["final"] / a["truth"] - 1):+.1f} %',
+                          f'{100 * (f["value"] / f["truth"] - 1):+.1f} % (± {100 * f["std"] / f["truth"]:.1f} %)']
+            side = np.degrees([r['sideslip'], r['sideslip_smooth']])
+            lines.append(f'| {vn} | {s} | {side[0]:.3f} | {side[1]:.3f} | {side[1] / side[0]:.2f} | '
+                         + ' | '.join(cells) + f' | {r["verdict"]} |')
+    return lines
+
+
+def suite_lines(rows: list[acc.Row], stiff: list[str], nis: list[str]) -> list[str]:
+    """The suite's tables: the source-simulator vehicles, CommonRoad's (a table of their own), the
+    adapted stiffnesses, the NIS bands."""
+    own = [r for r in rows if r.vehicle in acc.VEHICLES]
+    other = [r for r in rows if r.vehicle not in acc.VEHICLES]
+    lines = []
+    for part in (own, other):
+        lines += (table(part) + ['']) if part else []
+    return lines + stiff + [''] + nis
+
+
 def main(argv=None) -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument('--vehicles', nargs='+', default=list(acc.VEHICLES),
@@ -79,19 +113,21 @@ def main(argv=None) -> None:
     ap.add_argument('--markdown', default=None, help='write the table here')
     ap.add_argument('--json', default=None, help='write the rows here')
     ap.add_argument('--no-adaptive', action='store_true', help='skip the "EKF adaptive noise" replays')
+    ap.add_argument('--smoother', action='store_true',
+                    help='only the smoother / maximum-likelihood table (random steer; issue 23)')
     args = ap.parse_args(argv)
     t0 = time.perf_counter()
     with tempfile.TemporaryDirectory(prefix='accuracy-') as tmp:
         work = args.work or tmp
-        rows = acc.suite(args.vehicles, args.scenarios, args.sensors, work, adaptive=not args.no_adaptive)
-        stiff = stiffness_table(args.vehicles, args.sensors, work)
-        nis = nis_band_table(rows, work)
-    own = [r for r in rows if r.vehicle in acc.VEHICLES]
-    other = [r for r in rows if r.vehicle not in acc.VEHICLES]      # CommonRoad's: a table of their own
-    lines = [f'machine: {describe()}; {time.perf_counter() - t0:.0f} s', '']
-    for part in (own, other):
-        lines += (table(part) + ['']) if part else []
-    lines += stiff + [''] + nis
+        if args.smoother:
+            for vn in args.vehicles:
+                for s in args.sensors:
+                    acc.design_noise(acc.VEHICLES[vn], s, Path(work))
+            rows, body = [], smoother_table(args.vehicles, args.sensors, work)
+        else:
+            rows = acc.suite(args.vehicles, args.scenarios, args.sensors, work, adaptive=not args.no_adaptive)
+            body = suite_lines(rows, stiffness_table(args.vehicles, args.sensors, work), nis_band_table(rows, work))
+    lines = [f'machine: {describe()}; {time.perf_counter() - t0:.0f} s', ''] + body
     print('\n'.join(lines))
     if args.markdown:
         with open(args.markdown, 'w') as f:

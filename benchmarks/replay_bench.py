@@ -10,7 +10,9 @@ peak RSS is its own and it pays its own start-up: numba's cached kernels, matplo
 * ``bag``: the estimates bag only (``--no-csv --no-plots``): every input topic read and decoded,
   ground truth included, the four output topics encoded and written -- the issue's target;
 * ``csv``: plus ``estimates.csv``;
-* ``all``: plus the PNG plots (what ``vehicle-estimator replay`` does by default).
+* ``all``: plus the PNG plots (what ``vehicle-estimator replay`` does by default);
+* ``smooth``: ``csv`` with ``--smooth`` (the RTS smoother's stage, its 10 s lag; issue 23):
+  compare with ``csv`` for the smoother's cost and memory.
 
 Stages (timed inside the replay, ``summary.yaml`` -> ``timing``): read (MCAP records of the mapped
 topics, chunks decompressed), decode (header stamps and mapped fields, batch CDR), timeline (the
@@ -41,7 +43,9 @@ from pathlib import Path
 from machine import describe  # benchmarks/machine.py (run as a script from any folder)
 
 ROOT = Path(__file__).resolve().parents[1]
-OUTPUTS = {'bag': (False, False), 'csv': (True, False), 'all': (True, True)}
+#: (csv, plots, smoother) of each output set
+OUTPUTS = {'bag': (False, False, False), 'csv': (True, False, False), 'all': (True, True, False),
+           'smooth': (True, False, True)}
 
 
 def rosbags_decode(bag: Path, topics: set[str]) -> tuple[float, int]:
@@ -71,13 +75,13 @@ def _status_mb(key: str) -> float:
     return float('nan')
 
 
-def run_child(bag: str, out: str, config: str, csv: bool, plots: bool) -> int:
+def run_child(bag: str, out: str, config: str, csv: bool, plots: bool, smooth: bool) -> int:
     t0 = time.perf_counter()
     from vehicle_estimator import bags
     t_import = time.perf_counter() - t0
     rss_imports = _status_mb('VmRSS')
     t0 = time.perf_counter()
-    res = bags.replay(bag, config, out, csv=csv, plots=plots, keep_table=False)
+    res = bags.replay(bag, config, out, csv=csv, plots=plots, keep_table=False, smooth=10.0 if smooth else None)
     wall = time.perf_counter() - t0
     print(json.dumps({'wall': wall, 'import_s': t_import, 'timing': res.summary['timing'], 'steps': res.steps,
                       'duration': res.summary['steps']['duration_s'],
@@ -115,6 +119,7 @@ def report(child: dict, what: str) -> None:
         ('decode (batch CDR)', tm['decode_s'], n_mapped, 'msg'),
         ('timeline (streamed rules)', tm.get('timeline_s', 0.0), steps, 'step'),
         ('filter (Estimator.run_block)', tm['filter_s'], steps, 'step'),
+        ('smoother (--smooth)', tm.get('smooth_s', 0.0), steps, 'step'),
         ('build (output columns)', tm['build_messages_s'], n_out, 'msg'),
         ('encode + write output MCAP', tm['encode_write_s'], n_out, 'msg'),
         ('table (columns, RMS, plot rows)', tm.get('table_s', 0.0), steps, 'step'),
@@ -140,7 +145,8 @@ def report(child: dict, what: str) -> None:
 def main(argv: list[str] | None = None) -> int:
     argv = sys.argv[1:] if argv is None else argv
     if argv and argv[0] == '--child':
-        return run_child(argv[1], argv[2], argv[3], '--no-csv' not in argv, '--no-plots' not in argv)
+        return run_child(argv[1], argv[2], argv[3], '--no-csv' not in argv, '--no-plots' not in argv,
+                         '--smooth' in argv)
     ap = argparse.ArgumentParser(description=__doc__.split('\n\n')[0])
     ap.add_argument('--minutes', type=float, nargs='+', default=[10.0], help='bag lengths (default: 10)')
     ap.add_argument('--scenario', default='cog_identification')
@@ -175,10 +181,11 @@ def main(argv: list[str] | None = None) -> int:
         for what in sets:
             out = work / f'out_{bag.name}_{what}'
             shutil.rmtree(out, ignore_errors=True)
-            csv, plots = OUTPUTS[what]
+            csv, plots, smooth = OUTPUTS[what]
             cmd = [sys.executable, __file__, '--child', str(bag), str(out), args.config]
             cmd += [] if csv else ['--no-csv']
             cmd += [] if plots else ['--no-plots']
+            cmd += ['--smooth'] if smooth else []
             child = json.loads(subprocess.run(cmd, check=True, capture_output=True, text=True).stdout.splitlines()[-1])
             if child['error']:
                 print(f'error: {child["error"]}')
@@ -193,7 +200,7 @@ def main(argv: list[str] | None = None) -> int:
                   f'{child["mapped_messages"] / ours:,.0f} msg/s)')
     print('\nsummary (end-to-end real-time factor, peak RSS of the replay process):')
     for name, what, rtf, rss in summary:
-        print(f'  {name:14s} {what:4s} {rtf:8.1f}x  {rss:6.0f} MB')
+        print(f'  {name:14s} {what:6s} {rtf:8.1f}x  {rss:6.0f} MB')
     if not args.keep:
         shutil.rmtree(work)
     return 0

@@ -408,3 +408,28 @@ def adapt_stiffness(vehicle: Vehicle, sensors: str, noise: Path, work: Path) -> 
                  csv=False, plots=False, overwrite=True)
     tab = res.table
     return {k: {'final': float(tab[k][-1]), 'std': float(tab[f'{k}_std'][-1]), 'truth': float(eq[k])} for k in adapt}
+
+
+def smoother_and_fit(vehicle: Vehicle, sensors: str, noise: Path, work: Path) -> dict[str, Any]:
+    """On the vehicle's random-steer log (issue 23): the sideslip RMS of the forward EKF and of
+    the RTS smoother (``replay --smooth``, one buffer over the log), and C_alpha_f, C_alpha_r
+    fitted by maximum likelihood (``vehicle-estimator fit``) from 20 % below their value, with
+    their small-slip truth; the adapted EKF's figures are ``adapt_stiffness``'s."""
+    from ..bags.fit import run as fit
+    from ..bags.replay import replay
+    d = work / vehicle.name
+    cfg = config_dict(vehicle, sensors)
+    cfg['noise'] = {'file': str(noise)}
+    res = replay(d / 'random_steer', cfg, d / f'out_smooth_{sensors}', mapping=d / f'mapping_{sensors}_truth.yaml',
+                 csv=False, plots=False, overwrite=True, smooth=60.0)
+    rms = res.summary['rms_vs_truth']
+    eq = vehicle.source().observer_equivalent()
+    names = ('C_alpha_f', 'C_alpha_r')
+    cfg['vehicle'].update({k: STIFFNESS_START * eq[k] for k in names})
+    path = _write(d / f'config_fit_{sensors}.yaml', cfg)
+    result, _ = fit(d / 'random_steer', path, names, d / f'fit_{sensors}', mapping=d / f'mapping_{sensors}.yaml',
+                    overwrite=True, slice_points=5)
+    return {'sideslip': rms['sideslip']['rms'], 'sideslip_smooth': rms['sideslip_smooth']['rms'],
+            'fit': {k: {'value': float(v), 'std': float(s), 'truth': float(eq[k])}
+                    for k, v, s in zip(names, result.values, result.std)},
+            'verdict': result.identifiability['verdict']}
