@@ -275,7 +275,8 @@ class Estimator:
             Fz[k], Fz_std[k], alpha[k] = self._loads_at(r.chi[k], r.P[k], U[k], True)
         states, state_std, parameters, parameter_std = self.named(r.chi, r.P)
         return EstimateBlock(
-            states=states, state_std=state_std, parameters=parameters, parameter_std=parameter_std, Fz=Fz, Fz_std=Fz_std, alpha=alpha, sensor_names=self.sensor_names, measured=Y, predicted=r.y_pred,
+            states=states, state_std=state_std, parameters=parameters, parameter_std=parameter_std, Fz=Fz,
+            Fz_std=Fz_std, alpha=alpha, sensor_names=self.sensor_names, measured=Y, predicted=r.y_pred,
             innovation=r.innovation, innovation_std=np.sqrt(r.innovation_var), used=r.used, rejected=r.rejected,
             nis=r.nis, dof=r.dof, covariance=r.P, state_names=names, adapting=np.full(N, self.adapting),
             events=r.events, consistency=verdict, logdet=r.logdet, prior=r.prior, chi=r.chi)

@@ -792,7 +792,8 @@ class _Replay:
         total = time.perf_counter() - t_start
         out = {k: round(v, 4) for k, v in {
             'read_s': self.t_read, 'decode_s': timing['decode'], 'timeline_s': timing['timeline'],
-            'filter_s': timing['filter'], 'smooth_s': self.smoother.seconds if self.smoother else 0.0, 'build_messages_s': writer.seconds_build,
+            'filter_s': timing['filter'], 'smooth_s': self.smoother.seconds if self.smoother else 0.0,
+            'build_messages_s': writer.seconds_build,
             'encode_write_s': writer.seconds_write + t_close, 'table_s': timing['table'] - table.seconds_csv,
             'csv_s': table.seconds_csv, 'plots_s': t_plots,
             'total_s': total}.items()}
