@@ -39,9 +39,9 @@ def _compile(args: argparse.Namespace) -> int:
     config = str(cfg.resolve_path(args.config))
     with tempfile.TemporaryDirectory(prefix='vehicle-estimator-compile-') as tmp:
         bag, out = f'{tmp}/bag', f'{tmp}/out'
-        # the simulator; then bag reading, the block path and the CSV writer
+        # the simulator; then bag reading, the block path, the smoother and the CSV writer
         for argv in (['sim-to-bag', 'step_steer', '--out', bag, '--duration', '1'],
-                     ['replay', bag, '--config', config, '--out', out, '--no-plots', '--quiet']):
+                     ['replay', bag, '--config', config, '--out', out, '--no-plots', '--quiet', '--smooth']):
             said = io.StringIO()
             with contextlib.redirect_stdout(said):
                 rc = main(argv)
