@@ -16,9 +16,11 @@ def _thin(n: int) -> slice:
     return slice(None, None, max(1, int(np.ceil(n / MAX_POINTS))))
 
 
-def _band(ax, t, x, s, label, truth=None):
+def _band(ax, t, x, s, label, truth=None, smooth=None):
     ax.fill_between(t, x - 2 * s, x + 2 * s, color='C0', alpha=0.25, lw=0, label='±2σ')
     ax.plot(t, x, color='C0', lw=0.8, label=label)
+    if smooth is not None:                 # replay --smooth
+        ax.plot(t, smooth, color='C2', lw=0.8, label='smoothed')
     if truth is not None:
         ax.plot(t, truth, color='k', lw=0.8, ls='--', label='truth')
 
@@ -49,7 +51,7 @@ def plot_all(tab: dict[str, np.ndarray], table: Any, out: Path) -> dict[str, Pat
 
     fig, axes = plt.subplots(3, 2, figsize=(11, 8), sharex=True)
     for ax, k in zip(axes.ravel(), ('u', 'v', 'p', 'r', 'roll', 'sideslip')):
-        _band(ax, t, col(k), col(f'{k}_std'), k, col(f'true_{k}'))
+        _band(ax, t, col(k), col(f'{k}_std'), k, col(f'true_{k}'), col(f'{k}_smooth'))
         ax.set_ylabel(f'{k} [{UNITS[k]}]')
         ax.grid(alpha=0.3)
     axes[0, 0].legend(fontsize=7, loc='best')
@@ -61,7 +63,7 @@ def plot_all(tab: dict[str, np.ndarray], table: Any, out: Path) -> dict[str, Pat
     if params:
         fig, axes = plt.subplots(len(params), 1, figsize=(9, 2.6 * len(params)), sharex=True, squeeze=False)
         for ax, p in zip(axes[:, 0], params):
-            _band(ax, t, col(p), col(f'{p}_std'), p, col(f'true_{p}'))
+            _band(ax, t, col(p), col(f'{p}_std'), p, col(f'true_{p}'), col(f'{p}_smooth'))
             ax.set_ylabel(p)
             ax.grid(alpha=0.3)
         axes[0, 0].legend(fontsize=7, loc='best')

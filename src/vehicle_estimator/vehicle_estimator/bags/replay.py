@@ -159,9 +159,10 @@ class _Table:
         if self.baseline:
             pairs += [f'linear_{k}' for k in BASELINE_KEYS if k in truth_names]
         self.pairs = [(c, index[TRUTH_ESTIMATE.get(c, c)], index[f'true_{c.removeprefix("linear_")}']) for c in pairs]
-        for c in [k for k in (*STATE_KEYS, *param_truth) if smooth and (k in truth_names or k in param_truth)]:
-            self.pairs.append((f'{c}{SMOOTH}', index[f'{TRUTH_ESTIMATE.get(c, c)}{SMOOTH}'], index[f'true_{c}']))
-        pairs += [p[0] for p in self.pairs[len(pairs):]]
+        smoothed_truth = ([k for k in STATE_KEYS if k in truth_names] + list(param_truth)) if smooth else []
+        self.pairs += [(f'{c}{SMOOTH}', index[f'{TRUTH_ESTIMATE.get(c, c)}{SMOOTH}'], index[f'true_{c}'])
+                       for c in smoothed_truth]
+        pairs += [f'{c}{SMOOTH}' for c in smoothed_truth]
         self.sq = dict.fromkeys(pairs, 0.0)
         self.n = dict.fromkeys(pairs, 0)
         self.nis_sum, self.dof_sum, self.nis_steps = 0.0, 0, 0     # over the steps with a correction
