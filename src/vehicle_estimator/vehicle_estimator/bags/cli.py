@@ -236,7 +236,10 @@ def add_commands(sub: argparse._SubParsersAction) -> None:
     r.add_argument('--force', action='store_true', help='replace outputs in a non-empty --out')
     r.add_argument('--quiet', action='store_true')
     r.set_defaults(func=cmd_replay)
+    _add_fit(sub)
 
+
+def _add_fit(sub: argparse._SubParsersAction) -> None:
     f = sub.add_parser('fit', help='maximum-likelihood fit of vehicle parameters over a whole log (the non-adaptive '
                                    'filter\'s innovations); writes fit.yaml, fitted_config.yaml, profiles.png')
     f.add_argument('log')

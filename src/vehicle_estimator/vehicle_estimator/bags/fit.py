@@ -16,6 +16,7 @@ from __future__ import annotations
 
 import copy
 import os
+import shutil
 import tempfile
 from collections.abc import Sequence
 from pathlib import Path
@@ -67,7 +68,6 @@ def run(log: str | os.PathLike, config_path: str | os.PathLike, parameters: Sequ
         plot_profiles(result, stage / 'profiles.png')
         _publish(stage, out)
     finally:
-        import shutil
         shutil.rmtree(stage, ignore_errors=True)
     return result, {name: out / name for name in OUTPUTS}
 
