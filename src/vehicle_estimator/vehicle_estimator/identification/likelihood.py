@@ -8,7 +8,8 @@ the data (the prediction-error decomposition), so
 
 is minimised over the chosen parameters with scipy's bounded L-BFGS-B in scaled coordinates
 theta = eta / eta_start. The filter is the configured one (``Estimator.run_block``: the compiled
-block path, the input guard, the consistency monitor), without adapted parameters. Its 1 sigma
+block path, the input guard, the consistency monitor), without adapted parameters and with its
+noise matrices held (no adaptive noise). Its 1 sigma
 follows from the Hessian of J at the optimum (central differences): cov = H^-1, the
 Cramer-Rao bound. A sample the filter had to discard (a reset or a recovery) counts as
 ``DISCARD_NIS`` per sensor, so that a parameter set cannot gain likelihood by diverging.
@@ -86,7 +87,8 @@ class Likelihood:
             raise FitError(f'parameters {unknown or "(none)"}: valid names: {" ".join(PARAM_NAMES)}')
         if len(set(names)) != len(names):
             raise FitError(f'parameters listed twice: {list(names)}')
-        self.config = dataclasses.replace(config, adapted=[], adaptation_gate=None)
+        # fixed parameters and fixed noise matrices: J is then a function of the parameters alone
+        self.config = dataclasses.replace(config, adapted=[], adaptation_gate=None, adaptive_noise=None)
         self.noise = noise
         self.segments = [s for s in segments if len(s.w)]
         if not self.segments:
