@@ -197,13 +197,21 @@ class _Table:
     def add(self, blk: Any, stamps: np.ndarray, seg: int, steer: np.ndarray, w: np.ndarray, Y: np.ndarray,
             truth: np.ndarray | None, base: dict[str, np.ndarray] | None = None,
             smooth: dict[str, np.ndarray] | None = None) -> None:
-        K = len(stamps)
-        if not K:
+        """A block of steps: its rows (``columns``), the running sums, the files, the plotted rows."""
+        if not len(stamps):
             return
-        m = len(self.sensors)
-        arr = np.empty((K, len(self.columns)))
         if self.t0_ns is None:
             self.t0_ns = int(stamps[0])
+        arr = self._rows(blk, stamps, seg, steer, w, Y, truth, base, smooth)
+        self._accumulate(arr, blk, Y)
+        self._write(arr, stamps)
+        self._keep(arr)
+
+    def _rows(self, blk: Any, stamps: np.ndarray, seg: int, steer: np.ndarray, w: np.ndarray, Y: np.ndarray,
+              truth: np.ndarray | None, base: dict[str, np.ndarray] | None,
+              smooth: dict[str, np.ndarray] | None) -> np.ndarray:
+        K, m = len(stamps), len(self.sensors)
+        arr = np.empty((K, len(self.columns)))
         # seconds since the first step: '%.10g' keeps microseconds for hours of log, where the
         # absolute epoch time (stamp_ns holds it exactly) would print to the second
         arr[:, 0] = (np.asarray(stamps, dtype=np.int64) - self.t0_ns) / 1e9
@@ -213,21 +221,12 @@ class _Table:
         arr[:, 4] = w
         c = 5
         arr[:, c:c + m] = Y
-        self.finite += np.isfinite(np.asarray(Y, dtype=float).reshape(K, m)).sum(axis=0)
-        self.last_params.update({p: float(blk.parameters[p][-1]) for p in self.params})
         c += m
-        for k in STATE_KEYS:
-            arr[:, c] = blk.states[k]
-            c += 1
-        for k in STATE_KEYS:
-            arr[:, c] = blk.state_std[k]
-            c += 1
-        for p in self.params:
-            arr[:, c] = blk.parameters[p]
-            c += 1
-        for p in self.params:
-            arr[:, c] = blk.parameter_std[p]
-            c += 1
+        for block in ([blk.states[k] for k in STATE_KEYS], [blk.state_std[k] for k in STATE_KEYS],
+                      [blk.parameters[p] for p in self.params], [blk.parameter_std[p] for p in self.params]):
+            for col in block:
+                arr[:, c] = col
+                c += 1
         arr[:, c:c + 4] = blk.Fz
         arr[:, c + 4:c + 8] = blk.Fz_std
         c += 8
@@ -237,10 +236,6 @@ class _Table:
         c += 3 * m
         arr[:, c] = blk.nis
         arr[:, c + 1] = blk.dof
-        corrected = np.asarray(blk.dof) > 0
-        self.nis_sum += float(np.sum(np.asarray(blk.nis)[corrected]))
-        self.dof_sum += int(np.sum(np.asarray(blk.dof)[corrected]))
-        self.nis_steps += int(corrected.sum())
         reset = np.zeros(K)
         for k, why in blk.events:
             if why:
@@ -252,19 +247,33 @@ class _Table:
             arr[:, j] = smooth[k]
         if truth is not None:
             arr[:, self.n_base:] = truth
+        return arr
+
+    def _accumulate(self, arr: np.ndarray, blk: Any, Y: np.ndarray) -> None:
+        """The summary's running sums: finite readings, NIS and dof, squared errors against truth."""
+        self.finite += np.isfinite(np.asarray(Y, dtype=float).reshape(len(arr), len(self.sensors))).sum(axis=0)
+        self.last_params.update({p: float(blk.parameters[p][-1]) for p in self.params})
+        corrected = np.asarray(blk.dof) > 0
+        self.nis_sum += float(np.sum(np.asarray(blk.nis)[corrected]))
+        self.dof_sum += int(np.sum(np.asarray(blk.dof)[corrected]))
+        self.nis_steps += int(corrected.sum())
         for name, i, j in self.pairs:
             d = arr[:, i] - arr[:, j]
             ok = np.isfinite(d)
             self.sq[name] += float(np.sum(d[ok] ** 2))
             self.n[name] += int(ok.sum())
+
+    def _write(self, arr: np.ndarray, stamps: np.ndarray) -> None:
+        t = time.perf_counter()
         if self.fh is not None:
-            t = time.perf_counter()
             self.fh.write(_csv_lines(arr, self.is_int, self.fmt, stamps))
-            self.seconds_csv += time.perf_counter() - t
         if self.parquet is not None:
-            t = time.perf_counter()
             self.parquet.write(arr, stamps)
-            self.seconds_csv += time.perf_counter() - t
+        self.seconds_csv += time.perf_counter() - t
+
+    def _keep(self, arr: np.ndarray) -> None:
+        """The rows kept for the plots: all, or every ``stride``-th, thinned to ``max_points``."""
+        K = len(arr)
         idx = np.arange(self.count, self.count + K)
         self.count += K
         if self.keep:
