@@ -132,7 +132,8 @@ def test_pip_installs_the_package_from_its_metadata(fresh):
     for extra, reqs in project['optional-dependencies'].items():
         for r in map(Requirement, reqs):
             marker = f'({r.marker}) and ' if r.marker else ''
-            expected.append(Requirement(f'{r.name}{r.specifier}; {marker}extra == "{extra}"'))
+            name = r.name + (f'[{",".join(sorted(r.extras))}]' if r.extras else '')
+            expected.append(Requirement(f'{name}{r.specifier}; {marker}extra == "{extra}"'))
     assert sorted(map(str, map(Requirement, meta.requires))) == sorted(map(str, expected))
     scripts = {ep.name: ep.value for ep in meta.entry_points if ep.group == 'console_scripts'}
     assert scripts == project['scripts']
