@@ -17,6 +17,8 @@ from pathlib import Path
 import pytest
 from packaging.requirements import Requirement
 
+from test.source_imports import top_level_names
+
 from .helpers import PACKAGES, REPO, name, pyproject, requirements
 
 #: where each extra's imports may be, besides the core dependencies (which may be imported
@@ -59,17 +61,9 @@ def imports(package: str) -> dict[str, set[str]]:
     root = REPO / 'src' / package / package
     found: dict[str, set[str]] = {}
     for path in sorted(root.rglob('*.py')):
-        for node in ast.walk(ast.parse(path.read_text(), filename=str(path))):
-            if isinstance(node, ast.Import):
-                names = [a.name for a in node.names]
-            elif isinstance(node, ast.ImportFrom) and node.level == 0 and node.module:
-                names = [node.module]
-            else:
-                continue
-            for module in names:
-                top = module.split('.')[0]
-                if top not in sys.stdlib_module_names and top not in LATER_STDLIB and top != package:
-                    found.setdefault(top, set()).add(path.relative_to(root).as_posix())
+        for top in top_level_names(path):
+            if top not in sys.stdlib_module_names and top not in LATER_STDLIB and top != package:
+                found.setdefault(top, set()).add(path.relative_to(root).as_posix())
     return found
 
 

@@ -11,7 +11,6 @@ exec and test dependencies. The rosdep keys were checked against ros/rosdistro r
 """
 from __future__ import annotations
 
-import ast
 import re
 import sys
 import xml.etree.ElementTree as ET
@@ -20,6 +19,8 @@ from pathlib import Path
 import pytest
 
 from vehicle_estimator import interface
+
+from test.source_imports import top_level_names
 
 REPO = Path(__file__).resolve().parents[2]
 WORKSPACE_PACKAGES = {p.name for p in (REPO / 'src').iterdir() if (p / 'package.xml').is_file()}
@@ -75,17 +76,9 @@ def top_level_imports(folders: list[Path], local: set[str]) -> dict[str, set[str
     found: dict[str, set[str]] = {}
     for folder in folders:
         for path in sorted(folder.rglob('*.py')):
-            for node in ast.walk(ast.parse(path.read_text(), filename=str(path))):
-                if isinstance(node, ast.Import):
-                    names = [a.name for a in node.names]
-                elif isinstance(node, ast.ImportFrom) and node.level == 0 and node.module:
-                    names = [node.module]
-                else:
-                    continue
-                for name in names:
-                    top = name.split('.')[0]
-                    if top not in sys.stdlib_module_names and top not in local:
-                        found.setdefault(top, set()).add(str(path.relative_to(REPO)))
+            for top in top_level_names(path):
+                if top not in sys.stdlib_module_names and top not in local:
+                    found.setdefault(top, set()).add(str(path.relative_to(REPO)))
     return found
 
 
