@@ -129,8 +129,11 @@ class Observer:
         self.node.destroy_node()
 
 
+# diagnostics every 0.2 s: the run lasts ~2 s of wall time, and with the default 1 s period a
+# loaded machine can process all of it between two reports (none then falls "during" the run)
 EKF_ARGS = ['--params-file', str(EKF_PARAMS), '-p', 'use_sim_time:=true', '-p', 'input_reliability:=reliable',
-            '-p', 'input_queue_depth:=1000', '-p', 'sync_timeout:=5.0', '-p', 'topic_timeout:=10.0']
+            '-p', 'input_queue_depth:=1000', '-p', 'sync_timeout:=5.0', '-p', 'topic_timeout:=10.0',
+            '-p', 'diagnostics_period:=0.2']
 
 
 def sim_args(*extra):
