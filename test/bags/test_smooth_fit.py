@@ -6,9 +6,11 @@ import yaml
 import vehicle_source_sim as vss
 from vehicle_estimator import bags
 from vehicle_estimator import config as cfgmod
+from vehicle_estimator import interface as itf
+from vehicle_estimator.bags import cdr
 from vehicle_estimator.cli import main
 
-from .helpers import config_dict
+from .helpers import assert_reader_matches_rosbags, config_dict
 
 
 @pytest.fixture(scope='module')
@@ -18,17 +20,25 @@ def bag(tmp_path_factory):
     return bags.write_sim_bag(sim, d / 'bag')
 
 
-def test_smoothed_estimates_beside_the_forward_ones_streamed(bag, noise_file, tmp_path):
+@pytest.fixture(scope='module')
+def replays(bag, noise_file, tmp_path_factory):
+    """The replay without --smooth, and with 1 s of lag in blocks of 64 steps (streamed)."""
+    d = tmp_path_factory.mktemp('smooth_replays')
+    kw = dict(noise=str(noise_file), plots=False)
+    return {'plain': bags.replay(bag, config_dict(), d / 'plain', **kw),
+            'streamed': bags.replay(bag, config_dict(), d / 'streamed', smooth=1.0, block_steps=64, **kw)}
+
+
+def test_smoothed_estimates_beside_the_forward_ones_streamed(bag, noise_file, replays, tmp_path):
     raw = config_dict()
     kw = dict(noise=str(noise_file), plots=False)
     whole = bags.replay(bag, raw, tmp_path / 'a', smooth=20.0, **kw)        # one buffer: the full smoother
-    streamed = bags.replay(bag, raw, tmp_path / 'b', smooth=1.0, block_steps=64, **kw)
+    streamed, plain = replays['streamed'], replays['plain']
     tab, rms = whole.table, whole.summary['rms_vs_truth']
     header = (whole.out / 'estimates.csv').read_text().splitlines()[0].split(',')
     for k in ('v_smooth', 'sideslip_smooth', 'sideslip_smooth_std', 'h_smooth', 'b_smooth_std'):
         assert k in header and np.isfinite(tab[k]).all(), k
     # the forward columns are the replay's without --smooth
-    plain = bags.replay(bag, raw, tmp_path / 'c', **kw)
     np.testing.assert_array_equal(tab['sideslip'], plain.table['sideslip'])
     assert rms['sideslip_smooth']['samples'] == rms['sideslip']['samples'] == whole.steps
     assert rms['sideslip_smooth']['rms'] < rms['sideslip']['rms'], (rms['sideslip_smooth'], rms['sideslip'])
@@ -40,6 +50,59 @@ def test_smoothed_estimates_beside_the_forward_ones_streamed(bag, noise_file, tm
     assert streamed.summary['rms_vs_truth']['sideslip_smooth']['rms'] < rms['sideslip']['rms']
     with pytest.raises(bags.BagError, match='smoother lag'):
         bags.replay(bag, raw, tmp_path / 'd', smooth=-1.0, **kw)
+
+
+def test_the_estimates_bag_holds_the_smoothed_topics(replays):
+    """--smooth: the smoothed state and parameters in the estimates bag, one message per step at
+    the forward stamps, with the forward topics' types; values and σ those of the CSV's
+    ``*_smooth`` columns (printed with %.10g: rtol 1e-9); written as the smoother releases them
+    (among the forward messages of later steps); read alike by rosbags. Without --smooth: none."""
+    res = replays['streamed']
+    out = bags.open_bag(res.paths['bag'])
+    for t, fwd in ((itf.TOPIC_STATE_SMOOTHED, itf.TOPIC_STATE), (itf.TOPIC_PARAMETERS_SMOOTHED, itf.TOPIC_PARAMETERS)):
+        assert out.topics[t].type == itf.MESSAGE_TYPES[fwd] == itf.SMOOTHED_TYPES[t]
+        assert out.topics[t].count == out.topics[fwd].count == res.steps
+    csv = np.genfromtxt(res.paths['csv'], delimiter=',', names=True)
+    msgs = out.read().topics
+    plain = bags.open_bag(replays['plain'].paths['bag']).read().topics      # the forward topics alone
+    assert set(plain) == set(msgs) - set(itf.SMOOTHED_TYPES)
+    assert all(plain[t].datas == msgs[t].datas for t in plain)
+    store = out.typestore
+    for t in itf.SMOOTHED_TYPES:          # same-run integers: the forward stamps
+        np.testing.assert_array_equal(msgs[t].log_times, msgs[itf.TOPIC_STATE].log_times)
+    state = itf.TOPIC_STATE_SMOOTHED
+    n = len(store.deserialize_cdr(msgs[state].datas[0], msgs[state].type).state_names)
+    keys = ['u', 'v', 'p', 'r', 'roll', 'sideslip']
+    diagonal = [f'covariance[{(n + 1) * i}]' for i in range(5)]
+    paths = keys + [f'{k}_std' for k in keys] + diagonal
+    paths += [f'fz_{w}' for w in ('front_left', 'front_right', 'rear_left', 'rear_right')]
+    vals = dict(zip(paths, cdr.BatchDecoder(store, msgs[state].type, paths).decode(msgs[state].datas)[0].T))
+    for k in keys:
+        np.testing.assert_allclose(vals[k], csv[f'{k}_smooth'], rtol=1e-9, atol=0, err_msg=k)
+        np.testing.assert_allclose(vals[f'{k}_std'], csv[f'{k}_smooth_std'], rtol=1e-9, atol=0, err_msg=k)
+    for d, k in zip(diagonal, keys):      # σ from the smoothed covariance, which the message carries
+        np.testing.assert_allclose(np.sqrt(vals[d]), vals[f'{k}_std'], rtol=1e-12, atol=0, err_msg=k)
+    assert np.isnan([vals[p] for p in paths if p.startswith('fz_')]).all()      # no smoothed tyre loads
+    assert np.all(vals['v_std'][:-1] < csv['v_std'][:-1])          # not the forward σ
+    par = msgs[itf.TOPIC_PARAMETERS_SMOOTHED]
+    first = store.deserialize_cdr(par.datas[0], par.type)
+    names = [q.name for q in first.parameters]
+    assert names == ['h', 'b']
+    ppaths = [f'parameters[{i}].{f}' for i in range(len(names)) for f in ('value', 'std')]
+    pvals = cdr.BatchDecoder(store, par.type, ppaths).decode(par.datas)[0]
+    for i, name in enumerate(names):
+        np.testing.assert_allclose(pvals[:, 2 * i], csv[f'{name}_smooth'], rtol=1e-9, atol=0, err_msg=name)
+        np.testing.assert_allclose(pvals[:, 2 * i + 1], csv[f'{name}_smooth_std'], rtol=1e-9, atol=0, err_msg=name)
+    # streamed: the first smoothed message is in the file before the last forward one; the
+    # readers that merge the chunks in time (rosbags, the mcap library) give each topic in order
+    assert msgs[state].order.min() < msgs[itf.TOPIC_STATE].order.max()
+    assert assert_reader_matches_rosbags(res.paths['bag']) >= set(itf.SMOOTHED_TYPES.values())
+    from mcap.reader import make_reader
+    with open(res.paths['bag'] / 'estimates.mcap', 'rb') as fh:
+        seen = [(c.topic, m.log_time) for _, c, m in make_reader(fh, validate_crcs=True).iter_messages(
+            topics=list(itf.SMOOTHED_TYPES), log_time_order=True)]
+    for t in itf.SMOOTHED_TYPES:
+        np.testing.assert_array_equal([lt for topic, lt in seen if topic == t], msgs[t].log_times)
 
 
 def test_fit_writes_a_configuration_the_replay_loads(bag, noise_file, tmp_path, capsys):

@@ -54,6 +54,15 @@ MESSAGE_TYPES: dict[str, str] = {
     TOPIC_DIAGNOSTICS: 'diagnostic_msgs/msg/DiagnosticArray',
     TOPIC_TWIST: 'geometry_msgs/msg/TwistWithCovarianceStamped',
 }
+#: The smoothed estimates of ``replay --smooth`` (``bags/smooth.py``), beside the forward ones in
+#: its estimates bag, each with its forward topic's message type so that a viewer overlays the two
+#: (``smoothed_message_columns``). No node publishes them, so they are not in ``MESSAGE_TYPES``
+#: (the topics the recorder subscribes to).
+SMOOTHED_SUFFIX = '/smoothed'
+TOPIC_STATE_SMOOTHED = TOPIC_STATE + SMOOTHED_SUFFIX
+TOPIC_PARAMETERS_SMOOTHED = TOPIC_PARAMETERS + SMOOTHED_SUFFIX
+SMOOTHED_TYPES: dict[str, str] = {TOPIC_STATE_SMOOTHED: MESSAGE_TYPES[TOPIC_STATE],
+                                  TOPIC_PARAMETERS_SMOOTHED: MESSAGE_TYPES[TOPIC_PARAMETERS]}
 INPUT_TOPICS = (TOPIC_ACCEL_FRONT, TOPIC_ACCEL_REAR, TOPIC_GYRO, TOPIC_STEER, TOPIC_WHEEL_SPEEDS)
 
 
@@ -238,20 +247,10 @@ def estimate_message_columns(block: Any, stamps: np.ndarray, bounds: Mapping[str
     ``innovation_std``/``used`` (N, m), ``nis``, ``dof``, ``adapting`` (N,), ``covariance`` (N, n, n),
     ``state_names``, ``sensor_names``). Row k equals ``estimate_messages`` of estimate k."""
     st = np.asarray(stamps, dtype=np.int64)
-    N = len(st)
     hdr = header_columns(st)
-    s, sd = block.states, block.state_std
-    keys = ('u', 'v', 'p', 'r', 'roll', 'sideslip')
     Fz, Fz_std = np.asarray(block.Fz, dtype=float), np.asarray(block.Fz_std, dtype=float)
-    cov = np.asarray(block.covariance, dtype=float).reshape(N, -1)
-    state = {'header': hdr, **{k: s[k] for k in keys}, **{f'{k}_std': sd[k] for k in keys},
-             'covariance': cov, 'state_names': list(block.state_names), 'pitch': math.nan, 'heave': math.nan,
-             'fz_front_left': Fz[:, 0], 'fz_front_right': Fz[:, 1], 'fz_rear_left': Fz[:, 2], 'fz_rear_right': Fz[:, 3]}
-    bounds = bounds or {}
-    params = {'header': hdr, 'adapting': np.asarray(block.adapting, dtype=bool), 'parameters': [
-        {'name': n, 'value': block.parameters[n], 'std': block.parameter_std[n],
-         'lower': float(bounds.get(n, (-math.inf, math.inf))[0]), 'upper': float(bounds.get(n, (-math.inf, math.inf))[1])}
-        for n in block.parameters]}
+    state = _state_columns(hdr, block.states, block.state_std, block.covariance, block.state_names, Fz)
+    params = _parameter_columns(hdr, block.parameters, block.parameter_std, block.adapting, bounds)
     names = ('front_left', 'front_right', 'rear_left', 'rear_right')
     loads = {'header': hdr, **{n: Fz[:, i] for i, n in enumerate(names)},
              **{f'{n}_std': Fz_std[:, i] for i, n in enumerate(names)}}
@@ -268,3 +267,41 @@ def estimate_message_columns(block: Any, stamps: np.ndarray, bounds: Mapping[str
     innov = {'header': hdr, 'sensors': chans, 'nis': np.asarray(block.nis, dtype=float),
              'dof': np.asarray(block.dof)}
     return {TOPIC_STATE: state, TOPIC_PARAMETERS: params, TOPIC_TYRE_LOADS: loads, TOPIC_INNOVATIONS: innov}
+
+
+def smoothed_message_columns(block: Any, smoothed: Any, stamps: np.ndarray,
+                             bounds: Mapping[str, tuple[float, float]] | None = None) -> dict[str, dict]:
+    """The smoother's state and parameters at N steps as ``estimate_message_columns`` gives the
+    filter's, on ``TOPIC_STATE_SMOOTHED`` and ``TOPIC_PARAMETERS_SMOOTHED``: values, σ and
+    covariance from ``smoothed`` (``states``/``state_std``/``parameters``/``parameter_std`` name ->
+    (N,), ``covariance`` (N, n, n)), state names and ``adapting`` from the forward ``block``. The
+    smoother gives no tyre loads: VehicleState's ``fz_*`` are NaN, as its ``pitch`` and ``heave``."""
+    hdr = header_columns(np.asarray(stamps, dtype=np.int64))
+    nan = np.full((len(block.nis), 4), math.nan)
+    return {TOPIC_STATE_SMOOTHED: _state_columns(hdr, smoothed.states, smoothed.state_std, smoothed.covariance,
+                                                 block.state_names, nan),
+            TOPIC_PARAMETERS_SMOOTHED: _parameter_columns(hdr, smoothed.parameters, smoothed.parameter_std,
+                                                          block.adapting, bounds)}
+
+
+_STATE_KEYS = ('u', 'v', 'p', 'r', 'roll', 'sideslip')
+
+
+def _state_columns(hdr: dict[str, Any], s: Mapping[str, np.ndarray], sd: Mapping[str, np.ndarray],
+                   covariance: np.ndarray, state_names: Sequence[str], Fz: np.ndarray) -> dict[str, Any]:
+    """VehicleState column-wise (``estimate_message_columns``); ``Fz`` (N, 4)."""
+    cov = np.asarray(covariance, dtype=float)
+    return {'header': hdr, **{k: s[k] for k in _STATE_KEYS}, **{f'{k}_std': sd[k] for k in _STATE_KEYS},
+            'covariance': cov.reshape(len(cov), -1), 'state_names': list(state_names), 'pitch': math.nan,
+            'heave': math.nan, 'fz_front_left': Fz[:, 0], 'fz_front_right': Fz[:, 1], 'fz_rear_left': Fz[:, 2],
+            'fz_rear_right': Fz[:, 3]}
+
+
+def _parameter_columns(hdr: dict[str, Any], values: Mapping[str, np.ndarray], std: Mapping[str, np.ndarray],
+                       adapting: np.ndarray, bounds: Mapping[str, tuple[float, float]] | None) -> dict[str, Any]:
+    """EstimatedParameters column-wise (``estimate_message_columns``)."""
+    bounds = bounds or {}
+    unbounded = (-math.inf, math.inf)
+    return {'header': hdr, 'adapting': np.asarray(adapting, dtype=bool), 'parameters': [
+        {'name': n, 'value': values[n], 'std': std[n], 'lower': float(bounds.get(n, unbounded)[0]),
+         'upper': float(bounds.get(n, unbounded)[1])} for n in values]}

@@ -5,7 +5,9 @@ Outputs in the ``out`` folder:
 * ``estimates/``: rosbag2 folder (MCAP) with every estimator output topic of the EKF node,
   built by ``interface.estimate_message_columns`` (row k is ``interface.estimate_messages`` of
   step k: ``/estimator/state``, ``/estimator/parameters``,
-  ``/estimator/tyre_loads``, ``/estimator/innovations``), stamped with the step times;
+  ``/estimator/tyre_loads``, ``/estimator/innovations``), stamped with the step times; with
+  ``smooth`` also the smoothed state and parameters (``interface.SMOOTHED_TYPES``), written as
+  the smoother releases them (later than the forward ones, each topic in time order);
 * ``estimates.csv``: one row per step (states, standard deviations, parameters, tyre loads,
   innovations, inputs, and ground truth where the bag has it);
 * ``estimates.parquet`` (``parquet=True``, ``replay --format parquet``): the same rows, typed
@@ -59,11 +61,12 @@ from .errors import BagDataError, BagError, BagReadError
 from .extract import ChannelPlan, channel_rule, plan_channels
 from .plots import PLOT_FILES, plot_all
 from .smooth import SUFFIX as SMOOTH
-from .smooth import SmoothStage
+from .smooth import Smoothed, SmoothStage
 from .stream import StreamTimeline, block_inputs
 from .typestores import estimator_typestore
 
 OUTPUT_TOPICS = (itf.TOPIC_STATE, itf.TOPIC_PARAMETERS, itf.TOPIC_TYRE_LOADS, itf.TOPIC_INNOVATIONS)
+SMOOTHED_TOPICS = tuple(itf.SMOOTHED_TYPES)      # with smooth (the order of smoothed_message_columns)
 BLOCK = 2000          # steps run through the filter, serialised and written at a time (at most)
 STATE_KEYS = ('u', 'v', 'p', 'r', 'roll', 'sideslip', 'sideslip_ref', 'sideslip_cog')
 #: the estimate column a truth channel is compared with, where the names differ: the truth's
@@ -196,7 +199,7 @@ class _Table:
 
     def add(self, blk: Any, stamps: np.ndarray, seg: int, steer: np.ndarray, w: np.ndarray, Y: np.ndarray,
             truth: np.ndarray | None, base: dict[str, np.ndarray] | None = None,
-            smooth: dict[str, np.ndarray] | None = None) -> None:
+            smooth: Smoothed | None = None) -> None:
         """A block of steps: its rows (``columns``), the running sums, the files, the plotted rows."""
         if not len(stamps):
             return
@@ -209,7 +212,7 @@ class _Table:
 
     def _rows(self, blk: Any, stamps: np.ndarray, seg: int, steer: np.ndarray, w: np.ndarray, Y: np.ndarray,
               truth: np.ndarray | None, base: dict[str, np.ndarray] | None,
-              smooth: dict[str, np.ndarray] | None) -> np.ndarray:
+              smooth: Smoothed | None) -> np.ndarray:
         K, m = len(stamps), len(self.sensors)
         arr = np.empty((K, len(self.columns)))
         # seconds since the first step: '%.10g' keeps microseconds for hours of log, where the
@@ -243,8 +246,9 @@ class _Table:
         arr[:, c + 2] = reset
         for j, k in enumerate(BASELINE_KEYS if self.baseline else ()):
             arr[:, c + 3 + j] = base[k]
+        smoothed = smooth.columns() if self.smooth else {}
         for j, k in enumerate(self.smooth, start=c + 3 + len(self.baseline)):
-            arr[:, j] = smooth[k]
+            arr[:, j] = smoothed[k]
         if truth is not None:
             arr[:, self.n_base:] = truth
         return arr
@@ -494,11 +498,14 @@ def _drop_columns(path: Path, drop: list[int]) -> None:
 
 
 class _Outputs:
-    """Encodes and writes the four output topics of blocks of estimates, column-wise."""
+    """Encodes and writes the four output topics of blocks of estimates (and the smoothed ones),
+    column-wise; ``types``: topic -> message type."""
 
-    def __init__(self, outbag: OutputBag, store: Any, bounds: dict[str, tuple[float, float]], gate: float) -> None:
+    def __init__(self, outbag: OutputBag, store: Any, types: dict[str, str], bounds: dict[str, tuple[float, float]],
+                 gate: float) -> None:
         self.outbag = outbag
         self.store = store
+        self.types = types
         self.bounds = bounds
         self.gate = gate
         self.encoders: dict[str, tuple[tuple, BatchEncoder]] = {}
@@ -506,23 +513,33 @@ class _Outputs:
         self.seconds_write = 0.0
 
     def write(self, blk: Any, stamps: np.ndarray) -> None:
-        n = len(stamps)
-        if not n:
+        if not len(stamps):
             return
         t0 = time.perf_counter()
         cols = itf.estimate_message_columns(blk, stamps, self.bounds, self.gate)
-        t1 = time.perf_counter()
+        self.seconds_build += time.perf_counter() - t0
+        self._encode_write(OUTPUT_TOPICS, cols, stamps)
+
+    def write_smoothed(self, blk: Any, smoothed: Smoothed, stamps: np.ndarray) -> None:
+        """The smoothed state and parameters of a block's steps (``interface.smoothed_message_columns``)."""
+        if not len(stamps):
+            return
+        t0 = time.perf_counter()
+        cols = itf.smoothed_message_columns(blk, smoothed, stamps, self.bounds)
+        self.seconds_build += time.perf_counter() - t0
+        self._encode_write(SMOOTHED_TOPICS, cols, stamps)
+
+    def _encode_write(self, topics: tuple[str, ...], cols: dict[str, dict], stamps: np.ndarray) -> None:
+        t0 = time.perf_counter()
         rows = []
-        for t in OUTPUT_TOPICS:
+        for t in topics:
             sig = _layout_key(cols[t])
             have = self.encoders.get(t)
             if have is None or have[0] != sig:
-                have = self.encoders[t] = (sig, BatchEncoder.for_columns(self.store, itf.MESSAGE_TYPES[t], cols[t]))
-            rows.append(have[1].encode_columns(cols[t], n))
-        self.outbag.write_rows(OUTPUT_TOPICS, np.asarray(stamps, dtype=np.int64), rows)
-        t2 = time.perf_counter()
-        self.seconds_build += t1 - t0
-        self.seconds_write += t2 - t1
+                have = self.encoders[t] = (sig, BatchEncoder.for_columns(self.store, self.types[t], cols[t]))
+            rows.append(have[1].encode_columns(cols[t], len(stamps)))
+        self.outbag.write_rows(topics, np.asarray(stamps, dtype=np.int64), rows)
+        self.seconds_write += time.perf_counter() - t0
 
 
 def _layout_key(v: Any) -> Any:
@@ -556,7 +573,8 @@ def replay(bag_path: str | os.PathLike, config: EstimatorConfig | dict | str | o
     EKF's noise for its states; its estimates and RMS errors beside the EKF's (``linear_*``).
     ``parquet``: the per-step table also as ``estimates.parquet``, typed (:mod:`.parquet`).
     ``smooth`` (a lag, s): the RTS smoother over the filter's pass (``bags/smooth.py``), its
-    estimates and RMS errors beside the filter's (``*_smooth``, ``*_smooth_std``)."""
+    estimates and RMS errors beside the filter's (``*_smooth``, ``*_smooth_std``; in the
+    estimates bag ``interface.SMOOTHED_TYPES``)."""
     if baseline not in (None, *BASELINES):
         raise BagError(f'baseline {baseline!r}: valid choices: {", ".join(BASELINES)}')
     if smooth is not None and not (math.isfinite(smooth) and smooth > 0):
@@ -647,11 +665,12 @@ class _Replay:
                             opt.baseline is not None, stage / PARQUET_NAME if opt.parquet else None,
                             opt.smooth is not None)
         self.smoother = None if opt.smooth is None else SmoothStage(opt.smooth, config.filter.T)
-        self.outbag = OutputBag(stage / 'estimates', {t: itf.MESSAGE_TYPES[t] for t in OUTPUT_TOPICS}, store,
+        types = {t: itf.MESSAGE_TYPES[t] for t in OUTPUT_TOPICS} | (itf.SMOOTHED_TYPES if self.smoother else {})
+        self.outbag = OutputBag(stage / 'estimates', types, store,
                                 custom_data={'vehicle_estimator': yaml.safe_dump(
                                     {'source': 'vehicle-estimator replay', 'bag': str(Path(bag_path)),
                                      'config': config.source, 'mapping': bm.source}, sort_keys=True)})
-        self.writer = _Outputs(self.outbag, store, bounds, _gate(config, noise))
+        self.writer = _Outputs(self.outbag, store, types, bounds, _gate(config, noise))
         self.events: list[dict[str, Any]] = []
         self.counts = dict.fromkeys(plan.by_topic, 0)
         self.bad = dict.fromkeys(plan.by_topic, 0)
@@ -757,9 +776,13 @@ class _Replay:
                               self.smoother.push(self.est, sb.segment, blk, rest))
                 self.steps += b - a
 
-    def tabulate(self, items: list[tuple[Any, tuple, dict[str, np.ndarray] | None]]) -> None:
-        """Blocks (with their smoothed columns, ``--smooth``) into the table and CSV."""
+    def tabulate(self, items: list[tuple[Any, tuple, Smoothed | None]]) -> None:
+        """Blocks into the table and CSV; with ``--smooth`` their smoothed estimates also into the
+        estimates bag, as they come (bounded memory: the forward ones of later steps are in it
+        already, which MCAP allows across topics)."""
         for blk, rest, smooth in items:
+            if smooth is not None:
+                self.writer.write_smoothed(blk, smooth, rest[0])
             t0 = time.perf_counter()
             self.table.add(blk, *rest, smooth)
             self.timing['table'] += time.perf_counter() - t0
