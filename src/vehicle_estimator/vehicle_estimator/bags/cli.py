@@ -225,7 +225,8 @@ def add_commands(sub: argparse._SubParsersAction) -> None:
                         'states) on the same timeline: linear_* columns and RMS errors beside the EKF\'s')
     r.add_argument('--smooth', action='store_true',
                    help='also run the RTS smoother over the filter\'s pass: *_smooth, *_smooth_std columns and RMS '
-                        'errors beside the filter\'s (docs/replay.md)')
+                        'errors beside the filter\'s, /estimator/state/smoothed and /estimator/parameters/smoothed '
+                        'in the estimates bag (docs/replay.md)')
     r.add_argument('--smooth-lag', type=float, default=LAG_S, metavar='SECONDS',
                    help=f'with --smooth: each smoothed step sees at least this much of the log after it (default: '
                         f'{LAG_S:g}; memory grows with it)')
