@@ -121,10 +121,27 @@ def test_table2_identified_state_errors_no_worse_than_paper(request, noise_desig
         '0.055, 0.025, 0.035, 0.008): h is still converging from 0.7 m and the filter is overconfident while it '
         'does (h 0.685 +- 0.061 m at 2 s, truth 0.347; roll errors of 7 sigma); started at the truth with the '
         'same prior roll is 0.0042, with the parameters fixed 0.0010; an iterated update (3 passes) gives 0.0058, '
-        'so the overconfidence is in the propagation, not the correction; over 60 s roll is 0.0010 rad'))
+        'so the overconfidence is in the propagation, not the correction; over 60 s roll is 0.0010 rad. Seed 101 is '
+        'the hardest of the five seeds (the others 0.0024-0.0035, median 0.0033: the test below); sigma-point '
+        '(cubature) moments instead of the linearisation gave 0.0039 here but 0.0049 on seed 103 (mean of six seeds '
+        '0.0034 -> 0.0032), not kept'))
     r = ex.cog_run(noise_design, cog_case, DESIGN.lambda_default, ex.FOUR_ACCELEROMETERS)
     worse = {k: (r.rms[k], PAPER_TABLE2[k][2]) for k in ex.STATE_KEYS if r.rms[k] > PAPER_TABLE2[k][2]}
     assert not worse, worse
+
+
+@pytest.mark.parametrize('duration', [None, DESIGN.long_run], ids=['10s', '60s'])
+def test_table2_state_errors_over_seeds_no_worse_than_paper(noise_design, duration):
+    """The paper's Table 2 is one noise realisation, as seed 101 is: over the design's five
+    seeds the median of each state's RMS is held to the paper's figure (seed 101 is the worst
+    of them for roll in 10 s, above)."""
+    rms = []
+    for seed in DESIGN.repeat_seeds:
+        case = ex.Case.make('cog_identification', seed, DESIGN.T, duration)
+        rms.append(ex.cog_run(noise_design, case, DESIGN.lambda_default, ex.FOUR_ACCELEROMETERS).rms)
+    median = {k: float(np.median([r[k] for r in rms])) for k in ex.STATE_KEYS}
+    worse = {k: (median[k], PAPER_TABLE2[k][2]) for k in ex.STATE_KEYS if median[k] > PAPER_TABLE2[k][2]}
+    assert not worse, (worse, [round(r['roll'], 4) for r in rms])
 
 
 def test_shipped_configuration_settles_h_and_b_in_a_minute():

@@ -57,12 +57,13 @@ def run_all(design: Design | None = None, seeds: bool = True, exact: bool = True
         mcase, mres = ex.multi_parameter(nd, design.test_seed, length)
         out['multi'][mcase.duration] = (mcase, mres)
     if seeds:
-        rep: dict[str, Any] = {'cog': {}, 'multi': {}, 'non_adaptive': [], 'c_alpha': []}
+        rep: dict[str, Any] = {'cog': {}, 'table2': {}, 'multi': {}, 'non_adaptive': [], 'c_alpha': []}
         for s in design.repeat_seeds:
             for length in lengths(design):
                 case = ex.Case.make('cog_identification', s, design.T, length)
-                rep['cog'].setdefault(case.duration, []).append(
-                    ex.cog_run(nd, case, design.lambda_default, ex.FOUR_ACCELEROMETERS).summary)
+                cog = ex.cog_run(nd, case, design.lambda_default, ex.FOUR_ACCELEROMETERS)
+                rep['cog'].setdefault(case.duration, []).append(cog.summary)
+                rep['table2'].setdefault(case.duration, []).append(cog.rms)
                 mcase, mres = ex.multi_parameter(nd, s, length)
                 rep['multi'].setdefault(mcase.duration, []).append(mres[0].summary)
             nas = ex.non_adaptive(nd, s)
@@ -439,12 +440,28 @@ def _report_repeats(res: dict[str, Any]) -> list[str]:
                 errs = np.array([r[n]['rel_error'] for r in runs]) * 100
                 lines.append(f'- {label}, {T_run:.0f} s, {n}: final error {errs.mean():+.1f} ± {errs.std():.1f} % '
                              f'(worst {errs[np.argmax(np.abs(errs))]:+.1f} %)')
+    lines += _report_table2_repeats(rep.get('table2', {}))
     for k in ('v', 'r', 's2'):
         e = np.array([r['ekf'][k] for r in rep['non_adaptive']])
         lin = np.array([r['linear'][k] for r in rep['non_adaptive']])
         lines.append(f'- step steer RMS {k}: EKF {e.mean():.4f} ± {e.std():.4f}, linear {lin.mean():.4f} ± {lin.std():.4f}')
     red = np.array([1 - r['rms_v_adapted'] / r['rms_v_fixed'] for r in rep['c_alpha']]) * 100
     lines.append(f'- C_α adaptation: RMS v reduction {red.mean():.0f} ± {red.std():.0f} %')
+    return lines
+
+
+def _report_table2_repeats(table2: dict[float, list[dict[str, float]]]) -> list[str]:
+    """Table 2's state RMS (identified matrices) over the seeds: one seed's figure is one noise
+    realisation, as the paper's is; the median and the count at or below the paper's say more."""
+    lines = []
+    for T_run, runs in table2.items():
+        parts = []
+        for k in ex.STATE_KEYS:
+            v = np.array([r[k] for r in runs])
+            below = int(np.sum(v <= PAPER_TABLE2[k][2]))
+            parts.append(f'{k} {np.median(v):.4f} ({v.min():.4f}-{v.max():.4f}; {below}/{len(v)} ≤ {PAPER_TABLE2[k][2]:.4f})')
+        lines.append(f'- Table 2, {T_run:.0f} s, state RMS median (range; seeds at or below the paper\'s): '
+                     + ', '.join(parts))
     return lines
 
 
