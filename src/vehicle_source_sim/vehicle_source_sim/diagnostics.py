@@ -1,15 +1,15 @@
 """Physical consistency diagnostics of a run: energy balance of the whole vehicle.
 
 The model is a closed mechanical system (rigid body, inertia-less linkages, springs, dampers,
-anti-roll bars, spinning wheels) driven by the drive torque and loaded by the tyres' slip
-forces, rolling resistance and drag. Its total energy
+anti-roll bars, spinning wheels) driven by the drive torque and loaded by the brakes, the tyres'
+slip forces, rolling resistance and drag. Its total energy
 
     E = 1/2 m |v|^2 + 1/2 w.J.w + sum Iw omega_i (w . y_i) + 1/2 sum Iw omega_i^2
         + m g heave + sum (F0_i d_i + 1/2 k d_i^2) + sum_axles 1/2 K_arb ((d_r - d_l)/t)^2
 
 must change at the rate
 
-    P = sum T_i omega_i + sum [Fx_i (Vcx_i - R omega_i) + Fy_i Vcy_i]
+    P = sum (T_i + T_b,i) omega_i + sum [Fx_i (Vcx_i - R omega_i) + Fy_i Vcy_i]
         - sum M_rr,i (omega_i + w . y_i) - sum c_i d_i'^2 + F_drag . (v + w x r_aero).
 
 Valid while no wheel has lifted off, with constant parameters and constant steer (the work
@@ -36,6 +36,7 @@ def energy_balance(res: SimResult) -> dict[str, np.ndarray]:
     ke_wheel = np.zeros_like(u)
     pot = m * g * tr['heave']
     P_drive = np.zeros_like(u)
+    P_brake = np.zeros_like(u)
     P_slip = np.zeros_like(u)
     P_rr = np.zeros_like(u)
     P_damp = np.zeros_like(u)
@@ -54,6 +55,7 @@ def energy_balance(res: SimResult) -> dict[str, np.ndarray]:
         pot += F0 * d + 0.5 * ks * d * d
         if front:
             P_drive += 0.5 * res.inputs['drive_torque'] * om
+        P_brake += tr[f'brake_torque_{wname}'] * om             # <= 0; 0 for a wheel the brake holds
         P_slip += tr[f'Fx_{wname}'] * (tr[f'slip_vx_{wname}'] - R * om) + tr[f'Fy_{wname}'] * tr[f'slip_vy_{wname}']
         P_rr -= tr[f'rolling_resistance_{wname}'] * (om + wy)
         P_damp -= cdmp * tr[f'susp_rate_{wname}'] ** 2
@@ -63,9 +65,9 @@ def energy_balance(res: SimResult) -> dict[str, np.ndarray]:
     za = p_.h_aero - p_.h_cg
     P_drag = tr['drag_x'] * (u + q * za) + tr['drag_y'] * (v - p * za) + tr['drag_z'] * w
     E = ke_body + ke_wheel + pot
-    P = P_drive + P_slip + P_rr + P_damp + P_drag
+    P = P_drive + P_brake + P_slip + P_rr + P_damp + P_drag
     return {'E': E, 'P': P, 'kinetic_body': ke_body, 'kinetic_wheels': ke_wheel, 'potential': pot,
-            'P_drive': P_drive, 'P_slip': P_slip, 'P_rolling': P_rr, 'P_damping': P_damp, 'P_drag': P_drag}
+            'P_drive': P_drive, 'P_brake': P_brake, 'P_slip': P_slip, 'P_rolling': P_rr, 'P_damping': P_damp, 'P_drag': P_drag}
 
 
 def energy_residual(res: SimResult, t0: float = 0.0, t1: float | None = None) -> tuple[float, float]:

@@ -17,6 +17,9 @@ State vector (REP-103 body axes at the CoG, SI):
  12-15 omega_*     wheel spin speeds fl, fr, rl, rr (positive rolling forward)
  16   drive_torque actual total drive torque at the front wheels (lagged demand)
 ====  ===========  ======================================================================
+
+Inputs (the table ``U``, columns ``U_*``): road-wheel steer, drive-torque demand, total brake
+torque (split by ``brake_balance``), parameter perturbations.
 """
 from __future__ import annotations
 
@@ -51,14 +54,14 @@ _PV_ORDER = (
     'm', 'Ixx', 'Iyy', 'Izz', 'Ixz', 'b', 'c', 'tf', 'tr', 'h_cg', 'h_rc_f', 'h_rc_r',
     'sv_slope_f', 'sv_slope_r', 'k_spring_f', 'k_spring_r', 'Kf', 'Kr', 'Bf', 'Br',
     'camber_static_f', 'camber_static_r', 'camber_gain_f', 'camber_gain_r', 'roll_steer_f',
-    'roll_steer_r', 'R_f', 'R_r', 'Iw_f', 'Iw_r', 'T_max', 'tau_drive', 'f_rr', 'v_rr',
+    'roll_steer_r', 'R_f', 'R_r', 'Iw_f', 'Iw_r', 'T_max', 'tau_drive', 'brake_balance', 'f_rr', 'v_rr',
     'rho_air', 'Cd', 'A_front', 'h_aero', 'C_alpha', 'C_alpha_rear_ratio', 'K_x', 'mu', 'B_y', 'C_y', 'D_y', 'E_y',
     'B_x', 'C_x', 'D_x', 'E_x', 'mu_x_ratio', 'cs_peak_load', 'mu_load_exp', 'camber_thrust',
     'mu_camber', 'g', 'v_reg_long', 'v_reg_lat', 'Fz0_f', 'Fz0_r')
 (P_M, P_IXX, P_IYY, P_IZZ, P_IXZ, P_B, P_C, P_TF, P_TR, P_HCG, P_HRCF, P_HRCR,
  P_SVF, P_SVR, P_KSF, P_KSR, P_KF, P_KR, P_BF, P_BR,
  P_CSTF, P_CSTR, P_CGF, P_CGR, P_RSF,
- P_RSR, P_RF, P_RR, P_IWF, P_IWR, P_TMAX, P_TAU, P_FRR, P_VRR,
+ P_RSR, P_RF, P_RR, P_IWF, P_IWR, P_TMAX, P_TAU, P_BRB, P_FRR, P_VRR,
  P_RHO, P_CD, P_AF, P_HA, P_CA, P_CAR, P_KX, P_MU, P_BY, P_CY, P_DY, P_EY,
  P_BX, P_CX, P_DX, P_EX, P_MUXR, P_CSPK, P_MULE, P_CTH,
  P_MUC, P_G, P_VRL, P_VRLAT, P_FZ0F, P_FZ0R) = range(len(_PV_ORDER))
@@ -70,8 +73,8 @@ PV_INDEX = {n: i for i, n in enumerate(PV_NAMES)}
 A_FNG = 0           # 3: non-gravitational force on the vehicle, body axes (tyres + aero), N
 A_WHEEL = 3         # 4 blocks of W_N per wheel
 (W_FZ, W_FX, W_FY, W_ALPHA, W_KAPPA, W_CAMBER, W_DELTA, W_DEFL, W_VX, W_JACK,
- W_VY, W_DDOT, W_MRR, W_SUSP, W_CPX, W_CPY, W_CPZ) = range(17)
-W_N = 17
+ W_VY, W_DDOT, W_MRR, W_SUSP, W_CPX, W_CPY, W_CPZ, W_BRAKE) = range(18)
+W_N = 18
 A_AERO = A_WHEEL + 4 * W_N  # 3: drag force, body axes, N
 NAUX = A_AERO + 3
 
@@ -216,25 +219,28 @@ def _suspension_kinematics(x, pv, R20, R21, R22, wk):
 
 
 @njit(cache=True, inline='always')
-def _axle_constants(pv, front, steer, phi, Tdr, F0):
+def _axle_constants(pv, front, steer, phi, Tdr, Tbr, F0):
     """One axle's data: (track t, static corner load F0, spring rate k_s, damper rate
     c_d = 2B/t^2, anti-roll bar K_arb = K - k_s t^2/2, road-wheel steer delta with roll steer,
     wheel radius, spin inertia, tyre reference load, drive torque per wheel T_d/2 front, 0 rear,
-    static camber, camber gain); "Independent suspension", "Tyres", "Wheel spin, driveline,
-    road load"."""
+    static camber, camber gain, brake torque per wheel T_b brake_balance/2 front,
+    T_b (1 - brake_balance)/2 rear); "Independent suspension", "Tyres", "Wheel spin, driveline,
+    road load", "Brakes"."""
     if front:
         t = pv[P_TF]
         ks = pv[P_KSF]
         cdmp = 2.0 * pv[P_BF] / (t * t)
         karb = pv[P_KF] - ks * t * t / 2.0
         delta = steer + pv[P_RSF] * phi
-        return t, F0, ks, cdmp, karb, delta, pv[P_RF], pv[P_IWF], pv[P_FZ0F], 0.5 * Tdr, pv[P_CSTF], pv[P_CGF]
+        return (t, F0, ks, cdmp, karb, delta, pv[P_RF], pv[P_IWF], pv[P_FZ0F], 0.5 * Tdr, pv[P_CSTF], pv[P_CGF],
+                0.5 * Tbr * pv[P_BRB])
     t = pv[P_TR]
     ks = pv[P_KSR]
     cdmp = 2.0 * pv[P_BR] / (t * t)
     karb = pv[P_KR] - ks * t * t / 2.0
     delta = pv[P_RSR] * phi
-    return t, F0, ks, cdmp, karb, delta, pv[P_RR], pv[P_IWR], pv[P_FZ0R], 0.0, pv[P_CSTR], pv[P_CGR]
+    return (t, F0, ks, cdmp, karb, delta, pv[P_RR], pv[P_IWR], pv[P_FZ0R], 0.0, pv[P_CSTR], pv[P_CGR],
+            0.5 * Tbr * (1.0 - pv[P_BRB]))
 
 
 @njit(cache=True, inline='always')
@@ -328,16 +334,42 @@ def _ground_force_on_body(hx, hy, Fz, sphi, cphi, sth, cth):
 
 
 @njit(cache=True, inline='always')
-def _wheel_spin_torque(fx, Fz, om, R, Tw, f_rr, v_rr):
-    """Rolling resistance M_rr = f_rr F_z R tanh(omega R / v_rr) and the net spin torque
-    W_i = T_i - R_i F_x,i - M_rr,i of the wheel ("Wheel spin, driveline, road load")."""
-    Mrr = f_rr * Fz * R * math.tanh(om * R / v_rr)
-    Wi = Tw - R * fx - Mrr
-    return Mrr, Wi
+def _brake_torque(om, W_free, Tb, mode):
+    """Brake friction on a wheel ("Brakes"): a torque of at most Tb >= 0 that opposes the wheel's
+    spin and cannot reverse it (Coulomb friction with sticking).
+    ``mode``: +1 / -1 the wheel turns forward / backward and the brake gives -mode Tb; 0 the
+    brake holds the wheel at omega = 0 with whatever torque keeps it there (-W_free: W_free is the
+    wheel's net torque without the brake); NaN: decided from the state, held when omega is 0 and
+    |W_free| <= Tb (the small share I_w y.w' of the body's acceleration left out of the check).
+    The integrator decides once per step and keeps the mode through the step's stages, so that
+    they see a smooth right-hand side. Returns (brake torque, mode)."""
+    if math.isnan(mode):
+        if om > 0.0:
+            mode = 1.0
+        elif om < 0.0:
+            mode = -1.0
+        elif Tb > 0.0 and abs(W_free) <= Tb:
+            mode = 0.0
+        else:
+            mode = 1.0 if W_free >= 0.0 else -1.0
+    if mode == 0.0:
+        return -W_free, mode
+    return -mode * Tb, mode
 
 
 @njit(cache=True, inline='always')
-def _store_wheel_outputs(aux, i, Fz, fx, fy, tan_a, kappa, camber, delta, d, Vcx, S, Vcy, dd, Mrr, rx, ry, rz):
+def _wheel_spin_torque(fx, Fz, om, R, Tw, Tb, mode, f_rr, v_rr):
+    """Rolling resistance M_rr = f_rr F_z R tanh(omega R / v_rr), the brake torque T_b,i
+    (``_brake_torque``) and the net spin torque W_i = T_i + T_b,i - R_i F_x,i - M_rr,i of the
+    wheel ("Wheel spin, driveline, road load", "Brakes"): (M_rr, T_b,i, mode, W_i)."""
+    Mrr = f_rr * Fz * R * math.tanh(om * R / v_rr)
+    W_free = Tw - R * fx - Mrr
+    Tbk, mode = _brake_torque(om, W_free, Tb, mode)
+    return Mrr, Tbk, mode, W_free + Tbk
+
+
+@njit(cache=True, inline='always')
+def _store_wheel_outputs(aux, i, Fz, fx, fy, tan_a, kappa, camber, delta, d, Vcx, S, Vcy, dd, Mrr, rx, ry, rz, Tbk):
     """Wheel i's block of the auxiliary outputs (``W_*``)."""
     ka = A_WHEEL + W_N * i
     aux[ka + W_FZ] = Fz
@@ -357,21 +389,23 @@ def _store_wheel_outputs(aux, i, Fz, fx, fy, tan_a, kappa, camber, delta, d, Vcx
     aux[ka + W_CPX] = rx
     aux[ka + W_CPY] = ry
     aux[ka + W_CPZ] = rz
+    aux[ka + W_BRAKE] = Tbk
 
 
 @njit(cache=True, inline='always')
-def _wheel_loads(x, pv, steer, sphi, cphi, sth, cth, wk, aux):
+def _wheel_loads(x, pv, steer, Tbr, mode, sphi, cphi, sth, cth, wk, aux):
     """Pass 2 over the corners, from pass 1's ``wk`` blocks: suspension force, slip, vertical
     load and tyre forces of each wheel (its outputs into ``aux``, its spin equation's W_i / I_w
-    and spin axis y_i = (-sin delta, cos delta) into ``wk[10 i + 7:10 i + 10]``), and the sums the
-    body's equations need ("Rigid body"): the ground forces Sum G_i, their moments
-    Sum r_i x G_i + Sum (R_i F_x,i - T_i) y_i, the wheels' spin momentum Sum I_w omega_i y_i
-    (x, y) and the mass matrix J - Sum I_w y_i y_i^T (entries 11, 12, 22)."""
+    and spin axis y_i = (-sin delta, cos delta) into ``wk[10 i + 7:10 i + 10]``, all 0 for a wheel
+    the brake holds; its brake mode into ``mode[i]``), and the sums the body's equations need
+    ("Rigid body"): the ground forces Sum G_i, their moments Sum r_i x G_i + Sum (R_i F_x,i - T_i) y_i
+    (T_i: drive and brake torque), the wheels' spin momentum Sum I_w omega_i y_i (x, y) and the mass
+    matrix J - Sum I_w y_i y_i^T over the wheels that spin (entries 11, 12, 22)."""
     phi = x[6]
     m, g, b, c = pv[P_M], pv[P_G], pv[P_B], pv[P_C]
     L = b + c
-    front_axle = _axle_constants(pv, True, steer, phi, x[16], m * g * c / (2.0 * L))
-    rear_axle = _axle_constants(pv, False, steer, phi, x[16], m * g * b / (2.0 * L))
+    front_axle = _axle_constants(pv, True, steer, phi, x[16], Tbr, m * g * c / (2.0 * L))
+    rear_axle = _axle_constants(pv, False, steer, phi, x[16], Tbr, m * g * b / (2.0 * L))
     v_reg_long, v_reg_lat, f_rr, v_rr = pv[P_VRL], pv[P_VRLAT], pv[P_FRR], pv[P_VRR]
     Fbx = Fby = Fbz = Mx = My = Mz = Hwx = Hwy = a12 = 0.0
     a11 = pv[P_IXX]
@@ -379,7 +413,7 @@ def _wheel_loads(x, pv, steer, sphi, cphi, sth, cth, wk, aux):
     for i in range(4):
         front = i < 2
         side = 1.0 if (i % 2) == 0 else -1.0
-        t, F0, ks, cdmp, karb, delta, R, Iw, Fz0, Tw, camber_static, camber_gain = front_axle if front else rear_axle
+        t, F0, ks, cdmp, karb, delta, R, Iw, Fz0, Tw, camber_static, camber_gain, Tb = front_axle if front else rear_axle
         lean = side * camber_static - camber_gain * phi
         k = 10 * i
         d, dd, rx, ry, rz, klat, e = wk[k + 0], wk[k + 1], wk[k + 2], wk[k + 3], wk[k + 4], wk[k + 8], wk[k + 9]
@@ -399,18 +433,20 @@ def _wheel_loads(x, pv, steer, sphi, cphi, sth, cth, wk, aux):
         # spin axis; wheel spin (relative to the body) and its reaction on the body
         ayx = -sd
         ayy = cd
-        Mrr, Wi = _wheel_spin_torque(fx, Fz, om, R, Tw, f_rr, v_rr)
-        wk[k + 9] = Wi / Iw
-        wk[k + 8] = ayx
-        wk[k + 7] = ayy
-        Mx += (R * fx - Tw) * ayx
-        My += (R * fx - Tw) * ayy
+        Mrr, Tbk, mode[i], Wi = _wheel_spin_torque(fx, Fz, om, R, Tw, Tb, mode[i], f_rr, v_rr)
+        spins = 0.0 if mode[i] == 0.0 else 1.0       # a held wheel turns with the body, as part of J
+        wk[k + 9] = spins * Wi / Iw
+        wk[k + 8] = spins * ayx
+        wk[k + 7] = spins * ayy
+        Mx += (R * fx - Tw - Tbk) * ayx
+        My += (R * fx - Tw - Tbk) * ayy
         Hwx += Iw * om * ayx
         Hwy += Iw * om * ayy
-        a11 -= Iw * ayx * ayx
-        a12 -= Iw * ayx * ayy
-        a22 -= Iw * ayy * ayy
-        _store_wheel_outputs(aux, i, Fz, fx, fy, tan_a, kappa, side * lean, delta, d, Vcx, S, Vcy, dd, Mrr, rx, ry, rz)
+        a11 -= spins * Iw * ayx * ayx
+        a12 -= spins * Iw * ayx * ayy
+        a22 -= spins * Iw * ayy * ayy
+        _store_wheel_outputs(aux, i, Fz, fx, fy, tan_a, kappa, side * lean, delta, d, Vcx, S, Vcy, dd, Mrr, rx, ry, rz,
+                             Tbk)
     return Fbx, Fby, Fbz, Mx, My, Mz, Hwx, Hwy, a11, a12, a22
 
 
@@ -455,8 +491,10 @@ def _attitude_and_position_rates(u, v, w, p, q, r, psi, sphi, cphi, sth, cth):
 
 
 @njit(cache=True)
-def rhs(x, pv, steer, Tdem, xd, aux, wk):
-    """State derivative ``xd`` and auxiliary outputs ``aux`` (``wk``: scratch, >= 40).
+def rhs(x, pv, steer, Tdem, Tbr, mode, xd, aux, wk):
+    """State derivative ``xd`` and auxiliary outputs ``aux`` (``wk``: scratch, >= 40) at road-wheel
+    steer ``steer``, drive-torque demand ``Tdem`` and total brake torque ``Tbr`` >= 0; ``mode``:
+    the four wheels' brake modes (``_brake_torque``; NaN entries are decided here and written back).
 
     docs/source_model.md, "Equations": pass 1, the suspension kinematics at each corner; pass 2,
     suspension forces, tyres, vertical loads and the loads on the body; drag; then the rigid
@@ -474,7 +512,8 @@ def rhs(x, pv, steer, Tdem, xd, aux, wk):
     sth = math.sin(x[7])
     cth = math.cos(x[7])
     _suspension_kinematics(x, pv, -sth, cth * sphi, cth * cphi, wk)
-    Fbx, Fby, Fbz, Mx, My, Mz, Hwx, Hwy, a11, a12, a22 = _wheel_loads(x, pv, steer, sphi, cphi, sth, cth, wk, aux)
+    Fbx, Fby, Fbz, Mx, My, Mz, Hwx, Hwy, a11, a12, a22 = _wheel_loads(x, pv, steer, Tbr, mode, sphi, cphi, sth, cth,
+                                                                      wk, aux)
     # aerodynamic drag, opposite to the velocity of the CoG through still air, acting at the
     # point h_aero above the ground below the CoG ("Wheel spin, driveline, road load")
     kd = -0.5 * pv[P_RHO] * pv[P_CD] * pv[P_AF] * math.sqrt(u * u + v * v + w * w)
@@ -511,9 +550,15 @@ def rhs(x, pv, steer, Tdem, xd, aux, wk):
     xd[16] = (Tdem - x[16]) / pv[P_TAU]
 
 
+#: Columns of the input table ``U``: steer (rad), drive-torque demand (N m), total brake torque
+#: (N m), then the parameter perturbations.
+U_STEER, U_DRIVE, U_BRAKE, U_PARAMS = 0, 1, 2, 3
+
+
 @njit(cache=True)
 def _inputs_at(t, U, dt_in, pidx, pv_base, pv):
-    """Linear interpolation of the input table; writes perturbed parameters into ``pv``."""
+    """Linear interpolation of the input table: (steer, drive-torque demand, brake torque);
+    writes perturbed parameters into ``pv``."""
     n = U.shape[0]
     s = t / dt_in
     if s <= 0.0:
@@ -525,18 +570,32 @@ def _inputs_at(t, U, dt_in, pidx, pv_base, pv):
         if i >= n - 1:
             i = n - 2
             f = 1.0
-    steer = U[i, 0] + f * (U[i + 1, 0] - U[i, 0])
-    Tdem = U[i, 1] + f * (U[i + 1, 1] - U[i, 1])
+    steer = U[i, U_STEER] + f * (U[i + 1, U_STEER] - U[i, U_STEER])
+    Tdem = U[i, U_DRIVE] + f * (U[i + 1, U_DRIVE] - U[i, U_DRIVE])
+    Tbr = U[i, U_BRAKE] + f * (U[i + 1, U_BRAKE] - U[i, U_BRAKE])
     for j in range(pidx.shape[0]):
-        col = 2 + j
+        col = U_PARAMS + j
         pv[pidx[j]] = pv_base[pidx[j]] + U[i, col] + f * (U[i + 1, col] - U[i, col])
-    return steer, Tdem
+    return steer, Tdem, Tbr
+
+
+@njit(cache=True)
+def _stop_braked_wheels(x, mode, Tbr, pv):
+    """After a step ("Brakes"): a braked wheel whose spin crossed zero in it stops at zero. The
+    step kept the brake torque's sign of its start, which past zero would have driven the wheel
+    backwards; from zero the next step holds it, or lets it go where a larger torque turns it."""
+    for i in range(4):
+        share = pv[P_BRB] if i < 2 else 1.0 - pv[P_BRB]
+        if Tbr * share > 0.0 and mode[i] * x[12 + i] < 0.0:
+            x[12 + i] = 0.0
 
 
 @njit(cache=True)
 def integrate(x0, pv_base, pidx, U, dt_in, dt, n_samples, sub, max_angle):
     """Classical RK4 with step ``dt``; the state is stored every ``sub`` steps.
 
+    Each step decides the wheels' brake modes at its start and keeps them through its stages
+    (``_brake_torque``), then stops a braked wheel that crossed zero (``_stop_braked_wheels``).
     Returns the samples and how many of them are valid: integration stops early at a
     non-finite state or when |roll| or |pitch| exceeds ``max_angle`` (a roll-over).
     """
@@ -552,25 +611,28 @@ def integrate(x0, pv_base, pidx, U, dt_in, dt, n_samples, sub, max_angle):
     xt = np.empty(nx)
     aux = np.empty(NAUX)
     wk = np.empty(40)
+    mode = np.empty(4)
     step = 0
     for kk in range(1, n_samples):
         for _ in range(sub):
             t = step * dt
-            st, Td = _inputs_at(t, U, dt_in, pidx, pv_base, pv)
-            rhs(x, pv, st, Td, k1, aux, wk)
+            st, Td, Tb = _inputs_at(t, U, dt_in, pidx, pv_base, pv)
+            mode[:] = np.nan
+            rhs(x, pv, st, Td, Tb, mode, k1, aux, wk)
             for j in range(nx):
                 xt[j] = x[j] + 0.5 * dt * k1[j]
-            st, Td = _inputs_at(t + 0.5 * dt, U, dt_in, pidx, pv_base, pv)
-            rhs(xt, pv, st, Td, k2, aux, wk)
+            st, Td, Tb_mid = _inputs_at(t + 0.5 * dt, U, dt_in, pidx, pv_base, pv)
+            rhs(xt, pv, st, Td, Tb_mid, mode, k2, aux, wk)
             for j in range(nx):
                 xt[j] = x[j] + 0.5 * dt * k2[j]
-            rhs(xt, pv, st, Td, k3, aux, wk)
+            rhs(xt, pv, st, Td, Tb_mid, mode, k3, aux, wk)
             for j in range(nx):
                 xt[j] = x[j] + dt * k3[j]
-            st, Td = _inputs_at(t + dt, U, dt_in, pidx, pv_base, pv)
-            rhs(xt, pv, st, Td, k4, aux, wk)
+            st, Td, Tb_end = _inputs_at(t + dt, U, dt_in, pidx, pv_base, pv)
+            rhs(xt, pv, st, Td, Tb_end, mode, k4, aux, wk)
             for j in range(nx):
                 x[j] += dt / 6.0 * (k1[j] + 2.0 * k2[j] + 2.0 * k3[j] + k4[j])
+            _stop_braked_wheels(x, mode, max(Tb, Tb_mid, Tb_end), pv)
             step += 1
         X[kk, :] = x
         ok = abs(x[6]) <= max_angle and abs(x[7]) <= max_angle
@@ -586,32 +648,37 @@ def integrate(x0, pv_base, pidx, U, dt_in, dt, n_samples, sub, max_angle):
 
 @njit(cache=True)
 def evaluate(X, times, pv_base, pidx, U, dt_in):
-    """Derivatives, auxiliary outputs, inputs and parameters at each stored sample."""
+    """Derivatives, auxiliary outputs, inputs (steer, drive-torque demand, brake torque) and
+    parameters at each stored sample."""
     n = X.shape[0]
     nx = X.shape[1]
     XD = np.empty((n, nx))
     AUX = np.empty((n, NAUX))
-    INP = np.empty((n, 2))
+    INP = np.empty((n, 3))
     PV = np.empty((n, pv_base.shape[0]))
     pv = pv_base.copy()
     xd = np.empty(nx)
     aux = np.empty(NAUX)
     wk = np.empty(40)
+    mode = np.empty(4)
     for k in range(n):
-        st, Td = _inputs_at(times[k], U, dt_in, pidx, pv_base, pv)
-        rhs(X[k], pv, st, Td, xd, aux, wk)
+        st, Td, Tb = _inputs_at(times[k], U, dt_in, pidx, pv_base, pv)
+        mode[:] = np.nan
+        rhs(X[k], pv, st, Td, Tb, mode, xd, aux, wk)
         XD[k, :] = xd
         AUX[k, :] = aux
         INP[k, 0] = st
         INP[k, 1] = Td
+        INP[k, 2] = Tb
         PV[k, :] = pv
     return XD, AUX, INP, PV
 
 
 @njit(cache=True)
-def rhs_once(x, pv, steer, Tdem):
+def rhs_once(x, pv, steer, Tdem, Tbr=0.0):
     xd = np.zeros(x.shape[0])
     aux = np.empty(NAUX)
     wk = np.empty(40)
-    rhs(x, pv, steer, Tdem, xd, aux, wk)
+    mode = np.full(4, np.nan)
+    rhs(x, pv, steer, Tdem, Tbr, mode, xd, aux, wk)
     return xd, aux

@@ -96,6 +96,8 @@ class SourceParams:
                       lower=0.0, group='driveline')
     tau_drive: float = _p(0.1, 's', 'first-order lag of the drive torque behind its demand', lower=1e-3,
                           group='driveline')
+    brake_balance: float = _p(0.8, '-', 'share of the brake torque on the front axle, left/right equal (front locks first)',
+                              lower=0.0, upper=1.0, group='driveline')
     f_rr: float = _p(0.015, '-', 'rolling resistance coefficient (moment f_rr * Fz * R on each wheel)', lower=0.0,
                      group='driveline')
     v_rr: float = _p(0.5, 'm/s', 'speed scale of the tanh regularisation of rolling resistance at standstill',

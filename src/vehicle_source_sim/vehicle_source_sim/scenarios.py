@@ -1,8 +1,10 @@
 """Test scenarios (driver inputs) and band-limited random signals.
 
 A scenario turns a random generator and a time grid into input histories: the front road-wheel
-steer angle (rad, positive left) and either a throttle position (0..1, drive-torque demand
-``throttle * T_max``) or a prescribed total drive-torque demand at the front wheels (N m).
+steer angle (rad, positive left), either a throttle position (0..1, drive-torque demand
+``throttle * T_max``) or a prescribed total drive-torque demand at the front wheels (N m), and
+optionally a total brake torque (N m, >= 0, split between the axles by ``brake_balance``): a
+negative drive torque can drive the wheels backwards, a brake only stops them.
 Each scenario starts in steady straight running at its speed; its random inputs fade in over
 the first ``lead_in`` seconds so that the steer is zero at t = 0.
 """
@@ -57,7 +59,8 @@ def cruise_torque(params: SourceParams, speed: float) -> float:
 @dataclass(frozen=True)
 class Scenario:
     """A named input programme. ``inputs(rng, t, params)`` returns ``steer`` and ``throttle``
-    or ``drive_torque`` arrays on the grid ``t``; ``speed`` is the initial forward speed."""
+    or ``drive_torque`` arrays on the grid ``t``, optionally ``brake_torque``; ``speed`` is the
+    initial forward speed."""
 
     name: str
     duration: float

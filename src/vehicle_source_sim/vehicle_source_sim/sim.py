@@ -15,9 +15,9 @@ from .params import (OBSERVER_PARAMETER_NAMES, PERTURBATION_MAP, SENSOR_NAMES, C
                      SensorLayout, SourceParams, observer_equivalent_arrays)
 from .scenarios import Scenario, get_scenario
 
-#: Grid of the input tables (steer, drive-torque demand, parameter perturbations), s. Inputs are
-#: linear between its points; it does not depend on the integration step, so halving the step
-#: integrates exactly the same input functions.
+#: Grid of the input tables (steer, drive-torque demand, brake torque, parameter perturbations),
+#: s. Inputs are linear between its points; it does not depend on the integration step, so
+#: halving the step integrates exactly the same input functions.
 INPUT_DT = 0.005
 DEFAULT_DT = 0.001
 #: The time over which a parameter perturbation ``perturb={name: lambda}`` drifts by lambda |eta|
@@ -122,12 +122,12 @@ def load_npz(path: str | Path) -> SimResult:
 
 # ------------------------------------------------------------------------------------------------
 def trim_straight(params: SourceParams, speed: float, Tdem: float, pv: np.ndarray | None = None,
-                  steer: float = 0.0) -> np.ndarray:
+                  steer: float = 0.0, Tbr: float = 0.0) -> np.ndarray:
     """Steady straight running at ``speed``: pitch, heave, w and wheel speeds in equilibrium.
 
     Solved by Newton's method for: no vertical velocity or acceleration of the CoG, no pitch
     acceleration, and wheel speeds that keep their slip constant while the vehicle accelerates
-    (or decelerates) at whatever rate the drive torque and road load give.
+    (or decelerates) at whatever rate the drive torque, the brake torque ``Tbr`` and road load give.
     """
     pv = M.param_vector(params) if pv is None else pv
     x = np.zeros(M.NX)
@@ -142,7 +142,7 @@ def trim_straight(params: SourceParams, speed: float, Tdem: float, pv: np.ndarra
     def residual(z):
         xx = x.copy()
         xx[unknown] = z
-        xd, _ = M.rhs_once(xx, pv, steer, Tdem)
+        xd, _ = M.rhs_once(xx, pv, steer, Tdem, Tbr)
         th = xx[7]
         res = [xd[9], -math.sin(th) * xd[0] + math.cos(th) * xd[2], xd[4]]
         if moving:
@@ -231,19 +231,23 @@ def simulate(scenario: str | Scenario, *, seed: int = 0, duration: float | None 
     else:
         throttle = np.asarray(raw['throttle'], dtype=float)
         Tdem = throttle * params.T_max
-    for name, arr in (('steer', steer), ('drive torque', Tdem)):
+    Tbr = np.asarray(raw.get('brake_torque', np.zeros_like(t_in)), dtype=float)
+    for name, arr in (('steer', steer), ('drive torque', Tdem), ('brake torque', Tbr)):
         if arr.shape != t_in.shape or not np.all(np.isfinite(arr)):
             raise SimulationError(f'scenario {sc.name!r}: {name} input must be finite with shape {t_in.shape}')
+    if np.any(Tbr < 0.0):
+        raise SimulationError(f'scenario {sc.name!r}: brake torque must be >= 0 (a brake only opposes the '
+                              f'wheels\' spin), got {Tbr.min():g} N m')
 
     deltas = _perturbations(perturb or {}, params, seed, sc, n_in)
     pv_base = M.param_vector(params)
     pidx = np.array([M.PV_INDEX[k] for k in deltas], dtype=np.int64)
-    U = np.column_stack([steer, Tdem] + [deltas[k] for k in deltas])
+    U = np.column_stack([steer, Tdem, Tbr] + [deltas[k] for k in deltas])      # columns M.U_*
 
     pv0 = pv_base.copy()
     for j, k in enumerate(deltas):
-        pv0[pidx[j]] += U[0, 2 + j]
-    x0 = trim_straight(params, sc.speed, float(Tdem[0]), pv0)
+        pv0[pidx[j]] += U[0, M.U_PARAMS + j]
+    x0 = trim_straight(params, sc.speed, float(Tdem[0]), pv0, Tbr=float(Tbr[0]))
 
     X, n_ok = M.integrate(x0, pv_base, pidx, U, INPUT_DT, float(dt), n_samples, sub, ROLLOVER_ANGLE)
     t = np.arange(n_samples) * T
@@ -274,7 +278,7 @@ def _build_result(sc, seed, t, T, dt, X, XD, AUX, INP, PV, throttle, params, noi
     truth['drag_x'], truth['drag_y'], truth['drag_z'] = (AUX[:, M.A_AERO + i] for i in range(3))
     _wheel_truth(truth, col, X, XD, AUX)
     inputs = {'steer': INP[:, 0], 'throttle': throttle, 'drive_torque': X[:, 16],
-              'drive_torque_demand': INP[:, 1]}
+              'drive_torque_demand': INP[:, 1], 'brake_torque': INP[:, 2]}
     clean = _clean_sensors(col, X, XD, INP, fng, truth, params, layout)
     noisy = _noisy_sensors(clean, noise, seed, sc, len(t))
     eta = observer_equivalent_arrays({k: col[k] for k in col})
@@ -324,7 +328,7 @@ _WHEEL_OUTPUTS = (('Fz', M.W_FZ), ('Fx', M.W_FX), ('Fy', M.W_FY), ('alpha', M.W_
                   ('camber', M.W_CAMBER), ('steer', M.W_DELTA), ('susp_compression', M.W_DEFL),
                   ('jacking', M.W_JACK), ('susp_force', M.W_SUSP), ('susp_rate', M.W_DDOT),
                   ('slip_vx', M.W_VX), ('slip_vy', M.W_VY), ('rolling_resistance', M.W_MRR),
-                  ('cp_x', M.W_CPX), ('cp_y', M.W_CPY), ('cp_z', M.W_CPZ))
+                  ('cp_x', M.W_CPX), ('cp_y', M.W_CPY), ('cp_z', M.W_CPZ), ('brake_torque', M.W_BRAKE))
 
 
 def _wheel_truth(truth: dict[str, np.ndarray], col: dict[str, np.ndarray], X: np.ndarray, XD: np.ndarray,
