@@ -118,10 +118,10 @@ def scenario(name: str, vehicle: Vehicle):
         s = band_limited_noise(rng, len(t), dt, f_max, rms=rms) * fade_in(t, 0.5, 2.0)
         return {'steer': s, 'drive_torque': np.full_like(t, cruise_torque(p, U))}
 
-    def brake_in_turn(rng, t, p):
+    def brake_in_turn(rng, t, p):        # off the throttle and on the brake from 4 to 6.5 s, 0.15 s ramps
         s = 2.5 * DEG * fade_in(t, 0.5, 1.5)
-        tq = np.where((t >= 4.0) & (t < 6.5), -1.4 * p.m, cruise_torque(p, U))
-        return {'steer': s, 'drive_torque': tq}
+        braking = fade_in(t, 4.0, 4.15) - fade_in(t, 6.5, 6.65)
+        return {'steer': s, 'drive_torque': cruise_torque(p, U) * (1.0 - braking), 'brake_torque': 1.4 * p.m * braking}
 
     def low_speed(rng, t, p):
         dt = t[1] - t[0]
