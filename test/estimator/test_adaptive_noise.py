@@ -118,6 +118,37 @@ def test_an_outlier_burst_and_a_step_fault_stay_bounded():
     assert est.adapter.r_scale[5] > 10.0
 
 
+def test_the_initial_covariance_does_not_drive_r_to_its_floor():
+    # Started 20x less sure of the states than the defaults, the first samples' innovations are
+    # far inside what H P(-) H^T expects: unweighted, their terms nu^2 - H P H^T are large and
+    # negative and took R to its floor within the first interval (the accuracy suite's low-speed
+    # logs diverged so); weighted by (R/S)^2 they count for little. The configured R is the
+    # truth here, so every estimate must stay near 1 and the filter must not diverge.
+    _, Y, U = generated(1.0, n=750)
+    d = base()
+    d.update(sensors=SENSORS, adapt={}, adaptation_gate=False, noise={'adaptive': {'memory': MEMORY}},
+             initial_state_std={'u': 10.0, 'v': 4.0, 'p': 2.0, 'r': 1.0, 'roll': 0.4})
+    est = Estimator(cfg.from_dict(d, 'estimator.yaml'), CONFIGURED)
+    blk = est.run_block(Y, U[:, 0], U[:, 1])
+    assert not blk.events, blk.events
+    # after 15 s the estimate's own spread is sqrt(T / 15 s) S/R ~ 4-7 % (S/R up to 1.7 here)
+    assert np.all(np.abs(est.adapter.r_scale - 1) < 0.3), est.adapter.r_scale
+
+
+def test_a_divergence_puts_the_estimates_below_the_configured_ones_back():
+    nm = CONFIGURED
+    from vehicle_estimator.filters.adaptive_noise import AdaptiveOptions, NoiseAdapter
+    a = NoiseAdapter(nm, AdaptiveOptions())
+    a.num[:] = 0.0                              # as if every reading had said R = 0 (the floor)
+    a.num[1] = 4.0 * a.r0[1] * a.den[1]         # ay_front: 4x the configured R
+    a.r_scale = np.r_[1e-4, 4.0, np.full(len(a.r0) - 2, 1e-4)]      # and in use so
+    after = a.recovered(10)
+    est = (a.keep_num + a.num) / (a.keep_den + a.den)
+    assert est[1] == pytest.approx(4.0 * a.r0[1])
+    np.testing.assert_allclose(np.delete(est[:len(a.r0)], 1), np.delete(a.r0, 1), rtol=1e-12)
+    np.testing.assert_allclose(np.diag(after.R), np.r_[a.r0[0], 4.0 * a.r0[1], a.r0[2:]], rtol=1e-12)
+
+
 def test_run_block_gives_what_step_gives_with_adaptation():
     _, Y, U = generated(3.0, n=260, seed=2)
     a, b = (Estimator(config({'memory': MEMORY, 'interval': 0.5}), CONFIGURED) for _ in range(2))

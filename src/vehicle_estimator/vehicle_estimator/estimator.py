@@ -381,7 +381,7 @@ class Estimator:
         self.ekf.reinitialise(chi, P)
         self._restart_gate()
         if self.adapter is not None:
-            self.adapter.recovered(self.monitor.W)
+            self.ekf.set_noise(self.adapter.recovered(self.monitor.W))
         what = f'diverged: {reason}; vehicle states re-initialised from the measurements'
         return what if event is None else f'{event}; {what}'
 

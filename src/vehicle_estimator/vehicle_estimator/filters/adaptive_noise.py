@@ -12,7 +12,11 @@ with nu the innovation, S = H P(-) H^T + R its covariance, dchi = chi(+) - chi(-
 state correction, P(-) - P(+) = K S K^T its expected second moment, Qd the decorrelated
 intensity Q - S R^-1 S^T, c1 the 99.99 % chi-square quantile of one dof (a reading beyond it
 counts as that far: an outlier moves the estimate by a bounded step) and w = min(1, c_d / NIS)
-for the sample's dof d. Both fixed points are a consistent filter: E[nu_j^2] = S_jj and
+for the sample's dof d. Each sample weighs as the information it carries: a reading
+(R_jj / S_jj)^2 (var of its term 2 S_jj^2), divided by that weight's own forgotten mean so that
+``prior`` and ``memory`` stay seconds of typical readings; a state min(1, T^2 Qd_ii /
+(P(-) - P(+))_ii)^2. So the first samples of a run, whose P(-) is the initial covariance, say
+little about either. Both fixed points are a consistent filter: E[nu_j^2] = S_jj and
 E[dchi dchi^T] = K S K^T. The configured R is the start, weighted as ``prior`` seconds of data
 and forgotten like them. The Q recursion is relative (Q_used plus an excess): any split of the
 innovations' excess between R and Q that makes them consistent is a fixed point of both, as
@@ -27,9 +31,10 @@ matrices, R = E R0 E, Q = D Q0 D, S = D S0 E (E, D diagonal; the parameter state
 are 1): the correlations, and the positive semi-definiteness of [[Q, S], [S^T, R]], are kept.
 A sample adds nothing (and forgets nothing) while the filter is unusable: a reset, a divergence
 and the monitor's window after it, a physically impossible state, or an input the guard
-replaced. The prior state and covariance the filter had at each sample are recomputed with its
-own propagation (``compiled._propagation``) from the previous posterior: the filter's output
-does not carry them.
+replaced. A divergence puts every estimate below its configured value back to it
+(``recovered``). The prior state and covariance the filter had at each sample are recomputed
+with its own propagation (``compiled._propagation``) from the previous posterior: the filter's
+output does not carry them.
 """
 from __future__ import annotations
 
@@ -116,6 +121,8 @@ class NoiseAdapter:
         # R's prior is forgotten like data; Q's stays, with the weight of a full memory (see the module)
         self.num = np.r_[self.r0 * w0, np.zeros(nq)]
         self.den = np.r_[np.full(m, w0), np.zeros(nq)]
+        # the running mean of each sensor's (R/S)^2, started at 1 (S = R) with the prior's weight
+        self.share = np.r_[np.full(m, w0), np.full(m, w0)]
         self.keep_num = np.r_[np.zeros(m), self.qd0 * wq]
         self.keep_den = np.r_[np.zeros(m), np.full(nq, wq)]
         self.r_scale = np.ones(len(self.r0))
@@ -128,11 +135,21 @@ class NoiseAdapter:
         """Samples to the next update of the filter's matrices."""
         return self.W - self._n
 
-    def recovered(self, hold_samples: int) -> None:
+    def recovered(self, hold_samples: int) -> NoiseMatrices:
         """The filter was re-initialised: nothing before it is a prior, and the next
-        ``hold_samples`` add nothing (the monitor's window to judge it again)."""
+        ``hold_samples`` add nothing (the monitor's window to judge it again). A diverged filter
+        was overconfident, so every variance estimated below its configured value goes back to it
+        (those above are kept: a configured matrix that was too small is what adaptation is for);
+        returns the matrices to run with from now on."""
         self._last = None
         self._hold_left = int(hold_samples)
+        configured = np.r_[self.r0, self.qd0]
+        est = (self.keep_num + self.num) / (self.keep_den + self.den)
+        low = est < configured
+        self.num[low] = configured[low] * (self.keep_den[low] + self.den[low]) - self.keep_num[low]
+        self.r_scale = np.maximum(self.r_scale, 1.0)
+        self.q_scale = np.maximum(self.q_scale, 1.0)
+        return self.matrices()
 
     def observe(self, s: BlockStatistics, C: np.ndarray, I: np.ndarray) -> NoiseMatrices | None:
         """The next N <= ``span()`` samples, run with the filter's packed constants ``C``, ``I``
@@ -153,7 +170,7 @@ class NoiseAdapter:
         at_bound = _accumulate(s.chi, s.P, s.Y, s.used, s.innovation, s.innovation_var, s.nis, s.dof, s.U[:, 0],
                                s.U[:, 1], hold, s.fresh, *last, have, self.r0 * self.r_scale,
                                self.qd0 * self.q_scale, self.b, self.c1, self.c_nis, self.num, self.den,
-                               self.keep_num, self.keep_den, lo, hi, free, C, I)
+                               self.keep_num, self.keep_den, self.share, lo, hi, free, C, I)
         self.bound_samples += at_bound
         self.samples += N
         self.held_samples += int(hold.sum())
@@ -190,8 +207,8 @@ class NoiseAdapter:
 
 @njit(cache=True)
 def _accumulate(chi, P, Y, used, innov, S_diag, nis, dof, steer, w, hold, fresh, prev_chi, prev_P, prev_y, prev_used,
-                prev_steer, prev_w, have_prev, R_diag, qd_diag, b, c1, c_nis, num, den, keep_num, keep_den, lo, hi, free,
-                C, I):
+                prev_steer, prev_w, have_prev, R_diag, qd_diag, b, c1, c_nis, num, den, keep_num, keep_den, share, lo, hi,
+                free, C, I):
     """The recursions of the module over N samples, in place on the running sums ``num``, ``den``
     (R's m entries, then the vehicle states'); ``R_diag``, ``qd_diag``: the matrices in effect.
     Returns, per entry, the samples whose estimate was held at ``lo`` or ``hi``."""
@@ -211,7 +228,10 @@ def _accumulate(chi, P, Y, used, innov, S_diag, nis, dof, steer, w, hold, fresh,
             if used[k, j] and free[j]:
                 s = S_diag[k, j]
                 x = min(innov[k, j] ** 2, c1 * s) - (s - R_diag[j])          # (H P(-) H^T)_jj = S_jj - R_jj
-                _fold(num, den, keep_num, keep_den, j, x, b, lo, hi, at_bound)
+                g = (R_diag[j] / s) ** 2                  # var(x) = 2 S^2: x's information relative to S = R
+                share[j] = b * share[j] + g
+                share[m + j] = b * share[m + j] + 1.0
+                _fold(num, den, keep_num, keep_den, j, x, g * share[m + j] / share[j], b, lo, hi, at_bound)
         if not ok_prev:
             continue
         x_prior, P_prior, _ = _propagation(prev_chi, prev_P, prev_y, prev_used, prev_steer, prev_w, steer[k], w[k],
@@ -221,17 +241,19 @@ def _accumulate(chi, P, Y, used, innov, S_diag, nis, dof, steer, w, hold, fresh,
         for i in range(nq):
             if free[m + i]:
                 d = chi[k, i] - x_prior[i]
-                x = qd_diag[i] + (wk * d * d - (P_prior[i, i] - P[k, i, i])) / (T * T)
-                _fold(num, den, keep_num, keep_den, m + i, x, b, lo, hi, at_bound)
+                dP = P_prior[i, i] - P[k, i, i]
+                x = qd_diag[i] + (wk * d * d - dP) / (T * T)
+                _fold(num, den, keep_num, keep_den, m + i, x, min(1.0, T * T * qd_diag[i] / dP) ** 2 if dP > 0.0
+                      else 1.0, b, lo, hi, at_bound)
     return at_bound
 
 
 @njit(cache=True)
-def _fold(num, den, keep_num, keep_den, i, x, b, lo, hi, at_bound):
-    """One sample x into the mean (keep_num[i] + num[i]) / (keep_den[i] + den[i]) whose num, den
-    are forgotten by b, held within [lo[i], hi[i]]."""
-    num[i] = b * num[i] + x
-    den[i] = b * den[i] + 1.0
+def _fold(num, den, keep_num, keep_den, i, x, weight, b, lo, hi, at_bound):
+    """One sample x with ``weight`` into the mean (keep_num[i] + num[i]) / (keep_den[i] + den[i])
+    whose num, den are forgotten by b, held within [lo[i], hi[i]]."""
+    num[i] = b * num[i] + weight * x
+    den[i] = b * den[i] + weight
     d = keep_den[i] + den[i]
     if keep_num[i] + num[i] < lo[i] * d:
         num[i] = lo[i] * d - keep_num[i]
