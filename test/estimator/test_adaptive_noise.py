@@ -88,12 +88,11 @@ def test_nis_moves_into_its_band_with_adaptation_only(case):
 
 
 def test_q_stays_at_the_true_intensity(case):
-    # Q0 is the truth here: u, v, p, r stay within 10 % (measured: 1-2 %). The roll angle's is
-    # not claimed: at k = 3 it ends 2.0x (0.85x at k = 1/3), taken in the first seconds while R was
-    # 3x too small and held by its persistent prior (see the module)
+    # Q0 is the truth here: every state's stays within 10 % (measured: 1-3 %). The roll angle's
+    # ended 2.0x at k = 3 while every sample weighed the same: taken in the first seconds, while
+    # R was 3x too small, and held by its persistent prior (see the module)
     _, (est, _), _ = case
-    assert np.all(np.abs(est.adapter.q_scale[:4] - 1) < 0.1), est.adapter.q_scale
-    assert est.adapter.q_scale[4] < est.adapter.o.ceiling
+    assert np.all(np.abs(est.adapter.q_scale - 1) < 0.1), est.adapter.q_scale
 
 
 def test_an_outlier_burst_and_a_step_fault_stay_bounded():
