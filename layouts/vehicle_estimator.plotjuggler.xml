@@ -14,6 +14,7 @@
         <range left="0" right="1" top="1" bottom="0"/>
         <limitY/>
         <curve name="/estimator/parameters/parameters[0]/value" color="#1f77b4"/>
+        <curve name="/estimator/parameters/smoothed/parameters[0]/value" color="#9467bd"/>
         <curve name="h -2 sigma (clipped)" color="#9ecae1"/>
         <curve name="h +2 sigma (clipped)" color="#9ecae1"/>
         <curve name="/estimator/parameters/parameters[0]/lower" color="#555555"/>
@@ -34,6 +35,7 @@
         <range left="0" right="1" top="1" bottom="0"/>
         <limitY/>
         <curve name="/estimator/parameters/parameters[1]/value" color="#1f77b4"/>
+        <curve name="/estimator/parameters/smoothed/parameters[1]/value" color="#9467bd"/>
         <curve name="b -2 sigma (clipped)" color="#9ecae1"/>
         <curve name="b +2 sigma (clipped)" color="#9ecae1"/>
         <curve name="/estimator/parameters/parameters[1]/lower" color="#555555"/>
@@ -60,6 +62,7 @@
         <range left="0" right="1" top="1" bottom="0"/>
         <limitY/>
         <curve name="/estimator/state/u" color="#1f77b4"/>
+        <curve name="/estimator/state/smoothed/u" color="#9467bd"/>
         <curve name="/vehicle/ground_truth/u" color="#d62728"/>
        </plot>
       </DockArea>
@@ -68,6 +71,7 @@
         <range left="0" right="1" top="1" bottom="0"/>
         <limitY/>
         <curve name="/estimator/state/v" color="#1f77b4"/>
+        <curve name="/estimator/state/smoothed/v" color="#9467bd"/>
         <curve name="/vehicle/ground_truth/v" color="#d62728"/>
        </plot>
       </DockArea>
@@ -76,6 +80,7 @@
         <range left="0" right="1" top="1" bottom="0"/>
         <limitY/>
         <curve name="/estimator/state/r" color="#1f77b4"/>
+        <curve name="/estimator/state/smoothed/r" color="#9467bd"/>
         <curve name="/vehicle/ground_truth/r" color="#d62728"/>
        </plot>
       </DockArea>
@@ -86,6 +91,7 @@
         <range left="0" right="1" top="1" bottom="0"/>
         <limitY/>
         <curve name="/estimator/state/sideslip" color="#1f77b4"/>
+        <curve name="/estimator/state/smoothed/sideslip" color="#9467bd"/>
         <curve name="/vehicle/ground_truth/sideslip" color="#d62728"/>
        </plot>
       </DockArea>
@@ -94,6 +100,7 @@
         <range left="0" right="1" top="1" bottom="0"/>
         <limitY/>
         <curve name="/estimator/state/roll" color="#1f77b4"/>
+        <curve name="/estimator/state/smoothed/roll" color="#9467bd"/>
         <curve name="/vehicle/ground_truth/roll" color="#d62728"/>
        </plot>
       </DockArea>
@@ -102,6 +109,7 @@
         <range left="0" right="1" top="1" bottom="0"/>
         <limitY/>
         <curve name="/estimator/state/p" color="#1f77b4"/>
+        <curve name="/estimator/state/smoothed/p" color="#9467bd"/>
         <curve name="/vehicle/ground_truth/p" color="#d62728"/>
        </plot>
       </DockArea>

@@ -19,7 +19,7 @@ PLOTJUGGLER = REPO / 'layouts' / 'vehicle_estimator.plotjuggler.xml'
 CFG = est_config.load(REPO / 'config' / 'estimator.yaml')
 PARAMS = list(CFG.adapted_names)          # the order of /estimator/parameters.parameters
 SENSORS = list(CFG.sensors.names)         # the order of /estimator/innovations.sensors
-TOPICS = dict(itf.MESSAGE_TYPES)
+TOPICS = dict(itf.MESSAGE_TYPES) | itf.SMOOTHED_TYPES      # the smoothed ones: replay --smooth's bag
 # fields of the diagnostics the EKF node publishes (its DiagnosticStatus name and hardware_id)
 EKF_NODE = (REPO / 'src/vehicle_estimator/vehicle_estimator/nodes/ekf_node.py').read_text()
 
