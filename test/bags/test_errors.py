@@ -410,12 +410,14 @@ def test_a_signal_ends_the_run_with_128_plus_its_number_and_nothing_written(
         return write(self, *a, **k)
     monkeypatch.setattr(rp._Table, 'add', add)
     out = tmp_path / 'o'
+    # what the handlers were (a process started in the background by a shell has SIGINT ignored)
+    before = {s: signal.getsignal(s) for s in (signal.SIGINT, signal.SIGTERM)}
     rc = main(['replay', str(test_bag), '--config', 'config/estimator.yaml', '--noise', str(noise_file), '--out',
                str(out), '--no-plots', '--quiet'])
     assert rc == 128 + sig, capsys.readouterr()
     assert 'interrupted by ' + signame in capsys.readouterr().err
     assert not out.exists() or not list(out.iterdir())
-    assert signal.getsignal(signal.SIGINT) is signal.default_int_handler    # handlers restored
+    assert {s: signal.getsignal(s) for s in before} == before                # handlers restored
 
 
 # -- fuzzing -----------------------------------------------------------------------------------
