@@ -4,6 +4,7 @@ of hand-wheel angle, 50 Hz wheel speeds in rad/s with a dropout bridged by the v
 replayed through config/mapping_example.yaml with the documented timing rules."""
 from __future__ import annotations
 
+import dataclasses
 import importlib.util
 
 import numpy as np
@@ -126,3 +127,39 @@ def test_foreign_types_read_and_decode_as_rosbags_does(vendor):
     """Types known only from the bag's embedded definitions, decoded field by field as rosbags does."""
     types = assert_reader_matches_rosbags(vendor[1])
     assert {'sensor_msgs/msg/Imu', 'vendor_msgs/msg/SteeringReport'} <= types
+
+
+def test_front_wheels_that_disagree_are_a_locked_or_spinning_wheel():
+    from vehicle_estimator import interface as itf
+    # a turn's r t_f (1.2 m/s at 20 m/s) is not; a locked wheel, and 30 % apart at speed, are
+    fl = np.array([20.0, 14.0, 25.0, 30.0, np.nan, 2.0, 0.0])
+    fr = np.array([21.2, 0.0, 19.0, 20.0, 0.0, 4.5, 3.5])
+    assert itf.front_wheels_disagree(fl, fr).tolist() == [False, True, False, True, False, False, True]
+
+
+def test_a_locked_front_wheel_is_counted_and_warned_about(vendor, vendor_config, vendor_replay, noise_file, mapping,
+                                                          tmp_path):
+    sim, _, _ = vendor
+    from vehicle_estimator import interface as itf
+    assert vendor_replay.summary['steps']['front_wheels_disagree'] == 0
+    assert not any('front wheel' in w for w in vendor_replay.summary['warnings'])
+    fl = np.array(sim.sensors['wheel_speed_fl'], dtype=float)
+    fl[(sim.t >= 2.2) & (sim.t < 2.6)] = 0.0              # the front-left wheel locks for 0.4 s
+    locked = dataclasses.replace(sim, sensors={**sim.sensors, 'wheel_speed_fl': fl})
+    raw = write_vendor_bag(locked, tmp_path / 'log', mapping)
+    out = bags.replay(tmp_path / 'log', vendor_config, tmp_path / 'out', mapping=MAPPING_EXAMPLE, noise=noise_file,
+                      plots=False, csv=False)
+    # what the timing rules give: the newest wheel report at or before each step (all within the timeout here)
+    stamps = np.asarray(out.table['stamp_ns'])
+
+    def held(series):
+        times = np.array(sorted(series))
+        i = np.searchsorted(times, stamps, side='right') - 1
+        vals = np.array([series[t] for t in times[np.maximum(i, 0)]])
+        return np.where((i >= 0) & (stamps - times[np.maximum(i, 0)] <= 500_000_000), vals, np.nan)
+    expected = itf.front_wheels_disagree(mapping.w.front_left.scale * held(raw['fl']),
+                                         mapping.w.front_right.scale * held(raw['fr']))
+    assert 15 <= expected.sum() <= 25                      # 0.4 s at 50 Hz
+    assert out.summary['steps']['front_wheels_disagree'] == int(expected.sum())
+    assert any('front wheel speeds disagreed' in w and f'at {int(expected.sum())} step' in w
+               for w in out.summary['warnings']), out.summary['warnings']

@@ -110,6 +110,21 @@ def front_wheel_speed(front_left: float, front_right: float) -> float:
     return sum(vals) / len(vals) if vals else math.nan
 
 
+#: Front wheel speeds further apart than max(speed, fraction x the faster) are not the same axle
+#: rolling through a turn (r t_f, below 1.5 m/s at 1 g for a passenger car) but a wheel that
+#: locks or spins: w, their mean, is then not the axle's speed that the model's slip assumes.
+WHEELS_DISAGREE_SPEED = 3.0          # m/s
+WHEELS_DISAGREE_FRACTION = 0.3
+
+
+def front_wheels_disagree(front_left: Any, front_right: Any) -> Any:
+    """Element-wise: the two front wheel speeds (m/s) are both finite and disagree (see above)."""
+    fl, fr = np.asarray(front_left, dtype=float), np.asarray(front_right, dtype=float)
+    with np.errstate(invalid='ignore'):
+        limit = np.maximum(WHEELS_DISAGREE_SPEED, WHEELS_DISAGREE_FRACTION * np.maximum(np.abs(fl), np.abs(fr)))
+        return np.abs(fl - fr) > limit
+
+
 # -- inputs -----------------------------------------------------------------------------------
 _UNUSED = [-1.0] + [0.0] * 8        # sensor_msgs/Imu: covariance[0] = -1 marks a field as absent
 _ZERO9 = [0.0] * 9

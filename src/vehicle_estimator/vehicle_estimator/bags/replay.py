@@ -442,7 +442,7 @@ def _adaptation(estimators: list[Estimator]) -> dict[str, dict[str, Any]]:
 
 def _topic_warnings(counts: dict[str, int], tl: StreamTimeline) -> list[str]:
     """A mapped topic without messages, or most of whose stamps were dropped (equal, out of
-    order, going back)."""
+    order, going back); front wheels that disagree (``interface.front_wheels_disagree``)."""
     out = []
     for t, n in sorted(counts.items()):
         st = tl.order_stats.get(t)
@@ -452,6 +452,11 @@ def _topic_warnings(counts: dict[str, int], tl: StreamTimeline) -> list[str]:
         elif dropped > MISSING_SHARE * n:
             out.append(f'{t}: {dropped} of its {n} messages dropped for their stamps (equal to or before the '
                        f'previous one): check the stamps (time.source in the mapping)')
+    split = sum(s.wheels_disagree for s in tl.segments)
+    if split:
+        out.append(f'the front wheel speeds disagreed by more than max({itf.WHEELS_DISAGREE_SPEED:g} m/s, '
+                   f'{100 * itf.WHEELS_DISAGREE_FRACTION:.0f} %) at {split} step(s) (a locked or spinning wheel): w, '
+                   f'their mean, is not the axle\'s speed there, and the model\'s longitudinal slip is wrong')
     return out
 
 
@@ -904,6 +909,7 @@ def _summary(bag_path, config, bm, plan: ChannelPlan, read, tl: StreamTimeline, 
         'topics': topics,
         'steps': {'estimated': int(steps), 'skipped_no_input': int(sum(s.skipped for s in segs)),
                   'decimated': int(sum(s.decimated for s in segs)), 'segments': len(segs),
+                  'front_wheels_disagree': int(sum(s.wheels_disagree for s in segs)),
                   'first_stamp_ns': with_steps[0].first if steps else None,
                   'last_stamp_ns': with_steps[-1].last if steps else None, 'duration_s': round(duration, 6)},
         'filter_events': events,

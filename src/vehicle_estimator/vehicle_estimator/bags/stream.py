@@ -26,6 +26,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from ..interface import front_wheels_disagree
 from .timeline import STEP_TOLERANCE, OrderStats, front_wheels, hold_index, order_rule, pick, window_index
 
 INF = np.iinfo(np.int64).max
@@ -50,6 +51,7 @@ class SegmentStats:
     first: int | None = None               # first and last step with fresh inputs (ns)
     last: int | None = None
     all_steps: int = 0                     # every step, skipped ones included
+    wheels_disagree: int = 0               # steps whose front wheels disagree (interface.front_wheels_disagree)
     diffs: dict[int, int] = field(default_factory=dict)    # step spacing (ns) -> how often
 
     def median_period_ns(self) -> float:
@@ -278,13 +280,16 @@ class StreamTimeline:
                 vals[name] = pick(cv[name], index[rule])
             piece.drop_before(int(steps[-1]))
         steer = vals.get('steer', np.full(K, np.nan))
+        split = np.zeros(K, bool)
         if 'w.direct' in vals:
             w = vals['w.direct']
         else:
-            w = front_wheels(vals.get('w.front_left', np.full(K, np.nan)), vals.get('w.front_right', np.full(K, np.nan)))
+            fl, fr = (vals.get(f'w.{k}', np.full(K, np.nan)) for k in ('front_left', 'front_right'))
+            w, split = front_wheels(fl, fr), front_wheels_disagree(fl, fr)
         if 'w.fallback' in vals:
             w = np.where(np.isfinite(w), w, vals['w.fallback'])
         good = np.isfinite(steer) & np.isfinite(w)
+        seg.wheels_disagree += int(np.count_nonzero(split & good))
         vals['input.steer'] = steer
         vals['input.w'] = w
         d = np.diff(steps) if self.last_step is None else np.diff(steps, prepend=self.last_step)
@@ -448,6 +453,7 @@ class LiveTimeline(StreamTimeline):
         seg = self.segments[-1]
         c = self.closed
         c.steps, c.skipped, c.decimated = c.steps + seg.steps, c.skipped + seg.skipped, c.decimated + seg.decimated
+        c.wheels_disagree += seg.wheels_disagree
         del self.segments[:-1]
         del self.warnings[:-10]
         for tp in self.topics.values():
@@ -466,9 +472,11 @@ class LiveTimeline(StreamTimeline):
         """Steps, skipped steps and decimated messages of every segment so far."""
         c, cur = self.closed, (self.segments[-1] if self.segments and self.segments[-1].index == self.seg else None)
         if cur is None:
-            return SegmentStats(-1, c.steps, c.skipped, c.decimated + self.decimated.get(self.seg, 0))
+            return SegmentStats(-1, c.steps, c.skipped, c.decimated + self.decimated.get(self.seg, 0),
+                                wheels_disagree=c.wheels_disagree)
         return SegmentStats(-1, c.steps + cur.steps, c.skipped + cur.skipped,
-                            c.decimated + self.decimated.get(self.seg, 0))
+                            c.decimated + self.decimated.get(self.seg, 0),
+                            wheels_disagree=c.wheels_disagree + cur.wheels_disagree)
 
     def step_period(self) -> float:
         """Median spacing (s) of the last steps released, NaN before two."""

@@ -583,6 +583,7 @@ class EkfNode(Node):
             'samples_dropped': st.skipped,
             'samples_incomplete': self.incomplete,
             'samples_held_no_input': st.skipped,
+            'samples_front_wheels_disagree': st.wheels_disagree,
             'samples_missed_stamp_gaps': self.missed_samples,
             'step_topic': tl.step_topic,
             'step_period_ms': f'{tl.step_period() * 1e3:.2f}',
