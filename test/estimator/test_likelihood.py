@@ -73,12 +73,19 @@ def test_bad_parameter_names_are_refused(short):
         Likelihood(_config(('h',)), nm, segs, ('h', 'h'))
 
 
+#: 64 noise seeds (EXACT_SEEDS and 48 more): one fit's 1 sigma of h is 17 % of it, so the mean of
+#: 16 (4.4 %) cannot resolve 5 %, the mean of 64 (2.2 %) can. Measured: over EXACT_SEEDS alone h
+#: came out -7.4 %, over all 64 -3.1 % (standard error 2.4 %).
+ML_SEEDS = tuple(range(EXACT_SEEDS[0], EXACT_SEEDS[0] + 64))
+
+
 @pytest.fixture(scope='module')
 def fits_60s():
-    # the counterpart of test_exact_model's adaptive-EKF figure: 60 s, the same 16 noise seeds,
-    # C_alpha_f, C_alpha_r, h and b fitted together from 20 % off
+    # the counterpart of test_exact_model's adaptive-EKF figure: 60 s of the same scenario,
+    # C_alpha_f, C_alpha_r, h and b fitted together from 20 % off, over ML_SEEDS
+    assert set(EXACT_SEEDS) <= set(ML_SEEDS)
     names = tuple(TRUTH)
-    nm, segs = _data(60.0, EXACT_SEEDS)
+    nm, segs = _data(60.0, ML_SEEDS)
     fits = [fit(Likelihood(_config(names), nm, [s], names), slice_points=0) for s in segs]
     values, std = np.array([f.values for f in fits]), np.array([f.std for f in fits])
     return names, values.mean(axis=0) / np.array([TRUTH[n] for n in names]) - 1.0, values, std
@@ -93,9 +100,6 @@ def test_ml_fit_recovers_b_and_the_cornering_stiffnesses_within_5_percent_from_6
 
 
 @pytest.mark.slow
-@pytest.mark.xfail(reason='measured (16 seeds x 60 s, 4 parameters): mean h -7.4 %; one fit\'s 1 sigma of h is 18 % '
-                          '(4.4 % for the mean of 16), so 5 % is not resolved by this data; C_alpha_f -0.7 %, '
-                          'C_alpha_r -0.7 %, b +0.8 %', strict=False)
 def test_ml_fit_recovers_h_within_5_percent_from_60_s(fits_60s):
     names, err, _, _ = fits_60s
     assert abs(err[names.index('h')]) <= 0.05, err
@@ -104,7 +108,7 @@ def test_ml_fit_recovers_h_within_5_percent_from_60_s(fits_60s):
 @pytest.mark.slow
 def test_the_hessian_sigma_is_not_overconfident(fits_60s):
     # the spread of the fits over the seeds is at most 1.5 x the Hessian's mean 1 sigma
-    # (measured: h 1.00, b 0.85, C_alpha_f 0.85, C_alpha_r 0.64: conservative for C_alpha_r)
+    # (measured over 64 seeds: h 1.09, b 0.89, C_alpha_f 0.87, C_alpha_r 0.96)
     names, _, values, std = fits_60s
     ratio = values.std(axis=0) / std.mean(axis=0)
     assert np.all(ratio < 1.5), dict(zip(names, ratio))
