@@ -8,6 +8,7 @@ from vehicle_estimator import bags
 from vehicle_estimator import config as cfgmod
 from vehicle_estimator import interface as itf
 from vehicle_estimator.bags import cdr
+from vehicle_estimator.bags.fit import run as run_fit
 from vehicle_estimator.cli import main
 
 from .helpers import assert_reader_matches_rosbags, config_dict
@@ -105,12 +106,18 @@ def test_the_estimates_bag_holds_the_smoothed_topics(replays):
         np.testing.assert_array_equal([lt for topic, lt in seen if topic == t], msgs[t].log_times)
 
 
-def test_fit_writes_a_configuration_the_replay_loads(bag, noise_file, tmp_path, capsys):
+def _fit_config(tmp_path, noise_file):
+    """The test configuration started at b = 1.3 m (Table 1: 1.1 m)."""
     raw = config_dict()
     raw['vehicle'] = {**raw.get('vehicle', {}), 'b': 1.3}
     raw['noise'] = {'file': str(noise_file)}
     cfg = tmp_path / 'config.yaml'
     cfg.write_text(yaml.safe_dump(raw))
+    return cfg
+
+
+def test_fit_writes_a_configuration_the_replay_loads(bag, noise_file, tmp_path, capsys):
+    cfg = _fit_config(tmp_path, noise_file)
     out = tmp_path / 'fit'
     rc = main(['fit', str(bag), '--config', str(cfg), '--parameters', 'b', '--out', str(out)])
     said = capsys.readouterr().out
@@ -127,3 +134,19 @@ def test_fit_writes_a_configuration_the_replay_loads(bag, noise_file, tmp_path, 
     assert main(['fit', str(bag), '--config', str(cfg), '--parameters', 'wheelbase', '--out',
                  str(tmp_path / 'f2')]) == 2
     assert 'valid names' in capsys.readouterr().err
+
+
+def test_a_fit_over_several_logs_adds_their_likelihoods(bag, noise_file, tmp_path, capsys):
+    # the same log twice: the same optimum, the likelihood and the Hessian doubled, so the 1 sigma
+    # shrinks by sqrt(2) (to the optimizer's tolerance: it stops within a fraction of a sigma)
+    cfg = _fit_config(tmp_path, noise_file)
+    one, _ = run_fit(bag, cfg, ['b'], tmp_path / 'one', slice_points=0)
+    two, _ = run_fit([bag, bag], cfg, ['b'], tmp_path / 'two', slice_points=0)
+    assert two.steps == 2 * one.steps
+    assert two.nll == pytest.approx(2 * one.nll, rel=1e-6, abs=1e-3)
+    assert abs(two.values[0] - one.values[0]) < 0.05 * one.std[0], (one.values, two.values, one.std)
+    assert two.std[0] / one.std[0] == pytest.approx(1 / np.sqrt(2), rel=0.02)
+    assert yaml.safe_load((tmp_path / 'two' / 'fit.yaml').read_text())['logs'] == [str(bag), str(bag)]
+    assert main(['fit', str(bag), str(bag), '--config', str(cfg), '--parameters', 'b', '--out',
+                 str(tmp_path / 'cli')]) == 0
+    assert 'over {} steps'.format(two.steps) in capsys.readouterr().out

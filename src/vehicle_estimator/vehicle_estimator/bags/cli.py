@@ -146,7 +146,7 @@ def cmd_replay(args: argparse.Namespace) -> int:
 def cmd_fit(args: argparse.Namespace) -> int:
     from .fit import run as fit
     from .. import config as cfg
-    result, paths = fit(args.log, cfg.resolve_path(args.config), _names(args.parameters), args.out,
+    result, paths = fit(list(args.log), cfg.resolve_path(args.config), _names(args.parameters), args.out,
                         mapping=args.mapping, overwrite=args.force)
     for name, v, s, s0 in zip(result.names, result.values, result.std, result.start):
         print(f'{name:>10s} = {v:.6g} ± {s:.3g} (1σ, {100 * s / abs(v):.1f} %; started at {s0:.6g})')
@@ -241,9 +241,9 @@ def add_commands(sub: argparse._SubParsersAction) -> None:
 
 
 def _add_fit(sub: argparse._SubParsersAction) -> None:
-    f = sub.add_parser('fit', help='maximum-likelihood fit of vehicle parameters over a whole log (the non-adaptive '
+    f = sub.add_parser('fit', help='maximum-likelihood fit of vehicle parameters over whole logs (the non-adaptive '
                                    'filter\'s innovations); writes fit.yaml, fitted_config.yaml, profiles.png')
-    f.add_argument('log')
+    f.add_argument('log', nargs='+', help='one log, or several of the same car (fitted together)')
     f.add_argument('--config', required=True, help='estimator configuration; its vehicle values are the start')
     f.add_argument('--mapping', default=None, help='mapping file (default: the suite\'s own topics)')
     f.add_argument('--parameters', required=True, help='parameters to fit, e.g. C_alpha_f,C_alpha_r,h,b')

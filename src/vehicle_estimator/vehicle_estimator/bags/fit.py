@@ -1,6 +1,8 @@
-"""``vehicle-estimator fit``: the maximum-likelihood parameter fit over a whole log (issue 23).
+"""``vehicle-estimator fit``: the maximum-likelihood parameter fit over whole logs (issue 23).
 
-The log is read once through the replay itself (its mapping, timeline and segments: ``replay``
+One log, or several of the same car (the parameters that best explain all of them: their
+innovation likelihoods add, each log's filter starting afresh). Each log is read once through
+the replay itself (its mapping, timeline and segments: ``replay``
 with the configuration's filter, parameters not adapted), which gives every step's readings and
 inputs; the fit (``identification.likelihood``) then runs the fast block filter over those arrays
 for every parameter set it tries. Outputs in ``--out``, all or nothing (a staging folder moved
@@ -47,21 +49,27 @@ def segments(log: str | os.PathLike, config: cfgmod.EstimatorConfig, mapping: An
     return [Segment(Y[seg == k], tab['steer'][seg == k], tab['w'][seg == k]) for k in np.unique(seg)]
 
 
-def run(log: str | os.PathLike, config_path: str | os.PathLike, parameters: Sequence[str], out: str | os.PathLike,
-        mapping: Any = None, overwrite: bool = False, slice_points: int = 9) -> tuple[FitResult, dict[str, Path]]:
-    """The fit of ``parameters`` over ``log``; the outputs written under ``out``."""
+def run(logs: str | os.PathLike | Sequence[str | os.PathLike], config_path: str | os.PathLike,
+        parameters: Sequence[str], out: str | os.PathLike, mapping: Any = None, overwrite: bool = False,
+        slice_points: int = 9) -> tuple[FitResult, dict[str, Path]]:
+    """The fit of ``parameters`` over ``logs`` (one or several, with the same mapping); the
+    outputs written under ``out``."""
+    logs = [logs] if isinstance(logs, (str, os.PathLike)) else list(logs)
+    if not logs:
+        raise FitError('no log to fit to')
     config = cfgmod.load(config_path)
     nonadaptive = _without(config, parameters)
     out = Path(out)
     stage = _prepare_out(out, overwrite)
     try:
         with tempfile.TemporaryDirectory(prefix='read-', dir=stage) as work:
-            data = segments(log, nonadaptive, mapping, Path(work) / 'replay')
+            data = [s for i, log in enumerate(logs)
+                    for s in segments(log, nonadaptive, mapping, Path(work) / f'replay{i}')]
         try:
             result = fit(Likelihood(nonadaptive, nonadaptive.load_noise(), data, parameters), slice_points)
         except IdentificationError as exc:
             raise FitError(str(exc)) from None
-        report = {'log': str(log), 'config': str(config_path), **result.as_dict()}
+        report = {'logs': [str(log) for log in logs], 'config': str(config_path), **result.as_dict()}
         _write_yaml(stage / 'fit.yaml', report)
         _write_yaml(stage / 'fitted_config.yaml', fitted_config(config, Path(config_path), result))
         cfgmod.load(stage / 'fitted_config.yaml')            # what the node and the replay will load
@@ -103,8 +111,9 @@ def plot_profiles(result: FitResult, path: Path) -> Path:
     fig, axes = plt.subplots(1, n, figsize=(3.2 * n, 3.0), squeeze=False)
     H = np.linalg.pinv(result.covariance)
     for i, (ax, name) in enumerate(zip(axes[0], result.names)):
-        grid, dj = result.slices.get(name, (np.array([result.values[i]]), np.zeros(1)))
-        fine = np.linspace(grid.min(), grid.max(), 101)
+        grid, dj = result.slices.get(name, (np.empty(0), np.empty(0)))
+        v, s = result.values[i], result.std[i]      # no slices (slice_points 0): the parabola over 3 sigma
+        fine = np.linspace(*((grid.min(), grid.max()) if grid.size else (v - 3 * s, v + 3 * s)), 101)
         ax.plot(fine, 0.5 * H[i, i] * (fine - result.values[i]) ** 2, 'C0--', lw=0.8, label='Hessian')
         ax.plot(grid, dj, 'ko', ms=3, label='J - J_min')
         for level in (0.5, 2.0):
