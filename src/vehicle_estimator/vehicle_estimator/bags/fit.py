@@ -2,11 +2,11 @@
 
 One log, or several of the same car (the parameters that best explain all of them: their
 innovation likelihoods add, each log's filter starting afresh). Each log is read once through
-the replay itself (its mapping, timeline and segments: ``replay``
-with the configuration's filter, parameters not adapted), which gives every step's readings and
-inputs; the fit (``identification.likelihood``) then runs the fast block filter over those arrays
-for every parameter set it tries. Outputs in ``--out``, all or nothing (a staging folder moved
-into place when complete, as the replay's):
+the replay itself (its mapping, timeline and segments: ``replay`` with the configuration's
+filter, parameters not adapted), which gives every step's readings and inputs; the fit
+(``identification.likelihood``) then runs the fast block filter over those arrays for every
+parameter set it tries. Outputs in ``--out``, all or nothing (a staging folder moved into place
+when complete, as the replay's):
 
 * ``fit.yaml``: the fitted values with their 1 sigma (Hessian), correlations, the likelihood at
   the start and at the optimum, the identifiability verdict;
