@@ -78,7 +78,7 @@ def smoother_table(vehicles, sensor_sets, work) -> list[str]:
              '|---|---|---|---|---|---|---|---|---|---|']
     for vn in vehicles:
         for s in sensor_sets:
-            v, noise = acc.VEHICLES[vn], Path(work) / vn / f'noise_{s}_truth.yaml'
+            v, noise = acc.find_vehicle(vn), Path(work) / vn / f'noise_{s}_truth.yaml'
             adapted = acc.adapt_stiffness(v, s, noise, Path(work))
             r = acc.smoother_and_fit(v, s, noise, Path(work))
             cells = []
@@ -122,7 +122,7 @@ def main(argv=None) -> None:
         if args.smoother:
             for vn in args.vehicles:
                 for s in args.sensors:
-                    acc.design_noise(acc.VEHICLES[vn], s, Path(work))
+                    acc.design_noise(acc.find_vehicle(vn), s, Path(work))
             rows, body = [], smoother_table(args.vehicles, args.sensors, work)
         else:
             rows = acc.suite(args.vehicles, args.scenarios, args.sensors, work, adaptive=not args.no_adaptive)

@@ -38,7 +38,8 @@
 
     # Timing: the replay's rules. Steps on the step topic (the first sensor's, or the mapping's
     # time.step_on), at most one per filter period T; each channel gives its newest sample since
-    # the previous step, steer and wheel speed their newest (held for input_timeout).
+    # the previous step, steer and wheel speed the line between their samples around the step
+    # (a mapping's time.inputs: hold: their newest; held for input_timeout).
     sync_timeout: 0.1             # s receive time a step waits for a topic without a message at or
                                   # after it; then it goes without it (counted in sync_timeouts)
     max_pending_samples: 500      # samples a topic keeps while no step uses them

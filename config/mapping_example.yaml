@@ -31,6 +31,9 @@ time:
   time_jump: 1.0             # s; a topic's stamps going back by this much start a new segment (a looped
                              # or restarted recording): the filter restarts. Smaller steps back and equal
                              # stamps are dropped and counted.
+  inputs: interpolate        # steer and wheel speeds at a step: on the line between the samples before
+                             # and after it (a 20 Hz steering report held would be 25 ms late on
+                             # average); hold: the newest sample at or before the step
 
 # One entry per sensor of the estimator configuration (names as there). Entries for sensors the
 # configuration does not use are ignored, so one mapping serves several sensor sets.

@@ -159,8 +159,10 @@ def write_vendor_bag(sim, path, mapping, latency_ns=2_000_000, wheel_gap=(1.0, 2
 
 def vendor_expectation(sim, mapping, raw, cfg, T_filter=0.02, input_timeout=0.5):
     """What the documented timing rules give for the vendor log, computed by hand: steps at
-    every second IMU message; IMU values at the step; steering and wheels held (newest at or
-    before the step, stale after input_timeout); w = mean of the front wheels, else odometry."""
+    every second IMU message; IMU values at the step; steering and wheels interpolated between
+    the newest sample at or before the step and the next one (held when there is none or it is
+    more than input_timeout later; stale after input_timeout); w = mean of the front wheels,
+    else odometry."""
     stride = int(round(T_filter / sim.T))
     ks = np.arange(0, sim.N, stride)
     stamps = np.array([int(round(k * sim.T * 1e9)) for k in ks])
@@ -169,18 +171,28 @@ def vendor_expectation(sim, mapping, raw, cfg, T_filter=0.02, input_timeout=0.5)
     Y = np.column_stack([np.asarray(sim.sensors[field[n]])[ks] for n in names])
     tout = int(round(input_timeout * 1e9))
 
-    def held(series, t):
-        times = [x for x in series if x <= t]
-        if not times:
+    def at(series, src, t):
+        times = sorted(series)
+        before = [x for x in times if x <= t]
+        if not before:
             return math.nan
-        last = max(times)
-        return series[last] if t - last <= tout else math.nan
+        last = before[-1]
+        if t - last > tout:
+            return math.nan
+        v0 = src.sign * (src.scale * series[last] + src.offset)
+        later = [x for x in times if x > last]
+        if not later or later[0] - last > tout or t == last:
+            return v0
+        v1 = src.sign * (src.scale * series[later[0]] + src.offset)
+        if not (math.isfinite(v0) and math.isfinite(v1)):
+            return v0
+        return v0 + (t - last) / (later[0] - last) * (v1 - v0)
 
     st_s, fl_s, fr_s, fb_s = mapping.steer, mapping.w.front_left, mapping.w.front_right, mapping.w.fallback
-    steer = np.array([st_s.sign * (st_s.scale * held(raw['steer'], t) + st_s.offset) for t in stamps])
-    fl = np.array([fl_s.sign * (fl_s.scale * held(raw['fl'], t) + fl_s.offset) for t in stamps])
-    fr = np.array([fr_s.sign * (fr_s.scale * held(raw['fr'], t) + fr_s.offset) for t in stamps])
-    fb = np.array([fb_s.sign * (fb_s.scale * held(raw['odom'], t) + fb_s.offset) for t in stamps])
+    steer = np.array([at(raw['steer'], st_s, t) for t in stamps])
+    fl = np.array([at(raw['fl'], fl_s, t) for t in stamps])
+    fr = np.array([at(raw['fr'], fr_s, t) for t in stamps])
+    fb = np.array([at(raw['odom'], fb_s, t) for t in stamps])
     w = np.array([itf.front_wheel_speed(a, b) for a, b in zip(fl, fr)])
     used_fallback = ~np.isfinite(w)
     w = np.where(np.isfinite(w), w, fb)

@@ -75,12 +75,16 @@ def test_replay_through_mapping_follows_the_rate_rules(vendor, mapping, vendor_c
 
 
 def test_steering_sign_and_scale(vendor, vendor_replay, mapping):
-    """SAE hand-wheel degrees -> REP-103 road-wheel radians, held between the 20 Hz messages."""
+    """SAE hand-wheel degrees -> REP-103 road-wheel radians, interpolated between the 20 Hz
+    messages (time.inputs: interpolate)."""
     sim = vendor[0]
     t = vendor_replay.table
     k = np.round(t['stamp_ns'] / 1e9 / sim.T).astype(int)
-    held = np.asarray(sim.sensors['steer'])[(k // 5) * 5]
-    np.testing.assert_allclose(t['steer'], held, rtol=1e-6, atol=1e-9)   # float32 in the vendor message
+    steer = np.asarray(sim.sensors['steer'])
+    k0 = (k // 5) * 5
+    k1 = np.where(k0 + 5 < len(steer), k0 + 5, k0)         # the next message; none after the last
+    line = steer[k0] + np.where(k1 > k0, (k - k0) / 5, 0.0) * (steer[k1] - steer[k0])
+    np.testing.assert_allclose(t['steer'], line, rtol=1e-6, atol=1e-9)   # float32 in the vendor message
     assert mapping.steer.sign == -1.0 and mapping.w.front_left.sign == 1.0
 
 

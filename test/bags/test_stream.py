@@ -118,6 +118,48 @@ def test_streamed_timeline_equals_the_batch_timeline(seed):
         assert_same(tl, blocks, ref)
 
 
+@pytest.mark.parametrize('interpolate', [True, False])
+def test_inputs_are_interpolated_between_their_samples_or_held(interpolate):
+    """time.inputs: a 20 Hz steering ramp read at 50 Hz steps lies on the ramp (held: half a
+    period late on average); after a gap beyond the input timeout, and before a NaN sample, it is
+    held. The streamed timeline gives the same numbers."""
+    step = np.arange(0, 3000, 20) * MS
+    st = np.arange(0, 3000, 50) * MS
+    st = st[(st < 1000 * MS) | (st >= 1700 * MS)]              # a 0.7 s silence: beyond the 0.5 s timeout
+    ramp = st / 1e9 * 0.1
+    ramp[st == 2500 * MS] = np.nan
+    topics = {'imu': TopicTimes(step, np.arange(len(step))), 'steer': TopicTimes(st, np.arange(len(st))),
+              'wheels': TopicTimes(step, np.arange(len(step)))}
+    chans = {'sensor.a': ('imu', np.zeros(len(step)), 'window'), 'steer': ('steer', ramp, 'hold'),
+             'w.direct': ('wheels', np.full(len(step), 30.0), 'hold')}
+    ref = build(topics, chans, 'imu', T, 0.5, 1.0, interpolate=interpolate)
+    seg = ref.segments[0]
+    t, got = seg.stamps, seg.values['input.steer']
+    held = np.interp(t, st, np.arange(len(st))).astype(int)     # index of the newest sample at or before
+    on_line = (t < 950 * MS) | ((t >= 1700 * MS) & (t < 2450 * MS)) | (t >= 2550 * MS) & (t < 2950 * MS)
+    if interpolate:
+        np.testing.assert_allclose(got[on_line], t[on_line] / 1e9 * 0.1, rtol=1e-12, atol=1e-15)
+    else:
+        np.testing.assert_array_equal(got[on_line], ramp[held[on_line]])
+        assert np.mean(t[on_line] / 1e9 * 0.1 - got[on_line]) > 0.9 * 0.1 * 0.02    # 20 ms late on average
+    bridge = (t > 1000 * MS) & (t <= 1500 * MS)                   # held over the silence, then stale
+    np.testing.assert_array_equal(got[bridge], ramp[st == 950 * MS][0])
+    assert not np.any((t > 1500 * MS) & (t < 1700 * MS))         # skipped: no fresh steer
+    before_nan = (t > 2450 * MS) & (t < 2500 * MS)
+    np.testing.assert_array_equal(got[before_nan], ramp[st == 2450 * MS][0])
+    tl = StreamTimeline({n: (tp, r) for n, (tp, _v, r) in chans.items()}, topics, 'imu', T, 0.5, 1.0,
+                        interpolate=interpolate)
+    blocks = []
+    for a in range(0, len(step), 7):                             # in batches
+        for name, (tp, v, _r) in chans.items():
+            tt = topics[tp].stamps
+            sel = (tt >= step[a]) & (tt < (step[a + 7] if a + 7 < len(step) else np.inf))
+            tl.feed(tp, tt[sel], {name: v[sel]}, int(sel.sum()))
+        blocks += tl.advance()
+    blocks += tl.finish()
+    np.testing.assert_array_equal(np.concatenate([b.values['input.steer'] for b in blocks]), got)
+
+
 def test_streaming_releases_steps_while_reading():
     """With the bag's counts known, what is held back stays small however long the log is
     (the silent topic is complete from the start, the topic that ends early once its count is

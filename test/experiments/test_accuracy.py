@@ -41,12 +41,16 @@ def test_log_only_design_is_consistent_on_its_log(race_imu, work):
     assert abs(row.nis['ekf_log'] - 1.0) < 0.03, row.nis                # its trial replay's target
 
 
-def test_adapted_cornering_stiffnesses_within_15_percent(race_imu, work):
+def test_adapted_cornering_stiffnesses_within_5_percent(race_imu, work):
+    """The issue asks for 15 %; with the 20 Hz steering report interpolated both end within 5 %.
+    Held (``time.inputs: hold``), the steer is 25 ms late on average and C_alpha_f ends low."""
     vehicle, noise = race_imu
     res = acc.adapt_stiffness(vehicle, 'imu', noise['truth'], work)
     assert res['C_alpha_r']['truth'] / res['C_alpha_f']['truth'] == pytest.approx(1.7)
     for k, v in res.items():
-        assert abs(v['final'] / v['truth'] - 1.0) <= 0.15, (k, v)
+        assert abs(v['final'] / v['truth'] - 1.0) <= 0.05, (k, v)
+    held = acc.adapt_stiffness(vehicle, 'imu', noise['truth'], work, inputs='hold')['C_alpha_f']
+    assert held['final'] / held['truth'] - 1.0 < -0.05, held
 
 
 def test_braking_in_a_turn_brakes_and_never_reverses_a_wheel():
@@ -78,9 +82,9 @@ def _ratio(row, a, b='linear'):
 
 @pytest.mark.slow
 @pytest.mark.xfail(strict=True, reason=(
-    'with the four accelerometers, soft_roll brake_in_turn: EKF 1.53 deg against the linear KF 0.98 deg '
+    'with the four accelerometers, soft_roll brake_in_turn: EKF 1.17 deg against the linear KF 0.89 deg '
     '(sideslip = 0: 1.06 deg); its inner front and rear wheels lock (the source simulator has no ABS), the mean '
-    "front wheel speed the observer takes halves and the filter diverges twice; see docs/accuracy.md"))
+    "front wheel speed the observer takes halves and the filter diverges; see docs/accuracy.md"))
 def test_suite_the_ekf_is_never_worse_than_the_linear_kf(suite):
     for row in suite:
         assert _ratio(row, 'ekf_truth') <= 1.0, (row.vehicle, row.scenario, row.sensors, row.rms)
@@ -88,10 +92,10 @@ def test_suite_the_ekf_is_never_worse_than_the_linear_kf(suite):
 
 @pytest.mark.slow
 @pytest.mark.xfail(strict=True, reason=(
-    'with the IMU: sideslip above 0.3 deg on soft_roll step_steer (0.53), braking in the turn on soft_roll (0.86), '
-    'suv (0.46, a locked wheel) and stiff_roll (0.33, rear brakes the observer does not model); above 0.7x the '
-    'linear KF at low speed on every vehicle (0.70-0.90), braking in the turn on small_car (0.85), soft_roll (0.89) '
-    'and stiff_roll (0.79) and random steer on race_car (0.71); see docs/accuracy.md'))
+    'with the IMU: sideslip above 0.3 deg on soft_roll step_steer (0.38), braking in the turn on soft_roll (0.69), '
+    'suv (0.49, a locked wheel), stiff_roll (0.33) and small_car (0.31, rear brakes the observer does not model); '
+    'above 0.7x the linear KF braking in the turn on small_car (0.88), soft_roll and stiff_roll (0.79) and at low '
+    'speed on small_car (0.91), suv (0.73) and soft_roll (0.72); see docs/accuracy.md'))
 def test_suite_with_a_yaw_gyro_every_run_within_0_3_deg_and_0_7_of_the_linear_kf(suite):
     bad = [(r.vehicle, r.scenario, np.degrees(r.rms['ekf_truth']['sideslip']), _ratio(r, 'ekf_truth'))
            for r in suite if r.sensors == 'imu'
@@ -100,11 +104,12 @@ def test_suite_with_a_yaw_gyro_every_run_within_0_3_deg_and_0_7_of_the_linear_kf
 
 
 @pytest.mark.slow
-def test_suite_adapted_cornering_stiffnesses_with_the_imu(suite, suite_work):
+@pytest.mark.parametrize('sensors', list(acc.SENSOR_SETS))
+def test_suite_adapted_cornering_stiffnesses_within_5_percent(suite, suite_work, sensors):
     for name, vehicle in acc.VEHICLES.items():
-        res = acc.adapt_stiffness(vehicle, 'imu', suite_work / name / 'noise_imu_truth.yaml', suite_work)
+        res = acc.adapt_stiffness(vehicle, sensors, suite_work / name / f'noise_{sensors}_truth.yaml', suite_work)
         for k, v in res.items():
-            assert abs(v['final'] / v['truth'] - 1.0) <= 0.15, (name, k, v)
+            assert abs(v['final'] / v['truth'] - 1.0) <= 0.05, (name, k, v)
 
 
 # -- CommonRoad's multi-body model (experiments/commonroad.py): an independent source ------------
@@ -165,7 +170,7 @@ def test_commonroad_linear_kf_with_the_derived_configuration(bmw_step):
 
 
 @pytest.mark.xfail(strict=True, reason=(
-    'cr_bmw_320i step_steer (0.6 g): EKF 0.37 deg, linear KF 0.23 deg, sideslip = 0 0.69 deg. With the tyre '
+    'cr_bmw_320i step_steer (0.6 g): EKF 0.36 deg, linear KF 0.21 deg, sideslip = 0 0.69 deg. With the tyre '
     "stiffness proportional to the load as the model's PAC2002 code has it (K_y = p_ky1 F_z: C_alpha_load = 1) "
     'the EKF came from 0.66 deg (a fixed C_alpha saturated the unloaded inner wheels) to 0.37 deg; the rest is '
     'not explained yet (candidates: its camber terms and their 1.6 Hz limit cycle, the unsprung axles\' own '

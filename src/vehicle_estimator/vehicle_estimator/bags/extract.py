@@ -34,14 +34,16 @@ class Channels:
     warnings: list[str] = field(default_factory=list)
     types: dict[str, str] = field(default_factory=dict)
 
-    def timeline(self, step_topic: str, T: float, input_timeout: float, time_jump: float) -> Timeline:
-        tl = build(self.topics, self.channels, step_topic, T, input_timeout, time_jump)
+    def timeline(self, step_topic: str, T: float, input_timeout: float, time_jump: float,
+                 interpolate: bool = True) -> Timeline:
+        tl = build(self.topics, self.channels, step_topic, T, input_timeout, time_jump, interpolate)
         tl.warnings = self.warnings + tl.warnings
         return tl
 
 
 def channel_rule(name: str) -> str:
-    """How a channel is sampled at the steps (see timeline): inputs hold, the rest window."""
+    """How a channel is sampled at the steps (see timeline): inputs ``hold`` (held or
+    interpolated, ``time.inputs``), the rest ``window``."""
     return 'hold' if name == 'steer' or name.startswith('w.') else 'window'
 
 

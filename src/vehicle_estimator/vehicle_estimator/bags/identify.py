@@ -17,7 +17,7 @@ from __future__ import annotations
 import math
 import os
 from collections.abc import Sequence
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from pathlib import Path
 from typing import Any
 
@@ -93,7 +93,7 @@ def bag_runs(path: str | os.PathLike, parameters: Sequence[str] = (), sensors: S
     step_stamps = ch.topics[mapping.step_on].stamps
     if T is None:
         T = float(desc['T']) if 'T' in desc else _sample_time(step_stamps)
-    tl = ch.timeline(mapping.step_on, T, input_timeout, mapping.time_jump)
+    tl = ch.timeline(mapping.step_on, T, input_timeout, mapping.time_jump, mapping.interpolate)
     warnings += [w for w in tl.warnings if w not in warnings]
     runs: list[ReferenceRun] = []
     sensor_data: dict[str, list[np.ndarray]] = {s: [] for s in present}
@@ -132,9 +132,7 @@ def _sensor_mapping(bag: Any, topics: set[str], sensors: Sequence[str], mapping:
         raise IdentifyError(f'{bag.path}: none of the sensors {", ".join(sensors)} is in the bag; it contains:\n'
                             + bag.describe())
     kinds = {s: PAPER_SENSORS[s].kind if s in PAPER_SENSORS else 'accel_x' for s in present}
-    mapping = mp.BagMapping({s: mapping.sensors[s] for s in present}, mapping.steer, mapping.w, mapping.positions,
-                            mapping.truth, mapping.true_parameters, mapping.step_on, mapping.time_source,
-                            mapping.time_jump, mapping.source).for_sensors(present, kinds)
+    mapping = replace(mapping, sensors={s: mapping.sensors[s] for s in present}).for_sensors(present, kinds)
     return present, mapping
 
 

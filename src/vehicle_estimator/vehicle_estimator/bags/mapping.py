@@ -33,7 +33,9 @@ FORMAT = 'vehicle_estimator/bag_mapping'
 VERSION = 1
 TOP_KEYS = ('format', 'version', 'description', 'convention', 'time', 'sensors', 'inputs', 'truth',
             'true_parameters')
-TIME_KEYS = ('source', 'step_on', 'time_jump')
+TIME_KEYS = ('source', 'step_on', 'time_jump', 'inputs')
+#: ``time.inputs``: between two samples an input is interpolated (default) or held
+INPUT_RULES = ('interpolate', 'hold')
 SOURCE_KEYS = ('topic', 'field', 'scale', 'offset', 'convention', 'stamp')
 SENSOR_KEYS = SOURCE_KEYS + ('position',)
 POSITION_KEYS = ('axle', 'x', 'y', 'z')
@@ -110,6 +112,11 @@ class BagMapping:
     time_jump: float = DEFAULT_TIME_JUMP
     source: str = '<default>'
     description: str = ''
+    inputs: str = 'interpolate'           # time.inputs (INPUT_RULES)
+
+    @property
+    def interpolate(self) -> bool:
+        return self.inputs == 'interpolate'
 
     def channels(self) -> dict[str, Source]:
         """Every channel by name: ``sensor.<name>``, ``steer``, ``w.<part>``, ``truth.<name>``."""
@@ -240,6 +247,9 @@ def from_dict(data: Any, source: str = '<dict>') -> BagMapping:
     jump = _num(time.get('time_jump', DEFAULT_TIME_JUMP), f'{source}: time.time_jump')
     if jump <= 0:
         raise MappingError(f'{source}: time.time_jump must be positive, got {jump}')
+    rule = time.get('inputs', INPUT_RULES[0])
+    if rule not in INPUT_RULES:
+        raise MappingError(f'{source}: time.inputs: expected one of {", ".join(INPUT_RULES)}, got {brief(rule)}')
 
     sensors_sec = top.get('sensors')
     if not isinstance(sensors_sec, Mapping) or not sensors_sec:
@@ -278,7 +288,7 @@ def from_dict(data: Any, source: str = '<dict>') -> BagMapping:
         raise MappingError(f'{source}: true_parameters: expected a topic name (estimator_msgs/EstimatedParameters), '
                            f'got {_tn(tp)}')
     return BagMapping(sensors, steer, w, positions, truth, tp, step_on.strip() if step_on else None, tsrc, jump,
-                      source, _description(top.get('description', '')))
+                      source, _description(top.get('description', '')), rule)
 
 
 def _description(text: Any) -> str:

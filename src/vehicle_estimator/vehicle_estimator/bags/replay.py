@@ -657,7 +657,7 @@ class _Replay:
         info = bag.topics
         self.tl = StreamTimeline({name: (topic, channel_rule(name)) for name, topic in self.chan_topic.items()},
                                  plan.by_topic, bm.step_on, config.filter.T, config.input_timeout, bm.time_jump,
-                                 expected={t: info[t].count for t in plan.by_topic})
+                                 expected={t: info[t].count for t in plan.by_topic}, interpolate=bm.interpolate)
         adapted = list(config.adapted_names)
         self.truth_names = [k for k in mp.TRUTH_QUANTITIES if f'truth.{k}' in self.chan_topic]
         self.param_truth = [p for p in adapted if f'param.{p}' in self.chan_topic]

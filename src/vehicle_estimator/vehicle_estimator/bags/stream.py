@@ -5,8 +5,8 @@ gets the decoded messages batch by batch (file order, as :meth:`Bag.read` hands 
 releases the steps as soon as nothing still to come can change them, with the same numbers as
 ``build``. What it carries from batch to batch is small: per topic the latest kept time and the
 piece number (order rule, backward jumps), the newest sample at or before the last released
-step (inputs are held), the samples not yet behind that step, the decimation's last step and
-the not yet released steps of the step topic.
+step (inputs are held or interpolated from it), the samples not yet behind that step, the
+decimation's last step and the not yet released steps of the step topic.
 
 When is a step at time t of segment s final? Per topic, kept times within a piece strictly
 increase, so every later message of a topic that is in piece s with latest kept time c has a
@@ -27,7 +27,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from ..interface import front_wheels_disagree
-from .timeline import STEP_TOLERANCE, OrderStats, front_wheels, hold_index, order_rule, pick, window_index
+from .timeline import STEP_TOLERANCE, OrderStats, front_wheels, hold_index, input_at, order_rule, pick, window_index
 
 INF = np.iinfo(np.int64).max
 NEG = np.iinfo(np.int64).min
@@ -135,11 +135,14 @@ class StreamTimeline:
     :meth:`advance` to get the steps that are final, :meth:`finish` at the end of the file."""
 
     def __init__(self, channels: Mapping[str, tuple[str, str]], topics: Iterable[str], step_topic: str, T: float,
-                 input_timeout: float, time_jump: float, expected: Mapping[str, int | None] | None = None) -> None:
+                 input_timeout: float, time_jump: float, expected: Mapping[str, int | None] | None = None,
+                 interpolate: bool = True) -> None:
         """``channels``: name -> (topic, rule) with rule ``window`` or ``hold`` (see ``build``);
         ``topics``: every topic read (their order statistics are reported); ``expected``:
-        messages per topic according to the bag's index (None: unknown)."""
+        messages per topic according to the bag's index (None: unknown); ``interpolate``: the
+        inputs between their samples (``timeline.input_at``)."""
         self.T = T
+        self.interpolate = interpolate
         self.T_ns = int(round(T * 1e9))
         self.jump_ns = int(round(time_jump * 1e9))
         self.timeout_ns = int(round(input_timeout * 1e9))
@@ -277,7 +280,8 @@ class StreamTimeline:
                 if rule not in index:
                     index[rule] = (hold_index(cs, steps, self.timeout_ns) if rule == 'hold'
                                    else window_index(cs, steps, self.T_ns, prev0=prev0))
-                vals[name] = pick(cv[name], index[rule])
+                vals[name] = (input_at(cs, cv[name], steps, index[rule], self.timeout_ns, self.interpolate)
+                              if rule == 'hold' else pick(cv[name], index[rule]))
             piece.drop_before(int(steps[-1]))
         steer = vals.get('steer', np.full(K, np.nan))
         split = np.zeros(K, bool)
@@ -374,9 +378,10 @@ class LiveTimeline(StreamTimeline):
     Memory is bounded: a topic keeps at most ``max_samples`` samples while no step uses them."""
 
     def __init__(self, channels: Mapping[str, tuple[str, str]], topics: Iterable[str], step_topic: str, T: float,
-                 input_timeout: float, time_jump: float, wait: float, max_samples: int = 5000) -> None:
-        super().__init__(channels, topics, step_topic, T, input_timeout, time_jump)
-        self._args = (channels, tuple(topics), step_topic, T, input_timeout, time_jump)
+                 input_timeout: float, time_jump: float, wait: float, max_samples: int = 5000,
+                 interpolate: bool = True) -> None:
+        super().__init__(channels, topics, step_topic, T, input_timeout, time_jump, interpolate=interpolate)
+        self._args = (channels, tuple(topics), step_topic, T, input_timeout, time_jump, None, interpolate)
         self.wait = float(wait)
         self.max_samples = int(max_samples)
         self.live = LiveCounters(waited_for={t: 0 for t in self.topics})

@@ -17,8 +17,10 @@ Rules (also in docs/replay.md, "Replaying a real log"):
 * Sensors and truth: at a step at t, a channel gives its newest sample with time in
   (t_prev, t], t_prev the previous step (t - T at the first); without one it is NaN for that step
   (the filter predicts without it). Superseded samples within a period are not used.
-* Inputs (steer, wheel speeds, vehicle speed): the newest sample with time <= t is held; one older
-  than the configuration's ``input_timeout`` is stale. w is the mean of the front wheels given
+* Inputs (steer, wheel speeds, vehicle speed): on the line between the newest sample with time
+  <= t and the next one (``time.inputs: interpolate``, the default; ``input_at``), else (no next
+  one, more than ``input_timeout`` later or not finite; ``time.inputs: hold``) the newest is held;
+  one older than the configuration's ``input_timeout`` is stale. w is the mean of the front wheels given
   (``interface.front_wheel_speed``), else the fallback (vehicle speed). A step without a fresh
   steer or w is skipped (no estimate, counted) until the inputs return.
 """
@@ -166,9 +168,24 @@ def sample_window(stamps: np.ndarray, values: np.ndarray, steps: np.ndarray, T_n
     return pick(values, window_index(stamps, steps, T_ns, prev0))
 
 
-def sample_hold(stamps: np.ndarray, values: np.ndarray, steps: np.ndarray, timeout_ns: int) -> np.ndarray:
-    """Newest sample at or before each step, NaN when none or older than ``timeout_ns``."""
-    return pick(values, hold_index(stamps, steps, timeout_ns))
+def input_at(stamps: np.ndarray, values: np.ndarray, steps: np.ndarray, index: tuple[np.ndarray, np.ndarray],
+             timeout_ns: int, interpolate: bool) -> np.ndarray:
+    """An input at the steps: the held sample (``index`` from ``hold_index``), or with
+    ``interpolate`` the line between it and the next sample where that one is there, finite and
+    at most ``timeout_ns`` after it. A slow input held is on average half its period late (a
+    20 Hz steering report 25 ms), which a filter reads as a slower vehicle (lower C_alpha_f)."""
+    out = pick(values, index)
+    jj, ok = index
+    if not interpolate or len(stamps) < 2:
+        return out
+    nx = np.minimum(jj + 1, len(stamps) - 1)
+    t0, t1 = stamps[jj], stamps[nx]
+    v0, v1 = values[jj], values[nx]
+    lin = ok & (nx > jj) & (steps > t0) & (t1 - t0 <= timeout_ns) & np.isfinite(v0) & np.isfinite(v1)
+    if lin.any():
+        f = (steps[lin] - t0[lin]).astype(float) / (t1[lin] - t0[lin]).astype(float)
+        out[lin] = v0[lin] + f * (v1[lin] - v0[lin])
+    return out
 
 
 def front_wheels(fl: np.ndarray, fr: np.ndarray) -> np.ndarray:
@@ -183,7 +200,7 @@ def front_wheels(fl: np.ndarray, fr: np.ndarray) -> np.ndarray:
 
 
 def build(topics: Mapping[str, TopicTimes], channels: Mapping[str, tuple[str, np.ndarray, str]],
-          step_topic: str, T: float, input_timeout: float, time_jump: float) -> Timeline:
+          step_topic: str, T: float, input_timeout: float, time_jump: float, interpolate: bool = True) -> Timeline:
     """Segments of steps with every channel sampled.
 
     ``channels``: name -> (topic, values aligned with that topic's messages, rule) with rule
@@ -218,8 +235,8 @@ def build(topics: Mapping[str, TopicTimes], channels: Mapping[str, tuple[str, np
                 continue
             ii = parts[s]
             cs, cv = topics[topic].stamps[ii], np.asarray(values)[ii]
-            vals[name] = (sample_hold(cs, cv, steps, timeout_ns) if rule == 'hold'
-                          else sample_window(cs, cv, steps, T_ns))
+            vals[name] = (input_at(cs, cv, steps, hold_index(cs, steps, timeout_ns), timeout_ns, interpolate)
+                          if rule == 'hold' else sample_window(cs, cv, steps, T_ns))
         steer = vals.get('steer', np.full(len(steps), np.nan))
         if 'w.direct' in vals:
             w = vals['w.direct']

@@ -392,10 +392,12 @@ STIFFNESS_PRIOR = 0.3
 STIFFNESS_DRIFT = 0.05
 
 
-def adapt_stiffness(vehicle: Vehicle, sensors: str, noise: Path, work: Path) -> dict[str, dict[str, float]]:
+def adapt_stiffness(vehicle: Vehicle, sensors: str, noise: Path, work: Path,
+                    inputs: str = 'interpolate') -> dict[str, dict[str, float]]:
     """C_alpha_f and C_alpha_r adapted on the vehicle's random-steer log from 20 % below their
     value (the configured vehicle keeps the true values elsewhere): final value, 1 sigma and the
-    small-slip truth (the source tyres' cornering stiffness at their static load)."""
+    small-slip truth (the source tyres' cornering stiffness at their static load). ``inputs``:
+    the mapping's ``time.inputs``."""
     from ..bags.replay import replay
     d = work / vehicle.name
     eq = vehicle.source().observer_equivalent()
@@ -404,8 +406,11 @@ def adapt_stiffness(vehicle: Vehicle, sensors: str, noise: Path, work: Path) -> 
     cfg = config_dict(vehicle, sensors, adapt)
     cfg['vehicle'].update({k: STIFFNESS_START * eq[k] for k in adapt})       # what the user believes
     cfg['noise'] = {'file': str(noise)}
-    res = replay(d / 'random_steer', cfg, d / f'out_stiffness_{sensors}', mapping=d / f'mapping_{sensors}.yaml',
-                 csv=False, plots=False, overwrite=True)
+    mapping = mapping_dict(vehicle, sensors, False)
+    mapping['time']['inputs'] = inputs
+    res = replay(d / 'random_steer', cfg, d / f'out_stiffness_{sensors}_{inputs}',
+                 mapping=_write(d / f'mapping_{sensors}_{inputs}.yaml', mapping), csv=False, plots=False,
+                 overwrite=True)
     tab = res.table
     return {k: {'final': float(tab[k][-1]), 'std': float(tab[f'{k}_std'][-1]), 'truth': float(eq[k])} for k in adapt}
 

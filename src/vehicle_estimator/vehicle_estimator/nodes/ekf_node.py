@@ -269,7 +269,7 @@ class EkfNode(Node):
         self.sensor_chans = [f'sensor.{n}' for n in self.estimator.sensor_names]
         self.timeline = LiveTimeline(inp.timeline_channels(self.inputs), self.input_topics, self.mapping.step_on,
                                      self.T, self.input_timeout, self.mapping.time_jump, wait=p['sync_timeout'],
-                                     max_samples=p['max_pending_samples'])
+                                     max_samples=p['max_pending_samples'], interpolate=self.mapping.interpolate)
         self.in_qos = sensor_qos(p['input_queue_depth'], reliable=p['input_reliability'] == 'reliable')
         self.subscriptions_: dict[str, object] = {}
         self.readers: dict[str, list] = {}
