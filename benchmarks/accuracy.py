@@ -41,20 +41,24 @@ def table(rows: list[acc.Row]) -> list[str]:
 
 
 def nis_band_table(rows: list[acc.Row], work) -> list[str]:
-    """Per replay of the log-only design: its mean NIS against the 95 % chi-square band, as
-    the replay's summary.yaml gives them (done-when item 'NIS in band')."""
-    from pathlib import Path
-
+    """Per log, the log-only design's mean NIS against the 95 % chi-square band (done-when item
+    'NIS in band'), as the replay's summary.yaml gives them: the vehicle's design (identified on
+    its random-steer log) and the design identified on this log itself (``own_log_design``)."""
     import yaml
-    lines = ['| vehicle | scenario | sensors | log-only: mean NIS | 95 % band | inside |', '|---|---|---|---|---|---|']
+    lines = ['| vehicle | scenario | sensors | 95 % band | design from random steer: mean NIS | inside | '
+             'design from this log: mean NIS | inside | its sideslip (deg) |', '|---|---|---|---|---|---|---|---|---|']
+    inside = [0, 0]
     for r in rows:
         summary = Path(work) / r.vehicle / f'out_{r.scenario}_{r.sensors}_log' / 'summary.yaml'
         c = yaml.safe_load(summary.read_text())['consistency']
+        own = acc.own_log_design(acc.find_vehicle(r.vehicle), r.scenario, r.sensors, Path(work))
         lo, hi = c['band_95']
-        lines.append(f'| {r.vehicle} | {r.scenario} | {r.sensors} | {c["mean_nis"]:.3f} | {lo:.3f}-{hi:.3f} | '
-                     f'{"yes" if c["inside_band"] else "no"} |')
-    inside = sum(line.endswith('| yes |') for line in lines)
-    return lines + ['', f'inside the band: {inside} of {len(rows)}']
+        inside = [inside[0] + bool(c['inside_band']), inside[1] + own['inside']]
+        lines.append(f'| {r.vehicle} | {r.scenario} | {r.sensors} | {lo:.3f}-{hi:.3f} | {c["mean_nis"]:.3f} | '
+                     f'{"yes" if c["inside_band"] else "no"} | {own["mean_nis"]:.3f} | {"yes" if own["inside"] else "no"} | '
+                     f'{np.degrees(own["sideslip"]):.3f} |')
+    return lines + ['', f'inside the band: {inside[0]} of {len(rows)} with the design from random steer, '
+                        f'{inside[1]} of {len(rows)} with the design from the log itself']
 
 
 def stiffness_table(vehicles, sensor_sets, work) -> list[str]:

@@ -41,6 +41,14 @@ def test_log_only_design_is_consistent_on_its_log(race_imu, work):
     assert abs(row.nis['ekf_log'] - 1.0) < 0.03, row.nis                # its trial replay's target
 
 
+def test_a_log_only_design_identified_on_a_log_is_consistent_on_it(race_imu, work):
+    """The user with one log and no reference: identify on the step steer, replay it. The design
+    from the random-steer log is not (mean NIS 3.18 on this log, band 3.73-4.28)."""
+    own = acc.own_log_design(race_imu[0], 'step_steer', 'imu', work)
+    assert own['inside'], own
+    assert np.degrees(own['sideslip']) <= 0.3, own
+
+
 def test_adapted_cornering_stiffnesses_within_5_percent(race_imu, work):
     """The issue asks for 15 %; with the 20 Hz steering report interpolated both end within 5 %.
     Held (``time.inputs: hold``), the steer is 25 ms late on average and C_alpha_f ends low."""
@@ -172,9 +180,9 @@ def test_commonroad_linear_kf_with_the_derived_configuration(bmw_step):
 @pytest.mark.xfail(strict=True, reason=(
     'cr_bmw_320i step_steer (0.6 g): EKF 0.36 deg, linear KF 0.21 deg, sideslip = 0 0.69 deg. With the tyre '
     "stiffness proportional to the load as the model's PAC2002 code has it (K_y = p_ky1 F_z: C_alpha_load = 1) "
-    'the EKF came from 0.66 deg (a fixed C_alpha saturated the unloaded inner wheels) to 0.37 deg; the rest is '
+    'the EKF came from 0.66 deg (a fixed C_alpha saturated the unloaded inner wheels) to 0.36 deg; the rest is '
     'not explained yet (candidates: its camber terms and their 1.6 Hz limit cycle, the unsprung axles\' own '
-    'roll; docs/accuracy.md)'))
+    'roll and lateral compliance; docs/accuracy.md)'))
 def test_commonroad_with_a_yaw_gyro_the_ekf_beats_the_linear_kf(bmw_step):
     ekf, lin = (bmw_step.rms[k]['sideslip'] for k in ('ekf_truth', 'linear'))
     assert ekf <= lin, np.degrees([ekf, lin, bmw_step.rms['zero']['sideslip']])

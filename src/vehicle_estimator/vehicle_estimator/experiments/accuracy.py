@@ -363,6 +363,27 @@ def evaluate(vehicle: Vehicle, name: str, sensors: str, noise: dict[str, Path], 
     return row
 
 
+def own_log_design(vehicle: Vehicle, name: str, sensors: str, work: Path) -> dict[str, Any]:
+    """What a user with this one log and no reference does: ``identify --config`` on the log
+    without its truth, then ``replay`` of the same log with those matrices. Returns the replay's
+    consistency (mean NIS, its 95 % band, inside) and sideslip RMS against the reference."""
+    from ..bags.replay import replay
+    d = work / vehicle.name
+    if not (d / name).exists():
+        write_log(simulate(vehicle, name), vehicle, d / name, seed=3 + SCENARIOS.index(name))
+    cfg = d / f'config_{sensors}.yaml'
+    noise = d / f'noise_{sensors}_{name}_own.yaml'
+    _cli(['identify', str(d / name), '--config', str(cfg), '--mapping', str(d / f'mapping_{sensors}.yaml'),
+          '--out', str(noise)])
+    config = config_dict(vehicle, sensors)
+    config['noise'] = {'file': str(noise)}
+    res = replay(d / name, config, d / f'out_{name}_{sensors}_own', mapping=d / f'mapping_{sensors}_truth.yaml',
+                 csv=False, plots=False, overwrite=True)
+    c = res.summary['consistency']
+    return {'mean_nis': c['mean_nis'], 'dof': c['mean_dof'], 'band_95': tuple(c['band_95']),
+            'inside': bool(c['inside_band']), 'sideslip': res.summary['rms_vs_truth']['sideslip']['rms']}
+
+
 def _reference(log: Path) -> np.ndarray:
     """The reference sideslip of a log, at the filter's steps (every second IMU sample)."""
     from rosbags.highlevel import AnyReader
