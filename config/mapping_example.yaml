@@ -34,6 +34,9 @@ time:
   inputs: interpolate        # steer and wheel speeds at a step: on the line between the samples before
                              # and after it (a 20 Hz steering report held would be 25 ms late on
                              # average); hold: the newest sample at or before the step
+  latency: {}                # topic -> s between measuring a message and its time (stamp or log
+                             # time), e.g. {/vehicle/steering_report: 0.03} for a bridge that stamps
+                             # on receipt; its messages count that much earlier (0-1 s)
 
 # One entry per sensor of the estimator configuration (names as there). Entries for sensors the
 # configuration does not use are ignored, so one mapping serves several sensor sets.

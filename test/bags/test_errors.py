@@ -251,6 +251,9 @@ def test_inputs_missing_skip_steps(test_bag, config, noise_file, replayed, tmp_p
     (lambda d: d['inputs']['w'].update(fallback={'from': 'gps', 'topic': '/g', 'field': 'v'}), ['vehicle_speed']),
     (lambda d: d.update(time={'source': 'wall'}), ['time.source', 'header, log']),
     (lambda d: d.update(time={'inputs': 'spline'}), ['time.inputs', 'interpolate, hold']),
+    (lambda d: d.update(time={'latency': {'/vehicle/steering': 0.03}}), ['time.latency', 'not a topic', '/vehicle/steer']),
+    (lambda d: d.update(time={'latency': {'/vehicle/steer': 2.0}}), ['time.latency./vehicle/steer', '0-1 s']),
+    (lambda d: d.update(time={'latency': 0.03}), ['time.latency', 'topic -> seconds']),
     (lambda d: d.update(truth={'yaw': {'topic': '/t', 'field': 'x'}}), ['truth.yaw', 'valid: u, v']),
 ])
 def test_mapping_errors_name_the_key_and_the_choices(edit, words):
@@ -498,7 +501,7 @@ def test_fuzzed_mapping_files_fail_with_mapping_errors():
         elif where == 'w':
             d['inputs'] = dict(base['inputs'], w=rng.choice(junk))
         else:
-            d['time'] = {rng.choice(['source', 'step_on', 'time_jump', 'inputs', 'x']): rng.choice(junk)}
+            d['time'] = {rng.choice(['source', 'step_on', 'time_jump', 'inputs', 'latency', 'x']): rng.choice(junk)}
         try:
             from_dict(d)
         except bags.MappingError:

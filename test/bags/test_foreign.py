@@ -88,6 +88,23 @@ def test_steering_sign_and_scale(vendor, vendor_replay, mapping):
     assert mapping.steer.sign == -1.0 and mapping.w.front_left.sign == 1.0
 
 
+def test_steering_latency_moves_its_samples_back(vendor, mapping, vendor_config, vendor_replay, noise_file, tmp_path):
+    """time.latency: the steering report measured 30 ms before its stamps: its samples count at
+    their stamps less 30 ms (the summary says so); nothing else moves."""
+    import dataclasses as dc
+    sim, path, raw = vendor
+    late = dc.replace(mapping, latency={'/vehicle/steering_report': 0.03})
+    res = bags.replay(path, vendor_config, tmp_path / 'out', mapping=late, noise=noise_file, plots=False)
+    shifted = dict(raw, steer={t - 30_000_000: v for t, v in raw['steer'].items()})
+    stamps, _Y, steer, w, _ = vendor_expectation(sim, mapping, shifted, vendor_config)
+    np.testing.assert_array_equal(res.table['stamp_ns'], stamps)
+    np.testing.assert_array_equal(res.table['steer'], steer)
+    np.testing.assert_array_equal(res.table['w'], vendor_replay.table['w'])
+    assert not np.array_equal(res.table['steer'], vendor_replay.table['steer'])
+    assert res.summary['topics']['/vehicle/steering_report']['latency_s'] == 0.03
+    assert 'latency_s' not in res.summary['topics']['/imu/data']
+
+
 def test_mapping_example_covers_the_default_configuration(mapping):
     from vehicle_estimator import config as C
 

@@ -61,6 +61,21 @@ def test_adapted_cornering_stiffnesses_within_5_percent(race_imu, work):
     assert held['final'] / held['truth'] - 1.0 < -0.05, held
 
 
+def test_a_late_stamped_steering_report_and_its_latency(race_imu, work):
+    """The random-steer log with its steering report stamped 40 ms after it was measured (on
+    receipt): read as stamped, C_alpha_f ends low; with the mapping's time.latency, as on time."""
+    vehicle, noise = race_imu
+    d = work / vehicle.name
+    acc.write_log(acc.simulate(vehicle, 'random_steer'), vehicle, d / 'random_steer_late', seed=2, truth=False,
+                  steer_latency=0.04)
+    late = acc.adapt_stiffness(vehicle, 'imu', noise['truth'], work, log='random_steer_late')
+    fixed = acc.adapt_stiffness(vehicle, 'imu', noise['truth'], work, log='random_steer_late',
+                                latency={'/vehicle/steering_report': 0.04})
+    assert late['C_alpha_f']['final'] / late['C_alpha_f']['truth'] - 1.0 < -0.1, late
+    for k, v in fixed.items():
+        assert abs(v['final'] / v['truth'] - 1.0) <= 0.05, (k, v)
+
+
 def test_braking_in_a_turn_brakes_and_never_reverses_a_wheel():
     """The suite's braking log on every source vehicle uses the brakes (a negative drive torque
     once ran the SUV's inner front wheel backwards at -1400 rad/s): about 0.5 g off the throttle,

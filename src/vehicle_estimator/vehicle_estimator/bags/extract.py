@@ -62,6 +62,14 @@ class ChannelPlan:
     stamp_source: dict[str, str]
     warnings: list[str]
     needed: set[str]
+    latency_ns: dict[str, int] = field(default_factory=dict)    # the mapping's time.latency
+
+    def times(self, topic: str, stamps: np.ndarray | None, log_times: np.ndarray) -> np.ndarray:
+        """The messages' times: their header stamps (None: the topic's time is the log time) less
+        the topic's latency (``time.latency``: measured that much before they were stamped)."""
+        st = stamps if stamps is not None else log_times
+        lat = self.latency_ns.get(topic, 0)
+        return st - lat if lat else st
 
     def columns(self, topic: str) -> dict[str, int]:
         return {r.path: j for j, r in enumerate(self.decoders[topic].resolved)}
@@ -148,7 +156,8 @@ def plan_channels(bag: Bag, mapping: BagMapping, parameters: Sequence[str] = (),
             warnings.append(f'{topic}: type {typ} has no header; its log times are used')
         stamp_src[topic] = 'header' if use_header else 'log'
         decoders[topic] = cdr.BatchDecoder(store, typ, uniq, with_stamp=use_header)
-    return ChannelPlan(bag, by_topic, decoders, stamp_src, warnings, needed)
+    return ChannelPlan(bag, by_topic, decoders, stamp_src, warnings, needed,
+                       {t: mapping.latency_ns(t) for t in by_topic if mapping.latency_ns(t)})
 
 
 def load_channels(bag: Bag, mapping: BagMapping, parameters: Sequence[str] = (),
@@ -181,7 +190,7 @@ def load_channels(bag: Bag, mapping: BagMapping, parameters: Sequence[str] = (),
             if nbad:
                 bad[topic] += nbad
                 first_bad.setdefault(topic, dec.failed[before][1] if len(dec.failed) > before else '?')
-            st = stamps if stamps is not None else tm.log_times
+            st = plan.times(topic, stamps, tm.log_times)
             parts[topic].append((st[ok], tm.order[ok], values[ok]))
         t_decode += time.perf_counter() - t
 

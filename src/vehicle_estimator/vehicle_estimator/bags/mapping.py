@@ -33,7 +33,9 @@ FORMAT = 'vehicle_estimator/bag_mapping'
 VERSION = 1
 TOP_KEYS = ('format', 'version', 'description', 'convention', 'time', 'sensors', 'inputs', 'truth',
             'true_parameters')
-TIME_KEYS = ('source', 'step_on', 'time_jump', 'inputs')
+TIME_KEYS = ('source', 'step_on', 'time_jump', 'inputs', 'latency')
+#: the largest ``time.latency`` (s) taken for a delay between measuring and stamping
+MAX_LATENCY = 1.0
 #: ``time.inputs``: between two samples an input is interpolated (default) or held
 INPUT_RULES = ('interpolate', 'hold')
 SOURCE_KEYS = ('topic', 'field', 'scale', 'offset', 'convention', 'stamp')
@@ -113,6 +115,11 @@ class BagMapping:
     source: str = '<default>'
     description: str = ''
     inputs: str = 'interpolate'           # time.inputs (INPUT_RULES)
+    latency: dict[str, float] = field(default_factory=dict)    # time.latency: topic -> s
+
+    def latency_ns(self, topic: str) -> int:
+        """How much earlier than its time (stamp or log time) a message of ``topic`` was measured."""
+        return int(round(self.latency.get(topic, 0.0) * 1e9))
 
     @property
     def interpolate(self) -> bool:
@@ -250,6 +257,7 @@ def from_dict(data: Any, source: str = '<dict>') -> BagMapping:
     rule = time.get('inputs', INPUT_RULES[0])
     if rule not in INPUT_RULES:
         raise MappingError(f'{source}: time.inputs: expected one of {", ".join(INPUT_RULES)}, got {brief(rule)}')
+    latency = _latency(time.get('latency') or {}, f'{source}: time.latency')
 
     sensors_sec = top.get('sensors')
     if not isinstance(sensors_sec, Mapping) or not sensors_sec:
@@ -287,8 +295,28 @@ def from_dict(data: Any, source: str = '<dict>') -> BagMapping:
     if tp is not None and (not isinstance(tp, str) or not tp.startswith('/') or len(tp) > MAX_NAME):
         raise MappingError(f'{source}: true_parameters: expected a topic name (estimator_msgs/EstimatedParameters), '
                            f'got {_tn(tp)}')
-    return BagMapping(sensors, steer, w, positions, truth, tp, step_on.strip() if step_on else None, tsrc, jump,
-                      source, _description(top.get('description', '')), rule)
+    out = BagMapping(sensors, steer, w, positions, truth, tp, step_on.strip() if step_on else None, tsrc, jump,
+                     source, _description(top.get('description', '')), rule, latency)
+    unknown = sorted(set(latency) - out.topics())
+    if unknown:
+        raise MappingError(f'{source}: time.latency: {", ".join(map(label, unknown))} is not a topic of this mapping; '
+                           f'its topics: {", ".join(sorted(out.topics()))}')
+    return out
+
+
+def _latency(data: Any, where: str) -> dict[str, float]:
+    """``time.latency``: topic -> seconds between measuring a message and its time, 0 to MAX_LATENCY."""
+    if not isinstance(data, Mapping):
+        raise MappingError(f'{where}: expected a mapping of topic -> seconds (e.g. /vehicle/steering_report: 0.03)')
+    out = {}
+    for topic, value in data.items():
+        if not isinstance(topic, str) or not topic.startswith('/') or len(topic) > MAX_NAME:
+            raise MappingError(f'{where}: expected topic names, got {_tn(topic)}')
+        sec = _num(value, f'{where}.{topic}')
+        if not 0.0 <= sec <= MAX_LATENCY:
+            raise MappingError(f'{where}.{topic}: {sec:g} s is outside 0-{MAX_LATENCY:g} s')
+        out[topic] = sec
+    return out
 
 
 def _description(text: Any) -> str:

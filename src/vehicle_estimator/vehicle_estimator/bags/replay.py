@@ -736,7 +736,7 @@ class _Replay:
             values, stamps, ok = dec.decode(tm.datas)
             self.counts[topic] += len(tm)
             nbad = int((~ok).sum())
-            st = stamps if stamps is not None else tm.log_times
+            st = plan.times(topic, stamps, tm.log_times)
             if nbad:
                 self.bad[topic] += nbad
                 self.first_bad.setdefault(topic, dec.failed[before][1] if len(dec.failed) > before else '?')
@@ -900,6 +900,8 @@ def _summary(bag_path, config, bm, plan: ChannelPlan, read, tl: StreamTimeline, 
                      'duplicates': st.duplicates if st else 0, 'out_of_order': st.out_of_order if st else 0,
                      'backward_jumps': st.jumps if st else 0,
                      'beyond_last_segment': st.beyond_last_segment if st else 0}
+        if plan.latency_ns.get(t):
+            topics[t]['latency_s'] = plan.latency_ns[t] / 1e9
     return {
         'bag': str(bag_path), 'config': config.source, 'mapping': bm.source,
         'sensors': list(config.sensors.names), 'adapted': list(config.adapted_names),

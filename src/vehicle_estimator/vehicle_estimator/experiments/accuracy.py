@@ -177,8 +177,11 @@ def imu_point(vehicle: Vehicle, params) -> tuple[float, float, float]:
     return vehicle.imu_x, 0.0, vehicle.imu_z - params.h_cg
 
 
-def write_log(sim, vehicle: Vehicle, path: str | Path, seed: int = 0, truth: bool = True) -> Path:
-    """``sim`` (sampled at ``LOG_T``) as a rosbag2/MCAP log of a car (see the module docstring)."""
+def write_log(sim, vehicle: Vehicle, path: str | Path, seed: int = 0, truth: bool = True,
+              steer_latency: float = 0.0) -> Path:
+    """``sim`` (sampled at ``LOG_T``) as a rosbag2/MCAP log of a car (see the module docstring);
+    ``steer_latency`` (s): the steering report stamped that long after it was measured (a CAN
+    message stamped on receipt)."""
     import vehicle_source_sim as vss
     from rosbags.rosbag2 import StoragePlugin, Writer
 
@@ -202,6 +205,7 @@ def write_log(sim, vehicle: Vehicle, path: str | Path, seed: int = 0, truth: boo
     gyro = np.column_stack([tr['p'], tr['q'], tr['r']]) + rng.standard_normal((n, 3)) * IMU_NOISE['gyro']
     hand = np.round(-np.degrees(sim.sensors_clean['steer']) * vehicle.steering_ratio / STEER_RESOLUTION) * STEER_RESOLUTION
     odom = tr['u'] + rng.standard_normal(n) * ODOM_NOISE
+    steer_late = int(round(steer_latency * 1e9))
     cov = np.zeros(9)
     path = Path(path)
     with Writer(path, version=8, storage_plugin=StoragePlugin.MCAP) as w:
@@ -224,8 +228,11 @@ def write_log(sim, vehicle: Vehicle, path: str | Path, seed: int = 0, truth: boo
                 om = V3(*map(float, gyro[k])) if box == 'imu' else V3(math.nan, math.nan, math.nan)
                 put(topic, Imu(h, Q(0.0, 0.0, 0.0, 1.0), cov.copy(), om, cov.copy(), V3(*map(float, a)), cov.copy()),
                     'sensor_msgs/msg/Imu')
-            if k % 5 == 0:
-                put('/vehicle/steering_report', Steer(h, np.float32(hand[k]), 1), 'vendor_msgs/msg/SteeringReport')
+            if k % 5 == 0:                                   # stamped steer_latency after it was measured
+                sl = st + steer_late
+                hs = Header(Time(sl // 1_000_000_000, sl % 1_000_000_000), 'base_link') if steer_late else h
+                w.write(conns['/vehicle/steering_report'], sl + 3_000_000,
+                        store.serialize_cdr(Steer(hs, np.float32(hand[k]), 1), 'vendor_msgs/msg/SteeringReport'))
             if k % 2 == 0:
                 rad = [float(sim.sensors_clean[f'wheel_speed_{wh}'][k]) / (p.R_f if wh[0] == 'f' else p.R_r)
                        for wh in ('fl', 'fr', 'rl', 'rr')]
@@ -413,12 +420,13 @@ STIFFNESS_PRIOR = 0.3
 STIFFNESS_DRIFT = 0.05
 
 
-def adapt_stiffness(vehicle: Vehicle, sensors: str, noise: Path, work: Path,
-                    inputs: str = 'interpolate') -> dict[str, dict[str, float]]:
-    """C_alpha_f and C_alpha_r adapted on the vehicle's random-steer log from 20 % below their
-    value (the configured vehicle keeps the true values elsewhere): final value, 1 sigma and the
-    small-slip truth (the source tyres' cornering stiffness at their static load). ``inputs``:
-    the mapping's ``time.inputs``."""
+def adapt_stiffness(vehicle: Vehicle, sensors: str, noise: Path, work: Path, inputs: str = 'interpolate',
+                    log: str = 'random_steer', latency: dict[str, float] | None = None
+                    ) -> dict[str, dict[str, float]]:
+    """C_alpha_f and C_alpha_r adapted on the vehicle's random-steer log (``log``) from 20 % below
+    their value (the configured vehicle keeps the true values elsewhere): final value, 1 sigma and
+    the small-slip truth (the source tyres' cornering stiffness at their static load). ``inputs``,
+    ``latency``: the mapping's ``time.inputs`` and ``time.latency``."""
     from ..bags.replay import replay
     d = work / vehicle.name
     eq = vehicle.source().observer_equivalent()
@@ -428,10 +436,10 @@ def adapt_stiffness(vehicle: Vehicle, sensors: str, noise: Path, work: Path,
     cfg['vehicle'].update({k: STIFFNESS_START * eq[k] for k in adapt})       # what the user believes
     cfg['noise'] = {'file': str(noise)}
     mapping = mapping_dict(vehicle, sensors, False)
-    mapping['time']['inputs'] = inputs
-    res = replay(d / 'random_steer', cfg, d / f'out_stiffness_{sensors}_{inputs}',
-                 mapping=_write(d / f'mapping_{sensors}_{inputs}.yaml', mapping), csv=False, plots=False,
-                 overwrite=True)
+    mapping['time'].update({'inputs': inputs, 'latency': latency or {}})
+    tag = f'{log}_{sensors}_{inputs}' + ('_latency' if latency else '')
+    res = replay(d / log, cfg, d / f'out_stiffness_{tag}', mapping=_write(d / f'mapping_{tag}.yaml', mapping),
+                 csv=False, plots=False, overwrite=True)
     tab = res.table
     return {k: {'final': float(tab[k][-1]), 'std': float(tab[f'{k}_std'][-1]), 'truth': float(eq[k])} for k in adapt}
 

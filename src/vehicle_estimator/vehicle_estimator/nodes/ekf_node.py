@@ -424,6 +424,7 @@ class EkfNode(Node):
             stamp = msg.header.stamp.sec * 1_000_000_000 + msg.header.stamp.nanosec
         else:                                      # the receive time, as a recorder's log time
             stamp = self.get_clock().now().nanoseconds
+        stamp -= self.mapping.latency_ns(topic)    # time.latency: measured that much earlier
         values = {}
         for name, src, read in self.readers[topic]:
             values[name] = inp.convert(src, read(msg))
