@@ -20,9 +20,11 @@ Rules (also in docs/replay.md, "Replaying a real log"):
 * Inputs (steer, wheel speeds, vehicle speed): on the line between the newest sample with time
   <= t and the next one (``time.inputs: interpolate``, the default; ``input_at``), else (no next
   one, more than ``input_timeout`` later or not finite; ``time.inputs: hold``) the newest is held;
-  one older than the configuration's ``input_timeout`` is stale. w is the mean of the front wheels given
-  (``interface.front_wheel_speed``), else the fallback (vehicle speed). A step without a fresh
-  steer or w is skipped (no estimate, counted) until the inputs return.
+  one older than the configuration's ``input_timeout`` is stale. w is the mean of the front
+  wheels given (``interface.front_wheel_speed``), else the fallback (vehicle speed). A step
+  without a fresh steer or w is skipped (no estimate, counted) until the inputs return.
+* A topic's ``time.latency`` is taken off its messages' times before any of this
+  (``extract.ChannelPlan.times``; the node in its callback).
 """
 from __future__ import annotations
 
