@@ -63,6 +63,19 @@ def test_a_diverged_filter_is_flagged_and_recovers(drive, mode):
     assert (verdict[clean + int(4 / T):] == CONSISTENT).all()
 
 
+def test_recovery_reads_the_yaw_rate_at_the_cog(drive):
+    """Without a yaw gyro a recovery sets r from the lateral acceleration over u. The front
+    accelerometer also feels b r' (at 7 m/s as much as u r): the line through the front and the
+    rear one at the CoG is the better reading, over the whole drive."""
+    cfg, sim, Y, steer, w = drive
+    est = estimator({'adapt': {}})
+    assert 'yaw_rate' not in cfg.sensors.names
+    cog = np.array([est._lateral_at_cog(y, est.ekf.chi) for y in Y]) / w
+    front = Y[:, list(cfg.sensors.names).index('ay_front')] / w
+    err = [np.sqrt(np.mean((a - sim.truth['r']) ** 2)) for a in (cog, front)]
+    assert err[0] < 0.7 * err[1], err
+
+
 def test_block_and_step_judge_alike(drive):
     cfg, sim, Y, steer, w = drive
     s, _ = steer_lock(steer)

@@ -105,7 +105,7 @@ def _ratio(row, a, b='linear'):
 
 @pytest.mark.slow
 @pytest.mark.xfail(strict=True, reason=(
-    'with the four accelerometers, soft_roll brake_in_turn: EKF 1.17 deg against the linear KF 0.89 deg '
+    'with the four accelerometers, soft_roll brake_in_turn: EKF 1.20 deg against the linear KF 0.89 deg '
     '(sideslip = 0: 1.06 deg); its inner front and rear wheels lock (the source simulator has no ABS), the mean '
     "front wheel speed the observer takes halves and the filter diverges; see docs/accuracy.md"))
 def test_suite_the_ekf_is_never_worse_than_the_linear_kf(suite):

@@ -354,11 +354,12 @@ class Estimator:
                 self.settled[name] = (float(chi[k, i]), float(std[k, i]))
 
     def _recover(self, y: np.ndarray, inputs: np.ndarray, reason: str, event: str | None) -> str:
-        """Re-initialise a diverged filter from the measurements of this sample: u from the wheel
-        speed, p and r from the gyros where there are (r from a lateral accelerometer over u
-        where there is no yaw gyro), v and the roll angle 0, with the initial covariance widened
-        by ``RECOVERY_WIDEN``; each adapted parameter back to its last settled value (std as then),
-        else to its configured initial value and std. The next sample is not propagated to."""
+        """Re-initialise a diverged filter from the measurements of this sample: each adapted
+        parameter back to its last settled value (std as then), else to its configured initial
+        value and std; u from the wheel speed, p and r from the gyros where there are (r from the
+        lateral acceleration at the CoG over u where there is no yaw gyro: ``_lateral_at_cog``),
+        v and the roll angle 0, with the initial covariance widened by ``RECOVERY_WIDEN``. The
+        next sample is not propagated to."""
         chi, P = self.ekf.chi.copy(), self.P0.copy()
         w = float(inputs[1])
         kinds = {s.kind: j for j, s in reversed(list(enumerate(self.system.sensors.sensors)))}
@@ -367,23 +368,46 @@ class Estimator:
             j = kinds.get(kind)
             return float(y[j]) if j is not None and np.isfinite(y[j]) else math.nan
 
-        r = read('gyro_z')
-        if not math.isfinite(r):
-            ay = read('accel_y')
-            r = ay / w if math.isfinite(ay) and abs(w) > 1.0 else 0.0
-        p = read('gyro_x')
-        chi[:N_BASE_STATES] = [w, 0.0, p if math.isfinite(p) else 0.0, r, 0.0]
-        P[:N_BASE_STATES, :N_BASE_STATES] *= RECOVERY_WIDEN ** 2
         for i, a in enumerate(self.config.adapted, start=N_BASE_STATES):
             value, sd = self.settled.get(a.name, (a.initial, a.std))
             chi[i] = value
             P[i, i] = sd * sd
+        r = read('gyro_z')
+        if not math.isfinite(r):
+            ay = self._lateral_at_cog(y, chi)
+            r = ay / w if math.isfinite(ay) and abs(w) > 1.0 else 0.0
+        p = read('gyro_x')
+        chi[:N_BASE_STATES] = [w, 0.0, p if math.isfinite(p) else 0.0, r, 0.0]
+        P[:N_BASE_STATES, :N_BASE_STATES] *= RECOVERY_WIDEN ** 2
         self.ekf.reinitialise(chi, P)
         self._restart_gate()
         if self.adapter is not None:
             self.ekf.set_noise(self.adapter.recovered(self.monitor.W))
         what = f'diverged: {reason}; vehicle states re-initialised from the measurements'
         return what if event is None else f'{event}; {what}'
+
+    def _lateral_at_cog(self, y: np.ndarray, chi: np.ndarray) -> float:
+        """The lateral accelerometers' reading at the CoG: with two or more along the car, their
+        line (a_y = a_y,cog + x r', x from the CoG) at x = 0, so that the yaw acceleration a
+        sensor at an axle feels is not read as yaw rate (at 7 m/s, b r' is as large as u r);
+        with one, its reading; NaN without."""
+        sensors = self.system.sensors.sensors
+        at = {'front': self._parameter(chi, 'b'), 'rear': -self._parameter(chi, 'c'), 'cog': 0.0}
+        pts = [(at[s.axle] + s.x, float(y[j])) for j, s in enumerate(sensors)
+               if s.kind == 'accel_y' and np.isfinite(y[j])]
+        if not pts:
+            return math.nan
+        x, a = np.array(pts).T
+        if np.ptp(x) < 0.1:
+            return float(a[0])
+        slope, intercept = np.polyfit(x, a, 1)
+        return float(intercept)
+
+    def _parameter(self, chi: np.ndarray, name: str) -> float:
+        """A vehicle parameter at the state ``chi``: its adapted value, else the configured one."""
+        if name in self.system.adapted:
+            return float(chi[N_BASE_STATES + self.system.adapted.index(name)])
+        return float(self.system.eta[param_index(name)])
 
     def _sideslips(self, chi: np.ndarray, P: np.ndarray) -> tuple[dict[str, np.ndarray], dict[str, np.ndarray]]:
         """``sideslip`` (at ``config.sideslip_point``), ``sideslip_ref`` and ``sideslip_cog`` for
