@@ -58,13 +58,17 @@ class Client:
             await self.ws.write_message(json.dumps({'op': 'subscribe', 'subscriptions': subs}))
         self._run(go())
 
-    def messages(self, until, limit=10_000):
-        """Decoded ``(topic, log_time_ns, message)`` until ``until(list so far)`` is true."""
+    def messages(self, until, limit=10_000, patience=None):
+        """Decoded ``(topic, log_time_ns, message)`` until ``until(list so far)`` is true (or, with
+        ``patience``, until no frame has come for that many seconds)."""
         out = []
 
         async def go():
             while not until(out) and len(out) < limit:
-                raw = await self.ws.read_message()
+                try:
+                    raw = await asyncio.wait_for(self.ws.read_message(), patience)
+                except asyncio.TimeoutError:
+                    return
                 self.frames += 1
                 if raw is None:
                     raise ConnectionError('closed by the server')

@@ -73,12 +73,14 @@ def test_a_client_on_loopback_receives_the_estimate_and_the_verdict(served):
         assert ch[itf.TOPIC_PARAMETERS]['encoding'] == 'json'
         assert ch[fx.VERDICT_TOPIC]['schemaName'] == fx.VERDICT_SCHEMA
         client.subscribe([itf.TOPIC_PARAMETERS, fx.VERDICT_TOPIC, itf.TOPIC_STATE, itf.TOPIC_INNOVATIONS])
-        # (messages logged before the subscription reaches the server are not sent: feed until they come)
+        # (messages logged before the subscription reaches the server are not sent: feed until they
+        # come, reading what each batch brings, so that a loaded machine does not fall behind)
+        wanted = {itf.TOPIC_PARAMETERS, fx.VERDICT_TOPIC, itf.TOPIC_STATE}
         k, got = 0, []
-        while not {t for t, _, _ in got} >= {itf.TOPIC_PARAMETERS, fx.VERDICT_TOPIC, itf.TOPIC_STATE} and k < 2000:
+        while not {t for t, _, _ in got} >= wanted and k < 5000:
             _feed(mon, k, k + 50, clock)
             k += 50
-            got += client.messages(lambda out: len(out) >= 1)
+            got += client.messages(lambda out: {t for t, _, _ in got + out} >= wanted, patience=0.2)
         by_topic = {}
         for topic, ts, msg in got:
             by_topic.setdefault(topic, []).append((ts, msg))
