@@ -33,7 +33,8 @@ time:
                              # stamps are dropped and counted.
   inputs: interpolate        # steer and wheel speeds at a step: on the line between the samples before
                              # and after it (a 20 Hz steering report held would be 25 ms late on
-                             # average); hold: the newest sample at or before the step
+                             # average); hold: the newest sample at or before the step (for
+                             # inputs sent only when they change)
   latency: {}                # topic -> s between measuring a message and its time (stamp or log
                              # time), e.g. {/vehicle/steering_report: 0.03} for a bridge that stamps
                              # on receipt; its messages count that much earlier (0-1 s)
