@@ -390,7 +390,7 @@ class Estimator:
         """The lateral accelerometers' reading at the CoG: with two or more along the car, their
         line (a_y = a_y,cog + x r', x from the CoG) at x = 0, so that the yaw acceleration a
         sensor at an axle feels is not read as yaw rate (at 7 m/s, b r' is as large as u r);
-        with one, its reading; NaN without."""
+        with one (or all within 0.1 m of each other), the first one's reading; NaN without."""
         sensors = self.system.sensors.sensors
         at = {'front': self._parameter(chi, 'b'), 'rear': -self._parameter(chi, 'c'), 'cog': 0.0}
         pts = [(at[s.axle] + s.x, float(y[j])) for j, s in enumerate(sensors)
@@ -400,8 +400,7 @@ class Estimator:
         x, a = np.array(pts).T
         if np.ptp(x) < 0.1:
             return float(a[0])
-        slope, intercept = np.polyfit(x, a, 1)
-        return float(intercept)
+        return float(np.polyfit(x, a, 1)[1])              # the line's value at x = 0
 
     def _parameter(self, chi: np.ndarray, name: str) -> float:
         """A vehicle parameter at the state ``chi``: its adapted value, else the configured one."""

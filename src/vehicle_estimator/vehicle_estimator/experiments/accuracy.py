@@ -342,15 +342,21 @@ def design_noise(vehicle: Vehicle, sensors: str, work: Path, log_only: bool = Tr
     return out
 
 
+def scenario_log(vehicle: Vehicle, name: str, work: Path) -> Path:
+    """The vehicle's log of scenario ``name`` under ``work``, written on first use (its own seed)."""
+    log = work / vehicle.name / name
+    if not log.exists():
+        write_log(simulate(vehicle, name), vehicle, log, seed=3 + SCENARIOS.index(name))
+    return log
+
+
 def evaluate(vehicle: Vehicle, name: str, sensors: str, noise: dict[str, Path], work: Path,
              adaptive: bool = False) -> Row:
     """One scenario of the vehicle replayed with each design, and the linear baseline; with
     ``adaptive`` also with the log-only design and ``noise.adaptive`` on."""
     from ..bags.replay import replay
     d = work / vehicle.name
-    log = d / name
-    if not log.exists():
-        write_log(simulate(vehicle, name), vehicle, log, seed=3 + SCENARIOS.index(name))
+    log = scenario_log(vehicle, name, work)
     mapping = d / f'mapping_{sensors}_truth.yaml'
     row = Row(vehicle.name, name, sensors)
     variants = [*noise.items()] + ([('adaptive', noise['log'])] if adaptive and 'log' in noise else [])
@@ -376,8 +382,7 @@ def own_log_design(vehicle: Vehicle, name: str, sensors: str, work: Path) -> dic
     consistency (mean NIS, its 95 % band, inside) and sideslip RMS against the reference."""
     from ..bags.replay import replay
     d = work / vehicle.name
-    if not (d / name).exists():
-        write_log(simulate(vehicle, name), vehicle, d / name, seed=3 + SCENARIOS.index(name))
+    scenario_log(vehicle, name, work)
     cfg = d / f'config_{sensors}.yaml'
     noise = d / f'noise_{sensors}_{name}_own.yaml'
     _cli(['identify', str(d / name), '--config', str(cfg), '--mapping', str(d / f'mapping_{sensors}.yaml'),
