@@ -182,3 +182,40 @@ def test_per_axle_cornering_stiffness():
     with pytest.raises(ValueError, match='adapt either the one or the two'):
         ObserverSystem(sensors, ('C_alpha', 'C_alpha_r'), race)
     assert param_index('C_alpha_r') == CAR
+
+
+def test_roll_steer_is_a_steer_angle_per_roll():
+    """roll_steer_f adds eps phi to the front road-wheel steer and roll_steer_r steers the rear
+    axle by eps phi (REP-103: positive left), as a steer angle in (8) would."""
+    sensors = SensorSet.from_names(('ay_front',))
+    chi = np.array([18.0, 0.2, 0.05, 0.15, 0.04])             # rolled 0.04 rad, right side down
+    u = np.array([0.03, 18.0])
+    base = ObserverSystem(sensors).outputs(chi, u)
+    steered = ObserverSystem(sensors, eta=parameter_vector({'roll_steer_f': 0.1, 'roll_steer_r': -0.05})).outputs(chi, u)
+    front = ObserverSystem(sensors).outputs(chi, np.array([0.03 + 0.1 * 0.04, 18.0]))
+    np.testing.assert_allclose(steered.alpha[:2], front.alpha[:2], rtol=1e-12)
+    ureg = np.hypot(18.0, ModelOptions().u_min)
+    np.testing.assert_allclose(steered.alpha[2:], base.alpha[2:] - 0.05 * 0.04 * 18.0 / ureg, rtol=1e-12)
+
+
+def test_camber_gain_is_a_roll_steer_of_minus_camber_thrust_times_gain():
+    """Both wheels of an axle lean by the camber gain's share of the roll and push toward their
+    lean like a slip angle of camber_thrust times it: the same tyre forces as a roll steer of
+    -camber_thrust * gain (up to the front's kappa, which the steer changes), while a static
+    camber alone cancels between the wheels of an unloaded, symmetric axle."""
+    sensors = SensorSet.from_names(('ay_front',))
+    chi = np.array([18.0, 0.2, 0.05, 0.15, 0.04])
+    u = np.array([0.03, 18.0])
+    leaning = ObserverSystem(sensors, eta=parameter_vector(
+        {'camber_thrust': 0.1, 'camber_gain_f': 0.7, 'camber_gain_r': 0.5})).outputs(chi, u)
+    k = np.hypot(18.0, ModelOptions().u_min) / 18.0          # a steer enters (8) as u delta / u_reg
+    steered = ObserverSystem(sensors, eta=parameter_vector(
+        {'roll_steer_f': -0.07 * k, 'roll_steer_r': -0.05 * k})).outputs(chi, u)
+    np.testing.assert_allclose(leaning.Fy, steered.Fy, rtol=1e-5)
+    assert not np.allclose(leaning.Fy, ObserverSystem(sensors).outputs(chi, u).Fy, rtol=1e-2)
+    upright = np.array([18.0, 0.0, 0.0, 0.0, 0.0])
+    straight = np.array([0.0, 18.0])
+    cambered = ObserverSystem(sensors, eta=parameter_vector(
+        {'camber_thrust': 0.1, 'camber_f': -0.02, 'camber_r': -0.03})).outputs(upright, straight)
+    assert cambered.Fy[0] == pytest.approx(-cambered.Fy[1], rel=1e-12) and cambered.Fy[0] != 0.0
+    assert cambered.xdot[1] == pytest.approx(0.0, abs=1e-12)

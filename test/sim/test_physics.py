@@ -353,4 +353,35 @@ def test_a_source_vehicle_like_an_observer_configuration():
         assert back[k] == pytest.approx(eq[k], rel=1e-12), k
     for axle in ('f', 'r'):
         assert src.arb_stiffness(axle) > 0 and 1.0 < src.ride_frequency(axle) < 1.6
+    assert back['camber_thrust'] == vs.SourceParams().camber_thrust > 0.0    # none given: the defaults' camber
+    eq.update(roll_steer_r=-0.05, camber_f=-0.02, camber_gain_f=0.6, camber_r=-0.03, camber_gain_r=0.4,
+              camber_thrust=0.12)
+    back = vs.SourceParams.like_observer(eq).observer_equivalent(h0=eq['h0'])
+    for k in ('roll_steer_f', 'roll_steer_r', 'camber_f', 'camber_r', 'camber_gain_f', 'camber_gain_r',
+              'camber_thrust'):
+        assert back[k] == pytest.approx(eq[k], rel=1e-12), k
     vs.simulate('step_steer', params=src, duration=1.0)           # it drives
+
+
+def test_the_observer_camber_and_roll_steer_are_the_source_s():
+    """The observer's roll steer and camber terms with the source's suspension and tyre values:
+    at the source's own states (the accuracy suite's small car, random steer) its lateral and
+    roll accelerations err much less than without them. (The race car, whose outer tyres' static
+    camber gains more with load than the observer's load-independent stiffness can carry, is the
+    exception: docs/accuracy.md.)"""
+    from vehicle_estimator.experiments import accuracy
+    from vehicle_estimator.model import ObserverSystem, SensorSet, parameter_vector
+    vehicle = accuracy.VEHICLES['small_car']
+    sim = accuracy.simulate(vehicle, 'random_steer')
+    tr = sim.truth
+    eq = vehicle.source().observer_equivalent()
+    eq.pop('C_alpha')
+    chi = np.vstack([tr[k] for k in ('u', 'v', 'p', 'r', 'roll')])
+    inputs = np.vstack([sim.inputs['steer'], 0.5 * (tr['wheel_speed_fl'] + tr['wheel_speed_fr'])])
+    err = []
+    for camber in (True, False):
+        values = dict(eq) if camber else {**eq, **dict.fromkeys(('roll_steer_f', 'roll_steer_r', 'camber_thrust'), 0.0)}
+        d = ObserverSystem(SensorSet.from_names(('ay_front',)), eta=parameter_vector(values)).derivatives(chi, inputs)
+        err.append([np.sqrt(np.mean((d[i, 100:] - tr[k][100:]) ** 2)) for i, k in ((1, 'vdot'), (2, 'pdot'))])
+    assert eq['camber_thrust'] > 0.0 and eq['camber_gain_f'] > 0.0
+    assert err[0][0] < 0.4 * err[1][0] and err[0][1] < 0.5 * err[1][1], err

@@ -216,8 +216,9 @@ class SourceParams:
         stiffness and damping, tyres as given; what the observer has no parameter for by rules:
         the springs from ``ride_frequency`` (Hz, front, rear; lowered where the axle's roll
         stiffness leaves no room for an anti-roll bar), the pitch inertia 0.85 Izz (the
-        defaults' ratio), the drive torque in proportion to the mass, the rest the defaults
-        (camber, load-sensitive tyres, aerodynamics: the model error a real car has)."""
+        defaults' ratio), the drive torque in proportion to the mass, the camber eq's where it
+        has camber thrust, the rest the defaults (camber without, load-sensitive tyres,
+        aerodynamics: the model error a real car has)."""
         d = cls()
         m, b, c = float(eq['m']), float(eq['b']), float(eq['c'])
         h_cg = float(eq['h']) + float(eq['h0'])
@@ -228,6 +229,13 @@ class SourceParams:
                                 'C_alpha_rear_ratio': float(eq['C_alpha_r']) / float(eq['C_alpha_f']),
                                 'K_x': eq['K_x'], 'mu': eq['mu'], 'B_y': eq['B'], 'C_y': eq['C'], 'D_y': eq['D'],
                                 'E_y': eq['E'], 'Iyy': 0.85 * float(eq['Izz']), 'T_max': d.T_max * m / d.m}
+        for axle in ('f', 'r'):
+            kw[f'roll_steer_{axle}'] = eq.get(f'roll_steer_{axle}', 0.0)
+        if float(eq.get('camber_thrust', 0.0)) > 0.0:           # else the defaults' camber
+            kw['camber_thrust'] = eq['camber_thrust']
+            for axle in ('f', 'r'):
+                kw[f'camber_static_{axle}'] = eq[f'camber_{axle}']
+                kw[f'camber_gain_{axle}'] = eq[f'camber_gain_{axle}']
         for axle, f_ride, arm, t, K in (('f', ride_frequency[0], c, eq['tf'], eq['Kf']),
                                         ('r', ride_frequency[1], b, eq['tr'], eq['Kr'])):
             corner_mass = m * arm / (2.0 * (b + c))
@@ -286,7 +294,8 @@ def _entry_value(entry: Any, key: str, unit: str, where: str) -> float:
 # Observer-equivalent parameters (Table 1), as arrays so that they follow perturbed parameters.
 OBSERVER_PARAMETER_NAMES: tuple[str, ...] = (
     'Ixx', 'Izz', 'Ixz', 'm', 'b', 'c', 'h', 'h0', 'hf', 'hr', 'tf', 'tr',
-    'Kf', 'Kr', 'Bf', 'Br', 'B', 'C', 'D', 'E', 'C_alpha', 'K_x', 'mu', 'C_alpha_f', 'C_alpha_r')
+    'Kf', 'Kr', 'Bf', 'Br', 'B', 'C', 'D', 'E', 'C_alpha', 'K_x', 'mu', 'C_alpha_f', 'C_alpha_r',
+    'roll_steer_f', 'roll_steer_r', 'camber_f', 'camber_r', 'camber_gain_f', 'camber_gain_r', 'camber_thrust')
 
 
 def observer_equivalent_arrays(p: Mapping[str, Any]) -> dict[str, np.ndarray]:
@@ -309,6 +318,11 @@ def observer_equivalent_arrays(p: Mapping[str, Any]) -> dict[str, np.ndarray]:
         'C_alpha_f': p['C_alpha'], 'C_alpha_r': np.asarray(p['C_alpha']) * p['C_alpha_rear_ratio'],
     }
     out['C_alpha'] = 0.5 * (out['C_alpha_f'] + out['C_alpha_r'])     # the observer's reference for both
+    for axle in ('f', 'r'):                 # the same suspension and tyre terms (the observer's lean)
+        out[f'roll_steer_{axle}'] = p[f'roll_steer_{axle}']
+        out[f'camber_{axle}'] = p[f'camber_static_{axle}']
+        out[f'camber_gain_{axle}'] = p[f'camber_gain_{axle}']
+    out['camber_thrust'] = p['camber_thrust']
     # no C_alpha_load: this tyre's stiffness (sin(2 atan(z / zp))) and friction (z^-mu_load_exp)
     # both vary with load, and the observer's linear law with the slope at the static load
     # (0.6) helped some vehicles and hurt others (docs/accuracy.md)

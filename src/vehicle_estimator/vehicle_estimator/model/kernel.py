@@ -23,8 +23,8 @@ K_ACCEL_X, K_ACCEL_Y, K_GYRO_X, K_GYRO_Z, K_SPEED = range(5)
 A_FRONT, A_REAR, A_COG = range(3)
 
 (IXX, IZZ, IXZ, M, B, C, H, H0, HF, HR, TF, TR, KF, KR, BF, BR,
- PB, PC, PD, PE, CA, KX, MU, CAF, CAR, CALS) = range(26)
-N_PARAM = 26
+ PB, PC, PD, PE, CA, KX, MU, CAF, CAR, CALS, RSF, RSR, GMF, GMR, GGF, GGR, CTH) = range(33)
+N_PARAM = 33
 STATE_SIGN = np.array([1.0, -1.0, 1.0, -1.0, 1.0])
 
 
@@ -77,17 +77,19 @@ def smooth_positive(F, eps):
 # The stages of model_sae take and return numbers only and are inlined by numba
 # (inline='always'): an array passed to an inlined function costs a reference-count pair.
 @njit(cache=True, inline='always')
-def _slips(u, v, p, r, delta, w, b, c, h, hf, hr, umin2, rc_slip):
+def _slips(u, v, p, r, phi, delta, w, b, c, h, hf, hr, eps_f, eps_r, umin2, rc_slip):
     """(8) as tan(alpha) = lateral / longitudinal tyre velocity, regularised at standstill:
-    (alpha_f, alpha_r, kappa_f); ``rc_slip``: the tyre velocities at the roll centres."""
+    (alpha_f, alpha_r, kappa_f); ``rc_slip``: the tyre velocities at the roll centres. The roll
+    steer ``eps_f``, ``eps_r`` (REP-103 steer per roll) adds its steer angle, -eps phi in SAE;
+    the tyre forces stay in the frame of ``delta`` (the angle is a few mrad)."""
     ureg = _sqrt(u * u + umin2)
     vt_f = v + b * r
     vt_r = v - c * r
     if rc_slip:
         vt_f = vt_f - (hf - h) * p
         vt_r = vt_r - (hr - h) * p
-    a_f = (u * delta - vt_f) / ureg
-    a_r = -vt_r / ureg
+    a_f = (u * (delta - eps_f * phi) - vt_f) / ureg
+    a_r = (-u * eps_r * phi - vt_r) / ureg
     ux_f = u / _sqrt(1.0 + a_f * a_f)
     kappa_f = (w - ux_f) / _sqrt(ux_f * ux_f + umin2)
     return a_f, a_r, kappa_f
@@ -113,6 +115,15 @@ def _load_factor(fz, fz0, sensitivity):
     the load (``C_alpha_load``): 1 for a stiffness that does not depend on load (the paper's
     tyre), fz / fz0 for one proportional to it."""
     return 1.0 + sensitivity * (fz / fz0 - 1.0)
+
+
+@njit(cache=True, inline='always')
+def _lean(i, camber, gain, phi):
+    """Wheel i's (fl, fr, rl, rr) inclination toward +y of REP-103 (rad): its static camber
+    (ISO: top outboard positive, so toward +y on the left wheels) less the camber gain's share of
+    the body roll. Its camber thrust is the slip angle camber_thrust * lean toward +y, -that in SAE."""
+    side = 1.0 if i % 2 == 0 else -1.0
+    return side * camber - gain * phi
 
 
 @njit(cache=True, inline='always')
@@ -157,7 +168,8 @@ def model_sae(x, e, delta, w, opt, xdot, Fz, alpha, kappa, Ftx, Fty, Fx, Fy):
     m, b, c, h = e[M], e[B], e[C], e[H]
     g = opt[OPT_G]
     umin2 = opt[OPT_UMIN] * opt[OPT_UMIN]
-    a_f, a_r, kappa_f = _slips(u, v, p, r, delta, w, b, c, h, e[HF], e[HR], umin2, opt[OPT_RCSLIP] != 0.0)
+    a_f, a_r, kappa_f = _slips(u, v, p, r, phi, delta, w, b, c, h, e[HF], e[HR], e[RSF], e[RSR], umin2,
+                               opt[OPT_RCSLIP] != 0.0)
     # (9) static, geometric (roll-centre) and suspension load transfer; fixed-point passes
     Fzf0, Fzr0, h_rf, h_rr, Msf, Msr = _load_transfer_terms(m, b, c, h, g, phi, p, e[H0], e[HF], e[HR],
                                                             e[KF], e[KR], e[BF], e[BR])
@@ -179,11 +191,14 @@ def model_sae(x, e, delta, w, opt, xdot, Fz, alpha, kappa, Ftx, Fty, Fx, Fy):
         for i in range(4):
             fz = smooth_positive(Fz[i], eps)
             muFz = e[MU] * fz
-            if i < 2:                                         # (7) normalised slips, the cornering
-                sy = e[CAF] * _load_factor(fz, Fzf0, e[CALS]) * a_f / muFz      # stiffness at this load
+            # (7) normalised slips: the cornering stiffness at this load, the slip with the camber thrust
+            if i < 2:
+                a_t = a_f - e[CTH] * _lean(i, e[GMF], e[GGF], phi)
+                sy = e[CAF] * _load_factor(fz, Fzf0, e[CALS]) * a_t / muFz
                 sx = e[KX] * kappa_f / muFz
             else:
-                sy = e[CAR] * _load_factor(fz, Fzr0, e[CALS]) * a_r / muFz
+                a_t = a_r - e[CTH] * _lean(i, e[GMR], e[GGR], phi)
+                sy = e[CAR] * _load_factor(fz, Fzr0, e[CALS]) * a_t / muFz
                 sx = 0.0 * u
             Ftx[i], Fty[i] = _friction_circle(sx, sy, muFz, e[PB], e[PC], e[PD], e[PE])
             if i < 2:

@@ -1,5 +1,5 @@
-"""The observer parameters: the 23 of Table 1, the per-axle cornering stiffnesses and their load
-sensitivity, with their units, defaults and physical bounds.
+"""The observer parameters: the 23 of Table 1, the per-axle cornering stiffnesses, their load
+sensitivity, roll steer and camber, with their units, defaults and physical bounds.
 
 Parameter vectors are plain ``numpy`` arrays in the order of :data:`PARAM_NAMES`, so that the
 model can be evaluated on a batch of perturbed parameter vectors (complex-step Jacobians of the
@@ -60,6 +60,21 @@ PARAMETERS: tuple[ParameterSpec, ...] = (
     ParameterSpec('C_alpha_load', 0.0, '-', 'load sensitivity of the cornering stiffness: C_alpha * (1 + '
                   'C_alpha_load * (Fz / Fz_static - 1)); 0: independent of load (the paper), 1: proportional',
                   0.0, 1.0),
+    # not in Table 1: as the body rolls, the suspension steers the wheels
+    ParameterSpec('roll_steer_f', 0.0, 'rad/rad', 'front roll steer: road-wheel steer (positive left) per '
+                  'body roll (positive right side down)', -1.0, 1.0),
+    ParameterSpec('roll_steer_r', 0.0, 'rad/rad', 'rear roll steer: road-wheel steer (positive left) per '
+                  'body roll (positive right side down)', -1.0, 1.0),
+    # not in Table 1: a leaning tyre pushes toward its lean (camber thrust); with load transfer the
+    # static camber of the two wheels of an axle no longer cancels
+    ParameterSpec('camber_f', 0.0, 'rad', 'front static camber (ISO: top of the wheel outboard positive)', -0.2, 0.2),
+    ParameterSpec('camber_r', 0.0, 'rad', 'rear static camber (ISO: top of the wheel outboard positive)', -0.2, 0.2),
+    ParameterSpec('camber_gain_f', 0.0, 'rad/rad', 'front wheels\' lean relative to the road per body roll (1: they '
+                  'tilt with the body, 0: they stay upright)', -2.0, 2.0),
+    ParameterSpec('camber_gain_r', 0.0, 'rad/rad', 'rear wheels\' lean relative to the road per body roll (1: they '
+                  'tilt with the body, 0: they stay upright)', -2.0, 2.0),
+    ParameterSpec('camber_thrust', 0.0, 'rad/rad', 'camber stiffness over cornering stiffness (C_gamma / C_alpha): '
+                  'the slip angle a tyre leaning by 1 rad is worth; 0: no camber thrust (the paper)', 0.0, 1.0),
 )
 #: the parameters that ``C_alpha`` stands for
 AXLE_STIFFNESS = ('C_alpha_f', 'C_alpha_r')
