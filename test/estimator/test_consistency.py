@@ -154,3 +154,22 @@ def test_the_reasons_kept_are_bounded(drive):
         est.run_block(Y, s, w)
     assert len(est.monitor.events) <= MAX_EVENTS and len(est.ekf.counters.reset_reasons) <= MAX_REASONS
     assert est.monitor.recoveries >= 4
+
+
+def test_recovery_starts_in_the_steady_turn():
+    """A recovery sets v from the steady turn at the yaw rate it reads: at 6 m/s, 0.5 rad/s the
+    rear tyres of a restart at v = 0 would slip c r / u (7 deg, saturated), where the first
+    corrections sent v the wrong way (the accuracy suite's soft-roll car at low speed: sideslip
+    RMS 18 deg after two false alarms). Against the model's own steady turn: within 3 % (its
+    tyres are nearly linear at this slip)."""
+    est = estimator({'adapt': {}})
+    sysm = est.system
+    chi = sysm.initial_state(6.0)
+    inputs = np.array([0.2, 6.0])
+    for _ in range(int(8.0 / 0.002)):
+        f = sysm.derivatives(chi, inputs)
+        f[0] = 0.0                      # hold the speed
+        chi = chi + 0.002 * f
+    u, v, r = chi[0], chi[1], chi[3]
+    assert r > 0.4 and v > 0.5, (r, v)
+    assert est._steady_lateral_velocity(chi, u, r) == pytest.approx(v, rel=0.03)

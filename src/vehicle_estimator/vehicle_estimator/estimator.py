@@ -358,8 +358,9 @@ class Estimator:
         parameter back to its last settled value (std as then), else to its configured initial
         value and std; u from the wheel speed, p and r from the gyros where there are (r from the
         lateral acceleration at the CoG over u where there is no yaw gyro: ``_lateral_at_cog``),
-        v and the roll angle 0, with the initial covariance widened by ``RECOVERY_WIDEN``. The
-        next sample is not propagated to."""
+        v from the steady turn at that yaw rate (``_steady_lateral_velocity``), the roll angle 0,
+        with the initial covariance widened by ``RECOVERY_WIDEN``. The next sample is not
+        propagated to."""
         chi, P = self.ekf.chi.copy(), self.P0.copy()
         w = float(inputs[1])
         kinds = {s.kind: j for j, s in reversed(list(enumerate(self.system.sensors.sensors)))}
@@ -377,7 +378,8 @@ class Estimator:
             ay = self._lateral_at_cog(y, chi)
             r = ay / w if math.isfinite(ay) and abs(w) > 1.0 else 0.0
         p = read('gyro_x')
-        chi[:N_BASE_STATES] = [w, 0.0, p if math.isfinite(p) else 0.0, r, 0.0]
+        v = self._steady_lateral_velocity(chi, w, r)
+        chi[:N_BASE_STATES] = [w, v, p if math.isfinite(p) else 0.0, r, 0.0]
         P[:N_BASE_STATES, :N_BASE_STATES] *= RECOVERY_WIDEN ** 2
         self.ekf.reinitialise(chi, P)
         self._restart_gate()
@@ -401,6 +403,16 @@ class Estimator:
         if np.ptp(x) < 0.1:
             return float(a[0])
         return float(np.polyfit(x, a, 1)[1])              # the line's value at x = 0
+
+    def _steady_lateral_velocity(self, chi: np.ndarray, u: float, r: float) -> float:
+        """v (REP-103) in the steady turn at speed u and yaw rate r: the rear axle carries
+        m u r b / L at the slip angle (c r - v) / u of its linear tyres. v = 0 instead gives the
+        rear tyres the slip c r / u, saturated at low speed (8 deg at 6 m/s and 0.65 rad/s), where
+        the correction's linearisation then sends v the wrong way. (u r, not the lateral
+        accelerometer: in one sample it carries its noise and the roll's g sin(phi).)"""
+        eta = self.system.parameters_of(chi)
+        m, b, c, C_r = (float(eta[param_index(n)]) for n in ('m', 'b', 'c', 'C_alpha_r'))
+        return r * (c - m * b * u * u / (2.0 * C_r * (b + c)))
 
     def _parameter(self, chi: np.ndarray, name: str) -> float:
         """A vehicle parameter at the state ``chi``: its adapted value, else the configured one."""
