@@ -65,6 +65,30 @@ def test_a_parameter_the_log_cannot_see_is_reported_flat(short):
     assert any('K_x' in f['direction'] for f in ident['flat_directions']), ident
 
 
+def test_a_value_that_ends_on_its_search_bound_is_named(short):
+    # b started at an eighth of its value: the box (0.25-4x the start) ends at half of it, where
+    # the fit stops; that is no optimum, and the verdict says so
+    nm, segs = short
+    cfg = cfgmod.from_dict({'vehicle': {'b': TRUTH['b'] / 8}, 'sensors': {s: {} for s in FOUR_ACCELEROMETERS},
+                            'filter': {'T': 0.02}})
+    r = fit(Likelihood(cfg, nm, segs, ('b',)), slice_points=0)
+    assert r.values[0] == pytest.approx(4 * TRUTH['b'] / 8, rel=1e-6)
+    assert r.identifiability['verdict'] == 'at its search bound'
+    assert [e['parameter'] for e in r.identifiability['at_search_bound']] == ['b']
+    r = fit(Likelihood(_config(('b',)), nm, segs, ('b',)), slice_points=0)
+    assert r.identifiability['at_search_bound'] == [] and r.identifiability['verdict'] != 'at its search bound'
+
+
+def test_a_parameter_of_either_sign_is_searched_over_its_physical_range(short):
+    # a roll steer started at -0.01 may end positive: a box of 0.25-4x the start could not cross 0
+    nm, segs = short
+    cfg = cfgmod.from_dict({'vehicle': {'roll_steer_r': -0.01, 'b': 1.1},
+                            'sensors': {s: {} for s in FOUR_ACCELEROMETERS}, 'filter': {'T': 0.02}})
+    like = Likelihood(cfg, nm, segs, ('roll_steer_r', 'b'))
+    (lo, hi), (blo, bhi) = (np.sort(np.array(b) * s) for b, s in zip(like.bounds(), like.start))
+    assert (lo, hi) == pytest.approx((-1.0, 1.0)) and (blo, bhi) == pytest.approx((0.275, 4.4))
+
+
 def test_bad_parameter_names_are_refused(short):
     nm, segs = short
     with pytest.raises(FitError, match='valid names'):

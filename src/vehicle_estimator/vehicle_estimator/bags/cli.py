@@ -157,10 +157,15 @@ def cmd_fit(args: argparse.Namespace) -> int:
         print(f'  flat direction (1σ {100 * f["relative_std"]:.0f} %): {f["direction"]}')
     for c in ident['strong_correlations']:
         print(f'  correlated: {c["parameters"][0]}, {c["parameters"][1]}: {c["correlation"]:+.3f}')
+    for e in ident['at_search_bound']:
+        lo, hi = e['search_box']
+        print(f'warning: {e["parameter"]} ended at the edge of its search box [{lo:.6g}, {hi:.6g}]: the '
+              f'likelihood falls beyond it, so this is no optimum and its sigma means nothing; start it nearer',
+              file=sys.stderr)
     if not result.converged:
         print(f'warning: the optimizer did not converge: {result.message}', file=sys.stderr)
     print(f'wrote {", ".join(str(p) for p in paths.values())}')
-    return 0 if result.converged else 4
+    return 0 if result.converged and not ident['at_search_bound'] else 4
 
 
 def add_commands(sub: argparse._SubParsersAction) -> None:

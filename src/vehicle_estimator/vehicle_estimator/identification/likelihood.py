@@ -38,6 +38,7 @@ FLAT_RSD = 0.1               # relative 1 sigma beyond which a principal directi
 STRONG_CORRELATION = 0.95
 HESSIAN_STEP = 2e-3          # relative step of the central differences
 SEARCH_RANGE = (0.25, 4.0)   # the search box about the start value (times), within the physical bounds
+AT_BOUND = 1e-6              # a fitted value this close to its search box's edge (of the box's width) ended there
 
 
 @dataclass
@@ -137,11 +138,17 @@ class Likelihood:
         return self._made
 
     def bounds(self) -> list[tuple[float, float]]:
-        """The search box in scaled coordinates: ``SEARCH_RANGE`` about the start, within the physical bounds."""
+        """The search box in scaled coordinates: ``SEARCH_RANGE`` about the start, within the
+        physical bounds; for a parameter that may take either sign (roll steer, camber, Ixz, E,
+        ...) its whole physical range, which a box about the start could not cross zero in."""
         out = []
         for n, s in zip(self.names, self.start):
-            lo, hi = sorted((SEARCH_RANGE[0] * s, SEARCH_RANGE[1] * s))
-            lo, hi = max(lo, SPECS[n].lower), min(hi, SPECS[n].upper)
+            spec = SPECS[n]
+            if spec.lower < 0.0 < spec.upper:
+                lo, hi = spec.lower, spec.upper
+            else:
+                lo, hi = sorted((SEARCH_RANGE[0] * s, SEARCH_RANGE[1] * s))
+                lo, hi = max(lo, spec.lower), min(hi, spec.upper)
             out.append((lo / s, hi / s) if s > 0 else (hi / s, lo / s))
         return out
 
@@ -205,15 +212,30 @@ def fit(likelihood: Likelihood, slice_points: int = 9, maxiter: int = 100) -> Fi
     std = np.sqrt(np.abs(np.diag(cov)))
     with np.errstate(divide='ignore', invalid='ignore'):
         corr = cov / np.outer(std, std)
+    box = np.sort(np.array(likelihood.bounds()) * s0[:, None], axis=1)
+    ident = identifiability(likelihood.names, H_rel)
+    _mark_at_bound(ident, likelihood.names, values, box)
     out = FitResult(likelihood.names, s0.copy(), values, std, cov, corr, j0, j_opt, likelihood.steps, 0,
-                    bool(res.success), str(res.message), identifiability(likelihood.names, H_rel))
-    box = np.array(likelihood.bounds()) * s0[:, None]
+                    bool(res.success), str(res.message), ident)
     for i, name in enumerate(likelihood.names):
         half = max(3.0 * std[i], 0.05 * abs(values[i]))
         grid = np.clip(values[i] + np.linspace(-half, half, slice_points), box[i].min(), box[i].max())
         out.slices[name] = (grid, np.array([likelihood(_at(values, i, g)) - j_opt for g in grid]))
     out.evaluations = likelihood.evaluations
     return out
+
+
+def _mark_at_bound(ident: dict, names: Sequence[str], values: np.ndarray, box: np.ndarray) -> None:
+    """A fitted value on its search box's edge is no optimum (the likelihood may fall beyond it,
+    and the Hessian's sigma there means nothing): named in ``ident['at_search_bound']`` and the
+    verdict says so."""
+    width = box[:, 1] - box[:, 0]
+    edge = [{'parameter': n, 'value': float(v), 'search_box': [float(lo), float(hi)]}
+            for n, v, (lo, hi), w in zip(names, values, box, width)
+            if min(v - lo, hi - v) <= AT_BOUND * w]
+    ident['at_search_bound'] = edge
+    if edge:
+        ident['verdict'] = 'at its search bound'
 
 
 def _at(values: np.ndarray, i: int, value: float) -> np.ndarray:
