@@ -355,20 +355,39 @@ def test_a_source_vehicle_like_an_observer_configuration():
         assert src.arb_stiffness(axle) > 0 and 1.0 < src.ride_frequency(axle) < 1.6
     assert back['camber_thrust'] == vs.SourceParams().camber_thrust > 0.0    # none given: the defaults' camber
     eq.update(roll_steer_r=-0.05, camber_f=-0.02, camber_gain_f=0.6, camber_r=-0.03, camber_gain_r=0.4,
-              camber_thrust=0.12)
+              camber_thrust=0.12, C_alpha_load=1.0, C_alpha_load_shape=0.4, mu_load=-0.15)
     back = vs.SourceParams.like_observer(eq).observer_equivalent(h0=eq['h0'])
     for k in ('roll_steer_f', 'roll_steer_r', 'camber_f', 'camber_r', 'camber_gain_f', 'camber_gain_r',
-              'camber_thrust'):
+              'camber_thrust', 'C_alpha_load', 'C_alpha_load_shape', 'mu_load'):
         assert back[k] == pytest.approx(eq[k], rel=1e-12), k
     vs.simulate('step_steer', params=src, duration=1.0)           # it drives
 
 
-def test_the_observer_camber_and_roll_steer_are_the_source_s():
-    """The observer's roll steer and camber terms with the source's suspension and tyre values:
-    at the source's own states (the accuracy suite's small car, random steer) its lateral and
-    roll accelerations err much less than without them. (The race car, whose outer tyres' static
-    camber gains more with load than the observer's load-independent stiffness can carry, is the
-    exception: docs/accuracy.md.)"""
+@pytest.mark.parametrize('load', [0.3, 1.0, 1.7])
+def test_the_observer_stiffness_and_friction_load_laws_are_the_source_s(load):
+    """The source tyre's cornering stiffness, C_alpha sin(2 atan(z / zp)) / sin(2 atan(1 / zp)),
+    is the observer's load law with C_alpha_load 1 and C_alpha_load_shape 1 / zp; its friction
+    mu z^-e the observer's linear law with the slope -e (Taylor's remainder bounds the difference:
+    5 % of mu at 0.3 of the static load, 2 % at 1.7)."""
+    from vehicle_estimator.model.kernel import _load_factor
+    p = vs.SourceParams()
+    eq = p.observer_equivalent()
+    Fz0 = float(p.static_axle_load('f'))
+    ratio = _load_factor(load * Fz0, Fz0, eq['C_alpha_load'], eq['C_alpha_load_shape'])
+    a = 1e-5                            # small slip: F_y = B C D C_alpha(F_z) alpha, whatever mu
+    Fy, Fy0 = (M.tyre_forces(z * Fz0, math.tan(a), 0.0, 0.0, Fz0, M.param_vector(p), False)[1] for z in (load, 1.0))
+    assert ratio == pytest.approx(Fy / Fy0, rel=1e-6)
+    e = p.mu_load_exp                   # Taylor's remainder of z^-e about 1 bounds the linear law's error
+    bound = 0.5 * e * (e + 1.0) * min(load, 1.0) ** (-e - 2.0) * (load - 1.0) ** 2
+    assert abs(1.0 + eq['mu_load'] * (load - 1.0) - load ** -e) <= bound
+
+
+def test_the_observer_tyre_and_suspension_terms_are_the_source_s():
+    """The observer's roll steer, camber and tyre load laws with the source's values: at the
+    source's own states (the accuracy suite's small car, random steer) its lateral and roll
+    accelerations err far less than the paper's model's (0.036 against 0.219 m/s^2, 0.063 against
+    0.196 rad/s^2). (Not so for the lateral acceleration on the race car, 0.066 against 0.047,
+    though its yaw acceleration improves: docs/accuracy.md.)"""
     from vehicle_estimator.experiments import accuracy
     from vehicle_estimator.model import ObserverSystem, SensorSet, parameter_vector
     vehicle = accuracy.VEHICLES['small_car']
@@ -376,12 +395,13 @@ def test_the_observer_camber_and_roll_steer_are_the_source_s():
     tr = sim.truth
     eq = vehicle.source().observer_equivalent()
     eq.pop('C_alpha')
+    paper = {**eq, **dict.fromkeys(('roll_steer_f', 'roll_steer_r', 'camber_thrust', 'C_alpha_load',
+                                    'C_alpha_load_shape', 'mu_load'), 0.0)}
     chi = np.vstack([tr[k] for k in ('u', 'v', 'p', 'r', 'roll')])
     inputs = np.vstack([sim.inputs['steer'], 0.5 * (tr['wheel_speed_fl'] + tr['wheel_speed_fr'])])
     err = []
-    for camber in (True, False):
-        values = dict(eq) if camber else {**eq, **dict.fromkeys(('roll_steer_f', 'roll_steer_r', 'camber_thrust'), 0.0)}
+    for values in (eq, paper):
         d = ObserverSystem(SensorSet.from_names(('ay_front',)), eta=parameter_vector(values)).derivatives(chi, inputs)
-        err.append([np.sqrt(np.mean((d[i, 100:] - tr[k][100:]) ** 2)) for i, k in ((1, 'vdot'), (2, 'pdot'))])
-    assert eq['camber_thrust'] > 0.0 and eq['camber_gain_f'] > 0.0
-    assert err[0][0] < 0.4 * err[1][0] and err[0][1] < 0.5 * err[1][1], err
+        err.append([np.sqrt(np.mean((d[i, 100:] - tr[k][100:]) ** 2)) for i, k in ((1, 'vdot'), (2, 'pdot'), (3, 'rdot'))])
+    assert eq['camber_thrust'] > 0.0 and eq['camber_gain_f'] > 0.0 and eq['C_alpha_load'] == 1.0
+    assert err[0][0] < 0.4 * err[1][0] and err[0][1] < 0.5 * err[1][1] and err[0][2] <= err[1][2], err

@@ -217,8 +217,9 @@ class SourceParams:
         the springs from ``ride_frequency`` (Hz, front, rear; lowered where the axle's roll
         stiffness leaves no room for an anti-roll bar), the pitch inertia 0.85 Izz (the
         defaults' ratio), the drive torque in proportion to the mass, the camber eq's where it
-        has camber thrust, the rest the defaults (camber without, load-sensitive tyres,
-        aerodynamics: the model error a real car has)."""
+        has camber thrust, the tyre's load laws eq's where it has them (a stiffness law with
+        C_alpha_load 1 and a shape, a friction falling with load), the rest the defaults
+        (camber, load-sensitive tyres, aerodynamics: the model error a real car has)."""
         d = cls()
         m, b, c = float(eq['m']), float(eq['b']), float(eq['c'])
         h_cg = float(eq['h']) + float(eq['h0'])
@@ -231,6 +232,10 @@ class SourceParams:
                                 'E_y': eq['E'], 'Iyy': 0.85 * float(eq['Izz']), 'T_max': d.T_max * m / d.m}
         for axle in ('f', 'r'):
             kw[f'roll_steer_{axle}'] = eq.get(f'roll_steer_{axle}', 0.0)
+        if float(eq.get('C_alpha_load', 0.0)) == 1.0 and float(eq.get('C_alpha_load_shape', 0.0)) > 0.0:
+            kw['cs_peak_load'] = 1.0 / float(eq['C_alpha_load_shape'])       # else the defaults' tyre laws
+        if float(eq.get('mu_load', 0.0)) < 0.0:
+            kw['mu_load_exp'] = -float(eq['mu_load'])
         if float(eq.get('camber_thrust', 0.0)) > 0.0:           # else the defaults' camber
             kw['camber_thrust'] = eq['camber_thrust']
             for axle in ('f', 'r'):
@@ -295,7 +300,8 @@ def _entry_value(entry: Any, key: str, unit: str, where: str) -> float:
 OBSERVER_PARAMETER_NAMES: tuple[str, ...] = (
     'Ixx', 'Izz', 'Ixz', 'm', 'b', 'c', 'h', 'h0', 'hf', 'hr', 'tf', 'tr',
     'Kf', 'Kr', 'Bf', 'Br', 'B', 'C', 'D', 'E', 'C_alpha', 'K_x', 'mu', 'C_alpha_f', 'C_alpha_r',
-    'roll_steer_f', 'roll_steer_r', 'camber_f', 'camber_r', 'camber_gain_f', 'camber_gain_r', 'camber_thrust')
+    'roll_steer_f', 'roll_steer_r', 'camber_f', 'camber_r', 'camber_gain_f', 'camber_gain_r', 'camber_thrust',
+    'C_alpha_load', 'C_alpha_load_shape', 'mu_load')
 
 
 def observer_equivalent_arrays(p: Mapping[str, Any]) -> dict[str, np.ndarray]:
@@ -323,9 +329,11 @@ def observer_equivalent_arrays(p: Mapping[str, Any]) -> dict[str, np.ndarray]:
         out[f'camber_{axle}'] = p[f'camber_static_{axle}']
         out[f'camber_gain_{axle}'] = p[f'camber_gain_{axle}']
     out['camber_thrust'] = p['camber_thrust']
-    # no C_alpha_load: this tyre's stiffness (sin(2 atan(z / zp))) and friction (z^-mu_load_exp)
-    # both vary with load, and the observer's linear law with the slope at the static load
-    # (0.6) helped some vehicles and hurt others (docs/accuracy.md)
+    # the tyre's stiffness law, sin(2 atan(z / zp)), is the observer's with k = 1 / zp; its
+    # friction z^-mu_load_exp the observer's linear law with that slope at the static load
+    out['C_alpha_load'] = np.ones_like(b)
+    out['C_alpha_load_shape'] = 1.0 / np.asarray(p['cs_peak_load'], dtype=float)
+    out['mu_load'] = -np.asarray(p['mu_load_exp'], dtype=float)
     return {k: np.asarray(out[k], dtype=float) for k in OBSERVER_PARAMETER_NAMES}
 
 

@@ -23,8 +23,8 @@ K_ACCEL_X, K_ACCEL_Y, K_GYRO_X, K_GYRO_Z, K_SPEED = range(5)
 A_FRONT, A_REAR, A_COG = range(3)
 
 (IXX, IZZ, IXZ, M, B, C, H, H0, HF, HR, TF, TR, KF, KR, BF, BR,
- PB, PC, PD, PE, CA, KX, MU, CAF, CAR, CALS, RSF, RSR, GMF, GMR, GGF, GGR, CTH) = range(33)
-N_PARAM = 33
+ PB, PC, PD, PE, CA, KX, MU, CAF, CAR, CALS, RSF, RSR, GMF, GMR, GGF, GGR, CTH, CALK, MUL) = range(35)
+N_PARAM = 35
 STATE_SIGN = np.array([1.0, -1.0, 1.0, -1.0, 1.0])
 
 
@@ -110,11 +110,15 @@ def _load_transfer_terms(m, b, c, h, g, phi, p, h0, hf, hr, Kf, Kr, Bf, Br):
 
 
 @njit(cache=True, inline='always')
-def _load_factor(fz, fz0, sensitivity):
-    """The cornering stiffness at load ``fz`` over the one at the static load ``fz0``, linear in
-    the load (``C_alpha_load``): 1 for a stiffness that does not depend on load (the paper's
-    tyre), fz / fz0 for one proportional to it."""
-    return 1.0 + sensitivity * (fz / fz0 - 1.0)
+def _load_factor(fz, fz0, sensitivity, shape):
+    """The cornering stiffness at load ``fz`` over the one at the static load ``fz0``: 1 + eps
+    (R(z) - 1) with eps = ``C_alpha_load`` and Pacejka's K_y ~ sin(2 atan(z k)) normalised,
+    R(z) = z (1 + k^2) / (1 + k^2 z^2), z = fz / fz0, k = ``C_alpha_load_shape`` (1 / p_Ky2): 1
+    for a stiffness that does not depend on load (the paper's tyre, eps = 0), z for one
+    proportional to it (eps = 1, k = 0)."""
+    z = fz / fz0
+    k2 = shape * shape
+    return 1.0 + sensitivity * (z * (1.0 + k2) / (1.0 + k2 * z * z) - 1.0)
 
 
 @njit(cache=True, inline='always')
@@ -190,15 +194,16 @@ def model_sae(x, e, delta, w, opt, xdot, Fz, alpha, kappa, Ftx, Fty, Fx, Fy):
         Fy_r = 0.0 * u
         for i in range(4):
             fz = smooth_positive(Fz[i], eps)
-            muFz = e[MU] * fz
+            fz0 = Fzf0 if i < 2 else Fzr0                 # the friction's load sensitivity (p_Dy2)
+            muFz = e[MU] * (1.0 + e[MUL] * (fz / fz0 - 1.0)) * fz
             # (7) normalised slips: the cornering stiffness at this load, the slip with the camber thrust
             if i < 2:
                 a_t = a_f - e[CTH] * _lean(i, e[GMF], e[GGF], phi)
-                sy = e[CAF] * _load_factor(fz, Fzf0, e[CALS]) * a_t / muFz
+                sy = e[CAF] * _load_factor(fz, Fzf0, e[CALS], e[CALK]) * a_t / muFz
                 sx = e[KX] * kappa_f / muFz
             else:
                 a_t = a_r - e[CTH] * _lean(i, e[GMR], e[GGR], phi)
-                sy = e[CAR] * _load_factor(fz, Fzr0, e[CALS]) * a_t / muFz
+                sy = e[CAR] * _load_factor(fz, Fzr0, e[CALS], e[CALK]) * a_t / muFz
                 sx = 0.0 * u
             Ftx[i], Fty[i] = _friction_circle(sx, sy, muFz, e[PB], e[PC], e[PD], e[PE])
             if i < 2:

@@ -1,5 +1,6 @@
 """The observer parameters: the 23 of Table 1, the per-axle cornering stiffnesses, their load
-sensitivity, roll steer and camber, with their units, defaults and physical bounds.
+sensitivity, roll steer, camber and the friction's load sensitivity, with their units, defaults
+and physical bounds.
 
 Parameter vectors are plain ``numpy`` arrays in the order of :data:`PARAM_NAMES`, so that the
 model can be evaluated on a batch of perturbed parameter vectors (complex-step Jacobians of the
@@ -75,6 +76,12 @@ PARAMETERS: tuple[ParameterSpec, ...] = (
                   'tilt with the body, 0: they stay upright)', -2.0, 2.0),
     ParameterSpec('camber_thrust', 0.0, 'rad/rad', 'camber stiffness over cornering stiffness (C_gamma / C_alpha): '
                   'the slip angle a tyre leaning by 1 rad is worth; 0: no camber thrust (the paper)', 0.0, 1.0),
+    # not in Table 1: a real tyre's stiffness and friction vary with load, not linearly
+    ParameterSpec('C_alpha_load_shape', 0.0, '-', "the curvature of the stiffness' load law, Pacejka's 1 / p_Ky2: "
+                  'C_alpha_load scales z (1 + k^2) / (1 + k^2 z^2) - 1, z = Fz / Fz_static; 0: linear in the load, '
+                  '0.5: a stiffness that peaks at twice the static load', 0.0, 10.0),
+    ParameterSpec('mu_load', 0.0, '-', 'load sensitivity of the friction coefficient: mu (1 + mu_load (Fz / '
+                  'Fz_static - 1)), Pacejka\'s p_Dy2 / p_Dy1; 0: independent of load (the paper)', -0.9, 0.9),
 )
 #: the parameters that ``C_alpha`` stands for
 AXLE_STIFFNESS = ('C_alpha_f', 'C_alpha_r')
