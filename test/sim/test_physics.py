@@ -355,10 +355,11 @@ def test_a_source_vehicle_like_an_observer_configuration():
         assert src.arb_stiffness(axle) > 0 and 1.0 < src.ride_frequency(axle) < 1.6
     assert back['camber_thrust'] == vs.SourceParams().camber_thrust > 0.0    # none given: the defaults' camber
     eq.update(roll_steer_r=-0.05, camber_f=-0.02, camber_gain_f=0.6, camber_r=-0.03, camber_gain_r=0.4,
-              camber_thrust=0.12, C_alpha_load=1.0, C_alpha_load_shape=0.4, mu_load=-0.15)
+              camber_thrust=0.12, C_alpha_load=1.0, C_alpha_load_shape=0.4, mu_load=-0.15, CdA=0.8, rho_air=1.1,
+              f_rr=0.012)
     back = vs.SourceParams.like_observer(eq).observer_equivalent(h0=eq['h0'])
     for k in ('roll_steer_f', 'roll_steer_r', 'camber_f', 'camber_r', 'camber_gain_f', 'camber_gain_r',
-              'camber_thrust', 'C_alpha_load', 'C_alpha_load_shape', 'mu_load'):
+              'camber_thrust', 'C_alpha_load', 'C_alpha_load_shape', 'mu_load', 'CdA', 'rho_air', 'f_rr'):
         assert back[k] == pytest.approx(eq[k], rel=1e-12), k
     vs.simulate('step_steer', params=src, duration=1.0)           # it drives
 
@@ -405,3 +406,24 @@ def test_the_observer_tyre_and_suspension_terms_are_the_source_s():
         err.append([np.sqrt(np.mean((d[i, 100:] - tr[k][100:]) ** 2)) for i, k in ((1, 'vdot'), (2, 'pdot'), (3, 'rdot'))])
     assert eq['camber_thrust'] > 0.0 and eq['camber_gain_f'] > 0.0 and eq['C_alpha_load'] == 1.0
     assert err[0][0] < 0.4 * err[1][0] and err[0][1] < 0.5 * err[1][1] and err[0][2] <= err[1][2], err
+
+
+def test_the_observer_road_load_is_the_source_s():
+    """At a steady speed the driven wheels' slip pays for the drag and the rear wheels' rolling
+    resistance; without them in the observer its forward acceleration at the source's own states
+    (the race car's random steer at 25 m/s) is 0.77 m/s^2 too high on average, with them 0.05."""
+    from vehicle_estimator.experiments import accuracy
+    from vehicle_estimator.model import ObserverSystem, SensorSet, parameter_vector
+    vehicle = accuracy.VEHICLES['race_car']
+    sim = accuracy.simulate(vehicle, 'random_steer')
+    tr = sim.truth
+    eq = vehicle.source().observer_equivalent()
+    eq.pop('C_alpha')
+    chi = np.vstack([tr[k] for k in ('u', 'v', 'p', 'r', 'roll')])
+    inputs = np.vstack([sim.inputs['steer'], 0.5 * (tr['wheel_speed_fl'] + tr['wheel_speed_fr'])])
+    bias = []
+    for values in (eq, {**eq, 'CdA': 0.0, 'f_rr': 0.0}):
+        d = ObserverSystem(SensorSet.from_names(('ax_front',)), eta=parameter_vector(values)).derivatives(chi, inputs)
+        bias.append(float(np.mean(d[0, 100:] - tr['udot'][100:])))
+    assert eq['CdA'] > 0.0 and eq['f_rr'] > 0.0
+    assert abs(bias[0]) < 0.1 * abs(bias[1]), bias

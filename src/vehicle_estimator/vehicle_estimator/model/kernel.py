@@ -23,8 +23,9 @@ K_ACCEL_X, K_ACCEL_Y, K_GYRO_X, K_GYRO_Z, K_SPEED = range(5)
 A_FRONT, A_REAR, A_COG = range(3)
 
 (IXX, IZZ, IXZ, M, B, C, H, H0, HF, HR, TF, TR, KF, KR, BF, BR,
- PB, PC, PD, PE, CA, KX, MU, CAF, CAR, CALS, RSF, RSR, GMF, GMR, GGF, GGR, CTH, CALK, MUL) = range(35)
-N_PARAM = 35
+ PB, PC, PD, PE, CA, KX, MU, CAF, CAR, CALS, RSF, RSR, GMF, GMR, GGF, GGR, CTH, CALK, MUL,
+ CDA, RHO, FRR) = range(38)
+N_PARAM = 38
 STATE_SIGN = np.array([1.0, -1.0, 1.0, -1.0, 1.0])
 
 
@@ -140,6 +141,16 @@ def _friction_circle(sx, sy, muFz, Bp, Cp, Dp, Ep):
 
 
 @njit(cache=True, inline='always')
+def _road_load(u, umin2, CdA, rho, f_rr, Fzr0):
+    """The longitudinal forces no tyre slip of the model carries: aerodynamic drag
+    rho CdA u |u| / 2 and the rolling resistance of the free-rolling rear wheels, f_rr on their
+    static load (the driven fronts' is in their slip, from the wheel speed); |u| regularised as
+    the slips are, so that both change sign smoothly when reversing."""
+    ureg = _sqrt(u * u + umin2)
+    return 0.5 * rho * CdA * u * ureg + f_rr * 2.0 * Fzr0 * u / ureg
+
+
+@njit(cache=True, inline='always')
 def _yaw_moment(b, c, Fy_f, Fy_r, fx_yaw, tf, tr, Fx0, Fx1, Fx2, Fx3):
     """(4): the yaw moment of the lateral forces, with ``fx_yaw`` that of the longitudinal ones."""
     Mz = b * Fy_f - c * Fy_r
@@ -223,7 +234,7 @@ def model_sae(x, e, delta, w, opt, xdot, Fz, alpha, kappa, Ftx, Fty, Fx, Fy):
     kappa[1] = kappa_f
     kappa[2] = 0.0 * u
     kappa[3] = 0.0 * u
-    sum_Fx = Fx[0] + Fx[1] + Fx[2] + Fx[3]
+    sum_Fx = Fx[0] + Fx[1] + Fx[2] + Fx[3] - _road_load(u, umin2, e[CDA], e[RHO], e[FRR], Fzr0)
     sum_Fy = Fy_f + Fy_r
     Mz = _yaw_moment(b, c, Fy_f, Fy_r, opt[OPT_FXYAW] != 0.0, e[TF], e[TR], Fx[0], Fx[1], Fx[2], Fx[3])
     xdot[0], xdot[1], xdot[2], xdot[3] = _body_accelerations(

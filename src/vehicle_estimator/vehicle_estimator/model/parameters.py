@@ -82,6 +82,11 @@ PARAMETERS: tuple[ParameterSpec, ...] = (
                   '0.5: a stiffness that peaks at twice the static load', 0.0, 10.0),
     ParameterSpec('mu_load', 0.0, '-', 'load sensitivity of the friction coefficient: mu (1 + mu_load (Fz / '
                   'Fz_static - 1)), Pacejka\'s p_Dy2 / p_Dy1; 0: independent of load (the paper)', -0.9, 0.9),
+    # not in Table 1: the road load, which the driven wheels' slip pays for at a steady speed
+    ParameterSpec('CdA', 0.0, 'm^2', 'aerodynamic drag coefficient times frontal area; 0: no drag (the paper)', 0.0, 20.0),
+    ParameterSpec('rho_air', 1.2, 'kg/m^3', 'air density (for the drag)', 0.0, 2.0),
+    ParameterSpec('f_rr', 0.0, '-', 'rolling resistance coefficient of the rear (free-rolling) tyres; 0: none (the '
+                  'paper)', 0.0, 0.1),
 )
 #: the parameters that ``C_alpha`` stands for
 AXLE_STIFFNESS = ('C_alpha_f', 'C_alpha_r')
