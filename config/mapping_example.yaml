@@ -85,7 +85,8 @@ inputs:
       field: front_right
       scale: 0.31
     fallback:                         # used at steps where neither front wheel is fresh (older than
-      from: vehicle_speed             # the configuration's input_timeout): front wheels rolling freely
+      from: vehicle_speed             # the configuration's input_timeout) or the two disagree (a wheel
+                                      # that locks or spins): front wheels rolling freely
       topic: /vehicle/odom
       field: twist.twist.linear.x     # m/s
 

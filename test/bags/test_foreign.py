@@ -184,3 +184,8 @@ def test_a_locked_front_wheel_is_counted_and_warned_about(vendor, vendor_config,
     assert out.summary['steps']['front_wheels_disagree'] == int(expected.sum())
     assert any('front wheel speeds disagreed' in w and f'at {int(expected.sum())} step' in w
                for w in out.summary['warnings']), out.summary['warnings']
+    # there w is the mapping's fallback, the vehicle speed, not the mean that the locked wheel halves
+    u = np.interp(stamps / 1e9, sim.t, sim.truth['u'])
+    w = np.asarray(out.table['w'])
+    assert np.abs(w[expected] - u[expected]).max() < 0.5, np.abs(w[expected] - u[expected]).max()
+    assert np.all(np.abs(0.5 * held(raw['fr'])[expected] * mapping.w.front_right.scale - u[expected]) > 3.0)

@@ -26,8 +26,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from ..interface import front_wheels_disagree
-from .timeline import STEP_TOLERANCE, OrderStats, front_wheels, hold_index, input_at, order_rule, pick, window_index
+from .timeline import STEP_TOLERANCE, OrderStats, axle_speed, hold_index, input_at, order_rule, pick, window_index
 
 INF = np.iinfo(np.int64).max
 NEG = np.iinfo(np.int64).min
@@ -284,14 +283,7 @@ class StreamTimeline:
                               if rule == 'hold' else pick(cv[name], index[rule]))
             piece.drop_before(int(steps[-1]))
         steer = vals.get('steer', np.full(K, np.nan))
-        split = np.zeros(K, bool)
-        if 'w.direct' in vals:
-            w = vals['w.direct']
-        else:
-            fl, fr = (vals.get(f'w.{k}', np.full(K, np.nan)) for k in ('front_left', 'front_right'))
-            w, split = front_wheels(fl, fr), front_wheels_disagree(fl, fr)
-        if 'w.fallback' in vals:
-            w = np.where(np.isfinite(w), w, vals['w.fallback'])
+        w, split = axle_speed(vals, K)
         good = np.isfinite(steer) & np.isfinite(w)
         seg.wheels_disagree += int(np.count_nonzero(split & good))
         vals['input.steer'] = steer

@@ -21,7 +21,9 @@ Rules (also in docs/replay.md, "Replaying a real log"):
   <= t and the next one (``time.inputs: interpolate``, the default; ``input_at``), else (no next
   one, more than ``input_timeout`` later or not finite; ``time.inputs: hold``) the newest is held;
   one older than the configuration's ``input_timeout`` is stale. w is the mean of the front
-  wheels given (``interface.front_wheel_speed``), else the fallback (vehicle speed). A step
+  wheels given (``interface.front_wheel_speed``), else the fallback (vehicle speed), which also
+  stands in where the two front wheels disagree (a locked or spinning wheel: their mean is not
+  the axle's speed; ``axle_speed``). A step
   without a fresh steer or w is skipped (no estimate, counted) until the inputs return.
 * A topic's ``time.latency`` is taken off its messages' times before any of this
   (``extract.ChannelPlan.times``; the node in its callback).
@@ -32,6 +34,8 @@ from collections.abc import Mapping
 from dataclasses import dataclass, field
 
 import numpy as np
+
+from ..interface import front_wheels_disagree
 
 STEP_TOLERANCE = 0.75
 
@@ -190,6 +194,24 @@ def input_at(stamps: np.ndarray, values: np.ndarray, steps: np.ndarray, index: t
     return out
 
 
+def axle_speed(vals: dict[str, np.ndarray], K: int) -> tuple[np.ndarray, np.ndarray]:
+    """The input w at K steps from the sampled ``w.*`` channels: ``w.direct``, else the mean of
+    the front wheels (``front_wheels``); the fallback (a vehicle speed) where that is missing or
+    where the front wheels disagree (``interface.front_wheels_disagree``: a wheel that locks or
+    spins, whose mean with the other halves or doubles the speed, which a recovery would then
+    restart at). Returns (w, the steps whose front wheels disagree)."""
+    split = np.zeros(K, bool)
+    if 'w.direct' in vals:
+        w = vals['w.direct']
+    else:
+        fl, fr = (vals.get(f'w.{k}', np.full(K, np.nan)) for k in ('front_left', 'front_right'))
+        w, split = front_wheels(fl, fr), front_wheels_disagree(fl, fr)
+    if 'w.fallback' in vals:
+        fb = vals['w.fallback']
+        w = np.where(np.isfinite(w) & ~(split & np.isfinite(fb)), w, fb)
+    return w, split
+
+
 def front_wheels(fl: np.ndarray, fr: np.ndarray) -> np.ndarray:
     """``interface.front_wheel_speed`` element-wise (the mean of the finite ones)."""
     a, b = np.isfinite(fl), np.isfinite(fr)
@@ -240,13 +262,7 @@ def build(topics: Mapping[str, TopicTimes], channels: Mapping[str, tuple[str, np
             vals[name] = (input_at(cs, cv, steps, hold_index(cs, steps, timeout_ns), timeout_ns, interpolate)
                           if rule == 'hold' else sample_window(cs, cv, steps, T_ns))
         steer = vals.get('steer', np.full(len(steps), np.nan))
-        if 'w.direct' in vals:
-            w = vals['w.direct']
-        else:
-            w = front_wheels(vals.get('w.front_left', np.full(len(steps), np.nan)),
-                             vals.get('w.front_right', np.full(len(steps), np.nan)))
-        if 'w.fallback' in vals:
-            w = np.where(np.isfinite(w), w, vals['w.fallback'])
+        w, _ = axle_speed(vals, len(steps))
         good = np.isfinite(steer) & np.isfinite(w)
         vals['input.steer'] = steer
         vals['input.w'] = w
