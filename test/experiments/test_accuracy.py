@@ -105,10 +105,9 @@ def _ratio(row, a, b='linear'):
 
 @pytest.mark.slow
 @pytest.mark.xfail(strict=True, reason=(
-    'soft_roll brake_in_turn with the four accelerometers: EKF 4.81 deg against the linear KF 0.76 deg '
-    '(sideslip = 0: 1.06 deg); its inner front and rear wheels lock (the source simulator has no ABS), the mean '
-    'front wheel speed the observer takes halves, the filter is restarted at it and u collapses; and small_car '
-    'low_speed with the IMU, 0.107 against 0.104 deg (the linear model is right there); see docs/accuracy.md'))
+    'small_car low_speed with the IMU: EKF 0.107 deg against the linear KF 0.104 deg (linear tyres: the linear '
+    'model is right there, and the truth design, identified at speed, expects less model error than is left at '
+    '7 m/s); see docs/accuracy.md'))
 def test_suite_the_ekf_is_never_worse_than_the_linear_kf(suite):
     for row in suite:
         assert _ratio(row, 'ekf_truth') <= 1.0, (row.vehicle, row.scenario, row.sensors, row.rms)
@@ -116,10 +115,9 @@ def test_suite_the_ekf_is_never_worse_than_the_linear_kf(suite):
 
 @pytest.mark.slow
 @pytest.mark.xfail(strict=True, reason=(
-    'with the IMU: sideslip above 0.3 deg braking in the turn on suv (0.41, a locked wheel), soft_roll (0.36, '
-    'locked wheels) and stiff_roll (0.303, rear brakes the observer does not model); above 0.7x the linear KF at '
-    'low speed on small_car, suv, race_car, soft_roll (1.03, 0.85, 0.80, 0.83: linear tyres, the linear model is '
-    'right); see docs/accuracy.md'))
+    'with the IMU: sideslip above 0.3 deg braking in the turn on stiff_roll (0.303, rear brakes the observer does '
+    'not model); above 0.7x the linear KF at low speed on small_car, suv, race_car, soft_roll (1.03, 0.85, 0.80, '
+    '0.83: linear tyres, the linear model is right); see docs/accuracy.md'))
 def test_suite_with_a_yaw_gyro_every_run_within_0_3_deg_and_0_7_of_the_linear_kf(suite):
     bad = [(r.vehicle, r.scenario, np.degrees(r.rms['ekf_truth']['sideslip']), _ratio(r, 'ekf_truth'))
            for r in suite if r.sensors == 'imu'
