@@ -219,3 +219,21 @@ def test_camber_gain_is_a_roll_steer_of_minus_camber_thrust_times_gain():
         {'camber_thrust': 0.1, 'camber_f': -0.02, 'camber_r': -0.03})).outputs(upright, straight)
     assert cambered.Fy[0] == pytest.approx(-cambered.Fy[1], rel=1e-12) and cambered.Fy[0] != 0.0
     assert cambered.xdot[1] == pytest.approx(0.0, abs=1e-12)
+
+
+def test_the_rear_brakes_take_their_share_of_the_front_slip():
+    """brake_share_rear: while braking the rear wheels slip by that share of the front's (its
+    negative part smoothed over 1e-4), under drive they roll freely; 0 (the paper) leaves them
+    free."""
+    sensors = SensorSet.from_names(('ax_front',))
+    chi = np.array([20.0, 0.0, 0.0, 0.0, 0.0])
+    braked = np.array([0.0, 19.9])                  # the front wheels 0.5 % slower: small slip, linear tyres
+    shared = ObserverSystem(sensors, eta=parameter_vector({'brake_share_rear': 0.25}))
+    out = shared.outputs(chi, braked)
+    kappa_f = (19.9 - 20.0) / np.hypot(20.0, ModelOptions().u_min)
+    Fx_front = out.Fx[:2].sum()
+    assert out.Fx[2:].sum() == pytest.approx(0.25 * Fx_front, rel=5e-3) and Fx_front < 0   # the MF's curvature
+    assert shared.outputs(chi, np.array([0.0, 22.0])).Fx[2:].sum() == pytest.approx(0.0, abs=1e-3)
+    free = ObserverSystem(sensors).outputs(chi, braked)
+    assert np.all(free.Fx[2:] == 0.0) and free.Fx[:2].sum() == pytest.approx(Fx_front, rel=1e-12)
+    assert kappa_f < -0.004

@@ -356,10 +356,11 @@ def test_a_source_vehicle_like_an_observer_configuration():
     assert back['camber_thrust'] == vs.SourceParams().camber_thrust > 0.0    # none given: the defaults' camber
     eq.update(roll_steer_r=-0.05, camber_f=-0.02, camber_gain_f=0.6, camber_r=-0.03, camber_gain_r=0.4,
               camber_thrust=0.12, C_alpha_load=1.0, C_alpha_load_shape=0.4, mu_load=-0.15, CdA=0.8, rho_air=1.1,
-              f_rr=0.012)
+              f_rr=0.012, brake_share_rear=0.3)
     back = vs.SourceParams.like_observer(eq).observer_equivalent(h0=eq['h0'])
     for k in ('roll_steer_f', 'roll_steer_r', 'camber_f', 'camber_r', 'camber_gain_f', 'camber_gain_r',
-              'camber_thrust', 'C_alpha_load', 'C_alpha_load_shape', 'mu_load', 'CdA', 'rho_air', 'f_rr'):
+              'camber_thrust', 'C_alpha_load', 'C_alpha_load_shape', 'mu_load', 'CdA', 'rho_air', 'f_rr',
+              'brake_share_rear'):
         assert back[k] == pytest.approx(eq[k], rel=1e-12), k
     vs.simulate('step_steer', params=src, duration=1.0)           # it drives
 

@@ -218,8 +218,8 @@ class SourceParams:
         stiffness leaves no room for an anti-roll bar), the pitch inertia 0.85 Izz (the
         defaults' ratio), the drive torque in proportion to the mass, the camber eq's where it
         has camber thrust, the tyre's load laws eq's where it has them (a stiffness law with
-        C_alpha_load 1 and a shape, a friction falling with load), the drag and rolling
-        resistance eq's where it has them, the rest the defaults
+        C_alpha_load 1 and a shape, a friction falling with load), the drag, rolling
+        resistance and brake balance eq's where it has them, the rest the defaults
         (camber, load-sensitive tyres, aerodynamics: the model error a real car has)."""
         d = cls()
         m, b, c = float(eq['m']), float(eq['b']), float(eq['c'])
@@ -241,6 +241,8 @@ class SourceParams:
             kw.update(Cd=float(eq['CdA']) / d.A_front, rho_air=float(eq.get('rho_air', d.rho_air)))
         if float(eq.get('f_rr', 0.0)) > 0.0:
             kw['f_rr'] = float(eq['f_rr'])
+        if float(eq.get('brake_share_rear', 0.0)) > 0.0:
+            kw['brake_balance'] = 1.0 / (1.0 + float(eq['brake_share_rear']))
         if float(eq.get('camber_thrust', 0.0)) > 0.0:           # else the defaults' camber
             kw['camber_thrust'] = eq['camber_thrust']
             for axle in ('f', 'r'):
@@ -306,7 +308,7 @@ OBSERVER_PARAMETER_NAMES: tuple[str, ...] = (
     'Ixx', 'Izz', 'Ixz', 'm', 'b', 'c', 'h', 'h0', 'hf', 'hr', 'tf', 'tr',
     'Kf', 'Kr', 'Bf', 'Br', 'B', 'C', 'D', 'E', 'C_alpha', 'K_x', 'mu', 'C_alpha_f', 'C_alpha_r',
     'roll_steer_f', 'roll_steer_r', 'camber_f', 'camber_r', 'camber_gain_f', 'camber_gain_r', 'camber_thrust',
-    'C_alpha_load', 'C_alpha_load_shape', 'mu_load', 'CdA', 'rho_air', 'f_rr')
+    'C_alpha_load', 'C_alpha_load_shape', 'mu_load', 'CdA', 'rho_air', 'f_rr', 'brake_share_rear')
 
 
 def observer_equivalent_arrays(p: Mapping[str, Any]) -> dict[str, np.ndarray]:
@@ -342,6 +344,8 @@ def observer_equivalent_arrays(p: Mapping[str, Any]) -> dict[str, np.ndarray]:
     out['CdA'] = np.asarray(p['Cd'], dtype=float) * p['A_front']      # the road load (rear rolling resistance)
     out['rho_air'] = p['rho_air']
     out['f_rr'] = p['f_rr']
+    bb = np.asarray(p['brake_balance'], dtype=float)
+    out['brake_share_rear'] = (1.0 - bb) / np.maximum(bb, 1e-3)    # beyond 10 the configuration refuses it
     return {k: np.asarray(out[k], dtype=float) for k in OBSERVER_PARAMETER_NAMES}
 
 

@@ -24,8 +24,8 @@ A_FRONT, A_REAR, A_COG = range(3)
 
 (IXX, IZZ, IXZ, M, B, C, H, H0, HF, HR, TF, TR, KF, KR, BF, BR,
  PB, PC, PD, PE, CA, KX, MU, CAF, CAR, CALS, RSF, RSR, GMF, GMR, GGF, GGR, CTH, CALK, MUL,
- CDA, RHO, FRR) = range(38)
-N_PARAM = 38
+ CDA, RHO, FRR, BRS) = range(39)
+N_PARAM = 39
 STATE_SIGN = np.array([1.0, -1.0, 1.0, -1.0, 1.0])
 
 
@@ -94,6 +94,15 @@ def _slips(u, v, p, r, phi, delta, w, b, c, h, hf, hr, eps_f, eps_r, umin2, rc_s
     ux_f = u / _sqrt(1.0 + a_f * a_f)
     kappa_f = (w - ux_f) / _sqrt(ux_f * ux_f + umin2)
     return a_f, a_r, kappa_f
+
+
+@njit(cache=True, inline='always')
+def _rear_braking_slip(kappa_f, share):
+    """The rear wheels' longitudinal slip while the brakes are on: ``share`` (the rear brakes'
+    torque over the front's) times the front's braking slip, its negative part smoothed over
+    1e-4 (no branch on a state); under drive (kappa_f > 0) the rear rolls freely. (+ 0.0: a share
+    of 0 gives +0, as the free-rolling rear's 0 did, not -0.)"""
+    return share * 0.5 * (kappa_f - _sqrt(kappa_f * kappa_f + 1e-8)) + 0.0
 
 
 @njit(cache=True, inline='always')
@@ -185,6 +194,7 @@ def model_sae(x, e, delta, w, opt, xdot, Fz, alpha, kappa, Ftx, Fty, Fx, Fy):
     umin2 = opt[OPT_UMIN] * opt[OPT_UMIN]
     a_f, a_r, kappa_f = _slips(u, v, p, r, phi, delta, w, b, c, h, e[HF], e[HR], e[RSF], e[RSR], umin2,
                                opt[OPT_RCSLIP] != 0.0)
+    kappa_r = _rear_braking_slip(kappa_f, e[BRS])
     # (9) static, geometric (roll-centre) and suspension load transfer; fixed-point passes
     Fzf0, Fzr0, h_rf, h_rr, Msf, Msr = _load_transfer_terms(m, b, c, h, g, phi, p, e[H0], e[HF], e[HR],
                                                             e[KF], e[KR], e[BF], e[BR])
@@ -215,7 +225,7 @@ def model_sae(x, e, delta, w, opt, xdot, Fz, alpha, kappa, Ftx, Fty, Fx, Fy):
             else:
                 a_t = a_r - e[CTH] * _lean(i, e[GMR], e[GGR], phi)
                 sy = e[CAR] * _load_factor(fz, Fzr0, e[CALS], e[CALK]) * a_t / muFz
-                sx = 0.0 * u
+                sx = e[KX] * kappa_r / muFz
             Ftx[i], Fty[i] = _friction_circle(sx, sy, muFz, e[PB], e[PC], e[PD], e[PE])
             if i < 2:
                 # (6), with the rotation of the steered tyre forces (printed sign corrected)
@@ -232,8 +242,8 @@ def model_sae(x, e, delta, w, opt, xdot, Fz, alpha, kappa, Ftx, Fty, Fx, Fy):
     alpha[3] = a_r
     kappa[0] = kappa_f
     kappa[1] = kappa_f
-    kappa[2] = 0.0 * u
-    kappa[3] = 0.0 * u
+    kappa[2] = kappa_r
+    kappa[3] = kappa_r
     sum_Fx = Fx[0] + Fx[1] + Fx[2] + Fx[3] - _road_load(u, umin2, e[CDA], e[RHO], e[FRR], Fzr0)
     sum_Fy = Fy_f + Fy_r
     Mz = _yaw_moment(b, c, Fy_f, Fy_r, opt[OPT_FXYAW] != 0.0, e[TF], e[TR], Fx[0], Fx[1], Fx[2], Fx[3])

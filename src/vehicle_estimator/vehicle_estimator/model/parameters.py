@@ -87,6 +87,10 @@ PARAMETERS: tuple[ParameterSpec, ...] = (
     ParameterSpec('rho_air', 1.2, 'kg/m^3', 'air density (for the drag)', 0.0, 2.0),
     ParameterSpec('f_rr', 0.0, '-', 'rolling resistance coefficient of the rear (free-rolling) tyres; 0: none (the '
                   'paper)', 0.0, 0.1),
+    # not in Table 1: the rear brakes take their share of the braking, and of the rear tyres' grip
+    ParameterSpec('brake_share_rear', 0.0, '-', "the rear brakes' torque over the front brakes' ((1 - b) / b for a "
+                  'brake balance b to the front): the rear wheels brake with that share of the front wheels\' '
+                  'slip; 0: the rear wheels roll freely (the paper)', 0.0, 10.0),
 )
 #: the parameters that ``C_alpha`` stands for
 AXLE_STIFFNESS = ('C_alpha_f', 'C_alpha_r')
