@@ -115,9 +115,9 @@ def test_suite_the_ekf_is_never_worse_than_the_linear_kf(suite):
 
 @pytest.mark.slow
 @pytest.mark.xfail(strict=True, reason=(
-    'with the IMU: sideslip above 0.3 deg braking in the turn on stiff_roll (0.303, rear brakes the observer does '
-    'not model); above 0.7x the linear KF at low speed on small_car, suv, race_car, soft_roll (1.03, 0.85, 0.80, '
-    '0.83: linear tyres, the linear model is right); see docs/accuracy.md'))
+    'with the IMU: every run within 0.3 deg, but above 0.7x the linear KF at low speed on small_car, suv, '
+    'race_car, soft_roll (1.03, 0.85, 0.79, 0.83: linear tyres, the linear model is right, and the truth design, '
+    'identified at speed, expects less model error than is left at 7 m/s); see docs/accuracy.md'))
 def test_suite_with_a_yaw_gyro_every_run_within_0_3_deg_and_0_7_of_the_linear_kf(suite):
     bad = [(r.vehicle, r.scenario, np.degrees(r.rms['ekf_truth']['sideslip']), _ratio(r, 'ekf_truth'))
            for r in suite if r.sensors == 'imu'
