@@ -394,7 +394,8 @@ class Estimator:
         sensor at an axle feels is not read as yaw rate (at 7 m/s, b r' is as large as u r);
         with one (or all within 0.1 m of each other), the first one's reading; NaN without."""
         sensors = self.system.sensors.sensors
-        at = {'front': self._parameter(chi, 'b'), 'rear': -self._parameter(chi, 'c'), 'cog': 0.0}
+        eta = self.system.parameters_of(chi)
+        at = {'front': float(eta[param_index('b')]), 'rear': -float(eta[param_index('c')]), 'cog': 0.0}
         pts = [(at[s.axle] + s.x, float(y[j])) for j, s in enumerate(sensors)
                if s.kind == 'accel_y' and np.isfinite(y[j])]
         if not pts:
@@ -413,12 +414,6 @@ class Estimator:
         eta = self.system.parameters_of(chi)
         m, b, c, C_r = (float(eta[param_index(n)]) for n in ('m', 'b', 'c', 'C_alpha_r'))
         return r * (c - m * b * u * u / (2.0 * C_r * (b + c)))
-
-    def _parameter(self, chi: np.ndarray, name: str) -> float:
-        """A vehicle parameter at the state ``chi``: its adapted value, else the configured one."""
-        if name in self.system.adapted:
-            return float(chi[N_BASE_STATES + self.system.adapted.index(name)])
-        return float(self.system.eta[param_index(name)])
 
     def _sideslips(self, chi: np.ndarray, P: np.ndarray) -> tuple[dict[str, np.ndarray], dict[str, np.ndarray]]:
         """``sideslip`` (at ``config.sideslip_point``), ``sideslip_ref`` and ``sideslip_cog`` for
