@@ -41,6 +41,7 @@ model:
   roll_inertia: cog     # cog: Ixx about the CoG, Ixx + m h^2 about the roll axis; roll_axis: as printed
   u_min: 0.5            # m/s, slip regularisation at low speed
   fz_iterations: 2      # fixed-point passes of the load transfer (9)
+  slip_point: roll_axis # whose lateral velocity the tyres take in (8): roll_axis (as printed), roll_centres, cog
 
 # Sensors: standard names (ax_front, ay_front, ax_rear, ay_rear, roll_rate, yaw_rate, speed)
 # take their standard positions; any entry may set kind (accel_x, accel_y, gyro_x, gyro_z,

@@ -198,6 +198,34 @@ def test_roll_steer_is_a_steer_angle_per_roll():
     np.testing.assert_allclose(steered.alpha[2:], base.alpha[2:] - 0.05 * 0.04 * 18.0 / ureg, rtol=1e-12)
 
 
+def test_slip_point_takes_the_lateral_velocity_of_that_body_point():
+    """slip_point: the tyres' slip with the CoG's lateral velocity (v - h p in REP-103) or each
+    roll centre's (v - (h - h_f) p at the front) equals the roll axis' slip of a body moving
+    sideways at that velocity; without roll rate the three agree."""
+    sensors = SensorSet.from_names(('ay_front',))
+    eta = default_parameters()
+    h, hf, hr = (eta[param_index(k)] for k in ('h', 'hf', 'hr'))
+    chi = np.array([18.0, 0.2, 0.3, 0.15, 0.04])              # rolling at 0.3 rad/s
+    u = np.array([0.03, 18.0])
+
+    def alpha(point, v):
+        return ObserverSystem(sensors, options=ModelOptions(slip_point=point)).outputs(
+            np.r_[chi[0], v, chi[2:]], u).alpha
+
+    np.testing.assert_allclose(alpha('cog', chi[1]), alpha('roll_axis', chi[1] - h * chi[2]), rtol=1e-12)
+    centres = alpha('roll_centres', chi[1])
+    np.testing.assert_allclose(centres[:2], alpha('roll_axis', chi[1] - (h - hf) * chi[2])[:2], rtol=1e-12)
+    np.testing.assert_allclose(centres[2:], alpha('roll_axis', chi[1] - (h - hr) * chi[2])[2:], rtol=1e-12)
+    assert not np.allclose(alpha('cog', chi[1]), alpha('roll_axis', chi[1]), rtol=1e-3)
+    still = np.array([18.0, 0.2, 0.0, 0.15, 0.04])
+    outs = [ObserverSystem(sensors, options=ModelOptions(slip_point=pt)).outputs(still, u).alpha
+            for pt in ('roll_axis', 'roll_centres', 'cog')]
+    np.testing.assert_array_equal(outs[0], outs[1])
+    np.testing.assert_array_equal(outs[0], outs[2])
+    with pytest.raises(ValueError, match='slip_point'):
+        ModelOptions(slip_point='wheel')
+
+
 def test_camber_gain_is_a_roll_steer_of_minus_camber_thrust_times_gain():
     """Both wheels of an axle lean by the camber gain's share of the roll and push toward their
     lean like a slip angle of camber_thrust times it: the same tyre forces as a roll steer of

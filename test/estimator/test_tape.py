@@ -14,7 +14,7 @@ STRUCTURES = [
     dict(adapted=()),
     dict(adapted=('h', 'b')),
     dict(adapted=('m', 'Ixx', 'Izz', 'b')),
-    dict(adapted=('C_alpha', 'h', 'c', 'mu'), options=ModelOptions(roll_centre_slip=True, fz_iterations=0)),
+    dict(adapted=('C_alpha', 'h', 'c', 'mu'), options=ModelOptions(slip_point='roll_centres', fz_iterations=0)),
     dict(adapted=('h', 'hf', 'hr'), options=ModelOptions(h_geometry='paper', roll_inertia='roll_axis')),
     dict(adapted=('b', 'h'), sensors=dict(accelerometer_model='paper')),
     dict(adapted=('Kf', 'tf', 'D'), sensors=dict(offsets=True)),

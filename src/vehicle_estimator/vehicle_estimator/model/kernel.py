@@ -15,7 +15,9 @@ import numpy as np
 from .._numba_cache import njit
 
 # option vector (ModelOptions.vector())
-OPT_G, OPT_UMIN, OPT_FZEPS, OPT_FZITER, OPT_ROLL_COG, OPT_FXYAW, OPT_RCSLIP, OPT_PAPER_ACC, OPT_HFIXED = range(9)
+OPT_G, OPT_UMIN, OPT_FZEPS, OPT_FZITER, OPT_ROLL_COG, OPT_FXYAW, OPT_SLIP, OPT_PAPER_ACC, OPT_HFIXED = range(9)
+# OPT_SLIP: the body point whose lateral velocity the tyres take in (8)
+SLIP_ROLL_AXIS, SLIP_ROLL_CENTRES, SLIP_COG = 0.0, 1.0, 2.0
 N_OPT = 9
 # sensor table columns (SensorSet.table())
 S_KIND, S_AXLE, S_X, S_Y, S_Z, S_SIGN = range(6)
@@ -78,17 +80,22 @@ def smooth_positive(F, eps):
 # The stages of model_sae take and return numbers only and are inlined by numba
 # (inline='always'): an array passed to an inlined function costs a reference-count pair.
 @njit(cache=True, inline='always')
-def _slips(u, v, p, r, phi, delta, w, b, c, h, hf, hr, eps_f, eps_r, umin2, rc_slip):
+def _slips(u, v, p, r, phi, delta, w, b, c, h, hf, hr, eps_f, eps_r, umin2, slip_point):
     """(8) as tan(alpha) = lateral / longitudinal tyre velocity, regularised at standstill:
-    (alpha_f, alpha_r, kappa_f); ``rc_slip``: the tyre velocities at the roll centres. The roll
+    (alpha_f, alpha_r, kappa_f); ``slip_point`` (``SLIP_*``): the body point whose lateral
+    velocity the tyres take, O on the roll axis as (8), the roll centres or the CoG. The roll
     steer ``eps_f``, ``eps_r`` (REP-103 steer per roll) adds its steer angle, -eps phi in SAE;
     the tyre forces stay in the frame of ``delta`` (the angle is a few mrad)."""
     ureg = _sqrt(u * u + umin2)
     vt_f = v + b * r
     vt_r = v - c * r
-    if rc_slip:
+    # a body point z above O moves sideways at v + z p (SAE): the roll centres h - hf above it
+    if slip_point == SLIP_ROLL_CENTRES:
         vt_f = vt_f - (hf - h) * p
         vt_r = vt_r - (hr - h) * p
+    elif slip_point == SLIP_COG:
+        vt_f = vt_f + h * p
+        vt_r = vt_r + h * p
     a_f = (u * (delta - eps_f * phi) - vt_f) / ureg
     a_r = (-u * eps_r * phi - vt_r) / ureg
     ux_f = u / _sqrt(1.0 + a_f * a_f)
@@ -193,7 +200,7 @@ def model_sae(x, e, delta, w, opt, xdot, Fz, alpha, kappa, Ftx, Fty, Fx, Fy):
     g = opt[OPT_G]
     umin2 = opt[OPT_UMIN] * opt[OPT_UMIN]
     a_f, a_r, kappa_f = _slips(u, v, p, r, phi, delta, w, b, c, h, e[HF], e[HR], e[RSF], e[RSR], umin2,
-                               opt[OPT_RCSLIP] != 0.0)
+                               opt[OPT_SLIP])
     kappa_r = _rear_braking_slip(kappa_f, e[BRS])
     # (9) static, geometric (roll-centre) and suspension load transfer; fixed-point passes
     Fzf0, Fzr0, h_rf, h_rr, Msf, Msr = _load_transfer_terms(m, b, c, h, g, phi, p, e[H0], e[HF], e[HR],

@@ -30,6 +30,9 @@ STATE_SIGN = np.array([1.0, -1.0, 1.0, -1.0, 1.0])
 assert len(PARAM_NAMES) == kernel.N_PARAM
 
 
+_SLIP_POINTS = {'roll_axis': kernel.SLIP_ROLL_AXIS, 'roll_centres': kernel.SLIP_ROLL_CENTRES, 'cog': kernel.SLIP_COG}
+
+
 @dataclass(frozen=True)
 class ModelOptions:
     """Modelling choices that are not vehicle parameters.
@@ -43,10 +46,12 @@ class ModelOptions:
     and the suspension (the roll centres' heights above ground) stays, so h_f and h_r, measured
     from the CoG level, move with h; ``'paper'``: h_f, h_r stay, i.e. the roll axis moves with the
     CoG and the roll moment of the lateral forces hardly depends on h.
-    ``roll_centre_slip``: the tyres' lateral velocity is that of the body's roll centre (its
-    kinematic definition), which differs from (8) by (hf - h) p at the front and (hr - h) p at
-    the rear. Off by default, as (8) is printed; on the source simulator it halves the yaw
-    acceleration model error.
+    ``slip_point``: the body point whose lateral velocity the tyres take in (8). ``'roll_axis'``
+    (default, as (8) is printed): O, below the CoG on the roll axis; ``'roll_centres'``: each
+    axle's roll centre (its kinematic definition), (hf - h) p from O at the front and (hr - h) p
+    at the rear (on the source simulator it halves the yaw-acceleration model error);
+    ``'cog'``: the CoG, h p from O, as models that take the tyres' slip from the sprung mass's
+    velocity have it (CommonRoad's multi-body model).
     """
 
     g: float = 9.81
@@ -56,11 +61,13 @@ class ModelOptions:
     roll_inertia: Literal['cog', 'roll_axis'] = 'cog'
     fx_yaw_moment: bool = True    # yaw moment of left/right longitudinal force difference
     h_geometry: Literal['fixed_roll_centres', 'paper'] = 'fixed_roll_centres'
-    roll_centre_slip: bool = False
+    slip_point: Literal['roll_axis', 'roll_centres', 'cog'] = 'roll_axis'
 
     def __post_init__(self) -> None:
         if self.roll_inertia not in ('cog', 'roll_axis'):
             raise ValueError(f"roll_inertia must be 'cog' or 'roll_axis', got {self.roll_inertia!r}")
+        if self.slip_point not in _SLIP_POINTS:
+            raise ValueError(f"slip_point must be one of {', '.join(_SLIP_POINTS)}, got {self.slip_point!r}")
         if self.h_geometry not in ('fixed_roll_centres', 'paper'):
             raise ValueError(f"h_geometry must be 'fixed_roll_centres' or 'paper', got {self.h_geometry!r}")
         if self.u_min <= 0 or self.fz_eps <= 0 or self.fz_iterations < 0:
@@ -75,7 +82,7 @@ class ModelOptions:
         v[kernel.OPT_FZITER] = self.fz_iterations
         v[kernel.OPT_ROLL_COG] = self.roll_inertia == 'cog'
         v[kernel.OPT_FXYAW] = self.fx_yaw_moment
-        v[kernel.OPT_RCSLIP] = self.roll_centre_slip
+        v[kernel.OPT_SLIP] = _SLIP_POINTS[self.slip_point]
         v[kernel.OPT_PAPER_ACC] = paper_accelerometers
         v[kernel.OPT_HFIXED] = self.h_geometry == 'fixed_roll_centres'
         return v
