@@ -199,14 +199,10 @@ def test_commonroad_linear_kf_with_the_derived_configuration(bmw_step):
     assert np.degrees(bmw_step.rms['linear']['sideslip']) <= 0.3, bmw_step.rms
 
 
-@pytest.mark.xfail(strict=True, reason=(
-    'cr_bmw_320i step_steer (0.6 g): EKF 0.36 deg, linear KF 0.21 deg, sideslip = 0 0.69 deg. With the tyre '
-    "stiffness proportional to the load as the model's PAC2002 code has it (K_y = p_ky1 F_z: C_alpha_load = 1) "
-    'the EKF came from 0.66 deg (a fixed C_alpha saturated the unloaded inner wheels) to 0.36 deg; with the '
-    "model's camber terms (p_hy1, p_hy3, p_vy1, p_vy3, p_dy3) set to 0 it is 0.16 deg against 0.12 deg: half is "
-    'camber, mostly constants that switch with its sign, which the observer\'s camber thrust (proportional to '
-    'the lean) cannot describe; the rest a transient lag (candidates: the unsprung axles\' own '
-    'roll and lateral compliance; docs/accuracy.md)'))
-def test_commonroad_with_a_yaw_gyro_the_ekf_beats_the_linear_kf(bmw_step):
-    ekf, lin = (bmw_step.rms[k]['sideslip'] for k in ('ekf_truth', 'linear'))
-    assert ekf <= lin, np.degrees([ekf, lin, bmw_step.rms['zero']['sideslip']])
+def test_commonroad_with_a_yaw_gyro_within_0_3_deg_and_0_7_of_the_linear_kf(bmw_step):
+    """The BMW's step steer at 0.6 g with the configuration derived from its parameter set: the
+    camber its suspension and tyre give (commonroad.derive) and the tyres' slip from the sprung
+    mass's velocity, as the model computes it (model.slip_point: cog). Without the two the EKF
+    was at 0.36 deg against the linear KF's 0.21 deg (docs/accuracy.md)."""
+    ekf, lin = (np.degrees(bmw_step.rms[k]['sideslip']) for k in ('ekf_truth', 'linear'))
+    assert ekf <= 0.3 and ekf <= 0.7 * lin, (ekf, lin, np.degrees(bmw_step.rms['zero']['sideslip']))

@@ -29,7 +29,7 @@ import zlib
 from collections.abc import Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any
+from typing import Any, ClassVar
 
 import numpy as np
 import yaml
@@ -66,6 +66,9 @@ class Vehicle:
     imu_x: float = 0.2
     imu_z: float = 0.45
     speed: float = 20.0
+    # the configuration's model section: the source's tyres slip at their contact patches, whose
+    # lateral velocity is O's as (8) has it
+    model_options: ClassVar[dict[str, str]] = {}
 
     def source(self):
         import vehicle_source_sim as vss
@@ -267,8 +270,11 @@ def config_dict(vehicle: Vehicle, sensors: str, adapt: dict | None = None) -> di
                'ay_front': {'kind': 'accel_y', 'axle': 'front', 'z': lay.front_dz},
                'ax_rear': {'kind': 'accel_x', 'axle': 'rear', 'z': lay.rear_dz},
                'ay_rear': {'kind': 'accel_y', 'axle': 'rear', 'z': lay.rear_dz}}
-    return {'vehicle': vehicle_sec, 'sensors': sec, 'adapt': dict(adapt or {}),
-            'filter': {'T': FILTER_T}, 'input_timeout': 0.5, 'sideslip_point': 'reference'}
+    cfg = {'vehicle': vehicle_sec, 'sensors': sec, 'adapt': dict(adapt or {}),
+           'filter': {'T': FILTER_T}, 'input_timeout': 0.5, 'sideslip_point': 'reference'}
+    if vehicle.model_options:
+        cfg['model'] = dict(vehicle.model_options)
+    return cfg
 
 
 def mapping_dict(vehicle: Vehicle, sensors: str, truth: bool) -> dict[str, Any]:

@@ -33,7 +33,7 @@ Table 1's car).
 from __future__ import annotations
 
 from dataclasses import dataclass
-from typing import Any
+from typing import Any, ClassVar
 
 import numpy as np
 
@@ -90,7 +90,14 @@ def derive(p: Any) -> dict[str, float]:
     * tyres at small slip, static load F_z (init_mb's): C_alpha = |p_ky1| F_z per tyre (the
       model's K_y = p_ky1 F_z, so proportional to the load: C_alpha_load = 1), K_x = p_kx1 F_z at the front; mu = p_dy1 (lateral peak, no
       camber); in normalised slip the model's magic formula is the estimator's with C = p_cy1,
-      B = 1/C, D = 1, E = p_ey1.
+      B = 1/C, D = 1, E = p_ey1;
+    * camber: the wheels lean by gamma = phi + D z_S (z_S the spring's deflection, T/2 of the
+      suspension's share of the roll), camber_gain = 1 + D T/2 K/K_suspension per axle; the
+      tyre's camber is worth the slip angle (p_ky1 p_hy3 + p_vy3)/p_ky1 per radian at small
+      camber (camber_thrust), less the offsets p_hy1, p_vy1, which switch with sign(gamma) and
+      which no camber thrust describes. That slip has the sign of a tyre pushing away from its
+      lean (a real tyre pushes toward it), which the observer has as a wheel leaning against the
+      roll: camber_gain < 0.
     """
     L = p.a + p.b
     Fz_f = 0.5 * (p.m_s * G * p.b / L + p.m_uf * G)
@@ -98,12 +105,20 @@ def derive(p: Any) -> dict[str, float]:
     h_ra = p.h_raf + (p.h_rar - p.h_raf) * p.a / L
     eq = {'m': p.m, 'Ixx': p.I_Phi_s, 'Izz': p.I_z, 'Ixz': p.I_xz_s, 'b': p.a, 'c': p.b, 'h': p.h_cg - h_ra,
           'h0': h_ra, 'hf': p.h_cg - p.h_raf, 'hr': p.h_cg - p.h_rar, 'tf': p.T_f, 'tr': p.T_r}
-    for axle, K_s, K_sd, K_ts, track in (('f', p.K_sf, p.K_sdf, p.K_tsf, p.T_f), ('r', p.K_sr, p.K_sdr, p.K_tsr, p.T_r)):
+    tyre = p.tire
+    # the slip angle a camber of 1 rad is worth at small camber (the model's S_hy, S_vy less their
+    # sign-switching offsets p_hy1, p_vy1): positive here, where a real tyre's is negative, so its
+    # tyres push away from their lean, as the observer's wheels would leaning against the roll
+    camber_slip = (tyre.p_ky1 * tyre.p_hy3 + tyre.p_vy3) / tyre.p_ky1
+    for axle, K_s, K_sd, K_ts, track, D in (('f', p.K_sf, p.K_sdf, p.K_tsf, p.T_f, p.D_f),
+                                            ('r', p.K_sr, p.K_sdr, p.K_tsr, p.T_r, p.D_r)):
         suspension = 0.5 * K_s * track ** 2 - K_ts
         tyres = 0.5 * p.K_zt * track ** 2
         eq[f'K{axle}'] = 1.0 / (1.0 / suspension + 1.0 / tyres)
         eq[f'B{axle}'] = 0.5 * K_sd * track ** 2
-    tyre = p.tire
+        # gamma = phi + D z_S: the spring's deflection z_S = T/2 of the suspension's share of the roll
+        eq[f'camber_gain_{axle}'] = -np.sign(camber_slip) * (1.0 + D * track / 2.0 * eq[f'K{axle}'] / suspension)
+    eq['camber_thrust'] = abs(camber_slip)
     eq.update(C_alpha_f=abs(tyre.p_ky1) * Fz_f, C_alpha_r=abs(tyre.p_ky1) * Fz_r, K_x=tyre.p_kx1 * Fz_f,
               mu=tyre.p_dy1, B=1.0 / tyre.p_cy1, C=tyre.p_cy1, D=1.0, E=tyre.p_ey1, C_alpha_load=1.0)
     eq['C_alpha'] = 0.5 * (eq['C_alpha_f'] + eq['C_alpha_r'])
@@ -139,6 +154,9 @@ class CommonRoadVehicle:
     imu_x: float = 0.0
     imu_z: float = 0.45
     speed: float = 15.0
+    # the model's tyres take their slip from the sprung mass's lateral velocity (x[10] in
+    # vehicle_dynamics_mb), S's, not the roll axis'
+    model_options: ClassVar[dict[str, str]] = {'slip_point': 'cog'}
 
     def parameters(self) -> Any:
         return _vehiclemodels()[3].setup_vehicle_parameters(vehicle_id=self.vehicle_id)
