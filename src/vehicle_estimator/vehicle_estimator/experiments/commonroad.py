@@ -97,7 +97,8 @@ def derive(p: Any) -> dict[str, float]:
       camber (camber_thrust), less the offsets p_hy1, p_vy1, which switch with sign(gamma) and
       which no camber thrust describes. That slip has the sign of a tyre pushing away from its
       lean (a real tyre pushes toward it), which the observer has as a wheel leaning against the
-      roll: camber_gain < 0.
+      roll: camber_gain < 0;
+    * brake_share_rear = (1 - T_sb) / T_sb, the rear brakes' torque over the front's.
     """
     L = p.a + p.b
     Fz_f = 0.5 * (p.m_s * G * p.b / L + p.m_uf * G)
@@ -119,6 +120,7 @@ def derive(p: Any) -> dict[str, float]:
         # gamma = phi + D z_S: the spring's deflection z_S = T/2 of the suspension's share of the roll
         eq[f'camber_gain_{axle}'] = -np.sign(camber_slip) * (1.0 + D * track / 2.0 * eq[f'K{axle}'] / suspension)
     eq['camber_thrust'] = abs(camber_slip)
+    eq['brake_share_rear'] = (1.0 - p.T_sb) / p.T_sb      # T_sb: the front axle's share of the brake torque
     eq.update(C_alpha_f=abs(tyre.p_ky1) * Fz_f, C_alpha_r=abs(tyre.p_ky1) * Fz_r, K_x=tyre.p_kx1 * Fz_f,
               mu=tyre.p_dy1, B=1.0 / tyre.p_cy1, C=tyre.p_cy1, D=1.0, E=tyre.p_ey1, C_alpha_load=1.0)
     eq['C_alpha'] = 0.5 * (eq['C_alpha_f'] + eq['C_alpha_r'])
