@@ -53,6 +53,27 @@ def test_sub_steps_converge_to_the_model():
     assert e4 < e1 / 50                                   # fourth order: (1/4)^4 = 1/256
 
 
+def test_a_near_rigid_roll_is_sub_stepped_to_the_model():
+    """A roll spring of 1e7 N m/rad per axle (a model without roll, configured as rigid) rings at
+    about 180 rad/s, beyond RK4's stability at 20 ms (|lambda T| 2.8) and invisible on the
+    Jacobian's diagonal: the sub-steps follow its frequency, and the sample is the model's."""
+    from vehicle_estimator.model import parameter_vector
+    rigid = ObserverSystem(SensorSet.from_names(FOUR_ACCELEROMETERS), eta=parameter_vector({'Kf': 1e7, 'Kr': 1e7}))
+    chi = np.array([18.0, 0.15, 0.05, 0.2, 0.001])
+    F = linearise(chi, U0[0], U0[1], rigid.eta, rigid.adapted_index, rigid._opt, rigid._sens,
+                  tape_argument(rigid, 'forward'))[2]
+    nsub = propagation.substeps(F, T, EKFOptions().max_step_rho, EKFOptions().max_substeps)
+    assert T * np.max(np.abs(np.linalg.eigvals(F))) / nsub <= EKFOptions().max_step_rho
+    inputs = np.vstack([U0, U1] * 25)
+    sim = propagation.simulate(rigid, chi, inputs, EKFOptions(T=T))
+    assert np.all(np.isfinite(sim)) and np.max(np.abs(sim[:, 2])) < 1.0, np.max(np.abs(sim[:, 2]))
+    sol = solve_ivp(lambda t, x: rigid.evaluate(x, U0 + (t / T) * (U1 - U0))[0], (0.0, T), chi, method='DOP853',
+                    rtol=1e-12, atol=1e-14)
+    # RK4 at |lambda h| <= 0.5 resolves the ringing to |lambda h|^5 / 120 ~ 3e-4 of it per sub-step
+    # (8 here): within 1e-3 m/s, rad/s of the model; 3e-4 measured
+    np.testing.assert_allclose(sim[1], sol.y[:, -1], rtol=1e-4, atol=1e-3)
+
+
 def test_transition_matrix_is_the_jacobian_of_the_step():
     # Phi (the Taylor series of e^(TF) at the start of the sample) against the finite-difference
     # Jacobian of the RK4 step: equal but for the change of F over the sample, far closer than
