@@ -189,3 +189,18 @@ def test_a_locked_front_wheel_is_counted_and_warned_about(vendor, vendor_config,
     w = np.asarray(out.table['w'])
     assert np.abs(w[expected] - u[expected]).max() < 0.5, np.abs(w[expected] - u[expected]).max()
     assert np.all(np.abs(0.5 * held(raw['fr'])[expected] * mapping.w.front_right.scale - u[expected]) > 3.0)
+
+
+def test_a_gyro_offset_shows_in_its_mean_innovation(vendor, mapping, vendor_config, vendor_replay, noise_file,
+                                                    tmp_path):
+    """summary.yaml consistency.innovation_means: a yaw-rate gyro reading 0.02 rad/s high moves its
+    mean innovation up by a share of that (the rest goes into the states) and leaves the unbiased
+    replay's near 0."""
+    offset = 0.02
+    biased = dataclasses.replace(mapping, sensors={
+        **mapping.sensors, 'yaw_rate': dataclasses.replace(mapping.sensors['yaw_rate'], offset=offset)})
+    res = bags.replay(vendor[1], vendor_config, tmp_path / 'out', mapping=biased, noise=noise_file, plots=False)
+    base = vendor_replay.summary['consistency']['innovation_means']['yaw_rate']
+    got = res.summary['consistency']['innovation_means']['yaw_rate']
+    assert abs(base['mean']) < 0.1 * offset and got['mean'] - base['mean'] > 0.3 * offset, (base, got)
+    assert got['normalised'] > base['normalised'] and got['steps'] == base['steps']

@@ -170,6 +170,9 @@ class _Table:
         self.n = dict.fromkeys(pairs, 0)
         self.nis_sum, self.dof_sum, self.nis_steps = 0.0, 0, 0     # over the steps with a correction
         self.finite = np.zeros(len(sensors), np.int64)               # steps with a finite reading, per sensor
+        # per sensor over the steps that used it: the innovations and their ratio to the predicted 1 sigma
+        self.innov_sum, self.z_sum = np.zeros(len(sensors)), np.zeros(len(sensors))
+        self.innov_n = np.zeros(len(sensors), np.int64)
         self.last_params: dict[str, float] = {}
         ints = {'stamp_ns', 'segment', 'dof', 'reset'} | {c for c in cols if c.startswith('accepted_')}
         self.fmts = ['%d' if c in ints else '%.10g' for c in cols]
@@ -261,6 +264,12 @@ class _Table:
         self.nis_sum += float(np.sum(np.asarray(blk.nis)[corrected]))
         self.dof_sum += int(np.sum(np.asarray(blk.dof)[corrected]))
         self.nis_steps += int(corrected.sum())
+        innov = np.asarray(blk.measured, dtype=float) - np.asarray(blk.predicted, dtype=float)
+        std = np.asarray(blk.innovation_std, dtype=float)
+        used = (np.asarray(blk.used) != 0) & np.isfinite(innov) & (std > 0)
+        self.innov_sum += np.where(used, innov, 0.0).sum(axis=0)
+        self.z_sum += np.where(used, innov / np.where(used, std, 1.0), 0.0).sum(axis=0)
+        self.innov_n += used.sum(axis=0)
         for name, i, j in self.pairs:
             d = arr[:, i] - arr[:, j]
             ok = np.isfinite(d)
@@ -349,7 +358,14 @@ class _Table:
         lo, hi = (float(chi2.ppf(q, self.dof_sum)) / n for q in (0.025, 0.975))
         mean = self.nis_sum / n
         return {'steps': n, 'mean_nis': mean, 'mean_dof': self.dof_sum / n, 'band_95': [lo, hi],
-                'inside_band': bool(lo <= mean <= hi)}
+                'inside_band': bool(lo <= mean <= hi), 'innovation_means': self.innovation_means()}
+
+    def innovation_means(self) -> dict[str, dict[str, float]]:
+        """Per sensor, the mean innovation (the sensor's unit) and its mean ratio to the predicted
+        1 sigma: a consistent filter's are white, zero-mean, so a mean far from 0 is an offset the
+        model does not have (a sensor bias, a mounting tilt, a road's crossfall)."""
+        return {s: {'mean': float(self.innov_sum[j] / n), 'normalised': float(self.z_sum[j] / n), 'steps': int(n)}
+                for j, (s, n) in enumerate(zip(self.sensors, self.innov_n)) if n}
 
     def rms(self) -> dict[str, Any]:
         gone = {c[len('true_'):] for c in self.dropped}
