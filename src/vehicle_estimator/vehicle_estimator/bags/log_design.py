@@ -6,7 +6,8 @@ reference run of his car.
   vehicle derived from the configuration (``SourceParams.like_observer``) through the
   noise-identification manoeuvre, and every configured sensor is read noise-free at its
   configured place on the body (``vehicle_source_sim.specific_force_at``). Its residuals along
-  the configured observer (with the slip point of the simulator's tyres, ``STAND_IN_SLIP_POINT``),
+  the configured observer (with the default slip point, ``STAND_IN_SLIP_POINT``, whatever the
+  configuration's),
   with the filter's own propagation, give Q (the model error), S (its
   correlation with the sensor-equation error) and R_model (the sensor-equation error: what the
   observer's sensor equations miss, e.g. pitch in a longitudinal accelerometer).
@@ -42,7 +43,7 @@ SCALE_RANGE = (1e-2, 1e2)       # of the model-error scale c
 FLOOR_RANGE = (0.7, 1.4)        # of the noise floors' variance scale k
 SCALE_STEPS = 10                # bisection steps on log10 c (a factor 10^(4/2^10) at the end)
 REFERENCE_SEED = 1              # of the simulated noise-identification run
-STAND_IN_SLIP_POINT = 'roll_axis'   # the model option that describes the simulated vehicle's tyres
+STAND_IN_SLIP_POINT = 'roll_axis'   # the slip point the stand-in's residuals are taken with
 
 
 @dataclass
@@ -109,8 +110,8 @@ def initial_noise(config: EstimatorConfig, floors: dict[str, float], T: float) -
     if bad:
         raise IdentifyError(f'no noise floor for sensor(s) {", ".join(bad)}: each needs at least 4 s of finite '
                             f'samples in the logs')
-    # the stand-in's tyres slip at their contact patches: the configured slip point describes the
-    # user's vehicle, and the stand-in's own would put the difference between the two in Q
+    # the configured slip point describes the user's vehicle, not the simulated stand-in: with a
+    # multi-body model's cog, the stand-in's residuals put the difference between the two in Q
     options = dataclasses.replace(config.model, slip_point=STAND_IN_SLIP_POINT)
     system = ObserverSystem(config.sensors, (), config.eta, options)
     Q, R_model, S = ekf_residuals(reference_run(config, T), system, config.filter).second_moments()

@@ -66,8 +66,8 @@ class Vehicle:
     imu_x: float = 0.2
     imu_z: float = 0.45
     speed: float = 20.0
-    # the configuration's model section: the source's tyres slip at their contact patches, whose
-    # lateral velocity is O's as (8) has it
+    # the configuration's model section: the default slip point, as (8) is printed (the source's
+    # own kinematics, roll_centres, is measured in docs/accuracy.md and not kept)
     model_options: ClassVar[dict[str, str]] = {}
 
     def source(self):
