@@ -63,6 +63,18 @@ def test_a_diverged_filter_is_flagged_and_recovers(drive, mode):
     assert (verdict[clean + int(4 / T):] == CONSISTENT).all()
 
 
+def test_the_monitor_s_events_say_when(drive):
+    """The monitor's events (summary.yaml monitor_events, /diagnostics) carry their time into the
+    run, counted in filter steps: the divergences lie in the broken steer's 10-22 s."""
+    cfg, sim, Y, steer, w = drive
+    s, clean = steer_lock(steer)
+    est = estimator({'input_limits': {'steer': None}})
+    run(est, Y, s, w)
+    events = est.monitor.summary()['events']
+    times = [float(e.split(' s: ')[0]) for e in events if 'diverged' in e]
+    assert times and all(10.0 <= t <= clean * T for t in times), events
+
+
 def test_recovery_reads_the_yaw_rate_at_the_cog(drive):
     """Without a yaw gyro a recovery sets r from the lateral acceleration over u. The front
     accelerometer also feels b r' (at 7 m/s as much as u r): the line through the front and the

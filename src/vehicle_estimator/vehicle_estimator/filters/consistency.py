@@ -132,10 +132,12 @@ class ConsistencyMonitor:
         keep = N if first is None else first + 1
         was = np.concatenate(([self.verdict], verdict[:keep - 1])) if keep else np.zeros(0)
         onset = np.flatnonzero((verdict[:keep] == SUSPECT) & (was != SUSPECT) & ~unproven[:keep])
+        seen = sum(self.counts.values())           # samples judged before this block: the events' times
         if onset.size:                  # the first onset of the block (the counts have them all)
-            self.events.append(f'suspect: {self._why(odd, bad, unproven, int(onset[0]))}')
+            k = int(onset[0])
+            self.events.append(f'{(seen + k) * self.T:.2f} s: suspect: {self._why(odd, bad, unproven, k)}')
         if first is not None:
-            self.events.append(f'diverged: {reason}')
+            self.events.append(f'{(seen + first) * self.T:.2f} s: diverged: {reason}')
             self.recoveries += 1
         for code, name in enumerate(VERDICTS):
             self.counts[name] += int(np.count_nonzero(verdict[:keep] == code))
