@@ -204,3 +204,19 @@ def test_a_gyro_offset_shows_in_its_mean_innovation(vendor, mapping, vendor_conf
     got = res.summary['consistency']['innovation_means']['yaw_rate']
     assert abs(base['mean']) < 0.1 * offset and got['mean'] - base['mean'] > 0.3 * offset, (base, got)
     assert got['normalised'] > base['normalised'] and got['steps'] == base['steps']
+
+
+def test_the_table_carries_the_monitor_s_verdict(vendor, vendor_config, noise_file, mapping, tmp_path):
+    """estimates.csv's ``verdict`` column: the monitor's verdict of each step, as summary.yaml
+    counts them; a yaw-rate gyro read at three times its scale makes steps suspect."""
+    import csv
+    from vehicle_estimator.filters.consistency import VERDICTS
+    wrong = dataclasses.replace(mapping, sensors={
+        **mapping.sensors, 'yaw_rate': dataclasses.replace(mapping.sensors['yaw_rate'], scale=3.0)})
+    res = bags.replay(vendor[1], vendor_config, tmp_path / 'out', mapping=wrong, noise=noise_file, plots=False)
+    rows = list(csv.DictReader(open(tmp_path / 'out' / 'estimates.csv')))
+    verdicts = [int(r['verdict']) for r in rows]
+    counts = res.summary['consistency']['verdicts']
+    assert {name: verdicts.count(code) for code, name in enumerate(VERDICTS)} == counts
+    assert counts['suspect'] > 0 and counts['consistent'] > 0, counts
+    np.testing.assert_array_equal(res.table['verdict'], verdicts)

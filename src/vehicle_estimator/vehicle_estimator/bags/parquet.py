@@ -18,7 +18,7 @@ import numpy as np
 from .errors import BagError
 
 INT64_COLUMNS = ('stamp_ns',)
-INT32_COLUMNS = ('segment', 'dof')
+INT32_COLUMNS = ('segment', 'dof', 'verdict')
 BOOL_PREFIXES = ('accepted_',)
 BOOL_COLUMNS = ('reset',)
 COMPRESSION = 'zstd'

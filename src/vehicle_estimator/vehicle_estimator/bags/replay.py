@@ -147,7 +147,7 @@ class _Table:
         cols += list(params) + [f'{p}_std' for p in params]
         cols += [f'fz_{w}' for w in WHEELS] + [f'fz_{w}_std' for w in WHEELS]
         cols += [f'innov_{s}' for s in sensors] + [f'innov_{s}_std' for s in sensors]
-        cols += [f'accepted_{s}' for s in sensors] + ['nis', 'dof', 'reset']
+        cols += [f'accepted_{s}' for s in sensors] + ['nis', 'dof', 'reset', 'verdict']
         self.baseline = [f'linear_{k}' for k in BASELINE_KEYS] if baseline else []
         cols += self.baseline
         smoothed = [f'{k}{SMOOTH}' for k in (*STATE_KEYS, *params)] if smooth else []
@@ -174,7 +174,7 @@ class _Table:
         self.innov_sum, self.z_sum = np.zeros(len(sensors)), np.zeros(len(sensors))
         self.innov_n = np.zeros(len(sensors), np.int64)
         self.last_params: dict[str, float] = {}
-        ints = {'stamp_ns', 'segment', 'dof', 'reset'} | {c for c in cols if c.startswith('accepted_')}
+        ints = {'stamp_ns', 'segment', 'dof', 'reset', 'verdict'} | {c for c in cols if c.startswith('accepted_')}
         self.fmts = ['%d' if c in ints else '%.10g' for c in cols]
         self.fmt = ','.join(self.fmts) + '\n'
         self.kept: list[np.ndarray] = []
@@ -247,10 +247,11 @@ class _Table:
             if why:
                 reset[k] = 1
         arr[:, c + 2] = reset
+        arr[:, c + 3] = blk.consistency          # the monitor's verdict: consistency.VERDICTS' index
         for j, k in enumerate(BASELINE_KEYS if self.baseline else ()):
-            arr[:, c + 3 + j] = base[k]
+            arr[:, c + 4 + j] = base[k]
         smoothed = smooth.columns() if self.smooth else {}
-        for j, k in enumerate(self.smooth, start=c + 3 + len(self.baseline)):
+        for j, k in enumerate(self.smooth, start=c + 4 + len(self.baseline)):
             arr[:, j] = smoothed[k]
         if truth is not None:
             arr[:, self.n_base:] = truth
