@@ -60,7 +60,7 @@ def test_a_near_rigid_roll_is_sub_stepped_to_the_model():
     from vehicle_estimator.model import parameter_vector
     rigid = ObserverSystem(SensorSet.from_names(FOUR_ACCELEROMETERS), eta=parameter_vector({'Kf': 1e7, 'Kr': 1e7}))
     chi = np.array([18.0, 0.15, 0.05, 0.2, 0.001])
-    F = linearise(chi, U0[0], U0[1], rigid.eta, rigid.adapted_index, rigid._opt, rigid._sens,
+    F = linearise(chi, U0[0], U0[1], rigid.eta, rigid.adapted_index, rigid.opt, rigid.sens,
                   tape_argument(rigid, 'forward'))[2]
     nsub = propagation.substeps(F, T, EKFOptions().max_step_rho, EKFOptions().max_substeps)
     assert T * np.max(np.abs(np.linalg.eigvals(F))) / nsub <= EKFOptions().max_step_rho

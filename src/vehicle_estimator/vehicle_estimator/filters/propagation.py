@@ -43,12 +43,13 @@ def substeps(F, T, max_step_rho, max_sub):
     30 % of the spectral radius on this model, at a fraction of the cost of an eigenvalue solve),
     or max sqrt|F_ij F_ji| where larger: the frequency of a stiff spring (a near-rigid roll, which
     the diagonal does not show: phi' = p, p' = -K/I phi)."""
-    rho = 0.0
+    rho, pair = 0.0, 0.0
     n = F.shape[0]
     for i in range(n):
         rho = max(rho, 2.0 * abs(F[i, i]))
         for j in range(i + 1, n):
-            rho = max(rho, np.sqrt(abs(F[i, j] * F[j, i])))
+            pair = max(pair, abs(F[i, j] * F[j, i]))
+    rho = max(rho, np.sqrt(pair))
     if not np.isfinite(rho):
         return 1
     return int(min(max_sub, max(1.0, np.ceil(T * rho / max_step_rho))))
