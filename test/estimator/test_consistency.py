@@ -8,7 +8,7 @@ import pytest
 import vehicle_source_sim as vss
 from vehicle_estimator import config as C
 from vehicle_estimator.estimator import Estimator
-from vehicle_estimator.filters.consistency import CONSISTENT, DIVERGED, SUSPECT, VERDICTS
+from vehicle_estimator.filters.consistency import CONSISTENT, DIVERGED, SUSPECT, VERDICTS, MonitorOptions
 
 from test.bags.helpers import config_dict, sim_inputs
 
@@ -65,14 +65,16 @@ def test_a_diverged_filter_is_flagged_and_recovers(drive, mode):
 
 def test_the_monitor_s_events_say_when(drive):
     """The monitor's events (summary.yaml monitor_events, /diagnostics) carry their time into the
-    run, counted in filter steps: the divergences lie in the broken steer's 10-22 s."""
+    run, counted in filter steps: the divergences lie in the broken steer's 10-22 s, or within
+    the monitor's NIS window after it (a window ending there still sums broken samples)."""
     cfg, sim, Y, steer, w = drive
     s, clean = steer_lock(steer)
     est = estimator({'input_limits': {'steer': None}})
     run(est, Y, s, w)
     events = est.monitor.summary()['events']
     times = [float(e.split(' s: ')[0]) for e in events if 'diverged' in e]
-    assert times and all(10.0 <= t <= clean * T for t in times), events
+    late = clean * T + MonitorOptions().window
+    assert times and all(10.0 <= t <= late for t in times), events
 
 
 def test_recovery_reads_the_yaw_rate_at_the_cog(drive):

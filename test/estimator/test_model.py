@@ -229,8 +229,10 @@ def test_slip_point_takes_the_lateral_velocity_of_that_body_point():
 def test_camber_gain_is_a_roll_steer_of_minus_camber_thrust_times_gain():
     """Both wheels of an axle lean by the camber gain's share of the roll and push toward their
     lean like a slip angle of camber_thrust times it: the same tyre forces as a roll steer of
-    -camber_thrust * gain (up to the front's kappa, which the steer changes), while a static
-    camber alone cancels between the wheels of an unloaded, symmetric axle."""
+    -camber_thrust * gain (up to the front's kappa, which the steer changes; at the front the
+    steer enters (8) through the wheel plane's sine and cosine, equal to first order in its 2.8
+    mrad: 3e-5 here), while a static camber alone cancels between the wheels of an unloaded,
+    symmetric axle."""
     sensors = SensorSet.from_names(('ay_front',))
     chi = np.array([18.0, 0.2, 0.05, 0.15, 0.04])
     u = np.array([0.03, 18.0])
@@ -239,7 +241,8 @@ def test_camber_gain_is_a_roll_steer_of_minus_camber_thrust_times_gain():
     k = np.hypot(18.0, ModelOptions().u_min) / 18.0          # a steer enters (8) as u delta / u_reg
     steered = ObserverSystem(sensors, eta=parameter_vector(
         {'roll_steer_f': -0.07 * k, 'roll_steer_r': -0.05 * k})).outputs(chi, u)
-    np.testing.assert_allclose(leaning.Fy, steered.Fy, rtol=1e-5)
+    np.testing.assert_allclose(leaning.Fy[:2], steered.Fy[:2], rtol=1e-4)
+    np.testing.assert_allclose(leaning.Fy[2:], steered.Fy[2:], rtol=1e-5)
     assert not np.allclose(leaning.Fy, ObserverSystem(sensors).outputs(chi, u).Fy, rtol=1e-2)
     upright = np.array([18.0, 0.0, 0.0, 0.0, 0.0])
     straight = np.array([0.0, 18.0])

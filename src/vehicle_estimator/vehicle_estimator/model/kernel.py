@@ -81,11 +81,11 @@ def smooth_positive(F, eps):
 # (inline='always'): an array passed to an inlined function costs a reference-count pair.
 @njit(cache=True, inline='always')
 def _slips(u, v, p, r, phi, delta, w, b, c, h, hf, hr, eps_f, eps_r, umin2, slip_point):
-    """(8) as tan(alpha) = lateral / longitudinal tyre velocity, regularised at standstill:
-    (alpha_f, alpha_r, kappa_f); ``slip_point`` (``SLIP_*``): the body point whose lateral
-    velocity the tyres take, O on the roll axis as (8), the roll centres or the CoG. The roll
-    steer ``eps_f``, ``eps_r`` (REP-103 steer per roll) adds its steer angle, -eps phi in SAE;
-    the tyre forces stay in the frame of ``delta`` (the angle is a few mrad)."""
+    """(8) as tan(alpha) = lateral / longitudinal tyre velocity in the wheel plane, regularised
+    at standstill: (alpha_f, alpha_r, kappa_f); ``slip_point`` (``SLIP_*``): the body point
+    whose lateral velocity the tyres take, O on the roll axis as (8), the roll centres or the
+    CoG. The roll steer ``eps_f``, ``eps_r`` (REP-103 steer per roll) adds its steer angle,
+    -eps phi in SAE; the tyre forces stay in the frame of ``delta`` (the angle is a few mrad)."""
     ureg = _sqrt(u * u + umin2)
     vt_f = v + b * r
     vt_r = v - c * r
@@ -96,10 +96,17 @@ def _slips(u, v, p, r, phi, delta, w, b, c, h, hf, hr, eps_f, eps_r, umin2, slip
     elif slip_point == SLIP_COG:
         vt_f = vt_f + h * p
         vt_r = vt_r + h * p
-    a_f = (u * (delta - eps_f * phi) - vt_f) / ureg
+    # the front axle's velocity in the steered wheels' plane: at low speed or full lock the steer
+    # is not small, and (8)'s small-angle (u delta - vt_f) / u falls short of the slip by about a
+    # third of the cube of the axle's velocity angle, and u of the wheels' ground speed
+    dw = delta - eps_f * phi
+    cw = _cos(dw)
+    sw = _sin(dw)
+    ux_f = u * cw + vt_f * sw
+    ux_reg = _sqrt(ux_f * ux_f + umin2)
+    a_f = (u * sw - vt_f * cw) / ux_reg
     a_r = (-u * eps_r * phi - vt_r) / ureg
-    ux_f = u / _sqrt(1.0 + a_f * a_f)
-    kappa_f = (w - ux_f) / _sqrt(ux_f * ux_f + umin2)
+    kappa_f = (w - ux_f) / ux_reg
     return a_f, a_r, kappa_f
 
 
