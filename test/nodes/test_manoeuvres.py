@@ -11,7 +11,8 @@ keeping the learned parameters), so every segment also starts from a reset in th
 
 Asserted: every number of every published estimate message is finite (NaN only where the
 contract has it: pitch and heave; inf only for an ungated channel's gate), every sample is
-estimated, the estimated forward speed has the sign of the true one while reversing,
+estimated, the estimated forward speed has the sign of the true one while reversing and is the
+reference point's at full lock,
 /diagnostics never reports an ERROR or a non-finite estimate, no divergence reset happens
 (resets = the segments' time jumps), no reading is taken as out of range, and the numbers it
 reports are finite.
@@ -154,6 +155,19 @@ def test_reversing_is_estimated_as_reversing(run, segments):
         print(f'{seg.name}: u true {u_true[-1]:+.2f}, estimated {u_est[-1]:+.2f} m/s at the end; '
               f'max |error| {np.max(np.abs(u_est - u_true)[25:]):.2f} m/s')
         assert not len(wrong), (seg.name, wrong[:10], u_est[wrong[:10]], u_true[wrong[:10]])
+
+
+def test_full_lock_speed_is_the_reference_point_s(run, segments):
+    """At full lock the front wheels roll on wider circles than the reference point; their
+    speed counts in their wheel plane (observer_model.md, (8)), so u is the reference point's:
+    within 10 % over the segment's last second (with u cos alpha for the wheels' ground speed
+    it came out 17 % high)."""
+    (a, b), seg = run.bounds[0], segments[0]
+    u_true = seg.sim.truth['u'][-50:]
+    u_est = np.array([m['u'] for m in run.received[I.TOPIC_STATE][a:b]])[-50:]
+    err = np.mean(u_est - u_true) / np.mean(u_true)
+    print(f'{seg.name}: u {np.mean(u_est):.3f} m/s, true {np.mean(u_true):.3f} ({err:+.1%})')
+    assert abs(err) < 0.1
 
 
 def test_diagnostics_stay_sane(run, segments):
