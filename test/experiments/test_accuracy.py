@@ -104,10 +104,6 @@ def _ratio(row, a, b='linear'):
 
 
 @pytest.mark.slow
-@pytest.mark.xfail(strict=True, reason=(
-    'small_car low_speed with the IMU: EKF 0.107 deg against the linear KF 0.104 deg (linear tyres: the linear '
-    'model is right there, and the truth design, identified at speed, expects less model error than is left at '
-    '7 m/s); see docs/accuracy.md'))
 def test_suite_the_ekf_is_never_worse_than_the_linear_kf(suite):
     for row in suite:
         assert _ratio(row, 'ekf_truth') <= 1.0, (row.vehicle, row.scenario, row.sensors, row.rms)
@@ -115,9 +111,9 @@ def test_suite_the_ekf_is_never_worse_than_the_linear_kf(suite):
 
 @pytest.mark.slow
 @pytest.mark.xfail(strict=True, reason=(
-    'with the IMU: every run within 0.3 deg, but above 0.7x the linear KF at low speed on small_car, suv, '
-    'race_car, soft_roll (1.03, 0.85, 0.79, 0.83: linear tyres, the linear model is right, and the truth design, '
-    'identified at speed, expects less model error than is left at 7 m/s); see docs/accuracy.md'))
+    'with the IMU: every run within 0.3 deg, but above 0.7x the linear KF at low speed on small_car and suv '
+    '(0.78, 0.73: linear tyres, the linear model is right; with the source\'s own slip point, roll_centres, the '
+    'yaw acceleration error at the true states falls 0.110 -> 0.037 rad/s^2); see docs/accuracy.md'))
 def test_suite_with_a_yaw_gyro_every_run_within_0_3_deg_and_0_7_of_the_linear_kf(suite):
     bad = [(r.vehicle, r.scenario, np.degrees(r.rms['ekf_truth']['sideslip']), _ratio(r, 'ekf_truth'))
            for r in suite if r.sensors == 'imu'

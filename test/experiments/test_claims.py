@@ -18,7 +18,7 @@ from vehicle_estimator.experiments.reproduce import PAPER_TABLE2
 DESIGN = Design()
 TEN_S_TOO_SHORT = (
     'in 10 s h is still on its way from 0.7 m: 0.438 m at 10 s with 4 accelerometers (+26 %), 0.382 m with the '
-    'roll-rate gyro (+10.2 %), truth 0.347 m; it is within 6 % and 3 % at 60 s. The parameter random walk '
+    'roll-rate gyro (+10.1 %), truth 0.347 m; it is within 6 % and 3 % at 60 s. The parameter random walk '
     '(0.2 per minute) lets h settle instead of wandering over its range, so its convergence is set by the '
     'information in the data, not by the walk')
 
@@ -83,9 +83,9 @@ def test_c_alpha_adaptation_lowers_v_error(c_alpha):
 
 
 @pytest.mark.xfail(strict=True, reason=(
-    'RMS v 0.0349 -> 0.0279 m/s (-20 %): with the propagation over the sample the fixed filter\'s v error is half '
-    'what it was with the Euler step (0.0703 m/s), so adapting C_alpha has less to correct; the adapted error is '
-    '36 % below the Euler filter\'s adapted 0.0437 m/s'))
+    'RMS v 0.0364 -> 0.0263 m/s (-28 %): with the propagation over the sample the fixed filter\'s v error is half '
+    'what it was with the Euler step (0.0714 m/s), so adapting C_alpha has less to correct; the adapted error is '
+    '41 % below the Euler filter\'s adapted 0.0448 m/s'))
 def test_c_alpha_adaptation_lowers_v_error_by_30_percent(c_alpha):
     assert c_alpha.rms_v_adapted <= 0.7 * c_alpha.rms_v_fixed, (c_alpha.rms_v_adapted, c_alpha.rms_v_fixed)
 
@@ -100,7 +100,7 @@ def test_cog_identification_within_10_percent(request, noise_design, cog_case, s
 
 @pytest.mark.parametrize('lambda_mod', DESIGN.lambda_mods)
 def test_nominal_matrices_identify_cog(request, noise_design, cog_case, lambda_mod):
-    xfail_if(request, short(cog_case), 'in 10 s h is still converging: nominal 0.5 h +30.1 %, nominal 0.05 h -28.1 %')
+    xfail_if(request, short(cog_case), 'in 10 s h is still converging: nominal 0.5 h +30.1 %, nominal 0.05 h -28.6 %')
     xfail_if(request, lambda_mod == 0.05, 'nominal 0.05, 60 s: h +20.6 % (b +2.9 %); nominal 0.5: h +9.4 %, b -0.4 %')
     nm = noise_design.nominal(('h', 'b'), DESIGN.lambda_default, lambda_mod)
     r = ex.cog_run(noise_design, cog_case, DESIGN.lambda_default, ex.FOUR_ACCELEROMETERS, nm)
@@ -118,11 +118,11 @@ def test_b_is_identified_within_10_percent(noise_design, cog_case):
 def test_table2_identified_state_errors_no_worse_than_paper(request, noise_design, cog_case):
     xfail_if(request, short(cog_case), (
         'roll angle RMS 0.0060 rad in the first 10 s vs the paper\'s 0.0044 (u, v, p, r are all below the paper\'s: '
-        '0.055, 0.025, 0.035, 0.008): h is still converging from 0.7 m and the filter is overconfident while it '
+        '0.054, 0.025, 0.035, 0.008): h is still converging from 0.7 m and the filter is overconfident while it '
         'does (h 0.685 +- 0.061 m at 2 s, truth 0.347; roll errors of 7 sigma); started at the truth with the '
         'same prior roll is 0.0042, with the parameters fixed 0.0010; an iterated update (3 passes) gives 0.0058, '
         'so the overconfidence is in the propagation, not the correction; over 60 s roll is 0.0010 rad. Seed 101 is '
-        'the hardest of the five seeds (the others 0.0024-0.0035, median 0.0033: the test below); sigma-point '
+        'the hardest of the five seeds (the others 0.0024-0.0035, median 0.0032: the test below); sigma-point '
         '(cubature) moments instead of the linearisation gave 0.0039 here but 0.0049 on seed 103 (mean of six seeds '
         '0.0034 -> 0.0032), not kept'))
     r = ex.cog_run(noise_design, cog_case, DESIGN.lambda_default, ex.FOUR_ACCELEROMETERS)
