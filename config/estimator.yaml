@@ -4,7 +4,8 @@
 # Observer-model parameters (Table 1 of the paper). Omitted ones take their Table 1 defaults;
 # valid names: Ixx Izz Ixz m b c h h0 hf hr tf tr Kf Kr Bf Br B C D E C_alpha K_x mu C_alpha_f C_alpha_r
 # C_alpha_load roll_steer_f roll_steer_r camber_f camber_r camber_gain_f camber_gain_r camber_thrust
-# C_alpha_load_shape mu_load CdA rho_air f_rr brake_share_rear (C_alpha gives both axles;
+# C_alpha_load_shape mu_load CdA rho_air f_rr brake_share_rear bias_accel_x bias_accel_y
+# bias_gyro_x bias_gyro_z (C_alpha gives both axles;
 # C_alpha_f / C_alpha_r the front / rear tyres where they differ; C_alpha_load in [0, 1] how
 # the cornering stiffness grows with the tyre's load: 0 not at all, the paper's tyre, 1 in
 # proportion or, with C_alpha_load_shape
@@ -13,7 +14,8 @@
 # camber_* the static camber, rad, ISO (top outboard positive); camber_gain_* the wheels' lean
 # relative to the road per roll (1: with the body); camber_thrust C_gamma / C_alpha of the tyre;
 # CdA (m^2), rho_air and f_rr (the rear tyres' rolling resistance) the road load;
-# brake_share_rear the rear brakes' torque over the front's; all 0 by default (rho_air 1.2),
+# brake_share_rear the rear brakes' torque over the front's; bias_* the offset of every sensor
+# of that kind (m/s^2, rad/s; adapt them to estimate them); all 0 by default (rho_air 1.2),
 # the paper's model; see docs/observer_model.md).
 vehicle:
   m: 830.0          # kg

@@ -28,7 +28,9 @@ def test_example_configuration_is_valid():
     (lambda d: d.update(vehicl={}), 'unknown key.*vehicl.*valid keys: vehicle'),
     (lambda d: d['vehicle'].update(mass=3), 'unknown key.*mass.*valid keys: Ixx'),
     (lambda d: d['vehicle'].update(m='heavy'), "parameter 'm' must be a number"),
-    (lambda d: d['adapt'].update(cog_height={}), 'adapt.cog_height: unknown parameter; valid names: Ixx'),
+    (lambda d: d['adapt'].update(cog_height={}), 'adapt.cog_height: unknown parameter; the 43 valid names are '
+                                                  'listed in config/estimator.yaml'),
+    (lambda d: d['adapt'].update(C_alpha_front={}), 'unknown parameter; did you mean C_alpha_.*listed in'),
     (lambda d: d['adapt']['h'].update(initial=5.0), r'adapt.h.initial = 5.0 is outside \[0.0, 1.5\]'),
     (lambda d: d['adapt']['h'].update(speed=1), 'unknown key.*speed.*valid keys: initial'),
     (lambda d: d['sensors'].update(gps={'kind': 'gnss'}), 'valid kinds: accel_x'),
@@ -44,6 +46,14 @@ def test_bad_configuration_names_the_problem(mutate, message):
     mutate(d)
     with pytest.raises(ConfigError, match=message):
         cfg.from_dict(d, 'estimator.yaml')
+
+
+def test_the_template_lists_every_parameter_name():
+    """An unknown parameter's error points to the template's list (there are too many names
+    for one line)."""
+    from vehicle_estimator.model.parameters import NAMES_LISTED_IN
+    words = set((Path(__file__).resolve().parents[2] / NAMES_LISTED_IN).read_text().replace('(', ' ').split())
+    assert not [n for n in cfg.PARAM_NAMES if n not in words]
 
 
 def test_noise_file_must_match_configured_states_and_sensors(tmp_path):

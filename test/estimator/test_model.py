@@ -142,7 +142,7 @@ def test_paper_sensor_form_equals_eq_10():
 
 
 def test_configuration_errors_name_the_problem():
-    with pytest.raises(UnknownParameterError, match='valid names: Ixx'):
+    with pytest.raises(UnknownParameterError, match='valid names are listed in config/estimator.yaml'):
         parameter_vector({'mass': 800})
     with pytest.raises(ValueError, match='outside its physical range'):
         parameter_vector({'m': -5})

@@ -76,6 +76,25 @@ def test_a_late_stamped_steering_report_and_its_latency(race_imu, work):
         assert abs(v['final'] / v['truth'] - 1.0) <= 0.05, (k, v)
 
 
+def test_sensor_offsets_are_estimated(race_imu, work):
+    """The IMU read with offsets (gyros 0.01 rad/s, accelerometers 0.2-0.3 m/s^2, the mapping's
+    ``offset``): with the parameters fixed the sideslip error is several times the clean log's;
+    with bias_accel_x, bias_accel_y, bias_gyro_x, bias_gyro_z adapted from 0 on the 40 s of
+    random steer each ends within 5 % of its offset and the sideslip error within 10 % of the
+    clean log's."""
+    vehicle, noise = race_imu
+    offsets = {'roll_rate': 0.01, 'yaw_rate': -0.01, 'ay_imu': 0.3, 'ax_imu': -0.2}
+    clean = acc.sensor_offsets(vehicle, 'imu', noise['truth'], work, {}, False)
+    fixed = acc.sensor_offsets(vehicle, 'imu', noise['truth'], work, offsets, False)
+    learnt = acc.sensor_offsets(vehicle, 'imu', noise['truth'], work, offsets, True)
+    assert fixed['sideslip'] > 2.0 * clean['sideslip'], (fixed, clean)
+    assert learnt['sideslip'] <= 1.1 * clean['sideslip'], (learnt, clean)
+    kind = {'roll_rate': 'gyro_x', 'yaw_rate': 'gyro_z', 'ay_imu': 'accel_y', 'ax_imu': 'accel_x'}
+    for sensor, value in offsets.items():
+        got = learnt['offsets'][f'bias_{kind[sensor]}']['final']
+        assert got == pytest.approx(value, rel=0.05), (sensor, learnt['offsets'])
+
+
 def test_braking_in_a_turn_brakes_and_never_reverses_a_wheel():
     """The suite's braking log on every source vehicle uses the brakes (a negative drive torque
     once ran the SUV's inner front wheel backwards at -1400 rad/s): about 0.5 g off the throttle,

@@ -27,6 +27,7 @@ from .filters.adaptive_noise import AdaptiveOptions
 from .filters.plausibility import LIMIT_KEYS, InputLimits
 from .model import (PAPER_SENSORS, PARAM_NAMES, SPECS, STATE_NAMES, ModelError, ModelOptions, SensorSet,
                     parameter_vector)
+from .model.parameters import NAMES_LISTED_IN, valid_names_hint
 from .yamlio import brief, label, names, read_yaml
 
 TOP_KEYS = ('vehicle', 'model', 'sensors', 'accelerometer_model', 'adapt', 'noise', 'filter',
@@ -105,14 +106,17 @@ class EstimatorConfig:
     def select_noise(self, nm: NoiseMatrices) -> NoiseMatrices:
         """``nm`` for the configured states and sensors, with the random walk of every adapted
         parameter that sets ``drift`` (``NoiseMatrices.with_random_walk``): such a parameter
-        needs no block in the file."""
-        drifting = {a.name for a in self.adapted if a.drift is not None}
-        from_file = tuple(n for n in self.state_names if n not in drifting or n in nm.state_names)
-        nm = nm.select(from_file, self.sensors.names)
+        needs no block in the file. A parameter configured at 0 (a sensor's offset) has no scale
+        for a relative drift: without a block in the file it is a constant."""
+        drift = {}
         for a in self.adapted:
-            if a.drift is not None:
-                scale = abs(float(self.eta[PARAM_NAMES.index(a.name)]))
-                nm = nm.with_random_walk(a.name, random_walk(a.drift, scale, nm.T))
+            scale = abs(float(self.eta[PARAM_NAMES.index(a.name)]))
+            if a.drift is not None or (scale == 0.0 and a.name not in nm.state_names):
+                drift[a.name] = random_walk(a.drift or 0.0, scale, nm.T)
+        from_file = tuple(n for n in self.state_names if n not in drift or n in nm.state_names)
+        nm = nm.select(from_file, self.sensors.names)
+        for name, q in drift.items():
+            nm = nm.with_random_walk(name, q)
         return nm.select(self.state_names, self.sensors.names)
 
 
@@ -282,8 +286,8 @@ def _sensor_set(top: Mapping, source: str) -> SensorSet:
 def _adapted_parameters(section: Any, source: str, eta: np.ndarray) -> list[AdaptedParameter]:
     """``adapt``: the adapted parameters, in the order given."""
     if not isinstance(section, Mapping):
-        raise ConfigError(f'{source}: adapt: expected a mapping of parameter name to settings; '
-                          f'valid names: {", ".join(PARAM_NAMES)}')
+        raise ConfigError(f'{source}: adapt: expected a mapping of parameter name to settings '
+                          f'({NAMES_LISTED_IN} lists the names)')
     return [_adapted_parameter(name, entry, f'{source}: adapt.{label(name)}', eta) for name, entry in section.items()]
 
 
@@ -291,7 +295,7 @@ def _adapted_parameter(name: Any, entry: Any, where: str, eta: np.ndarray) -> Ad
     """One entry of ``adapt``: bounds, initial value, standard deviation and drift, each with
     its default (the parameter's range, vehicle value, 20 % of it, none)."""
     if name not in SPECS:
-        raise ConfigError(f'{where}: unknown parameter; valid names: {", ".join(PARAM_NAMES)}')
+        raise ConfigError(f'{where}: unknown parameter; {valid_names_hint(name)}')
     entry = _check_keys(entry, ADAPT_KEYS, where)
     spec = SPECS[name]
     lower = _number(entry.get('lower', spec.lower), f'{where}.lower')

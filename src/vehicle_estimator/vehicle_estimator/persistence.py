@@ -13,6 +13,7 @@ from pathlib import Path
 
 from .errors import ConfigError
 from .model import PARAM_NAMES
+from .model.parameters import valid_names_hint
 from .yamlio import as_finite, brief, label, read_yaml, write_atomic
 
 FORMAT = 'vehicle_estimator/learned_parameters'
@@ -38,7 +39,7 @@ def load_parameters(path: str | os.PathLike) -> dict[str, float]:
     out = {}
     for name, entry in params.items():
         if name not in PARAM_NAMES:
-            raise ConfigError(f'{path}: unknown parameter {brief(name)}; valid names: {", ".join(PARAM_NAMES)}')
+            raise ConfigError(f'{path}: unknown parameter {brief(name)}; {valid_names_hint(name)}')
         value = entry.get('value') if isinstance(entry, dict) else None
         x = as_finite(value)
         if not math.isfinite(x):

@@ -455,6 +455,35 @@ def adapt_stiffness(vehicle: Vehicle, sensors: str, noise: Path, work: Path, inp
     return {k: {'final': float(tab[k][-1]), 'std': float(tab[f'{k}_std'][-1]), 'truth': float(eq[k])} for k in adapt}
 
 
+#: the prior (1 sigma) of an estimated sensor offset by kind, m/s^2 and rad/s
+OFFSET_PRIOR = {'accel_x': 0.5, 'accel_y': 0.5, 'gyro_x': 0.05, 'gyro_z': 0.05}
+
+
+def sensor_offsets(vehicle: Vehicle, sensors: str, noise: Path, work: Path, offsets: dict[str, float],
+                   estimate: bool, log: str = 'random_steer') -> dict[str, Any]:
+    """The vehicle's log read with ``offsets`` added to the named sensors' readings (the
+    mapping's ``offset``: what a biased sensor reads), replayed with the offset of every
+    offset sensor's kind adapted from 0 (``bias_<kind>``, a constant) or not: the sideslip RMS
+    and each adapted offset's final value and 1 sigma."""
+    from .. import config as cfgmod
+    from ..bags.replay import replay
+    d = work / vehicle.name
+    cfg = config_dict(vehicle, sensors)
+    kind = {s.name: s.kind for s in cfgmod.from_dict(cfg, vehicle.name).sensors.sensors}
+    names = sorted({f'bias_{kind[s]}': OFFSET_PRIOR[kind[s]] for s in offsets}.items()) if estimate else []
+    cfg['adapt'] = {n: {'initial': 0.0, 'std': std} for n, std in names}
+    cfg['noise'] = {'file': str(noise)}
+    mapping = mapping_dict(vehicle, sensors, True)
+    for s, value in offsets.items():
+        mapping['sensors'][s]['offset'] = value
+    tag = f'{log}_{sensors}_offsets' + ('_estimated' if estimate else '')
+    res = replay(d / log, cfg, d / f'out_{tag}', mapping=_write(d / f'mapping_{tag}.yaml', mapping),
+                 csv=False, plots=False, overwrite=True, keep_table=True)
+    tab = res.table
+    return {'sideslip': res.summary['rms_vs_truth']['sideslip']['rms'],
+            'offsets': {n: {'final': float(tab[n][-1]), 'std': float(tab[f'{n}_std'][-1])} for n, _ in names}}
+
+
 def smoother_and_fit(vehicle: Vehicle, sensors: str, noise: Path, work: Path) -> dict[str, Any]:
     """On the vehicle's random-steer log (issue 23): the sideslip RMS of the forward EKF and of
     the RTS smoother (``replay --smooth``, one buffer over the log), and C_alpha_f, C_alpha_r

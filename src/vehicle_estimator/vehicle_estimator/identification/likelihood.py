@@ -29,7 +29,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from ..model import PARAM_NAMES
-from ..model.parameters import SPECS
+from ..model.parameters import SPECS, valid_names_hint
 from .errors import FitError
 
 #: per sensor, what a discarded sample costs in J (chi-square 1 dof at 99.99 %, squared innovations)
@@ -85,7 +85,8 @@ class Likelihood:
     def __init__(self, config, noise, segments: Sequence[Segment], names: Sequence[str]) -> None:
         unknown = [n for n in names if n not in PARAM_NAMES]
         if unknown or not names:
-            raise FitError(f'parameters {unknown or "(none)"}: valid names: {" ".join(PARAM_NAMES)}')
+            raise FitError(f'parameters {unknown or "(none)"}: '
+                           f'{valid_names_hint(unknown[0]) if unknown else "name at least one"}')
         if len(set(names)) != len(names):
             raise FitError(f'parameters listed twice: {list(names)}')
         # fixed parameters and fixed noise matrices: J is then a function of the parameters alone

@@ -26,8 +26,8 @@ A_FRONT, A_REAR, A_COG = range(3)
 
 (IXX, IZZ, IXZ, M, B, C, H, H0, HF, HR, TF, TR, KF, KR, BF, BR,
  PB, PC, PD, PE, CA, KX, MU, CAF, CAR, CALS, RSF, RSR, GMF, GMR, GGF, GGR, CTH, CALK, MUL,
- CDA, RHO, FRR, BRS) = range(39)
-N_PARAM = 39
+ CDA, RHO, FRR, BRS, BAX, BAY, BGX, BGZ) = range(43)
+N_PARAM = 43
 STATE_SIGN = np.array([1.0, -1.0, 1.0, -1.0, 1.0])
 
 
@@ -267,6 +267,20 @@ def model_sae(x, e, delta, w, opt, xdot, Fz, alpha, kappa, Ftx, Fty, Fx, Fy):
     xdot[4] = p
 
 
+@njit(cache=True, inline='always')
+def _bias(kind, e):
+    """The reading's offset (REP-103) of a sensor of ``kind``: bias_accel_x, ... (0 for speed)."""
+    if kind == K_ACCEL_X:
+        return e[BAX]
+    if kind == K_ACCEL_Y:
+        return e[BAY]
+    if kind == K_GYRO_X:
+        return e[BGX]
+    if kind == K_GYRO_Z:
+        return e[BGZ]
+    return 0.0 * e[BAX]
+
+
 @njit(cache=True)
 def sensors_sae(x, xdot, e, opt, sens, y):
     """Eq. (10) generalised (see ``sensors.py``): REP-103 sensor values into ``y``."""
@@ -304,7 +318,7 @@ def sensors_sae(x, xdot, e, opt, sens, y):
                 val = vdot + r * u + rdot * px - pdot * pz
                 if not paper:
                     val = val - (r * r + p * p) * py - g * _sin(phi)
-        y[j] = sens[j, S_SIGN] * val
+        y[j] = sens[j, S_SIGN] * val + _bias(kind, e)
 
 
 @njit(cache=True)

@@ -91,11 +91,30 @@ PARAMETERS: tuple[ParameterSpec, ...] = (
     ParameterSpec('brake_share_rear', 0.0, '-', "the rear brakes' torque over the front brakes' ((1 - b) / b for a "
                   'brake balance b to the front): the rear wheels brake with that share of the front wheels\' '
                   'slip; 0: the rear wheels roll freely (the paper)', 0.0, 10.0),
+    # not in Table 1: a real sensor reads with an offset (a gyro's bias, an accelerometer's
+    # mounting or calibration error); adapted, the filter estimates it as a constant
+    ParameterSpec('bias_accel_x', 0.0, 'm/s^2', 'offset of every longitudinal accelerometer\'s reading (added to '
+                  'what the model says it reads)', -5.0, 5.0),
+    ParameterSpec('bias_accel_y', 0.0, 'm/s^2', 'offset of every lateral accelerometer\'s reading (added to '
+                  'what the model says it reads)', -5.0, 5.0),
+    ParameterSpec('bias_gyro_x', 0.0, 'rad/s', "offset (bias) of the roll-rate gyro's reading", -0.5, 0.5),
+    ParameterSpec('bias_gyro_z', 0.0, 'rad/s', "offset (bias) of the yaw-rate gyro's reading", -0.5, 0.5),
 )
 #: the parameters that ``C_alpha`` stands for
 AXLE_STIFFNESS = ('C_alpha_f', 'C_alpha_r')
 
 PARAM_NAMES: tuple[str, ...] = tuple(p.name for p in PARAMETERS)
+#: where every name is listed (the template's comment), for an error that cannot list them all
+NAMES_LISTED_IN = 'config/estimator.yaml'
+
+
+def valid_names_hint(name: object) -> str:
+    """What an unknown parameter's one-line error offers: the closest valid names and where all
+    of them are listed (there are too many to read in one line)."""
+    import difflib
+    close = difflib.get_close_matches(str(name)[:100], PARAM_NAMES, n=3, cutoff=0.6)
+    where = f'the {len(PARAM_NAMES)} valid names are listed in {NAMES_LISTED_IN}'
+    return f'did you mean {" or ".join(close)}? ({where})' if close else where
 PARAM_INDEX: dict[str, int] = {name: i for i, name in enumerate(PARAM_NAMES)}
 SPECS: dict[str, ParameterSpec] = {p.name: p for p in PARAMETERS}
 
@@ -105,7 +124,7 @@ def param_index(name: str) -> int:
     try:
         return PARAM_INDEX[name]
     except KeyError:
-        raise UnknownParameterError(name, PARAM_NAMES) from None
+        raise UnknownParameterError(name, PARAM_NAMES, valid_names_hint(name)) from None
 
 
 def default_parameters() -> np.ndarray:
