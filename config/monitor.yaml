@@ -26,6 +26,10 @@ rule:
 parameters:
   m: {excitation: any}          # mass shows in the longitudinal dynamics too
   Ixz: {scale: 50.0}            # kg m^2: can be near zero
+  bias_accel_x: {scale: 0.1, excitation: any}   # m/s^2: sensor offsets are near zero
+  bias_accel_y: {scale: 0.1}
+  bias_gyro_x: {scale: 0.005}   # rad/s
+  bias_gyro_z: {scale: 0.005}
 
 evaluate_every: 0.5     # s between verdict evaluations
 nis_window: 10.0        # s: mean NIS and its chi-square band over this window

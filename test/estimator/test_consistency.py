@@ -63,6 +63,17 @@ def test_a_diverged_filter_is_flagged_and_recovers(drive, mode):
     assert (verdict[clean + int(4 / T):] == CONSISTENT).all()
 
 
+def test_an_offset_near_zero_counts_as_settled(drive):
+    """A sensor's offset adapted from 0 on a log without one ends near 0: settled when its 1
+    sigma is within SETTLED_RSD of its prior std, as no fraction of a value near 0 would do."""
+    from vehicle_estimator.estimator import SETTLED_RSD
+    cfg, sim, Y, steer, w = drive
+    est = estimator({'adapt': {'bias_accel_y': {'initial': 0.0, 'std': 0.3}}})
+    run(est, Y, steer, w)
+    value, std = est.settled['bias_accel_y']
+    assert std <= SETTLED_RSD * 0.3 and abs(value) < 3.0 * std and std > SETTLED_RSD * abs(value), (value, std)
+
+
 def test_the_monitor_s_events_say_when(drive):
     """The monitor's events (summary.yaml monitor_events, /diagnostics) carry their time into the
     run, counted in filter steps: the divergences lie in the broken steer's 10-22 s, or within

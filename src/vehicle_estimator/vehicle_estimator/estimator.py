@@ -346,12 +346,14 @@ class Estimator:
 
     def _track_settled(self, chi: np.ndarray, std: np.ndarray, verdict: np.ndarray) -> None:
         """Remember each adapted parameter's last value and std at which it was settled (1 sigma at
-        most ``SETTLED_RSD`` of its value) while the filter was consistent."""
-        for i, name in enumerate(self.system.adapted, start=N_BASE_STATES):
-            ok = (verdict == CONSISTENT) & (std[:, i] <= SETTLED_RSD * np.abs(chi[:, i]))
+        most ``SETTLED_RSD`` of its value; of its prior std for one configured at 0, a sensor's
+        offset, whose value may be 0) while the filter was consistent."""
+        for i, a in enumerate(self.config.adapted, start=N_BASE_STATES):
+            floor = a.std if self.config.eta[param_index(a.name)] == 0.0 else 0.0
+            ok = (verdict == CONSISTENT) & (std[:, i] <= SETTLED_RSD * np.maximum(np.abs(chi[:, i]), floor))
             if ok.any():
                 k = int(np.flatnonzero(ok)[-1])
-                self.settled[name] = (float(chi[k, i]), float(std[k, i]))
+                self.settled[a.name] = (float(chi[k, i]), float(std[k, i]))
 
     def _recover(self, y: np.ndarray, inputs: np.ndarray, reason: str, event: str | None) -> str:
         """Re-initialise a diverged filter from the measurements of this sample: each adapted
