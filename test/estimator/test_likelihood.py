@@ -79,6 +79,21 @@ def test_a_value_that_ends_on_its_search_bound_is_named(short):
     assert r.identifiability['at_search_bound'] == [] and r.identifiability['verdict'] != 'at its search bound'
 
 
+def test_a_sensor_offset_is_fitted_from_zero(short):
+    # the lateral accelerometers read 0.5 m/s^2 high (1/3 of the paper's noise): the fit starts the
+    # offset at 0, in units of 1 % of its range, and finds it within 2.5 sigma
+    nm, segs = short
+    cols = [i for i, s in enumerate(FOUR_ACCELEROMETERS) if s.startswith('ay')]
+    biased = [dataclasses.replace(g, Y=g.Y + np.isin(np.arange(g.Y.shape[1]), cols) * 0.5) for g in segs]
+    cfg = cfgmod.from_dict({'sensors': {s: {} for s in FOUR_ACCELEROMETERS}, 'filter': {'T': 0.02}})
+    like = Likelihood(cfg, nm, biased, ('bias_accel_y',))
+    assert like.start[0] == 0.0 and like.unit[0] == pytest.approx(0.1)
+    assert np.sort(like.values(np.array(like.bounds()[0]))) == pytest.approx((-5.0, 5.0))
+    r = fit(like, slice_points=0)
+    assert abs(r.values[0] - 0.5) < 2.5 * r.std[0] and r.std[0] < 0.1, (r.values, r.std)
+    assert r.identifiability['verdict'] == 'identifiable', r.identifiability
+
+
 def test_a_parameter_of_either_sign_is_searched_over_its_physical_range(short):
     # a roll steer started at -0.01 may end positive: a box of 0.25-4x the start could not cross 0
     nm, segs = short

@@ -7,17 +7,18 @@ the data (the prediction-error decomposition), so
     J(eta) = 1/2 sum_k [ log det S_k + nu_k^T S_k^-1 nu_k + m_k log 2 pi ]
 
 is minimised over the chosen parameters with scipy's bounded L-BFGS-B in scaled coordinates
-theta = eta / eta_start. The filter is the configured one (``Estimator.run_block``: the compiled
+theta = eta / eta_start (a parameter that starts at 0, a sensor's offset, in units of
+``ZERO_START_UNIT`` of its physical range: eta = (theta - 1) unit). The filter is the configured one (``Estimator.run_block``: the compiled
 block path, the input guard, the consistency monitor), without adapted parameters and with its
 noise matrices held (no adaptive noise). Its 1 sigma
 follows from the Hessian of J at the optimum (central differences): cov = H^-1, the
 Cramer-Rao bound. A sample the filter had to discard (a reset or a recovery) counts as
 ``DISCARD_NIS`` per sensor, so that a parameter set cannot gain likelihood by diverging.
 
-Identifiability: the eigenvalues of the Hessian in relative coordinates give the 1 sigma along
-each principal direction; a direction with more than ``FLAT_RSD`` of relative 1 sigma is flat
-(the log does not determine that combination), pairs correlated beyond ``STRONG_CORRELATION``
-are named.
+Identifiability: the eigenvalues of the Hessian in relative coordinates (for a parameter that
+starts at 0, relative to its value or at least its unit) give the 1 sigma along each principal direction; a direction with
+more than ``FLAT_RSD`` of relative 1 sigma is flat (the log does not determine that
+combination), pairs correlated beyond ``STRONG_CORRELATION`` are named.
 """
 from __future__ import annotations
 
@@ -39,6 +40,7 @@ STRONG_CORRELATION = 0.95
 HESSIAN_STEP = 2e-3          # relative step of the central differences
 SEARCH_RANGE = (0.25, 4.0)   # the search box about the start value (times), within the physical bounds
 AT_BOUND = 1e-6              # a fitted value this close to its search box's edge (of the box's width) ended there
+ZERO_START_UNIT = 0.01       # of a parameter's physical range: its coordinate's unit when it starts at 0
 
 
 @dataclass
@@ -98,12 +100,22 @@ class Likelihood:
         self.names = tuple(names)
         self.index = np.array([PARAM_NAMES.index(n) for n in names])
         self.start = np.asarray(config.eta, dtype=float)[self.index].copy()
-        if np.any(self.start == 0.0):
-            raise FitError(f'parameters {[n for n, v in zip(names, self.start) if v == 0]} start at 0: '
-                           f'give them a nonzero value in the configuration (they are scaled by it)')
+        width = np.array([SPECS[n].upper - SPECS[n].lower for n in names])
+        #: the unit of each coordinate theta: the start value, or a share of the range for a start at 0
+        self.unit = np.where(self.start != 0.0, self.start, ZERO_START_UNIT * width)
         self.evaluations = 0
         self._made: list | None = None
         self.steps = sum(len(s.w) for s in self.segments)
+
+    def values(self, theta: np.ndarray) -> np.ndarray:
+        """The parameter values at the scaled coordinates ``theta`` (1 at the start)."""
+        theta = np.asarray(theta, dtype=float)
+        return np.where(self.start != 0.0, theta * self.start, (theta - 1.0) * self.unit)
+
+    def coordinates(self, values: np.ndarray) -> np.ndarray:
+        """The scaled coordinates of parameter ``values`` (``values``' inverse)."""
+        values = np.asarray(values, dtype=float)
+        return np.where(self.start != 0.0, values / self.unit, values / self.unit + 1.0)
 
     def eta(self, values: np.ndarray) -> np.ndarray:
         eta = np.array(self.config.eta, dtype=float)
@@ -142,16 +154,16 @@ class Likelihood:
         """The search box in scaled coordinates: ``SEARCH_RANGE`` about the start, within the
         physical bounds; for a parameter that may take either sign (roll steer, camber, Ixz, E,
         ...) its whole physical range, which a box about the start could not cross zero in."""
-        out = []
+        box = []
         for n, s in zip(self.names, self.start):
             spec = SPECS[n]
-            if spec.lower < 0.0 < spec.upper:
-                lo, hi = spec.lower, spec.upper
+            if spec.lower < 0.0 < spec.upper or s == 0.0:
+                box.append((spec.lower, spec.upper))
             else:
                 lo, hi = sorted((SEARCH_RANGE[0] * s, SEARCH_RANGE[1] * s))
-                lo, hi = max(lo, spec.lower), min(hi, spec.upper)
-            out.append((lo / s, hi / s) if s > 0 else (hi / s, lo / s))
-        return out
+                box.append((max(lo, spec.lower), min(hi, spec.upper)))
+        lo, hi = (self.coordinates(np.array(b)) for b in zip(*box))
+        return [tuple(sorted(pair)) for pair in zip(lo.tolist(), hi.tolist())]
 
 
 def hessian(fun: Callable[[np.ndarray], float], x: np.ndarray, step: float, f0: float) -> np.ndarray:
@@ -195,10 +207,10 @@ def fit(likelihood: Likelihood, slice_points: int = 9, maxiter: int = 100) -> Fi
     through the optimum along each parameter (``slice_points`` each, over +-3 sigma, at least
     +-5 %)."""
     from scipy.optimize import minimize
-    s0 = likelihood.start
+    s0, unit = likelihood.start, likelihood.unit
 
     def scaled(theta: np.ndarray) -> float:
-        return likelihood(theta * s0)
+        return likelihood(likelihood.values(theta))
 
     theta0 = np.ones(len(s0))
     j0 = scaled(theta0)
@@ -207,13 +219,15 @@ def fit(likelihood: Likelihood, slice_points: int = 9, maxiter: int = 100) -> Fi
     theta = np.asarray(res.x, dtype=float)
     j_opt = float(res.fun)
     H = hessian(scaled, theta, HESSIAN_STEP, j_opt)
-    H_rel = H * np.outer(theta, theta)          # d2 J / d(eta / eta_fit)^2
-    values = theta * s0
-    cov = np.linalg.pinv(H) * np.outer(s0, s0)
+    values = likelihood.values(theta)
+    # d(eta / eta_fit) / d theta; a start at 0 (an offset, which may be 0): relative to at least its unit
+    rel = np.where(s0 != 0.0, theta, np.maximum(np.abs(values), unit) / unit)
+    H_rel = H * np.outer(rel, rel)              # d2 J / d(eta / eta_fit)^2
+    cov = np.linalg.pinv(H) * np.outer(unit, unit)
     std = np.sqrt(np.abs(np.diag(cov)))
     with np.errstate(divide='ignore', invalid='ignore'):
         corr = cov / np.outer(std, std)
-    box = np.sort(np.array(likelihood.bounds()) * s0[:, None], axis=1)
+    box = np.sort(np.array([likelihood.values(b) for b in np.array(likelihood.bounds()).T]).T, axis=1)
     ident = identifiability(likelihood.names, H_rel)
     _mark_at_bound(ident, likelihood.names, values, box)
     out = FitResult(likelihood.names, s0.copy(), values, std, cov, corr, j0, j_opt, likelihood.steps, 0,
