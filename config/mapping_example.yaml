@@ -46,7 +46,8 @@ sensors:
     topic: /imu/data
     field: linear_acceleration.x      # m/s^2, specific force (what an accelerometer measures)
     scale: 1.0
-    offset: 0.0                       # calibration bias, m/s^2 (added after scaling)
+    offset: 0.0                       # m/s^2, added after scaling: minus the sensor's bias (an
+                                      # estimated vehicle.bias_*: docs/observer_model.md, "(10) sensors")
     position: {axle: front, x: 0.0, y: 0.0, z: 0.3}   # m; overrides the configuration's sensor entry:
                                       # x ahead of the front axle, y to the left, z above the roll axis
   ay_front:

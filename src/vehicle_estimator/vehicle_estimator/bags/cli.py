@@ -118,6 +118,17 @@ def cmd_identify(args: argparse.Namespace) -> int:
     return 0
 
 
+def _unit(quantity: str) -> str:
+    """The SI unit of an RMS error's quantity (u, linear_v, sideslip_cog, fz_front_left, h_smooth, ...)."""
+    from ..model import SPECS
+    q = quantity.removeprefix('linear_').removesuffix('_smooth')
+    if q in SPECS:
+        return SPECS[q].unit
+    if q.startswith('fz_'):
+        return 'N'
+    return {'u': 'm/s', 'v': 'm/s', 'p': 'rad/s', 'r': 'rad/s'}.get(q, 'rad')
+
+
 def cmd_replay(args: argparse.Namespace) -> int:
     from .replay import replay
     res = replay(args.bag, args.config, args.out, mapping=args.mapping, noise=args.noise,
@@ -130,7 +141,9 @@ def cmd_replay(args: argparse.Namespace) -> int:
     print(f'{res.out}: {st["estimated"]} steps in {st["segments"]} segment(s) over {st["duration_s"]:.2f} s '
           f'({st["skipped_no_input"]} skipped without inputs); real-time factor {s["timing"]["real_time_factor"]}')
     for k, v in s['rms_vs_truth'].items():
-        print(f'  RMS error {k:>16s}: {v["rms"]:.4g}')
+        print(f'  RMS error {k:>16s}: {v["rms"]:.4g} {_unit(k)}')
+    for k, v in s.get('parameters', {}).items():
+        print(f'  {k:>26s}: {v["final"]:.6g} +- {v["std"]:.2g} (final, 1 sigma)')
     for w in s['warnings']:
         print(f'warning: {w}', file=sys.stderr)
     if res.read_error is not None:

@@ -58,6 +58,9 @@ def run(logs: str | os.PathLike | Sequence[str | os.PathLike], config_path: str 
     if not logs:
         raise FitError('no log to fit to')
     config = cfgmod.load(config_path)
+    if config.noise_file is None:
+        raise FitError(f'{config_path}: noise.file is not set; fit takes its noise matrices from the configuration '
+                       f'(`vehicle-estimator identify` writes them)')
     nonadaptive = _without(config, parameters)
     out = Path(out)
     stage = _prepare_out(out, overwrite)
@@ -86,7 +89,7 @@ def _without(config: cfgmod.EstimatorConfig, parameters: Sequence[str]) -> cfgmo
     raw['adapt'] = {}
     if config.noise_file is not None:
         raw.setdefault('noise', {})['file'] = str(config.noise_file)
-    return cfgmod.from_dict(raw, f'{config.source} (not adapted)')
+    return cfgmod.from_dict(raw, config.source)
 
 
 def fitted_config(config: cfgmod.EstimatorConfig, path: Path, result: FitResult) -> dict[str, Any]:

@@ -174,6 +174,7 @@ class _Table:
         self.innov_sum, self.z_sum = np.zeros(len(sensors)), np.zeros(len(sensors))
         self.innov_n = np.zeros(len(sensors), np.int64)
         self.last_params: dict[str, float] = {}
+        self.last_std: dict[str, float] = {}
         ints = {'stamp_ns', 'segment', 'dof', 'reset', 'verdict'} | {c for c in cols if c.startswith('accepted_')}
         self.fmts = ['%d' if c in ints else '%.10g' for c in cols]
         self.fmt = ','.join(self.fmts) + '\n'
@@ -261,6 +262,7 @@ class _Table:
         """The summary's running sums: finite readings, NIS and dof, squared errors against truth."""
         self.finite += np.isfinite(np.asarray(Y, dtype=float).reshape(len(arr), len(self.sensors))).sum(axis=0)
         self.last_params.update({p: float(blk.parameters[p][-1]) for p in self.params})
+        self.last_std.update({p: float(blk.parameter_std[p][-1]) for p in self.params})
         corrected = np.asarray(blk.dof) > 0
         self.nis_sum += float(np.sum(np.asarray(blk.nis)[corrected]))
         self.dof_sum += int(np.sum(np.asarray(blk.dof)[corrected]))
@@ -833,6 +835,7 @@ class _Replay:
         summary = _summary(self.bag_path, self.config, self.bm, self.plan, read, tl, self.counts, self.bad,
                            table.count, table.rms(), self.events, warnings)
         summary['consistency'] = {**table.consistency(), **health}
+        summary['parameters'] = {p: {'final': v, 'std': table.last_std[p]} for p, v in table.last_params.items()}
         t4 = time.perf_counter()
         if self.opt.plots and len(tab['t']):
             paths.update(plot_all(tab, table, self.stage))

@@ -470,18 +470,16 @@ def sensor_offsets(vehicle: Vehicle, sensors: str, noise: Path, work: Path, offs
     d = work / vehicle.name
     cfg = config_dict(vehicle, sensors)
     kind = {s.name: s.kind for s in cfgmod.from_dict(cfg, vehicle.name).sensors.sensors}
-    names = sorted({f'bias_{kind[s]}': OFFSET_PRIOR[kind[s]] for s in offsets}.items()) if estimate else []
-    cfg['adapt'] = {n: {'initial': 0.0, 'std': std} for n, std in names}
+    priors = {f'bias_{kind[s]}': OFFSET_PRIOR[kind[s]] for s in offsets} if estimate else {}
+    cfg['adapt'] = {n: {'initial': 0.0, 'std': std} for n, std in sorted(priors.items())}
     cfg['noise'] = {'file': str(noise)}
     mapping = mapping_dict(vehicle, sensors, True)
     for s, value in offsets.items():
         mapping['sensors'][s]['offset'] = value
     tag = f'{log}_{sensors}_offsets' + ('_estimated' if estimate else '')
     res = replay(d / log, cfg, d / f'out_{tag}', mapping=_write(d / f'mapping_{tag}.yaml', mapping),
-                 csv=False, plots=False, overwrite=True, keep_table=True)
-    tab = res.table
-    return {'sideslip': res.summary['rms_vs_truth']['sideslip']['rms'],
-            'offsets': {n: {'final': float(tab[n][-1]), 'std': float(tab[f'{n}_std'][-1])} for n, _ in names}}
+                 csv=False, plots=False, overwrite=True)
+    return {'sideslip': res.summary['rms_vs_truth']['sideslip']['rms'], 'offsets': res.summary['parameters']}
 
 
 def smoother_and_fit(vehicle: Vehicle, sensors: str, noise: Path, work: Path) -> dict[str, Any]:

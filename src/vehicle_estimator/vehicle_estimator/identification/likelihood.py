@@ -8,17 +8,17 @@ the data (the prediction-error decomposition), so
 
 is minimised over the chosen parameters with scipy's bounded L-BFGS-B in scaled coordinates
 theta = eta / eta_start (a parameter that starts at 0, a sensor's offset, in units of
-``ZERO_START_UNIT`` of its physical range: eta = (theta - 1) unit). The filter is the configured one (``Estimator.run_block``: the compiled
-block path, the input guard, the consistency monitor), without adapted parameters and with its
-noise matrices held (no adaptive noise). Its 1 sigma
+``ZERO_START_UNIT`` of its physical range: eta = (theta - 1) unit). The filter is the configured
+one (``Estimator.run_block``: the compiled block path, the input guard, the consistency monitor),
+without adapted parameters and with its noise matrices held (no adaptive noise). Its 1 sigma
 follows from the Hessian of J at the optimum (central differences): cov = H^-1, the
 Cramer-Rao bound. A sample the filter had to discard (a reset or a recovery) counts as
 ``DISCARD_NIS`` per sensor, so that a parameter set cannot gain likelihood by diverging.
 
 Identifiability: the eigenvalues of the Hessian in relative coordinates (for a parameter that
-starts at 0, relative to its value or at least its unit) give the 1 sigma along each principal direction; a direction with
-more than ``FLAT_RSD`` of relative 1 sigma is flat (the log does not determine that
-combination), pairs correlated beyond ``STRONG_CORRELATION`` are named.
+starts at 0, relative to its value or at least its unit) give the 1 sigma along each principal
+direction; a direction with more than ``FLAT_RSD`` of relative 1 sigma is flat (the log does not
+determine that combination), pairs correlated beyond ``STRONG_CORRELATION`` are named.
 """
 from __future__ import annotations
 

@@ -1,6 +1,6 @@
 """The observer parameters: the 23 of Table 1, the per-axle cornering stiffnesses, their load
-sensitivity, roll steer, camber and the friction's load sensitivity, with their units, defaults
-and physical bounds.
+sensitivity, roll steer, camber, the friction's load sensitivity, the road load, the rear brakes'
+share and the sensors' offsets, with their units, defaults and physical bounds.
 
 Parameter vectors are plain ``numpy`` arrays in the order of :data:`PARAM_NAMES`, so that the
 model can be evaluated on a batch of perturbed parameter vectors (complex-step Jacobians of the
@@ -8,6 +8,7 @@ parameter states, Sec. 3.3) without dictionaries in the hot path.
 """
 from __future__ import annotations
 
+import difflib
 from collections.abc import Mapping
 from dataclasses import dataclass
 
@@ -104,6 +105,9 @@ PARAMETERS: tuple[ParameterSpec, ...] = (
 AXLE_STIFFNESS = ('C_alpha_f', 'C_alpha_r')
 
 PARAM_NAMES: tuple[str, ...] = tuple(p.name for p in PARAMETERS)
+PARAM_INDEX: dict[str, int] = {name: i for i, name in enumerate(PARAM_NAMES)}
+SPECS: dict[str, ParameterSpec] = {p.name: p for p in PARAMETERS}
+
 #: where every name is listed (the template's comment), for an error that cannot list them all
 NAMES_LISTED_IN = 'config/estimator.yaml'
 
@@ -111,12 +115,9 @@ NAMES_LISTED_IN = 'config/estimator.yaml'
 def valid_names_hint(name: object) -> str:
     """What an unknown parameter's one-line error offers: the closest valid names and where all
     of them are listed (there are too many to read in one line)."""
-    import difflib
     close = difflib.get_close_matches(str(name)[:100], PARAM_NAMES, n=3, cutoff=0.6)
     where = f'the {len(PARAM_NAMES)} valid names are listed in {NAMES_LISTED_IN}'
     return f'did you mean {" or ".join(close)}? ({where})' if close else where
-PARAM_INDEX: dict[str, int] = {name: i for i, name in enumerate(PARAM_NAMES)}
-SPECS: dict[str, ParameterSpec] = {p.name: p for p in PARAMETERS}
 
 
 def param_index(name: str) -> int:
