@@ -26,8 +26,6 @@ from .model.observer import N_BASE_STATES
 STATE_FIELDS = ('u', 'v', 'p', 'r', 'roll')
 #: a parameter is settled when its 1 sigma is at most this share of its value
 SETTLED_RSD = 0.15
-#: a recovery starts from the initial state covariance times this squared
-RECOVERY_WIDEN = 2.0
 #: the sideslip angles of an estimate: at the reference point O on the roll axis below the CoG
 #: (atan2(v, u): ISO 8855's vehicle sideslip, what optical sensors and most simulators give), and
 #: at the CoG, whose lateral velocity has the roll term v - h p; ``sideslip`` is the configured one
@@ -361,8 +359,10 @@ class Estimator:
         value and std; u from the wheel speed, p and r from the gyros where there are (r from the
         lateral acceleration at the CoG over u where there is no yaw gyro: ``_lateral_at_cog``),
         v from the steady turn at that yaw rate (``_steady_lateral_velocity``), the roll angle 0,
-        with the initial covariance widened by ``RECOVERY_WIDEN``. The next sample is not
-        propagated to."""
+        with the initial covariance (twice its sigma, as until 18 Dec, made the first corrections
+        after a restart larger still: the accuracy suite's CommonRoad runs at low speed with the
+        four accelerometers and adaptive noise, 0.78 and 0.32 deg of sideslip RMS against 0.65
+        and 0.20). The next sample is not propagated to."""
         chi, P = self.ekf.chi.copy(), self.P0.copy()
         w = float(inputs[1])
         kinds = {s.kind: j for j, s in reversed(list(enumerate(self.system.sensors.sensors)))}
@@ -382,7 +382,6 @@ class Estimator:
         p = read('gyro_x')
         v = self._steady_lateral_velocity(chi, w, r)
         chi[:N_BASE_STATES] = [w, v, p if math.isfinite(p) else 0.0, r, 0.0]
-        P[:N_BASE_STATES, :N_BASE_STATES] *= RECOVERY_WIDEN ** 2
         self.ekf.reinitialise(chi, P)
         self._restart_gate()
         if self.adapter is not None:
