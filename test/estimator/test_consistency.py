@@ -63,6 +63,22 @@ def test_a_diverged_filter_is_flagged_and_recovers(drive, mode):
     assert (verdict[clean + int(4 / T):] == CONSISTENT).all()
 
 
+def test_a_restart_starts_in_the_model_s_steady_turn():
+    """A recovery's v and roll: where the model's v-dot and p-dot vanish for the restarted u, p, r
+    and the sample's steer, from the linear tyres' v and roll 0 (which leave the body's roll
+    moment and the axles' forces unbalanced); a left turn rolls the body to positive roll."""
+    est = estimator()
+    chi = est.ekf.chi.copy()
+    u, r, steer = 15.0, 0.3, 0.06
+    chi[:5] = [u, est._steady_lateral_velocity(chi, u, r), 0.0, r, 0.0]
+    inputs = np.array([steer, u])
+    before = est.system.derivatives(chi, inputs)
+    est._settle_turn(chi, inputs)
+    after = est.system.derivatives(chi, inputs)
+    assert abs(before[2]) > 1.0 and abs(after[1]) < 1e-3 and abs(after[2]) < 1e-3, (before, after)
+    assert 0.0 < chi[4] < 0.2, chi
+
+
 def test_an_offset_near_zero_counts_as_settled(drive):
     """A sensor's offset adapted from 0 on a log without one ends near 0: settled when its 1
     sigma is within SETTLED_RSD of its prior std, as no fraction of a value near 0 would do."""

@@ -26,6 +26,12 @@ from .model.observer import N_BASE_STATES
 STATE_FIELDS = ('u', 'v', 'p', 'r', 'roll')
 #: a parameter is settled when its 1 sigma is at most this share of its value
 SETTLED_RSD = 0.15
+#: a restart's steady turn (``Estimator._settle_turn``): Newton steps, the forward differences and
+#: the largest step in (v, roll) (m/s, rad), the largest roll it may end at (rad)
+SETTLE_STEPS = 8
+SETTLE_DIFF = np.array([1e-4, 1e-5])
+SETTLE_MAX_STEP = np.array([0.5, 0.05])
+SETTLE_MAX_ROLL = 0.2
 #: the sideslip angles of an estimate: at the reference point O on the roll axis below the CoG
 #: (atan2(v, u): ISO 8855's vehicle sideslip, what optical sensors and most simulators give), and
 #: at the CoG, whose lateral velocity has the roll term v - h p; ``sideslip`` is the configured one
@@ -358,11 +364,10 @@ class Estimator:
         parameter back to its last settled value (std as then), else to its configured initial
         value and std; u from the wheel speed, p and r from the gyros where there are (r from the
         lateral acceleration at the CoG over u where there is no yaw gyro: ``_lateral_at_cog``),
-        v from the steady turn at that yaw rate (``_steady_lateral_velocity``), the roll angle 0,
-        with the initial covariance (twice its sigma, as until 18 Dec, made the first corrections
-        after a restart larger still: the accuracy suite's CommonRoad runs at low speed with the
-        four accelerometers and adaptive noise, 0.78 and 0.32 deg of sideslip RMS against 0.65
-        and 0.20). The next sample is not propagated to."""
+        v and the roll angle at the model's steady turn for them (``_settle_turn``, from the
+        linear tyres' ``_steady_lateral_velocity`` and roll 0), with the initial covariance (a
+        wider one only makes the first corrections after a restart overshoot further; see
+        docs/faults.md). The next sample is not propagated to."""
         chi, P = self.ekf.chi.copy(), self.P0.copy()
         w = float(inputs[1])
         kinds = {s.kind: j for j, s in reversed(list(enumerate(self.system.sensors.sensors)))}
@@ -382,12 +387,48 @@ class Estimator:
         p = read('gyro_x')
         v = self._steady_lateral_velocity(chi, w, r)
         chi[:N_BASE_STATES] = [w, v, p if math.isfinite(p) else 0.0, r, 0.0]
+        self._settle_turn(chi, inputs)
         self.ekf.reinitialise(chi, P)
         self._restart_gate()
         if self.adapter is not None:
             self.ekf.set_noise(self.adapter.recovered(self.monitor.W))
         what = f'diverged: {reason}; vehicle states re-initialised from the measurements'
         return what if event is None else f'{event}; {what}'
+
+    def _settle_turn(self, chi: np.ndarray, inputs: np.ndarray) -> None:
+        """v and the roll angle of ``chi`` (in place) at the model's own steady turn for its u, p, r
+        and this sample's inputs: v-dot = p-dot = 0, by Newton's method (forward differences) from
+        the linear tyres' v and roll 0, which the model's accelerations do not balance: from there
+        the accelerometers' first corrections throw roll and v off, the more so without gyros.
+        Left as they are where Newton's method does not settle on a plausible turn (a
+        standstill, a saturated axle)."""
+        u = float(chi[0])
+        if abs(u) < 1.0:
+            return
+        inputs = np.asarray(inputs, dtype=float)
+
+        def residual(z: np.ndarray) -> np.ndarray:
+            c = chi.copy()
+            c[1], c[4] = z
+            d = self.system.derivatives(c, inputs)
+            return np.array([d[1], d[2]])
+
+        z = np.array([chi[1], chi[4]])
+        for _ in range(SETTLE_STEPS):
+            f0 = residual(z)
+            J = np.column_stack([(residual(z + dz) - f0) / h for dz, h in zip(np.diag(SETTLE_DIFF), SETTLE_DIFF)])
+            try:
+                step = np.clip(np.linalg.solve(J, -f0), -SETTLE_MAX_STEP, SETTLE_MAX_STEP)
+            except np.linalg.LinAlgError:
+                return
+            z = z + step
+            if np.all(np.abs(step) <= SETTLE_DIFF):
+                break
+        else:
+            return
+        plausible = abs(z[1]) <= SETTLE_MAX_ROLL and abs(z[0]) <= math.tan(self.monitor.o.max_sideslip) * abs(u)
+        if np.all(np.isfinite(z)) and plausible:
+            chi[1], chi[4] = z
 
     def _lateral_at_cog(self, y: np.ndarray, chi: np.ndarray) -> float:
         """The lateral accelerometers' reading at the CoG: with two or more along the car, their
