@@ -58,11 +58,12 @@ accelerometer_model: specific_force   # or: paper (eq. (10) without gravity)
 
 # Parameters appended to the state (Sec. 3.3), by name: initial value, initial std, bounds, and
 # optionally drift: how far the parameter may drift per minute (1 sigma, relative to its vehicle
-# value above; e.g. 0.05 for 5 %/min), which replaces the noise file's random walk for it. Larger
-# drift: faster adaptation, noisier estimate; the noise files of config/noise/ carry the drift of
-# their name (lambda), identified on a run whose parameters drift so. A sensor's offset
-# (bias_gyro_z, bias_accel_y, ...: vehicle value 0) is estimated as a constant, e.g.
-# bias_gyro_z: {std: 0.05}; it needs varied driving (docs/observer_model.md, "(10) sensors").
+# value above, or to its std for one at 0; e.g. 0.05 for 5 %/min), which replaces the noise
+# file's random walk for it. Larger drift: faster adaptation, noisier estimate; the noise files
+# of config/noise/ carry the drift of their name (lambda), identified on a run whose parameters
+# drift so. A sensor's offset (bias_gyro_z, bias_accel_y, ...: vehicle value 0) is estimated as
+# a constant without a drift, e.g. bias_gyro_z: {std: 0.05}; it needs varied driving
+# (docs/observer_model.md, "(10) sensors").
 adapt:
   h: {initial: 0.7, std: 0.3, lower: 0.0, upper: 1.5}
   b: {initial: 0.2, std: 0.5, lower: 0.05, upper: 2.4}

@@ -56,6 +56,19 @@ def test_the_template_lists_every_parameter_name():
     assert not [n for n in cfg.PARAM_NAMES if n not in words]
 
 
+def test_a_parameter_at_zero_drifts_relative_to_its_prior_std():
+    """A sensor's offset is configured at 0: without a drift it is a constant (no block needed in
+    the noise file); with one its random walk is that share of its prior std per minute."""
+    from vehicle_estimator.filters.noise import random_walk
+    d = base()
+    d['adapt'] = {'bias_accel_y': {'std': 0.5}, 'bias_accel_x': {'std': 0.4, 'drift': 0.2}}
+    c = cfg.from_dict(d, 'estimator.yaml')
+    nm = c.select_noise(NoiseMatrices.load(Path(__file__).resolve().parents[2] / 'config' / 'noise' / 'ekf.yaml'))
+    q = dict(zip(nm.state_names, np.diag(nm.Q)))
+    assert q['bias_accel_y'] == 0.0
+    assert q['bias_accel_x'] == pytest.approx(random_walk(0.2, 0.4, nm.T), rel=1e-12) and q['bias_accel_x'] > 0
+
+
 def test_noise_file_must_match_configured_states_and_sensors(tmp_path):
     d = base()
     states = ('u', 'v', 'p', 'r', 'roll', 'h')          # lacks b

@@ -59,11 +59,16 @@ class AdaptedParameter:
     name: str
     initial: float
     std: float
-    #: relative drift per minute (1 sigma, of the configured vehicle value); overrides the noise
-    #: file's random walk (``filters.noise.random_walk``)
+    #: relative drift per minute (1 sigma, of ``drift_scale``); overrides the noise file's random
+    #: walk (``filters.noise.random_walk``)
     drift: float | None = None
     lower: float = -np.inf
     upper: float = np.inf
+
+    def drift_scale(self, value: float) -> float:
+        """What the relative drift is relative to: the configured vehicle ``value``, or for a
+        parameter configured at 0 (a sensor's offset), which has no size of its own, its prior std."""
+        return abs(float(value)) or self.std
 
 
 @dataclass
@@ -106,13 +111,13 @@ class EstimatorConfig:
     def select_noise(self, nm: NoiseMatrices) -> NoiseMatrices:
         """``nm`` for the configured states and sensors, with the random walk of every adapted
         parameter that sets ``drift`` (``NoiseMatrices.with_random_walk``): such a parameter
-        needs no block in the file. A parameter configured at 0 (a sensor's offset) has no scale
-        for a relative drift: without a block in the file it is a constant."""
+        needs no block in the file. One configured at 0 (a sensor's offset) without a drift and
+        without a block in the file is a constant."""
         drift = {}
         for a in self.adapted:
-            scale = abs(float(self.eta[PARAM_NAMES.index(a.name)]))
-            if a.drift is not None or (scale == 0.0 and a.name not in nm.state_names):
-                drift[a.name] = random_walk(a.drift or 0.0, scale, nm.T)
+            value = float(self.eta[PARAM_NAMES.index(a.name)])
+            if a.drift is not None or (value == 0.0 and a.name not in nm.state_names):
+                drift[a.name] = random_walk(a.drift or 0.0, a.drift_scale(value), nm.T)
         from_file = tuple(n for n in self.state_names if n not in drift or n in nm.state_names)
         nm = nm.select(from_file, self.sensors.names)
         for name, q in drift.items():
@@ -309,9 +314,8 @@ def _adapted_parameter(name: Any, entry: Any, where: str, eta: np.ndarray) -> Ad
     drift = entry.get('drift')
     if drift is not None:
         drift = _number(drift, f'{where}.drift', upper=MAX_DRIFT)
-        if drift < 0 or (drift > 0 and eta[PARAM_NAMES.index(name)] == 0):
-            raise ConfigError(f'{where}.drift = {drift}: a relative drift per minute >= 0 of vehicle.{name} '
-                              f'(= {eta[PARAM_NAMES.index(name)]}), which must not be 0 for a drift > 0')
+        if drift < 0:
+            raise ConfigError(f'{where}.drift = {drift}: a relative drift per minute must be >= 0')
     return AdaptedParameter(name, initial, std, drift, lower, upper)
 
 

@@ -15,7 +15,7 @@ reference run of his car.
   (``identification.noise_floor``, the spectrum above half the Nyquist frequency: sensor noise
   and the vibration the model does not describe).
 * **Parameter states**: the random walk of their configured ``drift`` (``DEFAULT_DRIFT`` per
-  minute where none is set).
+  minute where none is set; none for one configured at 0, a sensor's offset).
 * **A consistency check, and one scale**: a trial replay of the logs gives the mean NIS; where
   it is outside its 95 % band, the model part (Q, S, R_model) is scaled by c, found by
   bisection on log c within ``SCALE_RANGE``, so that the mean NIS equals its degrees of freedom.
@@ -122,8 +122,10 @@ def initial_noise(config: EstimatorConfig, floors: dict[str, float], T: float) -
                        propagation=f'{config.filter.discretisation}/{config.filter.inputs}')
     eta = dict(zip(PARAM_NAMES, config.eta))
     for a in config.adapted:
-        drift = DEFAULT_DRIFT if a.drift is None else a.drift
-        nm = nm.with_random_walk(a.name, random_walk(drift, abs(float(eta[a.name])) or abs(a.initial), T))
+        # one configured at 0 (a sensor's offset) without a drift is a constant, as in the filter
+        default = DEFAULT_DRIFT if eta[a.name] != 0.0 else 0.0
+        drift = default if a.drift is None else a.drift
+        nm = nm.with_random_walk(a.name, random_walk(drift, a.drift_scale(eta[a.name]), T))
     return nm
 
 
