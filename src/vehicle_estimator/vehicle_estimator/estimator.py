@@ -161,6 +161,9 @@ class Estimator:
         self.adapter = None if config.adaptive_noise is None else NoiseAdapter(nm, config.adaptive_noise)
         #: per adapted parameter, (value, std) when it last was settled while the filter was consistent
         self.settled: dict[str, tuple[float, float]] = {}
+        #: the floor of |value| in the settled test: the prior std for one configured at 0 (an offset)
+        self._settle_floor = np.array([a.std if config.eta[param_index(a.name)] == 0.0 else 0.0
+                                       for a in config.adapted])
         self._edited = False        # the gate set the filter's state back since its last sample
         self.started = False
         self._start_parameters: dict[str, float] = {}
@@ -352,8 +355,7 @@ class Estimator:
         """Remember each adapted parameter's last value and std at which it was settled (1 sigma at
         most ``SETTLED_RSD`` of its value; of its prior std for one configured at 0, a sensor's
         offset, whose value may be 0) while the filter was consistent."""
-        for i, a in enumerate(self.config.adapted, start=N_BASE_STATES):
-            floor = a.std if self.config.eta[param_index(a.name)] == 0.0 else 0.0
+        for i, (a, floor) in enumerate(zip(self.config.adapted, self._settle_floor), start=N_BASE_STATES):
             ok = (verdict == CONSISTENT) & (std[:, i] <= SETTLED_RSD * np.maximum(np.abs(chi[:, i]), floor))
             if ok.any():
                 k = int(np.flatnonzero(ok)[-1])

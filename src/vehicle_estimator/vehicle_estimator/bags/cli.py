@@ -121,12 +121,11 @@ def cmd_identify(args: argparse.Namespace) -> int:
 def _unit(quantity: str) -> str:
     """The SI unit of an RMS error's quantity (u, linear_v, sideslip_cog, fz_front_left, h_smooth, ...)."""
     from ..model import SPECS
+    from .plots import UNITS
     q = quantity.removeprefix('linear_').removesuffix('_smooth')
     if q in SPECS:
         return SPECS[q].unit
-    if q.startswith('fz_'):
-        return 'N'
-    return {'u': 'm/s', 'v': 'm/s', 'p': 'rad/s', 'r': 'rad/s'}.get(q, 'rad')
+    return 'N' if q.startswith('fz_') else UNITS.get(q, 'rad')
 
 
 def cmd_replay(args: argparse.Namespace) -> int:

@@ -8,8 +8,8 @@ class ModelError(Exception):
 class UnknownParameterError(ModelError, KeyError):
     """A parameter name that is not one of the observer parameters (``parameters.PARAM_NAMES``)."""
 
-    def __init__(self, name: str, valid: tuple[str, ...], hint: str = '') -> None:
-        super().__init__(f'unknown parameter {name!r}; {hint or "valid names: " + ", ".join(valid)}')
+    def __init__(self, name: str, valid: tuple[str, ...], hint: str) -> None:
+        super().__init__(f'unknown parameter {name!r}; {hint}')
         self.name = name
         self.valid = valid
 
