@@ -18,6 +18,7 @@ from vehicle_estimator.identification.noise_floor import noise_floor
 from .helpers import CONFIG
 
 identify = importlib.import_module('vehicle_estimator.bags.identify')
+log_design = importlib.import_module('vehicle_estimator.bags.log_design')
 SENSORS = ['ax_front', 'ay_front', 'ax_rear', 'ay_rear', 'roll_rate', 'yaw_rate']
 #: a vehicle unlike Table 1's: heavier, longer, stiffer in roll, rear tyres stiffer than the front
 CAR = vss.SourceParams(m=1400.0, Ixx=500.0, Izz=2300.0, b=1.15, c=1.45, Kf=50000.0, Kr=35000.0, C_alpha=55000.0,
@@ -81,6 +82,11 @@ def test_log_only_design_is_consistent_and_as_accurate_as_truth(car_log, tmp_pat
     assert nm.kind == 'log-only' and nm.state_names == cfg.state_names and nm.sensor_names == cfg.sensors.names
     assert nm.propagation == 'rk4/interval' and 'noise floor' in res.report
     assert np.all(np.diag(nm.R) >= 0.69 * np.square([1.6, 1.6, 1.6, 1.6, 0.1, 0.1]))     # at least the floors
+    # no two states' model errors more correlated than the independent share leaves them
+    sd = np.sqrt(np.diag(nm.Q))
+    corr = nm.Q / np.outer(sd, sd) - np.eye(len(sd))
+    assert np.max(np.abs(corr)) <= 1.0 / (1.0 + log_design.INDEPENDENT_SHARE) + 1e-12
+    assert nm.meta['independent_share'] == log_design.INDEPENDENT_SHARE
     nm.save(tmp_path / 'log_only.yaml')
     raw['noise'] = {'file': str(tmp_path / 'log_only.yaml')}
     log_only = bags.replay(bag, raw, tmp_path / 'a', plots=False)

@@ -203,9 +203,10 @@ def test_commonroad_configuration_roll_gradient(bmw_turn):
 
 @pytest.fixture(scope='module')
 def bmw_step(commonroad, work):
-    """The BMW 320i's step steer through the user's workflow, matrices from its reference run."""
+    """The BMW 320i's step steer through the user's workflow, matrices from its reference run and
+    from its random-steer log without the truth (the log-only design)."""
     vehicle = commonroad.VEHICLES['cr_bmw_320i']
-    noise = acc.design_noise(vehicle, 'imu', work, log_only=False)
+    noise = acc.design_noise(vehicle, 'imu', work)
     return acc.evaluate(vehicle, 'step_steer', 'imu', noise, work)
 
 
@@ -221,3 +222,12 @@ def test_commonroad_with_a_yaw_gyro_within_0_3_deg_and_0_7_of_the_linear_kf(bmw_
     was at 0.36 deg against the linear KF's 0.21 deg (docs/accuracy.md)."""
     ekf, lin = (np.degrees(bmw_step.rms[k]['sideslip']) for k in ('ekf_truth', 'linear'))
     assert ekf <= 0.3 and ekf <= 0.7 * lin, (ekf, lin, np.degrees(bmw_step.rms['zero']['sideslip']))
+
+
+def test_commonroad_log_only_design_within_0_5_of_the_linear_kf(bmw_step):
+    """Without a reference run, the design from the BMW's random-steer log (its Q from the
+    source simulator's vehicle like the configured one, made less correlated by
+    log_design.INDEPENDENT_SHARE) on its step steer. With the stand-in's correlations as they are
+    the EKF was at 0.092 deg, 0.75x the linear KF's and 3.0x the design with truth's."""
+    log, truth, lin = (np.degrees(bmw_step.rms[k]['sideslip']) for k in ('ekf_log', 'ekf_truth', 'linear'))
+    assert log <= 0.5 * lin and log <= 2.0 * truth, (log, truth, lin)

@@ -11,6 +11,11 @@ reference run of his car.
   with the filter's own propagation, give Q (the model error), S (its
   correlation with the sensor-equation error) and R_model (the sensor-equation error: what the
   observer's sensor equations miss, e.g. pitch in a longitudinal accelerometer).
+* **Q less correlated than the stand-in's**: each state's model error gets an independent share
+  ``INDEPENDENT_SHARE`` of its variance, Q + g diag(Q). The stand-in differs from the observer
+  by one mechanism above all (its lateral forces drive v, p and the roll together: their errors
+  correlate to 0.996 and more), which would tell the filter that some combinations of them are
+  exactly predictable; a foreign vehicle's model error has more mechanisms (docs/accuracy.md).
 * **R from the log itself**: R = R_model + diag(floor^2), each sensor's white-noise floor
   (``identification.noise_floor``, the spectrum above half the Nyquist frequency: sensor noise
   and the vibration the model does not describe).
@@ -44,6 +49,7 @@ FLOOR_RANGE = (0.7, 1.4)        # of the noise floors' variance scale k
 SCALE_STEPS = 10                # bisection steps on log10 c (a factor 10^(4/2^10) at the end)
 REFERENCE_SEED = 1              # of the simulated noise-identification run
 STAND_IN_SLIP_POINT = 'roll_axis'   # the slip point the stand-in's residuals are taken with
+INDEPENDENT_SHARE = 0.05        # of each state's model-error variance, added uncorrelated to the stand-in's
 
 
 @dataclass
@@ -57,7 +63,8 @@ class LogDesign:
 
     def report(self) -> list[str]:
         lines = ['Log-only design (no ground truth): Q, S and the sensor-equation part of R from a simulated vehicle '
-                 'like the configured one (noise-identification manoeuvre, the configured sensors at their places); '
+                 'like the configured one (noise-identification manoeuvre, the configured sensors at their places), '
+                 f'Q with an independent {INDEPENDENT_SHARE:.0%} of each state\'s variance added; '
                  'R adds each sensor\'s noise floor from the logs (spectrum above half the Nyquist frequency)',
                  '  noise floor (1 sigma) per sensor:']
         lines += [f'    {s:>12s}  {v:.4g}' for s, v in self.floors.items()]
@@ -115,10 +122,11 @@ def initial_noise(config: EstimatorConfig, floors: dict[str, float], T: float) -
     options = dataclasses.replace(config.model, slip_point=STAND_IN_SLIP_POINT)
     system = ObserverSystem(config.sensors, (), config.eta, options)
     Q, R_model, S = ekf_residuals(reference_run(config, T), system, config.filter).second_moments()
+    Q = decorrelate(Q, INDEPENDENT_SHARE)
     names = config.sensors.names
     floor_var = [floors[s] ** 2 for s in names]
     nm = NoiseMatrices(config.state_names[:5], names, Q, R_model + np.diag(floor_var), S, T, kind='log-only',
-                       meta={'noise_floor_variance': floor_var},
+                       meta={'noise_floor_variance': floor_var, 'independent_share': INDEPENDENT_SHARE},
                        propagation=f'{config.filter.discretisation}/{config.filter.inputs}')
     eta = dict(zip(PARAM_NAMES, config.eta))
     for a in config.adapted:
@@ -127,6 +135,11 @@ def initial_noise(config: EstimatorConfig, floors: dict[str, float], T: float) -
         drift = default if a.drift is None else a.drift
         nm = nm.with_random_walk(a.name, random_walk(drift, a.drift_scale(eta[a.name]), T))
     return nm
+
+
+def decorrelate(Q: np.ndarray, g: float) -> np.ndarray:
+    """Q with an independent share g of each state's model-error variance added: Q + g diag(Q)."""
+    return Q + g * np.diag(np.diag(Q))
 
 
 def scaled(nm: NoiseMatrices, c: float = 1.0, k: float = 1.0) -> NoiseMatrices:
