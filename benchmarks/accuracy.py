@@ -2,11 +2,12 @@
 sensor set through the user's workflow; the tables of docs/accuracy.md (the CommonRoad
 multi-body model's cars, experiments/commonroad.py, with --vehicles cr_bmw_320i ...).
 
-    .venv/bin/python benchmarks/accuracy.py [--vehicles ...] [--scenarios ...] [--sensors imu 4acc]
+    .venv/bin/python benchmarks/accuracy.py [--vehicles ...] [--scenarios ...] [--sensors imu esc 4acc]
                                             [--work DIR] [--markdown docs/accuracy_table.md]
 
 Logs, configurations, mappings, noise files and replays are kept under --work (default: a
-temporary folder); the whole suite takes about 2 minutes on a 2-core machine.
+temporary folder); on a 2-core machine the suite takes about 4 minutes for the source vehicles,
+3 for CommonRoad's.
 """
 from __future__ import annotations
 

@@ -22,10 +22,18 @@ def race_imu(work):
     return vehicle, noise
 
 
-@pytest.mark.parametrize('scenario', ['step_steer', 'sine_dwell'])
-def test_with_a_yaw_gyro_the_ekf_is_within_0_3_deg_and_0_7_of_the_linear_kf(race_imu, work, scenario):
-    vehicle, noise = race_imu
-    row = acc.evaluate(vehicle, scenario, 'imu', noise, work)
+@pytest.fixture(scope='module')
+def race_esc(work):
+    vehicle = acc.VEHICLES['race_car']
+    return vehicle, acc.design_noise(vehicle, 'esc', work)
+
+
+@pytest.mark.parametrize('sensors, scenario', [('imu', 'step_steer'), ('imu', 'sine_dwell'), ('esc', 'step_steer')])
+def test_with_a_yaw_gyro_the_ekf_is_within_0_3_deg_and_0_7_of_the_linear_kf(request, work, sensors, scenario):
+    """The IMU, and the same without its roll gyro ('esc': a stability control's ax, ay and
+    yaw rate, what most cars carry)."""
+    vehicle, noise = request.getfixturevalue(f'race_{sensors}')
+    row = acc.evaluate(vehicle, scenario, sensors, noise, work)
     ekf, lin, zero = (row.rms[k]['sideslip'] for k in ('ekf_truth', 'linear', 'zero'))
     assert np.degrees(ekf) <= 0.3, np.degrees([ekf, lin, zero])
     assert ekf <= 0.7 * lin, np.degrees([ekf, lin, zero])
@@ -132,10 +140,12 @@ def test_suite_the_ekf_is_never_worse_than_the_linear_kf(suite):
 @pytest.mark.xfail(strict=True, reason=(
     'with the IMU: every run within 0.3 deg, but above 0.7x the linear KF at low speed on small_car and suv '
     '(0.78, 0.73: linear tyres, the linear model is right; with the source\'s own slip point, roll_centres, the '
-    'yaw acceleration error at the true states falls 0.110 -> 0.037 rad/s^2); see docs/accuracy.md'))
+    'yaw acceleration error at the true states falls 0.110 -> 0.037 rad/s^2); without the roll gyro (esc) every '
+    'run within 0.7x, but stiff_roll braking in the turn at 0.31 deg (its wheels\' slip per wheel, which the '
+    'observer has per axle); see docs/accuracy.md'))
 def test_suite_with_a_yaw_gyro_every_run_within_0_3_deg_and_0_7_of_the_linear_kf(suite):
     bad = [(r.vehicle, r.scenario, np.degrees(r.rms['ekf_truth']['sideslip']), _ratio(r, 'ekf_truth'))
-           for r in suite if r.sensors == 'imu'
+           for r in suite if r.sensors in ('imu', 'esc')
            and (np.degrees(r.rms['ekf_truth']['sideslip']) > 0.3 or _ratio(r, 'ekf_truth') > 0.7)]
     assert not bad, bad
 

@@ -43,6 +43,7 @@ STEER_RESOLUTION = 0.1       # deg of hand-wheel angle
 SENSOR_SETS = {
     'imu': ('ax_imu', 'ay_imu', 'roll_rate', 'yaw_rate'),
     '4acc': ('ax_front', 'ay_front', 'ax_rear', 'ay_rear'),
+    'esc': ('ax_imu', 'ay_imu', 'yaw_rate'),     # the IMU without its roll gyro: a stability control's cluster
 }
 VENDOR_MSGS = {
     'vendor_msgs/msg/SteeringReport': 'std_msgs/Header header\nfloat32 steering_wheel_angle\nuint8 status\n',
@@ -257,12 +258,13 @@ def config_dict(vehicle: Vehicle, sensors: str, adapt: dict | None = None) -> di
     p = vehicle.source()
     eq = p.observer_equivalent()
     vehicle_sec = {k: float(eq[k]) for k in PARAM_NAMES if k in eq and k != 'C_alpha'}
-    if sensors == 'imu':
+    if sensors != '4acc':
         x, _, z = imu_point(vehicle, p)
         z_axis = vehicle.imu_z - p.roll_axis_height
-        sec = {'ax_imu': {'kind': 'accel_x', 'axle': 'cog', 'x': x, 'z': z_axis},
+        imu = {'ax_imu': {'kind': 'accel_x', 'axle': 'cog', 'x': x, 'z': z_axis},
                'ay_imu': {'kind': 'accel_y', 'axle': 'cog', 'x': x, 'z': z_axis},
                'roll_rate': {}, 'yaw_rate': {}}
+        sec = {s: imu[s] for s in SENSOR_SETS[sensors]}
     else:
         import vehicle_source_sim as vss
         lay = vss.SensorLayout()                 # the boxes above the axles (write_log's)
@@ -286,7 +288,7 @@ def mapping_dict(vehicle: Vehicle, sensors: str, truth: bool) -> dict[str, Any]:
            'ax_rear': ('/imu/rear', 'linear_acceleration.x'), 'ay_rear': ('/imu/rear', 'linear_acceleration.y')}
     out: dict[str, Any] = {
         'format': 'vehicle_estimator/bag_mapping', 'version': 1, 'description': f'accuracy suite: {vehicle.name}',
-        'time': {'source': 'header', 'step_on': '/imu/data' if sensors == 'imu' else '/imu/front'},
+        'time': {'source': 'header', 'step_on': '/imu/front' if sensors == '4acc' else '/imu/data'},
         'sensors': {s: {'topic': imu[s][0], 'field': imu[s][1]} for s in SENSOR_SETS[sensors]},
         'inputs': {
             'steer': {'topic': '/vehicle/steering_report', 'field': 'steering_wheel_angle',
