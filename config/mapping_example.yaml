@@ -90,6 +90,9 @@ inputs:
                                       # that locks or spins): front wheels rolling freely
       topic: /vehicle/odom
       field: twist.twist.linear.x     # m/s
+  # A log without wheel speeds: w from the vehicle speed alone, marked as such, so that
+  # `identify --config` designs the noise for a w that shows nothing of the drive slip:
+  # w: {from: vehicle_speed, topic: /vehicle/odom, field: twist.twist.linear.x}
 
 # Optional: reference measurements for RMS errors (replay) and identification (identify), e.g. from
 # an INS. Quantities: u v p r roll sideslip sideslip_cog fz_front_left fz_front_right fz_rear_left

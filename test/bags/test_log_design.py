@@ -128,3 +128,21 @@ def test_identify_cli_with_a_configuration(car_log, tmp_path, capsys):
     assert 'log-only' in text and 'trial replay: mean NIS' in text and out.is_file()
     assert main(['identify', str(bag), '--config', str(tmp_path / 'car.yaml'), '--sensors', 'ax_front']) == 2
     assert '--sensors and --config' in capsys.readouterr().err
+
+
+def test_the_stand_in_reads_w_as_the_mapping_does(car_log, tmp_path):
+    """A log whose w is a vehicle speed (here the free-rolling rear wheel's) shows nothing of the
+    driven front wheels' slip, which the model takes the drive force from: the simulated stand-in
+    is then driven with its own speed as w, so that this missing information is model error."""
+    _, bag = car_log
+    cfg, _ = car_config(tmp_path)
+    speed = suite_mapping()
+    speed['inputs']['w'] = {'from': 'vehicle_speed', 'topic': itf.TOPIC_WHEEL_SPEEDS, 'field': 'rear_left'}
+    assert log_design.w_source(from_dict(speed)) == 'vehicle_speed'
+    assert log_design.w_source(no_truth_mapping()) == 'front_wheels' == log_design.w_source(None)
+    wheels = log_design.initial_noise(cfg, dict.fromkeys(cfg.sensors.names, 0.1), 0.02)
+    vehicle = log_design.initial_noise(cfg, dict.fromkeys(cfg.sensors.names, 0.1), 0.02, 'vehicle_speed')
+    assert (wheels.meta['w'], vehicle.meta['w']) == ('front_wheels', 'vehicle_speed')
+    assert vehicle.Q[0, 0] > 2.0 * wheels.Q[0, 0]                   # 2.8x: u's model error
+    res = identify.run([bag], config=cfg, mapping=from_dict(speed))
+    assert res.noise.meta['w'] == 'vehicle_speed' and 'input w: its speed u' in res.report

@@ -5,7 +5,10 @@ reference run of his car.
 * **A reference run of a vehicle like the configured one**: the source simulator drives a
   vehicle derived from the configuration (``SourceParams.like_observer``) through the
   noise-identification manoeuvre, and every configured sensor is read noise-free at its
-  configured place on the body (``vehicle_source_sim.specific_force_at``). Its residuals along
+  configured place on the body (``vehicle_source_sim.specific_force_at``), and its input w is
+  what the logs' is (``w_source``): the front wheels' speed, or the vehicle's speed where the
+  mapping reads w from a vehicle speed alone, so that the drive slip such a w cannot show is in
+  the model error too. Its residuals along
   the configured observer (with the default slip point, ``STAND_IN_SLIP_POINT``, whatever the
   configuration's),
   with the filter's own propagation, give Q (the model error), S (its
@@ -49,6 +52,8 @@ FLOOR_RANGE = (0.7, 1.4)        # of the noise floors' variance scale k
 SCALE_STEPS = 10                # bisection steps on log10 c (a factor 10^(4/2^10) at the end)
 REFERENCE_SEED = 1              # of the simulated noise-identification run
 STAND_IN_SLIP_POINT = 'roll_axis'   # the slip point the stand-in's residuals are taken with
+#: what the stand-in's input w is, by ``w_source``
+W_SOURCES = {'front_wheels': "front wheels' speed", 'vehicle_speed': 'speed u (a vehicle speed)'}
 INDEPENDENT_SHARE = 0.05        # of each state's model-error variance, added uncorrelated to the stand-in's
 
 
@@ -66,6 +71,8 @@ class LogDesign:
                  'like the configured one (noise-identification manoeuvre, the configured sensors at their places), '
                  f'Q with an independent {INDEPENDENT_SHARE:.0%} of each state\'s variance added; '
                  'R adds each sensor\'s noise floor from the logs (spectrum above half the Nyquist frequency)',
+                 f'  the simulated vehicle\'s input w: its {W_SOURCES[self.noise.meta.get("w", "front_wheels")]}, as the '
+                 f'mapping reads the logs\' w',
                  '  noise floor (1 sigma) per sensor:']
         lines += [f'    {s:>12s}  {v:.4g}' for s, v in self.floors.items()]
         n, d = self.trials[0][1:]
@@ -87,9 +94,19 @@ def sensor_floors(data: Sequence[dict[str, np.ndarray]], sensors: Sequence[str],
     return out
 
 
-def reference_run(config: EstimatorConfig, T: float) -> ReferenceRun:
+def w_source(mapping) -> str:
+    """What the logs' input w is: ``vehicle_speed`` where the mapping reads it from a vehicle
+    speed alone (``w: {from: vehicle_speed, ...}``), else ``front_wheels``."""
+    w = getattr(mapping, 'w', None)
+    if w is not None and w.fallback is not None and not (w.direct or w.front_left or w.front_right):
+        return 'vehicle_speed'
+    return 'front_wheels'
+
+
+def reference_run(config: EstimatorConfig, T: float, w_from: str = 'front_wheels') -> ReferenceRun:
     """The noise-identification manoeuvre of a source vehicle like the configured one, with
-    every configured sensor read noise-free at its configured place."""
+    every configured sensor read noise-free at its configured place and w from its front wheels
+    or, with ``w_from='vehicle_speed'``, its speed u."""
     import vehicle_source_sim as vss
     eq = {n: float(config.eta[i]) for i, n in enumerate(PARAM_NAMES)}
     try:
@@ -108,10 +125,12 @@ def reference_run(config: EstimatorConfig, T: float) -> ReferenceRun:
             continue
         point = (axle_x[s.axle] + s.x, s.y, axis_z[s.axle] + s.z - params.h_cg)
         sensors[s.name] = vss.specific_force_at(sim, point)[:, 0 if s.kind == 'accel_x' else 1]
-    return ReferenceRun(T, run.states, run.inputs, sensors, meta={'source': 'like the configured vehicle'})
+    inputs = run.inputs if w_from == 'front_wheels' else np.column_stack([run.inputs[:, 0], sim.truth['u']])
+    return ReferenceRun(T, run.states, inputs, sensors, meta={'source': 'like the configured vehicle', 'w': w_from})
 
 
-def initial_noise(config: EstimatorConfig, floors: dict[str, float], T: float) -> NoiseMatrices:
+def initial_noise(config: EstimatorConfig, floors: dict[str, float], T: float,
+                  w_from: str = 'front_wheels') -> NoiseMatrices:
     """Q, S, R_model from ``reference_run``, R_model + the floors, parameter states by their drift."""
     bad = [s for s, v in floors.items() if not (math.isfinite(v) and v > 0)]
     if bad:
@@ -121,12 +140,13 @@ def initial_noise(config: EstimatorConfig, floors: dict[str, float], T: float) -
     # multi-body model's cog, the stand-in's residuals put the difference between the two in Q
     options = dataclasses.replace(config.model, slip_point=STAND_IN_SLIP_POINT)
     system = ObserverSystem(config.sensors, (), config.eta, options)
-    Q, R_model, S = ekf_residuals(reference_run(config, T), system, config.filter).second_moments()
+    Q, R_model, S = ekf_residuals(reference_run(config, T, w_from), system, config.filter).second_moments()
     Q = decorrelate(Q, INDEPENDENT_SHARE)
     names = config.sensors.names
     floor_var = [floors[s] ** 2 for s in names]
     nm = NoiseMatrices(config.state_names[:5], names, Q, R_model + np.diag(floor_var), S, T, kind='log-only',
-                       meta={'noise_floor_variance': floor_var, 'independent_share': INDEPENDENT_SHARE},
+                       meta={'noise_floor_variance': floor_var, 'independent_share': INDEPENDENT_SHARE,
+                             'w': w_from},
                        propagation=f'{config.filter.discretisation}/{config.filter.inputs}')
     eta = dict(zip(PARAM_NAMES, config.eta))
     for a in config.adapted:
@@ -208,7 +228,7 @@ def design(bags: Sequence[str], config: EstimatorConfig, mapping, data: Sequence
     """The log-only matrices for ``bags`` (their sensor samples ``data``) and ``config``."""
     from .replay import replay
     floors = sensor_floors(data, config.sensors.names, T)
-    nm = initial_noise(config, floors, T)
+    nm = initial_noise(config, floors, T, w_source(mapping))
 
     def nis_of(candidate: NoiseMatrices) -> tuple[float, float, bool]:
         nis = dof = steps = 0.0
