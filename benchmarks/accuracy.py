@@ -3,7 +3,7 @@ sensor set through the user's workflow; the tables of docs/accuracy.md (the Comm
 multi-body model's cars, experiments/commonroad.py, with --vehicles cr_bmw_320i ...).
 
     .venv/bin/python benchmarks/accuracy.py [--vehicles ...] [--scenarios ...] [--sensors imu esc 4acc]
-                                            [--work DIR] [--markdown docs/accuracy_table.md]
+                                            [--w wheels|odometry] [--work DIR] [--markdown docs/accuracy_table.md]
 
 Logs, configurations, mappings, noise files and replays are kept under --work (default: a
 temporary folder); on a 2-core machine the suite takes about 4 minutes for the source vehicles,
@@ -62,20 +62,20 @@ def nis_band_table(rows: list[acc.Row], work) -> list[str]:
                         f'{inside[1]} of {len(rows)} with the design from the log itself']
 
 
-def stiffness_table(vehicles, sensor_sets, work) -> list[str]:
+def stiffness_table(vehicles, sensor_sets, work, w='wheels') -> list[str]:
     from pathlib import Path
     lines = ['| vehicle | sensors | C_alpha_f: final ± 1σ (truth) | error | C_alpha_r: final ± 1σ (truth) | error |',
              '|---|---|---|---|---|---|']
     for vn in vehicles:
         for s in sensor_sets:
-            r = acc.adapt_stiffness(acc.find_vehicle(vn), s, Path(work) / vn / f'noise_{s}_truth.yaml', Path(work))
+            r = acc.adapt_stiffness(acc.find_vehicle(vn), s, Path(work) / vn / f'noise_{s}_truth.yaml', Path(work), w=w)
             lines.append(f'| {vn} | {s} | ' + ' | '.join(
                 f'{v["final"]:.0f} ± {v["std"]:.0f} ({v["truth"]:.0f}) | {100 * (v["final"] / v["truth"] - 1):+.1f} %'
                 for v in r.values()) + ' |')
     return lines
 
 
-def smoother_table(vehicles, sensor_sets, work) -> list[str]:
+def smoother_table(vehicles, sensor_sets, work, w='wheels') -> list[str]:
     """Issue 23 on the random-steer logs: forward EKF vs RTS smoother (sideslip RMS), adapted
     EKF (``adapt_stiffness``) vs maximum-likelihood fit (cornering stiffnesses)."""
     lines = ['| vehicle | sensors | sideslip RMS (deg): EKF | smoother | ratio | C_alpha_f error: adapted EKF | ML fit '
@@ -84,7 +84,7 @@ def smoother_table(vehicles, sensor_sets, work) -> list[str]:
     for vn in vehicles:
         for s in sensor_sets:
             v, noise = acc.find_vehicle(vn), Path(work) / vn / f'noise_{s}_truth.yaml'
-            adapted = acc.adapt_stiffness(v, s, noise, Path(work))
+            adapted = acc.adapt_stiffness(v, s, noise, Path(work), w=w)
             r = acc.smoother_and_fit(v, s, noise, Path(work))
             cells = []
             for k in ('C_alpha_f', 'C_alpha_r'):
@@ -118,6 +118,8 @@ def main(argv=None) -> None:
     ap.add_argument('--markdown', default=None, help='write the table here')
     ap.add_argument('--json', default=None, help='write the rows here')
     ap.add_argument('--no-adaptive', action='store_true', help='skip the "EKF adaptive noise" replays')
+    ap.add_argument('--w', choices=acc.W_INPUTS, default='wheels',
+                    help='the input w from the front wheels (the odometry where they disagree), or the odometry alone')
     ap.add_argument('--smoother', action='store_true',
                     help='only the smoother / maximum-likelihood table (random steer; issue 23)')
     args = ap.parse_args(argv)
@@ -127,11 +129,13 @@ def main(argv=None) -> None:
         if args.smoother:
             for vn in args.vehicles:
                 for s in args.sensors:
-                    acc.design_noise(acc.find_vehicle(vn), s, Path(work))
-            rows, body = [], smoother_table(args.vehicles, args.sensors, work)
+                    acc.design_noise(acc.find_vehicle(vn), s, Path(work), w=args.w)
+            rows, body = [], smoother_table(args.vehicles, args.sensors, work, args.w)
         else:
-            rows = acc.suite(args.vehicles, args.scenarios, args.sensors, work, adaptive=not args.no_adaptive)
-            body = suite_lines(rows, stiffness_table(args.vehicles, args.sensors, work), nis_band_table(rows, work))
+            rows = acc.suite(args.vehicles, args.scenarios, args.sensors, work, adaptive=not args.no_adaptive,
+                             w=args.w)
+            body = suite_lines(rows, stiffness_table(args.vehicles, args.sensors, work, args.w),
+                               nis_band_table(rows, work))
     lines = [f'machine: {describe()}; {time.perf_counter() - t0:.0f} s', ''] + body
     print('\n'.join(lines))
     if args.markdown:

@@ -45,6 +45,8 @@ SENSOR_SETS = {
     '4acc': ('ax_front', 'ay_front', 'ax_rear', 'ay_rear'),
     'esc': ('ax_imu', 'ay_imu', 'yaw_rate'),     # the IMU without its roll gyro: a stability control's cluster
 }
+W_INPUTS = ('wheels', 'odometry')     # w from the front wheels (odometry where they disagree), or the odometry alone
+ODOMETRY = {'topic': '/vehicle/odom', 'field': 'twist.twist.linear.x'}
 VENDOR_MSGS = {
     'vendor_msgs/msg/SteeringReport': 'std_msgs/Header header\nfloat32 steering_wheel_angle\nuint8 status\n',
     'vendor_msgs/msg/WheelSpeedReport': ('std_msgs/Header header\nfloat64 front_left\nfloat64 front_right\n'
@@ -279,8 +281,9 @@ def config_dict(vehicle: Vehicle, sensors: str, adapt: dict | None = None) -> di
     return cfg
 
 
-def mapping_dict(vehicle: Vehicle, sensors: str, truth: bool) -> dict[str, Any]:
-    """The mapping file a user writes for the log."""
+def mapping_dict(vehicle: Vehicle, sensors: str, truth: bool, w: str = 'wheels') -> dict[str, Any]:
+    """The mapping file a user writes for the log; with ``w='odometry'`` as for a log without wheel
+    speeds, w from the odometry speed alone."""
     p = vehicle.source()
     imu = {'ax_imu': ('/imu/data', 'linear_acceleration.x'), 'ay_imu': ('/imu/data', 'linear_acceleration.y'),
            'roll_rate': ('/imu/data', 'angular_velocity.x'), 'yaw_rate': ('/imu/data', 'angular_velocity.z'),
@@ -295,7 +298,8 @@ def mapping_dict(vehicle: Vehicle, sensors: str, truth: bool) -> dict[str, Any]:
                       'scale': DEG / vehicle.steering_ratio, 'convention': 'SAE'},
             'w': {'front_left': {'topic': '/vehicle/wheel_speed_report', 'field': 'front_left', 'scale': p.R_f},
                   'front_right': {'topic': '/vehicle/wheel_speed_report', 'field': 'front_right', 'scale': p.R_f},
-                  'fallback': {'from': 'vehicle_speed', 'topic': '/vehicle/odom', 'field': 'twist.twist.linear.x'}}},
+                  'fallback': {'from': 'vehicle_speed', **ODOMETRY}} if w == 'wheels' else
+                 {'from': 'vehicle_speed', **ODOMETRY}},
     }
     if truth:
         out['truth'] = {k: {'topic': '/reference/state', 'field': k} for k in TRUTH_FIELDS}
@@ -329,13 +333,15 @@ def _write(path: Path, data: dict) -> Path:
     return path
 
 
-def design_noise(vehicle: Vehicle, sensors: str, work: Path, log_only: bool = True) -> dict[str, Path]:
+def design_noise(vehicle: Vehicle, sensors: str, work: Path, log_only: bool = True, w: str = 'wheels'
+                 ) -> dict[str, Path]:
     """The two noise designs of a vehicle and sensor set (without ``log_only`` only the one from
-    the reference run), through ``identify --config``."""
+    the reference run), through ``identify --config``, and the mappings (w: ``W_INPUTS``) that the
+    replays of ``evaluate`` and ``own_log_design`` read."""
     d = work / vehicle.name
     cfg = _write(d / f'config_{sensors}.yaml', config_dict(vehicle, sensors))
-    with_truth = _write(d / f'mapping_{sensors}_truth.yaml', mapping_dict(vehicle, sensors, True))
-    without = _write(d / f'mapping_{sensors}.yaml', mapping_dict(vehicle, sensors, False))
+    with_truth = _write(d / f'mapping_{sensors}_truth.yaml', mapping_dict(vehicle, sensors, True, w))
+    without = _write(d / f'mapping_{sensors}.yaml', mapping_dict(vehicle, sensors, False, w))
     ref = d / 'noise_identification'
     if not ref.exists():
         write_log(simulate(vehicle, 'noise_identification', seed=1), vehicle, ref, seed=1)
@@ -416,13 +422,13 @@ def _reference(log: Path) -> np.ndarray:
 
 
 def suite(vehicles: Sequence[str], scenarios: Sequence[str], sensor_sets: Sequence[str], work: str | Path,
-          adaptive: bool = False) -> list[Row]:
+          adaptive: bool = False, w: str = 'wheels') -> list[Row]:
     work = Path(work)
     rows = []
     for vn in vehicles:
         car = find_vehicle(vn)
         for sensors in sensor_sets:
-            noise = design_noise(car, sensors, work)
+            noise = design_noise(car, sensors, work, w=w)
             rows += [evaluate(car, sc, sensors, noise, work, adaptive) for sc in scenarios]
     return rows
 
@@ -434,12 +440,12 @@ STIFFNESS_DRIFT = 0.05
 
 
 def adapt_stiffness(vehicle: Vehicle, sensors: str, noise: Path, work: Path, inputs: str = 'interpolate',
-                    log: str = 'random_steer', latency: dict[str, float] | None = None
+                    log: str = 'random_steer', latency: dict[str, float] | None = None, w: str = 'wheels'
                     ) -> dict[str, dict[str, float]]:
     """C_alpha_f and C_alpha_r adapted on the vehicle's random-steer log (``log``) from 20 % below
     their value (the configured vehicle keeps the true values elsewhere): final value, 1 sigma and
     the small-slip truth (the source tyres' cornering stiffness at their static load). ``inputs``,
-    ``latency``: the mapping's ``time.inputs`` and ``time.latency``."""
+    ``latency``: the mapping's ``time.inputs`` and ``time.latency``; ``w`` as ``mapping_dict``'s."""
     from ..bags.replay import replay
     d = work / vehicle.name
     eq = vehicle.source().observer_equivalent()
@@ -448,7 +454,7 @@ def adapt_stiffness(vehicle: Vehicle, sensors: str, noise: Path, work: Path, inp
     cfg = config_dict(vehicle, sensors, adapt)
     cfg['vehicle'].update({k: STIFFNESS_START * eq[k] for k in adapt})       # what the user believes
     cfg['noise'] = {'file': str(noise)}
-    mapping = mapping_dict(vehicle, sensors, False)
+    mapping = mapping_dict(vehicle, sensors, False, w)
     mapping['time'].update({'inputs': inputs, 'latency': latency or {}})
     tag = f'{log}_{sensors}_{inputs}' + ('_latency' if latency else '')
     res = replay(d / log, cfg, d / f'out_stiffness_{tag}', mapping=_write(d / f'mapping_{tag}.yaml', mapping),
