@@ -241,3 +241,13 @@ def test_commonroad_log_only_design_within_0_5_of_the_linear_kf(bmw_step):
     the EKF was at 0.092 deg, 0.75x the linear KF's and 3.0x the design with truth's."""
     log, truth, lin = (np.degrees(bmw_step.rms[k]['sideslip']) for k in ('ekf_log', 'ekf_truth', 'linear'))
     assert log <= 0.5 * lin and log <= 2.0 * truth, (log, truth, lin)
+
+
+def test_a_mapping_without_wheel_speeds_reads_w_as_a_vehicle_speed():
+    """``benchmarks/accuracy.py --w odometry``: the mapping a log without wheel speeds gets, which
+    the log-only design reads as a vehicle speed (bags/log_design.w_source)."""
+    from vehicle_estimator.bags import log_design
+    from vehicle_estimator.bags.mapping import from_dict
+    vehicle = acc.VEHICLES['small_car']
+    kinds = {w: log_design.w_source(from_dict(acc.mapping_dict(vehicle, 'esc', False, w))) for w in acc.W_INPUTS}
+    assert kinds == {'wheels': 'front_wheels', 'odometry': 'vehicle_speed'}
