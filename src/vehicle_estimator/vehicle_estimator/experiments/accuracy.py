@@ -289,6 +289,10 @@ def mapping_dict(vehicle: Vehicle, sensors: str, truth: bool, w: str = 'wheels')
            'roll_rate': ('/imu/data', 'angular_velocity.x'), 'yaw_rate': ('/imu/data', 'angular_velocity.z'),
            'ax_front': ('/imu/front', 'linear_acceleration.x'), 'ay_front': ('/imu/front', 'linear_acceleration.y'),
            'ax_rear': ('/imu/rear', 'linear_acceleration.x'), 'ay_rear': ('/imu/rear', 'linear_acceleration.y')}
+    odometry = {'from': 'vehicle_speed', **ODOMETRY}
+    wheels = {'front_left': {'topic': '/vehicle/wheel_speed_report', 'field': 'front_left', 'scale': p.R_f},
+              'front_right': {'topic': '/vehicle/wheel_speed_report', 'field': 'front_right', 'scale': p.R_f},
+              'fallback': odometry}
     out: dict[str, Any] = {
         'format': 'vehicle_estimator/bag_mapping', 'version': 1, 'description': f'accuracy suite: {vehicle.name}',
         'time': {'source': 'header', 'step_on': '/imu/front' if sensors == '4acc' else '/imu/data'},
@@ -296,10 +300,7 @@ def mapping_dict(vehicle: Vehicle, sensors: str, truth: bool, w: str = 'wheels')
         'inputs': {
             'steer': {'topic': '/vehicle/steering_report', 'field': 'steering_wheel_angle',
                       'scale': DEG / vehicle.steering_ratio, 'convention': 'SAE'},
-            'w': {'front_left': {'topic': '/vehicle/wheel_speed_report', 'field': 'front_left', 'scale': p.R_f},
-                  'front_right': {'topic': '/vehicle/wheel_speed_report', 'field': 'front_right', 'scale': p.R_f},
-                  'fallback': {'from': 'vehicle_speed', **ODOMETRY}} if w == 'wheels' else
-                 {'from': 'vehicle_speed', **ODOMETRY}},
+            'w': wheels if w == 'wheels' else odometry},
     }
     if truth:
         out['truth'] = {k: {'topic': '/reference/state', 'field': k} for k in TRUTH_FIELDS}
