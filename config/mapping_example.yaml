@@ -99,7 +99,11 @@ inputs:
 # fz_rear_right. u, v are the body velocity of the reference point on the roll axis below the CoG;
 # sideslip is the sideslip angle there, atan2(v, u) (ISO 8855's vehicle sideslip, what an optical
 # sensor referred to the vehicle's reference point gives); sideslip_cog the CoG's, with the roll
-# term (v - h p). Each is compared with the estimate at the same point.
+# term (v - h p). Each is compared with the estimate at the same point. An optical sensor that
+# reports its own point's sideslip says where it sits, placed as a sensor is (REP-103, m), and
+# is compared with the estimate there (the CSV's sideslip_at_truth):
+#   sideslip: {topic: /optical/report, field: angle, scale: 0.017453292519943295,
+#              position: {axle: front, x: 0.9, y: -0.5, z: 0.1}}
 # truth:
 #   u:    {topic: /ins/velocity_body, field: twist.linear.x}
 #   v:    {topic: /ins/velocity_body, field: twist.linear.y}

@@ -255,6 +255,12 @@ def test_inputs_missing_skip_steps(test_bag, config, noise_file, replayed, tmp_p
     (lambda d: d.update(time={'latency': {'/vehicle/steer': 2.0}}), ['time.latency./vehicle/steer', '0-1 s']),
     (lambda d: d.update(time={'latency': 0.03}), ['time.latency', 'topic -> seconds']),
     (lambda d: d.update(truth={'yaw': {'topic': '/t', 'field': 'x'}}), ['truth.yaw', 'valid: u, v']),
+    (lambda d: d.update(truth={'v': {'topic': '/t', 'field': 'x', 'position': {'x': 1.0}}}),
+     ['truth.v.position', 'only truth.sideslip takes a position']),
+    (lambda d: d.update(truth={'sideslip': {'topic': '/t', 'field': 'x', 'position': {'axle': 'roof'}}}),
+     ['truth.sideslip.position', "unknown axle 'roof'", 'front, rear, cog']),
+    (lambda d: d.update(truth={'sideslip': {'topic': '/t', 'field': 'x', 'position': {'x': 1.0, 'h': 0.2}}}),
+     ['truth.sideslip.position', 'unknown key(s) h', 'axle, x, y, z']),
 ])
 def test_mapping_errors_name_the_key_and_the_choices(edit, words):
     d = mapping_dict()

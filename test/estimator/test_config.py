@@ -9,6 +9,7 @@ from vehicle_estimator import config as cfg
 from vehicle_estimator.errors import ConfigError
 from vehicle_estimator.estimator import Estimator
 from vehicle_estimator.filters import NoiseMatrices
+from vehicle_estimator.model import PARAM_NAMES, BodyPoint
 
 REPO = Path(__file__).resolve().parents[2]
 
@@ -119,6 +120,49 @@ def test_sideslip_is_at_the_configured_point_and_both_are_given(point):
     assert abs(s['p']) > 1e-3 and s['sideslip_ref'] != s['sideslip_cog']
     assert s['sideslip'] == s[f'sideslip_{"ref" if point == "reference" else "cog"}']
     assert e.state_std['sideslip'] == e.state_std[f'sideslip_{"ref" if point == "reference" else "cog"}']
+
+
+def test_sideslip_at_a_body_point_moves_with_the_body():
+    """An optical sensor's point (``sideslip_point: {axle, x, y, z}``, placed as a sensor is):
+    its velocity is O's plus the body's rotation, (u - y r, v + x r - z p); the std is the
+    first-order one of the covariance, checked against a numerical gradient."""
+    raw = base()
+    raw['sideslip_point'] = {'axle': 'front', 'x': 0.6, 'y': -0.4, 'z': 0.2}
+    c = cfg.from_dict(raw, 'estimator.yaml')
+    n = len(c.state_names)
+    nm = NoiseMatrices(c.state_names, c.sensors.names, np.diag([0.3] * 5 + [1e-3, 1e-3]) ** 2,
+                       np.eye(4) * 1.6 ** 2, np.zeros((n, 4)))
+    est = Estimator(c, nm, sideslip_points={'at_o': BodyPoint()})
+    for k in range(20):                       # a turn with roll rate
+        e = est.step(np.array([0.1, 4.0 + 0.3 * k, 0.1, 4.0 + 0.3 * k]), 0.05, 18.0)
+    s, eta = e.states, dict(zip(PARAM_NAMES, c.eta))
+    x, y, z = 0.6 + e.parameters['b'], -0.4, 0.2 + e.parameters['h'] - eta['hf']
+
+    def beta(chi):
+        u, v, p, r = chi[:4]
+        return np.arctan2(v + x * r - z * p, np.hypot(u - y * r, c.model.u_min))
+
+    chi = np.array([s[k] for k in ('u', 'v', 'p', 'r')])
+    assert abs(s['r']) > 0.05 and abs(s['p']) > 1e-3
+    assert s['sideslip'] == pytest.approx(beta(chi), rel=1e-12)
+    assert abs(s['sideslip'] - s['sideslip_ref']) > 0.5 * abs(x * s['r'] / s['u'])
+    g = np.array([(beta(chi + d) - beta(chi - d)) / 2e-6 for d in np.eye(4) * 1e-6])
+    P = e.covariance[:4, :4]
+    assert e.state_std['sideslip'] == pytest.approx(np.sqrt(g @ P @ g), rel=1e-6)
+    assert s['at_o'] == pytest.approx(s['sideslip_ref'], rel=1e-15)
+    assert e.state_std['at_o'] == pytest.approx(e.state_std['sideslip_ref'], rel=1e-12)
+
+
+@pytest.mark.parametrize('point, message', [
+    ({'axle': 'middle'}, "sideslip_point: unknown axle 'middle'; valid choices: front, rear, cog"),
+    ({'x': 1.0, 'height': 0.3}, 'sideslip_point: unknown key.s. height; valid: axle, x, y, z'),
+    ({'x': '1 m'}, 'sideslip_point: position x must be a finite number'),
+])
+def test_sideslip_point_as_a_body_point_is_validated(point, message):
+    raw = base()
+    raw['sideslip_point'] = point
+    with pytest.raises(ConfigError, match=message):
+        cfg.from_dict(raw, 'estimator.yaml')
 
 
 def test_sideslip_point_is_validated():

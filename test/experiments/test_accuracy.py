@@ -103,6 +103,20 @@ def test_sensor_offsets_are_estimated(race_imu, work):
         assert got == pytest.approx(value, rel=0.05), (sensor, learnt['offsets'])
 
 
+def test_an_optical_sensor_is_compared_at_its_point(race_imu, work):
+    """An optical sensor on the front bumper, to the right (``acc.OPTICAL_POINT``): with its
+    place in the mapping (``truth.sideslip.position``) the replay compares its sideslip with the
+    estimate's at that point, which is as accurate as at O; read as if it were at O, the
+    reference differs from the estimate by x r / u, several times the estimator's error."""
+    vehicle, noise = race_imu
+    res = acc.optical_reference(vehicle, 'imu', noise['truth'], work)
+    at, as_o, ref = res['at_point'], res['as_if_at_o'], res['reference']
+    assert at['estimate'] == 'sideslip_at_truth' and ref['estimate'] == 'sideslip_ref', res
+    assert np.degrees(at['ekf']) <= 0.3 and at['ekf'] <= 1.5 * ref['ekf'], res
+    assert at['linear'] <= 1.5 * ref['linear'], res
+    assert as_o['ekf'] > 3.0 * at['ekf'], res
+
+
 def test_braking_in_a_turn_brakes_and_never_reverses_a_wheel():
     """The suite's braking log on every source vehicle uses the brakes (a negative drive torque
     once ran the SUV's inner front wheel backwards at -1400 rad/s): about 0.5 g off the throttle,

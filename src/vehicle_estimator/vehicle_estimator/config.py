@@ -25,7 +25,7 @@ from .filters.noise import random_walk
 from .filters.adaptation import GateOptions
 from .filters.adaptive_noise import AdaptiveOptions
 from .filters.plausibility import LIMIT_KEYS, InputLimits
-from .model import (PAPER_SENSORS, PARAM_NAMES, SPECS, STATE_NAMES, ModelError, ModelOptions, SensorSet,
+from .model import (PAPER_SENSORS, PARAM_NAMES, SPECS, STATE_NAMES, BodyPoint, ModelError, ModelOptions, SensorSet,
                     parameter_vector)
 from .model.parameters import NAMES_LISTED_IN, valid_names_hint
 from .yamlio import brief, label, names, read_yaml
@@ -81,7 +81,8 @@ class EstimatorConfig:
     noise_file: Path | None
     initial_state_std: dict[str, float]
     input_timeout: float = 0.5
-    sideslip_point: str = 'reference'
+    #: 'reference', 'cog' or a body point (an optical sensor's): where ``sideslip`` is
+    sideslip_point: str | BodyPoint = 'reference'
     input_limits: InputLimits = field(default_factory=InputLimits)
     #: when the adapted parameters adapt (filters/adaptation.py); None: always
     adaptation_gate: GateOptions | None = field(default_factory=GateOptions)
@@ -242,9 +243,7 @@ def from_dict(data: Any, source: str = '<dict>', base_dir: str | os.PathLike | N
     timeout = _number(top.get('input_timeout', 0.5), f'{source}: input_timeout', positive=True)
     limits = _input_limits(top.get('input_limits'), source)
     gate = _gate_options(top.get('adaptation_gate'), f'{source}: adaptation_gate', options.T)
-    point = top.get('sideslip_point', 'reference')
-    if point not in SIDESLIP_POINTS:
-        raise ConfigError(f'{source}: sideslip_point: {brief(point)}; valid choices: {", ".join(SIDESLIP_POINTS)}')
+    point = _sideslip_point(top.get('sideslip_point', 'reference'), f'{source}: sideslip_point')
     return EstimatorConfig(eta=eta, model=model, sensors=sensors, adapted=adapted, filter=options,
                            noise_file=noise_file, initial_state_std=state_std, input_timeout=timeout,
                            sideslip_point=point, input_limits=limits, adaptation_gate=gate,
@@ -269,6 +268,19 @@ def _model_options(section: Any, source: str) -> ModelOptions:
         return ModelOptions(**model_sec)
     except (TypeError, ValueError) as exc:
         raise ConfigError(f'{source}: model: {exc}') from None
+
+
+def _sideslip_point(value: Any, where: str) -> str | BodyPoint:
+    """``sideslip_point``: one of SIDESLIP_POINTS or a body point {axle, x, y, z} (sensors')."""
+    if isinstance(value, Mapping):
+        try:
+            return BodyPoint.from_mapping(_scalars(value, where))
+        except (ModelError, TypeError) as exc:
+            raise ConfigError(f'{where}: {exc}') from None
+    if value not in SIDESLIP_POINTS:
+        raise ConfigError(f'{where}: {brief(value)}; valid choices: {", ".join(SIDESLIP_POINTS)} or a point '
+                          f'{{axle, x, y, z}}')
+    return value
 
 
 def _sensor_set(top: Mapping, source: str) -> SensorSet:

@@ -6,6 +6,7 @@ own beyond assembling the filter from a configuration and naming its results.
 from __future__ import annotations
 
 import math
+from collections.abc import Mapping
 from dataclasses import dataclass
 
 import numpy as np
@@ -19,7 +20,7 @@ from .filters.adaptation import AdaptationGate, Decision
 from .filters.adaptive_noise import BlockStatistics, NoiseAdapter
 from .filters.consistency import CONSISTENT, DIVERGED, VERDICTS, ConsistencyMonitor
 from .filters.plausibility import InputGuard
-from .model import ObserverSystem, param_index
+from .model import BodyPoint, ObserverSystem, param_index
 from .yamlio import brief
 from .model.observer import N_BASE_STATES
 
@@ -113,33 +114,43 @@ class EstimateBlock:
 
 
 @njit(cache=True)
-def sideslip(chi: np.ndarray, P: np.ndarray, h: np.ndarray, u_min: float) -> tuple[np.ndarray, np.ndarray]:
-    """Sideslip of the point h above the reference point O (h = 0: O itself; h the CoG height
-    above O: the CoG) and its first-order std for states (N, n), covariances (N, n, n).
+def sideslip(chi: np.ndarray, P: np.ndarray, x: np.ndarray, y: np.ndarray, z: np.ndarray,
+             u_min: float) -> tuple[np.ndarray, np.ndarray]:
+    """Sideslip of the body point (x, y, z) from the reference point O (ahead, left, up) and its
+    first-order std for states (N, n), covariances (N, n, n); x, y, z (N,) each.
 
-    A point h above O has the lateral velocity v - h p; the speed is regularised as in (8)."""
+    The point moves at (u - y r, v + x r - z p) in body axes (O's velocity plus the body's
+    rotation, pitch left out): the CoG, h above O, has v - h p. The speed is regularised as in (8);
+    the std is the states' (u, v, p, r), without the point's own (an adapted b, c or h)."""
     N = chi.shape[0]
     beta = np.empty(N)
     std = np.empty(N)
-    g = np.empty(3)
+    g = np.empty(4)
     for k in range(N):
-        u, v, p = chi[k, 0], chi[k, 1], chi[k, 2]
-        ureg = np.sqrt(u * u + u_min * u_min)
-        vcg = v - h[k] * p
-        beta[k] = np.arctan2(vcg, ureg)
-        den = ureg * ureg + vcg * vcg
-        g[0], g[1], g[2] = -vcg / den, ureg / den, -h[k] * ureg / den
+        u, v, p, r = chi[k, 0], chi[k, 1], chi[k, 2], chi[k, 3]
+        up = u - y[k] * r
+        vp = v + x[k] * r - z[k] * p
+        ureg = np.sqrt(up * up + u_min * u_min)
+        beta[k] = np.arctan2(vp, ureg)
+        den = ureg * ureg + vp * vp
+        d_up = -vp / den * up / ureg              # d beta / d up
+        d_vp = ureg / den
+        g[0], g[1], g[2], g[3] = d_up, d_vp, -z[k] * d_vp, x[k] * d_vp - y[k] * d_up
         var = 0.0
-        for i in range(3):
-            for j in range(3):
+        for i in range(4):
+            for j in range(4):
                 var += g[i] * P[k, i, j] * g[j]
         std[k] = np.sqrt(max(var, 0.0))
     return beta, std
 
 
 class Estimator:
-    def __init__(self, config: EstimatorConfig, noise: NoiseMatrices | None = None) -> None:
+    def __init__(self, config: EstimatorConfig, noise: NoiseMatrices | None = None,
+                 sideslip_points: Mapping[str, BodyPoint] | None = None) -> None:
+        """``sideslip_points``: further sideslips to estimate, by name, each at its body point
+        (the replay's at a reference sensor's point: ``sideslip_at_truth``)."""
         self.config = config
+        self.sideslip_points = dict(sideslip_points or {})
         self.system = ObserverSystem(config.sensors, config.adapted_names, config.eta, config.model)
         for i, a in enumerate(config.adapted, start=N_BASE_STATES):
             self.system.lower[i] = a.lower
@@ -460,20 +471,28 @@ class Estimator:
         return r * (c - m * b * u * u / (2.0 * C_r * (b + c)))
 
     def _sideslips(self, chi: np.ndarray, P: np.ndarray) -> tuple[dict[str, np.ndarray], dict[str, np.ndarray]]:
-        """``sideslip`` (at ``config.sideslip_point``), ``sideslip_ref`` and ``sideslip_cog`` for
-        states (N, n), with their std."""
-        u_min = self.system.options.u_min
-        ref = sideslip(chi, P, np.zeros(len(chi)), u_min)
-        cog = sideslip(chi, P, self._h(chi), u_min)
-        chosen = ref if self.config.sideslip_point == 'reference' else cog
-        return ({'sideslip': chosen[0], 'sideslip_ref': ref[0], 'sideslip_cog': cog[0]},
-                {'sideslip': chosen[1], 'sideslip_ref': ref[1], 'sideslip_cog': cog[1]})
+        """``sideslip`` (at ``config.sideslip_point``), ``sideslip_ref``, ``sideslip_cog`` and those
+        of ``sideslip_points`` for states (N, n), with their std."""
+        e = {n: self._parameter(chi, n) for n in ('b', 'c', 'h', 'hf', 'hr')}
+        zero = np.zeros(len(chi))
+        at = {'sideslip_ref': (zero, zero, zero), 'sideslip_cog': (zero, zero, e['h'])}
+        point = self.config.sideslip_point
+        points = self.sideslip_points | ({'sideslip': point} if isinstance(point, BodyPoint) else {})
+        at |= {name: pt.from_O(e['b'], e['c'], e['h'], e['hf'], e['hr']) for name, pt in points.items()}
+        beta, std = {}, {}
+        for name, (x, y, z) in at.items():
+            beta[name], std[name] = sideslip(chi, P, x, y, z, self.system.options.u_min)
+        if not isinstance(point, BodyPoint):
+            same = 'sideslip_ref' if point == 'reference' else 'sideslip_cog'
+            beta['sideslip'], std['sideslip'] = beta[same], std[same]
+        order = ['sideslip', 'sideslip_ref', 'sideslip_cog', *self.sideslip_points]
+        return {k: beta[k] for k in order}, {k: std[k] for k in order}
 
-    def _h(self, chi: np.ndarray) -> np.ndarray:
-        """The CoG height at states (N, n): adapted or configured."""
-        if 'h' in self.system.adapted:
-            return chi[:, N_BASE_STATES + self.system.adapted.index('h')]
-        return np.full(len(chi), self.system.eta[param_index('h')])
+    def _parameter(self, chi: np.ndarray, name: str) -> np.ndarray:
+        """A parameter at states (N, n): adapted or configured."""
+        if name in self.system.adapted:
+            return chi[:, N_BASE_STATES + self.system.adapted.index(name)]
+        return np.full(len(chi), self.system.eta[param_index(name)])
 
     def _loads(self, res: StepResult, inputs: np.ndarray, with_std: bool):
         return res.loads if res.loads is not None else self._loads_at(res.chi, res.P, inputs, with_std)

@@ -140,7 +140,8 @@ def cmd_replay(args: argparse.Namespace) -> int:
     print(f'{res.out}: {st["estimated"]} steps in {st["segments"]} segment(s) over {st["duration_s"]:.2f} s '
           f'({st["skipped_no_input"]} skipped without inputs); real-time factor {s["timing"]["real_time_factor"]}')
     for k, v in s['rms_vs_truth'].items():
-        print(f'  RMS error {k:>16s}: {v["rms"]:.4g} {_unit(k)}')
+        against = f' (against {v["estimate"]})' if v.get('estimate', k) != k else ''
+        print(f'  RMS error {k:>16s}: {v["rms"]:.4g} {_unit(k)}{against}')
     for k, v in s.get('parameters', {}).items():
         print(f'  {k:>26s}: {v["final"]:.6g} +- {v["std"]:.2g} (final, 1 sigma)')
     for w in s['warnings']:

@@ -26,6 +26,8 @@ from pathlib import Path
 from typing import Any
 
 from .. import interface as itf
+from ..model.sensors import BodyPoint
+from ..model.errors import SensorConfigError
 from ..yamlio import as_finite, brief, label, names, read_yaml
 from .errors import MappingError
 
@@ -55,6 +57,8 @@ TRUTH_QUANTITIES = {'u': 'u', 'v': 'v', 'p': 'p', 'r': 'r', 'roll': 'roll', 'sid
                     'sideslip_cog': 'sideslip',
                     'fz_front_left': 'load', 'fz_front_right': 'load', 'fz_rear_left': 'load',
                     'fz_rear_right': 'load'}
+#: truth channels that may say where on the body they were measured (``position``)
+TRUTH_AT_POINT = ('sideslip',)
 DEFAULT_TIME_JUMP = 1.0
 #: the longest topic, field or sensor name
 MAX_NAME = 1000
@@ -116,6 +120,9 @@ class BagMapping:
     description: str = ''
     inputs: str = 'interpolate'           # time.inputs (INPUT_RULES)
     latency: dict[str, float] = field(default_factory=dict)    # time.latency: topic -> s
+    #: where a truth channel was measured, if not at the reference point O (``sideslip`` only: an
+    #: optical sensor's place); the replay compares it with the estimate there
+    truth_positions: dict[str, BodyPoint] = field(default_factory=dict)
 
     def latency_ns(self, topic: str) -> int:
         """How much earlier than its time (stamp or log time) a message of ``topic`` was measured."""
@@ -208,6 +215,17 @@ def _source(entry: Any, where: str, convention: str, quantity: str, valid=SOURCE
                   stamp, quantity)
 
 
+def _point(entry: Any, where: str) -> BodyPoint:
+    """A ``position`` {axle, x, y, z} (m; REP-103 whatever the log's convention, as the sensors')."""
+    pos = _keys(entry, POSITION_KEYS, where)
+    if 'axle' in pos and (not isinstance(pos['axle'], str) or len(pos['axle']) > MAX_NAME):
+        raise MappingError(f'{where}.axle: expected front, rear or cog, got {_tn(pos["axle"])}')
+    try:
+        return BodyPoint.from_mapping({k: (v if k == 'axle' else _num(v, f'{where}.{k}')) for k, v in pos.items()})
+    except SensorConfigError as exc:
+        raise MappingError(f'{where}: {exc}') from None
+
+
 def _wheel(entry: Any, where: str, convention: str) -> WheelInput:
     if not isinstance(entry, Mapping):
         raise MappingError(f'{where}: expected a mapping, got {_tn(entry)}')
@@ -283,20 +301,27 @@ def from_dict(data: Any, source: str = '<dict>') -> BagMapping:
     steer = _source(inputs['steer'], f'{source}: inputs.steer', conv, 'steer')
     w = _wheel(inputs['w'], f'{source}: inputs.w', conv)
 
-    truth = {}
+    truth, truth_positions = {}, {}
     truth_sec = top.get('truth') or {}
     if not isinstance(truth_sec, Mapping):
         raise MappingError(f'{source}: truth: expected a mapping of {", ".join(TRUTH_QUANTITIES)} -> entry')
     for name, entry in truth_sec.items():
         if name not in TRUTH_QUANTITIES:
             raise MappingError(f'{source}: truth.{label(name)}: unknown quantity; valid: {", ".join(TRUTH_QUANTITIES)}')
-        truth[name] = _source(entry, f'{source}: truth.{name}', conv, TRUTH_QUANTITIES[name])
+        where = f'{source}: truth.{name}'
+        if isinstance(entry, Mapping) and 'position' in entry:
+            if name not in TRUTH_AT_POINT:
+                raise MappingError(f'{where}.position: only {", ".join(f"truth.{k}" for k in TRUTH_AT_POINT)} '
+                                   f'takes a position (an optical sensor\'s place)')
+            truth_positions[name] = _point(entry['position'], f'{where}.position')
+            entry = {k: v for k, v in entry.items() if k != 'position'}
+        truth[name] = _source(entry, where, conv, TRUTH_QUANTITIES[name])
     tp = top.get('true_parameters')
     if tp is not None and (not isinstance(tp, str) or not tp.startswith('/') or len(tp) > MAX_NAME):
         raise MappingError(f'{source}: true_parameters: expected a topic name (estimator_msgs/EstimatedParameters), '
                            f'got {_tn(tp)}')
     out = BagMapping(sensors, steer, w, positions, truth, tp, step_on.strip() if step_on else None, tsrc, jump,
-                     source, _description(top.get('description', '')), rule, latency)
+                     source, _description(top.get('description', '')), rule, latency, truth_positions)
     unknown = sorted(set(latency) - out.topics())
     if unknown:
         raise MappingError(f'{source}: time.latency: {", ".join(map(label, unknown))} is not a topic of this mapping; '

@@ -51,7 +51,8 @@ def plot_all(tab: dict[str, np.ndarray], table: Any, out: Path) -> dict[str, Pat
 
     fig, axes = plt.subplots(3, 2, figsize=(11, 8), sharex=True)
     for ax, k in zip(axes.ravel(), ('u', 'v', 'p', 'r', 'roll', 'sideslip')):
-        _band(ax, t, col(k), col(f'{k}_std'), k, col(f'true_{k}'), col(f'{k}_smooth'))
+        e = table.compared.get(k, k) if f'true_{k}' in tab else k      # the estimate at the truth's point
+        _band(ax, t, col(e), col(f'{e}_std'), e, col(f'true_{k}'), col(f'{e}_smooth'))
         ax.set_ylabel(f'{k} [{UNITS[k]}]')
         ax.grid(alpha=0.3)
     axes[0, 0].legend(fontsize=7, loc='best')

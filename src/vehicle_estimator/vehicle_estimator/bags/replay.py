@@ -36,7 +36,7 @@ import shutil
 import tempfile
 import time
 from collections.abc import Callable
-from dataclasses import dataclass, field
+from dataclasses import asdict, dataclass, field
 from pathlib import Path
 from typing import Any
 
@@ -52,7 +52,7 @@ from ..filters import NoiseMatrices
 from ..filters.consistency import VERDICTS
 from ..filters.linear_kf import SpeedScheduledFilter
 from ..filters.plausibility import GuardCounters
-from ..model import PARAM_NAMES, STATE_NAMES, ObserverSystem
+from ..model import PARAM_NAMES, STATE_NAMES, BodyPoint, ObserverSystem
 from . import mapping as mp
 from ._csv import format_rows
 from .bagfile import OutputBag, open_bag
@@ -72,6 +72,9 @@ STATE_KEYS = ('u', 'v', 'p', 'r', 'roll', 'sideslip', 'sideslip_ref', 'sideslip_
 #: the estimate column a truth channel is compared with, where the names differ: the truth's
 #: ``sideslip`` is at the reference point (mapping.TRUTH_QUANTITIES)
 TRUTH_ESTIMATE = {'sideslip': 'sideslip_ref'}
+#: the estimate's sideslip at the point where the truth's was measured (a mapping's
+#: ``truth.sideslip.position``: an optical sensor's), the column it is then compared with
+AT_TRUTH = 'sideslip_at_truth'
 #: the columns of the linear baseline (``replay(baseline='linear')``), ``linear_<name>``; its
 #: ``sideslip`` is at the reference point, as the truth's
 BASELINE_KEYS = ('v', 'p', 'r', 'roll', 'sideslip', 'sideslip_cog')
@@ -138,19 +141,24 @@ class _Table:
 
     def __init__(self, sensors: tuple[str, ...], params: tuple[str, ...], truth_names: list[str],
                  param_truth: list[str], csv_path: Path | None, keep: bool, max_points: int,
-                 baseline: bool = False, parquet_path: Path | None = None, smooth: bool = False) -> None:
+                 baseline: bool = False, parquet_path: Path | None = None, smooth: bool = False,
+                 at_truth: bool = False) -> None:
         self.sensors = sensors
         self.params = params
+        #: the estimates' state columns; with ``at_truth`` the sideslip at the truth's point too
+        self.state_keys = STATE_KEYS + ((AT_TRUTH,) if at_truth else ())
+        compared = {'sideslip': AT_TRUTH, 'linear_sideslip': f'linear_{AT_TRUTH}'} if at_truth else TRUTH_ESTIMATE
         cols = ['t', 'stamp_ns', 'segment', 'steer', 'w']
         cols += [f'y_{s}' for s in sensors]
-        cols += list(STATE_KEYS) + [f'{k}_std' for k in STATE_KEYS]
+        cols += list(self.state_keys) + [f'{k}_std' for k in self.state_keys]
         cols += list(params) + [f'{p}_std' for p in params]
         cols += [f'fz_{w}' for w in WHEELS] + [f'fz_{w}_std' for w in WHEELS]
         cols += [f'innov_{s}' for s in sensors] + [f'innov_{s}_std' for s in sensors]
         cols += [f'accepted_{s}' for s in sensors] + ['nis', 'dof', 'reset', 'verdict']
-        self.baseline = [f'linear_{k}' for k in BASELINE_KEYS] if baseline else []
+        self.baseline_keys = (BASELINE_KEYS + ((AT_TRUTH,) if at_truth else ())) if baseline else ()
+        self.baseline = [f'linear_{k}' for k in self.baseline_keys]
         cols += self.baseline
-        smoothed = [f'{k}{SMOOTH}' for k in (*STATE_KEYS, *params)] if smooth else []
+        smoothed = [f'{k}{SMOOTH}' for k in (*self.state_keys, *params)] if smooth else []
         self.smooth = smoothed + [f'{k}_std' for k in smoothed]
         cols += self.smooth
         self.n_base = len(cols)
@@ -159,11 +167,13 @@ class _Table:
         index = {c: i for i, c in enumerate(cols)}
         pairs = [k for k in STATE_KEYS if k in truth_names] + [f'fz_{w}' for w in WHEELS if f'fz_{w}' in truth_names]
         pairs += list(param_truth)
+        #: truth channel -> the estimate column it is compared with, where their names differ
+        self.compared = compared
         if self.baseline:
             pairs += [f'linear_{k}' for k in BASELINE_KEYS if k in truth_names]
-        self.pairs = [(c, index[TRUTH_ESTIMATE.get(c, c)], index[f'true_{c.removeprefix("linear_")}']) for c in pairs]
+        self.pairs = [(c, index[compared.get(c, c)], index[f'true_{c.removeprefix("linear_")}']) for c in pairs]
         smoothed_truth = ([k for k in STATE_KEYS if k in truth_names] + list(param_truth)) if smooth else []
-        self.pairs += [(f'{c}{SMOOTH}', index[f'{TRUTH_ESTIMATE.get(c, c)}{SMOOTH}'], index[f'true_{c}'])
+        self.pairs += [(f'{c}{SMOOTH}', index[f'{compared.get(c, c)}{SMOOTH}'], index[f'true_{c}'])
                        for c in smoothed_truth]
         pairs += [f'{c}{SMOOTH}' for c in smoothed_truth]
         self.sq = dict.fromkeys(pairs, 0.0)
@@ -229,7 +239,7 @@ class _Table:
         c = 5
         arr[:, c:c + m] = Y
         c += m
-        for block in ([blk.states[k] for k in STATE_KEYS], [blk.state_std[k] for k in STATE_KEYS],
+        for block in ([blk.states[k] for k in self.state_keys], [blk.state_std[k] for k in self.state_keys],
                       [blk.parameters[p] for p in self.params], [blk.parameter_std[p] for p in self.params]):
             for col in block:
                 arr[:, c] = col
@@ -249,7 +259,7 @@ class _Table:
                 reset[k] = 1
         arr[:, c + 2] = reset
         arr[:, c + 3] = blk.consistency          # the monitor's verdict: consistency.VERDICTS' index
-        for j, k in enumerate(BASELINE_KEYS if self.baseline else ()):
+        for j, k in enumerate(self.baseline_keys):
             arr[:, c + 4 + j] = base[k]
         smoothed = smooth.columns() if self.smooth else {}
         for j, k in enumerate(self.smooth, start=c + 4 + len(self.baseline)):
@@ -371,8 +381,11 @@ class _Table:
                 for j, (s, n) in enumerate(zip(self.sensors, self.innov_n)) if n}
 
     def rms(self) -> dict[str, Any]:
+        """Per truth channel (``linear_`` the baseline's, ``_smooth`` the smoother's): the RMS error,
+        its samples and the estimate column it compares with."""
         gone = {c[len('true_'):] for c in self.dropped}
-        return {c: {'rms': float(np.sqrt(self.sq[c] / self.n[c])), 'samples': int(self.n[c])}
+        compared = {name: self.columns[i] for name, i, _ in self.pairs}
+        return {c: {'rms': float(np.sqrt(self.sq[c] / self.n[c])), 'samples': int(self.n[c]), 'estimate': compared[c]}
                 for c in self.sq if self.n[c] and c not in gone}
 
 
@@ -486,15 +499,20 @@ def _baseline(config: EstimatorConfig, noise: NoiseMatrices) -> SpeedScheduledFi
 
 
 def _baseline_block(filt: SpeedScheduledFilter, config: EstimatorConfig, Y: np.ndarray, steer: np.ndarray,
-                    w: np.ndarray) -> dict[str, np.ndarray]:
-    """``filt`` over a block: v, p, r, roll and the sideslip at the reference point and at the
-    CoG (with the configured h, and the wheel speed as the forward speed)."""
+                    w: np.ndarray, truth_point: BodyPoint | None = None) -> dict[str, np.ndarray]:
+    """``filt`` over a block: v, p, r, roll and the sideslip at the reference point, at the CoG
+    and at ``truth_point`` if given (with the configured geometry, and the wheel speed as the
+    forward speed)."""
     z = np.array([filt.step(Y[k], float(steer[k]), float(w[k]))[0] for k in range(len(w))]).reshape(-1, 4)
     r, v, p, roll = z.T
-    ureg = np.hypot(np.asarray(w, dtype=float), config.model.u_min)
-    h = float(config.eta[PARAM_NAMES.index('h')])
-    return {'v': v, 'p': p, 'r': r, 'roll': roll, 'sideslip': np.arctan2(v, ureg),
-            'sideslip_cog': np.arctan2(v - h * p, ureg)}
+    u = np.asarray(w, dtype=float)
+    e = {n: np.full(len(u), float(config.eta[PARAM_NAMES.index(n)])) for n in ('b', 'c', 'h', 'hf', 'hr')}
+    out = {'v': v, 'p': p, 'r': r, 'roll': roll, 'sideslip': np.arctan2(v, np.hypot(u, config.model.u_min)),
+           'sideslip_cog': np.arctan2(v - e['h'] * p, np.hypot(u, config.model.u_min))}
+    if truth_point is not None:
+        x, y, zp = truth_point.from_O(e['b'], e['c'], e['h'], e['hf'], e['hr'])
+        out[AT_TRUTH] = np.arctan2(v + x * r - zp * p, np.hypot(u - y * r, config.model.u_min))
+    return out
 
 
 def _csv_lines(arr: np.ndarray, is_int: np.ndarray, fmt: str, stamps: np.ndarray) -> bytes:
@@ -679,6 +697,8 @@ class _Replay:
                                  expected={t: info[t].count for t in plan.by_topic}, interpolate=bm.interpolate)
         adapted = list(config.adapted_names)
         self.truth_names = [k for k in mp.TRUTH_QUANTITIES if f'truth.{k}' in self.chan_topic]
+        #: where the truth's sideslip was measured, if not at O
+        self.truth_point = bm.truth_positions.get('sideslip') if 'sideslip' in self.truth_names else None
         self.param_truth = [p for p in adapted if f'param.{p}' in self.chan_topic]
         self.truth_chans = [f'truth.{n}' for n in self.truth_names] + [f'param.{p}' for p in self.param_truth]
         self.sensor_chans = [f'sensor.{s}' for s in config.sensors.names]
@@ -687,7 +707,7 @@ class _Replay:
         self.table = _Table(config.sensors.names, tuple(adapted), self.truth_names, self.param_truth,
                             stage / 'estimates.csv' if opt.csv else None, opt.keep_table, MAX_POINTS,
                             opt.baseline is not None, stage / PARQUET_NAME if opt.parquet else None,
-                            opt.smooth is not None)
+                            opt.smooth is not None, self.truth_point is not None)
         self.smoother = None if opt.smooth is None else SmoothStage(opt.smooth, config.filter.T)
         types = {t: itf.MESSAGE_TYPES[t] for t in OUTPUT_TOPICS} | (itf.SMOOTHED_TYPES if self.smoother else {})
         self.outbag = OutputBag(stage / 'estimates', types, store,
@@ -776,7 +796,8 @@ class _Replay:
         config, timing, block_steps = self.config, self.timing, self.opt.block_steps
         for sb in blocks:
             if sb.segment != self.segment:
-                self.segment, self.est = sb.segment, Estimator(config, self.noise)
+                points = {AT_TRUTH: self.truth_point} if self.truth_point else None
+                self.segment, self.est = sb.segment, Estimator(config, self.noise, points)
                 self.estimators.append(self.est)
                 self.base = _baseline(config, self.est.noise) if self.opt.baseline else None
             v = sb.values
@@ -790,7 +811,7 @@ class _Replay:
                 self.writer.write(blk, stamps)
                 t0 = time.perf_counter()
                 truth = np.column_stack([v[c][a:b] for c in self.truth_chans]) if self.truth_chans else None
-                base = None if self.base is None else _baseline_block(self.base, config, Y, steer, w)
+                base = None if self.base is None else _baseline_block(self.base, config, Y, steer, w, self.truth_point)
                 for k, why in blk.events:
                     if why:
                         self.events.append({'segment': sb.segment, 'stamp_ns': int(stamps[k]), 'event': str(why)})
@@ -936,6 +957,7 @@ def _summary(bag_path, config, bm, plan: ChannelPlan, read, tl: StreamTimeline, 
                   'last_stamp_ns': with_steps[-1].last if steps else None, 'duration_s': round(duration, 6)},
         'filter_events': events,
         'rms_vs_truth': errors,
+        'truth_positions': {k: asdict(p) for k, p in bm.truth_positions.items()},
         'warnings': list(dict.fromkeys(warnings)),
     }
 

@@ -53,7 +53,11 @@ VENDOR_MSGS = {
                                          'float64 rear_left\nfloat64 rear_right\n'),
     'vendor_msgs/msg/ReferenceState': ('std_msgs/Header header\nfloat64 u\nfloat64 v\nfloat64 p\nfloat64 r\n'
                                        'float64 roll\nfloat64 sideslip\nfloat64 sideslip_cog\n'),
+    # an optical sensor's report: its point's velocity over the ground (m/s) and its angle (deg)
+    'vendor_msgs/msg/OpticalReport': ('std_msgs/Header header\nfloat64 velocity_longitudinal\n'
+                                      'float64 velocity_lateral\nfloat64 angle\n'),
 }
+OPTICAL_TOPIC = '/optical/report'
 TRUTH_FIELDS = ('u', 'v', 'p', 'r', 'roll', 'sideslip', 'sideslip_cog')
 
 
@@ -184,10 +188,11 @@ def imu_point(vehicle: Vehicle, params) -> tuple[float, float, float]:
 
 
 def write_log(sim, vehicle: Vehicle, path: str | Path, seed: int = 0, truth: bool = True,
-              steer_latency: float = 0.0) -> Path:
+              steer_latency: float = 0.0, optical: tuple[float, float, float] | None = None) -> Path:
     """``sim`` (sampled at ``LOG_T``) as a rosbag2/MCAP log of a car (see the module docstring);
     ``steer_latency`` (s): the steering report stamped that long after it was measured (a CAN
-    message stamped on receipt)."""
+    message stamped on receipt); ``optical``: with the reference, an optical sensor at the body
+    point (x, y, z) from the reference point O (``OPTICAL_TOPIC``, noise-free)."""
     import vehicle_source_sim as vss
     from rosbags.rosbag2 import StoragePlugin, Writer
 
@@ -221,6 +226,9 @@ def write_log(sim, vehicle: Vehicle, path: str | Path, seed: int = 0, truth: boo
             ('/vehicle/wheel_speed_report', 'vendor_msgs/msg/WheelSpeedReport'), ('/vehicle/odom', 'nav_msgs/msg/Odometry'))}
         if truth:
             conns['/reference/state'] = w.add_connection('/reference/state', 'vendor_msgs/msg/ReferenceState', typestore=store)
+        if truth and optical is not None:
+            conns[OPTICAL_TOPIC] = w.add_connection(OPTICAL_TOPIC, 'vendor_msgs/msg/OpticalReport', typestore=store)
+            seen = _optical(tr, *optical)
         for k in range(n):
             st = int(round(k * sim.T * 1e9))
             h = Header(Time(st // 1_000_000_000, st % 1_000_000_000), 'base_link')
@@ -249,7 +257,18 @@ def write_log(sim, vehicle: Vehicle, path: str | Path, seed: int = 0, truth: boo
                     'nav_msgs/msg/Odometry')
             if truth:
                 put('/reference/state', Ref(h, *(float(tr[f][k]) for f in TRUTH_FIELDS)), 'vendor_msgs/msg/ReferenceState')
+            if OPTICAL_TOPIC in conns:
+                put(OPTICAL_TOPIC, T['vendor_msgs/msg/OpticalReport'](h, *(float(c[k]) for c in seen)),
+                    'vendor_msgs/msg/OpticalReport')
     return path
+
+
+def _optical(tr: dict[str, np.ndarray], x: float, y: float, z: float) -> tuple[np.ndarray, ...]:
+    """What an optical sensor at (x, y, z) from O on the body reads: its point's velocity over the
+    ground in body axes, O's plus omega x (x, y, z) (with the pitch rate), and its angle in degrees."""
+    u = tr['u'] + tr['q'] * z - tr['r'] * y
+    v = tr['v'] + tr['r'] * x - tr['p'] * z
+    return u, v, np.degrees(np.arctan2(v, u))
 
 
 # -- what the user writes --------------------------------------------------------------------------
@@ -409,6 +428,43 @@ def own_log_design(vehicle: Vehicle, name: str, sensors: str, work: Path) -> dic
     c = res.summary['consistency']
     return {'mean_nis': c['mean_nis'], 'dof': c['mean_dof'], 'band_95': tuple(c['band_95']),
             'inside': bool(c['inside_band']), 'sideslip': res.summary['rms_vs_truth']['sideslip']['rms']}
+
+
+#: an optical sensor on the front bumper, to the right (``optical_reference``): a mapping's
+#: ``truth.sideslip.position``
+OPTICAL_POINT = {'axle': 'front', 'x': 1.0, 'y': -0.5, 'z': 0.1}
+
+
+def optical_reference(vehicle: Vehicle, sensors: str, noise: Path, work: Path, name: str = 'step_steer'
+                      ) -> dict[str, dict[str, float]]:
+    """The scenario's log with an optical sensor at ``OPTICAL_POINT`` beside the reference,
+    replayed three times: its sideslip compared at its point (``position`` in the mapping), the
+    same read as if it were at O (no position), and the reference's own at O. Per replay the
+    EKF's and the linear KF's sideslip RMS and the estimate column compared."""
+    from ..bags.replay import replay
+    from ..model import BodyPoint
+    d = work / vehicle.name
+    eq = config_dict(vehicle, sensors)['vehicle']
+    log = d / f'{name}_optical'
+    if not log.exists():
+        at = BodyPoint(**OPTICAL_POINT).from_O(*(np.array([eq[k]]) for k in ('b', 'c', 'h', 'hf', 'hr')))
+        write_log(simulate(vehicle, name), vehicle, log, seed=3 + SCENARIOS.index(name),
+                  optical=tuple(float(a[0]) for a in at))
+    optical = {'topic': OPTICAL_TOPIC, 'field': 'angle', 'scale': DEG}
+    truth = {'at_point': {**optical, 'position': OPTICAL_POINT}, 'as_if_at_o': optical, 'reference': None}
+    cfg = config_dict(vehicle, sensors)
+    cfg['noise'] = {'file': str(noise)}
+    out = {}
+    for tag, entry in truth.items():
+        mapping = mapping_dict(vehicle, sensors, True)
+        if entry is not None:
+            mapping['truth']['sideslip'] = entry
+        res = replay(log, cfg, d / f'out_{name}_{sensors}_optical_{tag}', csv=False, plots=False, overwrite=True,
+                     mapping=_write(d / f'mapping_{sensors}_optical_{tag}.yaml', mapping), baseline='linear')
+        rms = res.summary['rms_vs_truth']
+        out[tag] = {'ekf': rms['sideslip']['rms'], 'linear': rms['linear_sideslip']['rms'],
+                    'estimate': rms['sideslip']['estimate']}
+    return out
 
 
 def _reference(log: Path) -> np.ndarray:

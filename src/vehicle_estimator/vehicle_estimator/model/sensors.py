@@ -72,6 +72,45 @@ class Sensor:
         return float(DEFAULT_LIMITS[self.kind] if self.limit is None else self.limit)
 
 
+@dataclass(frozen=True)
+class BodyPoint:
+    """A point of the body placed as a sensor is (the module's docstring): ``x`` ahead of
+    ``axle`` (``cog``: of the reference point O below the CoG), ``y`` to the left, ``z`` above the
+    roll axis there. Where an optical sideslip sensor sits (``sideslip_point``, a mapping's
+    ``truth.sideslip.position``)."""
+
+    axle: Literal['front', 'rear', 'cog'] = 'cog'
+    x: float = 0.0
+    y: float = 0.0
+    z: float = 0.0
+
+    def __post_init__(self) -> None:
+        if self.axle not in AXLES:
+            raise SensorConfigError(f'unknown axle {self.axle!r}; valid choices: {", ".join(AXLES)}')
+        for key in ('x', 'y', 'z'):
+            value = getattr(self, key)
+            if isinstance(value, bool) or not isinstance(value, (int, float)) or not np.isfinite(value):
+                raise SensorConfigError(f'position {key} must be a finite number, got {value!r}')
+
+    @classmethod
+    def from_mapping(cls, entry: Mapping) -> BodyPoint:
+        """From ``{axle, x, y, z}`` (each optional)."""
+        unknown = sorted(set(entry) - {'axle', 'x', 'y', 'z'})
+        if unknown:
+            raise SensorConfigError(f'unknown key(s) {", ".join(map(str, unknown))}; valid: axle, x, y, z')
+        return cls(**{str(k): v for k, v in entry.items()})
+
+    def from_O(self, b: np.ndarray, c: np.ndarray, h: np.ndarray, hf: np.ndarray, hr: np.ndarray
+               ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """(x ahead of O, y, z above O) for the parameters b, c, h, hf, hr (arrays: one per
+        state), as the sensor model (10) places a sensor."""
+        if self.axle == 'front':
+            return self.x + b, np.full_like(b, self.y), self.z + h - hf
+        if self.axle == 'rear':
+            return self.x - c, np.full_like(b, self.y), self.z + h - hr
+        return np.full_like(b, self.x), np.full_like(b, self.y), np.full_like(b, self.z)
+
+
 #: The paper's sensors: two accelerometer pairs, front pair 0.3 m and rear pair 0.5 m above the
 #: roll axis over the axles, and the roll- and yaw-rate gyros of Secs. 4.4 and 4.6.
 PAPER_SENSORS: dict[str, Sensor] = {

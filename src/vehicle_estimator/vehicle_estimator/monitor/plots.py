@@ -36,7 +36,7 @@ PARAM_UNITS = {
     'Br': 'N m s/rad', 'C_alpha': 'N/rad', 'K_x': 'N', 'mu': '-', 'B': '-', 'C': '-', 'D': '-', 'E': '-'}
 STATE_TITLES = {'u': 'u, longitudinal velocity [m/s]', 'v': 'v, lateral velocity [m/s]',
                 'p': 'p, roll rate [rad/s]', 'r': 'r, yaw rate [rad/s]', 'roll': 'roll angle [rad]',
-                'sideslip': 'sideslip at the CoG [rad]'}
+                'sideslip': 'sideslip at the configured sideslip_point [rad]'}
 INPUT_TITLES = {'steer': 'steer, road-wheel angle [deg]', 'lateral_accel': 'lateral acceleration a_y, front [m/s^2]'}
 ESTIMATE = '#1f77b4'
 TRUTH = '#d62728'
