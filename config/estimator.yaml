@@ -97,8 +97,11 @@ input_timeout: 0.5          # s, steer / wheel speed older than this holds the e
 # Where the estimate's sideslip is taken: reference (the point O on the roll axis below the CoG,
 # atan2(v, u): ISO 8855's vehicle sideslip, what most simulators give), cog (the CoG, whose
 # lateral velocity has the roll term v - h p) or a point of the body placed as a sensor is, e.g.
-# an optical sensor's: {axle: front, x: 0.9, y: -0.5, z: 0.1} (m; its velocity is
-# (u - y r, v + x r - z p) from O). Outputs always carry sideslip_ref and sideslip_cog as well.
+# an optical sensor's: {axle: front, x: 0.9, y: -0.5, z: 0.1} (m: x ahead of that axle, y to the
+# left, z above the roll axis there; axle: cog, the default, measures x from the CoG and z from
+# O, so {axle: cog, z: h} is the CoG). With x_O, z_O its place from O (x_O = b + x at the front),
+# its velocity is (u - y r, v + x_O r - z_O p). Outputs always carry sideslip_ref and
+# sideslip_cog as well.
 sideslip_point: reference
 # What cannot be true is caught before the filter sees it (null switches a check off): a steer
 # beyond full lock (rad, road wheel), a wheel speed beyond `speed` (m/s) or changing faster than

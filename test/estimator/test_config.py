@@ -157,6 +157,7 @@ def test_sideslip_at_a_body_point_moves_with_the_body():
     ({'axle': 'middle'}, "sideslip_point: unknown axle 'middle'; valid choices: front, rear, cog"),
     ({'x': 1.0, 'height': 0.3}, 'sideslip_point: unknown key.s. height; valid: axle, x, y, z'),
     ({'x': '1 m'}, 'sideslip_point: position x must be a finite number'),
+    ({}, 'sideslip_point: empty: give the point as axle, x, y, z'),
 ])
 def test_sideslip_point_as_a_body_point_is_validated(point, message):
     raw = base()

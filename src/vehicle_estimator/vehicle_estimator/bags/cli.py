@@ -141,7 +141,7 @@ def cmd_replay(args: argparse.Namespace) -> int:
           f'({st["skipped_no_input"]} skipped without inputs); real-time factor {s["timing"]["real_time_factor"]}')
     for k, v in s['rms_vs_truth'].items():
         against = f' (against {v["estimate"]})' if v.get('estimate', k) != k else ''
-        print(f'  RMS error {k:>16s}: {v["rms"]:.4g} {_unit(k)}{against}')
+        print(f'  RMS error {k:>24s}: {v["rms"]:.4g} {_unit(k)}{against}')
     for k, v in s.get('parameters', {}).items():
         print(f'  {k:>26s}: {v["final"]:.6g} +- {v["std"]:.2g} (final, 1 sigma)')
     for w in s['warnings']:

@@ -98,6 +98,9 @@ class BodyPoint:
         unknown = sorted(set(entry) - {'axle', 'x', 'y', 'z'})
         if unknown:
             raise SensorConfigError(f'unknown key(s) {", ".join(map(str, unknown))}; valid: axle, x, y, z')
+        if not entry:
+            raise SensorConfigError('empty: give the point as axle, x, y, z (the reference point O is axle: cog, '
+                                    'x: 0, z: 0)')
         return cls(**{str(k): v for k, v in entry.items()})
 
     def from_O(self, b: np.ndarray, c: np.ndarray, h: np.ndarray, hf: np.ndarray, hr: np.ndarray
