@@ -117,6 +117,39 @@ def test_an_optical_sensor_is_compared_at_its_point(race_imu, work):
     assert as_o['ekf'] > 3.0 * at['ekf'], res
 
 
+def test_standstill_is_left_out_of_the_sideslip_s_error(race_imu, work):
+    """A log that starts and ends at standstill (a pit exit and entry): there atan2(v, u) of the
+    reference is its noise, up to 180 deg, so the replay compares sideslips only while the car
+    moves at ``SIDESLIP_MIN_SPEED`` or more, and says how many samples it left out."""
+    import vehicle_source_sim as vss
+    from vehicle_source_sim.scenarios import cruise_torque
+    from vehicle_estimator.bags.replay import SIDESLIP_MIN_SPEED, replay
+
+    def pit(rng, t, p):
+        go = np.clip(t - 1.0, 0.0, 1.0) * (t < 8.0)
+        return {'steer': 0.02 * np.sin(1.5 * t) * go, 'drive_torque': 5.0 * cruise_torque(p, 15.0) * go,
+                'brake_torque': 1.0 * p.m * np.clip(t - 8.0, 0.0, 1.0)}
+
+    vehicle, noise = race_imu
+    sim = vss.simulate(vss.Scenario('pit', 14.0, 0.0, pit), seed=5, params=vehicle.source(), T=acc.LOG_T,
+                       noise=vss.NoiseConfig.zero())
+    assert sim.truth['u'].max() > 8.0 and abs(sim.truth['u'][-1]) < 0.01
+    d = work / vehicle.name
+    acc.write_log(sim, vehicle, d / 'pit', seed=7)
+    cfg = acc.config_dict(vehicle, 'imu')
+    cfg['noise'] = {'file': str(noise['truth'])}
+    res = replay(d / 'pit', cfg, d / 'out_pit', mapping=d / 'mapping_imu_truth.yaml', csv=False, plots=False,
+                 overwrite=True, keep_table=True)
+    got = res.summary['rms_vs_truth']['sideslip']
+    tab = res.table
+    moving = np.abs(tab['true_u']) >= SIDESLIP_MIN_SPEED
+    assert got['left_out_below_min_speed'] == int((~moving).sum()) > 100, got
+    assert got['samples'] == int(moving.sum())
+    assert np.degrees(got['rms']) <= 0.3, got
+    every = np.sqrt(np.mean((tab['sideslip_ref'] - tab['true_sideslip']) ** 2))
+    assert every > 10.0 * got['rms'], (every, got)
+
+
 def test_braking_in_a_turn_brakes_and_never_reverses_a_wheel():
     """The suite's braking log on every source vehicle uses the brakes (a negative drive torque
     once ran the SUV's inner front wheel backwards at -1400 rad/s): about 0.5 g off the throttle,

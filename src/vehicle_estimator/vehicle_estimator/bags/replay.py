@@ -75,6 +75,9 @@ TRUTH_ESTIMATE = {'sideslip': 'sideslip_ref'}
 #: the estimate's sideslip at the point where the truth's was measured (a mapping's
 #: ``truth.sideslip.position``: an optical sensor's), the column it is then compared with
 AT_TRUTH = 'sideslip_at_truth'
+#: m/s: a sideslip is compared with the truth's only where the vehicle moves at least this fast
+#: (the truth's u, else the estimate's); at standstill atan2(v, u) is a reference's noise, up to 180 deg
+SIDESLIP_MIN_SPEED = 1.0
 #: the columns of the linear baseline (``replay(baseline='linear')``), ``linear_<name>``; its
 #: ``sideslip`` is at the reference point, as the truth's
 BASELINE_KEYS = ('v', 'p', 'r', 'roll', 'sideslip', 'sideslip_cog')
@@ -178,6 +181,9 @@ class _Table:
         pairs += [f'{c}{SMOOTH}' for c in smoothed_truth]
         self.sq = dict.fromkeys(pairs, 0.0)
         self.n = dict.fromkeys(pairs, 0)
+        # a sideslip is compared only where the vehicle moves (the truth's u, else the estimate's)
+        self.slow = dict.fromkeys((c for c in pairs if 'sideslip' in c), 0)
+        self.speed_cols = (index['true_u'] if 'u' in truth_names else index['u'], index['u'])
         self.nis_sum, self.dof_sum, self.nis_steps = 0.0, 0, 0     # over the steps with a correction
         self.finite = np.zeros(len(sensors), np.int64)               # steps with a finite reading, per sensor
         # per sensor over the steps that used it: the innovations and their ratio to the predicted 1 sigma
@@ -283,9 +289,14 @@ class _Table:
         self.innov_sum += np.where(used, innov, 0.0).sum(axis=0)
         self.z_sum += np.where(used, innov / np.where(used, std, 1.0), 0.0).sum(axis=0)
         self.innov_n += used.sum(axis=0)
+        truth_u, est_u = (arr[:, i] for i in self.speed_cols)
+        moving = np.abs(np.where(np.isfinite(truth_u), truth_u, est_u)) >= SIDESLIP_MIN_SPEED
         for name, i, j in self.pairs:
             d = arr[:, i] - arr[:, j]
             ok = np.isfinite(d)
+            if name in self.slow:
+                self.slow[name] += int((ok & ~moving).sum())
+                ok &= moving
             self.sq[name] += float(np.sum(d[ok] ** 2))
             self.n[name] += int(ok.sum())
 
@@ -385,8 +396,11 @@ class _Table:
         its samples and the estimate column it compares with."""
         gone = {c[len('true_'):] for c in self.dropped}
         compared = {name: self.columns[i] for name, i, _ in self.pairs}
-        return {c: {'rms': float(np.sqrt(self.sq[c] / self.n[c])), 'samples': int(self.n[c]), 'estimate': compared[c]}
-                for c in self.sq if self.n[c] and c not in gone}
+        out = {c: {'rms': float(np.sqrt(self.sq[c] / self.n[c])), 'samples': int(self.n[c]), 'estimate': compared[c]}
+               for c in self.sq if self.n[c] and c not in gone}
+        for c in out.keys() & self.slow.keys():
+            out[c]['left_out_below_min_speed'] = self.slow[c]
+        return out
 
 
 #: the share of the steps the filter may be suspect, and the share of a channel's readings that
