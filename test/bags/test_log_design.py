@@ -146,3 +146,57 @@ def test_the_stand_in_reads_w_as_the_mapping_does(car_log, tmp_path):
     assert vehicle.Q[0, 0] > 2.0 * wheels.Q[0, 0]                   # 2.8x: u's model error
     res = identify.run([bag], config=cfg, mapping=from_dict(speed))
     assert res.noise.meta['w'] == 'vehicle_speed' and 'input w: its speed u' in res.report
+
+
+def _design_noise(n=2):
+    from vehicle_estimator.filters import NoiseMatrices
+    names = ('u', 'v', 'p', 'r', 'roll')
+    floors = np.eye(n) * 0.01
+    return NoiseMatrices(names, tuple(f's{i}' for i in range(n)), np.eye(5) * 1e-2, floors * 2.0, np.zeros((5, n)),
+                         0.02, 'log-only', {'noise_floor_variance': floors.tolist()})
+
+
+def _mean_and_clipped(bulk, outliers, share):
+    """A stand-in for the trial replays: the NIS over its dof of most steps is bulk(c) (the
+    design's model part times c), a share of them at outliers(c) that no model error covers;
+    clipping counts those at most 3x."""
+    def nis_of(nm):
+        c = nm.meta.get('model_scale', 1.0)
+        mean = (1 - share) * bulk(c) + share * outliers(c)
+        clipped = (1 - share) * min(bulk(c), 3.0) + share * min(outliers(c), 3.0)
+        return 2.0 * mean, 2.0, abs(mean - 1.0) < 0.05, clipped
+    return nis_of
+
+
+def test_the_scale_follows_the_mean_nis_where_it_speaks_for_every_step():
+    out = log_design.calibrate(_design_noise(), _mean_and_clipped(lambda c: 4.0 / c, lambda c: 4.0 / c, 0.0))
+    assert out.scale == pytest.approx(4.0, rel=0.01) and not out.warnings
+
+
+def test_a_few_steps_the_model_does_not_describe_do_not_set_the_scale():
+    """Wheelspin (the race car leaving the pits, docs/accuracy.md): a tenth of the steps at a NIS
+    that no model error covers, so that no scale brings the mean NIS to its dof. The scale is not
+    the range's bound (100x, which left the rest of that log with 100x the model error it shows)
+    but the one at which the clipped NIS fits: the bulk's own."""
+    out = log_design.calibrate(_design_noise(), _mean_and_clipped(lambda c: 2.0 / c, lambda c: 300.0 / c ** 0.5, 0.1))
+    assert out.scale == pytest.approx(2.0 * 0.9 / (1.0 - 0.3), rel=0.02), out.trials
+    assert len(out.warnings) == 1 and 'clipped at its 99% quantile' in out.warnings[0], out.warnings
+
+
+@pytest.mark.parametrize('outliers, scale, warning', [(lambda c: 30.0 / c, 4.8, None),
+                                                      (lambda c: 60.0 / c, 7.8, 'had to be scaled by 7.8')])
+def test_a_hard_stretch_that_a_scale_covers_keeps_the_mean_s_scale(outliers, scale, warning):
+    """Braking in a turn with wheels locking (the source vehicles): its seconds show far more model
+    error than the rest, and the scale that matches the mean NIS covers them; the sideslip error
+    is lower with it than with the clipped NIS's (docs/accuracy.md), so the mean sets it."""
+    out = log_design.calibrate(_design_noise(), _mean_and_clipped(lambda c: 2.0 / c, outliers, 0.1))
+    assert out.scale == pytest.approx(scale, rel=0.01)
+    assert (out.warnings == []) if warning is None else (warning in out.warnings[0]), out.warnings
+
+
+def test_at_the_bound_inside_its_band_the_bound_stays():
+    """No scale in the range brings the mean NIS to its dof, but the bound leaves it inside its
+    95 % band (the SUV braking in a turn without the roll gyro): that is consistent, and stays."""
+    out = log_design.calibrate(_design_noise(), _mean_and_clipped(lambda c: 2.0 / c, lambda c: 10.2, 0.1))
+    assert out.scale == pytest.approx(100.0) and 'cannot be brought' in out.warnings[0], out.warnings
+    assert 'clipped' not in out.warnings[0]

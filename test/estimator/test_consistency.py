@@ -214,3 +214,22 @@ def test_recovery_starts_in_the_steady_turn():
     u, v, r = chi[0], chi[1], chi[3]
     assert r > 0.4 and v > 0.5, (r, v)
     assert est._steady_lateral_velocity(chi, u, r) == pytest.approx(v, rel=0.03)
+
+
+def test_the_clipped_nis_of_a_consistent_filter_is_its_expectation():
+    """consistency.clipped_nis: for chi-square NIS of mixed dof (steps missing a sensor) the clipped
+    sum over its expectation is 1 (200 000 steps: its standard error is about 0.002); a tenth of
+    the steps at 100x their dof move the mean NIS 10x, the clipped ratio to about 1.2 (those
+    steps count at the 99 % quantile, about 3x their dof)."""
+    from vehicle_estimator.filters.consistency import clipped_nis
+    rng = np.random.default_rng(3)
+    dof = rng.choice([3, 4], size=200_000, p=[0.2, 0.8])
+    nis = rng.chisquare(dof)
+    got, expect = clipped_nis(nis, dof)
+    assert got / expect == pytest.approx(1.0, abs=0.01)
+    bad = nis.copy()
+    bad[::10] = 100.0 * dof[::10]
+    got_bad, _ = clipped_nis(bad, dof)
+    assert bad.sum() / dof.sum() > 10.0
+    assert 1.0 < got_bad / expect < 1.3
+    assert clipped_nis(nis, np.zeros_like(dof)) == (0.0, 0.0)

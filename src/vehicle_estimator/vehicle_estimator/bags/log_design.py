@@ -26,7 +26,10 @@ reference run of his car.
   minute where none is set; none for one configured at 0, a sensor's offset).
 * **A consistency check, and one scale**: a trial replay of the logs gives the mean NIS; where
   it is outside its 95 % band, the model part (Q, S, R_model) is scaled by c, found by
-  bisection on log c within ``SCALE_RANGE``, so that the mean NIS equals its degrees of freedom.
+  bisection on log c within ``SCALE_RANGE``, so that the mean NIS equals its degrees of freedom;
+  where no scale in the range does that, a few steps the model does not describe set the mean
+  (a wheel spinning: the race car leaving the pits, docs/accuracy.md), and c is the scale at
+  which the NIS clipped at its 99 % quantile per step does (``calibrate``).
 """
 from __future__ import annotations
 
@@ -40,6 +43,7 @@ import numpy as np
 
 from ..config import EstimatorConfig
 from ..filters import NoiseMatrices
+from ..filters.consistency import CLIP_PROBABILITY
 from ..filters.noise import random_walk
 from ..identification import ReferenceRun, ekf_residuals
 from ..identification.noise_floor import noise_floor
@@ -62,7 +66,8 @@ class LogDesign:
     noise: NoiseMatrices
     floors: dict[str, float]                 # 1-sigma noise floor per sensor
     scale: float                             # c, the factor of the reference's model error
-    trials: list[tuple[float, float, float]] = field(default_factory=list)   # (c, mean NIS, mean dof)
+    #: (c, mean NIS, mean dof, clipped NIS ratio) of each trial replay
+    trials: list[tuple[float, float, float, float]] = field(default_factory=list)
     warnings: list[str] = field(default_factory=list)
     floor_scale: float = 1.0                 # k, the factor of the noise floors' variance
 
@@ -75,7 +80,7 @@ class LogDesign:
                  f'mapping reads the logs\' w',
                  '  noise floor (1 sigma) per sensor:']
         lines += [f'    {s:>12s}  {v:.4g}' for s, v in self.floors.items()]
-        n, d = self.trials[0][1:]
+        n, d = self.trials[0][1:3]
         scaled_by = (self.scale, self.floor_scale) != (1.0, 1.0)
         lines.append(f'  trial replay: mean NIS {n:.3f} for {d:.2f} degrees of freedom'
                      + (f'; outside its 95 % band, so the noise floors were scaled by k = {self.floor_scale:.3g} and the '
@@ -188,29 +193,42 @@ def _bisect(f: Callable[[float], float], lo: float, hi: float) -> float | None:
     return 0.5 * (lo + hi)
 
 
-def calibrate(nm: NoiseMatrices, nis_of: Callable[[NoiseMatrices], tuple[float, float, bool]]) -> LogDesign:
-    """``nm`` as it is where ``nis_of`` (mean NIS, mean dof, inside the 95 % band) finds it
-    consistent with the logs. Else the noise floors are scaled first, within ``FLOOR_RANGE``
-    (what their estimate and the white-noise reading leave open), then the model part within
-    ``SCALE_RANGE``, to the scale at which the mean NIS equals its degrees of freedom (the NIS
-    falls as either grows: the filter expects larger innovations)."""
+def calibrate(nm: NoiseMatrices, nis_of: Callable[[NoiseMatrices], tuple[float, float, bool, float]]) -> LogDesign:
+    """``nm`` as it is where ``nis_of`` (mean NIS, mean dof, inside the 95 % band, the clipped NIS
+    ratio) finds it consistent with the logs. Else the noise floors are scaled first, within
+    ``FLOOR_RANGE`` (what their estimate and the white-noise reading leave open), then the model
+    part within ``SCALE_RANGE``, to the scale at which the mean NIS equals its degrees of freedom
+    (the NIS falls as either grows: the filter expects larger innovations). Where no scale
+    brings it there and the range's bound leaves it outside its band (a few steps the model does
+    not describe at all set the mean, and past a point more model error only makes the
+    linearisation worse), the scale is the one at which the clipped NIS ratio is 1
+    (``consistency.clipped_nis``), not the bound."""
     trials = []
 
-    def nis(c: float, k: float) -> float:
-        n, d, _ = nis_of(scaled(nm, c, k))
-        trials.append((c, n, d))
-        return n / d - 1.0
+    def run(c: float, k: float) -> tuple[float, float, bool, float]:
+        out = nis_of(scaled(nm, c, k))
+        trials.append((c, out[0], out[1], out[3]))
+        return out
 
-    n0, d0, inside = nis_of(nm)
-    trials.append((1.0, n0, d0))
+    n0, d0, inside, _ = run(1.0, 1.0)
     if inside:
         return LogDesign(nm, {}, 1.0, trials)
-    logk = _bisect(lambda x: nis(1.0, 10.0 ** x), *(math.log10(v) for v in FLOOR_RANGE))
+    logk = _bisect(lambda x: _mean_ratio(run(1.0, 10.0 ** x)) - 1.0, *(math.log10(v) for v in FLOOR_RANGE))
     if logk is not None:
         return LogDesign(scaled(nm, 1.0, 10.0 ** logk), {}, 1.0, trials, floor_scale=10.0 ** logk)
     k = FLOOR_RANGE[1] if n0 > d0 else FLOOR_RANGE[0]
-    logc = _bisect(lambda x: nis(10.0 ** x, k), *(math.log10(v) for v in SCALE_RANGE))
+    logs = [math.log10(v) for v in SCALE_RANGE]
+    logc = _bisect(lambda x: _mean_ratio(run(10.0 ** x, k)) - 1.0, *logs)
     warnings = []
+    if logc is None and not run(10.0 ** logs[1 if n0 > d0 else 0], k)[2]:      # outside its band at the bound
+        robust = _bisect(lambda x: run(10.0 ** x, k)[3] - 1.0, *logs)
+        if robust is not None:
+            warnings.append(f'the mean NIS ({n0:.2f} for {d0:.2f} degrees of freedom) cannot be brought to its degrees '
+                            f'of freedom by scaling the model error {SCALE_RANGE[0]:g}-{SCALE_RANGE[1]:g}x: a few steps the '
+                            f'model does not describe set it (a wheel spinning or locked, a kerb, a spin); the model '
+                            f'error is scaled to the NIS clipped at its {CLIP_PROBABILITY:.0%} quantile per step instead '
+                            f'(c = {10.0 ** robust:.3g}); the replay\'s suspect steps show where')
+            logc = robust
     if logc is None:
         logc = math.log10(SCALE_RANGE[1] if n0 > d0 else SCALE_RANGE[0])
         warnings.append(f'the mean NIS ({n0:.2f} for {d0:.2f} degrees of freedom) cannot be brought to its degrees of '
@@ -223,6 +241,11 @@ def calibrate(nm: NoiseMatrices, nis_of: Callable[[NoiseMatrices], tuple[float, 
     return LogDesign(scaled(nm, c, k), {}, c, trials, warnings, floor_scale=k)
 
 
+def _mean_ratio(result: tuple[float, float, bool, float]) -> float:
+    """The mean NIS over its degrees of freedom of a ``nis_of`` result."""
+    return result[0] / result[1]
+
+
 def design(bags: Sequence[str], config: EstimatorConfig, mapping, data: Sequence[dict[str, np.ndarray]],
            T: float) -> LogDesign:
     """The log-only matrices for ``bags`` (their sensor samples ``data``) and ``config``."""
@@ -230,8 +253,8 @@ def design(bags: Sequence[str], config: EstimatorConfig, mapping, data: Sequence
     floors = sensor_floors(data, config.sensors.names, T)
     nm = initial_noise(config, floors, T, w_source(mapping))
 
-    def nis_of(candidate: NoiseMatrices) -> tuple[float, float, bool]:
-        nis = dof = steps = 0.0
+    def nis_of(candidate: NoiseMatrices) -> tuple[float, float, bool, float]:
+        nis = dof = steps = clipped = 0.0
         with tempfile.TemporaryDirectory(prefix='vehicle-estimator-identify-') as tmp:
             for i, bag in enumerate(bags):
                 res = replay(bag, config, f'{tmp}/{i}', mapping=mapping, noise=candidate, csv=False, plots=False)
@@ -239,12 +262,13 @@ def design(bags: Sequence[str], config: EstimatorConfig, mapping, data: Sequence
                 if c.get('steps'):
                     nis += c['mean_nis'] * c['steps']
                     dof += c['mean_dof'] * c['steps']
+                    clipped += c['clipped_nis_ratio'] * c['mean_dof'] * c['steps']    # weighted by its dof
                     steps += c['steps']
         if not steps:
             raise IdentifyError('no step of the logs had a sensor to correct with: nothing to check the matrices by')
         from scipy.stats import chi2
         lo, hi = (chi2.ppf(q, dof) / steps for q in (0.025, 0.975))
-        return nis / steps, dof / steps, bool(lo <= nis / steps <= hi)
+        return nis / steps, dof / steps, bool(lo <= nis / steps <= hi), clipped / dof
 
     out = calibrate(nm, nis_of)
     out.floors = floors

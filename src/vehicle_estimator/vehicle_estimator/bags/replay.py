@@ -49,7 +49,7 @@ from .. import signals
 from ..config import EstimatorConfig
 from ..estimator import Estimator
 from ..filters import NoiseMatrices
-from ..filters.consistency import VERDICTS
+from ..filters.consistency import VERDICTS, clipped_nis
 from ..filters.linear_kf import SpeedScheduledFilter
 from ..filters.plausibility import GuardCounters
 from ..model import PARAM_NAMES, STATE_NAMES, BodyPoint, ObserverSystem
@@ -185,6 +185,7 @@ class _Table:
         self.slow = dict.fromkeys((c for c in pairs if 'sideslip' in c), 0)
         self.speed_cols = (index['true_u'] if 'u' in truth_names else index['u'], index['u'])
         self.nis_sum, self.dof_sum, self.nis_steps = 0.0, 0, 0     # over the steps with a correction
+        self.clipped = np.zeros(2)           # consistency.clipped_nis: the sum and its expectation
         self.finite = np.zeros(len(sensors), np.int64)               # steps with a finite reading, per sensor
         # per sensor over the steps that used it: the innovations and their ratio to the predicted 1 sigma
         self.innov_sum, self.z_sum = np.zeros(len(sensors)), np.zeros(len(sensors))
@@ -283,6 +284,7 @@ class _Table:
         self.nis_sum += float(np.sum(np.asarray(blk.nis)[corrected]))
         self.dof_sum += int(np.sum(np.asarray(blk.dof)[corrected]))
         self.nis_steps += int(corrected.sum())
+        self.clipped += clipped_nis(blk.nis, blk.dof)
         innov = np.asarray(blk.measured, dtype=float) - np.asarray(blk.predicted, dtype=float)
         std = np.asarray(blk.innovation_std, dtype=float)
         used = (np.asarray(blk.used) != 0) & np.isfinite(innov) & (std > 0)
@@ -382,7 +384,8 @@ class _Table:
         lo, hi = (float(chi2.ppf(q, self.dof_sum)) / n for q in (0.025, 0.975))
         mean = self.nis_sum / n
         return {'steps': n, 'mean_nis': mean, 'mean_dof': self.dof_sum / n, 'band_95': [lo, hi],
-                'inside_band': bool(lo <= mean <= hi), 'innovation_means': self.innovation_means()}
+                'inside_band': bool(lo <= mean <= hi), 'clipped_nis_ratio': float(self.clipped[0] / self.clipped[1]),
+                'innovation_means': self.innovation_means()}
 
     def innovation_means(self) -> dict[str, dict[str, float]]:
         """Per sensor, the mean innovation (the sensor's unit) and its mean ratio to the predicted

@@ -179,3 +179,21 @@ def _runs(flag: np.ndarray, carry: int) -> np.ndarray:
         run = run + 1 if f else 0
         out[k] = run
     return out
+
+
+#: the per-step quantile at which ``clipped_nis`` clips
+CLIP_PROBABILITY = 0.99
+
+
+def clipped_nis(nis: np.ndarray, dof: np.ndarray, p: float = CLIP_PROBABILITY) -> tuple[float, float]:
+    """(sum of min(NIS_k, q_k), its expectation for a consistent filter) over steps with dof_k > 0,
+    q_k the chi-square(dof_k) quantile p: E[min(X, q)] = d F_{d+2}(q) + q (1 - F_d(q)) for X ~
+    chi-square(d). Their ratio is 1 for a filter whose Q, R fit the data, as the mean NIS over
+    its dof is, but a few steps that the model does not describe at all (a wheel spinning, a
+    kerb) count no more than q: it is the robust figure of the noise design's calibration."""
+    dof = np.asarray(dof, dtype=np.int64)
+    used = dof > 0
+    d = dof[used]
+    q = chi2.ppf(p, d)
+    got = float(np.minimum(np.asarray(nis, dtype=float)[used], q).sum())
+    return got, float((d * chi2.cdf(q, d + 2) + q * chi2.sf(q, d)).sum())
