@@ -120,10 +120,11 @@ def test_an_optical_sensor_is_compared_at_its_point(race_imu, work):
 def test_standstill_is_left_out_of_the_sideslip_s_error(race_imu, work):
     """A log that starts and ends at standstill (a pit exit and entry): there atan2(v, u) of the
     reference is its noise, up to 180 deg, so the replay compares sideslips only while the car
-    moves at ``SIDESLIP_MIN_SPEED`` or more, and says how many samples it left out."""
+    moves at ``MOVING_SPEED`` or more, and says how many samples it left out; its consistency
+    counts the NIS of those steps only, too."""
     import vehicle_source_sim as vss
     from vehicle_source_sim.scenarios import cruise_torque
-    from vehicle_estimator.bags.replay import SIDESLIP_MIN_SPEED, replay
+    from vehicle_estimator.bags.replay import MOVING_SPEED, replay
 
     def pit(rng, t, p):
         go = np.clip(t - 1.0, 0.0, 1.0) * (t < 8.0)
@@ -142,12 +143,18 @@ def test_standstill_is_left_out_of_the_sideslip_s_error(race_imu, work):
                  overwrite=True, keep_table=True)
     got = res.summary['rms_vs_truth']['sideslip']
     tab = res.table
-    moving = np.abs(tab['true_u']) >= SIDESLIP_MIN_SPEED
+    moving = np.abs(tab['true_u']) >= MOVING_SPEED
     assert got['left_out_below_min_speed'] == int((~moving).sum()) > 100, got
     assert got['samples'] == int(moving.sum())
     assert np.degrees(got['rms']) <= 0.3, got
     every = np.sqrt(np.mean((tab['sideslip_ref'] - tab['true_sideslip']) ** 2))
     assert every > 10.0 * got['rms'], (every, got)
+    # the NIS only while it moves (the estimate's u): standing, it is a fraction of its dof
+    c = res.summary['consistency']
+    corrected, going = tab['dof'] > 0, np.abs(tab['u']) >= MOVING_SPEED
+    assert c['steps'] == int((corrected & going).sum()) and c['steps_standing'] == int((corrected & ~going).sum()) > 100
+    assert c['mean_nis'] == pytest.approx(tab['nis'][corrected & going].mean(), rel=1e-9)
+    assert tab['nis'][corrected & ~going].mean() < 0.8 * c['mean_nis'], c
 
 
 def test_braking_in_a_turn_brakes_and_never_reverses_a_wheel():

@@ -265,7 +265,8 @@ def design(bags: Sequence[str], config: EstimatorConfig, mapping, data: Sequence
                     clipped += c['clipped_nis_ratio'] * c['mean_dof'] * c['steps']    # weighted by its dof
                     steps += c['steps']
         if not steps:
-            raise IdentifyError('no step of the logs had a sensor to correct with: nothing to check the matrices by')
+            raise IdentifyError('no step of the logs had a sensor to correct with while the car moved (at 1 m/s or '
+                                'more): nothing to check the matrices by')
         from scipy.stats import chi2
         lo, hi = (chi2.ppf(q, dof) / steps for q in (0.025, 0.975))
         return nis / steps, dof / steps, bool(lo <= nis / steps <= hi), clipped / dof

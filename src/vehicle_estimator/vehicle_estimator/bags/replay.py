@@ -75,9 +75,12 @@ TRUTH_ESTIMATE = {'sideslip': 'sideslip_ref'}
 #: the estimate's sideslip at the point where the truth's was measured (a mapping's
 #: ``truth.sideslip.position``: an optical sensor's), the column it is then compared with
 AT_TRUTH = 'sideslip_at_truth'
-#: m/s: a sideslip is compared with the truth's only where the vehicle moves at least this fast
-#: (the truth's u, else the estimate's); at standstill atan2(v, u) is a reference's noise, up to 180 deg
-SIDESLIP_MIN_SPEED = 1.0
+#: m/s: below it the car stands. A sideslip is compared with the truth's only where it moves (the
+#: truth's u, else the estimate's): at standstill atan2(v, u) is a reference's noise, up to 180
+#: deg. The NIS is summed only where it moves (the estimate's u): at standstill the model is
+#: right and its NIS below its dof, which says nothing of a design for driving (a minute of it
+#: made a log-only design trust its sensors more, and its sideslip error 1.5x, docs/accuracy.md)
+MOVING_SPEED = 1.0
 #: the columns of the linear baseline (``replay(baseline='linear')``), ``linear_<name>``; its
 #: ``sideslip`` is at the reference point, as the truth's
 BASELINE_KEYS = ('v', 'p', 'r', 'roll', 'sideslip', 'sideslip_cog')
@@ -186,6 +189,7 @@ class _Table:
         self.speed_cols = (index['true_u'] if 'u' in truth_names else index['u'], index['u'])
         self.nis_sum, self.dof_sum, self.nis_steps = 0.0, 0, 0     # over the steps with a correction
         self.clipped = np.zeros(2)           # consistency.clipped_nis: the sum and its expectation
+        self.standing_steps = 0              # steps with a correction, at standstill (MOVING_SPEED)
         self.finite = np.zeros(len(sensors), np.int64)               # steps with a finite reading, per sensor
         # per sensor over the steps that used it: the innovations and their ratio to the predicted 1 sigma
         self.innov_sum, self.z_sum = np.zeros(len(sensors)), np.zeros(len(sensors))
@@ -280,19 +284,21 @@ class _Table:
         self.finite += np.isfinite(np.asarray(Y, dtype=float).reshape(len(arr), len(self.sensors))).sum(axis=0)
         self.last_params.update({p: float(blk.parameters[p][-1]) for p in self.params})
         self.last_std.update({p: float(blk.parameter_std[p][-1]) for p in self.params})
-        corrected = np.asarray(blk.dof) > 0
+        truth_u, est_u = (arr[:, i] for i in self.speed_cols)
+        dof = np.where(np.abs(est_u) >= MOVING_SPEED, np.asarray(blk.dof), 0)
+        corrected = dof > 0
+        self.standing_steps += int(np.count_nonzero(np.asarray(blk.dof)) - corrected.sum())
         self.nis_sum += float(np.sum(np.asarray(blk.nis)[corrected]))
-        self.dof_sum += int(np.sum(np.asarray(blk.dof)[corrected]))
+        self.dof_sum += int(np.sum(dof))
         self.nis_steps += int(corrected.sum())
-        self.clipped += clipped_nis(blk.nis, blk.dof)
+        self.clipped += clipped_nis(blk.nis, dof)
         innov = np.asarray(blk.measured, dtype=float) - np.asarray(blk.predicted, dtype=float)
         std = np.asarray(blk.innovation_std, dtype=float)
         used = (np.asarray(blk.used) != 0) & np.isfinite(innov) & (std > 0)
         self.innov_sum += np.where(used, innov, 0.0).sum(axis=0)
         self.z_sum += np.where(used, innov / np.where(used, std, 1.0), 0.0).sum(axis=0)
         self.innov_n += used.sum(axis=0)
-        truth_u, est_u = (arr[:, i] for i in self.speed_cols)
-        moving = np.abs(np.where(np.isfinite(truth_u), truth_u, est_u)) >= SIDESLIP_MIN_SPEED
+        moving = np.abs(np.where(np.isfinite(truth_u), truth_u, est_u)) >= MOVING_SPEED
         for name, i, j in self.pairs:
             d = arr[:, i] - arr[:, j]
             ok = np.isfinite(d)
@@ -375,15 +381,16 @@ class _Table:
         return {p: (float(v), *bounds[p]) for p, v in self.last_params.items() if p in bounds}
 
     def consistency(self) -> dict[str, Any]:
-        """The mean NIS over the corrected steps against its 95 % chi-square band (a filter whose
-        Q, R fit the log has its mean NIS inside)."""
+        """The mean NIS over the corrected steps while the car moves (``MOVING_SPEED``) against its
+        95 % chi-square band (a filter whose Q, R fit the log has its mean NIS inside)."""
         n = self.nis_steps
         if not n:
-            return {'steps': 0}
+            return {'steps': 0, 'steps_standing': self.standing_steps}
         from scipy.stats import chi2
         lo, hi = (float(chi2.ppf(q, self.dof_sum)) / n for q in (0.025, 0.975))
         mean = self.nis_sum / n
-        return {'steps': n, 'mean_nis': mean, 'mean_dof': self.dof_sum / n, 'band_95': [lo, hi],
+        return {'steps': n, 'steps_standing': self.standing_steps, 'mean_nis': mean, 'mean_dof': self.dof_sum / n,
+                'band_95': [lo, hi],
                 'inside_band': bool(lo <= mean <= hi), 'clipped_nis_ratio': float(self.clipped[0] / self.clipped[1]),
                 'innovation_means': self.innovation_means()}
 
