@@ -84,6 +84,28 @@ def test_a_late_stamped_steering_report_and_its_latency(race_imu, work):
         assert abs(v['final'] / v['truth'] - 1.0) <= 0.05, (k, v)
 
 
+def test_the_log_only_design_names_a_late_steering_report(race_imu, work):
+    """``identify --config`` on a log without truth whose steering report is stamped 40 ms late
+    (the log of the test above) says so, and by how much; on the log stamped on time it finds
+    no latency."""
+    from vehicle_estimator import bags, config as cfgmod
+    from vehicle_estimator.bags.mapping import from_dict
+    vehicle = race_imu[0]
+    d = work / vehicle.name
+    late = d / 'random_steer_late'
+    if not late.exists():
+        acc.write_log(acc.simulate(vehicle, 'random_steer'), vehicle, late, seed=2, truth=False, steer_latency=0.04)
+    config = cfgmod.from_dict(acc.config_dict(vehicle, 'imu'), vehicle.name)
+    mapping = from_dict(acc.mapping_dict(vehicle, 'imu', False))
+    for log, expect in ((late, 0.04), (d / 'random_steer', 0.0)):
+        res = bags.identify([log], config=config, mapping=mapping)
+        named = [w for w in res.warnings if 'read' in w and 'ms earlier than its stamps' in w]
+        line = next(x for x in res.report.splitlines() if 'steering latency' in x)
+        best = float(line.split('report read ')[1].split(' ms')[0]) / 1e3
+        assert abs(best - expect) <= 0.005, line
+        assert bool(named) == (expect > 0), res.warnings
+
+
 def test_sensor_offsets_are_estimated(race_imu, work):
     """The IMU read with offsets (gyros 0.01 rad/s, accelerometers 0.2-0.3 m/s^2, the mapping's
     ``offset``): with the parameters fixed the sideslip error is several times the clean log's;

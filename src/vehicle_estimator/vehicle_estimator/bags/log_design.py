@@ -30,6 +30,10 @@ reference run of his car.
   where no scale in the range does that, a few steps the model does not describe set the mean
   (a wheel spinning: the race car leaving the pits, docs/accuracy.md), and c is the scale at
   which the NIS clipped at its 99 % quantile per step does (``calibrate``).
+* **The steering report's latency**: the trial replay with the design, the steering input read
+  0-100 ms earlier than its stamps (``steer_latency``); where another latency than the mapped one
+  halves the mean NIS the report says which, for the mapping's ``time.latency``. The design is
+  for the mapping as given.
 """
 from __future__ import annotations
 
@@ -70,6 +74,8 @@ class LogDesign:
     trials: list[tuple[float, float, float, float]] = field(default_factory=list)
     warnings: list[str] = field(default_factory=list)
     floor_scale: float = 1.0                 # k, the factor of the noise floors' variance
+    #: the steering latency check (``steer_latency``): best, its NIS per dof, the NIS as mapped
+    latency: tuple[float, float, float] | None = None
 
     def report(self) -> list[str]:
         lines = ['Log-only design (no ground truth): Q, S and the sensor-equation part of R from a simulated vehicle '
@@ -86,6 +92,11 @@ class LogDesign:
                      + (f'; outside its 95 % band, so the noise floors were scaled by k = {self.floor_scale:.3g} and the '
                         f'model part by c = {self.scale:.3g} (NIS {self.trials[-1][1]:.3f})' if scaled_by
                         else ' (inside its 95 % band)'))
+        if self.latency is not None:
+            best, at_best, mapped = self.latency
+            lines.append(f'  steering latency: the trial replay\'s mean NIS per degree of freedom is lowest, '
+                         f'{at_best:.3g}, with the steering report read {1e3 * best:.0f} ms early ({mapped:.3g} as '
+                         f'mapped; tried 0-{1e3 * LATENCY_GRID[-1]:.0f} ms)')
         return lines
 
 
@@ -248,16 +259,17 @@ def _mean_ratio(result: tuple[float, float, bool, float]) -> float:
 
 def design(bags: Sequence[str], config: EstimatorConfig, mapping, data: Sequence[dict[str, np.ndarray]],
            T: float) -> LogDesign:
-    """The log-only matrices for ``bags`` (their sensor samples ``data``) and ``config``."""
+    """The log-only matrices for ``bags`` (their sensor samples ``data``) and ``config``, and
+    the check of the steering report's latency (``steer_latency``)."""
     from .replay import replay
     floors = sensor_floors(data, config.sensors.names, T)
     nm = initial_noise(config, floors, T, w_source(mapping))
 
-    def nis_of(candidate: NoiseMatrices) -> tuple[float, float, bool, float]:
+    def nis_of(candidate: NoiseMatrices, timing=mapping) -> tuple[float, float, bool, float]:
         nis = dof = steps = clipped = 0.0
         with tempfile.TemporaryDirectory(prefix='vehicle-estimator-identify-') as tmp:
             for i, bag in enumerate(bags):
-                res = replay(bag, config, f'{tmp}/{i}', mapping=mapping, noise=candidate, csv=False, plots=False)
+                res = replay(bag, config, f'{tmp}/{i}', mapping=timing, noise=candidate, csv=False, plots=False)
                 c = res.summary['consistency']
                 if c.get('steps'):
                     nis += c['mean_nis'] * c['steps']
@@ -273,4 +285,48 @@ def design(bags: Sequence[str], config: EstimatorConfig, mapping, data: Sequence
 
     out = calibrate(nm, nis_of)
     out.floors = floors
+    if mapping is not None:
+        topic = mapping.steer.topic
+        out.latency = steer_latency(lambda s: _mean_ratio(nis_of(out.noise, _with_latency(mapping, topic, s))),
+                                    mapping.latency.get(topic, 0.0))
+        best, at_best, as_mapped = out.latency
+        if at_best < LATENCY_GAIN * as_mapped:
+            out.warnings.append(
+                f'the trial replay fits the logs best with the steering report ({topic}) read {1e3 * best:.0f} ms '
+                f'earlier than its stamps: mean NIS {at_best:.3g} per degree of freedom against {as_mapped:.3g} as '
+                f'mapped. If it is stamped on receipt, set time.latency: {{{topic}: {best:.3f}}} in the mapping and '
+                f'identify again: a late steering input biases the sideslip and the adapted cornering stiffnesses')
     return out
+
+
+#: steering latencies (s) the trial replay is tried with (``steer_latency``): a steering report
+#: on a CAN bus, stamped on receipt, is typically 10-50 ms late
+LATENCY_GRID = (0.0, 0.02, 0.04, 0.06, 0.08, 0.1)
+#: the NIS ratio (best latency / as mapped) below which the report says the mapping's is wrong
+LATENCY_GAIN = 0.5
+
+
+def steer_latency(nis_at: Callable[[float], float], mapped: float) -> tuple[float, float, float]:
+    """(the steering latency whose trial replay has the lowest mean NIS per dof, that NIS, the NIS
+    at the ``mapped`` latency): the best of ``LATENCY_GRID`` (and ``mapped``), refined by a
+    parabola through it and its neighbours and tried there."""
+    grid = sorted(set(LATENCY_GRID) | {mapped})
+    nis = [nis_at(s) for s in grid]
+    i = int(np.argmin(nis))
+    best, at_best = grid[i], nis[i]
+    if 0 < i < len(grid) - 1:
+        (x0, x1, x2), (y0, y1, y2) = grid[i - 1:i + 2], nis[i - 1:i + 2]
+        den = (x0 - x1) * (x0 - x2) * (x1 - x2)
+        a = (x2 * (y1 - y0) + x1 * (y0 - y2) + x0 * (y2 - y1)) / den
+        b = (x2 * x2 * (y0 - y1) + x1 * x1 * (y2 - y0) + x0 * x0 * (y1 - y2)) / den
+        if a > 0:
+            vertex = round(float(np.clip(-b / (2 * a), x0, x2)), 3)
+            at_vertex = nis_at(vertex)
+            if at_vertex < at_best:
+                best, at_best = vertex, at_vertex
+    return best, at_best, nis[grid.index(mapped)]
+
+
+def _with_latency(mapping, topic: str, seconds: float):
+    """``mapping`` with ``topic`` read ``seconds`` earlier than its stamps."""
+    return dataclasses.replace(mapping, latency={**mapping.latency, topic: seconds})
