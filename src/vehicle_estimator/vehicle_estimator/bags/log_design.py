@@ -33,7 +33,7 @@ reference run of his car.
 * **The steering report's latency**: the trial replay with the design, the steering input read
   0-100 ms earlier than its stamps (``steer_latency``); where another latency than the mapped one
   halves the mean NIS the report says which, for the mapping's ``time.latency``. The design is
-  for the mapping as given.
+  for the mapping as given; a steering input on a topic of the sensors is not checked.
 """
 from __future__ import annotations
 
@@ -285,8 +285,8 @@ def design(bags: Sequence[str], config: EstimatorConfig, mapping, data: Sequence
 
     out = calibrate(nm, nis_of)
     out.floors = floors
-    if mapping is not None:
-        topic = mapping.steer.topic
+    topic = None if mapping is None else mapping.steer.topic
+    if topic is not None and all(src.topic != topic for src in mapping.sensors.values()):   # not the sensors' own
         out.latency = steer_latency(lambda s: _mean_ratio(nis_of(out.noise, _with_latency(mapping, topic, s))),
                                     mapping.latency.get(topic, 0.0))
         best, at_best, as_mapped = out.latency
