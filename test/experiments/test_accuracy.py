@@ -87,7 +87,7 @@ def test_a_late_stamped_steering_report_and_its_latency(race_imu, work):
 def test_the_log_only_design_names_a_late_steering_report(race_imu, work):
     """``identify --config`` on a log without truth whose steering report is stamped 40 ms late
     (the log of the test above) says so, and by how much; on the log stamped on time it finds
-    no latency."""
+    no latency; the design from a log with its reference checks it too."""
     from vehicle_estimator import bags, config as cfgmod
     from vehicle_estimator.bags.mapping import from_dict
     vehicle = race_imu[0]
@@ -97,12 +97,18 @@ def test_the_log_only_design_names_a_late_steering_report(race_imu, work):
         acc.write_log(acc.simulate(vehicle, 'random_steer'), vehicle, late, seed=2, truth=False, steer_latency=0.04)
     config = cfgmod.from_dict(acc.config_dict(vehicle, 'imu'), vehicle.name)
     mapping = from_dict(acc.mapping_dict(vehicle, 'imu', False))
-    for log, expect in ((late, 0.04), (d / 'random_steer', 0.0)):
-        res = bags.identify([log], config=config, mapping=mapping)
+    with_truth = d / 'random_steer_late_truth'
+    if not with_truth.exists():
+        acc.write_log(acc.simulate(vehicle, 'random_steer'), vehicle, with_truth, seed=2, steer_latency=0.04)
+    # the design with a reference has absorbed part of the delay into its Q: it finds it less sharply
+    cases = ((late, mapping, 0.04, 0.005), (d / 'random_steer', mapping, 0.0, 0.005),
+             (with_truth, from_dict(acc.mapping_dict(vehicle, 'imu', True)), 0.04, 0.01))
+    for log, m, expect, tol in cases:
+        res = bags.identify([log], config=config, mapping=m)
         named = [w for w in res.warnings if 'read' in w and 'ms earlier than its stamps' in w]
         line = next(x for x in res.report.splitlines() if 'steering latency' in x)
         best = float(line.split('report read ')[1].split(' ms')[0]) / 1e3
-        assert abs(best - expect) <= 0.005, line
+        assert abs(best - expect) <= tol, line
         assert bool(named) == (expect > 0), res.warnings
 
 

@@ -25,6 +25,7 @@ import numpy as np
 
 from .. import interface as itf
 from ..config import EstimatorConfig
+from ..errors import ConfigError
 from ..filters import EKFOptions, NoiseMatrices
 from ..identification import ReferenceRun, ReferenceRunError, Residuals, ekf_residuals, identify, nominal
 from ..identification.reference import MIN_SAMPLES
@@ -328,7 +329,17 @@ def run(bags: Sequence[str | os.PathLike], parameters: Sequence[str] = (), senso
         for b in without:
             warnings += _noise_floor_check(b, pooled)
     warnings += _stationarity(pooled)
-    report = format_report(nm, pooled, logs + refs, warnings, lambda_mod)
+    extra = []
+    checked = [b.path for b in logs if b.has_truth]
+    if lambda_mod is None and st.config is not None and checked:
+        from . import log_design
+        try:
+            found, late = log_design.latency_check(checked, st.config, mapping, nm)
+        except ConfigError as exc:       # the configuration adapts a parameter these matrices do not have
+            found, late, extra = None, [], [f'  steering latency: not checked ({exc})']
+        warnings += late
+        extra = [log_design.latency_line(found)] if found else extra
+    report = format_report(nm, pooled, logs + refs, warnings, lambda_mod, extra)
     return Identification(nm, pooled, logs + refs, warnings, report, lam_found, lambda_mod)
 
 
@@ -430,7 +441,7 @@ def _cond(M: np.ndarray) -> float:
 
 
 def format_report(nm: NoiseMatrices, res: Residuals, bags: Sequence[BagRuns], warnings: Sequence[str],
-                  lambda_mod: float | None) -> str:
+                  lambda_mod: float | None, extra: Sequence[str] = ()) -> str:
     lines = []
     kind = 'nominal (lambda_mod = %g)' % lambda_mod if lambda_mod is not None else 'identified'
     lines.append(f'Noise matrices: {kind}; states {", ".join(nm.state_names)}; sensors {", ".join(nm.sensor_names)}; '
@@ -462,6 +473,7 @@ def format_report(nm: NoiseMatrices, res: Residuals, bags: Sequence[BagRuns], wa
         lines.append('    strong (|rho| >= 0.3): ' + ', '.join(f'{a}/{b} {c:+.2f}' for a, b, c in strong))
     joint = np.block([[nm.Q, nm.S], [nm.S.T, nm.R]])
     lines.append(f'  condition numbers: Q {_cond(nm.Q):.3g}, R {_cond(nm.R):.3g}, [[Q, S], [S^T, R]] {_cond(joint):.3g}')
+    lines += extra
     if warnings:
         lines.append('Warnings:')
         lines += [f'  - {w}' for w in warnings]

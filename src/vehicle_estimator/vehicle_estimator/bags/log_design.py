@@ -31,9 +31,10 @@ reference run of his car.
   (a wheel spinning: the race car leaving the pits, docs/accuracy.md), and c is the scale at
   which the NIS clipped at its 99 % quantile per step does (``calibrate``).
 * **The steering report's latency**: the trial replay with the design, the steering input read
-  0-100 ms earlier than its stamps (``steer_latency``); where another latency than the mapped one
-  halves the mean NIS the report says which, for the mapping's ``time.latency``. The design is
-  for the mapping as given; a steering input on a topic of the sensors is not checked.
+  0-100 ms earlier than its stamps (``steer_latency``); where another latency than the mapped
+  one lowers the mean NIS by 30 % or more the report says which, for the mapping's
+  ``time.latency`` (``latency_check``; identify runs it on a design with a reference too). The
+  design is for the mapping as given; a steering input on a topic of the sensors is not checked.
 """
 from __future__ import annotations
 
@@ -93,10 +94,7 @@ class LogDesign:
                         f'model part by c = {self.scale:.3g} (NIS {self.trials[-1][1]:.3f})' if scaled_by
                         else ' (inside its 95 % band)'))
         if self.latency is not None:
-            best, at_best, mapped = self.latency
-            lines.append(f'  steering latency: the trial replay\'s mean NIS per degree of freedom is lowest, '
-                         f'{at_best:.3g}, with the steering report read {1e3 * best:.0f} ms early ({mapped:.3g} as '
-                         f'mapped; tried 0-{1e3 * LATENCY_GRID[-1]:.0f} ms)')
+            lines.append(latency_line(self.latency))
         return lines
 
 
@@ -253,57 +251,74 @@ def calibrate(nm: NoiseMatrices, nis_of: Callable[[NoiseMatrices], tuple[float, 
 
 
 def _mean_ratio(result: tuple[float, float, bool, float]) -> float:
-    """The mean NIS over its degrees of freedom of a ``nis_of`` result."""
+    """The mean NIS over its degrees of freedom of a ``trial_nis`` result."""
     return result[0] / result[1]
 
 
 def design(bags: Sequence[str], config: EstimatorConfig, mapping, data: Sequence[dict[str, np.ndarray]],
            T: float) -> LogDesign:
     """The log-only matrices for ``bags`` (their sensor samples ``data``) and ``config``, and
-    the check of the steering report's latency (``steer_latency``)."""
-    from .replay import replay
+    the check of the steering report's latency (``latency_check``)."""
     floors = sensor_floors(data, config.sensors.names, T)
     nm = initial_noise(config, floors, T, w_source(mapping))
-
-    def nis_of(candidate: NoiseMatrices, timing=mapping) -> tuple[float, float, bool, float]:
-        nis = dof = steps = clipped = 0.0
-        with tempfile.TemporaryDirectory(prefix='vehicle-estimator-identify-') as tmp:
-            for i, bag in enumerate(bags):
-                res = replay(bag, config, f'{tmp}/{i}', mapping=timing, noise=candidate, csv=False, plots=False)
-                c = res.summary['consistency']
-                if c.get('steps'):
-                    nis += c['mean_nis'] * c['steps']
-                    dof += c['mean_dof'] * c['steps']
-                    clipped += c['clipped_nis_ratio'] * c['mean_dof'] * c['steps']    # weighted by its dof
-                    steps += c['steps']
-        if not steps:
-            raise IdentifyError('no step of the logs had a sensor to correct with while the car moved (at 1 m/s or '
-                                'more): nothing to check the matrices by')
-        from scipy.stats import chi2
-        lo, hi = (chi2.ppf(q, dof) / steps for q in (0.025, 0.975))
-        return nis / steps, dof / steps, bool(lo <= nis / steps <= hi), clipped / dof
-
-    out = calibrate(nm, nis_of)
+    out = calibrate(nm, lambda candidate: trial_nis(bags, config, mapping, candidate))
     out.floors = floors
-    topic = None if mapping is None else mapping.steer.topic
-    if topic is not None and all(src.topic != topic for src in mapping.sensors.values()):   # not the sensors' own
-        out.latency = steer_latency(lambda s: _mean_ratio(nis_of(out.noise, _with_latency(mapping, topic, s))),
-                                    mapping.latency.get(topic, 0.0))
-        best, at_best, as_mapped = out.latency
-        if at_best < LATENCY_GAIN * as_mapped:
-            out.warnings.append(
-                f'the trial replay fits the logs best with the steering report ({topic}) read {1e3 * best:.0f} ms '
-                f'earlier than its stamps: mean NIS {at_best:.3g} per degree of freedom against {as_mapped:.3g} as '
-                f'mapped. If it is stamped on receipt, set time.latency: {{{topic}: {best:.3f}}} in the mapping and '
-                f'identify again: a late steering input biases the sideslip and the adapted cornering stiffnesses')
+    out.latency, found = latency_check(bags, config, mapping, out.noise)
+    out.warnings += found
     return out
+
+
+def trial_nis(bags: Sequence[str], config: EstimatorConfig, mapping, noise: NoiseMatrices
+              ) -> tuple[float, float, bool, float]:
+    """The replays of ``bags`` with ``noise``: (mean NIS, mean dof, inside its 95 % band, the
+    clipped NIS ratio) over their steps while the car moves."""
+    from .replay import replay
+    nis = dof = steps = clipped = 0.0
+    with tempfile.TemporaryDirectory(prefix='vehicle-estimator-identify-') as tmp:
+        for i, bag in enumerate(bags):
+            res = replay(bag, config, f'{tmp}/{i}', mapping=mapping, noise=noise, csv=False, plots=False)
+            c = res.summary['consistency']
+            if c.get('steps'):
+                nis += c['mean_nis'] * c['steps']
+                dof += c['mean_dof'] * c['steps']
+                clipped += c['clipped_nis_ratio'] * c['mean_dof'] * c['steps']    # weighted by its dof
+                steps += c['steps']
+    if not steps:
+        raise IdentifyError('no step of the logs had a sensor to correct with while the car moved (at 1 m/s or '
+                            'more): nothing to check the matrices by')
+    from scipy.stats import chi2
+    lo, hi = (chi2.ppf(q, dof) / steps for q in (0.025, 0.975))
+    return nis / steps, dof / steps, bool(lo <= nis / steps <= hi), clipped / dof
+
+
+def latency_check(bags: Sequence[str], config: EstimatorConfig, mapping, noise: NoiseMatrices
+                  ) -> tuple[tuple[float, float, float] | None, list[str]]:
+    """``steer_latency`` for the mapping's steering topic with ``noise``, and the warning where
+    another latency than the mapped one lowers the mean NIS below ``LATENCY_GAIN`` of it;
+    (None, []) without a mapping or for a steering input on a topic of the sensors (reading it
+    earlier would move them too)."""
+    topic = None if mapping is None else mapping.steer.topic
+    if topic is None or any(src.topic == topic for src in mapping.sensors.values()):
+        return None, []
+    found = steer_latency(lambda s: _mean_ratio(trial_nis(bags, config, _with_latency(mapping, topic, s), noise)),
+                          mapping.latency.get(topic, 0.0))
+    best, at_best, as_mapped = found
+    if not at_best < LATENCY_GAIN * as_mapped:
+        return found, []
+    return found, [f'the trial replay fits the logs best with the steering report ({topic}) read {1e3 * best:.0f} ms '
+                   f'earlier than its stamps: mean NIS {at_best:.3g} per degree of freedom against {as_mapped:.3g} as '
+                   f'mapped. If it is stamped on receipt, set time.latency: {{{topic}: {best:.3f}}} in the mapping '
+                   f'and identify again: a late steering input biases the sideslip and the adapted cornering '
+                   f'stiffnesses']
 
 
 #: steering latencies (s) the trial replay is tried with (``steer_latency``): a steering report
 #: on a CAN bus, stamped on receipt, is typically 10-50 ms late
 LATENCY_GRID = (0.0, 0.02, 0.04, 0.06, 0.08, 0.1)
-#: the NIS ratio (best latency / as mapped) below which the report says the mapping's is wrong
-LATENCY_GAIN = 0.5
+#: the NIS ratio (best latency / as mapped) below which the report says the mapping's is wrong: a
+#: design identified on the late log itself has absorbed part of the error (the race car's, 40 ms
+#: late: 0.56), one from elsewhere not (0.02)
+LATENCY_GAIN = 0.7
 
 
 def steer_latency(nis_at: Callable[[float], float], mapped: float) -> tuple[float, float, float]:
@@ -325,6 +340,14 @@ def steer_latency(nis_at: Callable[[float], float], mapped: float) -> tuple[floa
             if at_vertex < at_best:
                 best, at_best = vertex, at_vertex
     return best, at_best, nis[grid.index(mapped)]
+
+
+def latency_line(found: tuple[float, float, float]) -> str:
+    """The report's line of a ``steer_latency`` result."""
+    best, at_best, mapped = found
+    return (f'  steering latency: the trial replay\'s mean NIS per degree of freedom is lowest, {at_best:.3g}, with '
+            f'the steering report read {1e3 * best:.0f} ms early ({mapped:.3g} as mapped; tried '
+            f'0-{1e3 * LATENCY_GRID[-1]:.0f} ms)')
 
 
 def _with_latency(mapping, topic: str, seconds: float):
