@@ -164,7 +164,7 @@ def _mean_and_clipped(bulk, outliers, share):
         c = nm.meta.get('model_scale', 1.0)
         mean = (1 - share) * bulk(c) + share * outliers(c)
         clipped = (1 - share) * min(bulk(c), 3.0) + share * min(outliers(c), 3.0)
-        return 2.0 * mean, 2.0, abs(mean - 1.0) < 0.05, clipped
+        return 2.0 * mean, 2.0, abs(mean - 1.0) < 0.05, clipped, 1000
     return nis_of
 
 

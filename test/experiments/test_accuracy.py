@@ -105,11 +105,12 @@ def test_the_log_only_design_names_a_late_steering_report(race_imu, work):
              (with_truth, from_dict(acc.mapping_dict(vehicle, 'imu', True)), 0.04, 0.01))
     for log, m, expect, tol in cases:
         res = bags.identify([log], config=config, mapping=m)
-        named = [w for w in res.warnings if 'read' in w and 'ms earlier than its stamps' in w]
+        named = [w for w in res.warnings if 'steering report' in w and 'ms late' in w]
         line = next(x for x in res.report.splitlines() if 'steering latency' in x)
         best = float(line.split('report read ')[1].split(' ms')[0]) / 1e3
         assert abs(best - expect) <= tol, line
         assert bool(named) == (expect > 0), res.warnings
+        assert not named or f'latency: {{/vehicle/steering_report: {best:.3f}}}' in named[0], named
 
 
 def test_sensor_offsets_are_estimated(race_imu, work):

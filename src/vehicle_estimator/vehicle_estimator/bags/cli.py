@@ -141,7 +141,9 @@ def cmd_replay(args: argparse.Namespace) -> int:
           f'({st["skipped_no_input"]} skipped without inputs); real-time factor {s["timing"]["real_time_factor"]}')
     for k, v in s['rms_vs_truth'].items():
         against = f' (against {v["estimate"]})' if v.get('estimate', k) != k else ''
-        print(f'  RMS error {k:>24s}: {v["rms"]:.4g} {_unit(k)}{against}')
+        slow = v.get('left_out_below_min_speed')
+        standing = f'; {slow} samples below 1 m/s left out' if slow else ''
+        print(f'  RMS error {k:>24s}: {v["rms"]:.4g} {_unit(k)}{against}{standing}')
     for k, v in s.get('parameters', {}).items():
         print(f'  {k:>26s}: {v["final"]:.6g} +- {v["std"]:.2g} (final, 1 sigma)')
     for w in s['warnings']:

@@ -64,6 +64,7 @@ STAND_IN_SLIP_POINT = 'roll_axis'   # the slip point the stand-in's residuals ar
 #: what the stand-in's input w is, by ``w_source``
 W_SOURCES = {'front_wheels': "front wheels' speed", 'vehicle_speed': 'speed u (a vehicle speed)'}
 INDEPENDENT_SHARE = 0.05        # of each state's model-error variance, added uncorrelated to the stand-in's
+SHORT_MOVING_S = 10.0           # s of the logs while the car moves, below which the Q scale is uncertain
 
 
 @dataclass
@@ -71,8 +72,8 @@ class LogDesign:
     noise: NoiseMatrices
     floors: dict[str, float]                 # 1-sigma noise floor per sensor
     scale: float                             # c, the factor of the reference's model error
-    #: (c, mean NIS, mean dof, clipped NIS ratio) of each trial replay
-    trials: list[tuple[float, float, float, float]] = field(default_factory=list)
+    #: (c, mean NIS, mean dof, clipped NIS ratio, steps while moving) of each trial replay
+    trials: list[tuple[float, float, float, float, int]] = field(default_factory=list)
     warnings: list[str] = field(default_factory=list)
     floor_scale: float = 1.0                 # k, the factor of the noise floors' variance
     #: the steering latency check (``steer_latency``): best, its NIS per dof, the NIS as mapped
@@ -202,9 +203,10 @@ def _bisect(f: Callable[[float], float], lo: float, hi: float) -> float | None:
     return 0.5 * (lo + hi)
 
 
-def calibrate(nm: NoiseMatrices, nis_of: Callable[[NoiseMatrices], tuple[float, float, bool, float]]) -> LogDesign:
-    """``nm`` as it is where ``nis_of`` (mean NIS, mean dof, inside the 95 % band, the clipped NIS
-    ratio) finds it consistent with the logs. Else the noise floors are scaled first, within
+def calibrate(nm: NoiseMatrices, nis_of: Callable[[NoiseMatrices], tuple[float, float, bool, float, int]]
+              ) -> LogDesign:
+    """``nm`` as it is where ``nis_of`` (``trial_nis``: mean NIS, mean dof, inside the 95 % band, the
+    clipped NIS ratio, steps) finds it consistent with the logs. Else the noise floors are scaled first, within
     ``FLOOR_RANGE`` (what their estimate and the white-noise reading leave open), then the model
     part within ``SCALE_RANGE``, to the scale at which the mean NIS equals its degrees of freedom
     (the NIS falls as either grows: the filter expects larger innovations). Where no scale
@@ -214,12 +216,12 @@ def calibrate(nm: NoiseMatrices, nis_of: Callable[[NoiseMatrices], tuple[float, 
     (``consistency.clipped_nis``), not the bound."""
     trials = []
 
-    def run(c: float, k: float) -> tuple[float, float, bool, float]:
+    def run(c: float, k: float) -> tuple[float, float, bool, float, int]:
         out = nis_of(scaled(nm, c, k))
-        trials.append((c, out[0], out[1], out[3]))
+        trials.append((c, out[0], out[1], out[3], out[4]))
         return out
 
-    n0, d0, inside, _ = run(1.0, 1.0)
+    n0, d0, inside = run(1.0, 1.0)[:3]
     if inside:
         return LogDesign(nm, {}, 1.0, trials)
     logk = _bisect(lambda x: _mean_ratio(run(1.0, 10.0 ** x)) - 1.0, *(math.log10(v) for v in FLOOR_RANGE))
@@ -250,7 +252,7 @@ def calibrate(nm: NoiseMatrices, nis_of: Callable[[NoiseMatrices], tuple[float, 
     return LogDesign(scaled(nm, c, k), {}, c, trials, warnings, floor_scale=k)
 
 
-def _mean_ratio(result: tuple[float, float, bool, float]) -> float:
+def _mean_ratio(result: tuple[float, float, bool, float, int]) -> float:
     """The mean NIS over its degrees of freedom of a ``trial_nis`` result."""
     return result[0] / result[1]
 
@@ -264,14 +266,18 @@ def design(bags: Sequence[str], config: EstimatorConfig, mapping, data: Sequence
     out = calibrate(nm, lambda candidate: trial_nis(bags, config, mapping, candidate))
     out.floors = floors
     out.latency, found = latency_check(bags, config, mapping, out.noise)
-    out.warnings += found
+    out.warnings = found + out.warnings
+    moving = out.trials[0][4] * T
+    if moving < SHORT_MOVING_S:
+        out.warnings.append(f'the car moved for only {moving:.1f} s of the logs (< {SHORT_MOVING_S:.0f} s at 1 m/s or '
+                            f'more, the steps the NIS is calibrated on): the Q scale will be uncertain')
     return out
 
 
 def trial_nis(bags: Sequence[str], config: EstimatorConfig, mapping, noise: NoiseMatrices
-              ) -> tuple[float, float, bool, float]:
+              ) -> tuple[float, float, bool, float, int]:
     """The replays of ``bags`` with ``noise``: (mean NIS, mean dof, inside its 95 % band, the
-    clipped NIS ratio) over their steps while the car moves."""
+    clipped NIS ratio, the steps) over their steps while the car moves."""
     from .replay import replay
     nis = dof = steps = clipped = 0.0
     with tempfile.TemporaryDirectory(prefix='vehicle-estimator-identify-') as tmp:
@@ -288,7 +294,7 @@ def trial_nis(bags: Sequence[str], config: EstimatorConfig, mapping, noise: Nois
                             'more): nothing to check the matrices by')
     from scipy.stats import chi2
     lo, hi = (chi2.ppf(q, dof) / steps for q in (0.025, 0.975))
-    return nis / steps, dof / steps, bool(lo <= nis / steps <= hi), clipped / dof
+    return nis / steps, dof / steps, bool(lo <= nis / steps <= hi), clipped / dof, int(steps)
 
 
 def latency_check(bags: Sequence[str], config: EstimatorConfig, mapping, noise: NoiseMatrices
@@ -305,11 +311,12 @@ def latency_check(bags: Sequence[str], config: EstimatorConfig, mapping, noise: 
     best, at_best, as_mapped = found
     if not at_best < LATENCY_GAIN * as_mapped:
         return found, []
-    return found, [f'the trial replay fits the logs best with the steering report ({topic}) read {1e3 * best:.0f} ms '
-                   f'earlier than its stamps: mean NIS {at_best:.3g} per degree of freedom against {as_mapped:.3g} as '
-                   f'mapped. If it is stamped on receipt, set time.latency: {{{topic}: {best:.3f}}} in the mapping '
-                   f'and identify again: a late steering input biases the sideslip and the adapted cornering '
-                   f'stiffnesses']
+    return found, [f'the steering report ({topic}) looks {1e3 * best:.0f} ms late: read that much earlier than its '
+                   f'stamps, the logs give a mean NIS {as_mapped / at_best:.3g}x lower with these matrices (which are '
+                   f'for the mapping as given, and may have been scaled up to cover the delay: the other warnings '
+                   f'may be its). If it is stamped on receipt, add  latency: {{{topic}: {best:.3f}}}  to the '
+                   f'mapping\'s time: section (time.latency, the delay from the time it was measured, s) and identify '
+                   f'again: a late steering input biases the sideslip and the adapted cornering stiffnesses']
 
 
 #: steering latencies (s) the trial replay is tried with (``steer_latency``): a steering report

@@ -25,6 +25,12 @@ def _band(ax, t, x, s, label, truth=None, smooth=None):
         ax.plot(t, truth, color='k', lw=0.8, ls='--', label='truth')
 
 
+def _moving(u: np.ndarray) -> np.ndarray:
+    """Where the speed u is one the replay compares sideslips at (``replay.MOVING_SPEED``)."""
+    from .replay import MOVING_SPEED
+    return np.abs(u) >= MOVING_SPEED
+
+
 def _save(fig, path: Path) -> Path:
     # fixed margins in inches instead of tight_layout (which draws every figure twice)
     w, h = fig.get_size_inches()
@@ -52,7 +58,10 @@ def plot_all(tab: dict[str, np.ndarray], table: Any, out: Path) -> dict[str, Pat
     fig, axes = plt.subplots(3, 2, figsize=(11, 8), sharex=True)
     for ax, k in zip(axes.ravel(), ('u', 'v', 'p', 'r', 'roll', 'sideslip')):
         e = table.compared.get(k, k) if f'true_{k}' in tab else k      # the estimate at the truth's point
-        _band(ax, t, col(e), col(f'{e}_std'), e, col(f'true_{k}'), col(f'{e}_smooth'))
+        truth = col(f'true_{k}')
+        if k == 'sideslip' and truth is not None:       # as compared: at standstill a reference's is noise
+            truth = np.where(_moving(col('true_u') if 'true_u' in tab else col('u')), truth, np.nan)
+        _band(ax, t, col(e), col(f'{e}_std'), e, truth, col(f'{e}_smooth'))
         ax.set_ylabel(f'{k} [{UNITS[k]}]')
         ax.grid(alpha=0.3)
     axes[0, 0].legend(fontsize=7, loc='best')
