@@ -205,11 +205,12 @@ def _bisect(f: Callable[[float], float], lo: float, hi: float) -> float | None:
 
 def calibrate(nm: NoiseMatrices, nis_of: Callable[[NoiseMatrices], tuple[float, float, bool, float, int]]
               ) -> LogDesign:
-    """``nm`` as it is where ``nis_of`` (``trial_nis``: mean NIS, mean dof, inside the 95 % band, the
-    clipped NIS ratio, steps) finds it consistent with the logs. Else the noise floors are scaled first, within
-    ``FLOOR_RANGE`` (what their estimate and the white-noise reading leave open), then the model
-    part within ``SCALE_RANGE``, to the scale at which the mean NIS equals its degrees of freedom
-    (the NIS falls as either grows: the filter expects larger innovations). Where no scale
+    """``nm`` as it is where ``nis_of`` (``trial_nis``: mean NIS, mean dof, inside the 95 % band,
+    the clipped NIS ratio, steps) finds it consistent with the logs. Else the noise floors are
+    scaled first, within ``FLOOR_RANGE`` (what their estimate and the white-noise reading leave
+    open), then the model part within ``SCALE_RANGE``, to the scale at which the mean NIS equals
+    its degrees of freedom (the NIS falls as either grows: the filter expects larger
+    innovations). Where no scale
     brings it there and the range's bound leaves it outside its band (a few steps the model does
     not describe at all set the mean, and past a point more model error only makes the
     linearisation worse), the scale is the one at which the clipped NIS ratio is 1
@@ -268,7 +269,8 @@ def design(bags: Sequence[str], config: EstimatorConfig, mapping, data: Sequence
     out.latency, found = latency_check(bags, config, mapping, out.noise)
     out.warnings = found + out.warnings
     moving = out.trials[0][4] * T
-    if moving < SHORT_MOVING_S:
+    logged = sum(len(next(iter(d.values()), ())) for d in data) * T
+    if moving < SHORT_MOVING_S <= logged:              # a short log is warned of as such (identify)
         out.warnings.append(f'the car moved for only {moving:.1f} s of the logs (< {SHORT_MOVING_S:.0f} s at 1 m/s or '
                             f'more, the steps the NIS is calibrated on): the Q scale will be uncertain')
     return out
