@@ -47,7 +47,7 @@ from .. import config as cfgmod
 from .. import interface as itf
 from .. import signals
 from ..config import EstimatorConfig
-from ..estimator import Estimator
+from ..estimator import Estimator, sideslip
 from ..filters import NoiseMatrices
 from ..filters.consistency import VERDICTS, clipped_nis
 from ..filters.linear_kf import SpeedScheduledFilter
@@ -529,14 +529,13 @@ def _baseline_block(filt: SpeedScheduledFilter, config: EstimatorConfig, Y: np.n
     forward speed)."""
     z = np.array([filt.step(Y[k], float(steer[k]), float(w[k]))[0] for k in range(len(w))]).reshape(-1, 4)
     r, v, p, roll = z.T
-    u = np.asarray(w, dtype=float)
-    e = {n: np.full(len(u), float(config.eta[PARAM_NAMES.index(n)])) for n in ('b', 'c', 'h', 'hf', 'hr')}
-    out = {'v': v, 'p': p, 'r': r, 'roll': roll, 'sideslip': np.arctan2(v, np.hypot(u, config.model.u_min)),
-           'sideslip_cog': np.arctan2(v - e['h'] * p, np.hypot(u, config.model.u_min))}
-    if truth_point is not None:
-        x, y, zp = truth_point.from_O(e['b'], e['c'], e['h'], e['hf'], e['hr'])
-        out[AT_TRUTH] = np.arctan2(v + x * r - zp * p, np.hypot(u - y * r, config.model.u_min))
-    return out
+    e = [np.full(len(w), float(config.eta[PARAM_NAMES.index(n)])) for n in ('b', 'c', 'h', 'hf', 'hr')]
+    points = {'sideslip': BodyPoint(), 'sideslip_cog': BodyPoint(z=float(e[2][0]))}
+    points |= {AT_TRUTH: truth_point} if truth_point is not None else {}
+    chi = np.column_stack([np.asarray(w, dtype=float), v, p, r])          # u, v, p, r as the filter's states
+    P = np.zeros((len(w), 4, 4))
+    return {'v': v, 'p': p, 'r': r, 'roll': roll,
+            **{k: sideslip(chi, P, *pt.from_O(*e), config.model.u_min)[0] for k, pt in points.items()}}
 
 
 def _csv_lines(arr: np.ndarray, is_int: np.ndarray, fmt: str, stamps: np.ndarray) -> bytes:
