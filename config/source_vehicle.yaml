@@ -39,8 +39,9 @@ vehicle:
   R_r: {value: 0.29, unit: "m", description: "rear tyre rolling radius"}
   Iw_f: {value: 0.9, unit: "kg m^2", description: "front wheel spin inertia (wheel, tyre, brake disc, half shaft share)"}
   Iw_r: {value: 0.7, unit: "kg m^2", description: "rear wheel spin inertia"}
-  T_max: {value: 600.0, unit: "N m", description: "total drive torque at the front wheels at full throttle (equal split, open diff.)"}
+  T_max: {value: 600.0, unit: "N m", description: "total drive torque at the driven wheels at full throttle (open differentials)"}
   tau_drive: {value: 0.1, unit: "s", description: "first-order lag of the drive torque behind its demand"}
+  drive_split: {value: 1.0, unit: "-", description: "share of the drive torque on the front axle (1: front drive, 0: rear drive), left/right equal"}
   brake_balance: {value: 0.8, unit: "-", description: "share of the brake torque on the front axle, left/right equal (front locks first)"}
   f_rr: {value: 0.015, unit: "-", description: "rolling resistance coefficient (moment f_rr * Fz * R on each wheel)"}
   v_rr: {value: 0.5, unit: "m/s", description: "speed scale of the tanh regularisation of rolling resistance at standstill"}

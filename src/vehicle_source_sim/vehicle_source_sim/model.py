@@ -15,7 +15,7 @@ State vector (REP-103 body axes at the CoG, SI):
  9    heave        vertical (world) displacement of the CoG from its static height, up +
  10-11 X, Y        world position of the CoG on the road plane
  12-15 omega_*     wheel spin speeds fl, fr, rl, rr (positive rolling forward)
- 16   drive_torque actual total drive torque at the front wheels (lagged demand)
+ 16   drive_torque actual total drive torque at the driven wheels (lagged demand)
 ====  ===========  ======================================================================
 
 Inputs (the table ``U``, columns ``U_*``): road-wheel steer, drive-torque demand, total brake
@@ -54,14 +54,14 @@ _PV_ORDER = (
     'm', 'Ixx', 'Iyy', 'Izz', 'Ixz', 'b', 'c', 'tf', 'tr', 'h_cg', 'h_rc_f', 'h_rc_r',
     'sv_slope_f', 'sv_slope_r', 'k_spring_f', 'k_spring_r', 'Kf', 'Kr', 'Bf', 'Br',
     'camber_static_f', 'camber_static_r', 'camber_gain_f', 'camber_gain_r', 'roll_steer_f',
-    'roll_steer_r', 'R_f', 'R_r', 'Iw_f', 'Iw_r', 'T_max', 'tau_drive', 'brake_balance', 'f_rr', 'v_rr',
+    'roll_steer_r', 'R_f', 'R_r', 'Iw_f', 'Iw_r', 'T_max', 'tau_drive', 'drive_split', 'brake_balance', 'f_rr', 'v_rr',
     'rho_air', 'Cd', 'A_front', 'h_aero', 'C_alpha', 'C_alpha_rear_ratio', 'K_x', 'mu', 'B_y', 'C_y', 'D_y', 'E_y',
     'B_x', 'C_x', 'D_x', 'E_x', 'mu_x_ratio', 'cs_peak_load', 'mu_load_exp', 'camber_thrust',
     'mu_camber', 'g', 'v_reg_long', 'v_reg_lat', 'Fz0_f', 'Fz0_r')
 (P_M, P_IXX, P_IYY, P_IZZ, P_IXZ, P_B, P_C, P_TF, P_TR, P_HCG, P_HRCF, P_HRCR,
  P_SVF, P_SVR, P_KSF, P_KSR, P_KF, P_KR, P_BF, P_BR,
  P_CSTF, P_CSTR, P_CGF, P_CGR, P_RSF,
- P_RSR, P_RF, P_RR, P_IWF, P_IWR, P_TMAX, P_TAU, P_BRB, P_FRR, P_VRR,
+ P_RSR, P_RF, P_RR, P_IWF, P_IWR, P_TMAX, P_TAU, P_DRS, P_BRB, P_FRR, P_VRR,
  P_RHO, P_CD, P_AF, P_HA, P_CA, P_CAR, P_KX, P_MU, P_BY, P_CY, P_DY, P_EY,
  P_BX, P_CX, P_DX, P_EX, P_MUXR, P_CSPK, P_MULE, P_CTH,
  P_MUC, P_G, P_VRL, P_VRLAT, P_FZ0F, P_FZ0R) = range(len(_PV_ORDER))
@@ -222,7 +222,8 @@ def _suspension_kinematics(x, pv, R20, R21, R22, wk):
 def _axle_constants(pv, front, steer, phi, Tdr, Tbr, F0):
     """One axle's data: (track t, static corner load F0, spring rate k_s, damper rate
     c_d = 2B/t^2, anti-roll bar K_arb = K - k_s t^2/2, road-wheel steer delta with roll steer,
-    wheel radius, spin inertia, tyre reference load, drive torque per wheel T_d/2 front, 0 rear,
+    wheel radius, spin inertia, tyre reference load, drive torque per wheel T_d drive_split/2 front,
+    T_d (1 - drive_split)/2 rear,
     static camber, camber gain, brake torque per wheel T_b brake_balance/2 front,
     T_b (1 - brake_balance)/2 rear); "Independent suspension", "Tyres", "Wheel spin, driveline,
     road load", "Brakes"."""
@@ -232,15 +233,15 @@ def _axle_constants(pv, front, steer, phi, Tdr, Tbr, F0):
         cdmp = 2.0 * pv[P_BF] / (t * t)
         karb = pv[P_KF] - ks * t * t / 2.0
         delta = steer + pv[P_RSF] * phi
-        return (t, F0, ks, cdmp, karb, delta, pv[P_RF], pv[P_IWF], pv[P_FZ0F], 0.5 * Tdr, pv[P_CSTF], pv[P_CGF],
-                0.5 * Tbr * pv[P_BRB])
+        return (t, F0, ks, cdmp, karb, delta, pv[P_RF], pv[P_IWF], pv[P_FZ0F], 0.5 * Tdr * pv[P_DRS], pv[P_CSTF],
+                pv[P_CGF], 0.5 * Tbr * pv[P_BRB])
     t = pv[P_TR]
     ks = pv[P_KSR]
     cdmp = 2.0 * pv[P_BR] / (t * t)
     karb = pv[P_KR] - ks * t * t / 2.0
     delta = pv[P_RSR] * phi
-    return (t, F0, ks, cdmp, karb, delta, pv[P_RR], pv[P_IWR], pv[P_FZ0R], 0.0, pv[P_CSTR], pv[P_CGR],
-            0.5 * Tbr * (1.0 - pv[P_BRB]))
+    return (t, F0, ks, cdmp, karb, delta, pv[P_RR], pv[P_IWR], pv[P_FZ0R], 0.5 * Tdr * (1.0 - pv[P_DRS]),
+            pv[P_CSTR], pv[P_CGR], 0.5 * Tbr * (1.0 - pv[P_BRB]))
 
 
 @njit(cache=True, inline='always')

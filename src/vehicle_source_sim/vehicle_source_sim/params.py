@@ -92,10 +92,12 @@ class SourceParams:
     Iw_f: float = _p(0.9, 'kg m^2', 'front wheel spin inertia (wheel, tyre, brake disc, half shaft share)',
                      lower=1e-3, group='driveline')
     Iw_r: float = _p(0.7, 'kg m^2', 'rear wheel spin inertia', lower=1e-3, group='driveline')
-    T_max: float = _p(600.0, 'N m', 'total drive torque at the front wheels at full throttle (equal split, open diff.)',
+    T_max: float = _p(600.0, 'N m', 'total drive torque at the driven wheels at full throttle (open differentials)',
                       lower=0.0, group='driveline')
     tau_drive: float = _p(0.1, 's', 'first-order lag of the drive torque behind its demand', lower=1e-3,
                           group='driveline')
+    drive_split: float = _p(1.0, '-', "share of the drive torque on the front axle (1: front drive, 0: rear "
+                            "drive), left/right equal", lower=0.0, upper=1.0, group='driveline')
     brake_balance: float = _p(0.8, '-', 'share of the brake torque on the front axle, left/right equal (front locks first)',
                               lower=0.0, upper=1.0, group='driveline')
     f_rr: float = _p(0.015, '-', 'rolling resistance coefficient (moment f_rr * Fz * R on each wheel)', lower=0.0,

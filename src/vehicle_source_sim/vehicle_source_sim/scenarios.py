@@ -2,7 +2,7 @@
 
 A scenario turns a random generator and a time grid into input histories: the front road-wheel
 steer angle (rad, positive left), either a throttle position (0..1, drive-torque demand
-``throttle * T_max``) or a prescribed total drive-torque demand at the front wheels (N m), and
+``throttle * T_max``) or a prescribed total drive-torque demand at the driven wheels (N m), and
 optionally a total brake torque (N m, >= 0, split between the axles by ``brake_balance``): a
 negative drive torque can drive the wheels backwards, a brake only stops them.
 Each scenario starts in steady straight running at its speed; its random inputs fade in over
@@ -50,7 +50,7 @@ def fade_in(t: np.ndarray, t0: float, t1: float) -> np.ndarray:
 
 
 def cruise_torque(params: SourceParams, speed: float) -> float:
-    """Total drive torque at the front wheels that balances road load at ``speed`` (straight)."""
+    """Total drive torque at the driven wheels that balances road load at ``speed`` (straight)."""
     drag = 0.5 * params.rho_air * params.Cd * params.A_front * speed * abs(speed)
     rr = params.f_rr * params.m * params.g if speed > 0 else 0.0
     return (drag + rr) * params.R_f
