@@ -44,6 +44,9 @@ model:
   u_min: 0.5            # m/s, slip regularisation at low speed
   fz_iterations: 2      # fixed-point passes of the load transfer (9)
   slip_point: roll_axis # whose lateral velocity the tyres take in (8): roll_axis (as printed), roll_centres, cog
+  driven_axle: front    # front or rear: whose wheels' speed is w (the mapping's front_* or rear_* wheels)
+  pitch_load_transfer: false  # true: loads move front <-> rear with the longitudinal acceleration (braking,
+                              # accelerating); not in the paper's (9)
 
 # Sensors: standard names (ax_front, ay_front, ax_rear, ay_rear, roll_rate, yaw_rate, speed)
 # take their standard positions; any entry may set kind (accel_x, accel_y, gyro_x, gyro_z,

@@ -75,8 +75,9 @@ inputs:
     field: steering_wheel_angle       # hand-wheel angle in degrees, positive clockwise (SAE)
     scale: 0.0010908307824964558      # pi / 180 / 16: degrees -> rad, steering ratio 16
     convention: SAE                   # positive to the right: sign -1
-  w:                                  # the observer's wheel-speed input, m/s: the mean of the front
-                                      # wheels given (NaN ones left out)
+  w:                                  # the observer's wheel-speed input, m/s: the mean of the driven
+                                      # wheels given (NaN ones left out); a rear-driven car
+                                      # (model.driven_axle: rear) maps rear_left and rear_right
     front_left:
       topic: /vehicle/wheel_speed_report
       field: front_left               # rad/s
@@ -85,9 +86,9 @@ inputs:
       topic: /vehicle/wheel_speed_report
       field: front_right
       scale: 0.31
-    fallback:                         # used at steps where neither front wheel is fresh (older than
-      from: vehicle_speed             # the configuration's input_timeout) or the two disagree (a wheel
-                                      # that locks or spins): front wheels rolling freely
+    fallback:                         # used at steps where neither wheel is fresh (older than the
+      from: vehicle_speed             # configuration's input_timeout) or the two disagree (a wheel
+                                      # that locks or spins): the wheels rolling freely
       topic: /vehicle/odom
       field: twist.twist.linear.x     # m/s
   # A log without wheel speeds: w from the vehicle speed alone, marked as such, so that

@@ -61,7 +61,7 @@ def run_in_memory(cfg, noise, Y, steer, w):
 def sim_inputs(sim, cfg):
     """Measurements and inputs of a simulator run in the configured order (the in-memory pipeline)."""
     Y = np.column_stack([sim.sensors[n] for n in cfg.sensors.names])
-    w = np.array([itf.front_wheel_speed(a, b) for a, b in zip(sim.sensors['wheel_speed_fl'],
+    w = np.array([itf.axle_wheel_speed(a, b) for a, b in zip(sim.sensors['wheel_speed_fl'],
                                                               sim.sensors['wheel_speed_fr'])])
     return Y, np.asarray(sim.sensors['steer']), w
 
@@ -193,7 +193,7 @@ def vendor_expectation(sim, mapping, raw, cfg, T_filter=0.02, input_timeout=0.5)
     fl = np.array([at(raw['fl'], fl_s, t) for t in stamps])
     fr = np.array([at(raw['fr'], fr_s, t) for t in stamps])
     fb = np.array([at(raw['odom'], fb_s, t) for t in stamps])
-    w = np.array([itf.front_wheel_speed(a, b) for a, b in zip(fl, fr)])
+    w = np.array([itf.axle_wheel_speed(a, b) for a, b in zip(fl, fr)])
     used_fallback = ~np.isfinite(w)
     w = np.where(np.isfinite(w), w, fb)
     return stamps, Y, steer, w, used_fallback

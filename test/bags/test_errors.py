@@ -4,6 +4,7 @@ bad mapping files, identification without what it needs; CLI exit codes."""
 from __future__ import annotations
 
 import shutil
+from dataclasses import replace
 
 import numpy as np
 import pytest
@@ -11,7 +12,7 @@ import pytest
 import vehicle_source_sim as vss
 from vehicle_estimator import bags
 from vehicle_estimator.bags import mcapio
-from vehicle_estimator.bags.mapping import from_dict
+from vehicle_estimator.bags.mapping import default, from_dict
 
 from .helpers import MAPPING_EXAMPLE, SAMPLE_BAGS, config_dict
 
@@ -249,6 +250,8 @@ def test_inputs_missing_skip_steps(test_bag, config, noise_file, replayed, tmp_p
     (lambda d: d['sensors']['ax_front'].pop('field'), ['missing key', 'field']),
     (lambda d: d['inputs'].pop('w'), ["missing 'w'"]),
     (lambda d: d['inputs']['w'].update(fallback={'from': 'gps', 'topic': '/g', 'field': 'v'}), ['vehicle_speed']),
+    (lambda d: d['inputs']['w'].update(rear_left={'topic': '/w', 'field': 'rl'}),
+     ["the driven axle's wheels", 'rear_left/rear_right', 'not both']),
     (lambda d: d.update(time={'source': 'wall'}), ['time.source', 'header, log']),
     (lambda d: d.update(time={'inputs': 'spline'}), ['time.inputs', 'interpolate, hold']),
     (lambda d: d.update(time={'latency': {'/vehicle/steering': 0.03}}), ['time.latency', 'not a topic', '/vehicle/steer']),
@@ -276,6 +279,33 @@ def test_mapping_must_cover_every_configured_sensor(config):
     del d['sensors']['ay_rear']
     with pytest.raises(bags.MappingError, match='ay_rear'):
         from_dict(d).for_sensors(config.sensors.names, {s.name: s.kind for s in config.sensors.sensors})
+
+
+def test_w_from_the_wheels_of_the_axle_the_configuration_drives(config):
+    """The mapping's wheels are the driven ones: rear wheels for a front-driven configuration are
+    refused with what to change; the rear-driven one takes them, and the suite's own topics give
+    it the rear wheels."""
+    from vehicle_estimator.bags.replay import configure
+    d = mapping_dict()
+    front = dict(d['inputs']['w'])
+    d['inputs']['w'] = {'rear_left': {'topic': '/w', 'field': 'rl'}, 'rear_right': {'topic': '/w', 'field': 'rr'}}
+    rear_wheels = from_dict(d, 'm.yaml')
+    assert rear_wheels.w.axle == 'rear' and set(rear_wheels.w.sources()) == {'w.rear_left', 'w.rear_right'}
+    with pytest.raises(bags.MappingError) as exc:
+        configure(config, rear_wheels)
+    assert all(s in str(exc.value) for s in ('m.yaml', 'rear wheels', 'model.driven_axle: rear'))
+    rear_drive = replace(config, model=replace(config.model, driven_axle='rear'))
+    assert configure(rear_drive, rear_wheels) is rear_drive
+    d['inputs']['w'] = front
+    with pytest.raises(bags.MappingError, match='front wheels'):
+        configure(rear_drive, from_dict(d, 'm.yaml'))
+    own = default(set(), ('ax_front',), driven_axle='rear')
+    assert {s.field for s in own.w.sources().values()} == {'rear_left', 'rear_right'}
+    from vehicle_estimator.nodes.inputs import node_mapping          # the node without a mapping file
+    node, _ = node_mapping('', {'/vehicle/wheel_speeds': '/car/wheels'}, (), 1.0, ('ax_front',),
+                           {'ax_front': 'accel_x'}, 'rear')
+    assert {(s.topic, s.field) for s in node.w.sources().values()} == {('/car/wheels', 'rear_left'),
+                                                                        ('/car/wheels', 'rear_right')}
 
 
 def test_mapping_file_errors(tmp_path):

@@ -155,15 +155,15 @@ def test_front_wheels_that_disagree_are_a_locked_or_spinning_wheel():
     # a turn's r t_f (1.2 m/s at 20 m/s) is not; a locked wheel, and 30 % apart at speed, are
     fl = np.array([20.0, 14.0, 25.0, 30.0, np.nan, 2.0, 0.0])
     fr = np.array([21.2, 0.0, 19.0, 20.0, 0.0, 4.5, 3.5])
-    assert itf.front_wheels_disagree(fl, fr).tolist() == [False, True, False, True, False, False, True]
+    assert itf.wheels_disagree(fl, fr).tolist() == [False, True, False, True, False, False, True]
 
 
 def test_a_locked_front_wheel_is_counted_and_warned_about(vendor, vendor_config, vendor_replay, noise_file, mapping,
                                                           tmp_path):
     sim, _, _ = vendor
     from vehicle_estimator import interface as itf
-    assert vendor_replay.summary['steps']['front_wheels_disagree'] == 0
-    assert not any('front wheel' in w for w in vendor_replay.summary['warnings'])
+    assert vendor_replay.summary['steps']['wheels_disagree'] == 0
+    assert not any('wheels\' speeds' in w for w in vendor_replay.summary['warnings'])
     fl = np.array(sim.sensors['wheel_speed_fl'], dtype=float)
     fl[(sim.t >= 2.2) & (sim.t < 2.6)] = 0.0              # the front-left wheel locks for 0.4 s
     locked = dataclasses.replace(sim, sensors={**sim.sensors, 'wheel_speed_fl': fl})
@@ -178,11 +178,11 @@ def test_a_locked_front_wheel_is_counted_and_warned_about(vendor, vendor_config,
         i = np.searchsorted(times, stamps, side='right') - 1
         vals = np.array([series[t] for t in times[np.maximum(i, 0)]])
         return np.where((i >= 0) & (stamps - times[np.maximum(i, 0)] <= 500_000_000), vals, np.nan)
-    expected = itf.front_wheels_disagree(mapping.w.front_left.scale * held(raw['fl']),
-                                         mapping.w.front_right.scale * held(raw['fr']))
+    expected = itf.wheels_disagree(mapping.w.front_left.scale * held(raw['fl']),
+                                   mapping.w.front_right.scale * held(raw['fr']))
     assert 15 <= expected.sum() <= 25                      # 0.4 s at 50 Hz
-    assert out.summary['steps']['front_wheels_disagree'] == int(expected.sum())
-    assert any('front wheel speeds disagreed' in w and f'at {int(expected.sum())} step' in w
+    assert out.summary['steps']['wheels_disagree'] == int(expected.sum())
+    assert any('driven wheels\' speeds disagreed' in w and f'at {int(expected.sum())} step' in w
                for w in out.summary['warnings']), out.summary['warnings']
     # there w is the mapping's fallback, the vehicle speed, not the mean that the locked wheel halves
     u = np.interp(stamps / 1e9, sim.t, sim.truth['u'])

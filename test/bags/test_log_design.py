@@ -139,10 +139,10 @@ def test_the_stand_in_reads_w_as_the_mapping_does(car_log, tmp_path):
     speed = suite_mapping()
     speed['inputs']['w'] = {'from': 'vehicle_speed', 'topic': itf.TOPIC_WHEEL_SPEEDS, 'field': 'rear_left'}
     assert log_design.w_source(from_dict(speed)) == 'vehicle_speed'
-    assert log_design.w_source(no_truth_mapping()) == 'front_wheels' == log_design.w_source(None)
+    assert log_design.w_source(no_truth_mapping()) == 'driven_wheels' == log_design.w_source(None)
     wheels = log_design.initial_noise(cfg, dict.fromkeys(cfg.sensors.names, 0.1), 0.02)
     vehicle = log_design.initial_noise(cfg, dict.fromkeys(cfg.sensors.names, 0.1), 0.02, 'vehicle_speed')
-    assert (wheels.meta['w'], vehicle.meta['w']) == ('front_wheels', 'vehicle_speed')
+    assert (wheels.meta['w'], vehicle.meta['w']) == ('driven_wheels', 'vehicle_speed')
     assert vehicle.Q[0, 0] > 2.0 * wheels.Q[0, 0]                   # 2.8x: u's model error
     res = identify.run([bag], config=cfg, mapping=from_dict(speed))
     assert res.noise.meta['w'] == 'vehicle_speed' and 'input w: its speed u' in res.report

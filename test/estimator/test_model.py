@@ -268,3 +268,49 @@ def test_the_rear_brakes_take_their_share_of_the_front_slip():
     free = ObserverSystem(sensors).outputs(chi, braked)
     assert np.all(free.Fx[2:] == 0.0) and free.Fx[:2].sum() == pytest.approx(Fx_front, rel=1e-12)
     assert kappa_f < -0.004
+
+
+def test_a_rear_drive_takes_its_slip_from_the_rear_wheels():
+    """model.driven_axle: rear: w is the rear wheels' speed, their slip carries the drive force,
+    the fronts roll freely under drive and brake by the inverse of brake_share_rear (the front
+    brakes' torque over the rear's); the road load's rolling resistance is then the fronts'."""
+    sensors = SensorSet.from_names(('ax_front',))
+    chi = np.array([20.0, 0.0, 0.0, 0.0, 0.0])
+    rear = ModelOptions(driven_axle='rear')
+    eta = parameter_vector({'brake_share_rear': 0.25})
+    driving = ObserverSystem(sensors, eta=eta, options=rear).outputs(chi, np.array([0.0, 20.1]))
+    kappa_r = (20.1 - 20.0) / np.hypot(20.0, rear.u_min)
+    kappa = evaluate_sae(chi, eta, 0.0, 20.1, rear).kappa
+    assert kappa[2:] == pytest.approx([kappa_r, kappa_r], rel=1e-12) and np.all(np.abs(kappa[:2]) < 1e-5)
+    assert np.all(driving.Fx[2:] > 0) and np.all(np.abs(driving.Fx[:2]) < 1e-3 * driving.Fx[2])
+    braking = ObserverSystem(sensors, eta=eta, options=rear).outputs(chi, np.array([0.0, 19.98]))
+    Fx_rear = braking.Fx[2:].sum()
+    assert Fx_rear < 0 and braking.Fx[:2].sum() == pytest.approx(4.0 * Fx_rear, rel=5e-3)    # the MF's curvature
+    no_rear_brakes = ObserverSystem(sensors, options=rear).outputs(chi, np.array([0.0, 19.98]))
+    assert np.all(np.abs(no_rear_brakes.Fx[:2]) < 1e-6)
+    front = ObserverSystem(sensors, eta=eta).outputs(chi, np.array([0.0, 20.1]))       # the same slip, in front
+    assert front.Fx[:2].sum() == pytest.approx(driving.Fx[2:].sum(), rel=1e-2)
+    rolling = parameter_vector({'f_rr': 0.015})
+    idle = {axle: ObserverSystem(sensors, eta=rolling, options=ModelOptions(driven_axle=axle)).outputs(
+        chi, np.array([0.0, 20.0])) for axle in ('front', 'rear')}
+    m, b, c = (rolling[param_index(k)] for k in ('m', 'b', 'c'))
+    free_load = {'front': b, 'rear': c}          # the free axle's static load is m g (other arm) / L
+    for axle, out in idle.items():
+        udot = 0.015 * m * 9.81 * free_load[axle] / (b + c) / m
+        assert out.xdot[0] == pytest.approx(-udot * 20.0 / np.hypot(20.0, 0.5), rel=1e-9)
+
+
+def test_the_pitch_load_transfer_moves_load_to_the_rear_under_drive():
+    """model.pitch_load_transfer: m a_x (h0 + h) / L leaves the front axle for the rear one
+    (the fixed point of the load passes); off, the paper's (9) has none."""
+    sensors = SensorSet.from_names(('ax_front',))
+    chi = np.array([20.0, 0.0, 0.0, 0.0, 0.0])
+    w = np.array([0.0, 20.3])
+    flat = ObserverSystem(sensors).outputs(chi, w)
+    pitched = ObserverSystem(sensors, options=ModelOptions(pitch_load_transfer=True, fz_iterations=30)).outputs(chi, w)
+    eta = parameter_vector({})
+    m, b, c, h, h0 = (eta[param_index(k)] for k in ('m', 'b', 'c', 'h', 'h0'))
+    transfer = m * pitched.xdot[0] * (h0 + h) / (b + c)
+    assert transfer > 200.0
+    assert pitched.Fz[2:].sum() - flat.Fz[2:].sum() == pytest.approx(transfer, rel=1e-6)
+    assert pitched.Fz.sum() == pytest.approx(flat.Fz.sum(), rel=1e-12)

@@ -18,6 +18,7 @@ STRUCTURES = [
     dict(adapted=('h', 'hf', 'hr'), options=ModelOptions(h_geometry='paper', roll_inertia='roll_axis')),
     dict(adapted=('b', 'h'), sensors=dict(accelerometer_model='paper')),
     dict(adapted=('Kf', 'tf', 'D'), sensors=dict(offsets=True)),
+    dict(adapted=('h', 'b', 'C_alpha_r'), options=ModelOptions(driven_axle='rear', pitch_load_transfer=True)),
 ]
 OFFSET_SENSORS = {'ax_nose': dict(kind='accel_x', axle='front', x=0.4, y=0.3, z=0.2),
                   'ay_nose': dict(kind='accel_y', axle='front', x=0.4, y=-0.3, z=0.2),

@@ -186,6 +186,22 @@ def test_standstill_is_left_out_of_the_sideslip_s_error(race_imu, work):
     assert tab['nis'][corrected & ~going].mean() < 0.8 * c['mean_nis'], c
 
 
+def test_a_rear_driven_car_takes_its_drive_from_the_rear_wheels(work):
+    """The race car with its drive on the rear axle, full throttle and braking in a turn
+    (``power_in_turn``): configured as rear-driven, w from its rear wheels, u is an order of
+    magnitude closer than read as front-driven from its free-rolling front wheels, where the
+    model has no drive force at all; the sideslip stays within 0.3 deg either way (measured in
+    docs/accuracy.md, "Rear-wheel drive")."""
+    base = acc.VEHICLES['race_car']
+    vehicle = acc.Vehicle('race_car_rwd', 'the race car driven at the rear', {**base.params, 'drive_split': 0.0},
+                          base.steering_ratio, base.imu_x, base.imu_z, base.speed)
+    assert vehicle.model_options['driven_axle'] == 'rear'
+    got = acc.driven_axle_comparison(vehicle, 'imu', work)
+    rear, front = got['rear'], got['front']
+    assert rear['u'] <= 0.2 * front['u'] and rear['u'] < 0.05, got
+    assert max(np.degrees(rear['sideslip']), np.degrees(front['sideslip'])) <= 0.3, got
+
+
 def test_braking_in_a_turn_brakes_and_never_reverses_a_wheel():
     """The suite's braking log on every source vehicle uses the brakes (a negative drive torque
     once ran the SUV's inner front wheel backwards at -1400 rad/s): about 0.5 g off the throttle,
@@ -333,4 +349,4 @@ def test_a_mapping_without_wheel_speeds_reads_w_as_a_vehicle_speed():
     from vehicle_estimator.bags.mapping import from_dict
     vehicle = acc.VEHICLES['small_car']
     kinds = {w: log_design.w_source(from_dict(acc.mapping_dict(vehicle, 'esc', False, w))) for w in acc.W_INPUTS}
-    assert kinds == {'wheels': 'front_wheels', 'odometry': 'vehicle_speed'}
+    assert kinds == {'wheels': 'driven_wheels', 'odometry': 'vehicle_speed'}

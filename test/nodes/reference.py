@@ -11,7 +11,7 @@ from typing import Any
 import numpy as np
 import pytest
 
-from vehicle_estimator.interface import Channel, front_wheel_speed, get_field
+from vehicle_estimator.interface import Channel, axle_wheel_speed, get_field
 
 
 def sample_inputs(messages: Mapping[str, Any], sensors: Sequence[Channel], steer: Channel,
@@ -22,7 +22,7 @@ def sample_inputs(messages: Mapping[str, Any], sensors: Sequence[Channel], steer
         msg = messages.get(ch.topic)
         return math.nan if msg is None else float(get_field(msg, ch.field))
     y = np.array([value(ch) for ch in sensors], dtype=float)
-    return y, value(steer), front_wheel_speed(value(wheel_front_left), value(wheel_front_right))
+    return y, value(steer), axle_wheel_speed(value(wheel_front_left), value(wheel_front_right))
 
 
 def spin_until(executor, cond, what: str, procs=(), timeout: float = 60.0, state=lambda: '') -> None:

@@ -223,7 +223,7 @@ def test_every_input_sample_processed(system, reference):
     assert int(d['samples_dropped']) == 0 and int(d['samples_incomplete']) == 0
     assert int(d['messages_late_dropped']) == 0 and int(d['sync_timeouts']) == 0
     assert int(d['measurements_nonfinite']) == 0 and int(d['resets']) == 0
-    assert int(d['samples_front_wheels_disagree']) == 0          # no wheel locks or spins here
+    assert int(d['samples_wheels_disagree']) == 0          # no wheel locks or spins here
 
 
 def test_no_nan_in_the_outputs(system):

@@ -104,22 +104,23 @@ def get_field(msg: Any, path: str) -> Any:
     return obj
 
 
-def front_wheel_speed(front_left: float, front_right: float) -> float:
-    """The observer's input w: the mean of the measured front wheels (NaN ones ignored)."""
-    vals = [x for x in (front_left, front_right) if math.isfinite(x)]
+def axle_wheel_speed(left: float, right: float) -> float:
+    """The observer's input w: the mean of the measured wheels of the driven axle (NaN ones
+    ignored)."""
+    vals = [x for x in (left, right) if math.isfinite(x)]
     return sum(vals) / len(vals) if vals else math.nan
 
 
-#: Front wheel speeds further apart than max(speed, fraction x the faster) are not the same axle
-#: rolling through a turn (r t_f, below 1.5 m/s at 1 g for a passenger car) but a wheel that
+#: Wheel speeds of one axle further apart than max(speed, fraction x the faster) are not the axle
+#: rolling through a turn (r t, below 1.5 m/s at 1 g for a passenger car) but a wheel that
 #: locks or spins: w, their mean, is then not the axle's speed that the model's slip assumes.
 WHEELS_DISAGREE_SPEED = 3.0          # m/s
 WHEELS_DISAGREE_FRACTION = 0.3
 
 
-def front_wheels_disagree(front_left: Any, front_right: Any) -> Any:
-    """Element-wise: the two front wheel speeds (m/s) are both finite and disagree (see above)."""
-    fl, fr = np.asarray(front_left, dtype=float), np.asarray(front_right, dtype=float)
+def wheels_disagree(left: Any, right: Any) -> Any:
+    """Element-wise: an axle's two wheel speeds (m/s) are both finite and disagree (see above)."""
+    fl, fr = np.asarray(left, dtype=float), np.asarray(right, dtype=float)
     with np.errstate(invalid='ignore'):
         limit = np.maximum(WHEELS_DISAGREE_SPEED, WHEELS_DISAGREE_FRACTION * np.maximum(np.abs(fl), np.abs(fr)))
         return np.abs(fl - fr) > limit

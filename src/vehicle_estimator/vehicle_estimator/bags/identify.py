@@ -80,12 +80,14 @@ def _sample_time(stamps: np.ndarray) -> float:
 
 
 def bag_runs(path: str | os.PathLike, parameters: Sequence[str] = (), sensors: Sequence[str] = ALL_SENSORS,
-             mapping: mp.BagMapping | None = None, T: float | None = None, input_timeout: float = 0.5) -> BagRuns:
-    """Reference runs (contiguous stretches where truth, inputs and sensors are all present)."""
+             mapping: mp.BagMapping | None = None, T: float | None = None, input_timeout: float = 0.5,
+             driven_axle: str = 'front') -> BagRuns:
+    """Reference runs (contiguous stretches where truth, inputs and sensors are all present);
+    without a mapping, w from the suite's topics for ``driven_axle``'s wheels."""
     bag = open_bag(path)
     topics = set(bag.topics)
     warnings: list[str] = []
-    present, mapping = _sensor_mapping(bag, topics, sensors, mapping, warnings)
+    present, mapping = _sensor_mapping(bag, topics, sensors, mapping, warnings, driven_axle)
     truth_names = [f'truth.{k}' for k in STATE_NAMES]
     has_truth = all(n[6:] in mapping.truth and mapping.truth[n[6:]].topic in topics for n in truth_names)
     ch = load_channels(bag, mapping, parameters if has_truth else (), optional=('truth.',))
@@ -119,12 +121,12 @@ def bag_runs(path: str | os.PathLike, parameters: Sequence[str] = (), sensors: S
 
 
 def _sensor_mapping(bag: Any, topics: set[str], sensors: Sequence[str], mapping: mp.BagMapping | None,
-                    warnings: list[str]) -> tuple[tuple[str, ...], mp.BagMapping]:
+                    warnings: list[str], driven_axle: str = 'front') -> tuple[tuple[str, ...], mp.BagMapping]:
     """The sensors of ``sensors`` the bag has (a warning names the others; none is an error) and
     the mapping reduced to them (the default mapping of the bag's topics where none is given)."""
     if mapping is None:
         present = [s for s in sensors if s in itf.SENSOR_CHANNELS and itf.SENSOR_CHANNELS[s].topic in topics]
-        mapping = mp.default(topics, tuple(present) or tuple(sensors[:1]))
+        mapping = mp.default(topics, tuple(present) or tuple(sensors[:1]), driven_axle)
     present = tuple(s for s in sensors if s in mapping.sensors and mapping.sensors[s].topic in topics)
     missing = [s for s in sensors if s not in present]
     if missing:
@@ -246,6 +248,9 @@ def setting(config: EstimatorConfig | None, sensors: Sequence[str], parameters: 
     """The ``Setting`` of an identification; with ``config`` its sensors (with the mapping's
     positions), adapted parameters and propagation unless given."""
     if config is None:
+        if mapping is not None and mapping.w.axle == 'rear':
+            raise IdentifyError(f"{mapping.source}: w reads the rear wheels; the built-in vehicle drives the front "
+                                f"axle: give your configuration (--config) with model.driven_axle: rear")
         propagation = propagation or 'rk4/interval'
         discretisation, _, inputs = propagation.partition('/')
         try:
@@ -279,8 +284,9 @@ def run(bags: Sequence[str | os.PathLike], parameters: Sequence[str] = (), senso
         T = st.config.filter.T                  # the filter's steps on the step topic, as the replay takes them
     if not bags and not reference:
         raise IdentifyError('no bags given')
-    logs = [bag_runs(b, st.parameters, st.sensors, mapping, T) for b in bags]
-    refs = [bag_runs(b, st.parameters, st.sensors, reference_mapping, T) for b in reference]
+    axle = st.config.model.driven_axle if st.config is not None else 'front'
+    logs = [bag_runs(b, st.parameters, st.sensors, mapping, T, driven_axle=axle) for b in bags]
+    refs = [bag_runs(b, st.parameters, st.sensors, reference_mapping, T, driven_axle=axle) for b in reference]
     warnings = [w for b in logs + refs for w in b.warnings]
     with_truth = [b for b in logs + refs if b.has_truth]
     without = [b for b in logs + refs if not b.has_truth]

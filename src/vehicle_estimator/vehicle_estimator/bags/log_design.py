@@ -6,7 +6,7 @@ reference run of his car.
   vehicle derived from the configuration (``SourceParams.like_observer``) through the
   noise-identification manoeuvre, and every configured sensor is read noise-free at its
   configured place on the body (``vehicle_source_sim.specific_force_at``), and its input w is
-  what the logs' is (``w_source``): the front wheels' speed, or the vehicle's speed where the
+  what the logs' is (``w_source``): the driven wheels' speed, or the vehicle's speed where the
   mapping reads w from a vehicle speed alone, so that the drive slip such a w cannot show is in
   the model error too. Its residuals along
   the configured observer (with the default slip point, ``STAND_IN_SLIP_POINT``, whatever the
@@ -62,7 +62,7 @@ SCALE_STEPS = 10                # bisection steps on log10 c (a factor 10^(4/2^1
 REFERENCE_SEED = 1              # of the simulated noise-identification run
 STAND_IN_SLIP_POINT = 'roll_axis'   # the slip point the stand-in's residuals are taken with
 #: what the stand-in's input w is, by ``w_source``
-W_SOURCES = {'front_wheels': "front wheels' speed", 'vehicle_speed': 'speed u (a vehicle speed)'}
+W_SOURCES = {'driven_wheels': "driven wheels' speed", 'vehicle_speed': 'speed u (a vehicle speed)'}
 INDEPENDENT_SHARE = 0.05        # of each state's model-error variance, added uncorrelated to the stand-in's
 SHORT_MOVING_S = 10.0           # s of the logs while the car moves, below which the Q scale is uncertain
 
@@ -111,25 +111,27 @@ def sensor_floors(data: Sequence[dict[str, np.ndarray]], sensors: Sequence[str],
 
 def w_source(mapping) -> str:
     """What the logs' input w is: ``vehicle_speed`` where the mapping reads it from a vehicle
-    speed alone (``w: {from: vehicle_speed, ...}``), else ``front_wheels``."""
+    speed alone (``w: {from: vehicle_speed, ...}``), else ``driven_wheels``."""
     w = getattr(mapping, 'w', None)
     if w is not None and w.fallback is not None and not (w.direct or w.front_left or w.front_right):
         return 'vehicle_speed'
-    return 'front_wheels'
+    return 'driven_wheels'
 
 
-def reference_run(config: EstimatorConfig, T: float, w_from: str = 'front_wheels') -> ReferenceRun:
-    """The noise-identification manoeuvre of a source vehicle like the configured one, with
-    every configured sensor read noise-free at its configured place and w from its front wheels
-    or, with ``w_from='vehicle_speed'``, its speed u."""
+def reference_run(config: EstimatorConfig, T: float, w_from: str = 'driven_wheels') -> ReferenceRun:
+    """The noise-identification manoeuvre of a source vehicle like the configured one (its driven
+    axle too), with every configured sensor read noise-free at its configured place and w from
+    its driven wheels or, with ``w_from='vehicle_speed'``, its speed u."""
     import vehicle_source_sim as vss
     eq = {n: float(config.eta[i]) for i, n in enumerate(PARAM_NAMES)}
+    rear_drive = config.model.driven_axle == 'rear'
     try:
-        params = vss.SourceParams.like_observer(eq)
+        params = dataclasses.replace(vss.SourceParams.like_observer(eq), drive_split=0.0 if rear_drive else 1.0)
     except vss.ConfigError as exc:
         raise IdentifyError(f'no source vehicle can be derived from the configuration ({exc})') from None
     sim = vss.simulate('noise_identification', seed=REFERENCE_SEED, params=params, T=T)
-    run = ReferenceRun.from_sim(sim)
+    run = ReferenceRun.from_sim(sim, ('wheel_speed_rl', 'wheel_speed_rr') if rear_drive else
+                                ('wheel_speed_fl', 'wheel_speed_fr'))
     axle_x = {'front': params.b, 'rear': -params.c, 'cog': 0.0}
     axis_z = {'front': params.h_rc_f, 'rear': params.h_rc_r, 'cog': params.roll_axis_height}
     signals = {'gyro_x': sim.truth['p'], 'gyro_z': sim.truth['r'], 'speed': sim.truth['u']}
@@ -140,12 +142,12 @@ def reference_run(config: EstimatorConfig, T: float, w_from: str = 'front_wheels
             continue
         point = (axle_x[s.axle] + s.x, s.y, axis_z[s.axle] + s.z - params.h_cg)
         sensors[s.name] = vss.specific_force_at(sim, point)[:, 0 if s.kind == 'accel_x' else 1]
-    inputs = run.inputs if w_from == 'front_wheels' else np.column_stack([run.inputs[:, 0], sim.truth['u']])
+    inputs = run.inputs if w_from == 'driven_wheels' else np.column_stack([run.inputs[:, 0], sim.truth['u']])
     return ReferenceRun(T, run.states, inputs, sensors, meta={'source': 'like the configured vehicle', 'w': w_from})
 
 
 def initial_noise(config: EstimatorConfig, floors: dict[str, float], T: float,
-                  w_from: str = 'front_wheels') -> NoiseMatrices:
+                  w_from: str = 'driven_wheels') -> NoiseMatrices:
     """Q, S, R_model from ``reference_run``, R_model + the floors, parameter states by their drift."""
     bad = [s for s, v in floors.items() if not (math.isfinite(v) and v > 0)]
     if bad:

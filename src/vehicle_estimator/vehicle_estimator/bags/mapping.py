@@ -43,7 +43,10 @@ INPUT_RULES = ('interpolate', 'hold')
 SOURCE_KEYS = ('topic', 'field', 'scale', 'offset', 'convention', 'stamp')
 SENSOR_KEYS = SOURCE_KEYS + ('position',)
 POSITION_KEYS = ('axle', 'x', 'y', 'z')
-W_KEYS = ('front_left', 'front_right', 'fallback')
+#: the wheels w may be read from: the driven axle's pair (``model.driven_axle``)
+AXLE_WHEELS = {'front': ('front_left', 'front_right'), 'rear': ('rear_left', 'rear_right')}
+WHEEL_KEYS = AXLE_WHEELS['front'] + AXLE_WHEELS['rear']
+W_KEYS = WHEEL_KEYS + ('fallback',)
 CONVENTIONS = {'REP-103': 'REP-103', 'REP103': 'REP-103', 'ISO-8855': 'REP-103', 'ISO8855': 'REP-103',
                'ROS': 'REP-103', 'SAE': 'SAE', 'SAE-J670': 'SAE'}
 TIME_SOURCES = ('header', 'log')
@@ -87,18 +90,29 @@ class Source:
 
 @dataclass(frozen=True)
 class WheelInput:
-    """The observer's input w (m/s): read directly, or the mean of the measured front wheels
-    (``interface.front_wheel_speed``), with an optional fallback (vehicle speed: front wheels
-    rolling freely) used at steps where the front wheels give nothing."""
+    """The observer's input w (m/s), the driven wheels' speed: read directly, or the mean of the
+    measured wheels of one axle, front or rear (``interface.axle_wheel_speed``), with an optional
+    fallback (vehicle speed: the wheels rolling freely) used at steps where the wheels give
+    nothing."""
 
     direct: Source | None = None
     front_left: Source | None = None
     front_right: Source | None = None
     fallback: Source | None = None
+    rear_left: Source | None = None
+    rear_right: Source | None = None
+
+    @property
+    def axle(self) -> str | None:
+        """The axle whose wheels are read (None: w itself or a vehicle speed)."""
+        for axle, keys in AXLE_WHEELS.items():
+            if any(getattr(self, k) is not None for k in keys):
+                return axle
+        return None
 
     def sources(self) -> dict[str, Source]:
         out = {}
-        for k in ('direct', 'front_left', 'front_right', 'fallback'):
+        for k in ('direct',) + WHEEL_KEYS + ('fallback',):
             s = getattr(self, k)
             if s is not None:
                 out[f'w.{k}'] = s
@@ -238,7 +252,10 @@ def _wheel(entry: Any, where: str, convention: str) -> WheelInput:
     if 'topic' in entry:
         return WheelInput(direct=_source(entry, where, convention, 'w'))
     e = _keys(entry, W_KEYS, where)
-    parts = {k: _source(e[k], f'{where}.{k}', convention, 'w') for k in ('front_left', 'front_right') if k in e}
+    if any(k in e for k in AXLE_WHEELS['front']) and any(k in e for k in AXLE_WHEELS['rear']):
+        raise MappingError(f"{where}: give the driven axle's wheels, front_left/front_right or rear_left/rear_right "
+                           f"(model.driven_axle of the configuration), not both")
+    parts = {k: _source(e[k], f'{where}.{k}', convention, 'w') for k in WHEEL_KEYS if k in e}
     fb = None
     if 'fallback' in e:
         f = e['fallback']
@@ -250,9 +267,10 @@ def _wheel(entry: Any, where: str, convention: str) -> WheelInput:
             raise MappingError(f'{where}.fallback.from: unknown derivation {brief(what)}; valid: vehicle_speed')
         fb = _source(f, f'{where}.fallback', convention, 'w')
     if not parts and fb is None:
-        raise MappingError(f'{where}: give topic/field (w itself), front_left and/or front_right, or '
-                           f'from: vehicle_speed with topic/field')
-    return WheelInput(None, parts.get('front_left'), parts.get('front_right'), fb)
+        raise MappingError(f"{where}: give topic/field (w itself), the driven axle's wheels (front_left and/or "
+                           f"front_right, or rear_left and/or rear_right), or from: vehicle_speed with topic/field")
+    return WheelInput(None, parts.get('front_left'), parts.get('front_right'), fb, parts.get('rear_left'),
+                      parts.get('rear_right'))
 
 
 def from_dict(data: Any, source: str = '<dict>') -> BagMapping:
@@ -353,9 +371,11 @@ def load(path: str | os.PathLike) -> BagMapping:
     return from_dict(read_yaml(p, 'mapping file', MappingError), str(p))
 
 
-def default(bag_topics: set[str] | None = None, sensor_names: tuple[str, ...] | None = None) -> BagMapping:
-    """The suite's own topics (simulator, live nodes, sim-to-bag). Ground truth and true
-    parameters are included when the bag has them (``bag_topics``)."""
+def default(bag_topics: set[str] | None = None, sensor_names: tuple[str, ...] | None = None,
+            driven_axle: str = 'front') -> BagMapping:
+    """The suite's own topics (simulator, live nodes, sim-to-bag), w from the wheels of
+    ``driven_axle``. Ground truth and true parameters are included when the bag has them
+    (``bag_topics``)."""
     names = tuple(sensor_names) if sensor_names is not None else tuple(itf.SENSOR_CHANNELS)
     unknown = [n for n in names if n not in itf.SENSOR_CHANNELS]
     if unknown:
@@ -363,8 +383,7 @@ def default(bag_topics: set[str] | None = None, sensor_names: tuple[str, ...] | 
                            f'(--mapping, see config/mapping_example.yaml); standard: {", ".join(itf.SENSOR_CHANNELS)}')
     sensors = {n: Source(itf.SENSOR_CHANNELS[n].topic, itf.SENSOR_CHANNELS[n].field) for n in names}
     steer = Source(itf.STEER_CHANNEL.topic, itf.STEER_CHANNEL.field, quantity='steer')
-    w = WheelInput(None, Source(itf.WHEEL_CHANNELS['front_left'].topic, 'front_left', quantity='w'),
-                   Source(itf.WHEEL_CHANNELS['front_right'].topic, 'front_right', quantity='w'))
+    w = WheelInput(**{k: Source(itf.WHEEL_CHANNELS[k].topic, k, quantity='w') for k in AXLE_WHEELS[driven_axle]})
     truth = {}
     if bag_topics is None or itf.TOPIC_GROUND_TRUTH in bag_topics:
         truth = {k: Source(itf.TOPIC_GROUND_TRUTH, k, quantity=q) for k, q in TRUTH_QUANTITIES.items()

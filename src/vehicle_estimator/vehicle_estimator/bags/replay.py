@@ -102,7 +102,14 @@ class ReplayResult:
 
 
 def configure(config: EstimatorConfig, mapping: mp.BagMapping) -> EstimatorConfig:
-    """The configuration with the sensor positions of the mapping applied."""
+    """The configuration with the sensor positions of the mapping applied, once its w is known
+    to be read from the configured driven axle's wheels."""
+    axle = mapping.w.axle
+    if axle not in (None, config.model.driven_axle):
+        raise mp.MappingError(f"{mapping.source}: w reads the {axle} wheels, but {config.source} drives the "
+                              f"{config.model.driven_axle} axle (model.driven_axle): w is the driven wheels' speed; "
+                              f"map {' and '.join(mp.AXLE_WHEELS[config.model.driven_axle])} or set "
+                              f"model.driven_axle: {axle}")
     if not mapping.positions:
         return config
     raw = dict(config.raw)
@@ -498,7 +505,7 @@ def _adaptation(estimators: list[Estimator]) -> dict[str, dict[str, Any]]:
 
 def _topic_warnings(counts: dict[str, int], tl: StreamTimeline) -> list[str]:
     """A mapped topic without messages, or most of whose stamps were dropped (equal, out of
-    order, going back); front wheels that disagree (``interface.front_wheels_disagree``)."""
+    order, going back); wheels of the driven axle that disagree (``interface.wheels_disagree``)."""
     out = []
     for t, n in sorted(counts.items()):
         st = tl.order_stats.get(t)
@@ -510,7 +517,7 @@ def _topic_warnings(counts: dict[str, int], tl: StreamTimeline) -> list[str]:
                        f'previous one): check the stamps (time.source in the mapping)')
     split = sum(s.wheels_disagree for s in tl.segments)
     if split:
-        out.append(f'the front wheel speeds disagreed by more than max({itf.WHEELS_DISAGREE_SPEED:g} m/s, '
+        out.append(f'the driven wheels\' speeds disagreed by more than max({itf.WHEELS_DISAGREE_SPEED:g} m/s, '
                    f'{100 * itf.WHEELS_DISAGREE_FRACTION:.0f} %) at {split} step(s) (a locked or spinning wheel): w, '
                    f'their mean, is not the axle\'s speed there, and the model\'s longitudinal slip is wrong')
     return out
@@ -655,7 +662,7 @@ def replay(bag_path: str | os.PathLike, config: EstimatorConfig | dict | str | o
     bag = open_bag(bag_path)
     topics = set(bag.topics)
     if mapping is None:
-        bm = mp.default(topics, config.sensors.names)
+        bm = mp.default(topics, config.sensors.names, config.model.driven_axle)
     elif isinstance(mapping, mp.BagMapping):
         bm = mapping
     else:
@@ -975,7 +982,7 @@ def _summary(bag_path, config, bm, plan: ChannelPlan, read, tl: StreamTimeline, 
         'topics': topics,
         'steps': {'estimated': int(steps), 'skipped_no_input': int(sum(s.skipped for s in segs)),
                   'decimated': int(sum(s.decimated for s in segs)), 'segments': len(segs),
-                  'front_wheels_disagree': int(sum(s.wheels_disagree for s in segs)),
+                  'wheels_disagree': int(sum(s.wheels_disagree for s in segs)),
                   'first_stamp_ns': with_steps[0].first if steps else None,
                   'last_stamp_ns': with_steps[-1].last if steps else None, 'duration_s': round(duration, 6)},
         'filter_events': events,

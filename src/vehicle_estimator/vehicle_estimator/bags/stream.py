@@ -50,7 +50,7 @@ class SegmentStats:
     first: int | None = None               # first and last step with fresh inputs (ns)
     last: int | None = None
     all_steps: int = 0                     # every step, skipped ones included
-    wheels_disagree: int = 0               # steps whose front wheels disagree (interface.front_wheels_disagree)
+    wheels_disagree: int = 0               # steps whose driven wheels disagree (interface.wheels_disagree)
     diffs: dict[int, int] = field(default_factory=dict)    # step spacing (ns) -> how often
 
     def median_period_ns(self) -> float:

@@ -20,10 +20,10 @@ Rules (also in docs/replay.md, "Replaying a real log"):
 * Inputs (steer, wheel speeds, vehicle speed): on the line between the newest sample with time
   <= t and the next one (``time.inputs: interpolate``, the default; ``input_at``), else (no next
   one, more than ``input_timeout`` later or not finite; ``time.inputs: hold``) the newest is held;
-  one older than the configuration's ``input_timeout`` is stale. w is the mean of the front
-  wheels given (``interface.front_wheel_speed``), else the fallback (vehicle speed), which also
-  stands in where the two front wheels disagree (a locked or spinning wheel: their mean is not
-  the axle's speed; ``axle_speed``). A step
+  one older than the configuration's ``input_timeout`` is stale. w is the mean of the driven
+  wheels given (``interface.axle_wheel_speed``), else the fallback (vehicle speed), which also
+  stands in where the two wheels disagree (a locked or spinning wheel: their mean is not the
+  axle's speed; ``axle_speed``). A step
   without a fresh steer or w is skipped (no estimate, counted) until the inputs return.
 * A topic's ``time.latency`` is taken off its messages' times before any of this
   (``extract.ChannelPlan.times``; the node in its callback).
@@ -35,7 +35,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from ..interface import front_wheels_disagree
+from ..interface import wheels_disagree
 
 STEP_TOLERANCE = 0.75
 
@@ -196,24 +196,26 @@ def input_at(stamps: np.ndarray, values: np.ndarray, steps: np.ndarray, index: t
 
 def axle_speed(vals: dict[str, np.ndarray], K: int) -> tuple[np.ndarray, np.ndarray]:
     """The input w at K steps from the sampled ``w.*`` channels: ``w.direct``, else the mean of
-    the front wheels (``front_wheels``); the fallback (a vehicle speed) where that is missing or
-    where the front wheels disagree (``interface.front_wheels_disagree``: a wheel that locks or
-    spins, whose mean with the other halves or doubles the speed, which a recovery would then
-    restart at). Returns (w, the steps whose front wheels disagree)."""
+    the driven axle's wheels (``axle_wheels``; ``w.rear_*`` where mapped, else ``w.front_*``);
+    the fallback (a vehicle speed) where that is missing or where the two wheels disagree
+    (``interface.wheels_disagree``: a wheel that locks or spins, whose mean with the other
+    halves or doubles the speed, which a recovery would then restart at). Returns (w, the steps
+    whose wheels disagree)."""
     split = np.zeros(K, bool)
     if 'w.direct' in vals:
         w = vals['w.direct']
     else:
-        fl, fr = (vals.get(f'w.{k}', np.full(K, np.nan)) for k in ('front_left', 'front_right'))
-        w, split = front_wheels(fl, fr), front_wheels_disagree(fl, fr)
+        axle = 'rear' if any(f'w.rear_{s}' in vals for s in ('left', 'right')) else 'front'
+        left, right = (vals.get(f'w.{axle}_{s}', np.full(K, np.nan)) for s in ('left', 'right'))
+        w, split = axle_wheels(left, right), wheels_disagree(left, right)
     if 'w.fallback' in vals:
         fb = vals['w.fallback']
         w = np.where(np.isfinite(w) & ~(split & np.isfinite(fb)), w, fb)
     return w, split
 
 
-def front_wheels(fl: np.ndarray, fr: np.ndarray) -> np.ndarray:
-    """``interface.front_wheel_speed`` element-wise (the mean of the finite ones)."""
+def axle_wheels(fl: np.ndarray, fr: np.ndarray) -> np.ndarray:
+    """``interface.axle_wheel_speed`` element-wise (the mean of the finite ones)."""
     a, b = np.isfinite(fl), np.isfinite(fr)
     out = np.full(len(fl), np.nan)
     both = a & b
@@ -229,7 +231,8 @@ def build(topics: Mapping[str, TopicTimes], channels: Mapping[str, tuple[str, np
 
     ``channels``: name -> (topic, values aligned with that topic's messages, rule) with rule
     ``window`` (sensors, truth) or ``hold`` (inputs). Channels ``steer`` and ``w.direct`` /
-    ``w.front_left`` / ``w.front_right`` / ``w.fallback`` make the inputs ``steer`` and ``w``."""
+    ``w.front_left`` / ``w.front_right`` (or ``w.rear_*``) / ``w.fallback`` make the inputs
+    ``steer`` and ``w``."""
     T_ns = int(round(T * 1e9))
     jump_ns = int(round(time_jump * 1e9))
     timeout_ns = int(round(input_timeout * 1e9))

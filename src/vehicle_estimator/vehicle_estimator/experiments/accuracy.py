@@ -29,7 +29,7 @@ import zlib
 from collections.abc import Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any, ClassVar
+from typing import Any
 
 import numpy as np
 import yaml
@@ -45,7 +45,7 @@ SENSOR_SETS = {
     '4acc': ('ax_front', 'ay_front', 'ax_rear', 'ay_rear'),
     'esc': ('ax_imu', 'ay_imu', 'yaw_rate'),     # the IMU without its roll gyro: a stability control's cluster
 }
-W_INPUTS = ('wheels', 'odometry')     # w from the front wheels (odometry where they disagree), or the odometry alone
+W_INPUTS = ('wheels', 'odometry')     # w from the driven wheels (odometry where they disagree), or the odometry alone
 ODOMETRY = {'topic': '/vehicle/odom', 'field': 'twist.twist.linear.x'}
 VENDOR_MSGS = {
     'vendor_msgs/msg/SteeringReport': 'std_msgs/Header header\nfloat32 steering_wheel_angle\nuint8 status\n',
@@ -73,9 +73,13 @@ class Vehicle:
     imu_x: float = 0.2
     imu_z: float = 0.45
     speed: float = 20.0
-    # the configuration's model section: the default slip point, as (8) is printed (the source's
-    # own kinematics, roll_centres, is measured in docs/accuracy.md and not kept)
-    model_options: ClassVar[dict[str, str]] = {}
+
+    @property
+    def model_options(self) -> dict[str, str]:
+        """The configuration's model section: the driven axle (the source's drive_split: 1 front,
+        0 rear; the observer has no split between), the default slip point, as (8) is printed
+        (the source's own kinematics, roll_centres, is measured in docs/accuracy.md and not kept)."""
+        return {'driven_axle': 'rear'} if self.params.get('drive_split', 1.0) < 0.5 else {}
 
     def source(self):
         import vehicle_source_sim as vss
@@ -138,14 +142,31 @@ def scenario(name: str, vehicle: Vehicle):
         return {'steer': band_limited_noise(rng, len(t), dt, 1.5, rms=6.0 * DEG) * fade_in(t, 0.5, 2.0),
                 'drive_torque': np.full_like(t, cruise_torque(p, 7.0))}
 
+    def power_in_turn(rng, t, p):        # a turn with random steer: full throttle 1.5 s, braking 1.2 s, every 8 s
+        dt = t[1] - t[0]
+        s = (band_limited_noise(rng, len(t), dt, 3.0, rms=1.4 * DEG) + 3.0 * DEG) * fade_in(t, 0.5, 2.0)
+        phase = np.mod(t - 3.0, 8.0)
+        power = (t > 3.0) & (phase < 1.5)
+        brake = (t > 3.0) & (phase >= 4.0) & (phase < 5.2)
+        torque = np.where(brake, 0.0, np.where(power, 0.95 * p.T_max, cruise_torque(p, U)))
+        return {'steer': s, 'drive_torque': torque, 'brake_torque': np.where(brake, 1.2 * p.m, 0.0)}
+
     table = {'step_steer': (8.0, U, step), 'sine_dwell': (8.0, U, sine_dwell), 'random_steer': (40.0, U, random_steer),
-             'brake_in_turn': (9.0, U, brake_in_turn), 'low_speed': (30.0, 7.0, low_speed)}
+             'brake_in_turn': (9.0, U, brake_in_turn), 'low_speed': (30.0, 7.0, low_speed),
+             'power_in_turn': (35.0, U, power_in_turn)}
     duration, speed, fn = table[name]
     # the scenario's name keys its random inputs: equal seeds still give each scenario its own
     return vss.Scenario(f'{vehicle.name}_{name}', duration, speed, fn, name, stream=zlib.crc32(name.encode()) & 0x7FFFFFFF)
 
 
 SCENARIOS = ('step_steer', 'sine_dwell', 'random_steer', 'brake_in_turn', 'low_speed')
+#: scenarios outside the suite's table: power on and off in a turn (a rear drive's case)
+OTHER_SCENARIOS = ('power_in_turn',)
+
+
+def log_seed(name: str) -> int:
+    """The sensor-noise seed of a scenario's log (its own per scenario)."""
+    return 3 + (SCENARIOS + OTHER_SCENARIOS).index(name)
 
 
 def simulate(vehicle: Vehicle, name: str, seed: int = 11):
@@ -295,23 +316,27 @@ def config_dict(vehicle: Vehicle, sensors: str, adapt: dict | None = None) -> di
                'ay_rear': {'kind': 'accel_y', 'axle': 'rear', 'z': lay.rear_dz}}
     cfg = {'vehicle': vehicle_sec, 'sensors': sec, 'adapt': dict(adapt or {}),
            'filter': {'T': FILTER_T}, 'input_timeout': 0.5, 'sideslip_point': 'reference'}
-    if vehicle.model_options:
-        cfg['model'] = dict(vehicle.model_options)
+    # every car's loads move with its longitudinal acceleration (not in the paper's (9))
+    cfg['model'] = {'pitch_load_transfer': True, **vehicle.model_options}
     return cfg
 
 
-def mapping_dict(vehicle: Vehicle, sensors: str, truth: bool, w: str = 'wheels') -> dict[str, Any]:
-    """The mapping file a user writes for the log; with ``w='odometry'`` as for a log without wheel
-    speeds, w from the odometry speed alone."""
+def mapping_dict(vehicle: Vehicle, sensors: str, truth: bool, w: str = 'wheels', axle: str | None = None
+                 ) -> dict[str, Any]:
+    """The mapping file a user writes for the log, w from the wheels of ``axle`` (default: the
+    driven ones); with ``w='odometry'`` as for a log without wheel speeds, w from the odometry
+    speed alone."""
     p = vehicle.source()
     imu = {'ax_imu': ('/imu/data', 'linear_acceleration.x'), 'ay_imu': ('/imu/data', 'linear_acceleration.y'),
            'roll_rate': ('/imu/data', 'angular_velocity.x'), 'yaw_rate': ('/imu/data', 'angular_velocity.z'),
            'ax_front': ('/imu/front', 'linear_acceleration.x'), 'ay_front': ('/imu/front', 'linear_acceleration.y'),
            'ax_rear': ('/imu/rear', 'linear_acceleration.x'), 'ay_rear': ('/imu/rear', 'linear_acceleration.y')}
     odometry = {'from': 'vehicle_speed', **ODOMETRY}
-    wheels = {'front_left': {'topic': '/vehicle/wheel_speed_report', 'field': 'front_left', 'scale': p.R_f},
-              'front_right': {'topic': '/vehicle/wheel_speed_report', 'field': 'front_right', 'scale': p.R_f},
-              'fallback': odometry}
+    axle = axle or vehicle.model_options.get('driven_axle', 'front')          # w: the driven wheels' speed
+    radius = p.R_f if axle == 'front' else p.R_r
+    wheels = {f'{axle}_{side}': {'topic': '/vehicle/wheel_speed_report', 'field': f'{axle}_{side}', 'scale': radius}
+              for side in ('left', 'right')}
+    wheels['fallback'] = odometry
     out: dict[str, Any] = {
         'format': 'vehicle_estimator/bag_mapping', 'version': 1, 'description': f'accuracy suite: {vehicle.name}',
         'time': {'source': 'header', 'step_on': '/imu/front' if sensors == '4acc' else '/imu/data'},
@@ -380,7 +405,7 @@ def scenario_log(vehicle: Vehicle, name: str, work: Path) -> Path:
     """The vehicle's log of scenario ``name`` under ``work``, written on first use (its own seed)."""
     log = work / vehicle.name / name
     if not log.exists():
-        write_log(simulate(vehicle, name), vehicle, log, seed=3 + SCENARIOS.index(name))
+        write_log(simulate(vehicle, name), vehicle, log, seed=log_seed(name))
     return log
 
 
@@ -430,6 +455,37 @@ def own_log_design(vehicle: Vehicle, name: str, sensors: str, work: Path) -> dic
             'inside': bool(c['inside_band']), 'sideslip': res.summary['rms_vs_truth']['sideslip']['rms']}
 
 
+def driven_axle_comparison(vehicle: Vehicle, sensors: str, work: Path, name: str = 'power_in_turn'
+                           ) -> dict[str, dict[str, float]]:
+    """A rear-driven vehicle's log of ``name`` replayed as configured (``model.driven_axle: rear``,
+    w from the rear wheels) and read as front-driven with w from its free-rolling front wheels
+    (what the observer assumed before it had the option), each with the matrices identified
+    on its reference run with that configuration: RMS errors of sideslip, u, v, r and mean
+    NIS / dof per axle."""
+    from ..bags.replay import replay
+    d = work / vehicle.name
+    log = scenario_log(vehicle, name, work)
+    ref = d / 'noise_identification'
+    if not ref.exists():
+        write_log(simulate(vehicle, 'noise_identification', seed=1), vehicle, ref, seed=1)
+    out = {}
+    for axle in ('rear', 'front'):
+        cfg = config_dict(vehicle, sensors)
+        cfg['model']['driven_axle'] = axle
+        paths = {k: d / f'{k}_{sensors}_{axle}_driven.yaml' for k in ('config', 'mapping', 'noise')}
+        _write(paths['config'], cfg)
+        _write(paths['mapping'], mapping_dict(vehicle, sensors, True, axle=axle))
+        _cli(['identify', str(ref), '--config', str(paths['config']), '--mapping', str(paths['mapping']),
+              '--out', str(paths['noise'])])
+        cfg['noise'] = {'file': str(paths['noise'])}
+        res = replay(log, cfg, d / f'out_{name}_{sensors}_{axle}_driven', mapping=paths['mapping'], csv=False,
+                     plots=False, overwrite=True)
+        rms = res.summary['rms_vs_truth']
+        c = res.summary['consistency']
+        out[axle] = {**{k: rms[k]['rms'] for k in ('sideslip', 'u', 'v', 'r')}, 'nis': c['mean_nis'] / c['mean_dof']}
+    return out
+
+
 #: an optical sensor on the front bumper, to the right (``optical_reference``): a mapping's
 #: ``truth.sideslip.position``
 OPTICAL_POINT = {'axle': 'front', 'x': 1.0, 'y': -0.5, 'z': 0.1}
@@ -448,7 +504,7 @@ def optical_reference(vehicle: Vehicle, sensors: str, noise: Path, work: Path, n
     log = d / f'{name}_optical'
     if not log.exists():
         at = BodyPoint(**OPTICAL_POINT).from_O(*(np.array([eq[k]]) for k in ('b', 'c', 'h', 'hf', 'hr')))
-        write_log(simulate(vehicle, name), vehicle, log, seed=3 + SCENARIOS.index(name),
+        write_log(simulate(vehicle, name), vehicle, log, seed=log_seed(name),
                   optical=tuple(float(a[0]) for a in at))
     optical = {'topic': OPTICAL_TOPIC, 'field': 'angle', 'scale': DEG}
     truth = {'at_point': {**optical, 'position': OPTICAL_POINT}, 'as_if_at_o': optical, 'reference': None}

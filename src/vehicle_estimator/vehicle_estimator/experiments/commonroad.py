@@ -33,7 +33,7 @@ Table 1's car).
 from __future__ import annotations
 
 from dataclasses import dataclass
-from typing import Any, ClassVar
+from typing import Any
 
 import numpy as np
 
@@ -156,9 +156,13 @@ class CommonRoadVehicle:
     imu_x: float = 0.0
     imu_z: float = 0.45
     speed: float = 15.0
-    # the model's tyres take their slip from the sprung mass's lateral velocity (x[10] in
-    # vehicle_dynamics_mb), S's, not the roll axis'
-    model_options: ClassVar[dict[str, str]] = {'slip_point': 'cog'}
+
+    @property
+    def model_options(self) -> dict[str, str]:
+        """The model's tyres take their slip from the sprung mass's lateral velocity (x[10] in
+        vehicle_dynamics_mb), S's, not the roll axis'; its engine torque goes to the front
+        (T_se 1) or the rear (T_se 0)."""
+        return {'slip_point': 'cog', 'driven_axle': 'front' if self.parameters().T_se >= 0.5 else 'rear'}
 
     def parameters(self) -> Any:
         return _vehiclemodels()[3].setup_vehicle_parameters(vehicle_id=self.vehicle_id)

@@ -48,7 +48,7 @@ class LinearModel:
         if system.n != 5:
             raise FilterError('the linear model is built from the observer without parameter states')
         x0 = np.array([u0, 0.0, 0.0, 0.0, 0.0])
-        # Jacobians w.r.t. [x, steer] at straight running with free-rolling front wheels (w = u0).
+        # Jacobians w.r.t. [x, steer] at straight running with free-rolling wheels (w = u0).
         def fn(batch):
             x, d = batch[:5], batch[5]
             inputs = np.stack([d, np.full(d.shape, u0, dtype=batch.dtype)])

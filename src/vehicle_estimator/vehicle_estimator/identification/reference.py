@@ -56,11 +56,12 @@ class ReferenceRun:
         return np.column_stack([np.asarray(self.sensors[n], dtype=float) for n in names])
 
     @classmethod
-    def from_sim(cls, sim: Any, front_wheels: Sequence[str] = ('wheel_speed_fl', 'wheel_speed_fr')) -> ReferenceRun:
-        """From a source-simulator result (``vehicle_source_sim.SimResult``, duck-typed)."""
+    def from_sim(cls, sim: Any, wheels: Sequence[str] = ('wheel_speed_fl', 'wheel_speed_fr')) -> ReferenceRun:
+        """From a source-simulator result (``vehicle_source_sim.SimResult``, duck-typed); the input
+        w is the mean of ``wheels``, the driven ones (``model.driven_axle``)."""
         truth: Mapping[str, np.ndarray] = sim.truth
         states = np.column_stack([truth[k] for k in STATE_NAMES])
-        w = np.mean([sim.sensors[k] for k in front_wheels], axis=0)
+        w = np.mean([sim.sensors[k] for k in wheels], axis=0)
         inputs = np.column_stack([sim.sensors['steer'], w])
         sensors = {k: np.asarray(v, dtype=float) for k, v in sim.sensors.items()}
         eta = {k: np.asarray(v, dtype=float) for k, v in getattr(sim, 'eta_true', {}).items()}

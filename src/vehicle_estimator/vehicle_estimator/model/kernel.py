@@ -15,10 +15,13 @@ import numpy as np
 from .._numba_cache import njit
 
 # option vector (ModelOptions.vector())
-OPT_G, OPT_UMIN, OPT_FZEPS, OPT_FZITER, OPT_ROLL_COG, OPT_FXYAW, OPT_SLIP, OPT_PAPER_ACC, OPT_HFIXED = range(9)
+(OPT_G, OPT_UMIN, OPT_FZEPS, OPT_FZITER, OPT_ROLL_COG, OPT_FXYAW, OPT_SLIP, OPT_PAPER_ACC, OPT_HFIXED,
+ OPT_DRIVE, OPT_PITCH) = range(11)
 # OPT_SLIP: the body point whose lateral velocity the tyres take in (8)
 SLIP_ROLL_AXIS, SLIP_ROLL_CENTRES, SLIP_COG = 0.0, 1.0, 2.0
-N_OPT = 9
+# OPT_DRIVE: the driven axle, whose wheels' speed is the input w
+DRIVE_FRONT, DRIVE_REAR = 0.0, 1.0
+N_OPT = 11
 # sensor table columns (SensorSet.table())
 S_KIND, S_AXLE, S_X, S_Y, S_Z, S_SIGN = range(6)
 K_ACCEL_X, K_ACCEL_Y, K_GYRO_X, K_GYRO_Z, K_SPEED = range(5)
@@ -80,12 +83,14 @@ def smooth_positive(F, eps):
 # The stages of model_sae take and return numbers only and are inlined by numba
 # (inline='always'): an array passed to an inlined function costs a reference-count pair.
 @njit(cache=True, inline='always')
-def _slips(u, v, p, r, phi, delta, w, b, c, h, hf, hr, eps_f, eps_r, umin2, slip_point):
+def _slips(u, v, p, r, phi, delta, b, c, h, hf, hr, eps_f, eps_r, umin2, slip_point):
     """(8) as tan(alpha) = lateral / longitudinal tyre velocity in the wheel plane, regularised
-    at standstill: (alpha_f, alpha_r, kappa_f); ``slip_point`` (``SLIP_*``): the body point
+    at standstill; ``slip_point`` (``SLIP_*``): the body point
     whose lateral velocity the tyres take, O on the roll axis as (8), the roll centres or the
     CoG. The roll steer ``eps_f``, ``eps_r`` (REP-103 steer per roll) adds its steer angle,
-    -eps phi in SAE; the tyre forces stay in the frame of ``delta`` (the angle is a few mrad)."""
+    -eps phi in SAE; the tyre forces stay in the frame of ``delta`` (the angle is a few mrad).
+    Also the front wheels' ground speed in their plane and the regularised speeds the slips are
+    taken against: (alpha_f, alpha_r, ux_f, ux_reg, ureg)."""
     ureg = _sqrt(u * u + umin2)
     vt_f = v + b * r
     vt_r = v - c * r
@@ -106,17 +111,30 @@ def _slips(u, v, p, r, phi, delta, w, b, c, h, hf, hr, eps_f, eps_r, umin2, slip
     ux_reg = _sqrt(ux_f * ux_f + umin2)
     a_f = (u * sw - vt_f * cw) / ux_reg
     a_r = (-u * eps_r * phi - vt_r) / ureg
-    kappa_f = (w - ux_f) / ux_reg
-    return a_f, a_r, kappa_f
+    return a_f, a_r, ux_f, ux_reg, ureg
 
 
 @njit(cache=True, inline='always')
-def _rear_braking_slip(kappa_f, share):
-    """The rear wheels' longitudinal slip while the brakes are on: ``share`` (the rear brakes'
-    torque over the front's) times the front's braking slip, its negative part smoothed over
-    1e-4 (no branch on a state); under drive (kappa_f > 0) the rear rolls freely. (+ 0.0: a share
-    of 0 gives +0, as the free-rolling rear's 0 did, not -0.)"""
-    return share * 0.5 * (kappa_f - _sqrt(kappa_f * kappa_f + 1e-8)) + 0.0
+def _longitudinal_slips(w, u, ux_f, ux_reg, ureg, share_rear, rear_drive):
+    """(kappa_f, kappa_r): the driven axle's slip from w, its wheels' speed, against their own
+    ground speed in their plane (the steered fronts' ``ux_f``; the rears' u: their roll steer
+    turns them by a few mrad); the free axle's while the brakes are on (``_braking_slip``), by
+    ``share_rear``, the rear brakes' torque over the front's, or for a rear drive its inverse
+    (smoothed through a share of 0: no rear brakes leave the fronts' braking unknown, rolling)."""
+    if rear_drive:
+        kappa_r = (w - u) / ureg
+        return _braking_slip(kappa_r, share_rear / (share_rear * share_rear + 1e-12)), kappa_r
+    kappa_f = (w - ux_f) / ux_reg
+    return kappa_f, _braking_slip(kappa_f, share_rear)
+
+
+@njit(cache=True, inline='always')
+def _braking_slip(kappa_driven, share):
+    """The free axle's longitudinal slip while the brakes are on: ``share`` (its brakes' torque
+    over the driven axle's) times the driven axle's braking slip, its negative part smoothed
+    over 1e-4 (no branch on a state); under drive (kappa_driven > 0) it rolls freely. (+ 0.0: a
+    share of 0 gives +0, as the free-rolling axle's 0 did, not -0.)"""
+    return share * 0.5 * (kappa_driven - _sqrt(kappa_driven * kappa_driven + 1e-8)) + 0.0
 
 
 @njit(cache=True, inline='always')
@@ -164,13 +182,13 @@ def _friction_circle(sx, sy, muFz, Bp, Cp, Dp, Ep):
 
 
 @njit(cache=True, inline='always')
-def _road_load(u, umin2, CdA, rho, f_rr, Fzr0):
+def _road_load(u, umin2, CdA, rho, f_rr, Fz0_free):
     """The longitudinal forces no tyre slip of the model carries: aerodynamic drag
-    rho CdA u |u| / 2 and the rolling resistance of the free-rolling rear wheels, f_rr on their
-    static load (the driven fronts' is in their slip, from the wheel speed); |u| regularised as
-    the slips are, so that both change sign smoothly when reversing."""
+    rho CdA u |u| / 2 and the rolling resistance of the free-rolling wheels, f_rr on their
+    static load per wheel ``Fz0_free`` (the driven wheels' is in their slip, from the wheel
+    speed); |u| regularised as the slips are, so that both change sign smoothly when reversing."""
     ureg = _sqrt(u * u + umin2)
-    return 0.5 * rho * CdA * u * ureg + f_rr * 2.0 * Fzr0 * u / ureg
+    return 0.5 * rho * CdA * u * ureg + f_rr * 2.0 * Fz0_free * u / ureg
 
 
 @njit(cache=True, inline='always')
@@ -206,9 +224,10 @@ def model_sae(x, e, delta, w, opt, xdot, Fz, alpha, kappa, Ftx, Fty, Fx, Fy):
     m, b, c, h = e[M], e[B], e[C], e[H]
     g = opt[OPT_G]
     umin2 = opt[OPT_UMIN] * opt[OPT_UMIN]
-    a_f, a_r, kappa_f = _slips(u, v, p, r, phi, delta, w, b, c, h, e[HF], e[HR], e[RSF], e[RSR], umin2,
-                               opt[OPT_SLIP])
-    kappa_r = _rear_braking_slip(kappa_f, e[BRS])
+    a_f, a_r, ux_f, ux_reg, ureg = _slips(u, v, p, r, phi, delta, b, c, h, e[HF], e[HR], e[RSF], e[RSR], umin2,
+                                          opt[OPT_SLIP])
+    rear_drive = opt[OPT_DRIVE] == DRIVE_REAR
+    kappa_f, kappa_r = _longitudinal_slips(w, u, ux_f, ux_reg, ureg, e[BRS], rear_drive)
     # (9) static, geometric (roll-centre) and suspension load transfer; fixed-point passes
     Fzf0, Fzr0, h_rf, h_rr, Msf, Msr = _load_transfer_terms(m, b, c, h, g, phi, p, e[H0], e[HF], e[HR],
                                                             e[KF], e[KR], e[BF], e[BR])
@@ -218,13 +237,23 @@ def model_sae(x, e, delta, w, opt, xdot, Fz, alpha, kappa, Ftx, Fty, Fx, Fy):
     Fy_f = 0.0 * u
     Fy_r = 0.0 * u
     n_iter = int(opt[OPT_FZITER])
+    pitch = opt[OPT_PITCH] != 0.0
+    road = _road_load(u, umin2, e[CDA], e[RHO], e[FRR], Fzf0 if rear_drive else Fzr0)
+    Fx_sum = 0.0 * u
     for _ in range(n_iter + 1):
         dFzf = (Fy_f * h_rf + Msf) / e[TF]
         dFzr = (Fy_r * h_rr + Msr) / e[TR]
-        Fz[0] = Fzf0 + dFzf
-        Fz[1] = Fzf0 - dFzf
-        Fz[2] = Fzr0 + dFzr
-        Fz[3] = Fzr0 - dFzr
+        Fzf, Fzr = Fzf0, Fzr0
+        if pitch:
+            # the longitudinal load transfer per wheel, m a_x (h0 + h) / (2 L) with m a_x the forces'
+            # sum of the previous pass (not in the paper's (9))
+            dFzx = (Fx_sum - road) * (e[H0] + h) / (2.0 * (b + c))
+            Fzf = Fzf0 - dFzx
+            Fzr = Fzr0 + dFzx
+        Fz[0] = Fzf + dFzf
+        Fz[1] = Fzf - dFzf
+        Fz[2] = Fzr + dFzr
+        Fz[3] = Fzr - dFzr
         Fy_f = 0.0 * u
         Fy_r = 0.0 * u
         for i in range(4):
@@ -250,6 +279,8 @@ def model_sae(x, e, delta, w, opt, xdot, Fz, alpha, kappa, Ftx, Fty, Fx, Fy):
                 Fx[i] = Ftx[i]
                 Fy[i] = Fty[i]
                 Fy_r = Fy_r + Fy[i]
+        if pitch:
+            Fx_sum = Fx[0] + Fx[1] + Fx[2] + Fx[3]
     alpha[0] = a_f
     alpha[1] = a_f
     alpha[2] = a_r
@@ -258,7 +289,7 @@ def model_sae(x, e, delta, w, opt, xdot, Fz, alpha, kappa, Ftx, Fty, Fx, Fy):
     kappa[1] = kappa_f
     kappa[2] = kappa_r
     kappa[3] = kappa_r
-    sum_Fx = Fx[0] + Fx[1] + Fx[2] + Fx[3] - _road_load(u, umin2, e[CDA], e[RHO], e[FRR], Fzr0)
+    sum_Fx = Fx[0] + Fx[1] + Fx[2] + Fx[3] - road
     sum_Fy = Fy_f + Fy_r
     Mz = _yaw_moment(b, c, Fy_f, Fy_r, opt[OPT_FXYAW] != 0.0, e[TF], e[TR], Fx[0], Fx[1], Fx[2], Fx[3])
     xdot[0], xdot[1], xdot[2], xdot[3] = _body_accelerations(

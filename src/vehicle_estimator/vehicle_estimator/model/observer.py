@@ -31,6 +31,8 @@ assert len(PARAM_NAMES) == kernel.N_PARAM
 
 
 _SLIP_POINTS = {'roll_axis': kernel.SLIP_ROLL_AXIS, 'roll_centres': kernel.SLIP_ROLL_CENTRES, 'cog': kernel.SLIP_COG}
+#: the driven axle, whose wheels' speed is the input w
+DRIVEN_AXLES = {'front': kernel.DRIVE_FRONT, 'rear': kernel.DRIVE_REAR}
 
 
 @dataclass(frozen=True)
@@ -52,6 +54,11 @@ class ModelOptions:
     at the rear (on the source simulator it halves the yaw-acceleration model error);
     ``'cog'``: the CoG, h p from O, as models that take the tyres' slip from the sprung mass's
     velocity have it (CommonRoad's multi-body model).
+    ``driven_axle``: the axle whose wheels' speed is the input w and whose slip carries the drive
+    force (``'front'``, the paper's); the other axle rolls freely but for its brakes' share
+    (``brake_share_rear``).
+    ``pitch_load_transfer``: the loads move between the axles with the longitudinal
+    acceleration, m a_x (h0 + h) / L (not in the paper's (9), off by default).
     """
 
     g: float = 9.81
@@ -62,12 +69,16 @@ class ModelOptions:
     fx_yaw_moment: bool = True    # yaw moment of left/right longitudinal force difference
     h_geometry: Literal['fixed_roll_centres', 'paper'] = 'fixed_roll_centres'
     slip_point: Literal['roll_axis', 'roll_centres', 'cog'] = 'roll_axis'
+    driven_axle: Literal['front', 'rear'] = 'front'
+    pitch_load_transfer: bool = False
 
     def __post_init__(self) -> None:
         if self.roll_inertia not in ('cog', 'roll_axis'):
             raise ValueError(f"roll_inertia must be 'cog' or 'roll_axis', got {self.roll_inertia!r}")
         if self.slip_point not in _SLIP_POINTS:
             raise ValueError(f"slip_point must be one of {', '.join(_SLIP_POINTS)}, got {self.slip_point!r}")
+        if self.driven_axle not in DRIVEN_AXLES:
+            raise ValueError(f"driven_axle must be one of {', '.join(DRIVEN_AXLES)}, got {self.driven_axle!r}")
         if self.h_geometry not in ('fixed_roll_centres', 'paper'):
             raise ValueError(f"h_geometry must be 'fixed_roll_centres' or 'paper', got {self.h_geometry!r}")
         if self.u_min <= 0 or self.fz_eps <= 0 or self.fz_iterations < 0:
@@ -85,6 +96,8 @@ class ModelOptions:
         v[kernel.OPT_SLIP] = _SLIP_POINTS[self.slip_point]
         v[kernel.OPT_PAPER_ACC] = paper_accelerometers
         v[kernel.OPT_HFIXED] = self.h_geometry == 'fixed_roll_centres'
+        v[kernel.OPT_DRIVE] = DRIVEN_AXLES[self.driven_axle]
+        v[kernel.OPT_PITCH] = self.pitch_load_transfer
         return v
 
 
@@ -106,7 +119,7 @@ def evaluate_sae(x, eta, delta, w, opt: ModelOptions = ModelOptions()) -> ModelE
     """Eqs. (2)-(9) in SAE axes: state derivatives and tyre quantities (``kernel.model_sae``).
 
     ``x`` = [u, v, p, r, phi] (SAE), shape (5,) or (5, N); ``eta`` (N_PARAM,) or (N_PARAM, N);
-    ``delta`` front road-wheel steer (SAE, positive right); ``w`` front wheel speed (m/s).
+    ``delta`` front road-wheel steer (SAE, positive right); ``w`` the driven wheels' speed (m/s).
     """
     x = np.asarray(x)
     single = x.ndim == 1

@@ -91,7 +91,8 @@ PARAMETERS: tuple[ParameterSpec, ...] = (
     # not in Table 1: the rear brakes take their share of the braking, and of the rear tyres' grip
     ParameterSpec('brake_share_rear', 0.0, '-', "the rear brakes' torque over the front brakes' ((1 - b) / b for a "
                   'brake balance b to the front): the rear wheels brake with that share of the front wheels\' '
-                  'slip; 0: the rear wheels roll freely (the paper)', 0.0, 10.0),
+                  'slip (with a rear drive the fronts with its inverse of the rears\'); 0: the free axle rolls '
+                  'freely (the paper)', 0.0, 10.0),
     # not in Table 1: a real sensor reads with an offset (a gyro's bias, an accelerometer's
     # mounting or calibration error); adapted, the filter estimates it as a constant
     ParameterSpec('bias_accel_x', 0.0, 'm/s^2', 'offset of every longitudinal accelerometer\'s reading (added to '

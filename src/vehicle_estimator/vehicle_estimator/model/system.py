@@ -3,7 +3,7 @@
 The extended state of Sec. 3.3 is chi = [u, v, p, r, roll, eta_a] (REP-103 axes), where
 ``eta_a`` is any subset of the parameters (``parameters.PARAM_NAMES``), chosen by name. Parameter states are random walks
 (f_a = 0, eq. (22)). Inputs are ``[steer, w]``: front road-wheel angle (rad, positive left) and
-front wheel speed (m/s).
+the driven wheels' speed (m/s; ``ModelOptions.driven_axle``).
 """
 from __future__ import annotations
 

@@ -335,7 +335,7 @@ class Monitor:
         self._buf('input:steer', ('t', 'value:steer')).append((t, angle))
 
     def _wheels(self, t: float, msg: Mapping[str, Any]) -> None:
-        w = itf.front_wheel_speed(_f(msg.get('front_left')), _f(msg.get('front_right')))
+        w = itf.axle_wheel_speed(_f(msg.get('front_left')), _f(msg.get('front_right')))
         if math.isfinite(w):
             self.speed.append(t, w)
 

@@ -252,7 +252,8 @@ class EkfNode(Node):
         where = f'parameter mapping = {p["mapping"]!r}' if p['mapping'] else 'parameter channels'
         try:
             path = str(estimator_config.resolve_path(p['mapping'])) if p['mapping'] else ''
-            bm, types = inp.node_mapping(path, remap, p['channels'], p['jump_threshold'], config.sensors.names, kinds)
+            bm, types = inp.node_mapping(path, remap, p['channels'], p['jump_threshold'], config.sensors.names, kinds,
+                                         config.model.driven_axle)
         except (BagError, ConfigError, OSError, ValueError) as exc:
             hint = '' if p['mapping'] else ' (or give a mapping file: parameter mapping, see config/mapping_example.yaml)'
             raise StartupError(f'{where}: {exc}{hint}') from None
@@ -584,7 +585,7 @@ class EkfNode(Node):
             'samples_dropped': st.skipped,
             'samples_incomplete': self.incomplete,
             'samples_held_no_input': st.skipped,
-            'samples_front_wheels_disagree': st.wheels_disagree,
+            'samples_wheels_disagree': st.wheels_disagree,
             'samples_missed_stamp_gaps': self.missed_samples,
             'step_topic': tl.step_topic,
             'step_period_ms': f'{tl.step_period() * 1e3:.2f}',

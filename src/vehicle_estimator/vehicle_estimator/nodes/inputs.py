@@ -42,15 +42,17 @@ def parse_channel(entry: str) -> tuple[str, str, str]:
 
 
 def node_mapping(mapping_file: str, remap: Mapping[str, str], channels: Sequence[str], time_jump: float,
-                 sensor_names: Sequence[str], kinds: Mapping[str, str]) -> tuple[mp.BagMapping, dict[str, str]]:
+                 sensor_names: Sequence[str], kinds: Mapping[str, str],
+                 driven_axle: str = 'front') -> tuple[mp.BagMapping, dict[str, str]]:
     """The node's mapping, checked against the configured sensors, and the types known ahead
     (topic -> type: the suite's topics and those of ``channels``; a mapping file's come from the
-    graph). ``remap``: standard topic -> the node's topic parameter."""
+    graph). ``remap``: standard topic -> the node's topic parameter; ``driven_axle``: whose
+    wheels the suite's topics give w from."""
     if mapping_file:
         bm = mp.load(mapping_file)
         return bm.for_sensors(tuple(sensor_names), kinds), {}
     names = [n for n in sensor_names if n in I.SENSOR_CHANNELS]
-    bm = mp.default(bag_topics=set(), sensor_names=tuple(names))
+    bm = mp.default(bag_topics=set(), sensor_names=tuple(names), driven_axle=driven_axle)
     ren = {k: v for k, v in remap.items()}
 
     def moved(s: mp.Source | None) -> mp.Source | None:
@@ -61,7 +63,7 @@ def node_mapping(mapping_file: str, remap: Mapping[str, str], channels: Sequence
         name, topic, path = parse_channel(entry)
         sensors[name] = mp.Source(topic, path)
         types.setdefault(topic, '')     # '' : the channel_type parameter
-    w = mp.WheelInput(moved(bm.w.direct), moved(bm.w.front_left), moved(bm.w.front_right), moved(bm.w.fallback))
+    w = mp.WheelInput(**{k: moved(getattr(bm.w, k)) for k in ('direct', 'fallback') + mp.WHEEL_KEYS})
     bm = replace(bm, sensors=sensors, steer=moved(bm.steer), w=w, time_jump=time_jump)
     return bm.for_sensors(tuple(sensor_names), kinds), types
 
