@@ -238,10 +238,10 @@ def test_suite_the_ekf_is_never_worse_than_the_linear_kf(suite):
 @pytest.mark.slow
 @pytest.mark.xfail(strict=True, reason=(
     'with the IMU: every run within 0.3 deg, but above 0.7x the linear KF at low speed on small_car and suv '
-    '(0.78, 0.73: linear tyres, the linear model is right; with the source\'s own slip point, roll_centres, the '
+    '(0.80, 0.74: linear tyres, the linear model is right; with the source\'s own slip point, roll_centres, the '
     'yaw acceleration error at the true states falls 0.110 -> 0.037 rad/s^2); without the roll gyro (esc) every '
-    'run within 0.7x, but stiff_roll braking in the turn at 0.31 deg (its wheels\' slip per wheel, which the '
-    'observer has per axle); see docs/accuracy.md'))
+    'run within 0.3 deg and 0.7x (stiff_roll braking in the turn at 0.31 deg before the longitudinal load '
+    'transfer, 0.12 deg with it); see docs/accuracy.md'))
 def test_suite_with_a_yaw_gyro_every_run_within_0_3_deg_and_0_7_of_the_linear_kf(suite):
     bad = [(r.vehicle, r.scenario, np.degrees(r.rms['ekf_truth']['sideslip']), _ratio(r, 'ekf_truth'))
            for r in suite if r.sensors in ('imu', 'esc')
