@@ -140,6 +140,10 @@ def test_the_stand_in_reads_w_as_the_mapping_does(car_log, tmp_path):
     speed['inputs']['w'] = {'from': 'vehicle_speed', 'topic': itf.TOPIC_WHEEL_SPEEDS, 'field': 'rear_left'}
     assert log_design.w_source(from_dict(speed)) == 'vehicle_speed'
     assert log_design.w_source(no_truth_mapping()) == 'driven_wheels' == log_design.w_source(None)
+    rear = suite_mapping()
+    rear['inputs']['w'] = {f'rear_{s}': {'topic': itf.TOPIC_WHEEL_SPEEDS, 'field': f'rear_{s}'} for s in ('left', 'right')}
+    rear['inputs']['w']['fallback'] = {'topic': itf.TOPIC_WHEEL_SPEEDS, 'field': 'front_left'}
+    assert log_design.w_source(from_dict(rear)) == 'driven_wheels'          # a rear drive's wheels
     wheels = log_design.initial_noise(cfg, dict.fromkeys(cfg.sensors.names, 0.1), 0.02)
     vehicle = log_design.initial_noise(cfg, dict.fromkeys(cfg.sensors.names, 0.1), 0.02, 'vehicle_speed')
     assert (wheels.meta['w'], vehicle.meta['w']) == ('driven_wheels', 'vehicle_speed')

@@ -113,7 +113,7 @@ def w_source(mapping) -> str:
     """What the logs' input w is: ``vehicle_speed`` where the mapping reads it from a vehicle
     speed alone (``w: {from: vehicle_speed, ...}``), else ``driven_wheels``."""
     w = getattr(mapping, 'w', None)
-    if w is not None and w.fallback is not None and not (w.direct or w.front_left or w.front_right):
+    if w is not None and w.fallback is not None and not (w.direct or w.axle):
         return 'vehicle_speed'
     return 'driven_wheels'
 
