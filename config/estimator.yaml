@@ -13,7 +13,7 @@
 # roll_steer_* the road-wheel steer per roll, rad/rad, positive left per right side down;
 # camber_* the static camber, rad, ISO (top outboard positive); camber_gain_* the wheels' lean
 # relative to the road per roll (1: with the body); camber_thrust C_gamma / C_alpha of the tyre;
-# CdA (m^2), rho_air and f_rr (the rear tyres' rolling resistance) the road load;
+# CdA (m^2), rho_air and f_rr (the free-rolling tyres' rolling resistance) the road load;
 # brake_share_rear the rear brakes' torque over the front's; bias_* the offset of every sensor
 # of that kind (m/s^2, rad/s; adapt them to estimate them); all 0 by default (rho_air 1.2),
 # the paper's model; see docs/observer_model.md).

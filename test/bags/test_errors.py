@@ -13,6 +13,7 @@ import vehicle_source_sim as vss
 from vehicle_estimator import bags
 from vehicle_estimator.bags import mcapio
 from vehicle_estimator.bags.mapping import default, from_dict
+from vehicle_estimator.model import param_index
 
 from .helpers import MAPPING_EXAMPLE, SAMPLE_BAGS, config_dict
 
@@ -251,7 +252,7 @@ def test_inputs_missing_skip_steps(test_bag, config, noise_file, replayed, tmp_p
     (lambda d: d['inputs'].pop('w'), ["missing 'w'"]),
     (lambda d: d['inputs']['w'].update(fallback={'from': 'gps', 'topic': '/g', 'field': 'v'}), ['vehicle_speed']),
     (lambda d: d['inputs']['w'].update(rear_left={'topic': '/w', 'field': 'rl'}),
-     ["the driven axle's wheels", 'rear_left/rear_right', 'not both']),
+     ["one axle's wheels", 'rear_left/rear_right', 'not wheels of both']),
     (lambda d: d.update(time={'source': 'wall'}), ['time.source', 'header, log']),
     (lambda d: d.update(time={'inputs': 'spline'}), ['time.inputs', 'interpolate, hold']),
     (lambda d: d.update(time={'latency': {'/vehicle/steering': 0.03}}), ['time.latency', 'not a topic', '/vehicle/steer']),
@@ -294,9 +295,20 @@ def test_w_from_the_wheels_of_the_axle_the_configuration_drives(config):
     with pytest.raises(bags.MappingError) as exc:
         configure(config, rear_wheels)
     assert all(s in str(exc.value) for s in ('m.yaml', 'rear wheels', 'model.driven_axle: rear'))
+    assert 'where not set' not in str(exc.value)                   # config/estimator.yaml sets it
+    with pytest.raises(bags.MappingError, match='front where not set'):
+        configure(replace(config, raw={**config.raw, 'model': {}}), rear_wheels)
     rear_drive = replace(config, model=replace(config.model, driven_axle='rear'))
     assert configure(rear_drive, rear_wheels) is rear_drive
-    d['inputs']['w'] = front
+    # a rear drive without the rear brakes' share has fronts that never brake: warned about
+    assert any('never brake' in c for c in rear_drive.caveats()) and not config.caveats()
+    braked = replace(rear_drive, eta=rear_drive.eta.copy())
+    braked.eta[param_index('brake_share_rear')] = 0.25
+    assert not braked.caveats()
+    assert not rear_wheels.w.caveats('m.yaml')
+    d['inputs']['w'] = {k: v for k, v in front.items() if k != 'front_right'}
+    assert 'front_left alone' in from_dict(d, 'm.yaml').w.caveats('m.yaml')[0]
+    d['inputs']['w'] = dict(front)
     with pytest.raises(bags.MappingError, match='front wheels'):
         configure(rear_drive, from_dict(d, 'm.yaml'))
     own = default(set(), ('ax_front',), driven_axle='rear')

@@ -96,6 +96,17 @@ class EstimatorConfig:
     def adapted_names(self) -> tuple[str, ...]:
         return tuple(a.name for a in self.adapted)
 
+    def caveats(self) -> list[str]:
+        """What the configuration leaves out that its vehicle surely has (warned about by the
+        replay, identify and the node): a rear drive whose front wheels never brake."""
+        out = []
+        brs = float(self.eta[PARAM_NAMES.index('brake_share_rear')])
+        if self.model.driven_axle == 'rear' and brs == 0.0:
+            out.append(f"{self.source}: model.driven_axle is rear and vehicle.brake_share_rear 0: the front wheels never "
+                       f"brake in the model (their braking is inferred from the rears' slip by that share); set it, the "
+                       f"rear brakes' torque over the front's (0.25 for 80 % of the braking on the front)")
+        return out
+
     @property
     def state_names(self) -> tuple[str, ...]:
         return STATE_NAMES + self.adapted_names

@@ -287,7 +287,8 @@ def run(bags: Sequence[str | os.PathLike], parameters: Sequence[str] = (), senso
     axle = st.config.model.driven_axle if st.config is not None else 'front'
     logs = [bag_runs(b, st.parameters, st.sensors, mapping, T, driven_axle=axle) for b in bags]
     refs = [bag_runs(b, st.parameters, st.sensors, reference_mapping, T, driven_axle=axle) for b in reference]
-    warnings = [w for b in logs + refs for w in b.warnings]
+    warnings = ((st.config.caveats() if st.config is not None else []) + (mapping.w.caveats(mapping.source) if mapping
+                else []) + [w for b in logs + refs for w in b.warnings])
     with_truth = [b for b in logs + refs if b.has_truth]
     without = [b for b in logs + refs if not b.has_truth]
     Ts = sorted({round(b.T, 9) for b in logs + refs})

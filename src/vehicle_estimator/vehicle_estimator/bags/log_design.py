@@ -84,8 +84,8 @@ class LogDesign:
                  'like the configured one (noise-identification manoeuvre, the configured sensors at their places), '
                  f'Q with an independent {INDEPENDENT_SHARE:.0%} of each state\'s variance added; '
                  'R adds each sensor\'s noise floor from the logs (spectrum above half the Nyquist frequency)',
-                 f'  the simulated vehicle\'s input w: its {W_SOURCES[self.noise.meta.get("w", "front_wheels")]}, as the '
-                 f'mapping reads the logs\' w',
+                 f'  the simulated vehicle\'s input w: its {W_SOURCES[self.noise.meta.get("w", "driven_wheels")]} '
+                 f'({self.noise.meta.get("driven_axle", "front")} axle driven), as the mapping reads the logs\' w',
                  '  noise floor (1 sigma) per sensor:']
         lines += [f'    {s:>12s}  {v:.4g}' for s, v in self.floors.items()]
         n, d = self.trials[0][1:3]
@@ -163,7 +163,7 @@ def initial_noise(config: EstimatorConfig, floors: dict[str, float], T: float,
     floor_var = [floors[s] ** 2 for s in names]
     nm = NoiseMatrices(config.state_names[:5], names, Q, R_model + np.diag(floor_var), S, T, kind='log-only',
                        meta={'noise_floor_variance': floor_var, 'independent_share': INDEPENDENT_SHARE,
-                             'w': w_from},
+                             'w': w_from, 'driven_axle': config.model.driven_axle},
                        propagation=f'{config.filter.discretisation}/{config.filter.inputs}')
     eta = dict(zip(PARAM_NAMES, config.eta))
     for a in config.adapted:

@@ -110,6 +110,16 @@ class WheelInput:
                 return axle
         return None
 
+    def caveats(self, source: str) -> list[str]:
+        """One wheel of the axle mapped, not both: their mean is what the model's slip takes."""
+        if self.axle is None:
+            return []
+        given = [k for k in AXLE_WHEELS[self.axle] if getattr(self, k) is not None]
+        if len(given) == 2:
+            return []
+        return [f"{source}: w from {given[0]} alone: in a turn the axle's two wheels differ by r t / 2 and an open "
+                f"differential's driven ones by more; the model's slip is their mean: map both"]
+
     def sources(self) -> dict[str, Source]:
         out = {}
         for k in ('direct',) + WHEEL_KEYS + ('fallback',):
@@ -253,8 +263,8 @@ def _wheel(entry: Any, where: str, convention: str) -> WheelInput:
         return WheelInput(direct=_source(entry, where, convention, 'w'))
     e = _keys(entry, W_KEYS, where)
     if any(k in e for k in AXLE_WHEELS['front']) and any(k in e for k in AXLE_WHEELS['rear']):
-        raise MappingError(f"{where}: give the driven axle's wheels, front_left/front_right or rear_left/rear_right "
-                           f"(model.driven_axle of the configuration), not both")
+        raise MappingError(f"{where}: give one axle's wheels, the driven one's: front_left/front_right, or "
+                           f"rear_left/rear_right for a configuration with model.driven_axle: rear; not wheels of both")
     parts = {k: _source(e[k], f'{where}.{k}', convention, 'w') for k in WHEEL_KEYS if k in e}
     fb = None
     if 'fallback' in e:

@@ -106,10 +106,11 @@ def configure(config: EstimatorConfig, mapping: mp.BagMapping) -> EstimatorConfi
     to be read from the configured driven axle's wheels."""
     axle = mapping.w.axle
     if axle not in (None, config.model.driven_axle):
+        given = 'driven_axle' in (config.raw.get('model') or {})
         raise mp.MappingError(f"{mapping.source}: w reads the {axle} wheels, but {config.source} drives the "
-                              f"{config.model.driven_axle} axle (model.driven_axle): w is the driven wheels' speed; "
-                              f"map {' and '.join(mp.AXLE_WHEELS[config.model.driven_axle])} or set "
-                              f"model.driven_axle: {axle}")
+                              f"{config.model.driven_axle} axle (model.driven_axle{'' if given else ', front where not set'}"
+                              f"): w is the driven wheels' speed; map {' and '.join(mp.AXLE_WHEELS[config.model.driven_axle])} "
+                              f"or set model.driven_axle: {axle}")
     if not mapping.positions:
         return config
     raw = dict(config.raw)
@@ -768,8 +769,8 @@ class _Replay:
             self.timing['timeline'] += time.perf_counter() - t1
             self.run(blocks)
             self.tabulate(self.smoother.finish() if self.smoother else [])
-            warnings = list(self.bag.notes) + plan.warnings + plan.final_warnings(self.counts, self.bad,
-                                                                                   self.first_bad, self.implausible)
+            warnings = (list(self.bag.notes) + self.config.caveats() + self.bm.w.caveats(self.bm.source)
+                        + plan.warnings + plan.final_warnings(self.counts, self.bad, self.first_bad, self.implausible))
             if read.error is not None:
                 warnings.append(str(read.error))
             if read.error is None and self.steps == 0:
