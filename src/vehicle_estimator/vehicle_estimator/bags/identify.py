@@ -268,6 +268,12 @@ def setting(config: EstimatorConfig | None, sensors: Sequence[str], parameters: 
     return Setting(config.sensors.names, tuple(parameters) or config.adapted_names, config, own)
 
 
+def _caveats(st: Setting, mapping: mp.BagMapping | None) -> list[str]:
+    """What the configuration and the mapping leave out that the vehicle surely has."""
+    return ((st.config.caveats() if st.config is not None else [])
+            + (mapping.w.caveats(mapping.source) if mapping is not None else []))
+
+
 def run(bags: Sequence[str | os.PathLike], parameters: Sequence[str] = (), sensors: Sequence[str] = ALL_SENSORS,
         lambda_mod: float | None = None, reference: Sequence[str | os.PathLike] = (), lam: float | None = None,
         mapping: mp.BagMapping | None = None, center: bool = False, T: float | None = None,
@@ -287,8 +293,7 @@ def run(bags: Sequence[str | os.PathLike], parameters: Sequence[str] = (), senso
     axle = st.config.model.driven_axle if st.config is not None else 'front'
     logs = [bag_runs(b, st.parameters, st.sensors, mapping, T, driven_axle=axle) for b in bags]
     refs = [bag_runs(b, st.parameters, st.sensors, reference_mapping, T, driven_axle=axle) for b in reference]
-    warnings = ((st.config.caveats() if st.config is not None else []) + (mapping.w.caveats(mapping.source) if mapping
-                else []) + [w for b in logs + refs for w in b.warnings])
+    warnings = _caveats(st, mapping) + [w for b in logs + refs for w in b.warnings]
     with_truth = [b for b in logs + refs if b.has_truth]
     without = [b for b in logs + refs if not b.has_truth]
     Ts = sorted({round(b.T, 9) for b in logs + refs})
