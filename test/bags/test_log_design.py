@@ -2,6 +2,7 @@
 for a log without ground truth (bags/log_design.py)."""
 from __future__ import annotations
 
+import dataclasses
 import importlib
 
 import numpy as np
@@ -13,6 +14,7 @@ from vehicle_estimator import bags
 from vehicle_estimator import config as C
 from vehicle_estimator import interface as itf
 from vehicle_estimator.bags.mapping import from_dict
+from vehicle_estimator.filters import NoiseMatrices
 from vehicle_estimator.identification.noise_floor import noise_floor
 
 from .helpers import CONFIG
@@ -150,6 +152,12 @@ def test_the_stand_in_reads_w_as_the_mapping_does(car_log, tmp_path):
     assert vehicle.Q[0, 0] > 2.0 * wheels.Q[0, 0]                   # 2.8x: u's model error
     res = identify.run([bag], config=cfg, mapping=from_dict(speed))
     assert res.noise.meta['w'] == 'vehicle_speed' and 'input w: its speed u' in res.report
+    # the model options the design was formed with go with it; a filter with others is told
+    assert res.noise.meta['model']['driven_axle'] == 'front' and not cfg.noise_caveats(res.noise)
+    other = dataclasses.replace(cfg, model=dataclasses.replace(cfg.model, pitch_load_transfer=True))
+    caveat, = other.noise_caveats(res.noise)
+    assert 'pitch_load_transfer: False' in caveat and 'pitch_load_transfer: True' in caveat
+    assert not other.noise_caveats(NoiseMatrices.from_dict(res.noise.to_dict() | {'meta': {}}))   # older files
 
 
 def _design_noise(n=2):

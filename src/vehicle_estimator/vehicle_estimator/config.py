@@ -13,7 +13,7 @@ from __future__ import annotations
 
 import os
 from collections.abc import Mapping
-from dataclasses import dataclass, field
+from dataclasses import asdict, dataclass, field
 from pathlib import Path
 from typing import Any
 
@@ -106,6 +106,18 @@ class EstimatorConfig:
                        f"brake in the model (their braking is inferred from the rears' slip by that share); set it, the "
                        f"rear brakes' torque over the front's (0.25 for 80 % of the braking on the front)")
         return out
+
+    def noise_caveats(self, noise: NoiseMatrices | None) -> list[str]:
+        """Noise matrices identified with other model options than this configuration's (their
+        ``meta['model']``, written by ``identify``): their Q is another model's error."""
+        theirs = (noise.meta.get('model') if noise is not None else None) or {}
+        ours = asdict(self.model)
+        diff = sorted(k for k, v in theirs.items() if k in ours and ours[k] != v) if isinstance(theirs, dict) else []
+        if not diff:
+            return []
+        were, are = (', '.join(f'{k}: {d[k]}' for k in diff) for d in (theirs, ours))
+        return [f"{self.source}: its noise matrices were identified with model {were}, this configuration has "
+                f"{are}: their Q describes another model's error; identify them again with this configuration"]
 
     @property
     def state_names(self) -> tuple[str, ...]:

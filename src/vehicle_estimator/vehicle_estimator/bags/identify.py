@@ -17,7 +17,7 @@ from __future__ import annotations
 import math
 import os
 from collections.abc import Sequence
-from dataclasses import dataclass, field, replace
+from dataclasses import asdict, dataclass, field, replace
 from pathlib import Path
 from typing import Any
 
@@ -29,7 +29,7 @@ from ..errors import ConfigError
 from ..filters import EKFOptions, NoiseMatrices
 from ..identification import ReferenceRun, ReferenceRunError, Residuals, ekf_residuals, identify, nominal
 from ..identification.reference import MIN_SAMPLES
-from ..model import PAPER_SENSORS, STATE_NAMES, ObserverSystem, SensorSet
+from ..model import PAPER_SENSORS, STATE_NAMES, ModelOptions, ObserverSystem, SensorSet
 from . import mapping as mp
 from .bagfile import open_bag
 from .errors import IdentifyError
@@ -268,6 +268,13 @@ def setting(config: EstimatorConfig | None, sensors: Sequence[str], parameters: 
     return Setting(config.sensors.names, tuple(parameters) or config.adapted_names, config, own)
 
 
+def _with_model(nm: NoiseMatrices, st: Setting) -> NoiseMatrices:
+    """``nm`` with the model options its residuals were formed with in its ``meta['model']``
+    (``EstimatorConfig.noise_caveats`` compares a filter's with them)."""
+    nm.meta['model'] = asdict(st.config.model if st.config is not None else ModelOptions())
+    return nm
+
+
 def _caveats(st: Setting, mapping: mp.BagMapping | None) -> list[str]:
     """What the configuration and the mapping leave out that the vehicle surely has."""
     return ((st.config.caveats() if st.config is not None else [])
@@ -352,7 +359,7 @@ def run(bags: Sequence[str | os.PathLike], parameters: Sequence[str] = (), senso
         warnings += late
         extra = [log_design.latency_line(found)] if found else extra
     report = format_report(nm, pooled, logs + refs, warnings, lambda_mod, extra)
-    return Identification(nm, pooled, logs + refs, warnings, report, lam_found, lambda_mod)
+    return Identification(_with_model(nm, st), pooled, logs + refs, warnings, report, lam_found, lambda_mod)
 
 
 def _used_sensors(st: Setting, bags: Sequence[BagRuns], warnings: list[str]) -> tuple[str, ...]:
@@ -406,7 +413,7 @@ def _log_only(logs: Sequence[BagRuns], st: Setting, mapping: mp.BagMapping | Non
     lines.append('Warnings: ' + ('none' if not warnings else ''))
     lines += [f'  - {w}' for w in warnings]
     empty = Residuals(nm.state_names, nm.sensor_names, np.zeros((0, nm.n)), np.zeros((0, nm.m)), T, nm.propagation)
-    return Identification(nm, empty, list(logs), warnings, '\n'.join(lines), None, None)
+    return Identification(_with_model(nm, st), empty, list(logs), warnings, '\n'.join(lines), None, None)
 
 
 def _noise_floor_check(log: BagRuns, ref: Residuals) -> list[str]:

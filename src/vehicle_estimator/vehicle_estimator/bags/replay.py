@@ -769,7 +769,9 @@ class _Replay:
             self.timing['timeline'] += time.perf_counter() - t1
             self.run(blocks)
             self.tabulate(self.smoother.finish() if self.smoother else [])
-            warnings = (list(self.bag.notes) + self.config.caveats() + self.bm.w.caveats(self.bm.source)
+            noise = self.estimators[0].noise if self.estimators else None
+            warnings = (list(self.bag.notes) + self.config.caveats() + self.config.noise_caveats(noise)
+                        + self.bm.w.caveats(self.bm.source)
                         + plan.warnings + plan.final_warnings(self.counts, self.bad, self.first_bad, self.implausible))
             if read.error is not None:
                 warnings.append(str(read.error))

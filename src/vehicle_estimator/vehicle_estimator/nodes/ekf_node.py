@@ -144,7 +144,7 @@ class EkfNode(Node):
             warm.step(np.zeros(len(warm.sensor_names)), 0.0, 15.0)
         except (ConfigError, OSError, ValueError) as exc:
             raise StartupError(f'parameter config = {p["config"]!r}: {exc}') from None
-        for caveat in self.config.caveats():
+        for caveat in self.config.caveats() + self.config.noise_caveats(self.estimator.noise):
             self.get_logger().warning(caveat)
         self.T = float(self.config.filter.T)
         self.bounds = {a.name: (a.lower, a.upper) for a in self.config.adapted}
