@@ -43,6 +43,7 @@ import math
 import tempfile
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
+from typing import NamedTuple
 
 import numpy as np
 
@@ -67,13 +68,28 @@ INDEPENDENT_SHARE = 0.05        # of each state's model-error variance, added un
 SHORT_MOVING_S = 10.0           # s of the logs while the car moves, below which the Q scale is uncertain
 
 
+class Trial(NamedTuple):
+    """A trial replay's consistency over its steps while the car moves (``trial_nis``)."""
+
+    mean_nis: float
+    dof: float                  # mean degrees of freedom
+    inside: bool                # the mean NIS inside its 95 % band
+    clipped: float              # the clipped NIS ratio (``consistency.clipped_nis``)
+    steps: int
+
+    @property
+    def ratio(self) -> float:
+        """The mean NIS over its degrees of freedom."""
+        return self.mean_nis / self.dof
+
+
 @dataclass
 class LogDesign:
     noise: NoiseMatrices
     floors: dict[str, float]                 # 1-sigma noise floor per sensor
     scale: float                             # c, the factor of the reference's model error
-    #: (c, mean NIS, mean dof, clipped NIS ratio, steps while moving) of each trial replay
-    trials: list[tuple[float, float, float, float, int]] = field(default_factory=list)
+    #: (c, its trial replay) of each scale tried
+    trials: list[tuple[float, Trial]] = field(default_factory=list)
     warnings: list[str] = field(default_factory=list)
     floor_scale: float = 1.0                 # k, the factor of the noise floors' variance
     #: the steering latency check (``steer_latency``): best, its NIS per dof, the NIS as mapped
@@ -88,11 +104,11 @@ class LogDesign:
                  f'({self.noise.meta.get("driven_axle", "front")} axle driven), as the mapping reads the logs\' w',
                  '  noise floor (1 sigma) per sensor:']
         lines += [f'    {s:>12s}  {v:.4g}' for s, v in self.floors.items()]
-        n, d = self.trials[0][1:3]
+        n, d = self.trials[0][1][:2]
         scaled_by = (self.scale, self.floor_scale) != (1.0, 1.0)
         lines.append(f'  trial replay: mean NIS {n:.3f} for {d:.2f} degrees of freedom'
                      + (f'; outside its 95 % band, so the noise floors were scaled by k = {self.floor_scale:.3g} and the '
-                        f'model part by c = {self.scale:.3g} (NIS {self.trials[-1][1]:.3f})' if scaled_by
+                        f'model part by c = {self.scale:.3g} (NIS {self.trials[-1][1].mean_nis:.3f})' if scaled_by
                         else ' (inside its 95 % band)'))
         if self.latency is not None:
             lines.append(latency_line(self.latency))
@@ -207,8 +223,8 @@ def _bisect(f: Callable[[float], float], lo: float, hi: float) -> float | None:
 
 def calibrate(nm: NoiseMatrices, nis_of: Callable[[NoiseMatrices], tuple[float, float, bool, float, int]]
               ) -> LogDesign:
-    """``nm`` as it is where ``nis_of`` (``trial_nis``: mean NIS, mean dof, inside the 95 % band,
-    the clipped NIS ratio, steps) finds it consistent with the logs. Else the noise floors are
+    """``nm`` as it is where ``nis_of`` (``trial_nis``, a ``Trial`` or its fields) finds it
+    consistent with the logs. Else the noise floors are
     scaled first, within ``FLOOR_RANGE`` (what their estimate and the white-noise reading leave
     open), then the model part within ``SCALE_RANGE``, to the scale at which the mean NIS equals
     its degrees of freedom (the NIS falls as either grows: the filter expects larger
@@ -219,23 +235,23 @@ def calibrate(nm: NoiseMatrices, nis_of: Callable[[NoiseMatrices], tuple[float, 
     (``consistency.clipped_nis``), not the bound."""
     trials = []
 
-    def run(c: float, k: float) -> tuple[float, float, bool, float, int]:
-        out = nis_of(scaled(nm, c, k))
-        trials.append((c, out[0], out[1], out[3], out[4]))
+    def run(c: float, k: float) -> Trial:
+        out = Trial(*nis_of(scaled(nm, c, k)))
+        trials.append((c, out))
         return out
 
     n0, d0, inside = run(1.0, 1.0)[:3]
     if inside:
         return LogDesign(nm, {}, 1.0, trials)
-    logk = _bisect(lambda x: _mean_ratio(run(1.0, 10.0 ** x)) - 1.0, *(math.log10(v) for v in FLOOR_RANGE))
+    logk = _bisect(lambda x: run(1.0, 10.0 ** x).ratio - 1.0, *(math.log10(v) for v in FLOOR_RANGE))
     if logk is not None:
         return LogDesign(scaled(nm, 1.0, 10.0 ** logk), {}, 1.0, trials, floor_scale=10.0 ** logk)
     k = FLOOR_RANGE[1] if n0 > d0 else FLOOR_RANGE[0]
     logs = [math.log10(v) for v in SCALE_RANGE]
-    logc = _bisect(lambda x: _mean_ratio(run(10.0 ** x, k)) - 1.0, *logs)
+    logc = _bisect(lambda x: run(10.0 ** x, k).ratio - 1.0, *logs)
     warnings = []
-    if logc is None and not run(10.0 ** logs[1 if n0 > d0 else 0], k)[2]:      # outside its band at the bound
-        robust = _bisect(lambda x: run(10.0 ** x, k)[3] - 1.0, *logs)
+    if logc is None and not run(10.0 ** logs[1 if n0 > d0 else 0], k).inside:      # outside its band at the bound
+        robust = _bisect(lambda x: run(10.0 ** x, k).clipped - 1.0, *logs)
         if robust is not None:
             warnings.append(f'the mean NIS ({n0:.2f} for {d0:.2f} degrees of freedom) cannot be brought to its degrees '
                             f'of freedom by scaling the model error {SCALE_RANGE[0]:g}-{SCALE_RANGE[1]:g}x: a few steps the '
@@ -255,11 +271,6 @@ def calibrate(nm: NoiseMatrices, nis_of: Callable[[NoiseMatrices], tuple[float, 
     return LogDesign(scaled(nm, c, k), {}, c, trials, warnings, floor_scale=k)
 
 
-def _mean_ratio(result: tuple[float, float, bool, float, int]) -> float:
-    """The mean NIS over its degrees of freedom of a ``trial_nis`` result."""
-    return result[0] / result[1]
-
-
 def design(bags: Sequence[str], config: EstimatorConfig, mapping, data: Sequence[dict[str, np.ndarray]],
            T: float) -> LogDesign:
     """The log-only matrices for ``bags`` (their sensor samples ``data``) and ``config``, and
@@ -270,7 +281,7 @@ def design(bags: Sequence[str], config: EstimatorConfig, mapping, data: Sequence
     out.floors = floors
     out.latency, found = latency_check(bags, config, mapping, out.noise)
     out.warnings = found + out.warnings
-    moving = out.trials[0][4] * T
+    moving = out.trials[0][1].steps * T
     logged = sum(len(next(iter(d.values()), ())) for d in data) * T
     if moving < SHORT_MOVING_S <= logged:              # a short log is warned of as such (identify)
         out.warnings.append(f'the car moved for only {moving:.1f} s of the logs (< {SHORT_MOVING_S:.0f} s at 1 m/s or '
@@ -279,9 +290,8 @@ def design(bags: Sequence[str], config: EstimatorConfig, mapping, data: Sequence
 
 
 def trial_nis(bags: Sequence[str], config: EstimatorConfig, mapping, noise: NoiseMatrices
-              ) -> tuple[float, float, bool, float, int]:
-    """The replays of ``bags`` with ``noise``: (mean NIS, mean dof, inside its 95 % band, the
-    clipped NIS ratio, the steps) over their steps while the car moves."""
+              ) -> Trial:
+    """The replays of ``bags`` with ``noise``, over their steps while the car moves."""
     from .replay import replay
     nis = dof = steps = clipped = 0.0
     with tempfile.TemporaryDirectory(prefix='vehicle-estimator-identify-') as tmp:
@@ -298,7 +308,7 @@ def trial_nis(bags: Sequence[str], config: EstimatorConfig, mapping, noise: Nois
                             'more): nothing to check the matrices by')
     from scipy.stats import chi2
     lo, hi = (chi2.ppf(q, dof) / steps for q in (0.025, 0.975))
-    return nis / steps, dof / steps, bool(lo <= nis / steps <= hi), clipped / dof, int(steps)
+    return Trial(nis / steps, dof / steps, bool(lo <= nis / steps <= hi), clipped / dof, int(steps))
 
 
 def latency_check(bags: Sequence[str], config: EstimatorConfig, mapping, noise: NoiseMatrices
@@ -310,7 +320,7 @@ def latency_check(bags: Sequence[str], config: EstimatorConfig, mapping, noise: 
     topic = None if mapping is None else mapping.steer.topic
     if topic is None or any(src.topic == topic for src in mapping.sensors.values()):
         return None, []
-    found = steer_latency(lambda s: _mean_ratio(trial_nis(bags, config, _with_latency(mapping, topic, s), noise)),
+    found = steer_latency(lambda s: trial_nis(bags, config, _with_latency(mapping, topic, s), noise).ratio,
                           mapping.latency.get(topic, 0.0))
     best, at_best, as_mapped = found
     if not at_best < LATENCY_GAIN * as_mapped:
