@@ -310,6 +310,38 @@ def test_commonroad_configuration_roll_gradient(bmw_turn):
     assert predicted == pytest.approx(np.mean(run.truth['roll'][end]), rel=0.15)
 
 
+def test_commonroad_configuration_roll_response(commonroad):
+    """From 0.5 to 3 Hz the derived roll inertia, stiffness and damping give the multi-body
+    model's roll response to the roll axis' lateral specific force a_O,
+    (Ixx + m h^2) s^2 + B s + K = m h a_O / phi, in gain within 10 % and phase within 6 deg (at
+    most 7 % and 5 deg measured). The dampers act through the tyres' vertical springs; taken as
+    they stand (B = K_sd T^2/2) the gain at 1.5 Hz was 0.75 of the model's, the phase 11 deg off at 1 Hz."""
+    vehicle = commonroad.VEHICLES['cr_bmw_320i']
+    freqs = np.array([0.5, 1.0, 1.5, 2.0, 2.5, 3.0])
+    t = np.arange(int(round(8.0 / commonroad.DT))) * commonroad.DT
+    # 0.2 deg road-wheel per tone: inside the model's 0.4 rad/s steering-rate limit
+    phases = np.random.default_rng(3).uniform(0.0, 2.0 * np.pi, len(freqs))
+    steer = 0.2 * acc.DEG * np.sin(2.0 * np.pi * freqs[:, None] * t + phases[:, None]).sum(axis=0)
+    X, F = commonroad.integrate(vehicle.parameters(), 15.0, steer, np.zeros_like(t))
+    run = commonroad.to_run(vehicle, vehicle.parameters(), X, F)
+    keep = slice(int(round(2.0 / run.T)), None)           # 6 s: whole periods of every tone
+    ts = np.arange(run.N)[keep] * run.T
+    d = vehicle.source()
+    eq = d.eq
+    a_O = run.truth['ay_cg'] + run.truth['pdot'] * (d.h_cg - d.roll_axis_height)     # S's, moved to O
+
+    def tone(x, f):                  # lock-in: the complex amplitude of x at f
+        return np.mean(x[keep] * np.exp(-2j * np.pi * f * ts))
+
+    for f in freqs:
+        measured = tone(run.truth['roll'], f) / tone(a_O, f)
+        s = 2j * np.pi * f
+        derived = eq['m'] * eq['h'] / ((eq['Ixx'] + eq['m'] * eq['h'] ** 2) * s * s
+                                       + (eq['Bf'] + eq['Br']) * s + eq['Kf'] + eq['Kr'])
+        assert abs(derived) == pytest.approx(abs(measured), rel=0.10), (f, abs(derived), abs(measured))
+        assert abs(np.degrees(np.angle(derived / measured))) < 6.0, (f, np.angle(derived), np.angle(measured))
+
+
 @pytest.fixture(scope='module')
 def bmw_step(commonroad, work):
     """The BMW 320i's step steer through the user's workflow, matrices from its reference run and

@@ -86,7 +86,9 @@ def derive(p: Any) -> dict[str, float]:
       height less each roll-centre height (h_raf, h_rar);
     * Kf, Kr: per axle the corner springs at the track (K_s T^2/2) less the auxiliary torsion
       stiffness (K_ts, negative when it stiffens), in series with the tyres' vertical springs
-      (K_zt T^2/2): the body's roll against the road. Bf, Br: the dampers at the track, K_sd T^2/2;
+      (K_zt T^2/2): the body's roll against the road. Bf, Br: the dampers at the track, K_sd T^2/2,
+      seen through the tyres' springs in series: (K_t / (K_s + K_t))^2 of it, the low-frequency
+      term of the series impedance (the damper moves by that share of the body's roll);
     * tyres at small slip, static load F_z (init_mb's): C_alpha = |p_ky1| F_z per tyre (the
       model's K_y = p_ky1 F_z, so proportional to the load: C_alpha_load = 1), K_x = p_kx1 F_z at the front; mu = p_dy1 (lateral peak, no
       camber); in normalised slip the model's magic formula is the estimator's with C = p_cy1,
@@ -116,7 +118,8 @@ def derive(p: Any) -> dict[str, float]:
         suspension = 0.5 * K_s * track ** 2 - K_ts
         tyres = 0.5 * p.K_zt * track ** 2
         eq[f'K{axle}'] = 1.0 / (1.0 / suspension + 1.0 / tyres)
-        eq[f'B{axle}'] = 0.5 * K_sd * track ** 2
+        # (K_s + i w B) K_t / (K_s + K_t + i w B) = K + i w B (K_t / (K_s + K_t))^2 + O(w^2)
+        eq[f'B{axle}'] = 0.5 * K_sd * track ** 2 * (tyres / (suspension + tyres)) ** 2
         # gamma = phi + D z_S: the spring's deflection z_S = T/2 of the suspension's share of the roll
         eq[f'camber_gain_{axle}'] = -np.sign(camber_slip) * (1.0 + D * track / 2.0 * eq[f'K{axle}'] / suspension)
     eq['camber_thrust'] = abs(camber_slip)
