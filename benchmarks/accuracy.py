@@ -119,7 +119,8 @@ def main(argv=None) -> None:
     ap.add_argument('--json', default=None, help='write the rows here')
     ap.add_argument('--no-adaptive', action='store_true', help='skip the "EKF adaptive noise" replays')
     ap.add_argument('--w', choices=acc.W_INPUTS, default='wheels',
-                    help='the input w from the front wheels (the odometry where they disagree), or the odometry alone')
+                    help='w from the driven wheels (the odometry where they disagree) and w_free from the free '
+                         'ones, the driven wheels alone, or the odometry alone')
     ap.add_argument('--smoother', action='store_true',
                     help='only the smoother / maximum-likelihood table (random steer; issue 23)')
     args = ap.parse_args(argv)

@@ -91,6 +91,19 @@ inputs:
                                       # that locks or spins): the wheels rolling freely
       topic: /vehicle/odom
       field: twist.twist.linear.x     # m/s
+  w_free:                             # optional: the other axle's wheels (front drive: the rears), m/s;
+                                      # their slip under the brakes is then measured, not inferred
+                                      # from vehicle.brake_share_rear (an ABS releases each axle on
+                                      # its own); not where its two wheels disagree (one
+                                      # locked). Both axles at the same rolling radius.
+    rear_left:
+      topic: /vehicle/wheel_speed_report
+      field: rear_left
+      scale: 0.31
+    rear_right:
+      topic: /vehicle/wheel_speed_report
+      field: rear_right
+      scale: 0.31
   # A log without wheel speeds: w from the vehicle speed alone, marked as such, so that
   # `identify --config` designs the noise for a w that shows nothing of the drive slip:
   # w: {from: vehicle_speed, topic: /vehicle/odom, field: twist.twist.linear.x}

@@ -49,12 +49,13 @@ def load_config(sensors=None, **over):
     return C.from_dict(config_dict(sensors, **over), 'test config')
 
 
-def run_in_memory(cfg, noise, Y, steer, w):
+def run_in_memory(cfg, noise, Y, steer, w, w_free=None):
     """The Estimator over arrays, as a node or experiment would drive it."""
     est = Estimator(cfg, noise)
     out = []
     for k in range(len(Y)):
-        out.append(est.step(np.asarray(Y[k], float), float(steer[k]), float(w[k])))
+        out.append(est.step(np.asarray(Y[k], float), float(steer[k]), float(w[k]),
+                            w_free=None if w_free is None else float(w_free[k])))
     return out
 
 
@@ -115,7 +116,7 @@ def write_vendor_bag(sim, path, mapping, latency_ns=2_000_000, wheel_gap=(1.0, 2
     steer_s = mapping.steer
     fl_s, fr_s = mapping.w.front_left, mapping.w.front_right
     s = sim.sensors
-    raw = {'steer': {}, 'fl': {}, 'fr': {}, 'odom': {}}
+    raw = {'steer': {}, 'fl': {}, 'fr': {}, 'rl': {}, 'rr': {}, 'odom': {}}
 
     def hdr(k):
         st = int(round(k * sim.T * 1e9))
@@ -147,7 +148,8 @@ def write_vendor_bag(sim, path, mapping, latency_ns=2_000_000, wheel_gap=(1.0, 2
                     a = float(s['wheel_speed_fl'][k]) / fl_s.scale
                     b = float(s['wheel_speed_fr'][k]) / fr_s.scale
                     raw['fl'][st], raw['fr'][st] = a, b
-                    msg = Wheels(h, a, b, float(s['wheel_speed_rl'][k]) / 0.31, float(s['wheel_speed_rr'][k]) / 0.31, 15)
+                    raw['rl'][st], raw['rr'][st] = (float(s[f'wheel_speed_{x}'][k]) / 0.31 for x in ('rl', 'rr'))
+                    msg = Wheels(h, a, b, raw['rl'][st], raw['rr'][st], 15)
                     w.write(c_wh, lt, store.serialize_cdr(msg, 'vendor_msgs/msg/WheelSpeedReport'))
                 speed = float(sim.truth['u'][k])
                 raw['odom'][st] = speed
@@ -162,7 +164,8 @@ def vendor_expectation(sim, mapping, raw, cfg, T_filter=0.02, input_timeout=0.5)
     every second IMU message; IMU values at the step; steering and wheels interpolated between
     the newest sample at or before the step and the next one (held when there is none or it is
     more than input_timeout later; stale after input_timeout); w = mean of the front wheels,
-    else odometry."""
+    else odometry; w_free = mean of the rear wheels where the mapping has them (NaN in the
+    wheel-speed gap)."""
     stride = int(round(T_filter / sim.T))
     ks = np.arange(0, sim.N, stride)
     stamps = np.array([int(round(k * sim.T * 1e9)) for k in ks])
@@ -196,7 +199,12 @@ def vendor_expectation(sim, mapping, raw, cfg, T_filter=0.02, input_timeout=0.5)
     w = np.array([itf.axle_wheel_speed(a, b) for a, b in zip(fl, fr)])
     used_fallback = ~np.isfinite(w)
     w = np.where(np.isfinite(w), w, fb)
-    return stamps, Y, steer, w, used_fallback
+    w_free = np.full(len(stamps), np.nan)
+    if mapping.w_free is not None:
+        rl, rr = (np.array([at(raw[x], getattr(mapping.w_free, f'rear_{side}'), t) for t in stamps])
+                  for x, side in (('rl', 'left'), ('rr', 'right')))
+        w_free = np.array([itf.axle_wheel_speed(a, b) for a, b in zip(rl, rr)])
+    return stamps, Y, steer, w, w_free, used_fallback
 
 
 def _concrete_paths(fields, seq_items=3):

@@ -253,6 +253,13 @@ def test_inputs_missing_skip_steps(test_bag, config, noise_file, replayed, tmp_p
     (lambda d: d['inputs']['w'].update(fallback={'from': 'gps', 'topic': '/g', 'field': 'v'}), ['vehicle_speed']),
     (lambda d: d['inputs']['w'].update(rear_left={'topic': '/w', 'field': 'rl'}),
      ["one axle's wheels", 'rear_left/rear_right', 'not wheels of both']),
+    (lambda d: d['inputs'].update(w_free={'rear_left': {'topic': '/w', 'field': 'rl'},
+                                          'front_right': {'topic': '/w', 'field': 'fr'}}),
+     ['inputs.w_free', "the free axle's wheels"]),
+    (lambda d: d['inputs'].update(w_free={'front_left': {'topic': '/w', 'field': 'fl'}}),
+     ['inputs.w_free', "the front wheels are w's"]),
+    (lambda d: d['inputs'].update(w_free={'fallback': {'topic': '/w', 'field': 'v'}}),
+     ['inputs.w_free', 'unknown key(s) fallback']),
     (lambda d: d.update(time={'source': 'wall'}), ['time.source', 'header, log']),
     (lambda d: d.update(time={'inputs': 'spline'}), ['time.inputs', 'interpolate, hold']),
     (lambda d: d.update(time={'latency': {'/vehicle/steering': 0.03}}), ['time.latency', 'not a topic', '/vehicle/steer']),
@@ -318,6 +325,23 @@ def test_w_from_the_wheels_of_the_axle_the_configuration_drives(config):
                            {'ax_front': 'accel_x'}, 'rear')
     assert {(s.topic, s.field) for s in node.w.sources().values()} == {('/car/wheels', 'rear_left'),
                                                                         ('/car/wheels', 'rear_right')}
+
+
+def test_w_free_from_the_axle_the_configuration_does_not_drive(config):
+    """inputs.w_free: the free axle's wheels, a channel of their own; the driven axle's refused."""
+    from vehicle_estimator.bags.replay import configure
+    d = mapping_dict()
+    d['inputs']['w_free'] = {'rear_left': {'topic': '/w', 'field': 'rl'}, 'rear_right': {'topic': '/w', 'field': 'rr'}}
+    bm = from_dict(d, 'm.yaml')
+    assert bm.w_free.axle == 'rear' and {'w_free.rear_left', 'w_free.rear_right'} <= set(bm.channels())
+    assert configure(config, bm) is config
+    rear_drive = replace(config, model=replace(config.model, driven_axle='rear'))
+    d['inputs']['w'], d['inputs']['w_free'] = d['inputs']['w_free'], {'rear_left': {'topic': '/w', 'field': 'rl'}}
+    with pytest.raises(bags.MappingError, match="w's"):
+        from_dict(d, 'm.yaml')
+    d['inputs']['w'] = {'topic': '/w', 'field': 'w'}               # w itself: the axle is the configuration's
+    with pytest.raises(bags.MappingError, match='w_free reads the rear wheels, which'):
+        configure(rear_drive, from_dict(d, 'm.yaml'))
 
 
 def test_mapping_file_errors(tmp_path):

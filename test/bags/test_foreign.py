@@ -60,13 +60,15 @@ def test_the_bag_embeds_their_definitions(vendor):
 
 def test_replay_through_mapping_follows_the_rate_rules(vendor, mapping, vendor_config, vendor_replay, noise_file):
     sim, _, raw = vendor
-    stamps, Y, steer, w, fallback = vendor_expectation(sim, mapping, raw, vendor_config)
+    stamps, Y, steer, w, w_free, fallback = vendor_expectation(sim, mapping, raw, vendor_config)
     assert fallback.any() and not fallback.all()       # the odometry bridged the wheel-speed dropout
-    ests = run_in_memory(vendor_config, NoiseMatrices.load(noise_file), Y, steer, w)
+    assert np.isnan(w_free[fallback]).all() and np.isfinite(w_free[~fallback]).all()   # no fallback for w_free
+    ests = run_in_memory(vendor_config, NoiseMatrices.load(noise_file), Y, steer, w, w_free)
     assert vendor_replay.read_error is None
     np.testing.assert_array_equal(vendor_replay.table['stamp_ns'], stamps)
     np.testing.assert_array_equal(vendor_replay.table['steer'], steer)
     np.testing.assert_array_equal(vendor_replay.table['w'], w)
+    np.testing.assert_array_equal(vendor_replay.table['w_free'], w_free)
     assert_same_estimates(vendor_replay.table, ests)
     s = vendor_replay.summary
     assert s['steps']['decimated'] == sim.N - len(stamps)     # every second IMU message
@@ -96,7 +98,7 @@ def test_steering_latency_moves_its_samples_back(vendor, mapping, vendor_config,
     late = dc.replace(mapping, latency={'/vehicle/steering_report': 0.03})
     res = bags.replay(path, vendor_config, tmp_path / 'out', mapping=late, noise=noise_file, plots=False)
     shifted = dict(raw, steer={t - 30_000_000: v for t, v in raw['steer'].items()})
-    stamps, _Y, steer, w, _ = vendor_expectation(sim, mapping, shifted, vendor_config)
+    stamps, _Y, steer, w, _, _ = vendor_expectation(sim, mapping, shifted, vendor_config)
     np.testing.assert_array_equal(res.table['stamp_ns'], stamps)
     np.testing.assert_array_equal(res.table['steer'], steer)
     np.testing.assert_array_equal(res.table['w'], vendor_replay.table['w'])
@@ -220,3 +222,21 @@ def test_the_table_carries_the_monitor_s_verdict(vendor, vendor_config, noise_fi
     assert {name: verdicts.count(code) for code, name in enumerate(VERDICTS)} == counts
     assert counts['suspect'] > 0 and counts['consistent'] > 0, counts
     np.testing.assert_array_equal(res.table['verdict'], verdicts)
+
+
+def test_a_locked_free_wheel_leaves_w_free_not_given(vendor, vendor_config, noise_file, mapping, tmp_path):
+    """The rear-left wheel locks for 0.4 s: where the two rears disagree the replay's w_free is
+    NaN (their mean would put half the speed on both tyres), elsewhere their mean."""
+    sim, _, _ = vendor
+    rl = np.array(sim.sensors['wheel_speed_rl'], dtype=float)
+    rl[(sim.t >= 2.2) & (sim.t < 2.6)] = 0.0
+    locked = dataclasses.replace(sim, sensors={**sim.sensors, 'wheel_speed_rl': rl})
+    write_vendor_bag(locked, tmp_path / 'log', mapping)
+    out = bags.replay(tmp_path / 'log', vendor_config, tmp_path / 'out', mapping=MAPPING_EXAMPLE, noise=noise_file,
+                      plots=False, csv=False)
+    t = np.asarray(out.table['stamp_ns']) / 1e9
+    w_free = np.asarray(out.table['w_free'])
+    during, clear = (t >= 2.25) & (t < 2.6), (t > 0.2) & (t < 1.0)      # (no wheel speeds from 1 to 2 s)
+    assert np.isnan(w_free[during]).all() and np.isfinite(w_free[clear]).all()
+    u = np.interp(t[clear], sim.t, sim.truth['u'])
+    assert np.abs(w_free[clear] - u).max() < 0.5

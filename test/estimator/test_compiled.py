@@ -6,7 +6,7 @@ import pytest
 
 from vehicle_estimator.filters import EKFOptions, ExtendedKalmanFilter, NoiseMatrices, run_filter
 from vehicle_estimator.filters._arguments import CONSTANTS, TAPE, pack_constants, unpack_constants
-from vehicle_estimator.model import FOUR_ACCELEROMETERS, ObserverSystem, SensorSet
+from vehicle_estimator.model import FOUR_ACCELEROMETERS, ObserverSystem, SensorSet, wheel_inputs
 
 from .helpers import self_generated
 
@@ -53,7 +53,8 @@ def test_compiled_tyre_load_uncertainty_equals_the_python_complex_step(jacobian)
     u = np.array([0.04, 17.3])
     P = np.diag([0.1, 0.05, 0.05, 0.02, 0.01, 0.2, 0.3]) ** 2
     tape = sysm.tape.args() if jacobian == 'forward' else compiled.NO_TAPE
-    Fz, std, alpha = compiled.loads(chi, u[0], u[1], P, sysm.eta, sysm.adapted_index, sysm._opt, sysm._sens, tape)
+    Fz, std, alpha = compiled.loads(chi, u[0], wheel_inputs(u[1]), P, sysm.eta, sysm.adapted_index, sysm._opt,
+                                    sysm._sens, tape)
 
     def fn(c):
         o = sysm.outputs(c, u.astype(c.dtype))

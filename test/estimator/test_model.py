@@ -3,7 +3,8 @@ import numpy as np
 import pytest
 
 from vehicle_estimator.model import (FOUR_ACCELEROMETERS, ModelOptions, ObserverSystem, Sensor, SensorSet,
-                                     UnknownParameterError, default_parameters, param_index, parameter_vector)
+                                     UnknownParameterError, default_parameters, param_index, parameter_vector,
+                                     wheel_inputs)
 from vehicle_estimator.model.observer import evaluate_sae, magic_formula_ratio
 
 G = 9.81
@@ -298,6 +299,28 @@ def test_a_rear_drive_takes_its_slip_from_the_rear_wheels():
     for axle, out in idle.items():
         udot = 0.015 * m * 9.81 * free_load[axle] / (b + c) / m
         assert out.xdot[0] == pytest.approx(-udot * 20.0 / np.hypot(20.0, 0.5), rel=1e-9)
+
+
+@pytest.mark.parametrize('driven', ['front', 'rear'])
+def test_the_free_axles_wheel_speed_gives_its_slip_instead_of_the_brakes_share(driven):
+    """w_free given (``wheel_inputs``): the free axle's slip is its wheels' against their ground
+    speed, whatever the brakes' share says (an ABS releasing one axle, not the other); not
+    given (NaN), the share's inference."""
+    sensors = SensorSet.from_names(('ax_front',))
+    chi = np.array([20.0, 0.0, 0.0, 0.0, 0.0])
+    opt = ModelOptions(driven_axle=driven)
+    sysm = ObserverSystem(sensors, eta=parameter_vector({'brake_share_rear': 0.5}), options=opt)
+    free = slice(2, 4) if driven == 'front' else slice(0, 2)
+    ux = np.hypot(20.0, opt.u_min)              # the free wheels' regularised ground speed, straight ahead
+    released = evaluate_sae(chi, sysm.eta, 0.0, 20.0, opt, w_free=19.0).kappa      # driven rolling, free braking
+    assert released[free] == pytest.approx([(19.0 - 20.0) / ux] * 2, rel=1e-12)
+    assert np.all(np.abs(np.delete(released, np.r_[free])) < 1e-9)
+    both = sysm.outputs(chi, np.r_[0.0, wheel_inputs(19.9, 19.0)])
+    assert both.Fx[free].sum() < 3.0 * both.Fx[np.delete(np.arange(4), np.r_[free])].sum() < 0.0
+    inferred = sysm.outputs(chi, np.r_[0.0, wheel_inputs(19.9, np.nan)]).Fx
+    driven_Fx = inferred[np.delete(np.arange(4), np.r_[free])].sum()
+    share = 0.5 if driven == 'front' else 1.0 / 0.5          # the free axle's brakes over the driven one's
+    assert inferred[free].sum() == pytest.approx(share * driven_Fx, rel=5e-3) and driven_Fx < 0.0   # MF curvature
 
 
 def test_the_pitch_load_transfer_moves_load_to_the_rear_under_drive():

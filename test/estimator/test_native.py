@@ -10,7 +10,7 @@ import numpy as np
 import pytest
 
 from vehicle_estimator.filters import EKFOptions, ExtendedKalmanFilter, NoiseMatrices, run_filter
-from vehicle_estimator.model import FOUR_ACCELEROMETERS, ObserverSystem, SensorSet, native
+from vehicle_estimator.model import FOUR_ACCELEROMETERS, ObserverSystem, SensorSet, native, wheel_inputs
 from vehicle_estimator.model import tape as tp
 
 from .test_tape import STRUCTURES, filter_problem, interpreted, random_states, sensor_set
@@ -38,7 +38,7 @@ def test_native_code_gives_the_interpreters_bits(structure):
     lifted = sysm.initial_state(20.0)
     lifted[4] = 0.6                          # a lifted wheel: both leave the recorded branch
     oks = []
-    for chi, steer, w in [*states, (lifted, 0.0, 20.0)]:
+    for chi, steer, w in [*states, (lifted, 0.0, wheel_inputs(20.0))]:
         *a, ok_a = tp.tape_linearise(*sysm.tape.args(), chi, steer, w, sysm.eta)
         *b, ok_b = tp.tape_linearise(*reference.args(), chi, steer, w, sysm.eta)
         assert ok_a == ok_b
@@ -88,8 +88,8 @@ def test_a_damaged_cached_object_is_built_again(own_cache):
     assert path.read_bytes()[:4] == b'\x7fELF'
     chi = sysm.initial_state(20.0)
     chi[1:5] = [0.1, 0.05, 0.1, 0.01]
-    for x, y in zip(tp.tape_linearise(*again.args(), chi, 0.02, 20.0, sysm.eta),
-                    tp.tape_linearise(*tape.args(), chi, 0.02, 20.0, sysm.eta)):
+    for x, y in zip(tp.tape_linearise(*again.args(), chi, 0.02, wheel_inputs(20.0), sysm.eta),
+                    tp.tape_linearise(*tape.args(), chi, 0.02, wheel_inputs(20.0), sysm.eta)):
         np.testing.assert_array_equal(x, y)
 
 

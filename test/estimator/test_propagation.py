@@ -9,7 +9,7 @@ from vehicle_estimator.errors import ConfigError
 from vehicle_estimator.filters import EKFOptions, ExtendedKalmanFilter, NoiseMatrices, NoiseMatrixError, propagation
 from vehicle_estimator.filters.compiled import linearise, tape_argument
 from vehicle_estimator.filters.noise import random_walk
-from vehicle_estimator.model import FOUR_ACCELEROMETERS, ObserverSystem, SensorSet
+from vehicle_estimator.model import FOUR_ACCELEROMETERS, ObserverSystem, SensorSet, wheel_inputs
 
 from .test_config import base
 
@@ -23,8 +23,9 @@ U0, U1 = np.array([0.02, 18.05]), np.array([0.035, 18.10])
 
 def step(chi, u0, u1, method, inputs, nsub=1):
     args = (SYSTEM.eta, SYSTEM.adapted_index, SYSTEM._opt, SYSTEM._sens)
-    f = linearise(chi, u0[0], u0[1], *args, tape_argument(SYSTEM, 'forward'))[0]
-    return propagation.propagate_state(chi, f, u0[0], u0[1], u1[0], u1[1], T, nsub, propagation.METHODS[method],
+    w0, w1 = wheel_inputs(u0[1]), wheel_inputs(u1[1])
+    f = linearise(chi, u0[0], w0, *args, tape_argument(SYSTEM, 'forward'))[0]
+    return propagation.propagate_state(chi, f, u0[0], w0, u1[0], w1, T, nsub, propagation.METHODS[method],
                                        propagation.INPUTS[inputs], *args)
 
 
@@ -60,7 +61,7 @@ def test_a_near_rigid_roll_is_sub_stepped_to_the_model():
     from vehicle_estimator.model import parameter_vector
     rigid = ObserverSystem(SensorSet.from_names(FOUR_ACCELEROMETERS), eta=parameter_vector({'Kf': 1e7, 'Kr': 1e7}))
     chi = np.array([18.0, 0.15, 0.05, 0.2, 0.001])
-    F = linearise(chi, U0[0], U0[1], rigid.eta, rigid.adapted_index, rigid.opt, rigid.sens,
+    F = linearise(chi, U0[0], wheel_inputs(U0[1]), rigid.eta, rigid.adapted_index, rigid.opt, rigid.sens,
                   tape_argument(rigid, 'forward'))[2]
     nsub = propagation.substeps(F, T, EKFOptions().max_step_rho, EKFOptions().max_substeps)
     assert T * np.max(np.abs(np.linalg.eigvals(F))) / nsub <= EKFOptions().max_step_rho
@@ -79,7 +80,7 @@ def test_transition_matrix_is_the_jacobian_of_the_step():
     # Jacobian of the RK4 step: equal but for the change of F over the sample, far closer than
     # the Euler step's I + T F
     args = (SYSTEM.eta, SYSTEM.adapted_index, SYSTEM._opt, SYSTEM._sens)
-    F = linearise(CHI, U0[0], U0[1], *args, tape_argument(SYSTEM, 'forward'))[2]
+    F = linearise(CHI, U0[0], wheel_inputs(U0[1]), *args, tape_argument(SYSTEM, 'forward'))[2]
     J = np.empty((SYSTEM.n, SYSTEM.n))
     for j in range(SYSTEM.n):
         d = np.zeros(SYSTEM.n)

@@ -6,7 +6,7 @@ import numpy as np
 import pytest
 
 from vehicle_estimator.filters import compiled
-from vehicle_estimator.model import FOUR_ACCELEROMETERS, ModelOptions, ObserverSystem, SensorSet
+from vehicle_estimator.model import FOUR_ACCELEROMETERS, ModelOptions, ObserverSystem, SensorSet, wheel_inputs
 from vehicle_estimator.model import tape as tp
 
 SENSORS = FOUR_ACCELEROMETERS + ('roll_rate', 'yaw_rate', 'speed')
@@ -39,7 +39,8 @@ def random_states(sysm, rng, N):
         chi = sysm.initial_state(rng.uniform(0.5, 40.0))
         chi[1:5] = rng.normal(0.0, [0.5, 0.3, 0.3, 0.05])
         chi[5:] *= rng.uniform(0.8, 1.2, sysm.n - 5)
-        yield chi, rng.uniform(-0.3, 0.3), chi[0] * rng.uniform(0.9, 1.1)
+        steer, w, free = rng.uniform(-0.3, 0.3), chi[0] * rng.uniform(0.9, 1.1), chi[0] * rng.uniform(0.9, 1.1)
+        yield chi, steer, wheel_inputs(w, free if rng.random() < 0.5 else None)     # the free wheels given or not
 
 
 def interpreted(sysm):
@@ -78,12 +79,12 @@ def test_a_lifted_wheel_leaves_the_recorded_branch_and_falls_back_to_the_complex
     chi = sysm.initial_state(20.0)
     chi[1:5] = [0.0, 0.0, 0.0, 0.6]            # 0.6 rad of roll unloads one side completely
     for tape in (interpreted(sysm), sysm.tape):
-        *_, ok = tp.tape_linearise(*tape.args(), chi, 0.0, 20.0, sysm.eta)
+        *_, ok = tp.tape_linearise(*tape.args(), chi, 0.0, wheel_inputs(20.0), sysm.eta)
         assert not ok
-    f, y, F, H, Fz, JFz, alpha = compiled.linearise(chi, 0.0, 20.0, sysm.eta, sysm.adapted_index, sysm._opt,
-                                                    sysm._sens, sysm.tape.args())
+    f, y, F, H, Fz, JFz, alpha = compiled.linearise(chi, 0.0, wheel_inputs(20.0), sysm.eta, sysm.adapted_index,
+                                                    sysm._opt, sysm._sens, sysm.tape.args())
     assert Fz.min() < 0.0
-    ref = complex_reference(sysm, chi, 0.0, 20.0)
+    ref = complex_reference(sysm, chi, 0.0, wheel_inputs(20.0))
     for a, b in zip((f, y, F, H, Fz, JFz, alpha), ref):
         assert np.array_equal(a, b)
 
@@ -129,7 +130,8 @@ def test_the_work_space_keeps_zeros_beyond_each_rows_width_across_samples_and_fa
     lifted = sysm.initial_state(20.0)
     lifted[4] = 0.6
     oks = [tp.tape_linearise(*tape.args(), chi, steer, w, sysm.eta)[-1]
-           for chi, steer, w in [*random_states(sysm, rng, 5), (lifted, 0.0, 20.0), *random_states(sysm, rng, 5)]]
+           for chi, steer, w in [*random_states(sysm, rng, 5), (lifted, 0.0, wheel_inputs(20.0)),
+                                 *random_states(sysm, rng, 5)]]
     assert not oks[5]                       # the lifted wheel left the replay half-way
     rows = tape.code[:, 5] >= 0
     width = np.zeros(tape.D.shape[0], np.int64)

@@ -202,6 +202,17 @@ def test_a_rear_driven_car_takes_its_drive_from_the_rear_wheels(work):
     assert max(np.degrees(rear['sideslip']), np.degrees(front['sideslip'])) <= 0.3, got
 
 
+def test_the_free_axles_wheels_give_its_braking_slip_under_abs(work):
+    """The SUV braking in a turn: its ABS releases the front wheels while the rears still brake,
+    which the brakes' share (``brake_share_rear``) cannot infer from the fronts' slip. With the
+    rear wheels mapped as ``w_free`` u is at most half as far off and the NIS at most 0.7 of
+    what it is without (measured: u 0.27 against 0.64 m/s, NIS / dof 9.0 against 16.5)."""
+    got = acc.free_wheels_comparison(acc.VEHICLES['suv'], 'imu', work)
+    free, inferred = got['w_free'], got['inferred']
+    assert free['u'] <= 0.5 * inferred['u'] and free['nis'] <= 0.7 * inferred['nis'], got
+    assert free['sideslip'] <= inferred['sideslip'], got
+
+
 def test_braking_in_a_turn_brakes_and_never_reverses_a_wheel():
     """The suite's braking log on every source vehicle uses the brakes (a negative drive torque
     once ran the SUV's inner front wheel backwards at -1400 rad/s): about 0.5 g off the throttle,
@@ -380,5 +391,8 @@ def test_a_mapping_without_wheel_speeds_reads_w_as_a_vehicle_speed():
     from vehicle_estimator.bags import log_design
     from vehicle_estimator.bags.mapping import from_dict
     vehicle = acc.VEHICLES['small_car']
-    kinds = {w: log_design.w_source(from_dict(acc.mapping_dict(vehicle, 'esc', False, w))) for w in acc.W_INPUTS}
-    assert kinds == {'wheels': 'driven_wheels', 'odometry': 'vehicle_speed'}
+    mappings = {w: from_dict(acc.mapping_dict(vehicle, 'esc', False, w)) for w in acc.W_INPUTS}
+    kinds = {w: log_design.w_source(m) for w, m in mappings.items()}
+    assert kinds == {'wheels': 'driven_wheels', 'driven_wheels': 'driven_wheels', 'odometry': 'vehicle_speed'}
+    assert {w: m.w_free is not None for w, m in mappings.items()} == {'wheels': True, 'driven_wheels': False,
+                                                                      'odometry': False}

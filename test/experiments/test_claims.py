@@ -153,7 +153,7 @@ def test_shipped_configuration_settles_h_and_b_in_a_minute():
     from test.bags.helpers import CONFIG
     cfg = config.load(CONFIG)
     case = ex.Case.make('cog_identification', DESIGN.test_seed, cfg.filter.T, 60.0)
-    blk = Estimator(cfg).run_block(case.run.measurements(cfg.sensors.names), *case.run.inputs.T)
+    blk = Estimator(cfg).run_block(case.run.measurements(cfg.sensors.names), *case.run.inputs.T[:2])
     for k in ('h', 'b'):
         value, std = blk.parameters[k][-1], blk.parameter_std[k][-1]
         assert std <= 0.15 * value, (k, value, std)

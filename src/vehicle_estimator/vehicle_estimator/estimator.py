@@ -22,7 +22,7 @@ from .filters.consistency import CONSISTENT, DIVERGED, VERDICTS, ConsistencyMoni
 from .filters.plausibility import InputGuard
 from .model import BodyPoint, ObserverSystem, param_index
 from .yamlio import brief
-from .model.observer import N_BASE_STATES
+from .model.observer import N_BASE_STATES, wheel_inputs
 
 STATE_FIELDS = ('u', 'v', 'p', 'r', 'roll')
 #: a parameter is settled when its 1 sigma is at most this share of its value
@@ -247,16 +247,20 @@ class Estimator:
             self._edited = True
         self._apply_masks()
 
-    def step(self, measurements: np.ndarray, steer: float, w: float, with_load_std: bool = True) -> Estimate:
-        """One sample: ``measurements`` in the configured sensor order (NaN where missing)."""
+    def step(self, measurements: np.ndarray, steer: float, w: float, with_load_std: bool = True, *,
+             w_free: float | None = None) -> Estimate:
+        """One sample: ``measurements`` in the configured sensor order (NaN where missing); ``w``
+        the driven axle's wheels' speed, ``w_free`` the free axle's (None or NaN: not given, its
+        braking slip inferred; ``model.observer.wheel_inputs``)."""
         if not self.started:
             self.reset(u0=self._first_speed(w), parameters=self._start_parameters)
         Y, S, W = self.guard.apply(np.asarray(measurements, dtype=float)[None], [steer], [w])
-        y, inputs = Y[0], np.array([S[0], W[0]])
+        free = self.guard.free_wheels([np.nan if w_free is None else w_free])
+        y, inputs = Y[0], np.r_[S[0], wheel_inputs(W, free)[:, 0]]
         fresh = self.ekf.propagates
         res = self.ekf.step(y, inputs)
         chi = res.chi
-        j = self.monitor.judge([res.nis], [res.dof], chi[:1], chi[1:2], chi[3:4], inputs[1:])
+        j = self.monitor.judge([res.nis], [res.dof], chi[:1], chi[1:2], chi[3:4], inputs[1:2])
         self._track_settled(chi[None], res.std[None], j.verdict)
         noise = self._noise_observe(lambda: BlockStatistics(
             chi[None], res.P[None], y[None], res.used[None], res.innovation[None], np.diag(res.innovation_cov)[None],
@@ -274,7 +278,7 @@ class Estimator:
         return est
 
     def run_block(self, measurements: np.ndarray, steer: np.ndarray, w: np.ndarray,
-                  keep_prior: bool = False) -> EstimateBlock:
+                  keep_prior: bool = False, *, w_free: np.ndarray | None = None) -> EstimateBlock:
         """``step`` over N samples (rows of ``measurements``), healthy samples in one compiled
         loop: the same numbers as N calls of ``step``, without N Python round trips.
         ``keep_prior``: with each sample's propagation (``filters.ekf.Priors``, for the smoother)."""
@@ -282,11 +286,14 @@ class Estimator:
             self.reset(u0=self._first_speed(np.asarray(w, dtype=float)[0]), parameters=self._start_parameters)
         raw = np.column_stack([np.asarray(steer, dtype=float), np.asarray(w, dtype=float)])
         Y, steer, w = self.guard.apply(np.asarray(measurements, dtype=float).reshape(len(w), -1), steer, w)
-        U = np.column_stack([steer, w])
-        bad = np.flatnonzero(~np.isfinite(U).all(axis=1))
+        if w_free is not None:
+            w_free = self.guard.free_wheels(w_free)
+        bad = np.flatnonzero(~(np.isfinite(steer) & np.isfinite(w)))
         if bad.size:                       # before any sample is run (the runs end at the gate's windows)
-            raise MeasurementError(f'inputs must be finite [steer, w]; row {int(bad[0])} is {U[bad[0]]}')
-        r, verdict = self._run_judged(Y, U, (U != raw).any(axis=1), keep_prior)
+            raise MeasurementError(f'inputs must be finite [steer, w]; row {int(bad[0])} is '
+                                   f'{[float(steer[bad[0]]), float(w[bad[0]])]}')
+        U = np.column_stack([steer, wheel_inputs(w, w_free).T])
+        r, verdict = self._run_judged(Y, U, (U[:, :2] != raw).any(axis=1), keep_prior)
         N, names = len(U), self.system.state_names
         Fz, Fz_std, alpha = (a.copy() for a in r.loads)
         for k in np.flatnonzero(np.isnan(Fz[:, 0])):       # samples reset: loads at the restored state
@@ -502,8 +509,8 @@ class Estimator:
             out = self.system.outputs(chi, inputs)
             return out.Fz, np.full(4, np.nan), out.alpha
         s, o = self.system, self.config.filter
-        return compiled.loads(chi, float(inputs[0]), float(inputs[1]), P, s.eta, s.adapted_index, s.opt, s.sens,
-                              compiled.tape_argument(s, o.jacobian, o.native))
+        return compiled.loads(chi, float(inputs[0]), np.ascontiguousarray(inputs[1:]), P, s.eta, s.adapted_index,
+                              s.opt, s.sens, compiled.tape_argument(s, o.jacobian, o.native))
 
     def _estimate(self, res: StepResult, y: np.ndarray, inputs: np.ndarray, with_load_std: bool) -> Estimate:
         chi, P = res.chi, res.P

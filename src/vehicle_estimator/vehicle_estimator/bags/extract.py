@@ -44,7 +44,7 @@ class Channels:
 def channel_rule(name: str) -> str:
     """How a channel is sampled at the steps (see timeline): inputs ``hold`` (held or
     interpolated, ``time.inputs``), the rest ``window``."""
-    return 'hold' if name == 'steer' or name.startswith('w.') else 'window'
+    return 'hold' if name == 'steer' or name.startswith(('w.', 'w_free.')) else 'window'
 
 
 def parameter_sources(topic: str, names: Sequence[str]) -> dict[str, Source]:

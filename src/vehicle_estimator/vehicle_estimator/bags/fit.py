@@ -46,7 +46,8 @@ def segments(log: str | os.PathLike, config: cfgmod.EstimatorConfig, mapping: An
     tab = res.table
     Y = np.column_stack([tab[f'y_{s}'] for s in config.sensors.names])
     seg = tab['segment'].astype(int)
-    return [Segment(Y[seg == k], tab['steer'][seg == k], tab['w'][seg == k]) for k in np.unique(seg)]
+    return [Segment(Y[seg == k], tab['steer'][seg == k], tab['w'][seg == k], tab['w_free'][seg == k])
+            for k in np.unique(seg)]
 
 
 def run(logs: str | os.PathLike | Sequence[str | os.PathLike], config_path: str | os.PathLike,

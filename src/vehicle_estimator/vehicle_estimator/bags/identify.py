@@ -29,7 +29,7 @@ from ..errors import ConfigError
 from ..filters import EKFOptions, NoiseMatrices
 from ..identification import ReferenceRun, ReferenceRunError, Residuals, ekf_residuals, identify, nominal
 from ..identification.reference import MIN_SAMPLES
-from ..model import PAPER_SENSORS, STATE_NAMES, ModelOptions, ObserverSystem, SensorSet
+from ..model import PAPER_SENSORS, STATE_NAMES, ModelOptions, ObserverSystem, SensorSet, wheel_inputs
 from . import mapping as mp
 from .bagfile import open_bag
 from .errors import IdentifyError
@@ -180,7 +180,7 @@ def _stretch(bag: Any, seg: Any, sl: slice, T: float, present: Sequence[str], tr
     if truth_names is None:
         return None
     states = np.column_stack([v[n][sl] for n in truth_names])
-    inputs = np.column_stack([v['input.steer'][sl], v['input.w'][sl]])
+    inputs = np.column_stack([v['input.steer'][sl], wheel_inputs(v['input.w'][sl], v['input.w_free'][sl]).T])
     sens = {s: v[f'sensor.{s}'][sl] for s in present}
     eta = {p: v[f'param.{p}'][sl] for p in parameters}
     try:
@@ -248,9 +248,10 @@ def setting(config: EstimatorConfig | None, sensors: Sequence[str], parameters: 
     """The ``Setting`` of an identification; with ``config`` its sensors (with the mapping's
     positions), adapted parameters and propagation unless given."""
     if config is None:
-        if mapping is not None and mapping.w.axle == 'rear':
-            raise IdentifyError(f"{mapping.source}: w reads the rear wheels; the built-in vehicle drives the front "
-                                f"axle: give your configuration (--config) with model.driven_axle: rear")
+        if mapping is not None and (mapping.w.axle == 'rear' or (mapping.w_free and mapping.w_free.axle == 'front')):
+            raise IdentifyError(f"{mapping.source}: w reads the rear wheels or w_free the front ones; the built-in "
+                                f"vehicle drives the front axle: give your configuration (--config) with "
+                                f"model.driven_axle: rear")
         propagation = propagation or 'rk4/interval'
         discretisation, _, inputs = propagation.partition('/')
         try:

@@ -134,10 +134,12 @@ def w_source(mapping) -> str:
     return 'driven_wheels'
 
 
-def reference_run(config: EstimatorConfig, T: float, w_from: str = 'driven_wheels') -> ReferenceRun:
+def reference_run(config: EstimatorConfig, T: float, w_from: str = 'driven_wheels',
+                  free_wheels: bool = False) -> ReferenceRun:
     """The noise-identification manoeuvre of a source vehicle like the configured one (its driven
     axle too), with every configured sensor read noise-free at its configured place and w from
-    its driven wheels or, with ``w_from='vehicle_speed'``, its speed u."""
+    its driven wheels or, with ``w_from='vehicle_speed'``, its speed u; with ``free_wheels``
+    (the logs map ``w_free``) the other axle's wheels as the input w_free."""
     import vehicle_source_sim as vss
     eq = {n: float(config.eta[i]) for i, n in enumerate(PARAM_NAMES)}
     rear_drive = config.model.driven_axle == 'rear'
@@ -146,8 +148,9 @@ def reference_run(config: EstimatorConfig, T: float, w_from: str = 'driven_wheel
     except vss.ConfigError as exc:
         raise IdentifyError(f'no source vehicle can be derived from the configuration ({exc})') from None
     sim = vss.simulate('noise_identification', seed=REFERENCE_SEED, params=params, T=T)
-    run = ReferenceRun.from_sim(sim, ('wheel_speed_rl', 'wheel_speed_rr') if rear_drive else
-                                ('wheel_speed_fl', 'wheel_speed_fr'))
+    front, rear = ('wheel_speed_fl', 'wheel_speed_fr'), ('wheel_speed_rl', 'wheel_speed_rr')
+    run = ReferenceRun.from_sim(sim, rear if rear_drive else front,
+                                (front if rear_drive else rear) if free_wheels else None)
     axle_x = {'front': params.b, 'rear': -params.c, 'cog': 0.0}
     axis_z = {'front': params.h_rc_f, 'rear': params.h_rc_r, 'cog': params.roll_axis_height}
     signals = {'gyro_x': sim.truth['p'], 'gyro_z': sim.truth['r'], 'speed': sim.truth['u']}
@@ -163,7 +166,7 @@ def reference_run(config: EstimatorConfig, T: float, w_from: str = 'driven_wheel
 
 
 def initial_noise(config: EstimatorConfig, floors: dict[str, float], T: float,
-                  w_from: str = 'driven_wheels') -> NoiseMatrices:
+                  w_from: str = 'driven_wheels', free_wheels: bool = False) -> NoiseMatrices:
     """Q, S, R_model from ``reference_run``, R_model + the floors, parameter states by their drift."""
     bad = [s for s, v in floors.items() if not (math.isfinite(v) and v > 0)]
     if bad:
@@ -173,13 +176,14 @@ def initial_noise(config: EstimatorConfig, floors: dict[str, float], T: float,
     # multi-body model's cog, the stand-in's residuals put the difference between the two in Q
     options = dataclasses.replace(config.model, slip_point=STAND_IN_SLIP_POINT)
     system = ObserverSystem(config.sensors, (), config.eta, options)
-    Q, R_model, S = ekf_residuals(reference_run(config, T, w_from), system, config.filter).second_moments()
+    Q, R_model, S = ekf_residuals(reference_run(config, T, w_from, free_wheels), system,
+                                  config.filter).second_moments()
     Q = decorrelate(Q, INDEPENDENT_SHARE)
     names = config.sensors.names
     floor_var = [floors[s] ** 2 for s in names]
     nm = NoiseMatrices(config.state_names[:5], names, Q, R_model + np.diag(floor_var), S, T, kind='log-only',
                        meta={'noise_floor_variance': floor_var, 'independent_share': INDEPENDENT_SHARE,
-                             'w': w_from, 'driven_axle': config.model.driven_axle},
+                             'w': w_from, 'w_free': free_wheels, 'driven_axle': config.model.driven_axle},
                        propagation=f'{config.filter.discretisation}/{config.filter.inputs}')
     eta = dict(zip(PARAM_NAMES, config.eta))
     for a in config.adapted:
@@ -276,7 +280,7 @@ def design(bags: Sequence[str], config: EstimatorConfig, mapping, data: Sequence
     """The log-only matrices for ``bags`` (their sensor samples ``data``) and ``config``, and
     the check of the steering report's latency (``latency_check``)."""
     floors = sensor_floors(data, config.sensors.names, T)
-    nm = initial_noise(config, floors, T, w_source(mapping))
+    nm = initial_noise(config, floors, T, w_source(mapping), getattr(mapping, 'w_free', None) is not None)
     out = calibrate(nm, lambda candidate: trial_nis(bags, config, mapping, candidate))
     out.floors = floors
     out.latency, found = latency_check(bags, config, mapping, out.noise)

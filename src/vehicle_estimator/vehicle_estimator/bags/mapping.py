@@ -120,12 +120,12 @@ class WheelInput:
         return [f"{source}: w from {given[0]} alone: in a turn the axle's two wheels differ by r t / 2 and an open "
                 f"differential's driven ones by more; the model's slip is their mean: map both"]
 
-    def sources(self) -> dict[str, Source]:
+    def sources(self, prefix: str = 'w') -> dict[str, Source]:
         out = {}
         for k in ('direct',) + WHEEL_KEYS + ('fallback',):
             s = getattr(self, k)
             if s is not None:
-                out[f'w.{k}'] = s
+                out[f'{prefix}.{k}'] = s
         return out
 
 
@@ -147,6 +147,8 @@ class BagMapping:
     #: where a truth channel was measured, if not at the reference point O (``sideslip`` only: an
     #: optical sensor's place); the replay compares it with the estimate there
     truth_positions: dict[str, BodyPoint] = field(default_factory=dict)
+    #: the free axle's wheels (``inputs.w_free``): their slip while braking, measured, not inferred
+    w_free: WheelInput | None = None
 
     def latency_ns(self, topic: str) -> int:
         """How much earlier than its time (stamp or log time) a message of ``topic`` was measured."""
@@ -157,10 +159,13 @@ class BagMapping:
         return self.inputs == 'interpolate'
 
     def channels(self) -> dict[str, Source]:
-        """Every channel by name: ``sensor.<name>``, ``steer``, ``w.<part>``, ``truth.<name>``."""
+        """Every channel by name: ``sensor.<name>``, ``steer``, ``w.<part>``, ``w_free.<wheel>``,
+        ``truth.<name>``."""
         out = {f'sensor.{k}': v for k, v in self.sensors.items()}
         out['steer'] = self.steer
         out.update(self.w.sources())
+        if self.w_free is not None:
+            out.update(self.w_free.sources('w_free'))
         out.update({f'truth.{k}': v for k, v in self.truth.items()})
         return out
 
@@ -283,6 +288,16 @@ def _wheel(entry: Any, where: str, convention: str) -> WheelInput:
                       parts.get('rear_right'))
 
 
+def _free_wheels(entry: Any, where: str, convention: str) -> WheelInput:
+    """``inputs.w_free``: the wheels of the axle the configuration does not drive, one or both."""
+    e = _keys(entry, WHEEL_KEYS, where)
+    axles = {a for a, keys in AXLE_WHEELS.items() if any(k in e for k in keys)}
+    if len(axles) != 1:
+        raise MappingError(f"{where}: give the free axle's wheels: rear_left/rear_right (front drive) or "
+                           f"front_left/front_right (model.driven_axle: rear)")
+    return WheelInput(**{k: _source(e[k], f'{where}.{k}', convention, 'w') for k in WHEEL_KEYS if k in e})
+
+
 def from_dict(data: Any, source: str = '<dict>') -> BagMapping:
     top = _keys(data, TOP_KEYS, source)
     if top.get('format', FORMAT) != FORMAT:
@@ -322,12 +337,15 @@ def from_dict(data: Any, source: str = '<dict>') -> BagMapping:
             positions[str(name)] = {k: (v if k == 'axle' else _num(v, f'{where}.position.{k}')) for k, v in pos.items()}
         sensors[str(name)] = _source({k: v for k, v in e.items() if k != 'position'}, where, conv, '')
 
-    inputs = _keys(top.get('inputs'), ('steer', 'w'), f'{source}: inputs')
+    inputs = _keys(top.get('inputs'), ('steer', 'w', 'w_free'), f'{source}: inputs')
     for k in ('steer', 'w'):
         if k not in inputs:
             raise MappingError(f'{source}: inputs: missing {k!r} (inputs need steer and w)')
     steer = _source(inputs['steer'], f'{source}: inputs.steer', conv, 'steer')
     w = _wheel(inputs['w'], f'{source}: inputs.w', conv)
+    w_free = _free_wheels(inputs['w_free'], f'{source}: inputs.w_free', conv) if 'w_free' in inputs else None
+    if w_free is not None and w_free.axle == w.axle:
+        raise MappingError(f"{source}: inputs.w_free: the {w_free.axle} wheels are w's; w_free is the other axle's")
 
     truth, truth_positions = {}, {}
     truth_sec = top.get('truth') or {}
@@ -349,7 +367,7 @@ def from_dict(data: Any, source: str = '<dict>') -> BagMapping:
         raise MappingError(f'{source}: true_parameters: expected a topic name (estimator_msgs/EstimatedParameters), '
                            f'got {_tn(tp)}')
     out = BagMapping(sensors, steer, w, positions, truth, tp, step_on.strip() if step_on else None, tsrc, jump,
-                     source, _description(top.get('description', '')), rule, latency, truth_positions)
+                     source, _description(top.get('description', '')), rule, latency, truth_positions, w_free)
     unknown = sorted(set(latency) - out.topics())
     if unknown:
         raise MappingError(f'{source}: time.latency: {", ".join(map(label, unknown))} is not a topic of this mapping; '

@@ -103,8 +103,12 @@ class ReplayResult:
 
 def configure(config: EstimatorConfig, mapping: mp.BagMapping) -> EstimatorConfig:
     """The configuration with the sensor positions of the mapping applied, once its w is known
-    to be read from the configured driven axle's wheels."""
+    to be read from the configured driven axle's wheels (and its w_free from the other's)."""
     axle = mapping.w.axle
+    free = None if mapping.w_free is None else mapping.w_free.axle
+    if free == config.model.driven_axle:
+        raise mp.MappingError(f"{mapping.source}: w_free reads the {free} wheels, which {config.source} drives "
+                              f"(model.driven_axle): w_free is the other axle's")
     if axle not in (None, config.model.driven_axle):
         given = 'driven_axle' in (config.raw.get('model') or {})
         raise mp.MappingError(f"{mapping.source}: w reads the {axle} wheels, but {config.source} drives the "
@@ -162,7 +166,7 @@ class _Table:
         #: the estimates' state columns; with ``at_truth`` the sideslip at the truth's point too
         self.state_keys = STATE_KEYS + ((AT_TRUTH,) if at_truth else ())
         compared = {'sideslip': AT_TRUTH, 'linear_sideslip': f'linear_{AT_TRUTH}'} if at_truth else TRUTH_ESTIMATE
-        cols = ['t', 'stamp_ns', 'segment', 'steer', 'w']
+        cols = ['t', 'stamp_ns', 'segment', 'steer', 'w', 'w_free']
         cols += [f'y_{s}' for s in sensors]
         cols += list(self.state_keys) + [f'{k}_std' for k in self.state_keys]
         cols += list(params) + [f'{p}_std' for p in params]
@@ -230,15 +234,15 @@ class _Table:
         self.seconds_csv = 0.0
         self.dropped: list[str] = []
 
-    def add(self, blk: Any, stamps: np.ndarray, seg: int, steer: np.ndarray, w: np.ndarray, Y: np.ndarray,
-            truth: np.ndarray | None, base: dict[str, np.ndarray] | None = None,
+    def add(self, blk: Any, stamps: np.ndarray, seg: int, steer: np.ndarray, w: np.ndarray, w_free: np.ndarray,
+            Y: np.ndarray, truth: np.ndarray | None, base: dict[str, np.ndarray] | None = None,
             smooth: Smoothed | None = None) -> None:
         """A block of steps: its rows (``columns``), the running sums, the files, the plotted rows."""
         if not len(stamps):
             return
         if self.t0_ns is None:
             self.t0_ns = int(stamps[0])
-        arr = self._rows(blk, stamps, seg, steer, w, Y, truth, base, smooth)
+        arr = self._rows(blk, stamps, seg, steer, np.column_stack([w, w_free]), Y, truth, base, smooth)
         self._accumulate(arr, blk, Y)
         self._write(arr, stamps)
         self._keep(arr)
@@ -254,8 +258,8 @@ class _Table:
         arr[:, 1] = stamps
         arr[:, 2] = seg
         arr[:, 3] = steer
-        arr[:, 4] = w
-        c = 5
+        arr[:, 4:6] = w                 # w, w_free
+        c = 6
         arr[:, c:c + m] = Y
         c += m
         for block in ([blk.states[k] for k in self.state_keys], [blk.state_std[k] for k in self.state_keys],
@@ -457,6 +461,8 @@ def _health(estimators: list[Estimator], table: _Table, config: EstimatorConfig)
     lim = config.input_limits
     for n, what in ((guard.steer_rejected, f'steer reading(s) beyond {lim.steer} rad rejected'),
                     (guard.w_rejected, f'wheel-speed reading(s) changing faster than {lim.wheel_accel} mu g rejected'),
+                    (guard.w_free_rejected, f'free-axle wheel-speed reading(s) beyond {lim.speed} m/s taken as not '
+                                            f'given (its braking slip inferred there)'),
                     (guard.readings_frozen, f'sensor reading(s) repeated for {lim.frozen_after} s or more, taken as '
                                             f'missing')):
         if n:
@@ -482,7 +488,7 @@ def _health(estimators: list[Estimator], table: _Table, config: EstimatorConfig)
                         f'adaptive_noise): the configured matrix is far off for it, or the sensor is faulty')
     return {'verdicts': samples, 'recoveries': recoveries, 'monitor_events': events[-20:],
             **({'adaptive_noise': noise} if noise else {}),
-            'inputs_rejected': {'steer': guard.steer_rejected, 'w': guard.w_rejected},
+            'inputs_rejected': {'steer': guard.steer_rejected, 'w': guard.w_rejected, 'w_free': guard.w_free_rejected},
             'readings_frozen': guard.readings_frozen, 'missing_share': missing, 'adaptation': adaptation,
             'warnings': warnings}
 
@@ -837,9 +843,9 @@ class _Replay:
             for a in range(0, len(sb.stamps), block_steps):
                 b = min(a + block_steps, len(sb.stamps))
                 stamps = sb.stamps[a:b]
-                Y, steer, w = block_inputs(sb, self.sensor_chans, a, b)
+                Y, steer, w, w_free = block_inputs(sb, self.sensor_chans, a, b)
                 t0 = time.perf_counter()
-                blk = self.est.run_block(Y, steer, w, keep_prior=self.smoother is not None)
+                blk = self.est.run_block(Y, steer, w, keep_prior=self.smoother is not None, w_free=w_free)
                 timing['filter'] += time.perf_counter() - t0
                 self.writer.write(blk, stamps)
                 t0 = time.perf_counter()
@@ -849,7 +855,7 @@ class _Replay:
                     if why:
                         self.events.append({'segment': sb.segment, 'stamp_ns': int(stamps[k]), 'event': str(why)})
                 timing['table'] += time.perf_counter() - t0
-                rest = (stamps, sb.segment, steer, w, Y, truth, base)
+                rest = (stamps, sb.segment, steer, w, w_free, Y, truth, base)
                 self.tabulate([(blk, rest, None)] if self.smoother is None else
                               self.smoother.push(self.est, sb.segment, blk, rest))
                 self.steps += b - a

@@ -26,7 +26,8 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from .timeline import STEP_TOLERANCE, OrderStats, axle_speed, hold_index, input_at, order_rule, pick, window_index
+from .timeline import (STEP_TOLERANCE, OrderStats, axle_speed, free_axle_speed, hold_index, input_at, order_rule, pick,
+                       window_index)
 
 INF = np.iinfo(np.int64).max
 NEG = np.iinfo(np.int64).min
@@ -38,7 +39,7 @@ class StepBlock:
 
     segment: int
     stamps: np.ndarray                     # (K,) int64 ns
-    values: dict[str, np.ndarray]          # channel -> (K,), plus input.steer and input.w
+    values: dict[str, np.ndarray]          # channel -> (K,), plus input.steer, input.w and input.w_free
 
 
 @dataclass
@@ -288,6 +289,7 @@ class StreamTimeline:
         seg.wheels_disagree += int(np.count_nonzero(split & good))
         vals['input.steer'] = steer
         vals['input.w'] = w
+        vals['input.w_free'] = free_axle_speed(vals, K)
         d = np.diff(steps) if self.last_step is None else np.diff(steps, prepend=self.last_step)
         if len(d):
             u, c = np.unique(d, return_counts=True)
@@ -339,12 +341,12 @@ class StreamTimeline:
 
 
 def block_inputs(block: StepBlock, sensor_channels: list[str], a: int = 0, b: int | None = None
-                 ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """``(Y, steer, w)`` of the steps ``a:b`` of a block for ``Estimator.run_block``: the sensor
-    channels (``sensor.<name>``) as columns in the configured order."""
+                 ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+    """``(Y, steer, w, w_free)`` of the steps ``a:b`` of a block for ``Estimator.run_block``: the
+    sensor channels (``sensor.<name>``) as columns in the configured order."""
     v, b = block.values, len(block.stamps) if b is None else b
     Y = np.column_stack([v[c][a:b] for c in sensor_channels]) if sensor_channels else np.zeros((b - a, 0))
-    return Y, v['input.steer'][a:b], v['input.w'][a:b]
+    return Y, v['input.steer'][a:b], v['input.w'][a:b], v['input.w_free'][a:b]
 
 
 @dataclass

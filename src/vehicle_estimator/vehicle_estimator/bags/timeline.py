@@ -214,6 +214,19 @@ def axle_speed(vals: dict[str, np.ndarray], K: int) -> tuple[np.ndarray, np.ndar
     return w, split
 
 
+def free_axle_speed(vals: dict[str, np.ndarray], K: int) -> np.ndarray:
+    """The input w_free at K steps: the mean of the ``w_free.*`` wheels given, NaN (the model
+    then infers that axle's braking slip) where none is or where the two disagree
+    (``interface.wheels_disagree``): a wheel locked beside one rolling is not one slip of the
+    axle, and their mean's would take both tyres' grip."""
+    pairs = [(vals[f'w_free.{a}_left'] if f'w_free.{a}_left' in vals else np.full(K, np.nan),
+              vals[f'w_free.{a}_right'] if f'w_free.{a}_right' in vals else np.full(K, np.nan))
+             for a in ('front', 'rear') if f'w_free.{a}_left' in vals or f'w_free.{a}_right' in vals]
+    if not pairs:
+        return np.full(K, np.nan)
+    return np.where(wheels_disagree(*pairs[0]), np.nan, axle_wheels(*pairs[0]))
+
+
 def axle_wheels(fl: np.ndarray, fr: np.ndarray) -> np.ndarray:
     """``interface.axle_wheel_speed`` element-wise (the mean of the finite ones)."""
     a, b = np.isfinite(fl), np.isfinite(fr)
@@ -232,7 +245,7 @@ def build(topics: Mapping[str, TopicTimes], channels: Mapping[str, tuple[str, np
     ``channels``: name -> (topic, values aligned with that topic's messages, rule) with rule
     ``window`` (sensors, truth) or ``hold`` (inputs). Channels ``steer`` and ``w.direct`` /
     ``w.front_left`` / ``w.front_right`` (or ``w.rear_*``) / ``w.fallback`` make the inputs
-    ``steer`` and ``w``."""
+    ``steer`` and ``w``; ``w_free.*`` the input ``w_free``."""
     T_ns = int(round(T * 1e9))
     jump_ns = int(round(time_jump * 1e9))
     timeout_ns = int(round(input_timeout * 1e9))
@@ -269,6 +282,7 @@ def build(topics: Mapping[str, TopicTimes], channels: Mapping[str, tuple[str, np
         good = np.isfinite(steer) & np.isfinite(w)
         vals['input.steer'] = steer
         vals['input.w'] = w
+        vals['input.w_free'] = free_axle_speed(vals, len(steps))
         seg = Segment(s, steps[good], {k: v[good] for k, v in vals.items()}, int((~good).sum()),
                       int(len(st) - len(chosen)))
         segments.append(seg)

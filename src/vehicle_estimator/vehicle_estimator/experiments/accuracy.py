@@ -45,7 +45,9 @@ SENSOR_SETS = {
     '4acc': ('ax_front', 'ay_front', 'ax_rear', 'ay_rear'),
     'esc': ('ax_imu', 'ay_imu', 'yaw_rate'),     # the IMU without its roll gyro: a stability control's cluster
 }
-W_INPUTS = ('wheels', 'odometry')     # w from the driven wheels (odometry where they disagree), or the odometry alone
+#: w from the driven wheels (odometry where they disagree) and w_free from the free ones, the
+#: driven wheels alone (the free axle's braking slip inferred), or the odometry alone
+W_INPUTS = ('wheels', 'driven_wheels', 'odometry')
 ODOMETRY = {'topic': '/vehicle/odom', 'field': 'twist.twist.linear.x'}
 VENDOR_MSGS = {
     'vendor_msgs/msg/SteeringReport': 'std_msgs/Header header\nfloat32 steering_wheel_angle\nuint8 status\n',
@@ -324,8 +326,9 @@ def config_dict(vehicle: Vehicle, sensors: str, adapt: dict | None = None) -> di
 def mapping_dict(vehicle: Vehicle, sensors: str, truth: bool, w: str = 'wheels', axle: str | None = None
                  ) -> dict[str, Any]:
     """The mapping file a user writes for the log, w from the wheels of ``axle`` (default: the
-    driven ones); with ``w='odometry'`` as for a log without wheel speeds, w from the odometry
-    speed alone."""
+    driven ones) and w_free from the other axle's (``w='wheels'``; ``'driven_wheels'``: not
+    mapped); with ``w='odometry'`` as for a log without wheel speeds, w from the odometry speed
+    alone."""
     p = vehicle.source()
     imu = {'ax_imu': ('/imu/data', 'linear_acceleration.x'), 'ay_imu': ('/imu/data', 'linear_acceleration.y'),
            'roll_rate': ('/imu/data', 'angular_velocity.x'), 'yaw_rate': ('/imu/data', 'angular_velocity.z'),
@@ -333,10 +336,12 @@ def mapping_dict(vehicle: Vehicle, sensors: str, truth: bool, w: str = 'wheels',
            'ax_rear': ('/imu/rear', 'linear_acceleration.x'), 'ay_rear': ('/imu/rear', 'linear_acceleration.y')}
     odometry = {'from': 'vehicle_speed', **ODOMETRY}
     axle = axle or vehicle.model_options.get('driven_axle', 'front')          # w: the driven wheels' speed
-    radius = p.R_f if axle == 'front' else p.R_r
-    wheels = {f'{axle}_{side}': {'topic': '/vehicle/wheel_speed_report', 'field': f'{axle}_{side}', 'scale': radius}
-              for side in ('left', 'right')}
-    wheels['fallback'] = odometry
+    radius = {'front': p.R_f, 'rear': p.R_r}
+
+    def axle_wheels(a: str) -> dict[str, Any]:
+        return {f'{a}_{side}': {'topic': '/vehicle/wheel_speed_report', 'field': f'{a}_{side}', 'scale': radius[a]}
+                for side in ('left', 'right')}
+    wheels = {**axle_wheels(axle), 'fallback': odometry}
     out: dict[str, Any] = {
         'format': 'vehicle_estimator/bag_mapping', 'version': 1, 'description': f'accuracy suite: {vehicle.name}',
         'time': {'source': 'header', 'step_on': '/imu/front' if sensors == '4acc' else '/imu/data'},
@@ -344,8 +349,10 @@ def mapping_dict(vehicle: Vehicle, sensors: str, truth: bool, w: str = 'wheels',
         'inputs': {
             'steer': {'topic': '/vehicle/steering_report', 'field': 'steering_wheel_angle',
                       'scale': DEG / vehicle.steering_ratio, 'convention': 'SAE'},
-            'w': wheels if w == 'wheels' else odometry},
+            'w': odometry if w == 'odometry' else wheels},
     }
+    if w == 'wheels':
+        out['inputs']['w_free'] = axle_wheels('rear' if axle == 'front' else 'front')
     if truth:
         out['truth'] = {k: {'topic': '/reference/state', 'field': k} for k in TRUTH_FIELDS}
     return out
@@ -459,9 +466,26 @@ def driven_axle_comparison(vehicle: Vehicle, sensors: str, work: Path, name: str
                            ) -> dict[str, dict[str, float]]:
     """A rear-driven vehicle's log of ``name`` replayed as configured (``model.driven_axle: rear``,
     w from the rear wheels) and read as front-driven with w from its free-rolling front wheels
-    (what the observer assumed before it had the option), each with the matrices identified
-    on its reference run with that configuration: RMS errors of sideslip, u, v, r and mean
-    NIS / dof per axle."""
+    (what the observer assumed before it had the option), the other axle's wheels not mapped
+    (``wheel_comparison``)."""
+    return wheel_comparison(vehicle, sensors, work, name, {'rear': ('rear', 'driven_wheels'),
+                                                             'front': ('front', 'driven_wheels')})
+
+
+def free_wheels_comparison(vehicle: Vehicle, sensors: str, work: Path, name: str = 'brake_in_turn'
+                           ) -> dict[str, dict[str, float]]:
+    """The log of ``name`` replayed with the free axle's wheels mapped (``inputs.w_free``) and
+    without (its braking slip inferred from ``brake_share_rear``): ``wheel_comparison``."""
+    axle = vehicle.model_options.get('driven_axle', 'front')
+    return wheel_comparison(vehicle, sensors, work, name, {'w_free': (axle, 'wheels'),
+                                                             'inferred': (axle, 'driven_wheels')})
+
+
+def wheel_comparison(vehicle: Vehicle, sensors: str, work: Path, name: str,
+                     variants: dict[str, tuple[str, str]]) -> dict[str, dict[str, float]]:
+    """The log of ``name`` replayed per variant label -> (the configured driven axle, the
+    mapping's wheels: ``W_INPUTS``), each with the matrices identified on its reference run with
+    that configuration and mapping: RMS errors of sideslip, u, v, r and mean NIS / dof."""
     from ..bags.replay import replay
     d = work / vehicle.name
     log = scenario_log(vehicle, name, work)
@@ -469,20 +493,20 @@ def driven_axle_comparison(vehicle: Vehicle, sensors: str, work: Path, name: str
     if not ref.exists():
         write_log(simulate(vehicle, 'noise_identification', seed=1), vehicle, ref, seed=1)
     out = {}
-    for axle in ('rear', 'front'):
+    for label, (axle, w) in variants.items():
         cfg = config_dict(vehicle, sensors)
         cfg['model']['driven_axle'] = axle
-        paths = {k: d / f'{k}_{sensors}_{axle}_driven.yaml' for k in ('config', 'mapping', 'noise')}
+        paths = {k: d / f'{k}_{sensors}_{label}.yaml' for k in ('config', 'mapping', 'noise')}
         _write(paths['config'], cfg)
-        _write(paths['mapping'], mapping_dict(vehicle, sensors, True, axle=axle))
+        _write(paths['mapping'], mapping_dict(vehicle, sensors, True, w, axle=axle))
         _cli(['identify', str(ref), '--config', str(paths['config']), '--mapping', str(paths['mapping']),
               '--out', str(paths['noise'])])
         cfg['noise'] = {'file': str(paths['noise'])}
-        res = replay(log, cfg, d / f'out_{name}_{sensors}_{axle}_driven', mapping=paths['mapping'], csv=False,
+        res = replay(log, cfg, d / f'out_{name}_{sensors}_{label}', mapping=paths['mapping'], csv=False,
                      plots=False, overwrite=True)
         rms = res.summary['rms_vs_truth']
         c = res.summary['consistency']
-        out[axle] = {**{k: rms[k]['rms'] for k in ('sideslip', 'u', 'v', 'r')}, 'nis': c['mean_nis'] / c['mean_dof']}
+        out[label] = {**{k: rms[k]['rms'] for k in ('sideslip', 'u', 'v', 'r')}, 'nis': c['mean_nis'] / c['mean_dof']}
     return out
 
 

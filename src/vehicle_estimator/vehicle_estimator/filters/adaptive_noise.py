@@ -87,7 +87,7 @@ class BlockStatistics:
     innovation_var: np.ndarray       # (N, m) diagonal of S = H P(-) H^T + R
     nis: np.ndarray                  # (N,)
     dof: np.ndarray                  # (N,)
-    U: np.ndarray                    # (N, 2) steer, w
+    U: np.ndarray                    # (N, N_INPUTS): model.system.INPUT_NAMES
     hold: np.ndarray                 # (N,) the sample adds nothing
     fresh: np.ndarray                # (N,) chi_k(-) was propagated from row k-1 (from the last row before, k = 0)
 
@@ -164,17 +164,18 @@ class NoiseAdapter:
         hold[:k] = True
         self._hold_left -= k
         have = self._last is not None and bool(s.fresh[0])
-        last = self._last or (s.chi[0], s.P[0], s.Y[0], s.used[0], 0.0, 0.0)
+        last = self._last or (s.chi[0], s.P[0], s.Y[0], s.used[0], 0.0, np.zeros(s.U.shape[1] - 1))
         lo, hi = self.o.floor * np.r_[self.r0, self.qd0], self.o.ceiling * np.r_[self.r0, self.qd0]
         free = np.r_[np.full(len(self.r0), self.o.R), self.q_free]
-        at_bound = _accumulate(s.chi, s.P, s.Y, s.used, s.innovation, s.innovation_var, s.nis, s.dof, s.U[:, 0],
-                               s.U[:, 1], hold, s.fresh, *last, have, self.r0 * self.r_scale,
-                               self.qd0 * self.q_scale, self.b, self.c1, self.c_nis, self.num, self.den,
-                               self.keep_num, self.keep_den, self.share, lo, hi, free, C, I)
+        at_bound = _accumulate(s.chi, s.P, s.Y, s.used, s.innovation, s.innovation_var, s.nis, s.dof,
+                               np.ascontiguousarray(s.U[:, 0]), np.ascontiguousarray(s.U[:, 1:]), hold, s.fresh,
+                               *last, have, self.r0 * self.r_scale, self.qd0 * self.q_scale, self.b, self.c1,
+                               self.c_nis, self.num, self.den, self.keep_num, self.keep_den, self.share, lo, hi,
+                               free, C, I)
         self.bound_samples += at_bound
         self.samples += N
         self.held_samples += int(hold.sum())
-        self._last = (s.chi[-1], s.P[-1], s.Y[-1], s.used[-1], float(s.U[-1, 0]), float(s.U[-1, 1]))
+        self._last = (s.chi[-1], s.P[-1], s.Y[-1], s.used[-1], float(s.U[-1, 0]), s.U[-1, 1:].copy())
         self._n += N
         if self._n < self.W:
             return None

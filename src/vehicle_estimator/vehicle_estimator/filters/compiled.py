@@ -409,15 +409,16 @@ def ekf_run(chi, P, Y, steer, w, k0, steps0, good_every, out, prev_y, prev_used,
 @njit(cache=True)
 def model_errors(chi, inputs, T, method, input_rule, max_step_rho, max_sub, eta_base, adapted, opt, sens, tape):
     """omega_k = (chi_k+1 - phi(chi_k)) / T along a trajectory ``chi`` (N, n) with ``inputs``
-    (N, 2): (N - 1, n), with the propagation ``ekf_step`` runs (``propagation.propagate_state``,
+    (N, N_INPUTS): (N - 1, n), with the propagation ``ekf_step`` runs (``propagation.propagate_state``,
     its sub-steps by ``substeps`` at each state of the trajectory)."""
     N, n = chi.shape
     out = np.empty((N - 1, n))
     for k in range(N - 1):
         c = chi[k].copy()
-        f, _, F, _, _, _, _ = linearise(c, inputs[k, 0], inputs[k, 1], eta_base, adapted, opt, sens, tape)
+        w0, w1 = inputs[k, 1:].copy(), inputs[k + 1, 1:].copy()
+        f, _, F, _, _, _, _ = linearise(c, inputs[k, 0], w0, eta_base, adapted, opt, sens, tape)
         nsub = substeps(F, T, max_step_rho, max_sub)
-        x = propagate_state(c, f, inputs[k, 0], inputs[k, 1], inputs[k + 1, 0], inputs[k + 1, 1], T, nsub, method,
+        x = propagate_state(c, f, inputs[k, 0], w0, inputs[k + 1, 0], w1, T, nsub, method,
                             input_rule, eta_base, adapted, opt, sens)
         for i in range(n):
             out[k, i] = (chi[k + 1, i] - x[i]) / T

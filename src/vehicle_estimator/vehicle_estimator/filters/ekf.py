@@ -31,7 +31,9 @@ from ._arguments import StepBuffers, pack_constants
 from .errors import FilterDivergedError, MeasurementError, NoiseMatrixError
 from .jacobian import METHODS
 from .noise import NoiseMatrices
+from ..model import kernel
 from ..model.observer import N_BASE_STATES
+from ..model.system import INPUT_NAMES, full_inputs
 
 
 class System(Protocol):
@@ -234,7 +236,7 @@ class ExtendedKalmanFilter:
         self.chi = (self.chi0 if chi is None else np.asarray(chi, dtype=float)).copy()
         self.P = (self.P0 if P is None else np.asarray(P, dtype=float)).copy()
         self._good = (self.chi.copy(), self.P.copy())
-        self._prev: tuple[float, float, np.ndarray, np.ndarray] | None = None
+        self._prev: tuple[float, np.ndarray, np.ndarray, np.ndarray] | None = None     # steer, w (N_W,), y, used
         self.last_prior: tuple[np.ndarray, np.ndarray, np.ndarray] | None = None    # of the last ``predict``
         self.counters = FilterCounters()
 
@@ -351,9 +353,7 @@ class ExtendedKalmanFilter:
         y = np.asarray(y, dtype=float)
         if y.shape != (self.system.m,):
             raise MeasurementError(f'expected {self.system.m} measurements, got shape {y.shape}')
-        inputs = np.asarray(inputs, dtype=float)
-        if inputs.shape != (2,) or not np.all(np.isfinite(inputs)):
-            raise MeasurementError(f'inputs must be 2 finite numbers [steer, w], got {inputs}')
+        inputs = sample_inputs(inputs)
         _, y_pred, _, H = self._linearise(self.chi, inputs)
         P = self.P
         Sall = H @ P @ H.T + self.R
@@ -386,7 +386,7 @@ class ExtendedKalmanFilter:
             logdet = 2.0 * float(np.sum(np.log(np.diag(cho[0]))))
             self._clip_parameters()
         innovation = np.where(used, e_all, np.nan)
-        self._prev = (float(inputs[0]), float(inputs[1]), y.copy(), used)
+        self._prev = (float(inputs[0]), inputs[1:].copy(), y.copy(), used)
         return StepResult(chi=self.chi.copy(), P=self.P.copy(), y_pred=y_pred, innovation=innovation,
                           innovation_cov=Sall, used=used, rejected=rejected, nis=nis, dof=int(used.sum()),
                           logdet=logdet)
@@ -400,8 +400,8 @@ class ExtendedKalmanFilter:
             return
         opt, T, n = self.options, self.options.T, self.system.n
         steer0, w0, y0, used0 = self._prev
-        u0 = np.array([steer0, w0])
-        u1 = np.asarray(inputs, dtype=float) if opt.inputs == 'interval' else u0
+        u0 = np.r_[steer0, w0]
+        u1 = sample_inputs(inputs) if opt.inputs == 'interval' else u0
         f, y_post, F, H = self._linearise(self.chi, u0)
         nsub = propagation.substeps(F, T, opt.max_step_rho, opt.max_substeps)
         h = T / nsub
@@ -546,7 +546,7 @@ class ExtendedKalmanFilter:
         """The previous sample as ``compiled.ekf_step`` takes it: (y, used, steer, w, propagate)."""
         if self._prev is None:
             m = self.system.m
-            return np.zeros(m), np.zeros(m, np.bool_), 0.0, 0.0, False
+            return np.zeros(m), np.zeros(m, np.bool_), 0.0, np.zeros(kernel.N_W), False
         steer, w, y, used = self._prev
         return y, used, steer, w, True
 
@@ -565,9 +565,8 @@ class ExtendedKalmanFilter:
         y = np.array(y, dtype=float)        # a C-contiguous copy of its own: kept as the previous sample
         if y.shape != (self.system.m,):
             raise MeasurementError(f'expected {self.system.m} measurements, got shape {y.shape}')
-        steer, w = (float(inputs[0]), float(inputs[1])) if len(inputs) == 2 else (np.nan, np.nan)
-        if not (math.isfinite(steer) and math.isfinite(w)):
-            raise MeasurementError(f'inputs must be 2 finite numbers [steer, w], got {inputs}')
+        u = sample_inputs(inputs)
+        steer, w = float(u[0]), np.ascontiguousarray(u[1:])
         sysm = self.system
         buf = StepBuffers(sysm.n, sysm.m)       # new arrays: a result handed out is never overwritten
         nis, status, index, (n_used, n_rejected, n_nonfinite, n_out) = compiled.ekf_step_into(
@@ -603,8 +602,8 @@ class ExtendedKalmanFilter:
         return self._discarded(res) if event else res
 
     def run(self, Y: np.ndarray, inputs: np.ndarray, keep_prior: bool = False) -> BlockResult:
-        """``step`` over the rows of ``Y`` (N, m) with ``inputs`` (N, 2): the same numbers, the
-        same counters and events, but the healthy samples run in one compiled loop
+        """``step`` over the rows of ``Y`` (N, m) with ``inputs`` (N, 2 or N_INPUTS: ``sample_inputs``):
+        the same numbers, the same counters and events, but the healthy samples run in one compiled loop
         (``compiled.ekf_run``); a sample that needs a reset goes through ``step``.
         ``keep_prior``: the result carries each sample's propagation (``Priors``, for the smoother).
 
@@ -612,18 +611,20 @@ class ExtendedKalmanFilter:
         Y = np.asarray(Y, dtype=float)
         U = np.asarray(inputs, dtype=float)
         N, m, n = len(Y), self.system.m, self.system.n
-        if Y.shape != (N, m) or U.shape != (N, 2):
-            raise MeasurementError(f'expected ({N}, {m}) measurements and ({N}, 2) inputs, got {Y.shape}, {U.shape}')
+        if Y.shape != (N, m) or U.ndim != 2 or U.shape[0] != N or U.shape[1] not in (2, kernel.N_INPUTS):
+            raise MeasurementError(f'expected ({N}, {m}) measurements and ({N}, 2) or ({N}, {kernel.N_INPUTS}) '
+                                   f'inputs, got {Y.shape}, {U.shape}')
+        U = full_inputs(U.T).T
         bad = np.flatnonzero(~np.isfinite(U).all(axis=1))
         if bad.size:
-            raise MeasurementError(f'inputs must be finite [steer, w]; row {int(bad[0])} is {U[bad[0]]}')
+            raise MeasurementError(f'inputs must be finite {list(INPUT_NAMES)}; row {int(bad[0])} is {U[bad[0]]}')
         prior = Priors.empty(N if keep_prior else 0, n)
         out = (np.empty((N, n)), np.empty((N, n, n)), np.empty((N, m)), np.empty((N, m)), np.empty((N, m)),
                np.zeros((N, m), bool), np.zeros((N, m), bool), np.empty(N), np.full((N, 4), np.nan),
                np.full((N, 4), np.nan), np.full((N, 4), np.nan), np.zeros(N), prior.chi, prior.P, prior.Phi)
         events: list[tuple[int, str]] = []
         Y = self._in_range(Y)
-        steer, w = np.ascontiguousarray(U[:, 0]), np.ascontiguousarray(U[:, 1])
+        steer, w = np.ascontiguousarray(U[:, 0]), np.ascontiguousarray(U[:, 1:])
         k = 0
         while k < N:
             if self._compiled:
@@ -652,7 +653,7 @@ class ExtendedKalmanFilter:
         c.steps += stop - k
         self.chi, self.P = chi, P
         if stop > k:
-            self._prev = (float(steer[stop - 1]), float(w[stop - 1]), Y[stop - 1].copy(), out[5][stop - 1].copy())
+            self._prev = (float(steer[stop - 1]), w[stop - 1].copy(), Y[stop - 1].copy(), out[5][stop - 1].copy())
         if good_set:
             self._good = (good_chi, good_P)
         return stop
@@ -693,6 +694,14 @@ class FilterHistory:
 
     def state_std(self, name: str) -> np.ndarray:
         return self.std[:, self.state_names.index(name)]
+
+
+def sample_inputs(inputs) -> np.ndarray:
+    """One sample's inputs, (steer, w) or INPUT_NAMES' (N_INPUTS,), checked finite, as the latter."""
+    u = np.asarray(inputs, dtype=float)
+    if u.shape not in ((2,), (kernel.N_INPUTS,)) or not np.all(np.isfinite(u)):
+        raise MeasurementError(f'inputs must be finite [steer, w] or {list(INPUT_NAMES)}, got {inputs}')
+    return full_inputs(u)
 
 
 def run_filter(ekf: ExtendedKalmanFilter, measurements: np.ndarray, inputs: np.ndarray,

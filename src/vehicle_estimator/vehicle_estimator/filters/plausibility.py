@@ -4,6 +4,8 @@ the same rule live and offline):
 * a wheel speed beyond ``InputLimits.speed``, a steer angle beyond the mechanical limit (``InputLimits.steer``, road-wheel rad) and a wheel
   speed that changes faster than traction allows (``wheel_accel`` times mu g, over the time since
   the last accepted value) are rejected: the last accepted value is held in their place;
+* the free axle's wheel speed (``w_free``) beyond ``speed`` is taken as not given: the model
+  then infers that axle's braking slip as it does without it;
 * a reading repeated exactly for ``frozen_after`` seconds (a stuck sensor or a driver repeating
   its last value) is taken as missing until it changes.
 
@@ -44,6 +46,7 @@ class InputLimits:
 class GuardCounters:
     steer_rejected: int = 0
     w_rejected: int = 0
+    w_free_rejected: int = 0
     readings_frozen: int = 0
 
 
@@ -85,6 +88,14 @@ class InputGuard:
         if lim.frozen_after is not None and len(Y):
             self._frozen(Y, int(math.ceil(lim.frozen_after / self.T)))
         return Y, steer, w
+
+    def free_wheels(self, w_free: np.ndarray) -> np.ndarray:
+        """``w_free`` (N,) with NaN (not given) where it is beyond the speed limit (counted)."""
+        w_free = np.array(w_free, dtype=float, copy=True)
+        bad = np.isfinite(w_free) & ~np.array([self.plausible_speed(x) for x in w_free], dtype=bool)
+        self.counters.w_free_rejected += int(bad.sum())
+        w_free[bad] = np.nan
+        return w_free
 
     def plausible_speed(self, w: float) -> bool:
         return math.isfinite(w) and (self.limits.speed is None or abs(w) <= self.limits.speed)

@@ -24,6 +24,7 @@ import numpy as np
 
 from .._numba_cache import njit
 from ..model.kernel import system_eval
+from ..model.system import full_inputs
 from ._linalg import matmul
 
 EULER, RK4 = range(2)
@@ -57,7 +58,8 @@ def substeps(F, T, max_step_rho, max_sub):
 
 @njit(cache=True)
 def _f(chi, s0, w0, s1, w1, frac, eta_base, adapted, opt, sens, cd, yc, t4):
-    """f at ``chi`` with the inputs a fraction ``frac`` of the way from (s0, w0) to (s1, w1), into ``cd``."""
+    """f at ``chi`` with the inputs a fraction ``frac`` of the way from (s0, w0) to (s1, w1), into
+    ``cd`` (``w`` the wheel-speed inputs, ``kernel.N_W``)."""
     system_eval(chi, s0 + frac * (s1 - s0), w0 + frac * (w1 - w0), eta_base, adapted, opt, sens, cd, yc,
                 t4[0], t4[1], t4[2], t4[3])
     return cd
@@ -130,20 +132,21 @@ def transition(F, T, nsub, method):
 
 
 def simulate(system, chi0: np.ndarray, inputs: np.ndarray, options, noise=None) -> np.ndarray:
-    """The states (N, n) at the sample times of ``inputs`` (N, 2) from ``chi0``, propagated by the
+    """The states (N, n) at the sample times of ``inputs`` (N, 2 or N_INPUTS) from ``chi0``, propagated by the
     filter's rule (``options``: an ``EKFOptions``) on an ``ObserverSystem``: the model run open
     loop. ``noise`` (N, n), if given, is added as T omega_k to each step, as the filter assumes."""
     from .compiled import linearise, tape_argument    # compiled imports this module
     rule = (options.T, METHODS[options.discretisation], INPUTS[options.inputs])
     tape = tape_argument(system, 'forward')
     args = (system.eta, system.adapted_index, system.opt, system.sens)
+    inputs = np.ascontiguousarray(full_inputs(np.asarray(inputs, dtype=float).T).T)
     X = np.empty((len(inputs), system.n))
     chi = np.array(chi0, dtype=float)
     for k in range(len(inputs)):
         X[k] = chi
         if k + 1 == len(inputs):
             break
-        (s0, w0), (s1, w1) = inputs[k], inputs[k + 1]
+        s0, w0, s1, w1 = inputs[k, 0], inputs[k, 1:], inputs[k + 1, 0], inputs[k + 1, 1:]
         f, _, F, *_ = linearise(chi, s0, w0, *args, tape)
         nsub = substeps(F, rule[0], options.max_step_rho, options.max_substeps)
         chi = propagate_state(chi, f, s0, w0, s1, w1, rule[0], nsub, rule[1], rule[2], *args)

@@ -50,6 +50,7 @@ class Segment:
     Y: np.ndarray          # (N, m), NaN where missing
     steer: np.ndarray      # (N,)
     w: np.ndarray          # (N,)
+    w_free: np.ndarray | None = None     # (N,), NaN where not given
 
 
 @dataclass
@@ -127,7 +128,7 @@ class Likelihood:
         self.evaluations += 1
         total = 0.0
         for seg, est in zip(self.segments, self._estimators(values)):
-            blk = est.run_block(seg.Y, seg.steer, seg.w)
+            blk = est.run_block(seg.Y, seg.steer, seg.w, w_free=seg.w_free)
             dof = np.asarray(blk.dof)
             c = dof > 0
             total += 0.5 * float(np.sum(blk.logdet[c] + blk.nis[c] + dof[c] * math.log(2 * math.pi)))

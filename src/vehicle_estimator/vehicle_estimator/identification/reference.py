@@ -7,7 +7,9 @@ from typing import Any
 
 import numpy as np
 
-from ..model.observer import STATE_NAMES
+from ..model import kernel
+from ..model.observer import STATE_NAMES, wheel_inputs
+from ..model.system import INPUT_NAMES, full_inputs
 from .errors import ReferenceRunError
 
 MIN_SAMPLES = 50
@@ -18,7 +20,8 @@ class ReferenceRun:
     """Sampled every ``T``; states and sensors in REP-103 axes, SI units.
 
     ``states``: (N, 5) true [u, v, p, r, roll] of the observer's reference point;
-    ``inputs``: (N, 2) [steer, w]; ``sensors``: name -> (N,) measured values;
+    ``inputs``: (N, 2) [steer, w] or (N, N_INPUTS) (``model.system.INPUT_NAMES``: the free axle's
+    wheels as well), kept as the latter; ``sensors``: name -> (N,) measured values;
     ``eta``: parameter name -> (N,) true values (those that vary, or that are known).
     """
 
@@ -35,8 +38,10 @@ class ReferenceRun:
         N = len(self.states)
         if self.states.shape != (N, 5):
             raise ReferenceRunError(f'states must have shape (N, 5) for {STATE_NAMES}, got {self.states.shape}')
-        if self.inputs.shape != (N, 2):
-            raise ReferenceRunError(f'inputs must have shape (N, 2) [steer, w], got {self.inputs.shape}')
+        if self.inputs.ndim != 2 or self.inputs.shape[0] != N or self.inputs.shape[1] not in (2, kernel.N_INPUTS):
+            raise ReferenceRunError(f'inputs must have shape (N, 2) [steer, w] or (N, {kernel.N_INPUTS}) '
+                                    f'{list(INPUT_NAMES)}, got {self.inputs.shape}')
+        self.inputs = np.ascontiguousarray(full_inputs(self.inputs.T).T)
         if N < MIN_SAMPLES:
             raise ReferenceRunError(f'reference run too short: {N} samples, need at least {MIN_SAMPLES}')
         for name, arr in list(self.sensors.items()) + list(self.eta.items()):
@@ -56,13 +61,16 @@ class ReferenceRun:
         return np.column_stack([np.asarray(self.sensors[n], dtype=float) for n in names])
 
     @classmethod
-    def from_sim(cls, sim: Any, wheels: Sequence[str] = ('wheel_speed_fl', 'wheel_speed_fr')) -> ReferenceRun:
+    def from_sim(cls, sim: Any, wheels: Sequence[str] = ('wheel_speed_fl', 'wheel_speed_fr'),
+                 free_wheels: Sequence[str] | None = None) -> ReferenceRun:
         """From a source-simulator result (``vehicle_source_sim.SimResult``, duck-typed); the input
-        w is the mean of ``wheels``, the driven ones (``model.driven_axle``)."""
+        w is the mean of ``wheels``, the driven ones (``model.driven_axle``), w_free that of
+        ``free_wheels`` where given."""
         truth: Mapping[str, np.ndarray] = sim.truth
         states = np.column_stack([truth[k] for k in STATE_NAMES])
         w = np.mean([sim.sensors[k] for k in wheels], axis=0)
-        inputs = np.column_stack([sim.sensors['steer'], w])
+        free = None if free_wheels is None else np.mean([sim.sensors[k] for k in free_wheels], axis=0)
+        inputs = np.column_stack([sim.sensors['steer'], wheel_inputs(w, free).T])
         sensors = {k: np.asarray(v, dtype=float) for k, v in sim.sensors.items()}
         eta = {k: np.asarray(v, dtype=float) for k, v in getattr(sim, 'eta_true', {}).items()}
         return cls(T=float(sim.T), states=states, inputs=inputs, sensors=sensors, eta=eta,

@@ -21,6 +21,12 @@ from .._numba_cache import njit
 SLIP_ROLL_AXIS, SLIP_ROLL_CENTRES, SLIP_COG = 0.0, 1.0, 2.0
 # OPT_DRIVE: the driven axle, whose wheels' speed is the input w
 DRIVE_FRONT, DRIVE_REAR = 0.0, 1.0
+# the wheel-speed inputs, ``w`` (N_W,): the driven axle's wheels' speed, the free axle's (where not
+# given: the driven one's) and whether it is given (1) or its slip is inferred from the brakes (0)
+W_DRIVEN, W_FREE, W_FREE_GIVEN = range(3)
+N_W = 3
+# a batch's input rows: the steer, then the wheel-speed inputs
+N_INPUTS = 1 + N_W
 N_OPT = 11
 # sensor table columns (SensorSet.table())
 S_KIND, S_AXLE, S_X, S_Y, S_Z, S_SIGN = range(6)
@@ -116,16 +122,21 @@ def _slips(u, v, p, r, phi, delta, b, c, h, hf, hr, eps_f, eps_r, umin2, slip_po
 
 @njit(cache=True, inline='always')
 def _longitudinal_slips(w, u, ux_f, ux_reg, ureg, share_rear, rear_drive):
-    """(kappa_f, kappa_r): the driven axle's slip from w, its wheels' speed, against their own
-    ground speed in their plane (the steered fronts' ``ux_f``; the rears' u: their roll steer
-    turns them by a few mrad); the free axle's while the brakes are on (``_braking_slip``), by
+    """(kappa_f, kappa_r): each axle's slip from its wheels' speed (``w``: W_DRIVEN, W_FREE)
+    against their own ground speed in their plane (the steered fronts' ``ux_f``; the rears' u:
+    their roll steer turns them by a few mrad). Where the free axle's wheels are not given
+    (W_FREE_GIVEN 0), its slip while the brakes are on is inferred (``_braking_slip``), by
     ``share_rear``, the rear brakes' torque over the front's, or for a rear drive its inverse
-    (smoothed through a share of 0: no rear brakes leave the fronts' braking unknown, rolling)."""
+    (smoothed through a share of 0: no rear brakes leave the fronts' braking unknown, rolling).
+    The blend by W_FREE_GIVEN is arithmetic, not a branch: between a sample with the free wheels
+    and one without, the interval's inputs mix the two."""
+    given = w[W_FREE_GIVEN]
     if rear_drive:
-        kappa_r = (w - u) / ureg
-        return _braking_slip(kappa_r, share_rear / (share_rear * share_rear + 1e-12)), kappa_r
-    kappa_f = (w - ux_f) / ux_reg
-    return kappa_f, _braking_slip(kappa_f, share_rear)
+        kappa_r = (w[W_DRIVEN] - u) / ureg
+        inferred = _braking_slip(kappa_r, share_rear / (share_rear * share_rear + 1e-12))
+        return given * ((w[W_FREE] - ux_f) / ux_reg) + (1.0 - given) * inferred, kappa_r
+    kappa_f = (w[W_DRIVEN] - ux_f) / ux_reg
+    return kappa_f, given * ((w[W_FREE] - u) / ureg) + (1.0 - given) * _braking_slip(kappa_f, share_rear)
 
 
 @njit(cache=True, inline='always')
@@ -219,7 +230,8 @@ def _body_accelerations(u, v, p, r, phi, m, g, h, hf, hr, Kf, Kr, Bf, Br, Ixx, I
 
 @njit(cache=True)
 def model_sae(x, e, delta, w, opt, xdot, Fz, alpha, kappa, Ftx, Fty, Fx, Fy):
-    """Eqs. (2)-(9): writes the state derivatives and the tyre quantities (wheels fl, fr, rl, rr)."""
+    """Eqs. (2)-(9): writes the state derivatives and the tyre quantities (wheels fl, fr, rl, rr);
+    ``w`` the wheel-speed inputs (N_W,)."""
     u, v, p, r, phi = x[0], x[1], x[2], x[3], x[4]
     m, b, c, h = e[M], e[B], e[C], e[H]
     g = opt[OPT_G]
@@ -391,7 +403,7 @@ def system_eval(chi, steer, w, eta_base, adapted, opt, sens, chidot, y, Fz, alph
 
 @njit(cache=True)
 def system_eval_batch(chi, inputs, eta_base, adapted, opt, sens):
-    """Columns of ``chi`` (n, N) with inputs (2, N): (chidot (n, N), y (m, N), Fz, alpha, Ftx, Fty (4, N))."""
+    """Columns of ``chi`` (n, N) with inputs (N_INPUTS, N): (chidot (n, N), y (m, N), Fz, alpha, Ftx, Fty (4, N))."""
     n, N = chi.shape
     m = sens.shape[0]
     dt = chi.dtype
@@ -408,7 +420,7 @@ def system_eval_batch(chi, inputs, eta_base, adapted, opt, sens):
     for k in range(N):
         for i in range(n):
             c[i] = chi[i, k]
-        system_eval(c, inputs[0, k], inputs[1, k], eta_base, adapted, opt, sens, cd, yk,
+        system_eval(c, inputs[0, k], inputs[1:, k], eta_base, adapted, opt, sens, cd, yk,
                     f4[0], f4[1], f4[2], f4[3])
         for i in range(n):
             chidot[i, k] = cd[i]
@@ -424,7 +436,7 @@ def system_eval_batch(chi, inputs, eta_base, adapted, opt, sens):
 
 @njit(cache=True)
 def model_sae_batch(x, eta, delta, w, opt):
-    """``model_sae`` over columns: x (5, N), eta (N_PARAM, N), delta, w (N,) -> (xdot, Fz, alpha, kappa,
+    """``model_sae`` over columns: x (5, N), eta (N_PARAM, N), delta (N,), w (N_W, N) -> (xdot, Fz, alpha, kappa,
     Ftx, Fty, Fx, Fy)."""
     N = x.shape[1]
     dt = x.dtype
@@ -439,7 +451,7 @@ def model_sae_batch(x, eta, delta, w, opt):
             xk[i] = x[i, k]
         for i in range(N_PARAM):
             ek[i] = eta[i, k]
-        model_sae(xk, ek, delta[k], w[k], opt, xd, t[0], t[1], t[2], t[3], t[4], t[5], t[6])
+        model_sae(xk, ek, delta[k], w[:, k], opt, xd, t[0], t[1], t[2], t[3], t[4], t[5], t[6])
         for i in range(5):
             xdot[i, k] = xd[i]
         for j in range(7):

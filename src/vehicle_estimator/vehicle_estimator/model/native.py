@@ -44,7 +44,6 @@ _warned: set[str] = set()
 
 _BINARY = {tp.OP_ADD: '+', tp.OP_SUB: '-', tp.OP_MUL: '*', tp.OP_DIV: '/'}
 _UNARY = {tp.OP_SQRT: 'sqrt', tp.OP_ATAN: 'atan', tp.OP_SIN: 'sin', tp.OP_COS: 'cos'}
-_INPUT = {tp.OP_STEER: 'steer', tp.OP_W: 'w'}
 
 
 def c_source(tape: Tape) -> str:
@@ -64,7 +63,7 @@ def c_source(tape: Tape) -> str:
         return f'd[{r}][{j}]' if r >= 0 and j < width[r] else None
 
     out = ['#include <math.h>',
-           f'int {SYMBOL}(const double *chi, double steer, double w, const double *eta, double *val, double *J)',
+           f'int {SYMBOL}(const double *chi, double steer, const double *w, const double *eta, double *val, double *J)',
            '{', f'    double d[{rows}][{n}];']
     for k in range(start, code.shape[0]):
         op, a, b, ra, rb, r, h = (int(x) for x in code[k])
@@ -81,8 +80,10 @@ def c_source(tape: Tape) -> str:
             value = f'chi[{a}]'
         elif op == tp.OP_ETA:
             value = f'eta[{a}]'
-        elif op in _INPUT:
-            value = _INPUT[op]
+        elif op == tp.OP_STEER:
+            value = 'steer'
+        elif op == tp.OP_W:
+            value = f'w[{a}]'
         else:
             raise tp.TapeError(f'opcode {op} has no C form')
         out.append(f'    const double v{k} = {value};')

@@ -115,11 +115,23 @@ class ModelEvaluation:
     Fy: np.ndarray
 
 
-def evaluate_sae(x, eta, delta, w, opt: ModelOptions = ModelOptions()) -> ModelEvaluation:
+def wheel_inputs(w, w_free=None) -> np.ndarray:
+    """The kernel's wheel-speed inputs (``kernel.N_W``, ...) from the driven axle's wheels' speed
+    ``w`` and the free axle's ``w_free`` (m/s; None or NaN where not given: its slip is then
+    inferred from the brakes, and its entry holds ``w``, a finite value for the interpolation)."""
+    w = np.asarray(w)
+    w = w if w.dtype.kind in 'fc' else w.astype(float)
+    free = np.full(w.shape, np.nan) if w_free is None else np.broadcast_to(np.asarray(w_free, dtype=float), w.shape)
+    given = np.isfinite(free)
+    return np.stack([w, np.where(given, free, w), given.astype(w.dtype)])
+
+
+def evaluate_sae(x, eta, delta, w, opt: ModelOptions = ModelOptions(), w_free=None) -> ModelEvaluation:
     """Eqs. (2)-(9) in SAE axes: state derivatives and tyre quantities (``kernel.model_sae``).
 
     ``x`` = [u, v, p, r, phi] (SAE), shape (5,) or (5, N); ``eta`` (N_PARAM,) or (N_PARAM, N);
-    ``delta`` front road-wheel steer (SAE, positive right); ``w`` the driven wheels' speed (m/s).
+    ``delta`` front road-wheel steer (SAE, positive right); ``w`` the driven wheels' speed (m/s),
+    ``w_free`` the free axle's (``wheel_inputs``).
     """
     x = np.asarray(x)
     single = x.ndim == 1
@@ -129,7 +141,8 @@ def evaluate_sae(x, eta, delta, w, opt: ModelOptions = ModelOptions()) -> ModelE
     X = X.astype(dt)
     E = np.broadcast_to(np.asarray(eta, dtype=dt).reshape(kernel.N_PARAM, -1), (kernel.N_PARAM, N)).copy()
     D = np.broadcast_to(np.asarray(delta, dtype=dt), (N,)).copy()
-    W = np.broadcast_to(np.asarray(w, dtype=dt), (N,)).copy()
+    W = np.ascontiguousarray(wheel_inputs(np.broadcast_to(np.asarray(w, dtype=float), (N,)),
+                                          None if w_free is None else np.broadcast_to(w_free, (N,))), dtype=dt)
     out = kernel.model_sae_batch(X, E, D, W, opt.vector())
     if single:
         out = tuple(o[:, 0] for o in out)

@@ -13,13 +13,27 @@ from dataclasses import dataclass
 import numpy as np
 
 from . import kernel, native
-from .observer import STATE_NAMES, ModelOptions
+from .observer import STATE_NAMES, ModelOptions, wheel_inputs
 from .parameters import PARAM_NAMES, SPECS, default_parameters, param_index
 from .sensors import SensorSet
 from .tape import Tape, record, tape_linearise
 from .observer import N_BASE_STATES
 
-INPUT_NAMES: tuple[str, ...] = ('steer', 'w')
+#: the inputs of one sample: the steer (REP-103, rad) and the wheel-speed inputs (``kernel.N_W``:
+#: ``observer.wheel_inputs``); a pair (steer, w) stands for the free axle's wheels not given
+INPUT_NAMES: tuple[str, ...] = ('steer', 'w', 'w_free', 'w_free_given')
+
+
+def full_inputs(inputs) -> np.ndarray:
+    """``inputs`` (2 or ``kernel.N_INPUTS`` rows, each a sample or a column of them) in
+    INPUT_NAMES' rows: a pair (steer, w) gains the free axle's wheels as not given."""
+    u = np.asarray(inputs)
+    u = u if u.dtype.kind in 'fc' else u.astype(float)
+    if u.shape[0] == kernel.N_INPUTS:
+        return u
+    if u.shape[0] != 2:
+        raise ValueError(f'inputs: (steer, w) or {INPUT_NAMES}, got {u.shape[0]} rows')
+    return np.concatenate([u[:1], wheel_inputs(u[1])])
 
 
 @dataclass
@@ -95,8 +109,9 @@ class ObserverSystem:
         ``native`` and a compiler allow (None where the sample leaves the tape's recorded branch;
         the caller then uses the complex step)."""
         tape = self.tape if native else self.recorded_tape
+        u = full_inputs(inputs)
         f, y, F, H, _, _, _, ok = tape_linearise(*tape.args(), np.asarray(chi, dtype=float),
-                                                 float(inputs[0]), float(inputs[1]), self.eta)
+                                                 float(u[0]), np.ascontiguousarray(u[1:]), self.eta)
         return ((f, y), (F, H)) if ok else None
 
     def initial_state(self, u0: float, eta_a0: Sequence[float] | None = None) -> np.ndarray:
@@ -114,7 +129,8 @@ class ObserverSystem:
         single = chi.ndim == 1
         C = chi.reshape(self.n, -1)
         dt = np.result_type(C, np.asarray(inputs), np.float64)
-        U = np.broadcast_to(np.asarray(inputs, dtype=dt).reshape(2, -1), (2, C.shape[1]))
+        U = full_inputs(np.asarray(inputs).reshape(len(inputs), -1)).astype(dt)
+        U = np.broadcast_to(U, (kernel.N_INPUTS, C.shape[1]))
         out = kernel.system_eval_batch(np.ascontiguousarray(C, dtype=dt), np.ascontiguousarray(U),
                                        self.eta, self.adapted_index, self._opt, self._sens)
         return (tuple(o[:, 0] for o in out) if single else out)

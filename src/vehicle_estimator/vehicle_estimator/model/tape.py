@@ -53,7 +53,7 @@ class TapeError(ValueError):
 class _Recorder:
     def __init__(self) -> None:
         self.op: list[int] = []
-        self.a: list[int] = []          # operand values (node indices; input index for OP_CHI/OP_ETA)
+        self.a: list[int] = []          # operand values (node indices; input index for OP_CHI/OP_ETA/OP_W)
         self.b: list[int] = []
         self.ta: list[int] = []         # nodes holding the operands' tangents, -1 for none
         self.tb: list[int] = []
@@ -239,7 +239,7 @@ def record(n: int, adapted: np.ndarray, opt: np.ndarray, sens: np.ndarray, eta: 
     py = _python_kernel()
     rec = _Recorder()
     chi = np.r_[15.0, np.zeros(4), eta[adapted]]
-    steer, w = 0.0, 15.0
+    steer, w = 0.0, np.array([15.0, 15.0, 0.0])        # (kernel.N_W,): the values pick no branch
     X = np.empty(n, dtype=object)
     for i in range(n):
         k = rec.emit(OP_CHI, a=i, owns=True)
@@ -248,7 +248,9 @@ def record(n: int, adapted: np.ndarray, opt: np.ndarray, sens: np.ndarray, eta: 
     for j in range(eta.size):
         E[j] = _Node(rec, rec.emit(OP_ETA, a=j), -1, float(eta[j]))
     s = _Node(rec, rec.emit(OP_STEER), -1, float(steer))
-    wn = _Node(rec, rec.emit(OP_W), -1, float(w))
+    wn = np.empty(kernel.N_W, dtype=object)
+    for j in range(kernel.N_W):
+        wn[j] = _Node(rec, rec.emit(OP_W, a=j), -1, float(w[j]))
     m = sens.shape[0]
     chidot = np.empty(n, dtype=object)
     y = np.empty(m, dtype=object)
@@ -269,7 +271,7 @@ def _compact(rec: _Recorder, outputs: list[tuple[int, int]], n: int) -> Tape:
         need_v[i] = True
         if t >= 0:
             need_t[t] = True
-    leaf = (OP_CHI, OP_ETA)
+    leaf = (OP_CHI, OP_ETA, OP_W)
     for k in range(K - 1, -1, -1):
         if rec.op[k] == OP_GUARD_GE:
             need_v[k] = True
@@ -338,8 +340,8 @@ def tape_linearise(code, const, outputs, cols, start, V, D, native, chi, steer, 
     if native != 0:
         val = np.empty(n_out)
         J = np.empty((n_out, n))
-        ok = call_linearise(native, np.ascontiguousarray(chi), float(steer), float(w), np.ascontiguousarray(eta),
-                            val, J) != 0
+        ok = call_linearise(native, np.ascontiguousarray(chi), float(steer), np.ascontiguousarray(w),
+                            np.ascontiguousarray(eta), val, J) != 0
     else:
         val, J, ok = _interpret(code, const, outputs, cols, start, V, D, chi, steer, w, eta)
     if not ok:
@@ -419,7 +421,7 @@ def _interpret(code, const, outputs, cols, start, V, D, chi, steer, w, eta):
         elif o == OP_STEER:
             V[k] = steer
         elif o == OP_W:
-            V[k] = w
+            V[k] = w[code[k, 1]]
         elif o == OP_GUARD_GE:
             if (V[code[k, 1]] >= V[code[k, 2]]) != (const[k] != 0.0):
                 return np.empty(0), np.empty((0, 0)), False

@@ -446,13 +446,14 @@ class EkfNode(Node):
                 if self.segment is not None:
                     self._on_time_jump(self.last_stamp or 0, int(blk.stamps[0]))
                 self.segment = blk.segment
-            Y, steer, w = block_inputs(blk, self.sensor_chans)
+            Y, steer, w, w_free = block_inputs(blk, self.sensor_chans)
             for k in range(len(blk.stamps)):
                 self._process(int(blk.stamps[k]), Y[k], float(steer[k]), float(w[k]),
-                              received_ns if k == len(blk.stamps) - 1 else None)
+                              received_ns if k == len(blk.stamps) - 1 else None, float(w_free[k]))
         self.holding = self.timeline.last_step is not None and self.timeline.last_step != self.last_stamp
 
-    def _process(self, stamp: int, y: np.ndarray, steer: float, w: float, received_ns: int | None = None) -> None:
+    def _process(self, stamp: int, y: np.ndarray, steer: float, w: float, received_ns: int | None = None,
+                 w_free: float = math.nan) -> None:
         t_in = time.perf_counter()
         if self.last_stamp is not None:
             gap = (stamp - self.last_stamp) / 1e9
@@ -463,7 +464,7 @@ class EkfNode(Node):
         self.incomplete += int(not np.isfinite(y).all())
         t0 = time.perf_counter()
         range0 = self.estimator.ekf.counters.measurements_out_of_range
-        est = self.estimator.step(y, steer, w)
+        est = self.estimator.step(y, steer, w, w_free=w_free)
         self.step_times.append(time.perf_counter() - t0)
         self.out_of_range += max(self.estimator.ekf.counters.measurements_out_of_range - range0, 0)
         self.processed += 1
@@ -539,6 +540,7 @@ class EkfNode(Node):
         g, g0 = self.estimator.guard.counters, self._period_guard
         for n, what in ((g.steer_rejected - g0.steer_rejected, 'steer beyond its limit'),
                         (g.w_rejected - g0.w_rejected, 'wheel-speed jumps'),
+                        (g.w_free_rejected - g0.w_free_rejected, 'free-axle wheel speeds beyond the speed limit'),
                         (g.readings_frozen - g0.readings_frozen, 'frozen readings')):
             if n > 0:
                 warnings.append(f'inputs rejected: {n} {what} this period')
