@@ -185,6 +185,17 @@ def test_the_scale_follows_the_mean_nis_where_it_speaks_for_every_step():
     assert out.scale == pytest.approx(4.0, rel=0.01) and not out.warnings
 
 
+def test_a_trial_replay_that_diverged_is_warned_about():
+    """The monitor restarted the filter in the trial replay: its NIS is that of a filter that
+    lost the car, which the report says rather than calling the design consistent."""
+    def nis_of(nm):
+        return 2.0, 2.0, True, 1.0, 1000, 3
+    out = log_design.calibrate(_design_noise(), nis_of)
+    assert out.scale == 1.0 and len(out.warnings) == 1, out.warnings
+    assert 'diverged and was restarted 3 time(s)' in out.warnings[0]
+    assert not log_design.calibrate(_design_noise(), lambda nm: nis_of(nm)[:5]).warnings
+
+
 def test_a_few_steps_the_model_does_not_describe_do_not_set_the_scale():
     """Wheelspin (the race car leaving the pits, docs/accuracy.md): a tenth of the steps at a NIS
     that no model error covers, so that no scale brings the mean NIS to its dof. The scale is not

@@ -76,6 +76,7 @@ class Trial(NamedTuple):
     inside: bool                # the mean NIS inside its 95 % band
     clipped: float              # the clipped NIS ratio (``consistency.clipped_nis``)
     steps: int
+    recoveries: int = 0         # times the consistency monitor found it diverged and restarted it
 
     @property
     def ratio(self) -> float:
@@ -246,10 +247,10 @@ def calibrate(nm: NoiseMatrices, nis_of: Callable[[NoiseMatrices], tuple[float, 
 
     n0, d0, inside = run(1.0, 1.0)[:3]
     if inside:
-        return LogDesign(nm, {}, 1.0, trials)
+        return _diverged(LogDesign(nm, {}, 1.0, trials))
     logk = _bisect(lambda x: run(1.0, 10.0 ** x).ratio - 1.0, *(math.log10(v) for v in FLOOR_RANGE))
     if logk is not None:
-        return LogDesign(scaled(nm, 1.0, 10.0 ** logk), {}, 1.0, trials, floor_scale=10.0 ** logk)
+        return _diverged(LogDesign(scaled(nm, 1.0, 10.0 ** logk), {}, 1.0, trials, floor_scale=10.0 ** logk))
     k = FLOOR_RANGE[1] if n0 > d0 else FLOOR_RANGE[0]
     logs = [math.log10(v) for v in SCALE_RANGE]
     logc = _bisect(lambda x: run(10.0 ** x, k).ratio - 1.0, *logs)
@@ -272,7 +273,19 @@ def calibrate(nm: NoiseMatrices, nis_of: Callable[[NoiseMatrices], tuple[float, 
     if not warnings and not 0.2 <= c <= 5.0:
         warnings.append(f'the model error of the simulated vehicle had to be scaled by {c:.3g} to fit the log: '
                         f'check the configured vehicle parameters and sensor positions')
-    return LogDesign(scaled(nm, c, k), {}, c, trials, warnings, floor_scale=k)
+    return _diverged(LogDesign(scaled(nm, c, k), {}, c, trials, warnings, floor_scale=k))
+
+
+def _diverged(out: LogDesign) -> LogDesign:
+    """``out`` with a warning where its last trial replay, the one nearest the chosen scale,
+    diverged: its mean NIS then counts the restarted filter, and the matrices fit a run the
+    filter did not follow."""
+    n = out.trials[-1][1].recoveries
+    if n:
+        out.warnings.append(f'the trial replay with the design diverged and was restarted {n} time(s): the NIS it '
+                            f'is calibrated on is that of a filter that lost the car; check the configuration and '
+                            f'the mapping (the replay\'s summary.yaml consistency.monitor_events says where)')
+    return out
 
 
 def design(bags: Sequence[str], config: EstimatorConfig, mapping, data: Sequence[dict[str, np.ndarray]],
@@ -298,10 +311,12 @@ def trial_nis(bags: Sequence[str], config: EstimatorConfig, mapping, noise: Nois
     """The replays of ``bags`` with ``noise``, over their steps while the car moves."""
     from .replay import replay
     nis = dof = steps = clipped = 0.0
+    recoveries = 0
     with tempfile.TemporaryDirectory(prefix='vehicle-estimator-identify-') as tmp:
         for i, bag in enumerate(bags):
             res = replay(bag, config, f'{tmp}/{i}', mapping=mapping, noise=noise, csv=False, plots=False)
             c = res.summary['consistency']
+            recoveries += int(c.get('recoveries', 0))
             if c.get('steps'):
                 nis += c['mean_nis'] * c['steps']
                 dof += c['mean_dof'] * c['steps']
@@ -312,7 +327,7 @@ def trial_nis(bags: Sequence[str], config: EstimatorConfig, mapping, noise: Nois
                             'more): nothing to check the matrices by')
     from scipy.stats import chi2
     lo, hi = (chi2.ppf(q, dof) / steps for q in (0.025, 0.975))
-    return Trial(nis / steps, dof / steps, bool(lo <= nis / steps <= hi), clipped / dof, int(steps))
+    return Trial(nis / steps, dof / steps, bool(lo <= nis / steps <= hi), clipped / dof, int(steps), recoveries)
 
 
 def latency_check(bags: Sequence[str], config: EstimatorConfig, mapping, noise: NoiseMatrices
