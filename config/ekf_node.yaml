@@ -35,6 +35,10 @@
     # NAME=TOPIC:FIELD (message type channel_type); empty strings are ignored.
     channels: ['']
     channel_type: sensor_msgs/msg/Imu
+    # Without a mapping file: the other axle's wheels of topics.wheel_speeds as w_free, their
+    # slip under the brakes measured instead of inferred from vehicle.brake_share_rear (an ABS
+    # releases each axle on its own); a mapping file's inputs.w_free does the same.
+    free_wheels: false
 
     # Timing: the replay's rules. Steps on the step topic (the first sensor's, or the mapping's
     # time.step_on), at most one per filter period T; each channel gives its newest sample since

@@ -325,6 +325,12 @@ def test_w_from_the_wheels_of_the_axle_the_configuration_drives(config):
                            {'ax_front': 'accel_x'}, 'rear')
     assert {(s.topic, s.field) for s in node.w.sources().values()} == {('/car/wheels', 'rear_left'),
                                                                         ('/car/wheels', 'rear_right')}
+    assert node.w_free is None                                     # the free axle's only where asked for
+    free, _ = node_mapping('', {'/vehicle/wheel_speeds': '/car/wheels'}, (), 1.0, ('ax_front',),
+                           {'ax_front': 'accel_x'}, 'rear', free_wheels=True)
+    assert {(s.topic, s.field) for s in free.w_free.sources().values()} == {('/car/wheels', 'front_left'),
+                                                                             ('/car/wheels', 'front_right')}
+    assert free.w.axle == 'rear' and default(set(), ('ax_front',), free_wheels=True).w_free.axle == 'rear'
 
 
 def test_w_free_from_the_axle_the_configuration_does_not_drive(config):

@@ -400,10 +400,10 @@ def load(path: str | os.PathLike) -> BagMapping:
 
 
 def default(bag_topics: set[str] | None = None, sensor_names: tuple[str, ...] | None = None,
-            driven_axle: str = 'front') -> BagMapping:
+            driven_axle: str = 'front', free_wheels: bool = False) -> BagMapping:
     """The suite's own topics (simulator, live nodes, sim-to-bag), w from the wheels of
-    ``driven_axle``. Ground truth and true parameters are included when the bag has them
-    (``bag_topics``)."""
+    ``driven_axle`` and, with ``free_wheels``, w_free from the other axle's. Ground truth and
+    true parameters are included when the bag has them (``bag_topics``)."""
     names = tuple(sensor_names) if sensor_names is not None else tuple(itf.SENSOR_CHANNELS)
     unknown = [n for n in names if n not in itf.SENSOR_CHANNELS]
     if unknown:
@@ -411,10 +411,13 @@ def default(bag_topics: set[str] | None = None, sensor_names: tuple[str, ...] | 
                            f'(--mapping, see config/mapping_example.yaml); standard: {", ".join(itf.SENSOR_CHANNELS)}')
     sensors = {n: Source(itf.SENSOR_CHANNELS[n].topic, itf.SENSOR_CHANNELS[n].field) for n in names}
     steer = Source(itf.STEER_CHANNEL.topic, itf.STEER_CHANNEL.field, quantity='steer')
-    w = WheelInput(**{k: Source(itf.WHEEL_CHANNELS[k].topic, k, quantity='w') for k in AXLE_WHEELS[driven_axle]})
+    def wheels(axle: str) -> WheelInput:
+        return WheelInput(**{k: Source(itf.WHEEL_CHANNELS[k].topic, k, quantity='w') for k in AXLE_WHEELS[axle]})
+    w_free = wheels('rear' if driven_axle == 'front' else 'front') if free_wheels else None
     truth = {}
     if bag_topics is None or itf.TOPIC_GROUND_TRUTH in bag_topics:
         truth = {k: Source(itf.TOPIC_GROUND_TRUTH, k, quantity=q) for k, q in TRUTH_QUANTITIES.items()
                  if k != 'sideslip_cog'}             # the ground truth message has the sideslip at O
     tp = itf.TOPIC_TRUE_PARAMETERS if bag_topics is None or itf.TOPIC_TRUE_PARAMETERS in bag_topics else None
-    return BagMapping(sensors, steer, w, {}, truth, tp, None, 'header', DEFAULT_TIME_JUMP, '<default mapping>')
+    return BagMapping(sensors, steer, wheels(driven_axle), {}, truth, tp, None, 'header', DEFAULT_TIME_JUMP,
+                      '<default mapping>', w_free=w_free)

@@ -255,7 +255,7 @@ class EkfNode(Node):
         try:
             path = str(estimator_config.resolve_path(p['mapping'])) if p['mapping'] else ''
             bm, types = inp.node_mapping(path, remap, p['channels'], p['jump_threshold'], config.sensors.names, kinds,
-                                         config.model.driven_axle)
+                                         config.model.driven_axle, p['free_wheels'])
         except (BagError, ConfigError, OSError, ValueError) as exc:
             hint = '' if p['mapping'] else ' (or give a mapping file: parameter mapping, see config/mapping_example.yaml)'
             raise StartupError(f'{where}: {exc}{hint}') from None

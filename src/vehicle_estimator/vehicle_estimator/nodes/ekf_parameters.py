@@ -47,6 +47,9 @@ PARAMETERS: tuple[Parameter, ...] = (
     Parameter('channels', [''], 'without a mapping file: extra or replacement sensor channels NAME=TOPIC:FIELD for '
               "sensors of the configuration without a standard topic; '' entries are ignored"),
     Parameter('channel_type', 'sensor_msgs/msg/Imu', 'message type of the topics added by channels'),
+    Parameter('free_wheels', False, "without a mapping file: the other axle's wheels of topics.wheel_speeds as "
+              "w_free, their slip under the brakes measured, not inferred from brake_share_rear (a mapping file's "
+              'inputs.w_free)'),
     Parameter('sync_timeout', 0.1, 's (receive time): a step waits this long for a topic without a message at or '
               'after it, then goes without it (NaN for its sensors, inputs held)', lower=0.001, upper=10.0),
     Parameter('topic_timeout', 0.5, 's (receive time): a topic silent this long is reported (WARN)',

@@ -43,16 +43,16 @@ def parse_channel(entry: str) -> tuple[str, str, str]:
 
 def node_mapping(mapping_file: str, remap: Mapping[str, str], channels: Sequence[str], time_jump: float,
                  sensor_names: Sequence[str], kinds: Mapping[str, str],
-                 driven_axle: str = 'front') -> tuple[mp.BagMapping, dict[str, str]]:
+                 driven_axle: str = 'front', free_wheels: bool = False) -> tuple[mp.BagMapping, dict[str, str]]:
     """The node's mapping, checked against the configured sensors, and the types known ahead
     (topic -> type: the suite's topics and those of ``channels``; a mapping file's come from the
     graph). ``remap``: standard topic -> the node's topic parameter; ``driven_axle``: whose
-    wheels the suite's topics give w from."""
+    wheels the suite's topics give w from; ``free_wheels``: w_free from the other axle's."""
     if mapping_file:
         bm = mp.load(mapping_file)
         return bm.for_sensors(tuple(sensor_names), kinds), {}
     names = [n for n in sensor_names if n in I.SENSOR_CHANNELS]
-    bm = mp.default(bag_topics=set(), sensor_names=tuple(names), driven_axle=driven_axle)
+    bm = mp.default(bag_topics=set(), sensor_names=tuple(names), driven_axle=driven_axle, free_wheels=free_wheels)
     ren = {k: v for k, v in remap.items()}
 
     def moved(s: mp.Source | None) -> mp.Source | None:
@@ -63,8 +63,11 @@ def node_mapping(mapping_file: str, remap: Mapping[str, str], channels: Sequence
         name, topic, path = parse_channel(entry)
         sensors[name] = mp.Source(topic, path)
         types.setdefault(topic, '')     # '' : the channel_type parameter
-    w = mp.WheelInput(**{k: moved(getattr(bm.w, k)) for k in ('direct', 'fallback') + mp.WHEEL_KEYS})
-    bm = replace(bm, sensors=sensors, steer=moved(bm.steer), w=w, time_jump=time_jump)
+    def wheels(wi: mp.WheelInput | None) -> mp.WheelInput | None:
+        return None if wi is None else mp.WheelInput(**{k: moved(getattr(wi, k)) for k in ('direct', 'fallback')
+                                                        + mp.WHEEL_KEYS})
+    bm = replace(bm, sensors=sensors, steer=moved(bm.steer), w=wheels(bm.w), w_free=wheels(bm.w_free),
+                 time_jump=time_jump)
     return bm.for_sensors(tuple(sensor_names), kinds), types
 
 
