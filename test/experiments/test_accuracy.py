@@ -325,7 +325,7 @@ def test_commonroad_configuration_roll_response(commonroad):
     """From 0.5 to 3 Hz the derived roll inertia, stiffness and damping give the multi-body
     model's roll response to the roll axis' lateral specific force a_O,
     (Ixx + m h^2) s^2 + B s + K = m h a_O / phi, in gain within 10 % and phase within 6 deg (at
-    most 7 % and 5 deg measured). The dampers act through the tyres' vertical springs; taken as
+    most 7.4 % and 5.0 deg measured). The dampers act through the tyres' vertical springs; taken as
     they stand (B = K_sd T^2/2) the gain at 1.5 Hz was 0.75 of the model's, the phase 11 deg off at 1 Hz."""
     vehicle = commonroad.VEHICLES['cr_bmw_320i']
     freqs = np.array([0.5, 1.0, 1.5, 2.0, 2.5, 3.0])

@@ -255,8 +255,8 @@ class Estimator:
         if not self.started:
             self.reset(u0=self._first_speed(w), parameters=self._start_parameters)
         Y, S, W = self.guard.apply(np.asarray(measurements, dtype=float)[None], [steer], [w])
-        free = self.guard.free_wheels([np.nan if w_free is None else w_free])
-        y, inputs = Y[0], np.r_[S[0], wheel_inputs(W, free)[:, 0]]
+        free = float(self.guard.free_wheels([np.nan if w_free is None else w_free])[0])
+        y, inputs = Y[0], np.r_[S[0], wheel_inputs(float(W[0]), free)]
         fresh = self.ekf.propagates
         res = self.ekf.step(y, inputs)
         chi = res.chi

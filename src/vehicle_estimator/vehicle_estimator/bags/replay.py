@@ -247,7 +247,7 @@ class _Table:
         self._write(arr, stamps)
         self._keep(arr)
 
-    def _rows(self, blk: Any, stamps: np.ndarray, seg: int, steer: np.ndarray, w: np.ndarray, Y: np.ndarray,
+    def _rows(self, blk: Any, stamps: np.ndarray, seg: int, steer: np.ndarray, wheels: np.ndarray, Y: np.ndarray,
               truth: np.ndarray | None, base: dict[str, np.ndarray] | None,
               smooth: Smoothed | None) -> np.ndarray:
         K, m = len(stamps), len(self.sensors)
@@ -258,7 +258,7 @@ class _Table:
         arr[:, 1] = stamps
         arr[:, 2] = seg
         arr[:, 3] = steer
-        arr[:, 4:6] = w                 # w, w_free
+        arr[:, 4:6] = wheels            # (K, 2): w, w_free
         c = 6
         arr[:, c:c + m] = Y
         c += m

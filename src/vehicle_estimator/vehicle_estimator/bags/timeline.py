@@ -205,8 +205,7 @@ def axle_speed(vals: dict[str, np.ndarray], K: int) -> tuple[np.ndarray, np.ndar
     if 'w.direct' in vals:
         w = vals['w.direct']
     else:
-        axle = 'rear' if any(f'w.rear_{s}' in vals for s in ('left', 'right')) else 'front'
-        left, right = (vals.get(f'w.{axle}_{s}', np.full(K, np.nan)) for s in ('left', 'right'))
+        left, right = _wheel_pair(vals, 'w', K) or (np.full(K, np.nan),) * 2
         w, split = axle_wheels(left, right), wheels_disagree(left, right)
     if 'w.fallback' in vals:
         fb = vals['w.fallback']
@@ -219,12 +218,20 @@ def free_axle_speed(vals: dict[str, np.ndarray], K: int) -> np.ndarray:
     then infers that axle's braking slip) where none is or where the two disagree
     (``interface.wheels_disagree``): a wheel locked beside one rolling is not one slip of the
     axle, and their mean's would take both tyres' grip."""
-    pairs = [(vals[f'w_free.{a}_left'] if f'w_free.{a}_left' in vals else np.full(K, np.nan),
-              vals[f'w_free.{a}_right'] if f'w_free.{a}_right' in vals else np.full(K, np.nan))
-             for a in ('front', 'rear') if f'w_free.{a}_left' in vals or f'w_free.{a}_right' in vals]
-    if not pairs:
+    pair = _wheel_pair(vals, 'w_free', K)
+    if pair is None:
         return np.full(K, np.nan)
-    return np.where(wheels_disagree(*pairs[0]), np.nan, axle_wheels(*pairs[0]))
+    return np.where(wheels_disagree(*pair), np.nan, axle_wheels(*pair))
+
+
+def _wheel_pair(vals: dict[str, np.ndarray], prefix: str, K: int) -> tuple[np.ndarray, np.ndarray] | None:
+    """(left, right) of the axle whose ``<prefix>.*`` wheels are sampled (the rear where one of
+    them is, else the front; NaN for a wheel not mapped), None where neither axle's is."""
+    for axle in ('rear', 'front'):
+        names = [f'{prefix}.{axle}_{side}' for side in ('left', 'right')]
+        if any(n in vals for n in names):
+            return vals.get(names[0], np.full(K, np.nan)), vals.get(names[1], np.full(K, np.nan))
+    return None
 
 
 def axle_wheels(fl: np.ndarray, fr: np.ndarray) -> np.ndarray:

@@ -92,7 +92,8 @@ class InputGuard:
     def free_wheels(self, w_free: np.ndarray) -> np.ndarray:
         """``w_free`` (N,) with NaN (not given) where it is beyond the speed limit (counted)."""
         w_free = np.array(w_free, dtype=float, copy=True)
-        bad = np.isfinite(w_free) & ~np.array([self.plausible_speed(x) for x in w_free], dtype=bool)
+        limit = self.limits.speed
+        bad = np.zeros(w_free.shape, bool) if limit is None else np.abs(w_free) > limit     # NaN: False
         self.counters.w_free_rejected += int(bad.sum())
         w_free[bad] = np.nan
         return w_free

@@ -12,6 +12,7 @@ complex inputs are propagated analytically, which is what the complex-step Jacob
 """
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 from typing import Literal
 
@@ -119,6 +120,9 @@ def wheel_inputs(w, w_free=None) -> np.ndarray:
     """The kernel's wheel-speed inputs (``kernel.N_W``, ...) from the driven axle's wheels' speed
     ``w`` and the free axle's ``w_free`` (m/s; None or NaN where not given: its slip is then
     inferred from the brakes, and its entry holds ``w``, a finite value for the interpolation)."""
+    if isinstance(w, float) and (w_free is None or isinstance(w_free, float)):     # one sample: the node's step
+        given = w_free is not None and math.isfinite(w_free)
+        return np.array([w, w_free if given else w, 1.0 if given else 0.0])
     w = np.asarray(w)
     w = w if w.dtype.kind in 'fc' else w.astype(float)
     free = np.full(w.shape, np.nan) if w_free is None else np.broadcast_to(np.asarray(w_free, dtype=float), w.shape)

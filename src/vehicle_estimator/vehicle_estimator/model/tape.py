@@ -33,6 +33,7 @@ import numpy as np
 
 from .._numba_cache import have_numba, njit
 from . import kernel
+from .observer import wheel_inputs
 
 if have_numba():
     from ._ccall import call_linearise
@@ -239,7 +240,7 @@ def record(n: int, adapted: np.ndarray, opt: np.ndarray, sens: np.ndarray, eta: 
     py = _python_kernel()
     rec = _Recorder()
     chi = np.r_[15.0, np.zeros(4), eta[adapted]]
-    steer, w = 0.0, np.array([15.0, 15.0, 0.0])        # (kernel.N_W,): the values pick no branch
+    steer, w = 0.0, wheel_inputs(15.0)               # the values pick no branch
     X = np.empty(n, dtype=object)
     for i in range(n):
         k = rec.emit(OP_CHI, a=i, owns=True)
