@@ -4,16 +4,18 @@
 # Observer-model parameters (Table 1 of the paper). Omitted ones take their Table 1 defaults;
 # valid names: Ixx Izz Ixz m b c h h0 hf hr tf tr Kf Kr Bf Br B C D E C_alpha K_x mu C_alpha_f C_alpha_r
 # C_alpha_load roll_steer_f roll_steer_r camber_f camber_r camber_gain_f camber_gain_r camber_thrust
-# C_alpha_load_shape mu_load CdA rho_air f_rr brake_share_rear bias_accel_x bias_accel_y
-# bias_gyro_x bias_gyro_z (C_alpha gives both axles;
+# C_alpha_load_shape mu_load K_x_load CdA rho_air ClA aero_balance f_rr brake_share_rear
+# bias_accel_x bias_accel_y bias_gyro_x bias_gyro_z (C_alpha gives both axles;
 # C_alpha_f / C_alpha_r the front / rear tyres where they differ; C_alpha_load in [0, 1] how
 # the cornering stiffness grows with the tyre's load: 0 not at all, the paper's tyre, 1 in
 # proportion or, with C_alpha_load_shape
-# 1 / p_Ky2, by Pacejka's law; mu_load the friction's load sensitivity p_Dy2 / p_Dy1;
+# 1 / p_Ky2, by Pacejka's law; mu_load the friction's load sensitivity p_Dy2 / p_Dy1; K_x_load
+# the slip stiffness's, in [0, 1] as C_alpha_load's (1: K_x proportional to the load);
 # roll_steer_* the road-wheel steer per roll, rad/rad, positive left per right side down;
 # camber_* the static camber, rad, ISO (top outboard positive); camber_gain_* the wheels' lean
 # relative to the road per roll (1: with the body); camber_thrust C_gamma / C_alpha of the tyre;
 # CdA (m^2), rho_air and f_rr (the free-rolling tyres' rolling resistance) the road load;
+# ClA (m^2) the downforce rho_air ClA u^2 / 2, aero_balance its front axle's share (0.5);
 # brake_share_rear the rear brakes' torque over the front's; bias_* the offset of every sensor
 # of that kind (m/s^2, rad/s; adapt them to estimate them); all 0 by default (rho_air 1.2),
 # the paper's model; see docs/observer_model.md).
@@ -47,6 +49,9 @@ model:
   driven_axle: front    # front or rear: whose wheels' speed is w (the mapping's front_* or rear_* wheels)
   pitch_load_transfer: false  # true: loads move front <-> rear with the longitudinal acceleration (braking,
                               # accelerating); not in the paper's (9)
+  differential: locked  # locked: both wheels of an axle at its slip, each with its own load's force
+                        # (the paper's); open: the same force on both (an open differential, brakes
+                        # that take both wheels alike; docs/observer_model.md)
 
 # Sensors: standard names (ax_front, ay_front, ax_rear, ay_rear, roll_rate, yaw_rate, speed)
 # take their standard positions; any entry may set kind (accel_x, accel_y, gyro_x, gyro_z,

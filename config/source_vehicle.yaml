@@ -50,6 +50,8 @@ vehicle:
   Cd: {value: 0.36, unit: "-", description: "aerodynamic drag coefficient"}
   A_front: {value: 1.9, unit: "m^2", description: "frontal area"}
   h_aero: {value: 0.5, unit: "m", description: "height above ground of the line of action of the drag force"}
+  Cl: {value: 0.0, unit: "-", description: "aerodynamic downforce coefficient (on A_front; positive pressing the car down, 0: no downforce)"}
+  aero_balance: {value: 0.5, unit: "-", description: "the front axle's share of the downforce"}
   # --- Tyres: normalised combined-slip magic formula on a friction ellipse (per tyre, at its static load Fz0)
   C_alpha: {value: 35000.0, unit: "N/rad", description: "cornering stiffness of each tyre at its static load (slope B*C*D*C_alpha); the rear tyres: C_alpha_rear_ratio times it"}
   C_alpha_rear_ratio: {value: 1.0, unit: "-", description: "rear tyres' cornering stiffness over the front tyres'"}

@@ -29,7 +29,7 @@ def test_example_configuration_is_valid():
     (lambda d: d.update(vehicl={}), 'unknown key.*vehicl.*valid keys: vehicle'),
     (lambda d: d['vehicle'].update(mass=3), 'unknown key.*mass.*valid keys: Ixx'),
     (lambda d: d['vehicle'].update(m='heavy'), "parameter 'm' must be a number"),
-    (lambda d: d['adapt'].update(cog_height={}), 'adapt.cog_height: unknown parameter; the 43 valid names are '
+    (lambda d: d['adapt'].update(cog_height={}), 'adapt.cog_height: unknown parameter; the 46 valid names are '
                                                   'listed in config/estimator.yaml'),
     (lambda d: d['adapt'].update(C_alpha_front={}), 'unknown parameter; did you mean C_alpha_.*listed in'),
     (lambda d: d['adapt']['h'].update(initial=5.0), r'adapt.h.initial = 5.0 is outside \[0.0, 1.5\]'),

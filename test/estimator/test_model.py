@@ -337,3 +337,47 @@ def test_the_pitch_load_transfer_moves_load_to_the_rear_under_drive():
     assert transfer > 200.0
     assert pitched.Fz[2:].sum() - flat.Fz[2:].sum() == pytest.approx(transfer, rel=1e-6)
     assert pitched.Fz.sum() == pytest.approx(flat.Fz.sum(), rel=1e-12)
+
+
+def test_downforce_loads_the_axles_by_its_balance_and_stiffens_the_tyres():
+    """ClA: rho ClA u^2 / 2 more on the wheels, aero_balance of it on the front axle; with load-
+    sensitive tyres (C_alpha_load 1) an axle's small-slip force grows with its load, so the same
+    slip gives more lateral force at speed."""
+    sensors = SensorSet.from_names(('ay_front',))
+    chi = np.array([40.0, 0.12, 0.0, 0.05, 0.0])
+    w = np.array([0.0, 40.0])
+    base = {'C_alpha_load': 1.0}
+    flat = ObserverSystem(sensors, eta=parameter_vector(base)).outputs(chi, w)
+    aero = ObserverSystem(sensors, eta=parameter_vector({**base, 'ClA': 2.5, 'aero_balance': 0.4})).outputs(chi, w)
+    down = 0.5 * 1.2 * 2.5 * 40.0 ** 2
+    assert aero.Fz.sum() - flat.Fz.sum() == pytest.approx(down, rel=1e-9)
+    assert aero.Fz[:2].sum() - flat.Fz[:2].sum() == pytest.approx(0.4 * down, rel=1e-9)
+    ratio_f = aero.Fy[:2].sum() / flat.Fy[:2].sum()
+    assert ratio_f == pytest.approx(aero.Fz[:2].sum() / flat.Fz[:2].sum(), rel=0.02)      # in the linear range
+    same = ObserverSystem(sensors, eta=parameter_vector({**base, 'aero_balance': 0.4})).outputs(chi, w)
+    np.testing.assert_array_equal(same.Fz, flat.Fz)                          # no ClA, no downforce
+
+
+def test_an_open_differential_gives_both_wheels_of_an_axle_the_same_force():
+    """model.differential: braking at the axles' slip with the body rolled (the load moved to one
+    side), the slip stiffness proportional to the load (K_x_load 1). ``open``: both wheels of each
+    axle carry the same tyre-frame longitudinal force, at small slip K_x times the harmonic mean of
+    the two wheels' load ratios times the slip; ``locked``: each wheel K_x times its own load ratio
+    (the loaded wheel brakes harder)."""
+    x = np.array([20.0, 0.0, 0.0, 0.0, 0.05])              # rolled: one side loaded, no lateral slip
+    kappa = -0.002                                          # both axles (w_free given) in the linear range
+    eta = parameter_vector({'K_x_load': 1.0})
+    K_x, m, b, c = (eta[param_index(k)] for k in ('K_x', 'm', 'b', 'c'))
+    out = {d: evaluate_sae(x, eta, 0.0, 20.0 * (1.0 + kappa), ModelOptions(differential=d), w_free=20.0 * (1.0 + kappa))
+           for d in ('open', 'locked')}
+    Fz0 = np.repeat([c, b], 2) * m * G / (2.0 * (b + c))
+    open_, locked = out['open'], out['locked']
+    z = locked.Fz / Fz0
+    assert abs(z[1] - z[0]) > 0.1 and abs(z[3] - z[2]) > 0.1
+    for axle in (slice(0, 2), slice(2, 4)):
+        zl, zr = z[axle]
+        slip = open_.kappa[axle][0]
+        assert slip == pytest.approx(kappa / (1.0 + kappa), rel=0.05)
+        assert open_.Ftx[axle][0] == pytest.approx(open_.Ftx[axle][1], rel=1e-12)
+        assert open_.Ftx[axle].sum() == pytest.approx(2.0 * K_x * 2.0 * zl * zr / (zl + zr) * slip, rel=1e-2)
+        np.testing.assert_allclose(locked.Ftx[axle], K_x * z[axle] * locked.kappa[axle], rtol=1e-2)

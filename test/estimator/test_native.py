@@ -13,7 +13,7 @@ from vehicle_estimator.filters import EKFOptions, ExtendedKalmanFilter, NoiseMat
 from vehicle_estimator.model import FOUR_ACCELEROMETERS, ObserverSystem, SensorSet, native, wheel_inputs
 from vehicle_estimator.model import tape as tp
 
-from .test_tape import STRUCTURES, filter_problem, interpreted, random_states, sensor_set
+from .test_tape import STRUCTURES, filter_problem, interpreted, random_states, system_of
 
 pytestmark = pytest.mark.skipif(shutil.which(native.compiler()[0]) is None, reason='no C compiler')
 
@@ -30,7 +30,7 @@ def own_cache(tmp_path, monkeypatch):
 @pytest.mark.parametrize('structure', range(len(STRUCTURES)))
 def test_native_code_gives_the_interpreters_bits(structure):
     kw = STRUCTURES[structure]
-    sysm = ObserverSystem(sensor_set(kw), kw['adapted'], options=kw.get('options'))
+    sysm = system_of(kw)
     assert sysm.tape.native != 0
     reference = interpreted(sysm)
     rng = np.random.default_rng(100 + structure)

@@ -6,7 +6,8 @@ import numpy as np
 import pytest
 
 from vehicle_estimator.filters import compiled
-from vehicle_estimator.model import FOUR_ACCELEROMETERS, ModelOptions, ObserverSystem, SensorSet, wheel_inputs
+from vehicle_estimator.model import (FOUR_ACCELEROMETERS, ModelOptions, ObserverSystem, SensorSet, parameter_vector,
+                                     wheel_inputs)
 from vehicle_estimator.model import tape as tp
 
 SENSORS = FOUR_ACCELEROMETERS + ('roll_rate', 'yaw_rate', 'speed')
@@ -19,6 +20,8 @@ STRUCTURES = [
     dict(adapted=('b', 'h'), sensors=dict(accelerometer_model='paper')),
     dict(adapted=('Kf', 'tf', 'D'), sensors=dict(offsets=True)),
     dict(adapted=('h', 'b', 'C_alpha_r'), options=ModelOptions(driven_axle='rear', pitch_load_transfer=True)),
+    dict(adapted=('ClA', 'K_x', 'h'), options=ModelOptions(differential='open', pitch_load_transfer=True),
+         eta=dict(ClA=2.5, aero_balance=0.4, K_x_load=1.0)),
 ]
 OFFSET_SENSORS = {'ax_nose': dict(kind='accel_x', axle='front', x=0.4, y=0.3, z=0.2),
                   'ay_nose': dict(kind='accel_y', axle='front', x=0.4, y=-0.3, z=0.2),
@@ -32,6 +35,10 @@ def sensor_set(kw):
     if s.get('offsets'):
         return SensorSet.from_config(OFFSET_SENSORS)
     return SensorSet.from_names(SENSORS, **{k: v for k, v in s.items() if k != 'offsets'})
+
+
+def system_of(kw):
+    return ObserverSystem(sensor_set(kw), kw['adapted'], parameter_vector(kw.get('eta', {})), options=kw.get('options'))
 
 
 def random_states(sysm, rng, N):
@@ -55,7 +62,7 @@ def complex_reference(sysm, chi, steer, w):
 @pytest.mark.parametrize('structure', range(len(STRUCTURES)))
 def test_tape_gives_the_complex_step_values_and_jacobians(structure):
     kw = STRUCTURES[structure]
-    sysm = ObserverSystem(sensor_set(kw), kw['adapted'], options=kw.get('options'))
+    sysm = system_of(kw)
     rng = np.random.default_rng(structure)
     checked = 0
     tape = interpreted(sysm)

@@ -213,6 +213,17 @@ def test_the_free_axles_wheels_give_its_braking_slip_under_abs(work):
     assert free['sideslip'] <= inferred['sideslip'], got
 
 
+def test_a_race_cars_downforce_configured_gives_its_tyres_their_load(work):
+    """The race car with wings (ClA 3 m^2, half its weight at 45 m/s) in random steer at 45 m/s,
+    replayed with its downforce configured (``ClA``, ``aero_balance``) and without: the sideslip
+    at most half as far off and u at most a fifth (measured: sideslip 0.009 against 0.051 deg, u
+    0.002 against 0.16 m/s)."""
+    got = acc.downforce_comparison(acc.AERO_RACE_CAR, 'imu', work)
+    down, none = got['downforce'], got['none']
+    assert down['sideslip'] <= 0.5 * none['sideslip'] and down['u'] <= 0.2 * none['u'], got
+    assert np.degrees(down['sideslip']) <= 0.3, got
+
+
 def test_braking_in_a_turn_brakes_and_never_reverses_a_wheel():
     """The suite's braking log on every source vehicle uses the brakes (a negative drive torque
     once ran the SUV's inner front wheel backwards at -1400 rad/s): about 0.5 g off the throttle,
@@ -249,7 +260,7 @@ def test_suite_the_ekf_is_never_worse_than_the_linear_kf(suite):
 @pytest.mark.slow
 @pytest.mark.xfail(strict=True, reason=(
     'with the IMU: every run within 0.3 deg, but above 0.7x the linear KF at low speed on small_car and suv '
-    '(0.80, 0.74: linear tyres, the linear model is right; with the source\'s own slip point, roll_centres, the '
+    '(0.77, 0.71: linear tyres, the linear model is right; with the source\'s own slip point, roll_centres, the '
     'yaw acceleration error at the true states falls 0.110 -> 0.037 rad/s^2); without the roll gyro (esc) every '
     'run within 0.3 deg and 0.7x (stiff_roll braking in the turn at 0.31 deg before the longitudinal load '
     'transfer, 0.12 deg with it); see docs/accuracy.md'))
@@ -262,7 +273,7 @@ def test_suite_with_a_yaw_gyro_every_run_within_0_3_deg_and_0_7_of_the_linear_kf
 
 def _stiffness_cases():
     soft_imu = pytest.mark.xfail(strict=True, reason=(
-        "C_alpha_r +5.8 % (C_alpha_f +4.3 %) on the car with the suite's largest roll; the cause is not isolated "
+        "C_alpha_r +5.9 % (C_alpha_f +4.0 %) on the car with the suite's largest roll; the cause is not isolated "
         "(the observer's roll model has a fixed roll axis and no pitch); see docs/accuracy.md"))
     return [pytest.param(name, sensors, marks=[soft_imu] if (name, sensors) == ('soft_roll', 'imu') else [])
             for name in acc.VEHICLES for sensors in acc.SENSOR_SETS]
@@ -351,6 +362,22 @@ def test_commonroad_configuration_roll_response(commonroad):
                                        + (eq['Bf'] + eq['Br']) * s + eq['Kf'] + eq['Kr'])
         assert abs(derived) == pytest.approx(abs(measured), rel=0.10), (f, abs(derived), abs(measured))
         assert abs(np.degrees(np.angle(derived / measured))) < 6.0, (f, np.angle(derived), np.angle(measured))
+
+
+def test_commonroad_tyre_offsets_switch_with_the_camber_sign(commonroad):
+    """CommonRoad's PAC2002 lateral force multiplies its offsets p_hy1, p_vy1 by sign(gamma)
+    (``utils/tire_model.formula_lateral``), so that a tyre at zero slip pushes 2.1 % of its load
+    one way or the other with the sign of its camber, which in a turn follows the roll: a force
+    toward the turn, jumping as the roll crosses zero, that no camber thrust describes and the
+    derived configuration leaves out (docs/accuracy.md: the largest share of the sideslip error of
+    its mild runs with the IMU)."""
+    from vehiclemodels.utils import tire_model
+    tyre = commonroad.VEHICLES['cr_bmw_320i'].parameters().tire
+    Fz = 3000.0
+    lean = [tire_model.formula_lateral(0.0, g, Fz, tyre)[0] for g in (1e-9, -1e-9)]
+    jump = (lean[0] - lean[1]) / (2.0 * Fz)
+    assert jump == pytest.approx(tyre.p_vy1 + tyre.p_ky1 * tyre.p_hy1, rel=0.01)     # to first order in p_hy1
+    assert abs(jump) > 0.02
 
 
 @pytest.fixture(scope='module')

@@ -23,7 +23,7 @@ SENSOR_KEYS = ['ax_front', 'ay_front', 'ax_rear', 'ay_rear', 'roll_rate', 'yaw_r
 ETA_KEYS = ['Ixx', 'Izz', 'Ixz', 'm', 'b', 'c', 'h', 'h0', 'hf', 'hr', 'tf', 'tr', 'Kf', 'Kr', 'Bf', 'Br',
             'B', 'C', 'D', 'E', 'C_alpha', 'K_x', 'mu', 'C_alpha_f', 'C_alpha_r', 'roll_steer_f', 'roll_steer_r',
             'camber_f', 'camber_r', 'camber_gain_f', 'camber_gain_r', 'camber_thrust', 'C_alpha_load',
-            'C_alpha_load_shape', 'mu_load', 'CdA', 'rho_air', 'f_rr',
+            'C_alpha_load_shape', 'mu_load', 'K_x_load', 'CdA', 'rho_air', 'ClA', 'aero_balance', 'f_rr',
             'brake_share_rear']
 TRUTH_KEYS = ['u', 'v', 'p', 'r', 'roll', 'u_cg', 'v_cg', 'w', 'q', 'pitch', 'yaw', 'heave', 'udot', 'vdot',
               'pdot', 'rdot', 'sideslip', 'sideslip_cog'] + [f'{k}_{w}' for w in WHEELS for k in (

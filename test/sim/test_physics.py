@@ -73,6 +73,25 @@ def test_wheel_loads_in_straight_running_balance_weight_and_pitch_moment():
     assert shift < -50.0
 
 
+def test_downforce_loads_the_axles_by_its_balance():
+    """At 30 m/s a car with downforce carries rho Cl A V^2 / 2 more on its wheels than the same
+    car without, aero_balance of it on the front axle (the suspension settled; the two cars'
+    drag and rolling-resistance moments are the same but for the small change of pitch)."""
+    runs = {}
+    for Cl in (0.0, 1.5):
+        p = vs.SourceParams(Cl=Cl, aero_balance=0.4)
+        runs[Cl] = vs.simulate(constant_scenario('cruise', 4.0, 30.0), params=p, noise=vs.NoiseConfig.zero())
+    tr0, tr = runs[0.0].truth, runs[1.5].truth
+    p = runs[1.5].params
+    V2 = tr['u'][-1] ** 2 + tr['v'][-1] ** 2 + tr['w'][-1] ** 2
+    down = 0.5 * p.rho_air * p.Cl * p.A_front * V2
+    total = {k: sum(t[f'Fz_{w}'][-1] for w in WHEELS) for k, t in (('with', tr), ('without', tr0))}
+    assert total['with'] - total['without'] == pytest.approx(down, rel=1e-3)
+    front = sum(tr[f'Fz_{w}'][-1] - tr0[f'Fz_{w}'][-1] for w in ('fl', 'fr'))
+    assert front / down == pytest.approx(p.aero_balance, rel=0.01)
+    assert down > 0.15 * p.m * p.g
+
+
 # --- steady-state cornering ---------------------------------------------------------------------------
 def test_steady_state_cornering_balance(turn_left):
     """Lateral specific force = u r + g sin(roll) (REP-103: roll right-side-down positive).
@@ -356,11 +375,11 @@ def test_a_source_vehicle_like_an_observer_configuration():
     assert back['camber_thrust'] == vs.SourceParams().camber_thrust > 0.0    # none given: the defaults' camber
     eq.update(roll_steer_r=-0.05, camber_f=-0.02, camber_gain_f=0.6, camber_r=-0.03, camber_gain_r=0.4,
               camber_thrust=0.12, C_alpha_load=1.0, C_alpha_load_shape=0.4, mu_load=-0.15, CdA=0.8, rho_air=1.1,
-              f_rr=0.012, brake_share_rear=0.3)
+              ClA=2.4, aero_balance=0.42, f_rr=0.012, brake_share_rear=0.3)
     back = vs.SourceParams.like_observer(eq).observer_equivalent(h0=eq['h0'])
     for k in ('roll_steer_f', 'roll_steer_r', 'camber_f', 'camber_r', 'camber_gain_f', 'camber_gain_r',
-              'camber_thrust', 'C_alpha_load', 'C_alpha_load_shape', 'mu_load', 'CdA', 'rho_air', 'f_rr',
-              'brake_share_rear'):
+              'camber_thrust', 'C_alpha_load', 'C_alpha_load_shape', 'mu_load', 'CdA', 'rho_air', 'ClA',
+              'aero_balance', 'f_rr', 'brake_share_rear'):
         assert back[k] == pytest.approx(eq[k], rel=1e-12), k
     vs.simulate('step_steer', params=src, duration=1.0)           # it drives
 
@@ -384,26 +403,36 @@ def test_the_observer_stiffness_and_friction_load_laws_are_the_source_s(load):
     assert abs(1.0 + eq['mu_load'] * (load - 1.0) - load ** -e) <= bound
 
 
-def test_the_observer_tyre_and_suspension_terms_are_the_source_s():
-    """The observer's roll steer, camber and tyre load laws with the source's values: at the
-    source's own states (the accuracy suite's small car, random steer) its lateral and roll
-    accelerations err far less than the paper's model's (0.036 against 0.219 m/s^2, 0.063 against
-    0.196 rad/s^2). (Not so for the lateral acceleration on the race car, 0.066 against 0.047,
-    though its yaw acceleration improves: docs/accuracy.md.)"""
+def _source_states(vehicle, scenario):
+    """The source's truth through ``scenario``, the vehicle's observer equivalent (per axle), and
+    the observer's states and inputs (w from the front wheels) at the source's own states."""
     from vehicle_estimator.experiments import accuracy
-    from vehicle_estimator.model import ObserverSystem, SensorSet, parameter_vector
-    vehicle = accuracy.VEHICLES['small_car']
-    sim = accuracy.simulate(vehicle, 'random_steer')
+    sim = accuracy.simulate(vehicle, scenario)
     tr = sim.truth
     eq = vehicle.source().observer_equivalent()
     eq.pop('C_alpha')
-    paper = {**eq, **dict.fromkeys(('roll_steer_f', 'roll_steer_r', 'camber_thrust', 'C_alpha_load',
-                                    'C_alpha_load_shape', 'mu_load'), 0.0)}
     chi = np.vstack([tr[k] for k in ('u', 'v', 'p', 'r', 'roll')])
     inputs = np.vstack([sim.inputs['steer'], 0.5 * (tr['wheel_speed_fl'] + tr['wheel_speed_fr'])])
+    return tr, eq, chi, inputs
+
+
+def test_the_observer_tyre_and_suspension_terms_are_the_source_s():
+    """The observer's roll steer, camber and tyre load laws with the source's values (and its open
+    differential): at the source's own states (the accuracy suite's small car, random steer) its
+    lateral, roll and yaw accelerations err less than the paper's model's (0.036 against 0.219
+    m/s^2, 0.063 against 0.196 rad/s^2, 0.053 against 0.060 rad/s^2). (Not so for the lateral
+    acceleration on the race car, 0.066 against 0.047, though its yaw acceleration improves:
+    docs/accuracy.md.)"""
+    from vehicle_estimator.experiments import accuracy
+    from vehicle_estimator.model import ModelOptions, ObserverSystem, SensorSet, parameter_vector
+    vehicle = accuracy.VEHICLES['small_car']
+    tr, eq, chi, inputs = _source_states(vehicle, 'random_steer')
+    paper = {**eq, **dict.fromkeys(('roll_steer_f', 'roll_steer_r', 'camber_thrust', 'C_alpha_load',
+                                    'C_alpha_load_shape', 'mu_load', 'K_x_load'), 0.0)}
     err = []
-    for values in (eq, paper):
-        d = ObserverSystem(SensorSet.from_names(('ay_front',)), eta=parameter_vector(values)).derivatives(chi, inputs)
+    for values, diff in ((eq, 'open'), (paper, 'locked')):        # the source's differential, the paper's
+        d = ObserverSystem(SensorSet.from_names(('ay_front',)), eta=parameter_vector(values),
+                           options=ModelOptions(differential=diff)).derivatives(chi, inputs)
         err.append([np.sqrt(np.mean((d[i, 100:] - tr[k][100:]) ** 2)) for i, k in ((1, 'vdot'), (2, 'pdot'), (3, 'rdot'))])
     assert eq['camber_thrust'] > 0.0 and eq['camber_gain_f'] > 0.0 and eq['C_alpha_load'] == 1.0
     assert err[0][0] < 0.4 * err[1][0] and err[0][1] < 0.5 * err[1][1] and err[0][2] <= err[1][2], err
@@ -416,15 +445,35 @@ def test_the_observer_road_load_is_the_source_s():
     from vehicle_estimator.experiments import accuracy
     from vehicle_estimator.model import ObserverSystem, SensorSet, parameter_vector
     vehicle = accuracy.VEHICLES['race_car']
-    sim = accuracy.simulate(vehicle, 'random_steer')
-    tr = sim.truth
-    eq = vehicle.source().observer_equivalent()
-    eq.pop('C_alpha')
-    chi = np.vstack([tr[k] for k in ('u', 'v', 'p', 'r', 'roll')])
-    inputs = np.vstack([sim.inputs['steer'], 0.5 * (tr['wheel_speed_fl'] + tr['wheel_speed_fr'])])
+    tr, eq, chi, inputs = _source_states(vehicle, 'random_steer')
     bias = []
     for values in (eq, {**eq, 'CdA': 0.0, 'f_rr': 0.0}):
         d = ObserverSystem(SensorSet.from_names(('ax_front',)), eta=parameter_vector(values)).derivatives(chi, inputs)
         bias.append(float(np.mean(d[0, 100:] - tr['udot'][100:])))
     assert eq['CdA'] > 0.0 and eq['f_rr'] > 0.0
     assert abs(bias[0]) < 0.1 * abs(bias[1]), bias
+
+
+def test_the_observer_downforce_and_slip_stiffness_load_law_are_the_source_s():
+    """The race car with wings (ClA 3 m^2) in random steer at 45 m/s, where the downforce is half
+    its weight: at the source's own states, with the downforce in the observer its lateral, roll
+    and yaw accelerations err far less than without (0.035 against 0.47 m/s^2, 0.11 against 0.39
+    rad/s^2, 0.065 against 0.19 rad/s^2); and the forward acceleration, which the driven wheels'
+    slip gives, wants the slip stiffness in proportion to the load as the source's is (K_x_load
+    1: 0.12 against 0.57 m/s^2 with a fixed K_x). Its open differential drives both front wheels
+    with the same torque (model.differential: open)."""
+    from vehicle_estimator.experiments import accuracy
+    from vehicle_estimator.model import ModelOptions, ObserverSystem, SensorSet, parameter_vector
+    vehicle = accuracy.AERO_RACE_CAR
+    tr, eq, chi, inputs = _source_states(vehicle, 'fast_random_steer')
+    err = []
+    for values in (eq, {**eq, 'ClA': 0.0}, {**eq, 'K_x_load': 0.0}):
+        d = ObserverSystem(SensorSet.from_names(('ay_front',)), eta=parameter_vector(values),
+                           options=ModelOptions(pitch_load_transfer=True, differential='open')).derivatives(chi, inputs)
+        err.append([np.sqrt(np.mean((d[i, 100:] - tr[k][100:]) ** 2)) for i, k in enumerate(('udot', 'vdot', 'pdot', 'rdot'))])
+    assert eq['ClA'] == pytest.approx(3.0) and eq['K_x_load'] == 1.0
+    down = 0.5 * 1.2 * eq['ClA'] * tr['u'][100:] ** 2
+    assert np.mean(down) > 0.4 * eq['m'] * G
+    withdown, nodown, fixed_kx = err
+    assert withdown[1] < 0.2 * nodown[1] and withdown[2] < 0.5 * nodown[2] and withdown[3] < 0.5 * nodown[3], err
+    assert withdown[0] < 0.4 * fixed_kx[0], err

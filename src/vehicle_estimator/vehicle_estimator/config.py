@@ -36,7 +36,7 @@ GATE_KEYS = ('window', 'min_information', 'bound_hold')
 #: where the estimate's ``sideslip`` is taken: the reference point O or the CoG (``estimator.sideslip``)
 SIDESLIP_POINTS = ('reference', 'cog')
 MODEL_KEYS = ('g', 'u_min', 'fz_eps', 'fz_iterations', 'roll_inertia', 'fx_yaw_moment', 'slip_point',
-              'driven_axle', 'pitch_load_transfer')
+              'driven_axle', 'pitch_load_transfer', 'differential')
 FILTER_KEYS = ('T', 'discretisation', 'inputs', 'correlation', 'jacobian', 'native', 'gate_probability',
                'max_step_rho', 'max_substeps', 'reset_on_divergence')
 ADAPT_KEYS = ('initial', 'std', 'drift', 'lower', 'upper')

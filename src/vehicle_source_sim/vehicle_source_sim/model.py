@@ -55,14 +55,15 @@ _PV_ORDER = (
     'sv_slope_f', 'sv_slope_r', 'k_spring_f', 'k_spring_r', 'Kf', 'Kr', 'Bf', 'Br',
     'camber_static_f', 'camber_static_r', 'camber_gain_f', 'camber_gain_r', 'roll_steer_f',
     'roll_steer_r', 'R_f', 'R_r', 'Iw_f', 'Iw_r', 'T_max', 'tau_drive', 'drive_split', 'brake_balance', 'f_rr', 'v_rr',
-    'rho_air', 'Cd', 'A_front', 'h_aero', 'C_alpha', 'C_alpha_rear_ratio', 'K_x', 'mu', 'B_y', 'C_y', 'D_y', 'E_y',
+    'rho_air', 'Cd', 'A_front', 'h_aero', 'Cl', 'aero_balance', 'C_alpha', 'C_alpha_rear_ratio', 'K_x', 'mu',
+    'B_y', 'C_y', 'D_y', 'E_y',
     'B_x', 'C_x', 'D_x', 'E_x', 'mu_x_ratio', 'cs_peak_load', 'mu_load_exp', 'camber_thrust',
     'mu_camber', 'g', 'v_reg_long', 'v_reg_lat', 'Fz0_f', 'Fz0_r')
 (P_M, P_IXX, P_IYY, P_IZZ, P_IXZ, P_B, P_C, P_TF, P_TR, P_HCG, P_HRCF, P_HRCR,
  P_SVF, P_SVR, P_KSF, P_KSR, P_KF, P_KR, P_BF, P_BR,
  P_CSTF, P_CSTR, P_CGF, P_CGR, P_RSF,
  P_RSR, P_RF, P_RR, P_IWF, P_IWR, P_TMAX, P_TAU, P_DRS, P_BRB, P_FRR, P_VRR,
- P_RHO, P_CD, P_AF, P_HA, P_CA, P_CAR, P_KX, P_MU, P_BY, P_CY, P_DY, P_EY,
+ P_RHO, P_CD, P_AF, P_HA, P_CL, P_ABAL, P_CA, P_CAR, P_KX, P_MU, P_BY, P_CY, P_DY, P_EY,
  P_BX, P_CX, P_DX, P_EX, P_MUXR, P_CSPK, P_MULE, P_CTH,
  P_MUC, P_G, P_VRL, P_VRLAT, P_FZ0F, P_FZ0R) = range(len(_PV_ORDER))
 PV_NAMES: tuple[str, ...] = _PV_ORDER
@@ -498,8 +499,8 @@ def rhs(x, pv, steer, Tdem, Tbr, mode, xd, aux, wk):
     the four wheels' brake modes (``_brake_torque``; NaN entries are decided here and written back).
 
     docs/source_model.md, "Equations": pass 1, the suspension kinematics at each corner; pass 2,
-    suspension forces, tyres, vertical loads and the loads on the body; drag; then the rigid
-    body (Newton, Euler, kinematics), wheel spin and the drive-torque lag."""
+    suspension forces, tyres, vertical loads and the loads on the body; drag and downforce; then
+    the rigid body (Newton, Euler, kinematics), wheel spin and the drive-torque lag."""
     u = x[0]
     v = x[1]
     w = x[2]
@@ -522,11 +523,15 @@ def rhs(x, pv, steer, Tdem, Tbr, mode, xd, aux, wk):
     Dy = kd * v
     Dz = kd * w
     za = pv[P_HA] - pv[P_HCG]
+    # downforce, normal to the body's x-y plane, split between the axles by aero_balance: the
+    # front's share at the front axle and the rest at the rear, a pitch moment about the CoG
+    Lz = 0.5 * pv[P_RHO] * pv[P_CL] * pv[P_AF] * (u * u + v * v + w * w)
+    xa = pv[P_ABAL] * pv[P_B] - (1.0 - pv[P_ABAL]) * pv[P_C]
     Fbx += Dx
     Fby += Dy
-    Fbz += Dz
+    Fbz += Dz - Lz
     Mx -= za * Dy
-    My += za * Dx
+    My += za * Dx + xa * Lz
     aux[A_FNG + 0] = Fbx
     aux[A_FNG + 1] = Fby
     aux[A_FNG + 2] = Fbz

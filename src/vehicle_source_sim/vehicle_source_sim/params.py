@@ -108,6 +108,9 @@ class SourceParams:
     Cd: float = _p(0.36, '-', 'aerodynamic drag coefficient', lower=0.0, group='aero')
     A_front: float = _p(1.9, 'm^2', 'frontal area', lower=0.0, group='aero')
     h_aero: float = _p(0.5, 'm', 'height above ground of the line of action of the drag force', group='aero')
+    Cl: float = _p(0.0, '-', 'aerodynamic downforce coefficient (on A_front; positive pressing the car down, 0: no '
+                   'downforce)', group='aero')
+    aero_balance: float = _p(0.5, '-', "the front axle's share of the downforce", lower=0.0, upper=1.0, group='aero')
     # --- tyres ------------------------------------------------------------------------------
     C_alpha: float = _p(35000.0, 'N/rad', 'cornering stiffness of each tyre at its static load (slope B*C*D*C_alpha); '
                         'the rear tyres: C_alpha_rear_ratio times it', lower=1.0, group='tyre')
@@ -220,7 +223,7 @@ class SourceParams:
         stiffness leaves no room for an anti-roll bar), the pitch inertia 0.85 Izz (the
         defaults' ratio), the drive torque in proportion to the mass, the camber eq's where it
         has camber thrust, the tyre's load laws eq's where it has them (a stiffness law with
-        C_alpha_load 1 and a shape, a friction falling with load), the drag, rolling
+        C_alpha_load 1 and a shape, a friction falling with load), the drag, downforce, rolling
         resistance and brake balance eq's where it has them, the rest the defaults
         (camber, load-sensitive tyres, aerodynamics: the model error a real car has)."""
         d = cls()
@@ -241,6 +244,9 @@ class SourceParams:
             kw['mu_load_exp'] = -float(eq['mu_load'])
         if float(eq.get('CdA', 0.0)) > 0.0:                     # else the defaults' road load
             kw.update(Cd=float(eq['CdA']) / d.A_front, rho_air=float(eq.get('rho_air', d.rho_air)))
+        if float(eq.get('ClA', 0.0)) > 0.0:                     # else none, as the defaults
+            kw.update(Cl=float(eq['ClA']) / d.A_front, aero_balance=float(eq.get('aero_balance', d.aero_balance)),
+                      rho_air=float(eq.get('rho_air', d.rho_air)))
         if float(eq.get('f_rr', 0.0)) > 0.0:
             kw['f_rr'] = float(eq['f_rr'])
         if float(eq.get('brake_share_rear', 0.0)) > 0.0:
@@ -310,7 +316,8 @@ OBSERVER_PARAMETER_NAMES: tuple[str, ...] = (
     'Ixx', 'Izz', 'Ixz', 'm', 'b', 'c', 'h', 'h0', 'hf', 'hr', 'tf', 'tr',
     'Kf', 'Kr', 'Bf', 'Br', 'B', 'C', 'D', 'E', 'C_alpha', 'K_x', 'mu', 'C_alpha_f', 'C_alpha_r',
     'roll_steer_f', 'roll_steer_r', 'camber_f', 'camber_r', 'camber_gain_f', 'camber_gain_r', 'camber_thrust',
-    'C_alpha_load', 'C_alpha_load_shape', 'mu_load', 'CdA', 'rho_air', 'f_rr', 'brake_share_rear')
+    'C_alpha_load', 'C_alpha_load_shape', 'mu_load', 'K_x_load', 'CdA', 'rho_air', 'ClA', 'aero_balance', 'f_rr',
+    'brake_share_rear')
 
 
 def observer_equivalent_arrays(p: Mapping[str, Any]) -> dict[str, np.ndarray]:
@@ -343,8 +350,11 @@ def observer_equivalent_arrays(p: Mapping[str, Any]) -> dict[str, np.ndarray]:
     out['C_alpha_load'] = np.ones_like(b)
     out['C_alpha_load_shape'] = 1.0 / np.asarray(p['cs_peak_load'], dtype=float)
     out['mu_load'] = -np.asarray(p['mu_load_exp'], dtype=float)
+    out['K_x_load'] = np.ones_like(b)                                 # its slip stiffness: K_x Fz / Fz0
     out['CdA'] = np.asarray(p['Cd'], dtype=float) * p['A_front']      # the road load (rear rolling resistance)
     out['rho_air'] = p['rho_air']
+    out['ClA'] = np.asarray(p['Cl'], dtype=float) * p['A_front']      # the downforce and its split
+    out['aero_balance'] = p['aero_balance']
     out['f_rr'] = p['f_rr']
     bb = np.asarray(p['brake_balance'], dtype=float)
     out['brake_share_rear'] = (1.0 - bb) / np.maximum(bb, 1e-3)    # beyond 10 the configuration refuses it

@@ -24,6 +24,7 @@ and ``replay`` (``run_workflow``), never through internal shortcuts:
 """
 from __future__ import annotations
 
+import dataclasses
 import math
 import zlib
 from collections.abc import Sequence
@@ -153,17 +154,23 @@ def scenario(name: str, vehicle: Vehicle):
         torque = np.where(brake, 0.0, np.where(power, 0.95 * p.T_max, cruise_torque(p, U)))
         return {'steer': s, 'drive_torque': torque, 'brake_torque': np.where(brake, 1.2 * p.m, 0.0)}
 
+    def fast_random_steer(rng, t, p):    # at FAST times the speed, the steer for about the same a_y
+        return {**random_steer(rng, t, p, rms=1.6 * DEG / FAST ** 2),
+                'drive_torque': np.full_like(t, cruise_torque(p, FAST * U))}
+
     table = {'step_steer': (8.0, U, step), 'sine_dwell': (8.0, U, sine_dwell), 'random_steer': (40.0, U, random_steer),
              'brake_in_turn': (9.0, U, brake_in_turn), 'low_speed': (30.0, 7.0, low_speed),
-             'power_in_turn': (35.0, U, power_in_turn)}
+             'power_in_turn': (35.0, U, power_in_turn), 'fast_random_steer': (40.0, FAST * U, fast_random_steer)}
     duration, speed, fn = table[name]
     # the scenario's name keys its random inputs: equal seeds still give each scenario its own
     return vss.Scenario(f'{vehicle.name}_{name}', duration, speed, fn, name, stream=zlib.crc32(name.encode()) & 0x7FFFFFFF)
 
 
 SCENARIOS = ('step_steer', 'sine_dwell', 'random_steer', 'brake_in_turn', 'low_speed')
-#: scenarios outside the suite's table: power on and off in a turn (a rear drive's case)
-OTHER_SCENARIOS = ('power_in_turn',)
+#: scenarios outside the suite's table: power on and off in a turn (a rear drive's case), random
+#: steer at FAST times the vehicle's speed (downforce's case)
+OTHER_SCENARIOS = ('power_in_turn', 'fast_random_steer')
+FAST = 1.8
 
 
 def log_seed(name: str) -> int:
@@ -295,6 +302,13 @@ def _optical(tr: dict[str, np.ndarray], x: float, y: float, z: float) -> tuple[n
 
 
 # -- what the user writes --------------------------------------------------------------------------
+#: the suite's race car with wings and a floor (ClA 3 m^2 on its 1.5 m^2, 42 % of it on the front
+#: axle: at 45 m/s 0.5 of its weight), outside the table: ``downforce_comparison``
+AERO_RACE_CAR = dataclasses.replace(VEHICLES['race_car'], name='race_car_aero', description=(
+    'race car with downforce: ClA 3.0 m^2, 42 % front'), params={**VEHICLES['race_car'].params, 'Cl': 2.0,
+                                                                'aero_balance': 0.42})
+
+
 def config_dict(vehicle: Vehicle, sensors: str, adapt: dict | None = None) -> dict[str, Any]:
     """The estimator configuration a user writes for the vehicle: its parameters (the source's
     observer equivalent, with the source's own roll-axis height), the sensor set at its places."""
@@ -318,8 +332,9 @@ def config_dict(vehicle: Vehicle, sensors: str, adapt: dict | None = None) -> di
                'ay_rear': {'kind': 'accel_y', 'axle': 'rear', 'z': lay.rear_dz}}
     cfg = {'vehicle': vehicle_sec, 'sensors': sec, 'adapt': dict(adapt or {}),
            'filter': {'T': FILTER_T}, 'input_timeout': 0.5, 'sideslip_point': 'reference'}
-    # every car's loads move with its longitudinal acceleration (not in the paper's (9))
-    cfg['model'] = {'pitch_load_transfer': True, **vehicle.model_options}
+    # every car's loads move with its longitudinal acceleration (not in the paper's (9)); their
+    # open differentials and brakes give an axle's two wheels the same torque
+    cfg['model'] = {'pitch_load_transfer': True, 'differential': 'open', **vehicle.model_options}
     return cfg
 
 
@@ -484,8 +499,33 @@ def free_wheels_comparison(vehicle: Vehicle, sensors: str, work: Path, name: str
 def wheel_comparison(vehicle: Vehicle, sensors: str, work: Path, name: str,
                      variants: dict[str, tuple[str, str]]) -> dict[str, dict[str, float]]:
     """The log of ``name`` replayed per variant label -> (the configured driven axle, the
-    mapping's wheels: ``W_INPUTS``), each with the matrices identified on its reference run with
-    that configuration and mapping: RMS errors of sideslip, u, v, r and mean NIS / dof."""
+    mapping's wheels: ``W_INPUTS``): ``comparison``."""
+    setups = {}
+    for label, (axle, w) in variants.items():
+        cfg = config_dict(vehicle, sensors)
+        cfg['model']['driven_axle'] = axle
+        setups[label] = (cfg, mapping_dict(vehicle, sensors, True, w, axle=axle))
+    return comparison(vehicle, sensors, work, name, setups)
+
+
+def downforce_comparison(vehicle: Vehicle, sensors: str, work: Path, name: str = 'fast_random_steer'
+                         ) -> dict[str, dict[str, float]]:
+    """A car with downforce (``AERO_RACE_CAR``) replayed with its downforce configured (``ClA``,
+    ``aero_balance``) and without it (``ClA`` 0): ``comparison``."""
+    setups = {}
+    for label in ('downforce', 'none'):
+        cfg = config_dict(vehicle, sensors)
+        if label == 'none':
+            cfg['vehicle']['ClA'] = 0.0
+        setups[label] = (cfg, mapping_dict(vehicle, sensors, True))
+    return comparison(vehicle, sensors, work, name, setups)
+
+
+def comparison(vehicle: Vehicle, sensors: str, work: Path, name: str,
+               setups: dict[str, tuple[dict, dict]]) -> dict[str, dict[str, float]]:
+    """The log of ``name`` replayed per variant label -> (configuration, mapping), each with the
+    matrices identified on its reference run with that configuration and mapping: RMS errors of
+    sideslip, u, v, r and mean NIS / dof."""
     from ..bags.replay import replay
     d = work / vehicle.name
     log = scenario_log(vehicle, name, work)
@@ -493,15 +533,13 @@ def wheel_comparison(vehicle: Vehicle, sensors: str, work: Path, name: str,
     if not ref.exists():
         write_log(simulate(vehicle, 'noise_identification', seed=1), vehicle, ref, seed=1)
     out = {}
-    for label, (axle, w) in variants.items():
-        cfg = config_dict(vehicle, sensors)
-        cfg['model']['driven_axle'] = axle
+    for label, (cfg, mapping) in setups.items():
         paths = {k: d / f'{k}_{sensors}_{label}.yaml' for k in ('config', 'mapping', 'noise')}
         _write(paths['config'], cfg)
-        _write(paths['mapping'], mapping_dict(vehicle, sensors, True, w, axle=axle))
+        _write(paths['mapping'], mapping)
         _cli(['identify', str(ref), '--config', str(paths['config']), '--mapping', str(paths['mapping']),
               '--out', str(paths['noise'])])
-        cfg['noise'] = {'file': str(paths['noise'])}
+        cfg = {**cfg, 'noise': {'file': str(paths['noise'])}}
         res = replay(log, cfg, d / f'out_{name}_{sensors}_{label}', mapping=paths['mapping'], csv=False,
                      plots=False, overwrite=True)
         rms = res.summary['rms_vs_truth']

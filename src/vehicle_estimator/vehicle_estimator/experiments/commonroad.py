@@ -90,7 +90,8 @@ def derive(p: Any) -> dict[str, float]:
       seen through the tyres' springs in series: (K_t / (K_s + K_t))^2 of it, the low-frequency
       term of the series impedance (the damper moves by that share of the body's roll);
     * tyres at small slip, static load F_z (init_mb's): C_alpha = |p_ky1| F_z per tyre (the
-      model's K_y = p_ky1 F_z, so proportional to the load: C_alpha_load = 1), K_x = p_kx1 F_z at the front; mu = p_dy1 (lateral peak, no
+      model's K_y = p_ky1 F_z, so proportional to the load: C_alpha_load = 1), K_x = p_kx1 F_z at the front
+      (proportional to the load as well: K_x_load = 1); mu = p_dy1 (lateral peak, no
       camber); in normalised slip the model's magic formula is the estimator's with C = p_cy1,
       B = 1/C, D = 1, E = p_ey1;
     * camber: the wheels lean by gamma = phi + D z_S (z_S the spring's deflection, T/2 of the
@@ -125,7 +126,7 @@ def derive(p: Any) -> dict[str, float]:
     eq['camber_thrust'] = abs(camber_slip)
     eq['brake_share_rear'] = (1.0 - p.T_sb) / p.T_sb      # T_sb: the front axle's share of the brake torque
     eq.update(C_alpha_f=abs(tyre.p_ky1) * Fz_f, C_alpha_r=abs(tyre.p_ky1) * Fz_r, K_x=tyre.p_kx1 * Fz_f,
-              mu=tyre.p_dy1, B=1.0 / tyre.p_cy1, C=tyre.p_cy1, D=1.0, E=tyre.p_ey1, C_alpha_load=1.0)
+              mu=tyre.p_dy1, B=1.0 / tyre.p_cy1, C=tyre.p_cy1, D=1.0, E=tyre.p_ey1, C_alpha_load=1.0, K_x_load=1.0)
     eq['C_alpha'] = 0.5 * (eq['C_alpha_f'] + eq['C_alpha_r'])
     return {k: float(v) for k, v in eq.items()}
 

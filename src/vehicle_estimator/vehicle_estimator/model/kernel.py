@@ -16,7 +16,7 @@ from .._numba_cache import njit
 
 # option vector (ModelOptions.vector())
 (OPT_G, OPT_UMIN, OPT_FZEPS, OPT_FZITER, OPT_ROLL_COG, OPT_FXYAW, OPT_SLIP, OPT_PAPER_ACC, OPT_HFIXED,
- OPT_DRIVE, OPT_PITCH) = range(11)
+ OPT_DRIVE, OPT_PITCH, OPT_OPEN_DIFF) = range(12)
 # OPT_SLIP: the body point whose lateral velocity the tyres take in (8)
 SLIP_ROLL_AXIS, SLIP_ROLL_CENTRES, SLIP_COG = 0.0, 1.0, 2.0
 # OPT_DRIVE: the driven axle, whose wheels' speed is the input w
@@ -27,16 +27,16 @@ W_DRIVEN, W_FREE, W_FREE_GIVEN = range(3)
 N_W = 3
 # a batch's input rows: the steer, then the wheel-speed inputs
 N_INPUTS = 1 + N_W
-N_OPT = 11
+N_OPT = 12
 # sensor table columns (SensorSet.table())
 S_KIND, S_AXLE, S_X, S_Y, S_Z, S_SIGN = range(6)
 K_ACCEL_X, K_ACCEL_Y, K_GYRO_X, K_GYRO_Z, K_SPEED = range(5)
 A_FRONT, A_REAR, A_COG = range(3)
 
 (IXX, IZZ, IXZ, M, B, C, H, H0, HF, HR, TF, TR, KF, KR, BF, BR,
- PB, PC, PD, PE, CA, KX, MU, CAF, CAR, CALS, RSF, RSR, GMF, GMR, GGF, GGR, CTH, CALK, MUL,
- CDA, RHO, FRR, BRS, BAX, BAY, BGX, BGZ) = range(43)
-N_PARAM = 43
+ PB, PC, PD, PE, CA, KX, MU, CAF, CAR, CALS, RSF, RSR, GMF, GMR, GGF, GGR, CTH, CALK, MUL, KXL,
+ CDA, RHO, CLA, ABAL, FRR, BRS, BAX, BAY, BGX, BGZ) = range(46)
+N_PARAM = 46
 STATE_SIGN = np.array([1.0, -1.0, 1.0, -1.0, 1.0])
 
 
@@ -196,10 +196,19 @@ def _friction_circle(sx, sy, muFz, Bp, Cp, Dp, Ep):
 def _road_load(u, umin2, CdA, rho, f_rr, Fz0_free):
     """The longitudinal forces no tyre slip of the model carries: aerodynamic drag
     rho CdA u |u| / 2 and the rolling resistance of the free-rolling wheels, f_rr on their
-    static load per wheel ``Fz0_free`` (the driven wheels' is in their slip, from the wheel
-    speed); |u| regularised as the slips are, so that both change sign smoothly when reversing."""
+    load per wheel ``Fz0_free`` without the transfers (the driven wheels' is in their slip, from
+    the wheel speed); |u| regularised as the slips are, so that both change sign smoothly when
+    reversing."""
     ureg = _sqrt(u * u + umin2)
     return 0.5 * rho * CdA * u * ureg + f_rr * 2.0 * Fz0_free * u / ureg
+
+
+@njit(cache=True, inline='always')
+def _downforce(u, ClA, rho, balance):
+    """The downforce per wheel, front and rear: rho ClA u^2 / 2 split between the axles by the
+    front's share ``balance`` (not in the paper's (9): its car has none)."""
+    down = 0.25 * rho * ClA * u * u
+    return balance * down, (1.0 - balance) * down
 
 
 @njit(cache=True, inline='always')
@@ -228,6 +237,59 @@ def _body_accelerations(u, v, p, r, phi, m, g, h, hf, hr, Kf, Kr, Bf, Br, Ixx, I
     return sum_Fx / m + r * v + h * r * p, F1 / m - h * pdot, pdot, rdot          # (3)
 
 
+@njit(cache=True, inline='always')
+def _slip_stiffness(e, fz, fz0, fz_other, open_diff):
+    """K_x of a wheel at load ``fz`` (static ``fz0``; the other wheel of its axle at ``fz_other``):
+    K_x (1 + K_x_load (F_z / F_z0 - 1)) at the common slip of a locked differential; with an open
+    one (and brakes that take both wheels alike) both carry the same force and the lighter slips
+    more, so that the stiffness of the axle's mean slip is the harmonic mean of the two wheels'."""
+    k = 1.0 + e[KXL] * (fz / fz0 - 1.0)
+    if open_diff:
+        k_other = 1.0 + e[KXL] * (fz_other / fz0 - 1.0)
+        k = 2.0 * k * k_other / (k + k_other)
+    return e[KX] * k
+
+
+@njit(cache=True, inline='always')
+def _tyre_forces(e, Fz, Fzf0, Fzr0, a_f, a_r, kappa_f, kappa_r, phi, cd, sd, eps, open_diff, Ftx, Fty, Fx, Fy):
+    """(6), (7) at the loads ``Fz`` of one pass of (9): writes each wheel's tyre forces and their
+    body components, returns the axles' lateral forces (Fy_f, Fy_r). With ``open_diff`` the two
+    wheels of an axle carry the mean of their longitudinal tyre forces (the same torque)."""
+    for i in range(4):
+        fz = smooth_positive(Fz[i], eps)
+        fz0 = Fzf0 if i < 2 else Fzr0                 # the friction's load sensitivity (p_Dy2)
+        muFz = e[MU] * (1.0 + e[MUL] * (fz / fz0 - 1.0)) * fz
+        kx = _slip_stiffness(e, fz, fz0, smooth_positive(Fz[i ^ 1], eps), open_diff)
+        # (7) normalised slips: the cornering stiffness at this load, the slip with the camber thrust
+        if i < 2:
+            a_t = a_f - e[CTH] * _lean(i, e[GMF], e[GGF], phi)
+            sy = e[CAF] * _load_factor(fz, Fzf0, e[CALS], e[CALK]) * a_t / muFz
+            sx = kx * kappa_f / muFz
+        else:
+            a_t = a_r - e[CTH] * _lean(i, e[GMR], e[GGR], phi)
+            sy = e[CAR] * _load_factor(fz, Fzr0, e[CALS], e[CALK]) * a_t / muFz
+            sx = kx * kappa_r / muFz
+        Ftx[i], Fty[i] = _friction_circle(sx, sy, muFz, e[PB], e[PC], e[PD], e[PE])
+    if open_diff:
+        for i in (0, 2):
+            mean = 0.5 * (Ftx[i] + Ftx[i + 1])
+            Ftx[i] = mean
+            Ftx[i + 1] = mean
+    Fy_f = 0.0 * a_f
+    Fy_r = 0.0 * a_f
+    for i in range(4):
+        if i < 2:
+            # (6), with the rotation of the steered tyre forces (printed sign corrected)
+            Fx[i] = Ftx[i] * cd - Fty[i] * sd
+            Fy[i] = Ftx[i] * sd + Fty[i] * cd
+            Fy_f = Fy_f + Fy[i]
+        else:
+            Fx[i] = Ftx[i]
+            Fy[i] = Fty[i]
+            Fy_r = Fy_r + Fy[i]
+    return Fy_f, Fy_r
+
+
 @njit(cache=True)
 def model_sae(x, e, delta, w, opt, xdot, Fz, alpha, kappa, Ftx, Fty, Fx, Fy):
     """Eqs. (2)-(9): writes the state derivatives and the tyre quantities (wheels fl, fr, rl, rr);
@@ -250,47 +312,26 @@ def model_sae(x, e, delta, w, opt, xdot, Fz, alpha, kappa, Ftx, Fty, Fx, Fy):
     Fy_r = 0.0 * u
     n_iter = int(opt[OPT_FZITER])
     pitch = opt[OPT_PITCH] != 0.0
-    road = _road_load(u, umin2, e[CDA], e[RHO], e[FRR], Fzf0 if rear_drive else Fzr0)
+    aero_f, aero_r = _downforce(u, e[CLA], e[RHO], e[ABAL])
+    road = _road_load(u, umin2, e[CDA], e[RHO], e[FRR], Fzf0 + aero_f if rear_drive else Fzr0 + aero_r)
     Fx_sum = 0.0 * u
     for _ in range(n_iter + 1):
         dFzf = (Fy_f * h_rf + Msf) / e[TF]
         dFzr = (Fy_r * h_rr + Msr) / e[TR]
-        Fzf, Fzr = Fzf0, Fzr0
+        Fzf = Fzf0 + aero_f
+        Fzr = Fzr0 + aero_r
         if pitch:
             # the longitudinal load transfer per wheel, m a_x (h0 + h) / (2 L) with m a_x the forces'
             # sum of the previous pass (not in the paper's (9))
             dFzx = (Fx_sum - road) * (e[H0] + h) / (2.0 * (b + c))
-            Fzf = Fzf0 - dFzx
-            Fzr = Fzr0 + dFzx
+            Fzf = Fzf - dFzx
+            Fzr = Fzr + dFzx
         Fz[0] = Fzf + dFzf
         Fz[1] = Fzf - dFzf
         Fz[2] = Fzr + dFzr
         Fz[3] = Fzr - dFzr
-        Fy_f = 0.0 * u
-        Fy_r = 0.0 * u
-        for i in range(4):
-            fz = smooth_positive(Fz[i], eps)
-            fz0 = Fzf0 if i < 2 else Fzr0                 # the friction's load sensitivity (p_Dy2)
-            muFz = e[MU] * (1.0 + e[MUL] * (fz / fz0 - 1.0)) * fz
-            # (7) normalised slips: the cornering stiffness at this load, the slip with the camber thrust
-            if i < 2:
-                a_t = a_f - e[CTH] * _lean(i, e[GMF], e[GGF], phi)
-                sy = e[CAF] * _load_factor(fz, Fzf0, e[CALS], e[CALK]) * a_t / muFz
-                sx = e[KX] * kappa_f / muFz
-            else:
-                a_t = a_r - e[CTH] * _lean(i, e[GMR], e[GGR], phi)
-                sy = e[CAR] * _load_factor(fz, Fzr0, e[CALS], e[CALK]) * a_t / muFz
-                sx = e[KX] * kappa_r / muFz
-            Ftx[i], Fty[i] = _friction_circle(sx, sy, muFz, e[PB], e[PC], e[PD], e[PE])
-            if i < 2:
-                # (6), with the rotation of the steered tyre forces (printed sign corrected)
-                Fx[i] = Ftx[i] * cd - Fty[i] * sd
-                Fy[i] = Ftx[i] * sd + Fty[i] * cd
-                Fy_f = Fy_f + Fy[i]
-            else:
-                Fx[i] = Ftx[i]
-                Fy[i] = Fty[i]
-                Fy_r = Fy_r + Fy[i]
+        Fy_f, Fy_r = _tyre_forces(e, Fz, Fzf0, Fzr0, a_f, a_r, kappa_f, kappa_r, phi, cd, sd, eps,
+                                  opt[OPT_OPEN_DIFF] != 0.0, Ftx, Fty, Fx, Fy)
         if pitch:
             Fx_sum = Fx[0] + Fx[1] + Fx[2] + Fx[3]
     alpha[0] = a_f

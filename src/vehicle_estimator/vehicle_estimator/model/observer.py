@@ -60,6 +60,10 @@ class ModelOptions:
     (``brake_share_rear``).
     ``pitch_load_transfer``: the loads move between the axles with the longitudinal
     acceleration, m a_x (h0 + h) / L (not in the paper's (9), off by default).
+    ``differential``: how the two wheels of an axle share its slip's force. ``'locked'`` (the
+    paper's): both at the axle's slip, each with the force of its own load (a locked or limited-
+    slip differential); ``'open'``: the same longitudinal force on both (an open differential,
+    brakes that take both wheels alike), the lighter wheel slipping more.
     """
 
     g: float = 9.81
@@ -72,6 +76,7 @@ class ModelOptions:
     slip_point: Literal['roll_axis', 'roll_centres', 'cog'] = 'roll_axis'
     driven_axle: Literal['front', 'rear'] = 'front'
     pitch_load_transfer: bool = False
+    differential: Literal['locked', 'open'] = 'locked'
 
     def __post_init__(self) -> None:
         if self.roll_inertia not in ('cog', 'roll_axis'):
@@ -80,6 +85,8 @@ class ModelOptions:
             raise ValueError(f"slip_point must be one of {', '.join(_SLIP_POINTS)}, got {self.slip_point!r}")
         if self.driven_axle not in DRIVEN_AXLES:
             raise ValueError(f"driven_axle must be one of {', '.join(DRIVEN_AXLES)}, got {self.driven_axle!r}")
+        if self.differential not in ('locked', 'open'):
+            raise ValueError(f"differential must be 'locked' or 'open', got {self.differential!r}")
         if self.h_geometry not in ('fixed_roll_centres', 'paper'):
             raise ValueError(f"h_geometry must be 'fixed_roll_centres' or 'paper', got {self.h_geometry!r}")
         if self.u_min <= 0 or self.fz_eps <= 0 or self.fz_iterations < 0:
@@ -99,6 +106,7 @@ class ModelOptions:
         v[kernel.OPT_HFIXED] = self.h_geometry == 'fixed_roll_centres'
         v[kernel.OPT_DRIVE] = DRIVEN_AXLES[self.driven_axle]
         v[kernel.OPT_PITCH] = self.pitch_load_transfer
+        v[kernel.OPT_OPEN_DIFF] = self.differential == 'open'
         return v
 
 

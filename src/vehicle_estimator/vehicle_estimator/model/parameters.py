@@ -1,6 +1,6 @@
 """The observer parameters: the 23 of Table 1, the per-axle cornering stiffnesses, their load
 sensitivity, roll steer, camber, the friction's load sensitivity, the road load, the rear brakes'
-share and the sensors' offsets, with their units, defaults and physical bounds.
+share, the downforce and the sensors' offsets, with their units, defaults and physical bounds.
 
 Parameter vectors are plain ``numpy`` arrays in the order of :data:`PARAM_NAMES`, so that the
 model can be evaluated on a batch of perturbed parameter vectors (complex-step Jacobians of the
@@ -83,9 +83,15 @@ PARAMETERS: tuple[ParameterSpec, ...] = (
                   '0.5: a stiffness that peaks at twice the static load', 0.0, 10.0),
     ParameterSpec('mu_load', 0.0, '-', 'load sensitivity of the friction coefficient: mu (1 + mu_load (Fz / '
                   'Fz_static - 1)), Pacejka\'s p_Dy2 / p_Dy1; 0: independent of load (the paper)', -0.9, 0.9),
+    ParameterSpec('K_x_load', 0.0, '-', 'load sensitivity of the longitudinal slip stiffness: K_x (1 + K_x_load (Fz / '
+                  'Fz_static - 1)); 0: independent of load (the paper), 1: proportional (Pacejka\'s p_Kx1 Fz)', 0.0, 1.0),
     # not in Table 1: the road load, which the driven wheels' slip pays for at a steady speed
     ParameterSpec('CdA', 0.0, 'm^2', 'aerodynamic drag coefficient times frontal area; 0: no drag (the paper)', 0.0, 20.0),
-    ParameterSpec('rho_air', 1.2, 'kg/m^3', 'air density (for the drag)', 0.0, 2.0),
+    ParameterSpec('rho_air', 1.2, 'kg/m^3', 'air density (for the drag and the downforce)', 0.0, 2.0),
+    # not in Table 1: a race car's wings and floor load its tyres with the square of the speed
+    ParameterSpec('ClA', 0.0, 'm^2', 'aerodynamic downforce coefficient times its reference area (downforce '
+                  'rho_air ClA u^2 / 2); 0: no downforce (the paper)', 0.0, 50.0),
+    ParameterSpec('aero_balance', 0.5, '-', "the front axle's share of the downforce", 0.0, 1.0),
     ParameterSpec('f_rr', 0.0, '-', 'rolling resistance coefficient of the rear (free-rolling) tyres; 0: none (the '
                   'paper)', 0.0, 0.1),
     # not in Table 1: the rear brakes take their share of the braking, and of the rear tyres' grip
