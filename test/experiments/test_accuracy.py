@@ -258,29 +258,18 @@ def test_suite_the_ekf_is_never_worse_than_the_linear_kf(suite):
 
 
 @pytest.mark.slow
-@pytest.mark.xfail(strict=True, reason=(
-    'with the IMU: every run within 0.3 deg, but above 0.7x the linear KF at low speed on small_car and suv '
-    '(0.77, 0.71: linear tyres, the linear model is right; with the source\'s own slip point, roll_centres, the '
-    'yaw acceleration error at the true states falls 0.110 -> 0.037 rad/s^2); without the roll gyro (esc) every '
-    'run within 0.3 deg and 0.7x (stiff_roll braking in the turn at 0.31 deg before the longitudinal load '
-    'transfer, 0.12 deg with it); see docs/accuracy.md'))
 def test_suite_with_a_yaw_gyro_every_run_within_0_3_deg_and_0_7_of_the_linear_kf(suite):
+    """With the IMU or without the roll gyro (esc). Until the configurations took the source's
+    own slip point (roll_centres), the small car and the SUV at low speed were at 0.77x and 0.71x
+    (docs/accuracy.md)."""
     bad = [(r.vehicle, r.scenario, np.degrees(r.rms['ekf_truth']['sideslip']), _ratio(r, 'ekf_truth'))
            for r in suite if r.sensors in ('imu', 'esc')
            and (np.degrees(r.rms['ekf_truth']['sideslip']) > 0.3 or _ratio(r, 'ekf_truth') > 0.7)]
     assert not bad, bad
 
 
-def _stiffness_cases():
-    soft_imu = pytest.mark.xfail(strict=True, reason=(
-        "C_alpha_r +5.9 % (C_alpha_f +4.0 %) on the car with the suite's largest roll; the cause is not isolated "
-        "(the observer's roll model has a fixed roll axis and no pitch); see docs/accuracy.md"))
-    return [pytest.param(name, sensors, marks=[soft_imu] if (name, sensors) == ('soft_roll', 'imu') else [])
-            for name in acc.VEHICLES for sensors in acc.SENSOR_SETS]
-
-
 @pytest.mark.slow
-@pytest.mark.parametrize('name, sensors', _stiffness_cases())
+@pytest.mark.parametrize('name, sensors', [(n, s) for n in acc.VEHICLES for s in acc.SENSOR_SETS])
 def test_suite_adapted_cornering_stiffnesses_within_5_percent(suite, suite_work, name, sensors):
     vehicle = acc.VEHICLES[name]
     res = acc.adapt_stiffness(vehicle, sensors, suite_work / name / f'noise_{sensors}_truth.yaml', suite_work)

@@ -80,9 +80,11 @@ class Vehicle:
     @property
     def model_options(self) -> dict[str, str]:
         """The configuration's model section: the driven axle (the source's drive_split: 1 front,
-        0 rear; the observer has no split between), the default slip point, as (8) is printed
-        (the source's own kinematics, roll_centres, is measured in docs/accuracy.md and not kept)."""
-        return {'driven_axle': 'rear'} if self.params.get('drive_split', 1.0) < 0.5 else {}
+        0 rear; the observer has no split between) and the slip point of the source's kinematics,
+        whose swing-arm linkages move the contact patches with the roll centres
+        (docs/source_model.md): ``roll_centres``."""
+        rear = self.params.get('drive_split', 1.0) < 0.5
+        return {'slip_point': 'roll_centres', **({'driven_axle': 'rear'} if rear else {})}
 
     def source(self):
         import vehicle_source_sim as vss
