@@ -44,7 +44,7 @@ from vehicle_estimator.filters import EKFOptions, ExtendedKalmanFilter, NoiseMat
 from vehicle_estimator.filters import compiled, propagation
 from vehicle_estimator.filters._arguments import step_buffers
 from vehicle_estimator.filters.jacobian import complex_step
-from vehicle_estimator.model import FOUR_ACCELEROMETERS, ObserverSystem, SensorSet
+from vehicle_estimator.model import FOUR_ACCELEROMETERS, ObserverSystem, SensorSet, wheel_inputs
 
 T = 0.02
 BLOCK_RUNS = 5          # the block path is timed per run (N samples): median of these runs
@@ -167,8 +167,9 @@ def run_case(label, adapted, sensors, N):
     chi, P = ours.chi.copy(), ours.P.copy()
     out = step_buffers(sysm.n, sysm.m)
     used = np.ones(sysm.m, bool)
-    t_kernel = timed(lambda k: compiled.ekf_step_into(*out, chi, P, Y[k], U[k, 0], U[k, 1], Y[k - 1], used,
-                                                      U[k - 1, 0], U[k - 1, 1], k > 0, *constants), N)
+    W = np.ascontiguousarray(wheel_inputs(U[:, 1]).T)          # the kernel's wheel inputs per sample
+    t_kernel = timed(lambda k: compiled.ekf_step_into(*out, chi, P, Y[k], U[k, 0], W[k], Y[k - 1], used,
+                                                      U[k - 1, 0], W[k - 1], k > 0, *constants), N)
     scale = np.maximum(np.abs(est_peer), 1.0)
     err = float(max(np.max(np.abs(est_ours - est) / scale) for est in (est_peer, est_lean)))
     err_block = float(np.max(np.abs(block.chi - ours.chi) / np.maximum(np.abs(ours.chi), 1.0)))
