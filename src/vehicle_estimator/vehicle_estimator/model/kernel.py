@@ -238,14 +238,15 @@ def _body_accelerations(u, v, p, r, phi, m, g, h, hf, hr, Kf, Kr, Bf, Br, Ixx, I
 
 
 @njit(cache=True, inline='always')
-def _slip_stiffness(e, fz, fz0, fz_other, open_diff):
-    """K_x of a wheel at load ``fz`` (static ``fz0``; the other wheel of its axle at ``fz_other``):
-    K_x (1 + K_x_load (F_z / F_z0 - 1)) at the common slip of a locked differential; with an open
-    one (and brakes that take both wheels alike) both carry the same force and the lighter slips
-    more, so that the stiffness of the axle's mean slip is the harmonic mean of the two wheels'."""
+def _slip_stiffness(e, fz, fz0, Fz_other, eps, open_diff):
+    """K_x of a wheel at load ``fz`` (static ``fz0``; the other wheel of its axle at ``Fz_other``,
+    not yet smoothed): K_x (1 + K_x_load (F_z / F_z0 - 1)) at the common slip of a locked
+    differential; with an open one (and brakes that take both wheels alike) both carry the same
+    force and the lighter slips more, so that the stiffness of the axle's mean slip is the
+    harmonic mean of the two wheels'."""
     k = 1.0 + e[KXL] * (fz / fz0 - 1.0)
     if open_diff:
-        k_other = 1.0 + e[KXL] * (fz_other / fz0 - 1.0)
+        k_other = 1.0 + e[KXL] * (smooth_positive(Fz_other, eps) / fz0 - 1.0)
         k = 2.0 * k * k_other / (k + k_other)
     return e[KX] * k
 
@@ -259,7 +260,7 @@ def _tyre_forces(e, Fz, Fzf0, Fzr0, a_f, a_r, kappa_f, kappa_r, phi, cd, sd, eps
         fz = smooth_positive(Fz[i], eps)
         fz0 = Fzf0 if i < 2 else Fzr0                 # the friction's load sensitivity (p_Dy2)
         muFz = e[MU] * (1.0 + e[MUL] * (fz / fz0 - 1.0)) * fz
-        kx = _slip_stiffness(e, fz, fz0, smooth_positive(Fz[i ^ 1], eps), open_diff)
+        kx = _slip_stiffness(e, fz, fz0, Fz[i ^ 1], eps, open_diff)
         # (7) normalised slips: the cornering stiffness at this load, the slip with the camber thrust
         if i < 2:
             a_t = a_f - e[CTH] * _lean(i, e[GMF], e[GGF], phi)
